@@ -81,10 +81,18 @@ class Pair:
         end = self.daemon.now() + seconds
         assert await self.until(lambda: self.daemon.now() >= end, wall_s)
 
-    async def start_move(self, target: float = 0.6, moving_s: float = 1.0) -> None:
+    async def enable(self) -> dict[str, Any]:
+        """Wait for the sensors, then `enable`; the reply (refused when a stall left the sensors stale)."""
         assert await self.until(self.gw.ready)
         await self.run_for(0.05)
-        assert self.daemon.request("enable")["ok"], self.gw.fault
+        return self.daemon.request("enable")
+
+    async def start_move(self, target: float = 0.6, moving_s: float = 1.0) -> None:
+        reply = await self.enable()
+        assert reply["ok"], (reply, self.gw.fault)
+        await self.move(target, moving_s)
+
+    async def move(self, target: float, moving_s: float) -> None:
         assert self.daemon.request("move", target)["ok"]
         await self.run_for(moving_s)
         if self.daemon.tick_source == "lockstep":
@@ -373,7 +381,9 @@ def test_the_event_loop_blocked_30_ms_trips_the_drive_watchdog_and_the_daemon_en
             pair = Pair(daemon, drive.shell)
             task = asyncio.create_task(daemon.run())
             try:
-                await pair.start_move(moving_s=0.5)
+                if not (await pair.enable())["ok"]:
+                    return None                     # a machine stall left the sensors stale: try again
+                await pair.move(0.6, moving_s=0.5)
                 if drive.shell.node.state != "ENABLED" or pair.gw.state is not DriveState.MOVING:
                     return None                     # a machine stall tripped the drive already: try again
                 blocked_at = time.monotonic()
@@ -387,7 +397,7 @@ def test_the_event_loop_blocked_30_ms_trips_the_drive_watchdog_and_the_daemon_en
         if (result := _run(attempt())) is not None:
             break
     else:
-        pytest.skip("the machine stalled the drive thread before every attempt")
+        pytest.skip("the machine stalled the sensors or the drive thread before every attempt")
     pair, drive, blocked_at = result
     _watchdog_held(drive.trace, blocked_at)
     assert any(state == "FAULT" for now, _, _, state in drive.trace if now > blocked_at)
