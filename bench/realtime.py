@@ -1,6 +1,6 @@
 """Real-time figures of `cranegw run`: tick lateness, compute time, CPU, at 5 ms and 1 ms, logging on and off.
 
-    .venv/bin/python -m bench.realtime [--seconds 60] [--periods 0.005 0.001]
+    .venv/bin/python -m bench.realtime [--seconds 40] [--periods 0.005 0.001]
 
 One run: a `cranegw-hub` on loopback; per period a `sim-drive` process and `cranegw run` processes
 (timer ticks), the trolley moving 0 ↔ 0.6 m all the time. Logging on and off alternate in rounds so
@@ -161,7 +161,7 @@ def goals(results: dict[str, dict]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seconds", type=float, default=60.0, help="measured time per configuration (60)")
+    parser.add_argument("--seconds", type=float, default=40.0, help="measured time per configuration (40)")
     parser.add_argument("--periods", type=float, nargs="+", default=[0.005, 0.001])
     args = parser.parse_args(argv)
     results = run(args.seconds, args.periods)

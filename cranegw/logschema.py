@@ -14,7 +14,14 @@ import can
 
 from cranegw.config import Config
 from cranegw.gateway import Event
-from cranegw.mcaplog import FRAME_SCHEMA, FRAMES_TOPIC, McapLogger, frame_message, run_metadata
+from cranegw.mcaplog import (
+    FRAME_SCHEMA,
+    FRAMES_TOPIC,
+    McapLogger,
+    McapProcessLogger,
+    frame_message,
+    run_metadata,
+)
 
 TICK_TOPIC = "/cranegw/tick"
 EVENT_TOPIC = "/cranegw/event"
@@ -82,20 +89,33 @@ EVENT_SCHEMA: dict[str, Any] = {
     },
 }
 
-BACKLOG_MESSAGES = 1000
 # zstd 19 makes the files ~20 % smaller than 9 but costs the writer ~10× the CPU (bench/logging.py:
 # 14 % of a core at 200 ticks/s against 1 %), which the daemon's CPU budget cannot spare
 ZSTD_LEVEL = 9
 CHANNELS = {TICK_TOPIC: TICK_SCHEMA, EVENT_TOPIC: EVENT_SCHEMA, FRAMES_TOPIC: FRAME_SCHEMA}
 
 
-class DaemonLog:
-    """Connects a GatewayDaemon's hooks to an McapLogger (log time: the wall clock, ns)."""
+def event_message(event: Event) -> dict[str, Any]:
+    """The event-channel message of a gateway event."""
+    return {"time_s": event.time, "kind": event.kind, "message": event.message, "data": event.data}
 
-    def __init__(self, cfg: Config, log_dir: str, channel: str, **logger_options: Any):
+
+WRITERS = {"thread": McapLogger, "process": McapProcessLogger}
+
+
+class DaemonLog:
+    """Connects a GatewayDaemon's hooks to an MCAP logger (log time: the wall clock, ns).
+
+    `writer`: "thread" (`McapLogger`) or "process" (`McapProcessLogger`: the writer's JSON and zstd work
+    on another core; what a lockstep run that logs faster than real time wants).
+    """
+
+    def __init__(self, cfg: Config, log_dir: str, channel: str, writer: str = "thread", **logger_options: Any):
+        if writer not in WRITERS:
+            raise ValueError(f"writer must be one of {', '.join(WRITERS)}, not {writer!r}")
         self.channel = channel
         logger_options.setdefault("zstd_level", ZSTD_LEVEL)
-        self.logger = McapLogger(log_dir, CHANNELS, run_metadata(cfg), **logger_options)
+        self.logger = WRITERS[writer](log_dir, CHANNELS, run_metadata(cfg), **logger_options)
 
     def attach(self, daemon: Any) -> None:
         daemon.on_tick.append(self.tick)
@@ -104,15 +124,14 @@ class DaemonLog:
         daemon.backpressure.append(self.backlogged)
 
     def backlogged(self) -> bool:
-        """More queued than a second of logging at 5 ms: a lockstep simulation waits for the writer."""
-        return self.logger.queued > BACKLOG_MESSAGES
+        """About a second of logging at 5 ms is queued: a lockstep simulation waits for the writer."""
+        return self.logger.backlogged()
 
     def tick(self, record: dict[str, Any]) -> None:
         self.logger.log(TICK_TOPIC, time.time_ns(), record)
 
     def event(self, event: Event) -> None:
-        self.logger.log(EVENT_TOPIC, time.time_ns(), {"time_s": event.time, "kind": event.kind,
-                                                      "message": event.message, "data": event.data})
+        self.logger.log(EVENT_TOPIC, time.time_ns(), event_message(event))
 
     def frame(self, received_at: float, msg: can.Message, direction: str) -> None:
         self.logger.log(FRAMES_TOPIC, time.time_ns(), frame_message(msg, direction.split(":")[0]))

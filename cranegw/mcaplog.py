@@ -49,6 +49,7 @@ from pathlib import Path
 from typing import IO, Any, TextIO
 
 import can
+import orjson
 import zstandard
 from can.io.generic import MessageReader, SizedMessageWriter
 from mcap.data_stream import ReadDataStream, RecordBuilder
@@ -77,6 +78,9 @@ FRAMES_TOPIC = "/can/frames"
 DROPS_TOPIC = "/log/drops"
 DEFAULT_ZSTD_LEVEL = 19
 GIL_HANDOVER_S = 1e-4
+# about a second of the daemon's logging (5 ms ticks: ~1000 messages, ~250 KiB pickled)
+BACKLOG_MESSAGES = 1000
+BACKLOG_BYTES = 256 * 1024
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 CAN_ERR_FLAG = 0x20000000
 
@@ -646,6 +650,10 @@ class McapLogger:
         """Messages waiting for the writer thread."""
         return len(self._queue)
 
+    def backlogged(self) -> bool:
+        """More than `BACKLOG_MESSAGES` wait (a producer that can wait, lockstep, should)."""
+        return len(self._queue) > BACKLOG_MESSAGES
+
     @property
     def paths(self) -> list[Path]:
         """The files written so far (the last is the one being written)."""
@@ -801,6 +809,10 @@ class McapProcessLogger:
 
         return struct.unpack("i", fcntl.ioctl(self._fd, termios.FIONREAD, b"\0\0\0\0"))[0]
 
+    def backlogged(self) -> bool:
+        """More than `BACKLOG_BYTES` wait in the pipe (a producer that can wait, lockstep, should)."""
+        return self.queued > BACKLOG_BYTES
+
     @property
     def paths(self) -> list[Path]:
         """The files this logger's writer has created so far."""
@@ -921,9 +933,9 @@ def _chunk_body(chunk: Chunk) -> bytes | None:
     return body
 
 
-def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | None,
-                   end_ns: int | None) -> Iterator[tuple[int, int, str, bytes]]:
-    """(log time, order, topic, data) of one file in log-time order.
+def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | None, end_ns: int | None,
+                   counts: dict[str, int] | None = None) -> Iterator[tuple[int, int, str, bytes]]:
+    """(log time, order, topic, data) of one file in log-time order; topics in `counts` are counted there.
 
     Messages are held back until a chunk starting later is read, so the order is exact as long as no
     message is older than the start of a chunk written before it (the writer closes chunks in time).
@@ -961,25 +973,41 @@ def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | No
                 if opcode == Opcode.MESSAGE:
                     channel_id, _seq, log_time, _pub = _MSG_FIELDS.unpack_from(body, begin)
                     if topic := wanted(channel_id, log_time):
+                        if counts is not None and topic in counts:
+                            counts[topic] += 1
+                            continue
                         heapq.heappush(pending, (log_time, order, topic, body[begin + _MSG_FIXED:pos]))
                         order += 1
                 elif opcode == Opcode.CHANNEL:
                     channel = Channel.read(ReadDataStream(BytesIO(body[begin:pos])))
                     channels[channel.id] = channel.topic
         elif isinstance(record, McapMessage) and (topic := wanted(record.channel_id, record.log_time)):
+            if counts is not None and topic in counts:
+                counts[topic] += 1
+                continue
             heapq.heappush(pending, (record.log_time, order, topic, record.data))
             order += 1
     while pending:
         yield heapq.heappop(pending)
 
 
+def decode_message(data: bytes) -> Any:
+    """One message body (JSON) as Python values; orjson: an hour of ticks decodes in ~3 s, not ~12 s."""
+    return orjson.loads(data)
+
+
 def read_raw_messages(paths_or_dir: PathsOrDir, topics: Iterable[str] | None = None,
-                      start_ns: int | None = None, end_ns: int | None = None) -> Iterator[tuple[str, int, bytes]]:
-    """(topic, log_time_ns, JSON bytes) of a rotated set as one run, in log-time order; [start_ns, end_ns)."""
+                      start_ns: int | None = None, end_ns: int | None = None,
+                      counts: dict[str, int] | None = None) -> Iterator[tuple[str, int, bytes]]:
+    """(topic, log_time_ns, JSON bytes) of a rotated set as one run, in log-time order; [start_ns, end_ns).
+
+    Messages of the topics that are keys of `counts` are only counted into it (nothing decoded nor
+    ordered: counting the frames of an hour costs a fraction of yielding them).
+    """
     wanted = frozenset(topics) if topics is not None else None
     iterators = [
         ((log_time, index, order, topic, data) for log_time, order, topic, data
-         in _file_messages(path, wanted, start_ns, end_ns))
+         in _file_messages(path, wanted, start_ns, end_ns, counts))
         for index, path in enumerate(log_files(paths_or_dir))
     ]
     for log_time, _index, _order, topic, data in heapq.merge(*iterators):
@@ -993,9 +1021,8 @@ def read_messages(paths_or_dir: PathsOrDir, topics: Iterable[str] | None = None,
     Only messages with start_ns ≤ log_time < end_ns are read. A file cut short by SIGKILL is read up to
     the damage (its last, unfinished chunk is lost).
     """
-    decode = json.JSONDecoder().decode  # on str: skips json.loads' encoding detection, ~20 % of the time
     for topic, log_time, data in read_raw_messages(paths_or_dir, topics, start_ns, end_ns):
-        yield topic, log_time, decode(data.decode())
+        yield topic, log_time, decode_message(data)
 
 
 def read_metadata(path: str | os.PathLike) -> dict[str, dict[str, str]]:

@@ -6,6 +6,7 @@ messages; re-sending (`--play`) and re-running (`--rerun`) are thin loops around
 
 from __future__ import annotations
 
+import bisect
 import csv
 import json
 import math
@@ -24,6 +25,7 @@ from cranegw.mcaplog import (
     FRAMES_TOPIC,
     can_message,
     config_from_metadata,
+    decode_message,
     log_files,
     read_messages,
     read_metadata,
@@ -42,7 +44,6 @@ class Run:
     ticks: list[dict[str, Any]] = field(default_factory=list)
     events: list[dict[str, Any]] = field(default_factory=list)
     frames: int = 0
-    first_ns: int | None = None
     last_ns: int | None = None
 
 
@@ -60,17 +61,15 @@ def load_run(paths: Iterable[str], start_s: float | None = None, end_s: float | 
         start_ns = None if start_s is None else base + round(start_s * 1e9)
         end_ns = None if end_s is None else base + round(end_s * 1e9)
     run = Run()
-    decode = json.loads
     # frames are counted, not decoded: they are four fifths of the messages
-    for topic, log_time, data in read_raw_messages(files, start_ns=start_ns, end_ns=end_ns):
-        run.first_ns = log_time if run.first_ns is None else run.first_ns
+    counts = {FRAMES_TOPIC: 0}
+    for topic, log_time, data in read_raw_messages(files, start_ns=start_ns, end_ns=end_ns, counts=counts):
         run.last_ns = log_time
         if topic == TICK_TOPIC:
-            run.ticks.append(decode(data))
+            run.ticks.append(decode_message(data))
         elif topic == EVENT_TOPIC:
-            run.events.append(decode(data))
-        elif topic == FRAMES_TOPIC:
-            run.frames += 1
+            run.events.append(decode_message(data))
+    run.frames = counts[FRAMES_TOPIC]
     return run
 
 
@@ -85,7 +84,14 @@ def find_moves(run: Run) -> list[tuple[float, float | None, float]]:
 
 
 def move_records(run: Run, start: float, end: float | None) -> list[dict[str, Any]]:
-    return [r for r in run.ticks if r["time_s"] >= start and (end is None or r["time_s"] < end)]
+    """The ticks with start ≤ time_s < end (ticks are in time order: an hour has 720 000 and 360 moves)."""
+    first = bisect.bisect_left(run.ticks, start, key=_tick_time)
+    last = len(run.ticks) if end is None else bisect.bisect_left(run.ticks, end, lo=first, key=_tick_time)
+    return run.ticks[first:last]
+
+
+def _tick_time(record: dict[str, Any]) -> float:
+    return record["time_s"]
 
 
 def analyse(run: Run, settle_tolerance_m: float = 0.001) -> dict[str, Any]:
