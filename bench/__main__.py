@@ -28,6 +28,7 @@ BENCHES: list[tuple[str, str, list[str]]] = [
     ("control_quality", "Control quality and robustness, every planner × scenario (issue 8)", []),
     ("planner", "Planner + controller tick cost and simulate speed (issue 2)", []),
     ("codec", "Frame codec cost per frame (issue 3)", []),
+    ("demo", "Lockstep demo speed (issue 3)", []),
     ("realtime", "Real time: tick lateness, compute, CPU of `cranegw run` (issues 3, 8)", []),
     ("logging", "MCAP logging: bytes per hour, writer cost, effect on the loop (issue 4)", []),
     ("replay", "A one-hour lockstep log and `cranegw replay --json` on it (issue 4)", []),
@@ -84,7 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     today = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
     DOC.write_text(
         "# Benchmarks\n\n"
-        f"Written by `python -m bench` on {today}, in {total:.0f} s, on: {header}.\n"
+        f"Written by `python -m bench` on {today}, in {total:.0f} s (goal, issue 8: the whole run under "
+        f"10 minutes → {'met' if total < 600 else 'MISSED'}), on: {header}.\n"
         "Every figure below comes with the command that produced it; goals are stated as met or MISSED.\n\n"
         + "\n".join(sections) + "\n" + soak, encoding="utf-8")
     print(f"wrote {DOC.relative_to(ROOT)}")

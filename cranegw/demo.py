@@ -36,7 +36,9 @@ async def run_demo(cfg: Config, target: float = 0.6, duration_s: float = 15.0, r
     drive_bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
     daemon = GatewayDaemon(cfg, gw_bus, planner_kind, tick_source="timer" if realtime else "lockstep")
     drive = DriveShell(cfg, drive_bus, lockstep=not realtime)
-    mcap = DaemonLog(cfg, log_dir, channel) if log_dir else None
+    # lockstep logs as fast as it ticks: a writer thread would share the GIL with the loop and halve its
+    # speed (bench.demo), a writer process works on the other core
+    mcap = DaemonLog(cfg, log_dir, channel, writer="thread" if realtime else "process") if log_dir else None
     if mcap is not None:
         mcap.attach(daemon)
     records: list[dict[str, Any]] = []
