@@ -14,32 +14,24 @@ CPU ≤ 15 % of one core; with logging, p99 lateness within +10 % of without.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+from cranegw.client import ControlClient
+from cranegw.hub import running_hub
+
 ROOT = Path(__file__).resolve().parents[1]
 ROUNDS = 2
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _request(path: Path, **request: object) -> dict:
-    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
-        s.settimeout(5)
-        s.connect(str(path))
-        s.sendall(json.dumps(request).encode() + b"\n")
-        return json.loads(s.makefile().readline())
+def _request(path: Path, command: str, target: float | None = None) -> dict:
+    with ControlClient(str(path), timeout_s=5.0) as client:
+        return client.request(command, target)
 
 
 def _cpu_s(pid: int) -> float:
@@ -66,20 +58,20 @@ def measure(bus: str, config: Path, seconds: float, logging: bool, work: Path) -
                                "--socket", str(sock), "--log-dir", log_dir], cwd=ROOT, stderr=subprocess.DEVNULL)
     try:
         # the drive may still report the previous round's end (a fault latched when its daemon stopped)
-        if not _wait(lambda: _request(sock, command="reset")["ok"] and _request(sock, command="enable")["ok"], 20):
-            raise RuntimeError(f"the daemon did not come up: {_request(sock, command='enable')}")
-        before = _request(sock, command="status")["tick_stats"]["ticks"]
+        if not _wait(lambda: _request(sock, "reset")["ok"] and _request(sock, "enable")["ok"], 20):
+            raise RuntimeError(f"the daemon did not come up: {_request(sock, 'enable')}")
+        before = _request(sock, "status")["tick_stats"]["ticks"]
         cpu0, wall0 = _cpu_s(daemon.pid), time.monotonic()
         target = 0.6
         next_move = wall0
         while time.monotonic() - wall0 < seconds:
             if time.monotonic() >= next_move:
-                _request(sock, command="move", target=target)
+                _request(sock, "move", target)
                 target = 0.6 - target
                 next_move += 8.0
             time.sleep(0.1)
         cpu = (_cpu_s(daemon.pid) - cpu0) / (time.monotonic() - wall0)
-        status = _request(sock, command="status")
+        status = _request(sock, "status")
     finally:
         daemon.send_signal(signal.SIGTERM)
         daemon.wait(30)
@@ -90,30 +82,23 @@ def measure(bus: str, config: Path, seconds: float, logging: bool, work: Path) -
 
 def run(seconds: float, periods: list[float]) -> dict[str, dict]:
     results: dict[str, dict] = {}
-    port = _free_port()
-    bus = f"remote:ws://127.0.0.1:{port}/"
-    hub = subprocess.Popen([sys.executable, "-m", "cranegw.hub", "--port", str(port)], cwd=ROOT)
-    try:
-        _wait(lambda: socket.create_connection(("127.0.0.1", port), 1).close() is None, 10)
-        with tempfile.TemporaryDirectory() as tmp:
-            work = Path(tmp)
-            for period in periods:
-                config = work / f"p{period}.yaml"
-                config.write_text(f"daemon:\n  period_s: {period}\n")
-                drive = subprocess.Popen([sys.executable, "-m", "sim_drive", "--config", str(config), "--bus", bus],
-                                         cwd=ROOT, stderr=subprocess.DEVNULL)
-                try:
-                    for _ in range(ROUNDS):
-                        for logging in (True, False):
-                            key = f"{period * 1000:g} ms, logging {'on' if logging else 'off'}"
-                            r = measure(bus, config, seconds / ROUNDS, logging, work)
-                            results.setdefault(key, {"rounds": []})["rounds"].append(r)
-                finally:
-                    drive.terminate()
-                    drive.wait(10)
-    finally:
-        hub.terminate()
-        hub.wait(10)
+    with running_hub() as channel, tempfile.TemporaryDirectory() as tmp:
+        bus = f"remote:{channel}"
+        work = Path(tmp)
+        for period in periods:
+            config = work / f"p{period}.yaml"
+            config.write_text(f"daemon:\n  period_s: {period}\n")
+            drive = subprocess.Popen([sys.executable, "-m", "sim_drive", "--config", str(config), "--bus", bus],
+                                     cwd=ROOT, stderr=subprocess.DEVNULL)
+            try:
+                for _ in range(ROUNDS):
+                    for logging in (True, False):
+                        key = f"{period * 1000:g} ms, logging {'on' if logging else 'off'}"
+                        r = measure(bus, config, seconds / ROUNDS, logging, work)
+                        results.setdefault(key, {"rounds": []})["rounds"].append(r)
+            finally:
+                drive.terminate()
+                drive.wait(10)
     for r in results.values():
         rounds = r["rounds"]
         r["lateness_p50_ms"] = sorted(x["lateness_p50_ms"] for x in rounds)[len(rounds) // 2]

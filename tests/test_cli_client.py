@@ -22,6 +22,7 @@ from mcap.reader import make_reader
 from cranegw import cli
 from cranegw.client import ControlClient, NoDaemon
 from cranegw.config import Config, with_overrides
+from cranegw.hub import running_hub
 from cranegw.logschema import EVENT_TOPIC, TICK_TOPIC
 from cranegw.mcaplog import read_messages
 
@@ -252,24 +253,6 @@ def test_config_check_prints_mapping_problems(tmp_path):
 
 # ---- cranegw run as a service ----------------------------------------------------------------------
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _wait_for_port(port: int, proc: subprocess.Popen, timeout_s: float) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise AssertionError(f"the CAN hub exited: {proc.stderr.read()}")
-        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise AssertionError(f"nothing listens on 127.0.0.1:{port} after {timeout_s:g} s")
-
-
 @contextlib.contextmanager
 def _process(argv: list[str], **kwargs) -> Iterator[subprocess.Popen]:
     proc = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, **kwargs)
@@ -296,8 +279,6 @@ def _notifications(sock: socket.socket, until: float) -> Iterator[str]:
 
 @pytest.mark.slow
 def test_cranegw_run_as_a_service_notify_watchdog_and_sigterm_mid_move(tmp_path):
-    port = _free_port()
-    bus = f"remote:ws://127.0.0.1:{port}/"
     # Three processes through a websocket hub on a shared, loaded machine (its vCPUs stall for up to 100 ms):
     # gateway and drive run in lockstep, so that no stall trips a real-time deadline; the service mechanics
     # (notify, watchdog from the control loop, SIGTERM, the log) are the same as with the timer.
@@ -307,11 +288,9 @@ def test_cranegw_run_as_a_service_notify_watchdog_and_sigterm_mid_move(tmp_path)
     notify_path = tmp_path / "notify"
     env = {**os.environ, "NOTIFY_SOCKET": str(notify_path), "WATCHDOG_USEC": "1000000"}
     env.pop("WATCHDOG_PID", None)
-    with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as notify, \
-            _process([sys.executable, "-m", "can_remote", "-i", "virtual", "-c", f"hub-{port}", "-H", "127.0.0.1",
-                      "-p", str(port)]) as hub:
+    with socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM) as notify, running_hub(30.0) as channel:
+        bus = f"remote:{channel}"
         notify.bind(str(notify_path))
-        _wait_for_port(port, hub, 30.0)
         with _process([sys.executable, "-m", "sim_drive", "--lockstep", "--config", str(config), "--bus", bus]), \
                 _process([CRANEGW, "run", "--config", str(config), "--bus", bus, "--socket", str(sock_path),
                           "--log-dir", str(log_dir)], env=env) as daemon:

@@ -14,9 +14,7 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
-import sys
 import threading
 import time
 import uuid
@@ -34,6 +32,7 @@ from cranegw.config import Config, with_overrides
 from cranegw.daemon import GatewayDaemon
 from cranegw.e2e import E2EStatus
 from cranegw.gateway import DriveState, Event
+from cranegw.hub import running_hub
 from cranegw.logschema import EVENT_TOPIC, TICK_TOPIC, DaemonLog
 from cranegw.mcaplog import read_messages
 from cranegw.tickstats import percentiles
@@ -407,26 +406,10 @@ def test_the_event_loop_blocked_30_ms_trips_the_drive_watchdog_and_the_daemon_en
 
 # ---- separate processes: SIGKILL and SIGSTOP of `cranegw run` ---------------------------------------------
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
 def hub():
-    port = _free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "can_remote", "-i", "virtual", "-c", f"hub{port}",
-                             "-H", "127.0.0.1", "-p", str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    deadline = time.monotonic() + 20
-    while time.monotonic() < deadline:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                break
-        time.sleep(0.05)
-    yield f"remote:ws://127.0.0.1:{port}/"
-    proc.terminate()
-    proc.wait(10)
+    with running_hub() as channel:
+        yield f"remote:{channel}"
 
 
 def _start_gateway(bus: str, tmp_path: Path) -> tuple[subprocess.Popen, str]:
