@@ -266,7 +266,9 @@ def _check_value(path: str, value: Any, f: dataclasses.Field, problems: list[str
         return value if is_int else float(value)
     if kind.startswith("str"):
         if not isinstance(value, str):
-            problems.append(f"{path} = {value!r}: must be a string")
+            hint = (" (YAML reads unquoted on/off/yes/no as booleans: write \"on\" or \"off\" in quotes)"
+                    if isinstance(value, bool) else "")
+            problems.append(f"{path} = {value!r}: must be a string{hint}")
             return f.default
         choices = meta.get("choices")
         if choices and value not in choices:

@@ -1,8 +1,12 @@
 """The config schema: clear errors listing every problem, YAML 1.2 numbers, overrides."""
 
+from pathlib import Path
+
 import pytest
 
 from cranegw.config import Config, ConfigError, config_from_mapping, load_config, with_overrides
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_every_problem_is_listed_with_key_value_and_bound(tmp_path):
@@ -53,3 +57,18 @@ def test_overrides_are_validated_like_a_file():
         with_overrides(Config(), planner={"swing_gain": -1.0})
     with pytest.raises(ConfigError, match="travel_min_m"):
         config_from_mapping({"limits": {"travel_min_m": 1.0, "travel_max_m": 0.5}})
+
+
+def test_an_unquoted_on_is_refused_with_the_yaml_reason(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text("controller:\n  acceleration_feedforward: on\n")
+    with pytest.raises(ConfigError, match=r'acceleration_feedforward = True: must be a string \(YAML reads unquoted'):
+        load_config(path)
+    path.write_text('controller:\n  acceleration_feedforward: "on"\n')
+    assert load_config(path).controller.acceleration_feedforward == "on"
+
+
+@pytest.mark.parametrize("name", ["paper.yaml", "tuned-low-swing.yaml", "tuned-fast-settling.yaml"])
+def test_the_shipped_configs_load(name):
+    cfg = load_config(ROOT / "config" / name)
+    assert cfg.crane == Config().crane                  # every shipped config is the paper's crane
