@@ -30,7 +30,8 @@ BENCHES: list[tuple[str, str, list[str]]] = [
     ("codec", "Frame codec cost per frame (issue 3)", []),
     ("demo", "Lockstep demo speed (issue 3)", []),
     ("realtime", "Real time: tick lateness, compute, CPU of `cranegw run` (issues 3, 8)", []),
-    ("logging", "MCAP logging: bytes per hour, writer cost, effect on the loop (issue 4)", []),
+    ("logging", "MCAP logging: bytes per hour by channel, writer cost (issue 4; the effect on the loop: "
+                "real-time section)", []),
     ("replay", "A one-hour lockstep log and `cranegw replay --json` on it (issue 4)", []),
 ]
 KEPT_SECTION = "Soak"

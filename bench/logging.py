@@ -128,6 +128,9 @@ def main(argv: list[str] | None = None) -> int:
     mb_h = sizes.get(ZSTD_LEVEL, min(sizes.values())) * per_hour / 1e6
     print()
     print(f"- ≤ 30 MB per hour at the daemon's zstd {ZSTD_LEVEL}: {mb_h:.1f} MB → {'met' if mb_h <= 30 else 'MISSED'}")
+    budget = 30e6 / (len(logged) * per_hour)
+    print(f"  (30 MB per hour is {budget:.1f} B per logged message, compressed and with its MCAP record: "
+          f"{len(logged) / ticks:.2f} messages per tick, each frame its own can_msgs/Frame message)")
     print(f"command: .venv/bin/python bench/logging.py {' '.join(argv if argv is not None else sys.argv[1:])}".rstrip())
     return 0
 
