@@ -1,6 +1,9 @@
 """A real GatewayDaemon, the simulated drive and a ControlServer on a `virtual` bus, in a background thread.
 
 The tests talk to it over its control socket from the test thread or from subprocesses, as operators do.
+Lockstep is paced to at most `lockstep_speed` × real time: flat out, the daemon's thread holds the GIL
+so much that a client in the test thread waited seconds for each reply (and the tick records piled up
+by the million).
 """
 
 from __future__ import annotations
@@ -26,8 +29,9 @@ class RunningDaemon:
     """`with RunningDaemon(path) as d:` serves the control socket at `path` until the block ends."""
 
     def __init__(self, socket_path: Path, cfg: Config | None = None, tick_source: str = "timer",
-                 group: str | None = None, **server_options: Any):
+                 group: str | None = None, lockstep_speed: float = 20.0, **server_options: Any):
         self.socket_path = socket_path
+        self.lockstep_speed = lockstep_speed
         self.cfg = cfg or Config()
         self.tick_source = tick_source
         self.group = group
@@ -72,6 +76,10 @@ class RunningDaemon:
         self.daemon = GatewayDaemon(self.cfg, gw_bus, tick_source=self.tick_source)
         self.daemon.on_tick.append(self.ticks.append)
         self.daemon.on_event.append(self.events.append)
+        if self.tick_source == "lockstep":
+            started = time.monotonic()
+            self.daemon.backpressure.append(
+                lambda: self.daemon.now() > (time.monotonic() - started) * self.lockstep_speed)
         drive = DriveShell(self.cfg, drive_bus, lockstep=self.tick_source == "lockstep")
         self.server = ControlServer(self.socket_path, self.daemon, self.group, audit=self.audits.append,
                                     **self.server_options)

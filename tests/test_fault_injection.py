@@ -36,6 +36,7 @@ from cranegw.hub import running_hub
 from cranegw.logschema import EVENT_TOPIC, TICK_TOPIC, DaemonLog
 from cranegw.mcaplog import read_messages
 from cranegw.tickstats import percentiles
+from sim_drive import shell as drive_shell_module
 from sim_drive.faults import Fault
 from sim_drive.node import DriveNode
 from sim_drive.shell import DriveShell
@@ -48,8 +49,11 @@ RELAXED = {"encoder_timeout_periods": 10.0}   # real-time runs: a machine stall 
 
 @pytest.fixture(autouse=True)
 def _short_lockstep_wait(monkeypatch):
-    # a lockstep tick whose sensor frame was dropped on purpose waits this long (wall) before ticking without it
+    # a lockstep tick whose sensor frame was dropped on purpose waits this long (wall) before ticking without
+    # it; the drive re-sends its frames only well after that, so the dropped frame stays dropped (with both
+    # at 0.05 s a re-send raced the gateway's give-up and a 3-frame drop sometimes lost only two)
     monkeypatch.setattr(daemon_module, "LOCKSTEP_WAIT_S", 0.05)
+    monkeypatch.setattr(drive_shell_module, "LOCKSTEP_REPUBLISH_S", 0.25)
 
 
 class Pair:
