@@ -8,8 +8,8 @@ the paper's 0.6 m move. Scenarios change the *plant* only; the planner keeps bel
 paper's, and two tunings of the same S-curve with acceleration feed-forward on — A
 (config/tuned-low-swing.yaml, ε = 2.0, λ = 6) for the Table-I comparison, B
 (config/tuned-fast-settling.yaml, ε = 2.0, λ = 2.25) for settling time. λ trades the swing during the move
-against how fast its λ∫θ tail settles (A keeps θmax at 1.4°, B lets it reach 2.5° and settles ~1 s
-sooner): the tables show both sides.
+against how fast its λ∫θ tail settles (A keeps θmax at 1.4–1.5°, B lets it reach 2.2–2.7° and settles
+~1 s sooner): the tables show both sides.
 """
 
 from __future__ import annotations

@@ -3,8 +3,8 @@
     .venv/bin/python -m bench.demo [--repeats 5]
 
 `cranegw demo`'s own run (`cranegw.demo.run_demo`), without and with its MCAP log; the wall time is
-from the start of the loop to the end of the recorded 15 s (the log writer's start-up and the final
-file close are outside it). Goal (issue 3): ≥ 20× real time.
+`run_demo`'s own: from the start of the loop to the log file closed (the writer's start-up is outside
+it). Goal (issue 3): ≥ 20× real time.
 """
 
 from __future__ import annotations

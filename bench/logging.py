@@ -94,6 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=60.0, help="crane time to log (s)")
     parser.add_argument("--levels", type=int, nargs="+", default=[3, ZSTD_LEVEL, 19])
     args = parser.parse_args(argv)
+    levels = sorted(set(args.levels) | {ZSTD_LEVEL})      # the daemon's level is always measured
     logged, ticks = collect(args.seconds)
     # log times come at the workload's speed, not the crane's: chunks are closed per second of crane time
     span = logged[-1][1] - logged[0][1]
@@ -107,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     print("| zstd level | MB per hour | B per tick | writer CPU (% of a core) |")
     print("|---|---|---|---|")
     sizes = {}
-    for level in args.levels:
+    for level in levels:
         size, cpu = write(logged, level)
         sizes[level] = size
         mark = " (the daemon's)" if level == ZSTD_LEVEL else ""
@@ -125,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"| the MCAP message records alone (every message's body `{{}}`) | {len(logged) / ticks:.2f} | "
           f"{size * per_hour / 1e6:.1f} |")
     print(f"\nOnce per file: {empty_file(ZSTD_LEVEL) / 1e3:.1f} kB (config and version metadata, schemas, summary).")
-    mb_h = sizes.get(ZSTD_LEVEL, min(sizes.values())) * per_hour / 1e6
+    mb_h = sizes[ZSTD_LEVEL] * per_hour / 1e6
     print()
     print(f"- ≤ 30 MB per hour at the daemon's zstd {ZSTD_LEVEL}: {mb_h:.1f} MB → {'met' if mb_h <= 30 else 'MISSED'}")
     budget = 30e6 / (len(logged) * per_hour)

@@ -124,7 +124,7 @@ class GatewayDaemon:
                 self._drain()
             if self._stopping.is_set():
                 break
-            while any(busy() for busy in self.backpressure):
+            while any(busy() for busy in self.backpressure) and not self._stopping.is_set():
                 await asyncio.sleep(0.001)
             wake_ns = time.monotonic_ns()
             self._tick(self._virtual_time, 0, wake_ns, wake_ns)

@@ -651,8 +651,9 @@ class McapLogger:
         return len(self._queue)
 
     def backlogged(self) -> bool:
-        """More than `BACKLOG_MESSAGES` wait (a producer that can wait, lockstep, should)."""
-        return len(self._queue) > BACKLOG_MESSAGES
+        """More than `BACKLOG_MESSAGES` wait (a producer that can wait, lockstep, should); never once the
+        writer thread has died (nothing would drain the queue: `close()` reports the failure)."""
+        return self._thread.is_alive() and len(self._queue) > BACKLOG_MESSAGES
 
     @property
     def paths(self) -> list[Path]:
@@ -751,10 +752,11 @@ class McapProcessLogger:
         # A plain child interpreter reading its stdin (not multiprocessing: no fork of a threaded daemon,
         # no re-import of the parent's __main__).
         read_fd, self._fd = os.pipe()
-        with contextlib.suppress(OSError):
-            import fcntl
+        import fcntl
 
+        with contextlib.suppress(OSError):
             fcntl.fcntl(self._fd, 1031, pipe_bytes)  # F_SETPIPE_SZ: the pipe is the bounded queue
+        self._pipe_bytes = fcntl.fcntl(self._fd, 1032)  # F_GETPIPE_SZ: what it got (the limit may refuse more)
         package_root = str(Path(__file__).resolve().parents[1])
         env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [package_root, os.environ.get("PYTHONPATH")]))}
         self._process = subprocess.Popen(
@@ -810,8 +812,10 @@ class McapProcessLogger:
         return struct.unpack("i", fcntl.ioctl(self._fd, termios.FIONREAD, b"\0\0\0\0"))[0]
 
     def backlogged(self) -> bool:
-        """More than `BACKLOG_BYTES` wait in the pipe (a producer that can wait, lockstep, should)."""
-        return self.queued > BACKLOG_BYTES
+        """More than half the pipe (at most `BACKLOG_BYTES`) waits (a producer that can wait, lockstep,
+        should); never once the writer has died (nothing would drain the pipe: `close()` reports it)."""
+        return (self.error is None and self._process.poll() is None
+                and self.queued > min(BACKLOG_BYTES, self._pipe_bytes // 2))
 
     @property
     def paths(self) -> list[Path]:

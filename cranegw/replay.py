@@ -70,6 +70,8 @@ def load_run(paths: Iterable[str], start_s: float | None = None, end_s: float | 
         elif topic == EVENT_TOPIC:
             run.events.append(decode_message(data))
     run.frames = counts[FRAMES_TOPIC]
+    # log time is the wall clock, which may step back; the tick index does not (and `move_records` bisects)
+    run.ticks.sort(key=lambda record: record["tick"])
     return run
 
 

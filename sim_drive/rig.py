@@ -6,8 +6,8 @@ drive's physics advance one period and its watchdog runs. Gateway and drive shar
 
 The rig has the hook lists of a `GatewayDaemon` (`on_tick`, `on_event`, `on_frame`, `backpressure`), so
 that the daemon's MCAP log attaches to it as it is: the tests, the one-hour log of `bench.replay` and the
-writer figures of `bench.logging` all run this one wiring. Tick records carry the daemon's timing fields
-as lockstep sets them (deadline = wake-up = the virtual time, no lateness, no compute time).
+writer figures of `bench.logging` all run this one wiring. Tick records carry the daemon's timing fields,
+from the rig's virtual clock: deadline = wake-up = the virtual time, no lateness, no compute time.
 """
 
 from __future__ import annotations

@@ -24,10 +24,14 @@ import can
 from cranegw.bus import BusPort
 from cranegw.config import Config
 from cranegw.ticker import PeriodicTicker
-from sim_drive.faults import Fault, FaultInjector, fault_from_mapping
+from sim_drive.faults import Fault, FaultInjector, OutFrame, fault_from_mapping
 from sim_drive.node import DriveNode
 
-LOCKSTEP_REPUBLISH_S = 0.05  # wall time after which a lockstep drive re-sends its frames (a command was lost)
+# Wall time after which a lockstep drive re-sends its period's frames (no command came: a lost command, or
+# a gateway that was not listening yet). Longer than the gateway's own give-up (cranegw.daemon
+# LOCKSTEP_WAIT_S, 1 s): a gateway waiting for a frame the fault injector dropped ticks without it before
+# any re-send could bring a fresh one.
+LOCKSTEP_REPUBLISH_S = 2.5
 CONTROL_LINE_MAX = 4096
 
 log = logging.getLogger("sim-drive")
@@ -56,20 +60,33 @@ class DriveShell:
         self._command_id = self.node.codec.arbitration_id("command")
         self._stopping = asyncio.Event()
         self.send_failures = 0
+        self._period_frames: list[OutFrame] = []
 
     def stop(self) -> None:
         self._stopping.set()
 
     def _send(self, now: float) -> None:
-        for frame in self.faults.transform(self.node.t, self.node.output_frames(now)):
+        self._period_frames = self.faults.transform(self.node.t, self.node.output_frames(now))
+        self._transmit(self._period_frames)
+        for hook in self.on_period:
+            hook(now, self.node)
+
+    def _resend(self) -> None:
+        """Lockstep, no command came: this period's frames again, freshly counted (an identical copy would be
+        a repeat to the gateway's E2E check), but only those that went out: a frame the fault injector
+        dropped stays dropped, and the re-send uses up no fault's count."""
+        sent = {frame.arbitration_id for frame in self._period_frames if not frame.is_error_frame}
+        self._transmit([OutFrame(arbitration_id, data) for arbitration_id, data in self.node.output_frames(self.node.t)
+                        if arbitration_id in sent])
+
+    def _transmit(self, frames: list[OutFrame]) -> None:
+        for frame in frames:
             msg = can.Message(arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False,
                               is_error_frame=frame.is_error_frame)
             try:
                 self.bus.send(msg, timeout=0.0)
             except Exception:  # a full queue or a lost hub: the drive carries on, like a real node would
                 self.send_failures += 1
-        for hook in self.on_period:
-            hook(now, self.node)
 
     def _drain(self, now: float) -> int:
         """Feed the received frames to the node; the number of commands received (lockstep steps on them)."""
@@ -132,7 +149,7 @@ class DriveShell:
                 continue
             remaining = LOCKSTEP_REPUBLISH_S - (time.monotonic() - last_sent)
             if remaining <= 0:
-                self._send(node.t)
+                self._resend()
                 last_sent = time.monotonic()
                 continue
             await self.port.wait(remaining)

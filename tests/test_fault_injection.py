@@ -36,7 +36,6 @@ from cranegw.hub import running_hub
 from cranegw.logschema import EVENT_TOPIC, TICK_TOPIC, DaemonLog
 from cranegw.mcaplog import read_messages
 from cranegw.tickstats import percentiles
-from sim_drive import shell as drive_shell_module
 from sim_drive.faults import Fault
 from sim_drive.node import DriveNode
 from sim_drive.shell import DriveShell
@@ -44,16 +43,14 @@ from sim_drive.shell import DriveShell
 ROOT = Path(__file__).resolve().parents[1]
 PERIOD = 0.005
 WATCHDOG_PERIODS = Config().sim.watchdog_periods
-RELAXED = {"encoder_timeout_periods": 10.0}   # real-time runs: a machine stall must not fault them
+RELAXED = {"encoder_timeout_periods": 10.0}
+SHIPPED_LOCKSTEP_WAIT_S = daemon_module.LOCKSTEP_WAIT_S   # real-time runs: a machine stall must not fault them
 
 
 @pytest.fixture(autouse=True)
 def _short_lockstep_wait(monkeypatch):
-    # a lockstep tick whose sensor frame was dropped on purpose waits this long (wall) before ticking without
-    # it; the drive re-sends its frames only well after that, so the dropped frame stays dropped (with both
-    # at 0.05 s a re-send raced the gateway's give-up and a 3-frame drop sometimes lost only two)
+    # a lockstep tick whose sensor frame was dropped on purpose waits this long (wall) before ticking without it
     monkeypatch.setattr(daemon_module, "LOCKSTEP_WAIT_S", 0.05)
-    monkeypatch.setattr(drive_shell_module, "LOCKSTEP_REPUBLISH_S", 0.25)
 
 
 class Pair:
@@ -242,6 +239,23 @@ def test_a_flood_of_random_ids_keeps_tick_lateness_within_budget():
     assert flooded["p99"] < max(2e-3, 3 * quiet["p99"])
 
 
+def test_a_dropped_frame_stays_dropped_with_the_shipped_lockstep_waits(monkeypatch):
+    # The gateway gives up waiting for the dropped encoder frame before the drive re-sends its period's
+    # frames; a re-send once came first, with a fresh encoder frame, and the drop was never seen.
+    monkeypatch.setattr(daemon_module, "LOCKSTEP_WAIT_S", SHIPPED_LOCKSTEP_WAIT_S)
+
+    async def scenario() -> Pair:
+        async with running() as p:
+            await p.start_move()
+            p.inject("drop", role="encoder", count=3)
+            await p.run_for(0.2, wall_s=20.0)
+            return p
+    p = _run(scenario())
+    assert p.gw.state is DriveState.FAULT          # three periods without the encoder: past its deadline
+    assert "encoder" in p.faults()[0]
+    assert p.drive.faults.injected["drop"] == 3
+
+
 def test_send_buffer_full_faults_without_blocking():
     channel: list[str] = []
 
@@ -384,7 +398,9 @@ def test_the_event_loop_blocked_30_ms_trips_the_drive_watchdog_and_the_daemon_en
             pair = Pair(daemon, drive.shell)
             task = asyncio.create_task(daemon.run())
             try:
-                if not (await pair.enable())["ok"]:
+                reply = await pair.enable()
+                if not reply["ok"]:
+                    assert "cannot enable" in reply["error"], reply     # only stale sensors are a stall
                     return None                     # a machine stall left the sensors stale: try again
                 await pair.move(0.6, moving_s=0.5)
                 if drive.shell.node.state != "ENABLED" or pair.gw.state is not DriveState.MOVING:

@@ -387,6 +387,23 @@ def test_process_writer_round_trip_and_drops_when_stalled(tmp_path):
     assert logger.paths == mcaplog.log_files(tmp_path)
 
 
+def test_a_dead_process_writer_is_not_backlogged_for_ever(tmp_path):
+    # lockstep waits while the writer is backlogged: a writer that died must not hold it up for ever
+    logger = mcaplog.McapProcessLogger(tmp_path, CHANNELS, mcaplog.run_metadata(), pipe_bytes=65536)
+    time.sleep(1.0)                                   # started and reading
+    os.kill(logger._process.pid, signal.SIGSTOP)
+    try:
+        for k in range(2000):
+            logger.log("/tick", T0 + k * 5_000_000, tick(k))
+        assert logger.backlogged()                    # stalled with a full pipe: the producer waits
+    finally:
+        os.kill(logger._process.pid, signal.SIGKILL)
+    logger._process.wait(10)
+    assert not logger.backlogged()
+    with pytest.raises(RuntimeError, match="writer process failed"):
+        logger.close()
+
+
 def test_damaged_tail_is_tolerated_at_every_cut(tmp_path):
     writer = mcaplog.RotatingMcapWriter(tmp_path, CHANNELS, clock_ns=FakeClock())
     for k in range(40):
