@@ -19,6 +19,7 @@ import sys
 import time
 from pathlib import Path
 
+from bench import command_line
 from cranegw.config import Config, load_config, with_overrides
 from cranegw.metrics import PAPER_TABLE_I, MoveMetrics, format_value
 from cranegw.simulation import SimulationResult, simulate
@@ -198,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
         with open(args.markdown, "w", encoding="utf-8") as fh:
             fh.write(text)
     print(text)
-    print(f"command: {' '.join(['python -m bench.control_quality', *(argv if argv is not None else sys.argv[1:])])}")
+    print(command_line("bench.control_quality", argv))
     runs = sum(len(grid) for grid in grids.values())
     print(f"{runs} closed-loop runs of {DURATION_S:g} s in {time.perf_counter() - started:.1f} s")
     return 0

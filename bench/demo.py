@@ -15,6 +15,7 @@ import statistics
 import sys
 import tempfile
 
+from bench import command_line
 from cranegw.config import Config
 from cranegw.demo import run_demo
 
@@ -40,7 +41,7 @@ def main(argv: list[str] | None = None) -> int:
           f"without the log, {with_log:.1f}× with it (process writer)")
     print(f"- ≥ 20× real time (as `cranegw demo` runs, with its log): {with_log:.1f}× → "
           f"{'met' if with_log >= 20 else 'MISSED'}")
-    print(f"command: python -m bench.demo {' '.join(argv if argv is not None else sys.argv[1:])}".rstrip())
+    print(command_line("bench.demo", argv))
     return 0
 
 

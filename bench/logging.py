@@ -1,6 +1,6 @@
 """How big and how costly the daemon's MCAP log is: bytes per hour by channel, writer CPU, zstd levels.
 
-    .venv/bin/python bench/logging.py [--seconds 60] [--levels 3 9 19]
+    .venv/bin/python -m bench.logging [--seconds 60] [--levels 3 9 19]
 
 The messages are those the daemon logs (`cranegw.logschema`: every tick, every frame both ways, every
 event) of `bench.workload.BusyCrane`, the same run as the one-hour log of `bench.replay`, collected in
@@ -26,37 +26,40 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 from typing import Any  # noqa: E402
 
-import can  # noqa: E402
-
+from bench import command_line  # noqa: E402
 from bench.workload import BusyCrane  # noqa: E402
-from cranegw.gateway import Event  # noqa: E402
-from cranegw.logschema import CHANNELS, EVENT_TOPIC, TICK_TOPIC, ZSTD_LEVEL, event_message  # noqa: E402
-from cranegw.mcaplog import FRAMES_TOPIC, RotatingMcapWriter, frame_message, run_metadata  # noqa: E402
+from cranegw.logschema import CHANNELS, EVENT_TOPIC, TICK_TOPIC, ZSTD_LEVEL, DaemonLog  # noqa: E402
+from cranegw.mcaplog import FRAMES_TOPIC, RotatingMcapWriter, run_metadata  # noqa: E402
 
 Logged = tuple[str, int, dict[str, Any]]
 
 
+class _Recorder:
+    """A logger that keeps what `DaemonLog` gives it, in memory."""
+
+    def __init__(self) -> None:
+        self.logged: list[Logged] = []
+
+    def log(self, topic: str, log_time_ns: int, message: dict[str, Any]) -> bool:
+        self.logged.append((topic, log_time_ns, message))
+        return True
+
+    def backlogged(self) -> bool:
+        return False
+
+    def close(self) -> None:
+        pass
+
+
 def collect(seconds: float) -> tuple[list[Logged], int]:
-    """The (topic, log time ns, message) the daemon's log would get over `seconds` of crane time; ticks."""
+    """The (topic, log time ns, message) the daemon's log gets over `seconds` of crane time; ticks."""
     crane = BusyCrane()
-    logged: list[Logged] = []
-
-    def tick(record: dict[str, Any]) -> None:
-        logged.append((TICK_TOPIC, time.time_ns(), record))
-
-    def event(e: Event) -> None:
-        logged.append((EVENT_TOPIC, time.time_ns(), event_message(e)))
-
-    def frame(_: float, msg: can.Message, direction: str) -> None:
-        logged.append((FRAMES_TOPIC, time.time_ns(), frame_message(msg, direction.split(":")[0])))
-
-    crane.rig.on_tick.append(tick)
-    crane.rig.on_event.append(event)
-    crane.rig.on_frame.append(frame)
+    recorder = _Recorder()
+    DaemonLog.over(recorder, "bench").attach(crane.rig)
     ticks = crane.ticks_in(seconds / 3600)
     for _ in range(ticks):
         crane.step()
-    return logged, ticks
+    return recorder.logged, ticks
 
 
 def write(logged: list[Logged], level: int, topics: frozenset[str] | None = None) -> tuple[int, float]:
@@ -132,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     budget = 30e6 / (len(logged) * per_hour)
     print(f"  (30 MB per hour is {budget:.1f} B per logged message, compressed and with its MCAP record: "
           f"{len(logged) / ticks:.2f} messages per tick, each frame its own can_msgs/Frame message)")
-    print(f"command: .venv/bin/python bench/logging.py {' '.join(argv if argv is not None else sys.argv[1:])}".rstrip())
+    print(command_line("bench.logging", argv))
     return 0
 
 

@@ -14,6 +14,7 @@ import gc
 import sys
 import time
 
+from bench import command_line
 from cranegw.config import Config
 from cranegw.control import ControlLaw
 from cranegw.simulation import simulate
@@ -77,7 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     slowest = max(r["simulate_15s_wall_s"] for r in results.values())
     print(f"goal tick median ≤ 20 µs: worst planner {worst:.1f} µs → {'met' if worst <= 20 else 'MISSED'}")
     print(f"goal simulate 15 s ≤ 0.5 s: slowest planner {slowest:.3f} s → {'met' if slowest <= 0.5 else 'MISSED'}")
-    print(f"command: python -m bench.planner {' '.join(argv if argv is not None else sys.argv[1:])}".rstrip())
+    print(command_line("bench.planner", argv))
     return 0
 
 

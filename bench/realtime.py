@@ -22,6 +22,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench import command_line
 from cranegw.client import ControlClient
 from cranegw.hub import running_hub
 
@@ -152,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     results = run(args.seconds, args.periods)
     print(markdown(results))
     print("\n".join(goals(results)))
-    print(f"command: python -m bench.realtime {' '.join(argv if argv is not None else sys.argv[1:])}".rstrip())
+    print(command_line("bench.realtime", argv))
     return 0
 
 

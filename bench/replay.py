@@ -18,6 +18,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench import command_line
 from bench.workload import BusyCrane
 from cranegw.logschema import DaemonLog
 
@@ -59,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"cranegw replay --json: {replay_s:.1f} s ({len(out)} bytes of JSON)")
     print(f"- ≤ 30 MB per hour: {per_hour:.1f} MB → {'met' if per_hour <= 30 else 'MISSED'}")
     print(f"- replay within 15 s: {replay_s:.1f} s → {'met' if replay_s <= 15 else 'MISSED'}")
-    print(f"command: python -m bench.replay {' '.join(argv if argv is not None else sys.argv[1:])}".rstrip())
+    print(command_line("bench.replay", argv))
     return 0
 
 

@@ -117,6 +117,14 @@ class DaemonLog:
         logger_options.setdefault("zstd_level", ZSTD_LEVEL)
         self.logger = WRITERS[writer](log_dir, CHANNELS, run_metadata(cfg), **logger_options)
 
+    @classmethod
+    def over(cls, logger: Any, channel: str) -> DaemonLog:
+        """The same hooks over another logger: anything with `log(topic, log_time_ns, message)`,
+        `backlogged()` and `close()` (bench.logging records the messages in memory)."""
+        log = cls.__new__(cls)
+        log.channel, log.logger = channel, logger
+        return log
+
     def attach(self, daemon: Any) -> None:
         daemon.on_tick.append(self.tick)
         daemon.on_event.append(self.event)

@@ -653,7 +653,7 @@ class McapLogger:
     def backlogged(self) -> bool:
         """More than `BACKLOG_MESSAGES` wait (a producer that can wait, lockstep, should); never once the
         writer thread has died (nothing would drain the queue: `close()` reports the failure)."""
-        return self._thread.is_alive() and len(self._queue) > BACKLOG_MESSAGES
+        return len(self._queue) > BACKLOG_MESSAGES and self._thread.is_alive()
 
     @property
     def paths(self) -> list[Path]:
@@ -814,8 +814,8 @@ class McapProcessLogger:
     def backlogged(self) -> bool:
         """More than half the pipe (at most `BACKLOG_BYTES`) waits (a producer that can wait, lockstep,
         should); never once the writer has died (nothing would drain the pipe: `close()` reports it)."""
-        return (self.error is None and self._process.poll() is None
-                and self.queued > min(BACKLOG_BYTES, self._pipe_bytes // 2))
+        return (self.queued > min(BACKLOG_BYTES, self._pipe_bytes // 2)
+                and self.error is None and self._process.poll() is None)
 
     @property
     def paths(self) -> list[Path]:
