@@ -81,6 +81,8 @@ GIL_HANDOVER_S = 1e-4
 # about a second of the daemon's logging (5 ms ticks: ~1000 messages, ~250 KiB pickled)
 BACKLOG_MESSAGES = 1000
 BACKLOG_BYTES = 256 * 1024
+# uncompressed bytes at which a chunk is closed whatever its age (a real-time second is ~150 kB)
+CHUNK_BYTES = 1_000_000
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 CAN_ERR_FLAG = 0x20000000
 
@@ -580,11 +582,15 @@ class RotatingMcapWriter:
         self._channel_ids[topic] = self._file.add_channel(topic, schema)
 
     def write(self, topic: str, log_time_ns: int, message: dict) -> None:
-        """Serialise one message into the current chunk (KeyError for an unregistered topic)."""
+        """Serialise one message into the current chunk (KeyError for an unregistered topic); a chunk that
+        reaches `CHUNK_BYTES` is closed at once, so a producer faster than real time (lockstep) cannot grow
+        it with its speed."""
         data = encode_message(self._plans[topic], message)
         group = message.get("id", 0)
         self._file.add_message(self._channel_ids[topic], log_time_ns, data,
                                group if isinstance(group, int) else 0)
+        if self._file.pending_bytes >= CHUNK_BYTES:
+            self._file.flush_chunk()
 
     def flush(self) -> None:
         """Close the current chunk (it is on disk, readable after a SIGKILL) and rotate if it is time."""
@@ -1075,7 +1081,7 @@ class McapCanWriter(SizedMessageWriter):
         if self._chunk_start_ns is None:
             self._chunk_start_ns = log_time
         self._file.add_message(self._channel_id, log_time, encode_message({}, frame), msg.arbitration_id)
-        if log_time - self._chunk_start_ns >= 1_000_000_000 or self._file.pending_bytes >= 1_000_000:
+        if log_time - self._chunk_start_ns >= 1_000_000_000 or self._file.pending_bytes >= CHUNK_BYTES:
             self._file.flush_chunk()
             self._chunk_start_ns = None
 
