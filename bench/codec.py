@@ -18,7 +18,7 @@ from collections.abc import Callable
 
 import cantools
 
-from cranegw.frames import FrameCodec
+from cranegw.protocol.dbc.codec import FrameCodec
 
 SAMPLES = {
     "command": {"force_n": -12.345, "enable": True, "quick_stop": False},

@@ -20,9 +20,9 @@ import time
 from pathlib import Path
 
 from bench import command_line
+from cranegw.analysis.simulation import SimulationResult, simulate
 from cranegw.config import Config, load_config, with_overrides
-from cranegw.metrics import PAPER_TABLE_I, MoveMetrics, format_value
-from cranegw.simulation import SimulationResult, simulate
+from cranegw.core.metrics import PAPER_TABLE_I, MoveMetrics, format_value
 
 PLANNERS = ("reference", "zv", "zvd", "sun-fang", "sun-fang-measured")
 SCENARIOS: dict[str, dict] = {
@@ -72,7 +72,8 @@ def run_all(base: Config) -> Results:
     for scenario, overrides in SCENARIOS.items():
         cfg = scenario_config(base, overrides)
         for planner in PLANNERS:
-            results[(scenario, planner)] = simulate(cfg, TARGET_M, DURATION_S, planner)
+            planned = with_overrides(cfg, planner={"kind": planner})
+            results[(scenario, planner)] = simulate(planned, TARGET_M, DURATION_S)
     return results
 
 

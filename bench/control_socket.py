@@ -24,9 +24,9 @@ import time
 import uuid
 from pathlib import Path
 
-from cranegw.logschema import TICK_TOPIC
-from cranegw.mcaplog import read_messages
-from cranegw.tickstats import percentiles
+from cranegw.core.tickstats import percentiles
+from cranegw.log.daemonlog import TICK_TOPIC
+from cranegw.log.reader import read_messages
 
 REQUESTS = [b'{"command": "status"}\n', b'{"command": "move", "target": NaN}\n', b'{"comm\n',
             b'{"command": "move", "target": 9}\n']

@@ -16,8 +16,8 @@ import sys
 import tempfile
 
 from bench import command_line
+from cranegw.cli.demo import run_demo
 from cranegw.config import Config
-from cranegw.demo import run_demo
 
 DURATION_S = 15.0
 

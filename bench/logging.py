@@ -2,7 +2,7 @@
 
     .venv/bin/python -m bench.logging [--seconds 60] [--levels 3 9 19]
 
-The messages are those the daemon logs (`cranegw.logschema`: every tick, every frame both ways, every
+The messages are those the daemon logs (`cranegw.log.daemonlog`: every tick, every frame both ways, every
 event) of `bench.workload.BusyCrane`, the same run as the one-hour log of `bench.replay`, collected in
 memory and then written synchronously by `RotatingMcapWriter` once per zstd level, so that the writer's
 CPU (JSON with the schema's rounding, zstd, file writes) is measured alone: seconds of CPU per second of
@@ -28,20 +28,25 @@ from typing import Any  # noqa: E402
 
 from bench import command_line  # noqa: E402
 from bench.workload import BusyCrane  # noqa: E402
-from cranegw.logschema import CHANNELS, EVENT_TOPIC, TICK_TOPIC, ZSTD_LEVEL, DaemonLog  # noqa: E402
-from cranegw.mcaplog import FRAMES_TOPIC, RotatingMcapWriter, run_metadata  # noqa: E402
+from cranegw.log.canframes import FRAMES_TOPIC  # noqa: E402
+from cranegw.log.daemonlog import CHANNELS, EVENT_TOPIC, TICK_TOPIC, DaemonLog  # noqa: E402
+from cranegw.log.files import RotatingMcapWriter  # noqa: E402
+from cranegw.log.mcapfile import DEFAULT_ZSTD_LEVEL as ZSTD_LEVEL  # noqa: E402
+from cranegw.log.metadata import run_metadata  # noqa: E402
 
-Logged = tuple[str, int, dict[str, Any]]
+Logged = tuple[str, int, dict[str, Any], int | None]
 
 
 class _Recorder:
-    """A logger that keeps what `DaemonLog` gives it, in memory."""
+    """A `LogSink` that keeps what `DaemonLog` gives it, in memory."""
 
     def __init__(self) -> None:
         self.logged: list[Logged] = []
+        self.dropped = 0
+        self.paths: list[Path] = []
 
-    def log(self, topic: str, log_time_ns: int, message: dict[str, Any]) -> bool:
-        self.logged.append((topic, log_time_ns, message))
+    def log(self, topic: str, log_time_ns: int, message: dict[str, Any], publish_time_ns: int | None = None) -> bool:
+        self.logged.append((topic, log_time_ns, message, publish_time_ns))
         return True
 
     def backlogged(self) -> bool:
@@ -55,7 +60,7 @@ def collect(seconds: float) -> tuple[list[Logged], int]:
     """The (topic, log time ns, message) the daemon's log gets over `seconds` of crane time; ticks."""
     crane = BusyCrane()
     recorder = _Recorder()
-    DaemonLog.over(recorder, "bench").attach(crane.rig)
+    DaemonLog.over(recorder).attach(crane.rig)
     ticks = crane.ticks_in(seconds / 3600)
     for _ in range(ticks):
         crane.step()
@@ -73,9 +78,9 @@ def write(logged: list[Logged], level: int, topics: frozenset[str] | None = None
         flush_every = 1_000_000_000  # the logger closes a chunk every second of log time
         next_flush = logged[0][1] + flush_every
         cpu0 = time.process_time()
-        for topic, log_time, message in logged:
+        for sequence, (topic, log_time, message, publish_time) in enumerate(logged, 1):
             if topics is None or topic in topics:
-                writer.write(topic, log_time, message)
+                writer.write(topic, log_time, message, publish_time, sequence)
             if log_time >= next_flush:
                 writer.flush()
                 next_flush = log_time + flush_every

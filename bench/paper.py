@@ -12,9 +12,9 @@ from __future__ import annotations
 import sys
 
 from bench.control_quality import HEADER, _row
-from cranegw.config import Config
-from cranegw.metrics import PAPER_TABLE_I, format_value
-from cranegw.simulation import simulate
+from cranegw.analysis.simulation import simulate
+from cranegw.config import Config, with_overrides
+from cranegw.core.metrics import PAPER_TABLE_I, format_value
 
 PLANNERS = ("reference", "zv", "zvd", "sun-fang", "sun-fang-measured")
 
@@ -25,7 +25,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"**{'kinematic (the paper’s simulation)' if kinematic else 'closed loop (PD, paper gains)'}**\n")
         print(HEADER)
         for p in PLANNERS:
-            print(_row(p, simulate(cfg, 0.6, 15.0, p, kinematic).metrics))
+            print(_row(p, simulate(with_overrides(cfg, planner={"kind": p}), 0.6, 15.0, kinematic).metrics))
         print()
     print("**the paper's Table I (experiment)**\n")
     print(HEADER)

@@ -15,19 +15,18 @@ import sys
 import time
 
 from bench import command_line
-from cranegw.config import Config
-from cranegw.control import ControlLaw
-from cranegw.simulation import simulate
-from cranegw.tickstats import percentiles
-
-PLANNERS = ("reference", "sun-fang", "sun-fang-measured", "zv", "zvd")
+from cranegw.analysis.simulation import simulate
+from cranegw.config import PLANNERS, Config, with_overrides
+from cranegw.core.law import ControlLaw
+from cranegw.core.sensors import Measurement
+from cranegw.core.tickstats import percentiles
 
 
 def tick_cost(kind: str, ticks: int) -> dict[str, float]:
-    cfg = Config()
-    trace = simulate(cfg, 0.6, ticks * cfg.daemon.period_s, kind).trace.columns
+    cfg = with_overrides(Config(), planner={"kind": kind})
+    trace = simulate(cfg, 0.6, ticks * cfg.daemon.period_s).trace.columns
     xs, ths = trace["trolley_position_m"], trace["swing_angle_rad"]
-    law = ControlLaw(cfg, kind)
+    law = ControlLaw(cfg)
     law.retarget(0.6)
     period = cfg.daemon.period_s
     samples = []
@@ -37,7 +36,7 @@ def tick_cost(kind: str, ticks: int) -> dict[str, float]:
     try:
         for k in range(len(xs)):
             t0 = clock()
-            law.tick(k * period, xs[k], ths[k], 0.0)
+            law.update(k * period, Measurement(xs[k], ths[k], 0.0))
             samples.append((clock() - t0) / 1e3)
     finally:
         gc.unfreeze()
@@ -48,7 +47,7 @@ def simulate_wall(kind: str, repeats: int) -> float:
     walls = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        simulate(Config(), 0.6, 15.0, kind)
+        simulate(with_overrides(Config(), planner={"kind": kind}), 0.6, 15.0)
         walls.append(time.perf_counter() - t0)
     return sorted(walls)[len(walls) // 2]
 

@@ -23,8 +23,8 @@ import time
 from pathlib import Path
 
 from bench import command_line
-from cranegw.client import ControlClient
-from cranegw.hub import running_hub
+from cranegw.control.client import ControlClient
+from cranegw.io.hub import running_hub
 
 ROOT = Path(__file__).resolve().parents[1]
 ROUNDS = 2

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from bench import command_line
 from bench.workload import BusyCrane
-from cranegw.logschema import DaemonLog
+from cranegw.log.daemonlog import DaemonLog
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def run_logged(log_dir: Path, hours: float, writer: str = "process") -> int:
     """Write the run; returns the number of ticks."""
     crane = BusyCrane()
-    log = DaemonLog(crane.rig.cfg, str(log_dir), "bench", writer=writer)
+    log = DaemonLog(crane.rig.cfg, str(log_dir), writer=writer)
     log.attach(crane.rig)
     ticks = crane.ticks_in(hours)
     for _ in range(ticks):

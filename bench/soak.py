@@ -27,18 +27,16 @@ import random
 import sys
 import tempfile
 import time
-import uuid
 from collections import Counter
 from pathlib import Path
 from typing import Any
 
-import can
-
-from cranegw.config import Config
-from cranegw.daemon import GatewayDaemon
-from cranegw.gateway import DriveState, Event
-from cranegw.logschema import TICK_TOPIC, DaemonLog
-from cranegw.mcaplog import read_raw_messages
+from cranegw.cli.demo import LocalCrane
+from cranegw.config import Config, with_overrides
+from cranegw.daemon.daemon import GatewayDaemon
+from cranegw.gateway import Event, GatewayState
+from cranegw.log.daemonlog import TICK_TOPIC
+from cranegw.log.reader import read_raw_messages
 from sim_drive.faults import Fault
 from sim_drive.shell import DriveShell
 
@@ -98,10 +96,10 @@ class Soak:
         if t >= self.duration:
             self.done.set()
             return
-        if gw.state is DriveState.DISABLED and gw.ready():
+        if gw.state is GatewayState.DISABLED and gw.ready():
             self.daemon.request("enable")
-        elif gw.state in (DriveState.HOLDING, DriveState.MOVING) and t >= self.next_retarget:
-            self._retarget(t, gw.state is DriveState.MOVING)
+        elif gw.state in (GatewayState.HOLDING, GatewayState.MOVING) and t >= self.next_retarget:
+            self._retarget(t, gw.state is GatewayState.MOVING)
         if t >= self.next_fault:
             self._fault()
             self.next_fault = t + self.rng.uniform(*FAULT_EVERY_S)
@@ -142,29 +140,16 @@ class Soak:
 
 
 async def run(duration_s: float, seed: int, log_dir: str) -> dict[str, Any]:
-    cfg = Config()
-    channel = f"soak-{uuid.uuid4().hex[:8]}"
-    daemon = GatewayDaemon(cfg, can.Bus(interface="virtual", channel=channel), tick_source="lockstep")
-    drive = DriveShell(cfg, can.Bus(interface="virtual", channel=channel), lockstep=True, fault_seed=seed)
-    mcap = DaemonLog(cfg, log_dir, channel)
-    mcap.attach(daemon)
+    cfg = with_overrides(Config(), daemon={"tick_source": "lockstep"})
+    crane = LocalCrane(cfg, log_dir=log_dir, fault_seed=seed)
+    daemon, drive = crane.daemon, crane.drive
     soak = Soak(daemon, drive, duration_s, seed)
     wall = time.monotonic()
-    tasks = [asyncio.create_task(drive.run()), asyncio.create_task(daemon.run())]
-    try:
-        while not soak.done.is_set():
-            if any(task.done() for task in tasks):
-                break
+    async with crane:
+        while not soak.done.is_set() and not crane.finished():
             await asyncio.sleep(0.2)
-    finally:
-        daemon.stop()
-        drive.stop()
-        results = await asyncio.gather(*tasks, return_exceptions=True)
-        mcap.close()
     wall = time.monotonic() - wall
-    for result in results:
-        if isinstance(result, BaseException):
-            raise result
+    paths = crane.log.sink.paths
     gw = daemon.gateway
     logged = [json.loads(data)["tick"] for _, _, data in read_raw_messages(log_dir, [TICK_TOPIC])]
     settle_errors = [max(pair) for pair in soak.settles]
@@ -174,13 +159,13 @@ async def run(duration_s: float, seed: int, log_dir: str) -> dict[str, Any]:
         "crane_time_s": daemon.now(), "wall_s": round(wall, 1), "speed_x": round(daemon.now() / wall, 1),
         "ticks": gw.tick_index, "ticks_logged": len(logged),
         "log_complete": logged == list(range(1, gw.tick_index + 1)),
-        "log_files": len(mcap.logger.paths), "log_bytes": sum(p.stat().st_size for p in mcap.logger.paths),
+        "log_files": len(paths), "log_bytes": sum(p.stat().st_size for p in paths),
         "retargets": soak.retargets, "mid_move_retargets": soak.mid_move_retargets, "settles": len(soak.settles),
         "settle_error_max_mm": round(1e3 * max(settle_errors, default=0.0), 4),
         "settle_error_max_true_mm": round(1e3 * max((t for _, t in soak.settles), default=0.0), 4),
         "faults_injected": dict(sorted(soak.faults_injected.items())),
         "frames_rejected": gw.frames_rejected,
-        "e2e": {role: {s.value: n for s, n in slot.e2e.counts.items() if n} for role, slot in gw.inputs.items()},
+        "e2e": gw.protocol.e2e_counts(),
         "unexpected_faults": soak.unexpected, "final_state": gw.state.value,
         "rss_warm_mb": round(rss_warm, 1), "rss_growth_mb": round(rss_growth, 2),
         "rss_min_max_mb": [round(min(mb for _, mb in soak.rss), 1), round(max(mb for _, mb in soak.rss), 1)],

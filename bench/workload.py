@@ -9,7 +9,7 @@ from __future__ import annotations
 import random
 
 from cranegw.config import Config
-from sim_drive.rig import CoreRig
+from devtools.harness import CoreRig
 
 RETARGET_S = 10.0
 TARGET_RANGE_M = (0.0, 1.5)

@@ -1,5 +1,5 @@
 import sys
 
-from cranegw.cli import entry
+from cranegw.cli.main import entry
 
 sys.exit(entry())

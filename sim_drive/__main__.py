@@ -9,9 +9,9 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from cranegw.bus import BusError, open_bus, parse_bus_spec
-from cranegw.config import ConfigError, load_config
-from cranegw.service import apply_overrides, setup_logging
+from cranegw.config import ConfigError, load_config, with_overrides
+from cranegw.io.bus import BusError, open_bus, parse_bus_spec
+from cranegw.io.logfmt import setup_logging
 from sim_drive.faults import KINDS, parse_fault
 from sim_drive.shell import DriveShell
 
@@ -42,7 +42,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     setup_logging(args.verbose)
     try:
         faults = [parse_fault(spec) for spec in args.fault]
-        cfg = apply_overrides(load_config(args.config), parse_bus_spec(args.bus) if args.bus else None, None, None)
+        cfg = load_config(args.config)
+        if args.bus:
+            interface, channel = parse_bus_spec(args.bus)
+            cfg = with_overrides(cfg, bus={"interface": interface, "channel": channel})
         bus = open_bus(cfg.bus)
     except (ConfigError, ValueError, BusError) as exc:
         print(f"sim-drive: {exc}", file=sys.stderr)

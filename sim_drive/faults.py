@@ -30,7 +30,7 @@ import random
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
-from cranegw.frames import FrameCodec
+from cranegw.protocol.dbc.codec import FrameCodec
 
 KINDS = ("drop", "stop", "freeze", "delay", "flip", "repeat", "masquerade", "flood", "error_frame", "bus_off", "mute")
 ROLES = ("encoder", "swing", "status", "drive_heartbeat")

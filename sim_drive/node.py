@@ -12,15 +12,10 @@ from __future__ import annotations
 import math
 
 from cranegw.config import Config
-from cranegw.e2e import AliveCounter, E2EReceiver
-from cranegw.frames import FrameCodec
-from sim_drive.model import CraneModel
-from sim_drive.sensors import Reading, Sensors
-
-
-def swing_sensor_has_rate(codec: FrameCodec) -> bool:
-    """The swing sensor reports its rate when the frame mapping carries one; else the gateway differentiates."""
-    return codec.has_role("swing") and "swing_rate_rad_s" in codec.quantities("swing")
+from cranegw.core.physics import CraneModel
+from cranegw.core.sensors import Measurement, Sensors
+from cranegw.protocol.dbc.codec import FrameCodec
+from cranegw.protocol.e2e import AliveCounter, E2EReceiver
 
 
 class DriveNode:
@@ -31,7 +26,9 @@ class DriveNode:
         self.codec = codec or FrameCodec(cfg.frames)
         self.period = cfg.daemon.period_s
         self.model = CraneModel(cfg.sim.plant(cfg.crane), cfg.sim.model_step_s, math.radians(cfg.sim.initial_swing_deg))
-        self.sensors = Sensors(cfg.sim.sensors, swing_sensor_has_rate(self.codec))
+        # the swing sensor reports its rate when the frame mapping carries one; else the gateway differentiates
+        with_rate = self.codec.has_role("swing") and "swing_rate_rad_s" in self.codec.quantities("swing")
+        self.sensors = Sensors(cfg.sim.sensors, with_rate)
         self.state = "DISABLED"
         self.fault_code = "NONE"
         self.force = 0.0                 # applied force, N
@@ -124,7 +121,7 @@ class DriveNode:
         m = self.model
         self.sensors.sample(m.t, m.trolley_position, m.swing_angle, m.swing_rate)
 
-    def reading(self) -> Reading | None:
+    def reading(self) -> Measurement | None:
         return self.sensors.read(self.model.t)
 
     def output_frames(self, now: float) -> list[tuple[int, bytes]]:
@@ -133,7 +130,7 @@ class DriveNode:
         frames = []
         r = self.reading()
         if r is not None:
-            frames.append(self.codec.encode("encoder", {"trolley_position_m": r.trolley_position_m},
+            frames.append(self.codec.encode("encoder", {"trolley_position_m": r.position_m},
                                             self._counters["encoder"].next()))
             if self.codec.has_role("swing"):
                 values = {"swing_angle_rad": r.swing_angle_rad}

@@ -21,14 +21,14 @@ from typing import Any
 
 import can
 
-from cranegw.bus import BusPort
 from cranegw.config import Config
-from cranegw.ticker import PeriodicTicker
+from cranegw.io.bus import BusPort
+from cranegw.io.ticker import PeriodicTicker
 from sim_drive.faults import Fault, FaultInjector, OutFrame, fault_from_mapping
 from sim_drive.node import DriveNode
 
 # Wall time after which a lockstep drive re-sends its period's frames (no command came: a lost command, or
-# a gateway that was not listening yet). Longer than the gateway's own give-up (cranegw.daemon
+# a gateway that was not listening yet). Longer than the gateway's own give-up (cranegw.io.ticksource
 # LOCKSTEP_WAIT_S, 1 s): a gateway waiting for a frame the fault injector dropped ticks without it before
 # any re-send could bring a fresh one.
 LOCKSTEP_REPUBLISH_S = 2.5

@@ -16,15 +16,16 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from daemon_harness import RunningDaemon
 from mcap.reader import make_reader
 
-from cranegw import cli
-from cranegw.client import ControlClient, NoDaemon
+from cranegw.cli.exitcodes import ExitCode
+from cranegw.cli.main import main as cli_main
 from cranegw.config import Config, with_overrides
-from cranegw.hub import running_hub
-from cranegw.logschema import EVENT_TOPIC, TICK_TOPIC
-from cranegw.mcaplog import read_messages
+from cranegw.control.client import ControlClient, NoDaemon
+from cranegw.io.hub import running_hub
+from cranegw.log.daemonlog import EVENT_TOPIC, TICK_TOPIC
+from cranegw.log.reader import read_messages
+from devtools.harness import RunningDaemon
 
 VENV_BIN = Path(sys.executable).parent
 CRANEGW = str(VENV_BIN / "cranegw")
@@ -37,7 +38,7 @@ def run_cli(*argv: str) -> tuple[int, str, str]:
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         try:
-            code = cli.main(list(argv))
+            code = cli_main(list(argv))
         except SystemExit as exc:       # argparse refusing the arguments
             code = exc.code
     return code, out.getvalue(), err.getvalue()
@@ -75,9 +76,9 @@ def commands_received(d: RunningDaemon) -> list[str]:
 # ---- exit codes ------------------------------------------------------------------------------------
 
 def test_move_wait_settles_with_exit_0(lockstep, sock_path):
-    assert run_cli("enable", "--socket", str(sock_path))[0] == cli.EXIT_OK
+    assert run_cli("enable", "--socket", str(sock_path))[0] == ExitCode.OK
     code, out, err = run_cli("move", "0.3", "--wait", "--timeout", "60", "--socket", str(sock_path))
-    assert code == cli.EXIT_OK, err
+    assert code == ExitCode.OK, err
     settled_at = float(out.split("settled at ")[1].split()[0])
     assert abs(settled_at - 0.3) <= Config().planner.settle_tolerance_m
     status = lockstep.call(lambda: lockstep.daemon.request("status"))
@@ -89,20 +90,20 @@ def test_move_wait_settles_with_exit_0(lockstep, sock_path):
 def test_refusals_exit_3(lockstep, sock_path):
     s = ("--socket", str(sock_path))
     code, _, err = run_cli("move", "0.5", *s)
-    assert code == cli.EXIT_REFUSED and "enable first" in err          # still DISABLED
-    assert run_cli("stop", *s)[0] == cli.EXIT_REFUSED
+    assert code == ExitCode.REFUSED and "enable first" in err          # still DISABLED
+    assert run_cli("stop", *s)[0] == ExitCode.REFUSED
     lockstep.enable()
     code, _, err = run_cli("move", "2.5", *s)
-    assert code == cli.EXIT_REFUSED and "outside the travel limits" in err
+    assert code == ExitCode.REFUSED and "outside the travel limits" in err
     code, _, err = run_cli("move", "-0.5", "--wait", *s)      # a negative target needs no "--"
-    assert code == cli.EXIT_REFUSED and "outside the travel limits" in err
-    assert run_cli("estop", *s)[0] == cli.EXIT_OK
+    assert code == ExitCode.REFUSED and "outside the travel limits" in err
+    assert run_cli("estop", *s)[0] == ExitCode.OK
     code, _, err = run_cli("enable", *s)
-    assert code == cli.EXIT_REFUSED and "reset first" in err
-    assert run_cli("move", "0.5", *s)[0] == cli.EXIT_REFUSED
-    assert run_cli("reset", *s)[0] == cli.EXIT_OK
-    assert run_cli("enable", *s)[0] == cli.EXIT_OK
-    assert run_cli("disable", *s)[0] == cli.EXIT_OK
+    assert code == ExitCode.REFUSED and "reset first" in err
+    assert run_cli("move", "0.5", *s)[0] == ExitCode.REFUSED
+    assert run_cli("reset", *s)[0] == ExitCode.OK
+    assert run_cli("enable", *s)[0] == ExitCode.OK
+    assert run_cli("disable", *s)[0] == ExitCode.OK
     assert lockstep.state() == "DISABLED"
     assert not any(e.kind == "target" for e in lockstep.events)
 
@@ -110,7 +111,7 @@ def test_refusals_exit_3(lockstep, sock_path):
 @pytest.mark.parametrize("target", ["nan", "NaN", "inf", "-inf", "1e999", "-1e999", "abc", "0x1", "", "1,5"])
 def test_bad_targets_exit_2_and_send_nothing(lockstep, sock_path, target):
     code, _, err = run_cli("move", "--socket", str(sock_path), "--", target)
-    assert code == cli.EXIT_USAGE
+    assert code == ExitCode.USAGE
     assert "TARGET_M" in err
     assert "move" not in commands_received(lockstep)
 
@@ -120,7 +121,7 @@ def test_move_wait_times_out_with_exit_4(slow_lockstep, sock_path):
     # slow_lockstep runs a move many times faster than real time (a 1.5 m move can settle within 0.2 s of wall
     # time on a quiet machine): a 1 ms timeout ends before the ~2000 ticks the move needs
     code, _, err = run_cli("move", "1.5", "--wait", "--timeout", "0.001", "--socket", str(sock_path))
-    assert code == cli.EXIT_TIMEOUT
+    assert code == ExitCode.TIMEOUT
     assert "not settled within 0.001 s" in err
 
 
@@ -129,9 +130,9 @@ def test_a_fault_during_move_wait_exits_1(slow_lockstep, sock_path):
     mover = subprocess.Popen([CRANEGW, "move", "1.5", "--wait", "--timeout", "120", "--socket", str(sock_path)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     slow_lockstep.wait_until(lambda: slow_lockstep.daemon.gateway.state.value == "MOVING", 30.0, "the move starts")
-    assert run_cli("estop", "--socket", str(sock_path))[0] == cli.EXIT_OK
+    assert run_cli("estop", "--socket", str(sock_path))[0] == ExitCode.OK
     _, err = mover.communicate(timeout=30)
-    assert mover.returncode == cli.EXIT_FAILED
+    assert mover.returncode == ExitCode.FAILED
     assert "fault during the move: emergency stop" in err
 
 
@@ -140,23 +141,23 @@ def test_a_superseded_move_wait_exits_1(slow_lockstep, sock_path):
     mover = subprocess.Popen([CRANEGW, "move", "1.5", "--wait", "--timeout", "120", "--socket", str(sock_path)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     slow_lockstep.wait_until(lambda: slow_lockstep.daemon.gateway.state.value == "MOVING", 30.0, "the move starts")
-    assert run_cli("stop", "--socket", str(sock_path))[0] == cli.EXIT_OK
+    assert run_cli("stop", "--socket", str(sock_path))[0] == ExitCode.OK
     _, err = mover.communicate(timeout=30)
-    assert mover.returncode == cli.EXIT_FAILED
+    assert mover.returncode == ExitCode.FAILED
     assert "superseded" in err
 
 
 def test_no_daemon_exits_5(tmp_path, monkeypatch):
     missing = tmp_path / "none.sock"
-    assert run_cli("status", "--socket", str(missing))[0] == cli.EXIT_NO_DAEMON
+    assert run_cli("status", "--socket", str(missing))[0] == ExitCode.NO_DAEMON
     stale = tmp_path / "stale.sock"
     with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as s:
         s.bind(str(stale))              # a socket file nobody listens on (a crashed daemon's)
     code, _, err = run_cli("move", "0.5", "--wait", "--socket", str(stale))
-    assert code == cli.EXIT_NO_DAEMON and "no daemon" in err
+    assert code == ExitCode.NO_DAEMON and "no daemon" in err
     monkeypatch.setenv("CRANEGW_SOCKET", str(missing))
     result = subprocess.run([CRANEGW, "enable"], capture_output=True, text=True, timeout=60)
-    assert result.returncode == cli.EXIT_NO_DAEMON
+    assert result.returncode == ExitCode.NO_DAEMON
     assert str(missing) in result.stderr
 
 
@@ -174,7 +175,7 @@ def test_a_daemon_that_does_not_answer_counts_as_absent(tmp_path):
 def test_environment_selects_the_socket(lockstep, sock_path, monkeypatch):
     monkeypatch.setenv("CRANEGW_SOCKET", str(sock_path))
     result = subprocess.run([CRANEGW, "status", "--json"], capture_output=True, text=True, timeout=60)
-    assert result.returncode == cli.EXIT_OK, result.stderr
+    assert result.returncode == ExitCode.OK, result.stderr
     assert json.loads(result.stdout)["state"] == "DISABLED"
 
 
@@ -182,13 +183,13 @@ def test_environment_selects_the_socket(lockstep, sock_path, monkeypatch):
 
 def test_status_json_and_text(lockstep, sock_path):
     code, out, _ = run_cli("status", "--json", "--socket", str(sock_path))
-    assert code == cli.EXIT_OK
+    assert code == ExitCode.OK
     status = json.loads(out)
     for key in ("state", "trolley_position_m", "swing_angle_deg", "target_m", "force_n", "fault", "tick_stats"):
         assert key in status
     assert status["state"] == "DISABLED" and status["force_n"] == 0.0
     code, out, _ = run_cli("status", "--socket", str(sock_path))
-    assert code == cli.EXIT_OK
+    assert code == ExitCode.OK
     assert out.splitlines()[0].split() == ["state", "DISABLED"]
     assert "position   0.0000 m" in out and "lateness" in out
 
@@ -199,7 +200,7 @@ def test_status_watch_refreshes_until_ctrl_c(lockstep, sock_path):
     lines = [watch.stdout.readline() for _ in range(3)]
     watch.send_signal(signal.SIGINT)
     rest, err = watch.communicate(timeout=30)
-    assert watch.returncode == cli.EXIT_OK, err
+    assert watch.returncode == ExitCode.OK, err
     ticks = [json.loads(line)["ticks"] for line in lines + rest.splitlines()]
     assert len(ticks) >= 3 and ticks == sorted(ticks) and ticks[-1] > ticks[0]
 
@@ -210,7 +211,7 @@ def test_status_watch_terminal_view(lockstep, sock_path):
     time.sleep(4.0)    # interpreter start-up alone takes seconds on a loaded machine
     watch.send_signal(signal.SIGINT)
     out, err = watch.communicate(timeout=30)
-    assert watch.returncode == cli.EXIT_OK, err
+    assert watch.returncode == ExitCode.OK, err
     screens = out.split("\x1b[H\x1b[2J")[1:]
     assert len(screens) >= 2
     assert all(screen.startswith("state      DISABLED") for screen in screens)
@@ -227,7 +228,7 @@ def test_config_check_prints_every_problem(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("crane:\n  mass: 3\nlimits:\n  travel_max_m: .nan\n  bogus: 1\nplanner:\n  kind: magic\n")
     code, out, _ = run_cli("config", "check", str(bad))
-    assert code == cli.EXIT_USAGE
+    assert code == ExitCode.USAGE
     problems = out.splitlines()
     assert len(problems) >= 4
     assert all(line.startswith(str(bad)) for line in problems)
@@ -241,14 +242,14 @@ def test_config_check_prints_mapping_problems(tmp_path):
     cfg.write_text(alt.read_text().replace("dbc: alt_crane.dbc", f"dbc: {alt.parent / 'alt_crane.dbc'}")
                    + "limits:\n  travel_max_m: 500\ncontroller:\n  force_limit_n: 90000\n")
     code, out, _ = run_cli("config", "check", str(cfg))
-    assert code == cli.EXIT_USAGE
+    assert code == ExitCode.USAGE
     assert "frames.roles.encoder.signals.trolley_position_m" in out
     assert "frames.roles.command.signals.force_n" in out       # every problem, not just the first
     missing = tmp_path / "nodbc.yaml"
     missing.write_text("frames:\n  dbc: nowhere.dbc\n")
     code, out, _ = run_cli("config", "check", str(missing))
-    assert code == cli.EXIT_USAGE and "nowhere.dbc" in out
-    assert run_cli("config", "check", str(tmp_path / "absent.yaml"))[0] == cli.EXIT_USAGE
+    assert code == ExitCode.USAGE and "nowhere.dbc" in out
+    assert run_cli("config", "check", str(tmp_path / "absent.yaml"))[0] == ExitCode.USAGE
 
 
 # ---- cranegw run as a service ----------------------------------------------------------------------

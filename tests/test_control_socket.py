@@ -18,21 +18,20 @@ import time
 from pathlib import Path
 
 import pytest
-from daemon_harness import RunningDaemon
 
 from cranegw.config import Config, with_overrides
-from cranegw.control_socket import (
+from cranegw.control.server import (
     MAX_REQUEST_BYTES,
     AuditThrottle,
     ControlServer,
     Peer,
     PeerPolicy,
     RateLimit,
-    RequestError,
     _Refusals,
-    parse_request,
 )
-from cranegw.tickstats import percentiles
+from cranegw.control.wire import RequestError, parse_request
+from cranegw.core.tickstats import percentiles
+from devtools.harness import RunningDaemon
 
 UNLIMITED = {"rate_per_s": 1e6, "burst": 1e6, "command_rate_per_s": 1e6, "command_burst": 1e6}
 SYSTEM_PYTHON = "/usr/bin/python3"   # readable by `nobody` (the venv's interpreter lives under /root)
@@ -91,7 +90,9 @@ def sock_path(tmp_path: Path) -> Path:
     b'{"command": "move", "target": -Infinity}', b'{"command": "move", "target": 1e999}',
     b'{"command": "move", "target": -1e999}', b'{"command": "move", "target": "0.6"}',
     b'{"command": "move", "target": true}', b'{"command": "move", "target": [0.6]}',
-    b'{"command": "move", "target": {"m": 0.6}}', b'{"command": "move", "target": null}',
+    b'{"command": "move", "target": {"trolley": "0.6"}}',
+        b'{"command": "move", "target": {"trolley": {"x": 1}}}', b'{"command": "move", "target": {"trolley": NaN}}',
+        b'{"command": "move", "target": null}',
     b'{"command": "move"}', b'{"command": "move", "target": 1' + b"0" * 400 + b"}",
     b'{"command": "stop", "target": 0.6}', b'{"command": "fly"}', b'{"command": ["move"]}',
     b'{"command": "status", "extra": 1}', b'["move", 0.6]', b'"status"', b"0.6", b"null", b"{", b"",
@@ -108,6 +109,7 @@ def test_parse_accepts_plain_requests():
     assert parse_request(b'{"target": 1, "command": "move"}') == ("move", 1.0)
     assert parse_request(b'{"command": "status"}') == ("status", None)
     assert parse_request(b'{"command": "stop", "target": null}') == ("stop", None)
+    assert parse_request(b'{"command": "move", "target": {"trolley": 0.6}}') == ("move", {"trolley": 0.6})
 
 
 def test_rate_limit_serves_the_rate_and_a_burst():

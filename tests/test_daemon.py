@@ -9,13 +9,13 @@ from pathlib import Path
 import can
 import pytest
 
-from cranegw.bus import no_delay
-from cranegw.config import DEFAULT_DBC, Config, load_config
-from cranegw.daemon import GatewayDaemon
-from cranegw.demo import run_demo
-from cranegw.gateway import DriveState
-from cranegw.hub import running_hub
-from cranegw.simulation import simulate
+from cranegw.analysis.simulation import simulate
+from cranegw.cli.demo import run_demo
+from cranegw.config import DEFAULT_DBC, Config, load_config, with_overrides
+from cranegw.daemon.daemon import GatewayDaemon
+from cranegw.gateway import GatewayState
+from cranegw.io.bus import no_delay
+from cranegw.io.hub import running_hub
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE_ONE = ("theta_max_deg", "ts_s", "force_max_n", "force_sq_integral_n2s")
@@ -23,8 +23,9 @@ TABLE_ONE = ("theta_max_deg", "ts_s", "force_max_n", "force_sq_integral_n2s")
 
 @pytest.mark.parametrize("planner", ["sun-fang", "sun-fang-measured"])
 def test_demo_over_can_matches_simulate_within_5_percent(planner):
-    demo = asyncio.run(run_demo(Config(), 0.6, 15.0, planner_kind=planner)).metrics
-    sim = simulate(Config(), 0.6, 15.0, planner).metrics
+    cfg = with_overrides(Config(), planner={"kind": planner})
+    demo = asyncio.run(run_demo(cfg, 0.6, 15.0)).metrics
+    sim = simulate(cfg, 0.6, 15.0).metrics
     for key in TABLE_ONE:
         a, b = getattr(demo, key), getattr(sim, key)
         assert a == pytest.approx(b, rel=0.05), key
@@ -88,7 +89,7 @@ def test_separate_processes_over_a_remote_hub_in_real_time(remote_hub, tmp_path)
 async def _move_in_real_time(channel: str, cfg: Config) -> list[dict]:
     bus = can.Bus(interface="remote", channel=channel)
     no_delay(bus)
-    daemon = GatewayDaemon(cfg, bus, tick_source="timer")
+    daemon = GatewayDaemon(with_overrides(cfg, daemon={"tick_source": "timer"}), bus)
     records: list[dict] = []
     daemon.on_tick.append(records.append)
     task = asyncio.create_task(daemon.run())
@@ -99,9 +100,9 @@ async def _move_in_real_time(channel: str, cfg: Config) -> list[dict]:
         assert enabled["ok"], enabled
         assert daemon.request("move", 0.6)["ok"]
         deadline = time.monotonic() + 30
-        while daemon.gateway.state is DriveState.MOVING and time.monotonic() < deadline:
+        while daemon.gateway.state is GatewayState.MOVING and time.monotonic() < deadline:
             await asyncio.sleep(0.05)
-        assert daemon.gateway.state is DriveState.HOLDING, daemon.gateway.fault
+        assert daemon.gateway.state is GatewayState.HOLDING, daemon.gateway.fault
         await asyncio.sleep(0.2)
     finally:
         daemon.stop()
@@ -114,9 +115,9 @@ def test_sync_tick_source_ticks_once_per_sync_frame():
         channel = "sync-test"
         gw_bus = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
         producer = can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
-        daemon = GatewayDaemon(Config(), gw_bus, tick_source="sync")
+        daemon = GatewayDaemon(with_overrides(Config(), daemon={"tick_source": "sync"}), gw_bus)
         task = asyncio.create_task(daemon.run())
-        sync_id = daemon.gateway.codec.arbitration_id("sync")
+        sync_id = daemon.gateway.protocol.sync_id
         for counter in range(20):
             producer.send(can.Message(arbitration_id=sync_id, data=bytes([counter % 16]), is_extended_id=False))
             await asyncio.sleep(0.005)

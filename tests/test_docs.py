@@ -3,7 +3,7 @@
 from pathlib import Path
 
 from cranegw.config import Config, load_config
-from cranegw.reference_docs import main as reference_docs
+from devtools.reference_docs import main as reference_docs
 
 ROOT = Path(__file__).resolve().parents[1]
 

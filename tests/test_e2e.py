@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from cranegw.e2e import COUNTER_MODULUS, AliveCounter, E2EReceiver, E2EStatus
-from cranegw.frames import FrameCodec
+from cranegw.protocol.dbc.codec import FrameCodec
+from cranegw.protocol.e2e import COUNTER_MODULUS, AliveCounter, E2EReceiver, E2EStatus
 
 S = E2EStatus
 

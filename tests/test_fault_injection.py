@@ -3,13 +3,13 @@
 Each test states the pass criterion of issue 6 it checks. Lockstep where the criterion allows
 (deterministic); the real-time ones keep their margins for a noisy shared 2-core machine: the gateway's
 freshness deadline is relaxed to 10 periods there unless the deadline itself is under test, and a run
-whose precondition a machine stall spoilt (the drive tripped before the fault was injected) is retried.
+whose precondition failed (the drive tripped before the fault was injected) is retried only when a
+`StallProbe` proves, in the same run, that the machine stalled: else the test fails.
 """
 
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import json
 import math
 import os
@@ -18,7 +18,6 @@ import subprocess
 import threading
 import time
 import uuid
-from collections.abc import AsyncIterator, Callable
 from pathlib import Path
 from typing import Any
 
@@ -26,17 +25,17 @@ import can
 import pytest
 from can.interfaces.virtual import VirtualBus
 
-from cranegw import daemon as daemon_module
-from cranegw.client import ControlClient
 from cranegw.config import Config, with_overrides
-from cranegw.daemon import GatewayDaemon
-from cranegw.e2e import E2EStatus
-from cranegw.gateway import DriveState, Event
-from cranegw.hub import running_hub
-from cranegw.logschema import EVENT_TOPIC, TICK_TOPIC, DaemonLog
-from cranegw.mcaplog import read_messages
-from cranegw.tickstats import percentiles
-from sim_drive.faults import Fault
+from cranegw.control.client import ControlClient
+from cranegw.core.tickstats import percentiles
+from cranegw.daemon.daemon import GatewayDaemon
+from cranegw.gateway import GatewayState
+from cranegw.io import ticksource
+from cranegw.io.hub import running_hub
+from cranegw.log.daemonlog import EVENT_TOPIC, TICK_TOPIC
+from cranegw.log.reader import read_messages
+from cranegw.protocol.e2e import E2EStatus
+from devtools.harness import Pair, retry_on_proven_stall, running
 from sim_drive.node import DriveNode
 from sim_drive.shell import DriveShell
 
@@ -44,90 +43,13 @@ ROOT = Path(__file__).resolve().parents[1]
 PERIOD = 0.005
 WATCHDOG_PERIODS = Config().sim.watchdog_periods
 RELAXED = {"encoder_timeout_periods": 10.0}
-SHIPPED_LOCKSTEP_WAIT_S = daemon_module.LOCKSTEP_WAIT_S   # real-time runs: a machine stall must not fault them
+SHIPPED_LOCKSTEP_WAIT_S = ticksource.LOCKSTEP_WAIT_S   # real-time runs: a machine stall must not fault them
 
 
 @pytest.fixture(autouse=True)
 def _short_lockstep_wait(monkeypatch):
     # a lockstep tick whose sensor frame was dropped on purpose waits this long (wall) before ticking without it
-    monkeypatch.setattr(daemon_module, "LOCKSTEP_WAIT_S", 0.05)
-
-
-class Pair:
-    """A daemon and a simulated drive on one in-process `virtual` bus, with what the hooks saw."""
-
-    def __init__(self, daemon: GatewayDaemon, drive: DriveShell):
-        self.daemon, self.drive = daemon, drive
-        self.records: list[dict[str, Any]] = []
-        self.events: list[Event] = []
-        daemon.on_tick.append(self.records.append)
-        daemon.on_event.append(self.events.append)
-
-    @property
-    def gw(self):
-        return self.daemon.gateway
-
-    def inject(self, kind: str, **keys: Any) -> Fault:
-        return self.drive.faults.add(Fault(kind, **keys), self.drive.node.t)
-
-    async def until(self, condition: Callable[[], bool], wall_s: float = 20.0) -> bool:
-        deadline = time.monotonic() + wall_s
-        while not condition() and time.monotonic() < deadline:
-            await asyncio.sleep(0.002)
-        return condition()
-
-    async def run_for(self, seconds: float, wall_s: float = 30.0) -> None:
-        """`seconds` of the daemon's clock (virtual in lockstep)."""
-        end = self.daemon.now() + seconds
-        assert await self.until(lambda: self.daemon.now() >= end, wall_s)
-
-    async def enable(self) -> dict[str, Any]:
-        """Wait for the sensors, then `enable`; the reply (refused when a stall left the sensors stale)."""
-        assert await self.until(self.gw.ready)
-        await self.run_for(0.05)
-        return self.daemon.request("enable")
-
-    async def start_move(self, target: float = 0.6, moving_s: float = 1.0) -> None:
-        reply = await self.enable()
-        assert reply["ok"], (reply, self.gw.fault)
-        await self.move(target, moving_s)
-
-    async def move(self, target: float, moving_s: float) -> None:
-        assert self.daemon.request("move", target)["ok"]
-        await self.run_for(moving_s)
-        if self.daemon.tick_source == "lockstep":
-            assert self.gw.state is DriveState.MOVING, self.gw.fault
-
-    def faults(self) -> list[str]:
-        return [e.message for e in self.events if e.kind == "fault"]
-
-
-@contextlib.asynccontextmanager
-async def running(cfg: Config | None = None, *, lockstep: bool = True, planner: str | None = None,
-                  log_dir: Path | None = None, gateway_bus: Callable[[str], can.BusABC] | None = None
-                  ) -> AsyncIterator[Pair]:
-    cfg = cfg or Config()
-    channel = f"fault-{uuid.uuid4().hex[:8]}"
-    gw_bus = gateway_bus(channel) if gateway_bus else can.Bus(interface="virtual", channel=channel)
-    drive_bus = can.Bus(interface="virtual", channel=channel)
-    daemon = GatewayDaemon(cfg, gw_bus, planner, tick_source="lockstep" if lockstep else "timer")
-    drive = DriveShell(cfg, drive_bus, lockstep=lockstep)
-    mcap = DaemonLog(cfg, str(log_dir), channel) if log_dir else None
-    if mcap is not None:
-        mcap.attach(daemon)
-    pair = Pair(daemon, drive)
-    tasks = [asyncio.create_task(drive.run()), asyncio.create_task(daemon.run())]
-    try:
-        yield pair
-    finally:
-        daemon.stop()
-        drive.stop()
-        results = await asyncio.gather(*tasks, return_exceptions=True)
-        if mcap is not None:
-            mcap.close()
-    for result in results:
-        if isinstance(result, BaseException):
-            raise result
+    monkeypatch.setattr(ticksource, "LOCKSTEP_WAIT_S", 0.05)
 
 
 def _run(coro) -> Any:
@@ -162,8 +84,8 @@ def test_swing_sensor_stops_under_the_measured_planner_controlled_stop_logged_no
             await p.start_move(moving_s=2.0)
             p.inject("stop", role="swing", duration=0.1)
             await p.run_for(0.2)
-            assert p.gw.state is DriveState.MOVING and p.gw.degraded
-            assert await p.until(lambda: p.gw.state is DriveState.HOLDING, 60.0)
+            assert p.gw.state is GatewayState.MOVING and p.gw.swing_loss.reason
+            assert await p.until(lambda: p.gw.state is GatewayState.HOLDING, 60.0)
             assert not p.daemon.request("move", 0.6)["ok"]          # moves refused until reset
             assert p.daemon.request("reset")["ok"]                   # the sensor is back
             return p
@@ -171,7 +93,7 @@ def test_swing_sensor_stops_under_the_measured_planner_controlled_stop_logged_no
     assert p.faults() == []
     events = [m for _, _, m in read_messages(tmp_path, [EVENT_TOPIC])]
     assert any(e["kind"] == "sensor" and "controlled stop" in e["message"] for e in events)
-    assert abs(p.records[-1]["trolley_position_m"] - p.gw.target) < 1e-3
+    assert abs(p.records[-1]["trolley_position_m"] - p.gw.axis.target) < 1e-3
 
 
 # ---- protection through the bus --------------------------------------------------------------------------
@@ -194,13 +116,13 @@ def test_frame_faults_through_the_bus(kind, keys, reason):
             await p.run_for(0.5)
             return p
     p = _run(scenario())
-    counts = p.gw.inputs["encoder"].e2e.counts
+    counts = p.gw.protocol.receiver("encoder").counts
     if reason is None:
-        assert p.gw.state is DriveState.MOVING and p.faults() == []
+        assert p.gw.state is GatewayState.MOVING and p.faults() == []
         expected = {"repeat": E2EStatus.REPEATED, "drop": E2EStatus.SOME_LOST, "flip": E2EStatus.CRC_ERROR}[kind]
         assert counts[expected] == 1
     else:
-        assert p.gw.state is DriveState.FAULT
+        assert p.gw.state is GatewayState.FAULT
         assert reason in p.faults()[0]
         assert p.records[-1]["force_n"] == 0.0 and p.drive.node.force == 0.0
 
@@ -214,7 +136,7 @@ def test_a_flood_of_random_ids_gives_no_false_fault():
             return p
     p = _run(scenario())
     assert p.drive.faults.injected["flood"] >= 40 * 390     # 2 s of node time at 40 a period
-    assert p.gw.state is not DriveState.FAULT and p.faults() == []
+    assert p.gw.state is not GatewayState.FAULT and p.faults() == []
 
 
 def test_a_flood_of_random_ids_keeps_tick_lateness_within_budget():
@@ -242,7 +164,7 @@ def test_a_flood_of_random_ids_keeps_tick_lateness_within_budget():
 def test_a_dropped_frame_stays_dropped_with_the_shipped_lockstep_waits(monkeypatch):
     # The gateway gives up waiting for the dropped encoder frame before the drive re-sends its period's
     # frames; a re-send once came first, with a fresh encoder frame, and the drop was never seen.
-    monkeypatch.setattr(daemon_module, "LOCKSTEP_WAIT_S", SHIPPED_LOCKSTEP_WAIT_S)
+    monkeypatch.setattr(ticksource, "LOCKSTEP_WAIT_S", SHIPPED_LOCKSTEP_WAIT_S)
 
     async def scenario() -> Pair:
         async with running() as p:
@@ -251,7 +173,7 @@ def test_a_dropped_frame_stays_dropped_with_the_shipped_lockstep_waits(monkeypat
             await p.run_for(0.2, wall_s=20.0)
             return p
     p = _run(scenario())
-    assert p.gw.state is DriveState.FAULT          # three periods without the encoder: past its deadline
+    assert p.gw.state is GatewayState.FAULT          # three periods without the encoder: past its deadline
     assert "encoder" in p.faults()[0]
     assert p.drive.faults.injected["drop"] == 3
 
@@ -272,7 +194,7 @@ def test_send_buffer_full_faults_without_blocking():
             stuck.shutdown()
             return p, before
     p, before = _run(scenario())
-    assert p.gw.state is DriveState.FAULT
+    assert p.gw.state is GatewayState.FAULT
     assert "send failure" in p.faults()[0] and "send_fault_after = 1" in p.faults()[0]
     fault = next(r for r in p.records if r["state"] == "FAULT")
     assert fault["tick"] <= before + 3
@@ -329,15 +251,15 @@ def test_the_wall_clock_jumping_1_h_gives_no_spurious_and_no_missed_timeout(monk
     async def attempt() -> tuple[Pair, float] | None:
         cfg = with_overrides(Config(), daemon={"encoder_timeout_periods": 20.0}, sim={"watchdog_periods": 40.0})
         async with running(cfg, lockstep=False) as p:
-            p.gw.drive_heartbeat_timeout = p.drive.node.heartbeat_timeout = 0.5
+            p.gw.inputs["drive_heartbeat"].deadline = p.drive.node.heartbeat_timeout = 0.5
             await p.start_move(moving_s=0.0)
-            await p.until(lambda: p.gw.state is not DriveState.MOVING, 1.5)
-            if p.gw.state is not DriveState.MOVING:
+            await p.until(lambda: p.gw.state is not GatewayState.MOVING, 1.5)
+            if p.gw.state is not GatewayState.MOVING:
                 spurious.append(p.gw.fault)
                 return None                   # a fault before the injection (see below)
             last_good = p.gw.inputs["encoder"].received_at
             p.inject("stop", role="encoder")
-            assert await p.until(lambda: p.gw.state is DriveState.FAULT, 2.0)   # no missed timeout
+            assert await p.until(lambda: p.gw.state is GatewayState.FAULT, 2.0)   # no missed timeout
             return p, last_good
     for _ in range(5):
         # a wall-clock dependence would fault every attempt at the first jump; this machine's random stalls
@@ -392,8 +314,8 @@ def _watchdog_held(trace: list[tuple[float, float, float | None, str]], after: f
 def test_the_event_loop_blocked_30_ms_trips_the_drive_watchdog_and_the_daemon_ends_in_fault():
     async def attempt() -> tuple[Pair, _DriveThread, float] | None:
         channel = f"fault-{uuid.uuid4().hex[:8]}"
-        cfg = with_overrides(Config(), daemon=RELAXED)
-        daemon = GatewayDaemon(cfg, can.Bus(interface="virtual", channel=channel), tick_source="timer")
+        cfg = with_overrides(Config(), daemon={**RELAXED, "tick_source": "timer"})
+        daemon = GatewayDaemon(cfg, can.Bus(interface="virtual", channel=channel))
         with _DriveThread(cfg, can.Bus(interface="virtual", channel=channel)) as drive:
             pair = Pair(daemon, drive.shell)
             task = asyncio.create_task(daemon.run())
@@ -403,7 +325,7 @@ def test_the_event_loop_blocked_30_ms_trips_the_drive_watchdog_and_the_daemon_en
                     assert "cannot enable" in reply["error"], reply     # only stale sensors are a stall
                     return None                     # a machine stall left the sensors stale: try again
                 await pair.move(0.6, moving_s=0.5)
-                if drive.shell.node.state != "ENABLED" or pair.gw.state is not DriveState.MOVING:
+                if drive.shell.node.state != "ENABLED" or pair.gw.state is not GatewayState.MOVING:
                     return None                     # a machine stall tripped the drive already: try again
                 blocked_at = time.monotonic()
                 time.sleep(0.030)                   # the daemon's loop is blocked (no await)
@@ -412,15 +334,10 @@ def test_the_event_loop_blocked_30_ms_trips_the_drive_watchdog_and_the_daemon_en
             finally:
                 daemon.stop()
                 await task
-    for _ in range(3):
-        if (result := _run(attempt())) is not None:
-            break
-    else:
-        pytest.skip("the machine stalled the sensors or the drive thread before every attempt")
-    pair, drive, blocked_at = result
+    pair, drive, blocked_at = retry_on_proven_stall(lambda: _run(attempt()), "enabling and moving before the block")
     _watchdog_held(drive.trace, blocked_at)
     assert any(state == "FAULT" for now, _, _, state in drive.trace if now > blocked_at)
-    assert pair.gw.state is DriveState.FAULT
+    assert pair.gw.state is GatewayState.FAULT
     assert pair.records[-1]["state"] == "FAULT" and not pair.records[-1]["enable"]     # never resumed
 
 
@@ -479,12 +396,7 @@ def _move(proc: subprocess.Popen, sock: str, drive: _DriveThread) -> tuple[subpr
 @pytest.mark.slow
 def test_daemon_sigkilled_mid_move_the_drive_zeroes_force_within_4_periods(hub, tmp_path):
     with _DriveThread(Config(), can.Bus(interface="remote", channel=hub.partition(":")[2])) as drive:
-        for _ in range(3):
-            if (started := _moving_gateway(hub, tmp_path, drive)) is not None:
-                break
-        else:
-            pytest.skip("the machine stalled every attempt before the kill")
-        proc, _ = started
+        proc, _ = retry_on_proven_stall(lambda: _moving_gateway(hub, tmp_path, drive), "moving before the kill")
         killed_at = time.monotonic()
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(10)
@@ -501,12 +413,7 @@ def test_daemon_sigkilled_mid_move_the_drive_zeroes_force_within_4_periods(hub, 
 @pytest.mark.slow
 def test_daemon_sigstopped_50_ms_then_continued_no_motion_until_reset(hub, tmp_path):
     with _DriveThread(Config(), can.Bus(interface="remote", channel=hub.partition(":")[2])) as drive:
-        for _ in range(3):
-            if (started := _moving_gateway(hub, tmp_path, drive)) is not None:
-                break
-        else:
-            pytest.skip("the machine stalled every attempt before the stop")
-        proc, sock = started
+        proc, sock = retry_on_proven_stall(lambda: _moving_gateway(hub, tmp_path, drive), "moving before the stop")
         try:
             stopped_at = time.monotonic()
             os.kill(proc.pid, signal.SIGSTOP)
@@ -559,7 +466,7 @@ def test_the_runtime_fault_control_socket(tmp_path):
     assert not replies[2]["ok"]
     assert [f["fault"] for f in replies[4]["faults"]] == ["stop"] and replies[4]["injected"]["masquerade"] == 1
     assert replies[5] == {"ok": True, "cleared": 1} and replies[6]["faults"] == []
-    assert p.gw.state is DriveState.FAULT and "masquerade" in p.faults()[0]
+    assert p.gw.state is GatewayState.FAULT and "masquerade" in p.faults()[0]
 
 
 def test_sim_drive_refuses_a_bad_fault_option(capsys):

@@ -12,7 +12,12 @@ import cantools
 import pytest
 
 from cranegw.config import DEFAULT_DBC, Config, ConfigError, FramesConfig, load_config, with_overrides
-from cranegw.frames import DEFAULT_ROLES, FrameCodec, FrameError, crc8, dbc_markdown, main, mapping_problems
+from cranegw.io.bus import id_filters
+from cranegw.protocol.crc import crc8
+from cranegw.protocol.dbc.check import mapping_problems
+from cranegw.protocol.dbc.codec import FrameCodec, FrameError
+from cranegw.protocol.dbc.roles import DEFAULT_ROLES
+from devtools.reference_docs import dbc_markdown, mapping_markdown
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = Path(__file__).resolve().parent / "data"
@@ -221,7 +226,7 @@ def test_missing_unknown_quantities_bad_counter_and_role(codec):
 
 
 def test_receive_filters_are_python_can_can_filters(codec):
-    assert codec.receive_filters(["encoder", "swing"]) == [
+    assert id_filters([codec.arbitration_id("encoder"), codec.arbitration_id("swing")]) == [
         {"can_id": 0x100, "can_mask": 0x7FF, "extended": False},
         {"can_id": 0x110, "can_mask": 0x7FF, "extended": False}]
 
@@ -357,10 +362,9 @@ def test_markdown_reference_lists_every_message_and_signal_from_the_dbc():
     assert "500 kbit/s" in text and "every 5 ms" in text
 
 
-def test_markdown_command_line(capsys):
-    assert main(["--markdown"]) == 0
-    out = capsys.readouterr().out
-    assert "### DriveCommand — 0x010" in out
-    assert "| encoder | TrolleyEncoder | 0x100 | 0xC100 | trolley_position_m → TrolleyPosition" in out
-    assert main(["--markdown", "--config", str(DATA / "alt_crane.yaml")]) == 0
-    assert "### EncPos — 0x501" in capsys.readouterr().out
+def test_markdown_role_mapping_of_the_built_in_and_of_a_swapped_dbc():
+    assert "| encoder | TrolleyEncoder | 0x100 | 0xC100 | trolley_position_m → TrolleyPosition" in \
+        mapping_markdown(FrameCodec())
+    alt = load_config(DATA / "alt_crane.yaml").frames
+    assert "| encoder | EncPos | 0x501 |" in mapping_markdown(FrameCodec(alt))
+    assert "### EncPos — 0x501" in dbc_markdown(alt.dbc)

@@ -8,11 +8,13 @@ from __future__ import annotations
 import math
 
 import pytest
-from corerig import CoreRig
 
 from cranegw.config import Config, with_overrides
-from cranegw.e2e import E2EStatus
-from cranegw.gateway import DriveState, Gateway, SwingModel, error_frame_reason
+from cranegw.gateway import Gateway, GatewayState
+from cranegw.gateway.gateway import error_frame_reason
+from cranegw.gateway.swingloss import SwingModel
+from cranegw.protocol.e2e import E2EStatus
+from devtools.harness import RecordingRig as CoreRig
 from sim_drive.faults import CAN_ERR_BUSOFF, Fault, FaultInjector, parse_fault
 
 PERIOD = 0.005
@@ -25,7 +27,7 @@ def _moving_rig(planner: str | None = None, cfg: Config | None = None, t0: float
     rig = CoreRig(cfg, planner, t0)
     rig.start_move(0.6)
     rig.run(after_s)
-    assert rig.state is DriveState.MOVING
+    assert rig.state is GatewayState.MOVING
     return rig
 
 
@@ -45,7 +47,7 @@ def test_encoder_stops_20_ms_force_zero_within_one_tick_after_the_15_ms_deadline
     assert fault["force_n"] == 0.0 and fault["enable"] is False
     assert any("encoder: no valid frame" in m for m in rig.faults_logged())
     rig.run(1.0)                          # the encoder is back after 20 ms: the fault stays latched
-    assert rig.state is DriveState.FAULT
+    assert rig.state is GatewayState.FAULT
     assert all(r["force_n"] == 0.0 for r in rig.records if r["time_s"] >= fault["time_s"])
     assert rig.drive.force == 0.0
 
@@ -73,10 +75,10 @@ def test_a_stalled_control_loop_faults_and_never_resumes_by_itself():
     rig = _moving_rig()
     rig.k += round(0.030 / PERIOD)        # the loop was blocked for 30 ms: the next tick comes that much later
     rig.step()
-    assert rig.state is DriveState.FAULT
+    assert rig.state is GatewayState.FAULT
     assert any("control loop stalled" in m for m in rig.faults_logged())
     rig.run(1.0)
-    assert rig.state is DriveState.FAULT and rig.records[-1]["enable"] is False
+    assert rig.state is GatewayState.FAULT and rig.records[-1]["enable"] is False
 
 
 # ---- end-to-end protection -----------------------------------------------------------------------------
@@ -86,8 +88,8 @@ def test_a_repeated_frame_is_classified_repeated_and_ignored():
     rig.inject("repeat", role="encoder")
     rig.run(0.5)
     assert rig.statuses("encoder").count("repeated") == 1
-    assert rig.state is DriveState.MOVING
-    assert rig.gw.inputs["encoder"].e2e.counts[E2EStatus.REPEATED] == 1
+    assert rig.state is GatewayState.MOVING
+    assert rig.gw.protocol.receiver("encoder").counts[E2EStatus.REPEATED] == 1
 
 
 def test_one_dropped_frame_is_tolerated():
@@ -95,14 +97,14 @@ def test_one_dropped_frame_is_tolerated():
     rig.inject("drop", role="encoder", count=1)
     rig.run(0.5)
     assert "some_lost" in rig.statuses("encoder")
-    assert rig.state is DriveState.MOVING
+    assert rig.state is GatewayState.MOVING
 
 
 def test_three_dropped_frames_in_a_row_fault():
     rig = _moving_rig()
     rig.inject("drop", role="encoder", count=3)
     rig.run(0.1)
-    assert rig.state is DriveState.FAULT
+    assert rig.state is GatewayState.FAULT
     assert rig.faults_logged()
 
 
@@ -110,13 +112,13 @@ def test_a_bit_flip_is_a_counted_crc_reject_and_a_burst_faults():
     rig = _moving_rig()
     rig.inject("flip", role="encoder", count=1)
     rig.run(0.5)
-    e2e = rig.gw.inputs["encoder"].e2e
+    e2e = rig.gw.protocol.receiver("encoder")
     assert rig.statuses("encoder").count("crc_error") == 1
     assert rig.gw.frames_rejected == 1 and e2e.counts[E2EStatus.CRC_ERROR] == 1
-    assert rig.state is DriveState.MOVING
+    assert rig.state is GatewayState.MOVING
     rig.inject("flip", role="encoder", count=3)
     rig.run(0.1)
-    assert rig.state is DriveState.FAULT
+    assert rig.state is GatewayState.FAULT
     assert any("crc_error" in m for m in rig.faults_logged())
 
 
@@ -124,7 +126,7 @@ def test_a_frozen_sensor_repeats_its_counter_and_faults():
     rig = _moving_rig()
     rig.inject("freeze", role="swing", duration=1.0)
     rig.run(0.1)
-    assert rig.state is DriveState.FAULT
+    assert rig.state is GatewayState.FAULT
     assert any("swing" in m and "repeated" in m for m in rig.faults_logged())
 
 
@@ -132,7 +134,7 @@ def test_masquerade_faults():
     rig = _moving_rig()
     rig.inject("masquerade")
     rig.step()
-    assert rig.state is DriveState.FAULT
+    assert rig.state is GatewayState.FAULT
     assert any("masquerade" in m for m in rig.faults_logged())
 
 
@@ -141,14 +143,14 @@ def test_a_flood_of_random_ids_is_ignored():
     rig.inject("flood", count=20, duration=1.0)
     rig.run(1.0)
     assert rig.faults.injected["flood"] == 20 * 200
-    assert rig.state is DriveState.MOVING
+    assert rig.state is GatewayState.MOVING
 
 
 def test_a_late_frame_is_caught_by_its_age_not_its_counter():
     rig = _moving_rig()
     rig.inject("delay", role="encoder", delay=0.030, duration=1.0)
     rig.run(0.1)
-    assert rig.state is DriveState.FAULT
+    assert rig.state is GatewayState.FAULT
     assert any("encoder: no valid frame" in m for m in rig.faults_logged())
 
 
@@ -158,7 +160,7 @@ def test_error_frame_faults_with_its_class():
     rig = _moving_rig()
     rig.inject("error_frame")
     rig.step()
-    assert rig.state is DriveState.FAULT
+    assert rig.state is GatewayState.FAULT
     assert rig.faults_logged() == ["CAN error frame: protocol violation, bus error"]
 
 
@@ -166,19 +168,19 @@ def test_bus_off_faults_and_after_recovery_nothing_moves_until_reset_and_enable(
     rig = _moving_rig()
     rig.inject("bus_off", duration=0.2)
     rig.step()
-    assert rig.state is DriveState.FAULT and "bus-off" in rig.faults_logged()[0]
+    assert rig.state is GatewayState.FAULT and "bus-off" in rig.faults_logged()[0]
     rig.run(0.05)
     assert not rig.request("reset")["ok"]            # the drive is silent: the cause is still there
     rig.run(1.0)                                       # the bus recovered 0.8 s ago
-    assert rig.state is DriveState.FAULT
+    assert rig.state is GatewayState.FAULT
     x = rig.drive.model.trolley_position
     rig.run(0.5)
     assert rig.drive.force == 0.0 and abs(rig.drive.model.trolley_position - x) < 1e-4
-    assert rig.request("reset")["ok"] and rig.state is DriveState.DISABLED
+    assert rig.request("reset")["ok"] and rig.state is GatewayState.DISABLED
     rig.run(0.5)
-    assert rig.drive.force == 0.0 and rig.state is DriveState.DISABLED
+    assert rig.drive.force == 0.0 and rig.state is GatewayState.DISABLED
     assert rig.request("enable")["ok"]
-    assert rig.gw.target == pytest.approx(rig.gw.inputs["encoder"].values["trolley_position_m"])
+    assert rig.gw.axis.target == pytest.approx(rig.gw.inputs["encoder"].values["position_m"])
 
 
 @pytest.mark.parametrize(("limit", "failures", "faulted"), [(1, 1, True), (3, 2, False), (3, 3, True)])
@@ -187,45 +189,45 @@ def test_send_failures_in_a_row_fault_after_send_fault_after(limit, failures, fa
     for _ in range(failures):
         rig.gw.on_send_failure(rig.t, "send 0x010 failed: Transmit buffer full")
         rig.step()
-    assert (rig.state is DriveState.FAULT) is faulted
+    assert (rig.state is GatewayState.FAULT) is faulted
     rig.gw.on_sent()
     rig.gw.on_send_failure(rig.t, "once more")
-    assert (rig.state is DriveState.FAULT) is (faulted or limit == 1)
+    assert (rig.state is GatewayState.FAULT) is (faulted or limit == 1)
 
 
 def test_each_tick_sends_a_fresh_command_so_a_failed_one_is_never_sent_later():
     gw = CoreRig().gw
-    (first, _), (second, _) = gw.tick(0.0)[0][0], gw.tick(PERIOD)[0][0]
+    first, second = gw.tick(0.0)[0][0].arbitration_id, gw.tick(PERIOD)[0][0].arbitration_id
     frames = [gw.tick(PERIOD * k)[0][0] for k in (2, 3)]
-    counters = [gw.codec.decode(i, d).counter for i, d in frames]
-    assert first == second == frames[0][0] and counters == [2, 3]
+    counters = [gw.protocol.codec.decode(f.arbitration_id, f.data).counter for f in frames]
+    assert first == second == frames[0].arbitration_id and counters == [2, 3]
 
 
 # ---- plausibility ------------------------------------------------------------------------------------
 
 def _gateway_with_encoder(x0: float) -> tuple[Gateway, int]:
     gw = Gateway(Config())
-    gw.on_frame(0.0, *gw.codec.encode("encoder", {"trolley_position_m": x0}, 0))
+    gw.on_frame(0.0, *gw.protocol.codec.encode("encoder", {"trolley_position_m": x0}, 0))
     return gw, 1
 
 
 @pytest.mark.parametrize(("step_m", "faulted"), [(0.0070, False), (0.0100, True)])
 def test_an_encoder_step_beyond_the_top_speed_faults(step_m, faulted):
     gw, counter = _gateway_with_encoder(0.3)
-    gw.on_frame(PERIOD, *gw.codec.encode("encoder", {"trolley_position_m": 0.3 + step_m}, counter))
-    assert (gw.state is DriveState.FAULT) is faulted   # 1.5 m/s × 5 ms = 7.5 mm (+ 3 counts)
+    gw.on_frame(PERIOD, *gw.protocol.codec.encode("encoder", {"trolley_position_m": 0.3 + step_m}, counter))
+    assert (gw.state is GatewayState.FAULT) is faulted   # 1.5 m/s × 5 ms = 7.5 mm (+ 3 counts)
 
 
 def test_a_swing_angle_beyond_the_physical_limit_faults():
     gw = Gateway(Config())
-    gw.on_frame(0.0, *gw.codec.encode("swing", {"swing_angle_rad": math.radians(31.0),
+    gw.on_frame(0.0, *gw.protocol.codec.encode("swing", {"swing_angle_rad": math.radians(31.0),
                                                        "swing_rate_rad_s": 0.0}, 0))
-    assert gw.state is DriveState.FAULT and "physical limit" in gw.fault
+    assert gw.state is GatewayState.FAULT and "physical limit" in gw.fault
 
 
 def test_a_position_outside_the_travel_limits_faults():
     gw, _ = _gateway_with_encoder(2.5)
-    assert gw.state is DriveState.FAULT and "travel limits" in gw.fault
+    assert gw.state is GatewayState.FAULT and "travel limits" in gw.fault
 
 
 # ---- swing-sensor loss (requirement 8) ----------------------------------------------------------------------
@@ -238,11 +240,11 @@ def test_swing_sensor_loss_with_reaction_stop_is_a_controlled_stop_not_a_fault()
     rig = _moving_rig("sun-fang-measured", after_s=2.0)
     rig.inject("stop", role="swing")
     rig.run(0.05)
-    assert rig.state is DriveState.MOVING and rig.gw.degraded
+    assert rig.state is GatewayState.MOVING and rig.gw.swing_loss.reason
     assert any("swing sensor lost" in m and "controlled stop" in m for m in _sensor_events(rig))
-    stop_at = rig.gw.target
+    stop_at = rig.gw.axis.target
     assert stop_at < 0.6
-    assert rig.run_until(lambda: rig.state is DriveState.HOLDING, 20.0)
+    assert rig.run_until(lambda: rig.state is GatewayState.HOLDING, 20.0)
     assert abs(rig.drive.model.trolley_position - stop_at) < 1e-3
     assert max(abs(r["swing_angle_rad"]) for r in rig.records) < math.radians(2.0)
     assert all(r["swing_model"] for r in rig.records[-100:])
@@ -250,9 +252,9 @@ def test_swing_sensor_loss_with_reaction_stop_is_a_controlled_stop_not_a_fault()
     assert not rig.request("reset")["ok"]          # the sensor is still missing
     rig.faults.clear()
     rig.run(0.05)
-    assert rig.request("reset")["ok"] and rig.gw.degraded is None
+    assert rig.request("reset")["ok"] and rig.gw.swing_loss.reason is None
     assert rig.request("move", 0.6)["ok"]
-    assert rig.run_until(lambda: rig.state is DriveState.HOLDING, 20.0)
+    assert rig.run_until(lambda: rig.state is GatewayState.HOLDING, 20.0)
     assert abs(rig.drive.model.trolley_position - 0.6) < 1e-3
 
 
@@ -261,14 +263,14 @@ def test_swing_sensor_loss_with_reaction_fallback_finishes_the_move_then_limits_
     rig = _moving_rig("sun-fang-measured", cfg, after_s=1.0)
     rig.inject("stop", role="swing")
     rig.run(0.05)
-    assert rig.state is DriveState.MOVING and rig.faults_logged() == []
+    assert rig.state is GatewayState.MOVING and rig.faults_logged() == []
     assert any("model swing" in m for m in _sensor_events(rig))
     assert not rig.request("move", 1.0)["ok"]       # not while this move lasts
-    assert rig.run_until(lambda: rig.state is DriveState.HOLDING, 20.0)
+    assert rig.run_until(lambda: rig.state is GatewayState.HOLDING, 20.0)
     assert abs(rig.drive.model.trolley_position - 0.6) < 1e-3
     start = len(rig.records)
-    assert rig.request("move", 1.0)["ok"] and rig.gw.speed_limit == 0.1
-    assert rig.run_until(lambda: rig.state is DriveState.HOLDING, 40.0)
+    assert rig.request("move", 1.0)["ok"] and rig.gw.swing_loss.speed_limit == 0.1
+    assert rig.run_until(lambda: rig.state is GatewayState.HOLDING, 40.0)
     assert abs(rig.drive.model.trolley_position - 1.0) < 1e-3
     assert max(abs(r["planned_velocity_m_s"]) for r in rig.records[start:]) <= 0.1 + 0.005
     assert max(abs(th) for _, _, th in rig.drive_trace[start:]) < math.radians(2.0)   # the real payload
@@ -278,8 +280,8 @@ def test_swing_sensor_loss_with_reaction_fallback_finishes_the_move_then_limits_
 def test_swing_sensor_loss_does_not_matter_to_the_model_planner():
     rig = _moving_rig("sun-fang")
     rig.inject("stop", role="swing")
-    assert rig.run_until(lambda: rig.state is DriveState.HOLDING, 20.0)
-    assert rig.gw.degraded is None and _sensor_events(rig) == []
+    assert rig.run_until(lambda: rig.state is GatewayState.HOLDING, 20.0)
+    assert rig.gw.swing_loss.reason is None and _sensor_events(rig) == []
 
 
 def test_the_swing_model_is_the_pendulum():
@@ -290,14 +292,14 @@ def test_the_swing_model_is_the_pendulum():
     assert theta == pytest.approx(0.05, abs=2e-4)   # small amplitude: one period later it is back
     model.start(0.0, 0.0, 0.0)
     model.step(0.01, 1.0)
-    assert model.theta < 0.0                          # accelerating towards +x swings the payload back
+    assert model.swing_angle < 0.0                    # accelerating towards +x swings the payload back
 
 
 # ---- heartbeats and the drive's watchdog -----------------------------------------------------------------------
 
 def test_the_gateway_faults_when_the_drive_heartbeat_stops_for_1_5_periods():
     rig = _moving_rig()
-    last = rig.gw.drive_heartbeat.received_at
+    last = rig.gw.inputs["drive_heartbeat"].received_at
     rig.inject("stop", role="drive_heartbeat")
     rig.run(0.2)
     fault = _first_fault_record(rig)
@@ -313,7 +315,7 @@ def test_the_drive_trips_when_the_gateway_heartbeat_stops_for_1_5_periods():
     assert 0.075 < rig.drive.t - last <= 0.075 + PERIOD + 1e-9
     assert rig.drive.fault_code == "COMMAND_TIMEOUT" and rig.drive.force == 0.0
     rig.step()
-    assert rig.state is DriveState.FAULT and "drive reports FAULT" in rig.faults_logged()[0]
+    assert rig.state is GatewayState.FAULT and "drive reports FAULT" in rig.faults_logged()[0]
 
 
 def test_a_drive_that_stops_answering_commands_zeroes_force_within_4_periods_and_the_gateway_faults():
@@ -324,20 +326,20 @@ def test_a_drive_that_stops_answering_commands_zeroes_force_within_4_periods_and
     zero_at = next(t for t, force, _ in rig.drive_trace if t > last_command and force == 0.0)
     assert zero_at - last_command <= (WATCHDOG_PERIODS + 1) * PERIOD + 1e-9
     assert rig.drive.fault_code == "COMMAND_TIMEOUT"
-    assert rig.state is DriveState.FAULT
+    assert rig.state is GatewayState.FAULT
 
 
 def test_reset_never_resumes_motion():
     rig = _moving_rig()
     rig.request("estop")
     rig.run(0.5)
-    assert rig.request("reset")["ok"] and rig.state is DriveState.DISABLED
+    assert rig.request("reset")["ok"] and rig.state is GatewayState.DISABLED
     rig.run(0.5)
     assert rig.records[-1]["enable"] is False and rig.drive.force == 0.0
-    x = rig.gw.inputs["encoder"].values["trolley_position_m"]
-    assert rig.request("enable")["ok"] and rig.gw.target == pytest.approx(x)
+    x = rig.gw.inputs["encoder"].values["position_m"]
+    assert rig.request("enable")["ok"] and rig.gw.axis.target == pytest.approx(x)
     rig.run(1.0)
-    assert rig.state is DriveState.HOLDING and abs(rig.drive.model.trolley_position - x) < 2e-3
+    assert rig.state is GatewayState.HOLDING and abs(rig.drive.model.trolley_position - x) < 2e-3
 
 
 # ---- the fault injector itself -------------------------------------------------------------------------------
@@ -360,3 +362,12 @@ def test_bus_off_is_silence_between_a_bus_off_and_a_restarted_error_frame():
     assert out[0][0].is_error_frame and error_frame_reason(out[0][0].arbitration_id) == "bus-off"
     assert out[2][0].is_error_frame and out[0][0].arbitration_id == CAN_ERR_BUSOFF
     assert error_frame_reason(out[2][0].arbitration_id) == "controller restarted"
+
+
+def test_a_target_names_its_axis_or_is_a_bare_number_on_a_one_axis_crane():
+    rig = CoreRig()
+    rig.start_move(0.3)
+    assert rig.request("move", {"trolley": 0.4})["ok"] and rig.gw.axis.target == 0.4
+    reply = rig.request("move", {"bridge": 0.4})
+    assert not reply["ok"] and "target must name the axes trolley; unknown: bridge; missing: trolley" in reply["error"]
+    assert not rig.request("move", {"trolley": float("nan")})["ok"] and rig.gw.axis.target == 0.4

@@ -18,7 +18,24 @@ import can
 import pytest
 from mcap.reader import make_reader
 
-from cranegw import logrotation, mcaplog
+from cranegw.log import rotation
+from cranegw.log.canframes import (
+    FRAME_SCHEMA,
+    FRAMES_TOPIC,
+    McapCanReader,
+    McapCanWriter,
+    can_message,
+    candump_line,
+    export_candump,
+    frame_message,
+    frame_stamp_ns,
+)
+from cranegw.log.encoding import encode_message, rounding_plan
+from cranegw.log.files import RotatingMcapWriter
+from cranegw.log.mcapfile import MCAP_MAGIC
+from cranegw.log.metadata import config_from_metadata, run_metadata
+from cranegw.log.reader import log_files, read_messages, read_metadata
+from cranegw.log.sinks import DROPS_TOPIC, ProcessLogSink, ThreadLogSink
 
 T0 = 1_765_616_400_000_000_000  # 2025-12-13T09:00:00Z
 TICK_SCHEMA = {
@@ -32,7 +49,7 @@ TICK_SCHEMA = {
     },
 }
 EVENT_SCHEMA = {"title": "test.Event", "type": "object", "properties": {"kind": {"type": "string"}}}
-CHANNELS = {"/tick": TICK_SCHEMA, "/events": EVENT_SCHEMA, mcaplog.FRAMES_TOPIC: mcaplog.FRAME_SCHEMA}
+CHANNELS = {"/tick": TICK_SCHEMA, "/events": EVENT_SCHEMA, FRAMES_TOPIC: FRAME_SCHEMA}
 
 
 def tick(k: int) -> dict:
@@ -57,88 +74,88 @@ class FakeClock:
 # --------------------------------------------------------------------------------------- rotation policy
 
 def test_log_file_names_are_timestamped_and_sort_in_writing_order():
-    name = logrotation.log_file_name(T0, 1)
+    name = rotation.log_file_name(T0, 1)
     assert name == "cranegw-20251213T090000Z-0001.mcap"
-    assert logrotation.parse_log_file_name(name) == ("cranegw", "20251213T090000Z", 1)
-    assert logrotation.parse_log_file_name("notes.txt") is None
-    names = [logrotation.log_file_name(T0 + 5_000_000_000, 3), logrotation.log_file_name(T0, 2),
-             logrotation.log_file_name(T0, 10), "other.mcap"]
-    assert sorted(names, key=logrotation.log_sort_key) == [
+    assert rotation.parse_log_file_name(name) == ("cranegw", "20251213T090000Z", 1)
+    assert rotation.parse_log_file_name("notes.txt") is None
+    names = [rotation.log_file_name(T0 + 5_000_000_000, 3), rotation.log_file_name(T0, 2),
+             rotation.log_file_name(T0, 10), "other.mcap"]
+    assert sorted(names, key=rotation.log_sort_key) == [
         "cranegw-20251213T090000Z-0002.mcap", "cranegw-20251213T090000Z-0010.mcap",
         "cranegw-20251213T090005Z-0003.mcap", "other.mcap"]
-    assert logrotation.next_sequence(names) == 11
-    assert logrotation.next_sequence([]) == 1
+    assert rotation.next_sequence(names) == 11
+    assert rotation.next_sequence([]) == 1
 
 
 def test_rotation_policy_by_size_and_age():
-    assert logrotation.should_rotate(1000, T0, T0, 1000, None)
-    assert not logrotation.should_rotate(999, T0, T0 + 10**12, 1000, None)
-    assert logrotation.should_rotate(0, T0, T0 + 60_000_000_000, None, 60.0)
-    assert not logrotation.should_rotate(0, T0, T0 + 59_999_999_999, None, 60.0)
+    assert rotation.should_rotate(1000, T0, T0, 1000, None)
+    assert not rotation.should_rotate(999, T0, T0 + 10**12, 1000, None)
+    assert rotation.should_rotate(0, T0, T0 + 60_000_000_000, None, 60.0)
+    assert not rotation.should_rotate(0, T0, T0 + 59_999_999_999, None, 60.0)
 
 
 def test_size_cap_deletes_oldest_but_never_the_current_file():
     files = [("a", 40), ("b", 40), ("c", 40), ("d", 40)]
-    assert logrotation.files_to_delete(files, 100, keep="d") == ["a", "b"]
-    assert logrotation.files_to_delete(files, 1000, keep="d") == []
-    assert logrotation.files_to_delete(files, None, keep="d") == []
-    assert logrotation.files_to_delete([("a", 40), ("d", 500)], 100, keep="d") == ["a"]
+    assert rotation.files_to_delete(files, 100, keep="d") == ["a", "b"]
+    assert rotation.files_to_delete(files, 1000, keep="d") == []
+    assert rotation.files_to_delete(files, None, keep="d") == []
+    assert rotation.files_to_delete([("a", 40), ("d", 500)], 100, keep="d") == ["a"]
 
 
 # --------------------------------------------------------------------------------------------- encoding
 
 def test_frame_message_has_the_can_msgs_frame_fields_and_direction():
     msg = frame(7, T0 + 123_456_789, is_rx=False)
-    out = mcaplog.frame_message(msg, "tx")
+    out = frame_message(msg, "tx")
     assert out == {"header": {"stamp": {"sec": T0 // 10**9, "nsec": 123_457_000}, "frame_id": "can0"},
                    "id": 0x181, "is_rtr": False, "is_extended": False, "is_error": False, "dlc": 3,
                    "data": [7, 0xAB, 0xCD, 0, 0, 0, 0, 0], "direction": "tx"}
-    assert set(out) == set(mcaplog.FRAME_SCHEMA["properties"])
-    back = mcaplog.can_message(out)
+    assert set(out) == set(FRAME_SCHEMA["properties"])
+    back = can_message(out)
     assert back.equals(msg, timestamp_delta=1e-6) and not back.is_rx
     with pytest.raises(ValueError):
-        mcaplog.frame_message(msg, "sideways")
+        frame_message(msg, "sideways")
     with pytest.raises(ValueError):
-        mcaplog.frame_message(can.Message(is_fd=True, data=bytes(12)), "rx")
+        frame_message(can.Message(is_fd=True, data=bytes(12)), "rx")
 
 
 def test_encoding_writes_declared_decimals_and_nan_as_null():
-    plan = mcaplog.rounding_plan(TICK_SCHEMA)
+    plan = rounding_plan(TICK_SCHEMA)
     assert plan == {"trolley_position_m": 5, "force_n": 2, "planner": {"xr_m": 4}}
-    data = mcaplog.encode_message(plan, {"tick": 3, "trolley_position_m": 1.5, "force_n": float("nan"),
+    data = encode_message(plan, {"tick": 3, "trolley_position_m": 1.5, "force_n": float("nan"),
                                          "planner": {"xr_m": 0.123456}, "note": "a\"b"})
     assert data == b'{"tick":3,"trolley_position_m":1.50000,"force_n":null,"planner":{"xr_m":0.1235},"note":"a\\"b"}'
     assert json.loads(data)["trolley_position_m"] == 1.5
-    assert mcaplog.encode_message({}, {"x": float("inf"), "y": [1.0, float("-inf")]}) == b'{"x":null,"y":[1.0,null]}'
+    assert encode_message({}, {"x": float("inf"), "y": [1.0, float("-inf")]}) == b'{"x":null,"y":[1.0,null]}'
     with pytest.raises(ValueError, match="power of ten"):
-        mcaplog.rounding_plan({"properties": {"x": {"type": "number", "multipleOf": 0.5}}})
+        rounding_plan({"properties": {"x": {"type": "number", "multipleOf": 0.5}}})
 
 
 # ------------------------------------------------------------------------------------------- round trip
 
 def test_round_trip_through_the_background_logger(tmp_path):
-    meta = mcaplog.run_metadata()
-    with mcaplog.McapLogger(tmp_path, CHANNELS, meta, clock_ns=FakeClock()) as logger:
+    meta = run_metadata()
+    with ThreadLogSink(tmp_path, CHANNELS, meta, clock_ns=FakeClock()) as logger:
         for k in range(300):
             t = T0 + k * 5_000_000
             assert logger.log("/tick", t, tick(k))
-            logger.log(mcaplog.FRAMES_TOPIC, t, mcaplog.frame_message(frame(k, t - 100_000), "rx"))
+            logger.log(FRAMES_TOPIC, t, frame_message(frame(k, t - 100_000), "rx"))
         logger.log("/events", T0 + 7, {"kind": "target_change"})
         with pytest.raises(KeyError):
             logger.log("/nope", T0, {})
     assert logger.dropped == 0
     [path] = logger.paths
     assert path.name == "cranegw-20251213T090000Z-0001.mcap"
-    got = list(mcaplog.read_messages(tmp_path))
+    got = list(read_messages(tmp_path))
     assert len(got) == 601
     assert [t for _, t, _ in got] == sorted(t for _, t, _ in got)
     ticks = [m for topic, _, m in got if topic == "/tick"]
     assert ticks[10] == {"tick": 10, "trolley_position_m": round(10 * 0.001234567, 5),
                          "force_n": round(-1 / 13, 2), "planner": {"xr_m": round(1.111111, 4)}}
-    frames = [m for topic, _, m in got if topic == mcaplog.FRAMES_TOPIC]
+    frames = [m for topic, _, m in got if topic == FRAMES_TOPIC]
     assert [f["data"][0] for f in frames] == [k & 0xFF for k in range(300)]
     assert got[2] == ("/events", T0 + 7, {"kind": "target_change"})  # after both messages at T0
-    assert mcaplog.read_metadata(path)["cranegw.version"] == meta["cranegw.version"]
+    assert read_metadata(path)["cranegw.version"] == meta["cranegw.version"]
     # the mcap library itself reads the finished file: summary, statistics, JSON-schema channels
     with open(path, "rb") as f:
         reader = make_reader(f)
@@ -153,23 +170,23 @@ def test_config_goes_in_as_metadata_and_comes_back(tmp_path):
     from cranegw.config import Config, config_from_mapping, config_to_mapping
 
     cfg = Config()
-    writer = mcaplog.RotatingMcapWriter(tmp_path, CHANNELS, mcaplog.run_metadata(cfg), clock_ns=FakeClock())
+    writer = RotatingMcapWriter(tmp_path, CHANNELS, run_metadata(cfg), clock_ns=FakeClock())
     writer.close()
-    meta = mcaplog.read_metadata(writer.path)
+    meta = read_metadata(writer.path)
     assert json.loads(meta["cranegw.config"]["controller.kp_n_m"]) == cfg.controller.kp_n_m
-    assert config_to_mapping(config_from_mapping(mcaplog.config_from_metadata(meta))) == config_to_mapping(cfg)
+    assert config_to_mapping(config_from_mapping(config_from_metadata(meta))) == config_to_mapping(cfg)
 
 
 @pytest.mark.parametrize("indexed", [False, True])
 def test_files_are_read_the_same_by_the_mcap_library(tmp_path, indexed):
-    writer = mcaplog.RotatingMcapWriter(tmp_path, CHANNELS, indexed=indexed, clock_ns=FakeClock())
+    writer = RotatingMcapWriter(tmp_path, CHANNELS, indexed=indexed, clock_ns=FakeClock())
     for k in range(50):
         writer.write("/tick", T0 + k, tick(k))
-        writer.write(mcaplog.FRAMES_TOPIC, T0 + k, mcaplog.frame_message(frame(k, T0 + k), "rx"))
+        writer.write(FRAMES_TOPIC, T0 + k, frame_message(frame(k, T0 + k), "rx"))
         if k % 10 == 9:
             writer.flush()
     writer.close()
-    ours = [(topic, t, json.dumps(m)) for topic, t, m in mcaplog.read_messages(writer.path)]
+    ours = [(topic, t, json.dumps(m)) for topic, t, m in read_messages(writer.path)]
     with open(writer.path, "rb") as f:
         reader = make_reader(f)
         assert (len(reader.get_summary().chunk_indexes) == 5) is indexed
@@ -178,14 +195,14 @@ def test_files_are_read_the_same_by_the_mcap_library(tmp_path, indexed):
 
 
 def test_time_window_and_topics(tmp_path):
-    writer = mcaplog.RotatingMcapWriter(tmp_path, CHANNELS, clock_ns=FakeClock())
+    writer = RotatingMcapWriter(tmp_path, CHANNELS, clock_ns=FakeClock())
     for k in range(100):
         writer.write("/tick", T0 + k * 1000, tick(k))
         writer.write("/events", T0 + k * 1000, {"kind": str(k)})
         if k % 20 == 19:
             writer.flush()
     writer.close()
-    got = list(mcaplog.read_messages(tmp_path, topics=["/events"], start_ns=T0 + 30_000, end_ns=T0 + 45_000))
+    got = list(read_messages(tmp_path, topics=["/events"], start_ns=T0 + 30_000, end_ns=T0 + 45_000))
     assert [m["kind"] for _, _, m in got] == [str(k) for k in range(30, 45)]
 
 
@@ -193,7 +210,7 @@ def test_time_window_and_topics(tmp_path):
 
 def test_rotation_by_size_reads_back_as_one_run(tmp_path):
     clock = FakeClock()
-    writer = mcaplog.RotatingMcapWriter(tmp_path, CHANNELS, max_file_bytes=3000, max_file_age_s=None,
+    writer = RotatingMcapWriter(tmp_path, CHANNELS, max_file_bytes=3000, max_file_age_s=None,
                                         max_total_bytes=None, zstd_level=1, clock_ns=clock)
     for k in range(2000):
         clock.now_ns = T0 + k * 5_000_000
@@ -201,21 +218,21 @@ def test_rotation_by_size_reads_back_as_one_run(tmp_path):
         if k % 100 == 99:
             writer.flush()
     writer.close()
-    files = mcaplog.log_files(tmp_path)
+    files = log_files(tmp_path)
     assert len(files) >= 3 and files == writer.paths
-    assert all(logrotation.parse_log_file_name(p.name) for p in files)
-    assert [logrotation.parse_log_file_name(p.name)[2] for p in files] == list(range(1, len(files) + 1))
+    assert all(rotation.parse_log_file_name(p.name) for p in files)
+    assert [rotation.parse_log_file_name(p.name)[2] for p in files] == list(range(1, len(files) + 1))
     for path in files:  # every file finished: footer and summary
         with open(path, "rb") as f:
             assert make_reader(f).get_summary() is not None
-        assert mcaplog.read_metadata(path)["cranegw.log"]["run_start_ns"] == str(T0)
-    assert [m["tick"] for _, _, m in mcaplog.read_messages(tmp_path)] == list(range(2000))
-    assert [m["tick"] for _, _, m in mcaplog.read_messages(reversed(files))] == list(range(2000))
+        assert read_metadata(path)["cranegw.log"]["run_start_ns"] == str(T0)
+    assert [m["tick"] for _, _, m in read_messages(tmp_path)] == list(range(2000))
+    assert [m["tick"] for _, _, m in read_messages(reversed(files))] == list(range(2000))
 
 
 def test_rotation_by_age_uses_the_injected_clock_for_names(tmp_path):
     clock = FakeClock()
-    writer = mcaplog.RotatingMcapWriter(tmp_path, CHANNELS, max_file_bytes=None, max_file_age_s=60.0,
+    writer = RotatingMcapWriter(tmp_path, CHANNELS, max_file_bytes=None, max_file_age_s=60.0,
                                         clock_ns=clock)
     for second in range(0, 150, 10):
         clock.now_ns = T0 + second * 1_000_000_000
@@ -225,8 +242,8 @@ def test_rotation_by_age_uses_the_injected_clock_for_names(tmp_path):
     assert [p.name for p in writer.paths] == ["cranegw-20251213T090000Z-0001.mcap",
                                               "cranegw-20251213T090100Z-0002.mcap",
                                               "cranegw-20251213T090200Z-0003.mcap"]
-    assert mcaplog.read_metadata(writer.paths[1])["cranegw.log"]["previous_file"] == writer.paths[0].name
-    first = [m["tick"] for _, _, m in mcaplog.read_messages(writer.paths[0])]
+    assert read_metadata(writer.paths[1])["cranegw.log"]["previous_file"] == writer.paths[0].name
+    first = [m["tick"] for _, _, m in read_messages(writer.paths[0])]
     assert first == [0, 10, 20, 30, 40, 50, 60]
 
 
@@ -234,7 +251,7 @@ def test_size_cap_deletes_the_oldest_files(tmp_path):
     foreign = tmp_path / "notes.mcap"
     foreign.write_bytes(b"x" * 100_000)
     clock = FakeClock()
-    writer = mcaplog.RotatingMcapWriter(tmp_path, CHANNELS, max_file_bytes=2000, max_file_age_s=None,
+    writer = RotatingMcapWriter(tmp_path, CHANNELS, max_file_bytes=2000, max_file_age_s=None,
                                         max_total_bytes=9000, zstd_level=1, clock_ns=clock)
     for k in range(3000):
         clock.now_ns = T0 + k * 5_000_000
@@ -242,12 +259,12 @@ def test_size_cap_deletes_the_oldest_files(tmp_path):
         if k % 50 == 49:
             writer.flush()
     writer.close()
-    left = [p for p in mcaplog.log_files(tmp_path) if p != foreign]
+    left = [p for p in log_files(tmp_path) if p != foreign]
     assert len(writer.paths) > len(left) >= 2
     assert left == writer.paths[-len(left):]  # the newest survive
     assert sum(p.stat().st_size for p in left) <= 9000
     assert foreign.exists()  # not ours: never deleted
-    ticks = [m["tick"] for topic, _, m in mcaplog.read_messages(left) if topic == "/tick"]
+    ticks = [m["tick"] for topic, _, m in read_messages(left) if topic == "/tick"]
     assert ticks[-1] == 2999 and ticks == list(range(ticks[0], 3000))
 
 
@@ -255,14 +272,14 @@ def test_size_cap_deletes_the_oldest_files(tmp_path):
 
 def test_a_stalled_writer_drops_and_counts_and_logs_the_count(tmp_path, monkeypatch):
     release = threading.Event()
-    real_write_batch = mcaplog.McapLogger._write_batch
+    real_write_batch = ThreadLogSink._write_batch
 
     def stalled(self):
         release.wait(10)
         real_write_batch(self)
 
-    monkeypatch.setattr(mcaplog.McapLogger, "_write_batch", stalled)
-    logger = mcaplog.McapLogger(tmp_path, CHANNELS, queue_size=10, clock_ns=FakeClock())
+    monkeypatch.setattr(ThreadLogSink, "_write_batch", stalled)
+    logger = ThreadLogSink(tmp_path, CHANNELS, queue_size=10, clock_ns=FakeClock())
     t_start = time.perf_counter()
     accepted = [logger.log("/tick", T0 + k, tick(k)) for k in range(50)]
     assert time.perf_counter() - t_start < 0.05  # never blocked on the stalled writer
@@ -270,18 +287,18 @@ def test_a_stalled_writer_drops_and_counts_and_logs_the_count(tmp_path, monkeypa
     assert logger.dropped == 40
     release.set()
     logger.close()
-    got = list(mcaplog.read_messages(tmp_path))
+    got = list(read_messages(tmp_path))
     assert [m["tick"] for topic, _, m in got if topic == "/tick"] == list(range(10))
-    assert [m for topic, _, m in got if topic == mcaplog.DROPS_TOPIC] == [{"dropped_total": 40, "queue_capacity": 10}]
+    assert [m for topic, _, m in got if topic == DROPS_TOPIC] == [{"dropped_total": 40, "queue_capacity": 10}]
 
 
 # -------------------------------------------------------------------------------------- SIGKILL, SIGTERM
 
 WRITER_SCRIPT = textwrap.dedent("""
     import signal, sys, time
-    from cranegw import mcaplog
+    from cranegw.log.sinks import ProcessLogSink, ThreadLogSink
     schema = {"title": "t", "type": "object", "properties": {"tick": {"type": "integer"}}}
-    kind = mcaplog.McapProcessLogger if sys.argv[2] == "process" else mcaplog.McapLogger
+    kind = ProcessLogSink if sys.argv[2] == "process" else ThreadLogSink
     logger = kind(sys.argv[1], {"/tick": schema})
     stop = []
     signal.signal(signal.SIGTERM, lambda *_: stop.append(1))
@@ -313,11 +330,11 @@ def test_after_sigkill_everything_but_the_last_second_is_read(tmp_path):
     killed_ns = time.time_ns()
     proc.send_signal(signal.SIGKILL)
     proc.wait(10)
-    [path] = mcaplog.log_files(tmp_path)
+    [path] = log_files(tmp_path)
     with open(path, "rb") as f:
         tail = f.read()[-8:]
-    assert tail != mcaplog.MCAP_MAGIC  # cut short: no footer
-    got = list(mcaplog.read_messages(path))
+    assert tail != MCAP_MAGIC  # cut short: no footer
+    got = list(read_messages(path))
     ticks = [m["tick"] for _, _, m in got]
     assert ticks == list(range(len(ticks)))  # nothing before the damage is missing
     last_ns = got[-1][1]
@@ -335,11 +352,11 @@ def test_sigterm_finishes_the_file_with_summary(tmp_path):
     assert proc.returncode == 0
     assert out.split()[-2] == "closed"
     written = int(out.split()[-1])
-    [path] = mcaplog.log_files(tmp_path)
+    [path] = log_files(tmp_path)
     with open(path, "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None and summary.statistics.message_count == written
-    assert [m["tick"] for _, _, m in mcaplog.read_messages(path)] == list(range(written))
+    assert [m["tick"] for _, _, m in read_messages(path)] == list(range(written))
 
 
 @pytest.mark.slow
@@ -351,18 +368,18 @@ def test_process_writer_finishes_the_file_even_when_its_parent_is_killed(tmp_pat
     logged = max(int(line.split()[1]) for line in out.splitlines() if line.startswith("logged"))
     deadline = time.monotonic() + 10
     while True:  # the orphaned writer reads the pipe to its end, then writes summary and footer
-        [path] = mcaplog.log_files(tmp_path)
-        if path.read_bytes().endswith(mcaplog.MCAP_MAGIC) or time.monotonic() > deadline:
+        [path] = log_files(tmp_path)
+        if path.read_bytes().endswith(MCAP_MAGIC) or time.monotonic() > deadline:
             break
         time.sleep(0.05)
     with open(path, "rb") as f:
         assert make_reader(f).get_summary() is not None
-    ticks = [m["tick"] for _, _, m in mcaplog.read_messages(path)]
+    ticks = [m["tick"] for _, _, m in read_messages(path)]
     assert ticks == list(range(len(ticks))) and len(ticks) >= logged
 
 
 def test_process_writer_round_trip_and_drops_when_stalled(tmp_path):
-    logger = mcaplog.McapProcessLogger(tmp_path, CHANNELS, mcaplog.run_metadata(), pipe_bytes=65536)
+    logger = ProcessLogSink(tmp_path, CHANNELS, run_metadata(), pipe_bytes=65536)
     for k in range(100):
         assert logger.log("/tick", T0 + k * 5_000_000, tick(k))
     time.sleep(1.0)  # the writer has started and drained the pipe
@@ -378,18 +395,18 @@ def test_process_writer_round_trip_and_drops_when_stalled(tmp_path):
         time.sleep(0.01)
     assert logger.queued == 0
     logger.close()
-    got = list(mcaplog.read_messages(tmp_path))
+    got = list(read_messages(tmp_path))
     ticks = [m["tick"] for topic, _, m in got if topic == "/tick"]
     assert ticks[:100] == list(range(100)) and len(ticks) == 100 + accepted.count(True)
     assert ticks == [k for k, ok in enumerate([True] * 100 + accepted) if ok]
-    drops = [m["dropped_total"] for topic, _, m in got if topic == mcaplog.DROPS_TOPIC]
+    drops = [m["dropped_total"] for topic, _, m in got if topic == DROPS_TOPIC]
     assert drops[-1] == logger.dropped
-    assert logger.paths == mcaplog.log_files(tmp_path)
+    assert logger.paths == log_files(tmp_path)
 
 
 def test_a_dead_process_writer_is_not_backlogged_for_ever(tmp_path):
     # lockstep waits while the writer is backlogged: a writer that died must not hold it up for ever
-    logger = mcaplog.McapProcessLogger(tmp_path, CHANNELS, mcaplog.run_metadata(), pipe_bytes=65536)
+    logger = ProcessLogSink(tmp_path, CHANNELS, run_metadata(), pipe_bytes=65536)
     time.sleep(1.0)                                   # started and reading
     os.kill(logger._process.pid, signal.SIGSTOP)
     try:
@@ -405,7 +422,7 @@ def test_a_dead_process_writer_is_not_backlogged_for_ever(tmp_path):
 
 
 def test_damaged_tail_is_tolerated_at_every_cut(tmp_path):
-    writer = mcaplog.RotatingMcapWriter(tmp_path, CHANNELS, clock_ns=FakeClock())
+    writer = RotatingMcapWriter(tmp_path, CHANNELS, clock_ns=FakeClock())
     for k in range(40):
         writer.write("/tick", T0 + k, tick(k))
         if k % 10 == 9:
@@ -417,7 +434,7 @@ def test_damaged_tail_is_tolerated_at_every_cut(tmp_path):
         damaged = tmp_path / "cut" / "x.mcap"
         damaged.parent.mkdir(exist_ok=True)
         damaged.write_bytes(data[:cut])
-        ticks = [m["tick"] for _, _, m in mcaplog.read_messages(damaged)]
+        ticks = [m["tick"] for _, _, m in read_messages(damaged)]
         assert ticks == list(range(len(ticks)))
         counts.add(len(ticks))
     assert counts == {0, 10, 20, 30, 40}
@@ -435,11 +452,11 @@ def test_python_can_logger_and_logreader_use_our_entry_points(tmp_path):
                     data=bytes(8), is_extended_id=False),
     ]
     with can.Logger(path) as logger:
-        assert isinstance(logger, mcaplog.McapCanWriter)
+        assert isinstance(logger, McapCanWriter)
         for msg in sent:
             logger.on_message_received(msg)
     with can.LogReader(path) as reader:
-        assert isinstance(reader, mcaplog.McapCanReader)
+        assert isinstance(reader, McapCanReader)
         got = list(reader)
     assert len(got) == len(sent)
     for a, b in zip(got, sent, strict=True):
@@ -463,15 +480,15 @@ def test_python_can_player_replays_our_file(tmp_path):
 
 def test_candump_export_format(tmp_path):
     frames = [
-        mcaplog.frame_message(frame(0, 1_699_999_999_123_456_000, data=bytes.fromhex("DEADBEEF")), "rx"),
-        mcaplog.frame_message(frame(0, 1_699_999_999_200_000_000, arbitration_id=0x1ABCDEF0, is_extended_id=True,
+        frame_message(frame(0, 1_699_999_999_123_456_000, data=bytes.fromhex("DEADBEEF")), "rx"),
+        frame_message(frame(0, 1_699_999_999_200_000_000, arbitration_id=0x1ABCDEF0, is_extended_id=True,
                                     data=b"\x01"), "tx"),
-        mcaplog.frame_message(frame(0, 1_699_999_999_300_000_000, is_remote_frame=True, data=b"", dlc=2), "rx"),
-        mcaplog.frame_message(frame(0, 1_699_999_999_400_000_000, data=b""), "rx"),
-        mcaplog.frame_message(can.Message(timestamp=1_699_999_999.5, is_error_frame=True, arbitration_id=0x80,
+        frame_message(frame(0, 1_699_999_999_300_000_000, is_remote_frame=True, data=b"", dlc=2), "rx"),
+        frame_message(frame(0, 1_699_999_999_400_000_000, data=b""), "rx"),
+        frame_message(can.Message(timestamp=1_699_999_999.5, is_error_frame=True, arbitration_id=0x80,
                                           is_extended_id=False, channel="can1", data=bytes(8)), "rx"),
     ]
-    lines = [mcaplog.candump_line(f) for f in frames]
+    lines = [candump_line(f) for f in frames]
     assert lines == [
         "(1699999999.123456) can0 181#DEADBEEF",
         "(1699999999.200000) can0 1ABCDEF0#01",
@@ -479,13 +496,13 @@ def test_candump_export_format(tmp_path):
         "(1699999999.400000) can0 181#",
         "(1699999999.500000) can1 20000080#0000000000000000",
     ]
-    writer = mcaplog.RotatingMcapWriter(tmp_path / "logs", CHANNELS, clock_ns=FakeClock())
+    writer = RotatingMcapWriter(tmp_path / "logs", CHANNELS, clock_ns=FakeClock())
     for f in frames[:2]:
-        writer.write(mcaplog.FRAMES_TOPIC, mcaplog.frame_stamp_ns(f), f)
+        writer.write(FRAMES_TOPIC, frame_stamp_ns(f), f)
     writer.write("/tick", T0, tick(0))
     writer.close()
     out = io.StringIO()
-    assert mcaplog.export_candump(tmp_path / "logs", out) == 2
+    assert export_candump(tmp_path / "logs", out) == 2
     assert out.getvalue() == lines[0] + "\n" + lines[1] + "\n"
     # python-can's own candump reader understands the export
     exported = tmp_path / "out.log"

@@ -5,8 +5,8 @@ import math
 import pytest
 
 from cranegw.config import CraneConfig, SensorConfig
-from sim_drive.model import CraneModel, KinematicPendulum
-from sim_drive.sensors import Sensors
+from cranegw.core.physics import CraneModel, KinematicPendulum
+from cranegw.core.sensors import Sensors
 
 
 def test_energy_is_conserved_without_force_and_friction():

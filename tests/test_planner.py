@@ -5,13 +5,18 @@ import math
 import numpy as np
 import pytest
 
+from cranegw.analysis.simulation import simulate
 from cranegw.config import Config, ConfigError, config_from_mapping, with_overrides
-from cranegw.control import ControlLaw
-from cranegw.planner import SunFangPlanner, make_planner
-from cranegw.scurve import SCurve
-from cranegw.simulation import simulate
+from cranegw.core.law import ControlLaw
+from cranegw.core.planner import SunFangPlanner, make_planner
+from cranegw.core.scurve import SCurve
+from cranegw.core.sensors import Measurement
 
 CFG = Config()
+
+
+def _planner(cfg: Config, kind: str) -> Config:
+    return with_overrides(cfg, planner={"kind": kind})
 
 
 def test_swing_elimination_alone_never_increases_V():
@@ -29,21 +34,21 @@ def test_swing_elimination_alone_never_increases_V():
 
 
 def test_kinematic_sun_fang_reproduces_fig3():
-    m = simulate(CFG, 0.6, 15.0, "sun-fang", kinematic=True).metrics
+    m = simulate(_planner(CFG, "sun-fang"), 0.6, 15.0, kinematic=True).metrics
     assert m.theta_max_deg < 2.0
     assert m.residual_swing_deg < 0.05
     assert abs(m.final_error_m) < 1e-4
 
 
 def test_kinematic_reference_alone_keeps_swinging_like_fig2():
-    m = simulate(CFG, 0.6, 15.0, "reference", kinematic=True).metrics
+    m = simulate(_planner(CFG, "reference"), 0.6, 15.0, kinematic=True).metrics
     assert m.residual_swing_deg > 2.0
     assert m.tsp_s is None                      # never settles within 0.5°
     assert abs(m.final_error_m) < 1e-9
 
 
 def test_closed_loop_with_paper_gains_matches_table_one_order():
-    m = simulate(CFG, 0.6, 15.0, "sun-fang").metrics
+    m = simulate(_planner(CFG, "sun-fang"), 0.6, 15.0).metrics
     assert abs(m.final_error_m) < 1e-4
     assert m.theta_max_deg < 2.0
     assert 3.0 < m.force_max_n < 2 * 11.56
@@ -52,7 +57,7 @@ def test_closed_loop_with_paper_gains_matches_table_one_order():
 
 @pytest.mark.parametrize("kind", ["zv", "zvd"])
 def test_input_shapers_cancel_the_residual_swing_and_position_exactly(kind):
-    m = simulate(CFG, 0.6, 15.0, kind, kinematic=True).metrics
+    m = simulate(_planner(CFG, kind), 0.6, 15.0, kinematic=True).metrics
     assert m.residual_swing_deg < 0.01
     assert abs(m.final_error_m) < 1e-9
 
@@ -64,8 +69,8 @@ def test_input_shapers_cancel_the_residual_swing_and_position_exactly(kind):
 ])
 def test_measured_swing_damps_what_the_model_cannot_know_and_still_positions(sim):
     cfg = with_overrides(CFG, sim=sim)
-    measured = simulate(cfg, 0.6, 20.0, "sun-fang-measured").metrics
-    model_only = simulate(cfg, 0.6, 20.0, "sun-fang").metrics
+    measured = simulate(_planner(cfg, "sun-fang-measured"), 0.6, 20.0).metrics
+    model_only = simulate(_planner(cfg, "sun-fang"), 0.6, 20.0).metrics
     assert measured.residual_swing_deg < 0.5
     assert measured.residual_swing_deg < model_only.residual_swing_deg
     assert abs(measured.final_error_m) < 1e-3
@@ -73,7 +78,7 @@ def test_measured_swing_damps_what_the_model_cannot_know_and_still_positions(sim
 
 @pytest.mark.parametrize("kind", ["reference", "sun-fang", "sun-fang-measured", "zv", "zvd"])
 def test_retarget_mid_motion_is_continuous_and_ends_at_the_newest_target(kind):
-    p = make_planner(CFG, kind)
+    p = make_planner(_planner(CFG, kind))
     p.retarget(0.6)
     prev = None
     for k in range(6001):
@@ -93,7 +98,7 @@ def test_retarget_mid_motion_is_continuous_and_ends_at_the_newest_target(kind):
 
 
 def test_retarget_leaves_swing_elimination_state_untouched():
-    p = make_planner(CFG, "sun-fang")
+    p = make_planner(_planner(CFG, "sun-fang"))
     p.retarget(0.6)
     for k in range(1, 400):
         p.step(k * 0.005)
@@ -114,7 +119,7 @@ def test_gain_check_names_key_value_and_bound():
 def test_non_finite_inputs_are_errors_not_forces(bad):
     law = ControlLaw(CFG)
     with pytest.raises(ValueError):
-        law.tick(0.0, bad, 0.0)
+        law.update(0.0, Measurement(bad, 0.0, None))
     with pytest.raises(ValueError):
         law.retarget(bad)
 
@@ -123,12 +128,12 @@ def test_controller_saturates_and_flags():
     cfg = with_overrides(CFG, controller={"force_limit_n": 5.0})
     law = ControlLaw(cfg)
     law.retarget(0.6)
-    command = law.tick(0.0, -0.5, 0.0)             # 0.5 m behind the plan: kp·e = 125 N
+    command = law.update(0.0, Measurement(-0.5, 0.0, None))            # 0.5 m behind the plan: kp·e = 125 N
     assert command.saturated and command.force == 5.0 and command.unsaturated_force > 100
 
 
 def test_time_must_not_go_back():
-    p = make_planner(CFG, "sun-fang")
+    p = make_planner(_planner(CFG, "sun-fang"))
     p.step(1.0)
     with pytest.raises(ValueError):
         p.step(0.5)

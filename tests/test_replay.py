@@ -14,12 +14,13 @@ from pathlib import Path
 import can
 import pytest
 
-from cranegw import replay
-from cranegw.cli import main as cli_main
+from cranegw.analysis import replay
+from cranegw.cli.demo import run_demo
+from cranegw.cli.main import main as cli_main
 from cranegw.config import Config, with_overrides
-from cranegw.demo import run_demo
-from cranegw.hub import running_hub
-from cranegw.mcaplog import log_files
+from cranegw.core.metrics import SettleRule
+from cranegw.io.hub import running_hub
+from cranegw.log.reader import log_files
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -50,14 +51,22 @@ def test_replay_json_has_the_run_and_the_move(demo_log, capsys):
 
 
 def test_rerun_is_bit_exact_on_an_unchanged_build_and_not_with_another_gain(demo_log):
-    log_dir, _ = demo_log
-    run = replay.load_run([str(log_dir)])
-    cfg = replay.config_of([str(log_dir)])
-    compared, worst, differing = replay.rerun(run, cfg)
-    assert compared > 2000 and differing == 0 and worst == 0.0
-    changed = with_overrides(cfg, controller={"kp_n_m": cfg.controller.kp_n_m + 1.0})
-    compared, worst, differing = replay.rerun(run, changed)
-    assert differing > 0 and worst > 1e-6
+    log_dir, result = demo_log
+    files = log_files([str(log_dir)])
+    cfg = replay.config_of(files)
+    same = replay.rerun(files, cfg)
+    assert same.ticks == result.daemon.stats.ticks and same.differing == 0 and same.worst_force_n == 0.0
+    changed = replay.rerun(files, with_overrides(cfg, controller={"kp_n_m": cfg.controller.kp_n_m + 1.0}))
+    assert changed.differing > 0 and changed.worst_force_n > 1e-6 and changed.first_difference
+
+
+@pytest.mark.parametrize("planner", ["zv", "sun-fang-measured"])
+def test_a_planner_chosen_on_the_command_line_is_logged_and_reruns_bit_for_bit(planner, tmp_path, capsys):
+    assert cli_main(["demo", "--planner", planner, "--duration", "3", "--log-dir", str(tmp_path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["planner"] == planner
+    assert replay.config_of(log_files([str(tmp_path)])).planner.kind == planner
+    assert cli_main(["replay", str(tmp_path), "--rerun"]) == 0
+    assert "0 differ" in capsys.readouterr().out
 
 
 def test_rerun_exit_codes(demo_log, tmp_path):
@@ -146,7 +155,8 @@ def test_kill_9_mid_move_then_replay_reads_everything_before(tmp_path):
     assert len(run.ticks) > 300
     ticks = [r["tick"] for r in run.ticks]
     assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))   # no gap before the cut
-    assert [c["new"] for c in replay.analyse(run)["target_changes"]][-1] == 0.6
+    summary = replay.analyse(run, SettleRule.from_config(Config().planner))
+    assert [c["new"] for c in summary["target_changes"]][-1] == 0.6
     assert dataclasses.is_dataclass(replay.config_of([str(log_dir)]))
 
 

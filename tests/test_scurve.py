@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from cranegw.scurve import PositioningReference, SCurve
+from cranegw.core.scurve import PositioningReference, SCurve
 
 PAPER = SCurve(1.2, 0.48, 3.5)
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from cranegw import sdnotify
+from cranegw.daemon import sdnotify
 
 
 @pytest.fixture

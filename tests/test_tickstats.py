@@ -4,7 +4,7 @@ import random
 
 import pytest
 
-from cranegw.tickstats import TickStats, percentiles
+from cranegw.core.tickstats import TickStats, percentiles
 
 
 def test_histogram_percentiles_are_within_one_percent_of_exact():

@@ -1,0 +1,298 @@
+"""`cranegw replay`: analyse, re-send and re-run MCAP logs of the daemon.
+
+A rotated set (or a log directory) reads as one run. The analysis is plain code over the decoded
+messages; re-sending (`--play`) is a thin loop around the frames. Re-running (`--rerun`) feeds a fresh
+`Gateway` the logged inputs (received frames, operator commands, bus failures, ticks) at their times and
+in their order, and compares every command it sends with the logged one.
+"""
+
+from __future__ import annotations
+
+import bisect
+import csv
+import json
+import math
+import time
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+
+from cranegw.config import Config, config_from_mapping
+from cranegw.core.metrics import SettleRule, move_metrics
+from cranegw.core.tickstats import percentiles
+from cranegw.gateway import Gateway
+from cranegw.log.canframes import FRAMES_TOPIC, can_message
+from cranegw.log.daemonlog import EVENT_TOPIC, TICK_TOPIC
+from cranegw.log.encoding import decode_message
+from cranegw.log.metadata import config_from_metadata
+from cranegw.log.reader import log_files, read_in_sequence, read_messages, read_metadata, read_raw_messages
+
+MIN_MOVE_TICKS = 10
+
+
+@dataclass
+class Run:
+    """One logged run: tick records, events and frame count, in log-time order."""
+
+    ticks: list[dict[str, Any]] = field(default_factory=list)
+    events: list[dict[str, Any]] = field(default_factory=list)
+    frames: int = 0
+    last_ns: int | None = None
+
+
+def load_run(paths: Iterable[str], start_s: float | None = None, end_s: float | None = None) -> Run:
+    """Read ticks, events and the frame count; `start_s`/`end_s` are seconds from the start of the log."""
+    files = log_files(list(paths))
+    if not files:
+        raise ValueError("no MCAP files found")
+    start_ns = end_ns = None
+    if start_s is not None or end_s is not None:
+        first = next(iter(read_messages(files)), None)
+        if first is None:
+            raise ValueError("the log holds no messages")
+        base = first[1]
+        start_ns = None if start_s is None else base + round(start_s * 1e9)
+        end_ns = None if end_s is None else base + round(end_s * 1e9)
+    run = Run()
+    # frames are counted, not decoded: they are four fifths of the messages
+    counts = {FRAMES_TOPIC: 0}
+    for topic, log_time, data in read_raw_messages(files, start_ns=start_ns, end_ns=end_ns, counts=counts):
+        run.last_ns = log_time
+        if topic == TICK_TOPIC:
+            run.ticks.append(decode_message(data))
+        elif topic == EVENT_TOPIC:
+            run.events.append(decode_message(data))
+    run.frames = counts[FRAMES_TOPIC]
+    # log time is the wall clock, which may step back; the tick index does not (and `move_records` bisects)
+    run.ticks.sort(key=lambda record: record["tick"])
+    return run
+
+
+def find_moves(run: Run) -> list[tuple[float, float | None, float]]:
+    """(start time, end time or None, target) of each move: from a target event to the next one."""
+    targets = [(e["time_s"], e["data"]["new"]) for e in run.events if e["kind"] == "target"]
+    moves = []
+    for i, (t, target) in enumerate(targets):
+        end = targets[i + 1][0] if i + 1 < len(targets) else None
+        moves.append((t, end, target))
+    return moves
+
+
+def move_records(run: Run, start: float, end: float | None) -> list[dict[str, Any]]:
+    """The ticks with start ≤ time_s < end (ticks are in time order: an hour has 720 000 and 360 moves)."""
+    first = bisect.bisect_left(run.ticks, start, key=_tick_time)
+    last = len(run.ticks) if end is None else bisect.bisect_left(run.ticks, end, lo=first, key=_tick_time)
+    return run.ticks[first:last]
+
+
+def _tick_time(record: dict[str, Any]) -> float:
+    return record["time_s"]
+
+
+def analyse(run: Run, settle: SettleRule) -> dict[str, Any]:
+    """The replay summary (the `--json` object); the settling indices by `settle`."""
+    lateness = [r["lateness_s"] for r in run.ticks if r.get("lateness_s") is not None]
+    moves = []
+    for start, end, target in find_moves(run):
+        recs = move_records(run, start, end)
+        if len(recs) < MIN_MOVE_TICKS:
+            continue
+        t0 = recs[0]["time_s"]
+        m = move_metrics([r["time_s"] - t0 for r in recs], [r["trolley_position_m"] for r in recs],
+                         [r["swing_angle_rad"] for r in recs], [r["force_n"] for r in recs], target, settle)
+        moves.append({"start_s": start, "target_m": target, "ticks": len(recs), **m.as_dict()})
+    # the run's own clock (in lockstep it runs faster than the wall clock of the log times)
+    duration = run.ticks[-1]["time_s"] - run.ticks[0]["time_s"] if len(run.ticks) > 1 else 0.0
+    return {
+        "duration_s": duration,
+        "ticks": len(run.ticks),
+        "frames": run.frames,
+        "faults": [{"time_s": e["time_s"], "reason": e["message"]} for e in run.events
+                   if e["kind"] == "fault" and "cleared" not in e["data"]],   # not the resets that clear one
+        "target_changes": [{"time_s": e["time_s"], "old": e["data"].get("old"), "new": e["data"].get("new")}
+                           for e in run.events if e["kind"] == "target"],
+        "tick_lateness_ms": {k: _ms(v) for k, v in percentiles(lateness).items()},
+        "missed_ticks": run.ticks[-1].get("missed_ticks", 0) if run.ticks else 0,
+        "moves": moves,
+    }
+
+
+def _ms(value: float) -> float | None:
+    return None if math.isnan(value) else value * 1e3
+
+
+def config_of(paths: Iterable[str]) -> Config:
+    """The config the logged run used, from the metadata of its first file."""
+    files = log_files(list(paths))
+    try:
+        mapping = config_from_metadata(read_metadata(files[0]))
+    except (KeyError, ValueError) as exc:
+        raise ValueError(f"{files[0]}: not a cranegw log (no readable cranegw.config metadata: {exc})") from None
+    return config_from_mapping(mapping, f"{files[0]} (metadata)")
+
+
+def select_run(files: list[Path]) -> tuple[list[Path], str | None]:
+    """The files of one run: a log directory collects many runs (each demo adds one). Files of the same
+    run share their `run_start_ns`; the latest run is taken, and a note says so when there were more."""
+    runs: dict[str, list[Path]] = {}
+    for path in files:
+        try:
+            start = read_metadata(path)["cranegw.log"]["run_start_ns"]
+        except (KeyError, ValueError, OSError) as exc:
+            raise ValueError(f"{path}: not a readable cranegw log ({exc})") from None
+        runs.setdefault(start, []).append(path)
+    latest = max(runs, key=int)
+    note = None
+    if len(runs) > 1:
+        note = (f"{len(runs)} runs in these files; replaying the latest ({len(runs[latest])} file(s) from "
+                f"{runs[latest][0].name}); name a run's files to replay another")
+    return runs[latest], note
+
+
+@dataclass
+class RerunResult:
+    ticks: int = 0                 # ticks re-run, each compared: its force and its frames
+    differing: int = 0             # ticks whose force or frames differ from the log
+    worst_force_n: float = 0.0     # the largest |ΔF| of those
+    first_difference: str | None = None
+
+
+class RerunError(ValueError):
+    """The log cannot be re-run exactly (written before the rerunnable format, or messages were lost)."""
+
+
+def rerun(files: list[Path], cfg: Config) -> RerunResult:
+    """Feed the logged inputs through a fresh `Gateway` on `cfg` and compare what it sends with the log."""
+    gw = Gateway(cfg)
+    result = RerunResult()
+    sent: list[tuple[int, bytes]] = []      # this tick's logged frames, as sent
+    confirm_sent = False                    # the last tick's first frame went out (no send failure logged)
+    expected: int | None = None
+    missed = 0
+    for sequence, publish_ns, topic, data in read_in_sequence(files, (TICK_TOPIC, EVENT_TOPIC, FRAMES_TOPIC)):
+        if expected is not None and sequence != expected:
+            raise RerunError(f"messages {expected} … {sequence - 1} are missing from the log (the writer "
+                             "dropped them): a rerun cannot be exact")
+        expected = sequence + 1
+        message = decode_message(data)
+        if topic == FRAMES_TOPIC and message["direction"] == "tx":
+            sent.append((message["id"], bytes(message["data"][:message["dlc"]])))
+            continue
+        if topic == EVENT_TOPIC and message["kind"] == "bus" and message["data"]["failure"] == "send":
+            if message["data"]["frame_index"] > 0 and confirm_sent:
+                gw.on_sent()
+            confirm_sent = False
+            gw.on_send_failure(message["time_s"], message["data"]["reason"], message["data"]["frame_index"])
+            continue
+        if confirm_sent:
+            gw.on_sent()
+            confirm_sent = False
+        if topic == FRAMES_TOPIC:
+            gw.on_frame(publish_ns / 1e9, message["id"], bytes(message["data"][:message["dlc"]]),
+                        message["is_extended"], message["is_error"], message["is_rtr"])
+        elif topic == EVENT_TOPIC:
+            if message["kind"] == "command":
+                gw.request(message["time_s"], message["data"]["command"], message["data"]["target"])
+            elif message["kind"] == "bus":
+                gw.on_bus_failure(message["time_s"], message["data"]["reason"])
+        else:
+            frames, record = gw.tick(message["time_s"], message["missed_ticks"] - missed)
+            missed = message["missed_ticks"]
+            _compare(result, message, record, [(f.arbitration_id, f.data) for f in frames][:len(sent)], sent)
+            sent = []
+            confirm_sent = True
+        gw.drain_events()
+    if expected is None:
+        raise RerunError("no numbered messages: this log was written before cranegw logged its inputs in order "
+                         "(the analysis works; a rerun needs a log of this version)")
+    return result
+
+
+def _compare(result: RerunResult, logged: dict[str, Any], record: dict[str, Any], frames: list[tuple[int, bytes]],
+             sent: list[tuple[int, bytes]]) -> None:
+    result.ticks += 1
+    force_differs = record["force_n"] != logged["force_n"]
+    if not force_differs and frames == sent:
+        return
+    result.differing += 1
+    if force_differs:
+        result.worst_force_n = max(result.worst_force_n, abs(record["force_n"] - logged["force_n"]))
+    if result.first_difference is None:
+        result.first_difference = (f"tick {logged['tick']} at {logged['time_s']:.6f} s: force {record['force_n']!r} N, "
+                                   f"logged {logged['force_n']!r} N" if force_differs else
+                                   f"tick {logged['tick']} at {logged['time_s']:.6f} s: frames differ")
+
+
+def play(paths: Iterable[str], bus: can.BusABC, speed: float = 1.0, loop: bool = False,
+         start_s: float | None = None, end_s: float | None = None) -> int:
+    """Re-send the logged frames with their original timing (like canplayer); returns frames sent."""
+    if not speed > 0:
+        raise ValueError(f"--speed must be positive, got {speed}")
+    files = log_files(list(paths))
+    sent = 0
+    while True:
+        t_log0 = t_wall0 = None
+        for _, log_time, frame in read_messages(files, topics=[FRAMES_TOPIC]):
+            if t_log0 is None:
+                t_log0, t_wall0 = log_time, time.perf_counter()
+            offset = (log_time - t_log0) / 1e9
+            if start_s is not None and offset < start_s:
+                continue
+            if end_s is not None and offset > end_s:
+                break
+            delay = t_wall0 + offset / speed - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            bus.send(can_message(frame))
+            sent += 1
+        if not loop:
+            return sent
+
+
+def write_csv(run: Run, path: str) -> None:
+    if not run.ticks:
+        raise ValueError("the log holds no ticks")
+    columns = list(run.ticks[0])
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, columns, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(run.ticks)
+
+
+def plot(run: Run, path: str) -> None:
+    from cranegw.analysis.plotting import plot_run
+
+    if not run.ticks:
+        raise ValueError("the log holds no ticks")
+    t0 = run.ticks[0]["time_s"]
+    col = {k: [r[k] for r in run.ticks] for k in ("trolley_position_m", "planned_position_m", "swing_angle_rad",
+                                                 "force_n", "lateness_s")}
+    plot_run(path, [r["time_s"] - t0 for r in run.ticks], [
+        ("x [m]", [("encoder", col["trolley_position_m"]), ("planned xc", col["planned_position_m"])]),
+        ("θ [deg]", [("swing sensor", [math.degrees(v) for v in col["swing_angle_rad"]])]),
+        ("Fa [N]", [("force command", col["force_n"])]),
+        ("lateness [ms]", [("tick lateness", [v * 1e3 for v in col["lateness_s"]])]),
+    ], f"cranegw replay: {len(run.ticks)} ticks")
+
+
+def print_summary(summary: dict[str, Any], files: list[Path]) -> None:
+    lat = summary["tick_lateness_ms"]
+    print(f"{len(files)} file(s), {summary['duration_s']:.1f} s, {summary['ticks']} ticks, "
+          f"{summary['frames']} frames, {len(summary['faults'])} fault(s), "
+          f"{len(summary['target_changes'])} target change(s)")
+    if lat["p50"] is not None:
+        print(f"tick lateness: p50 {lat['p50']:.3f} ms, p99 {lat['p99']:.3f} ms, max {lat['max']:.3f} ms")
+    for f in summary["faults"]:
+        print(f"fault at {f['time_s']:.3f} s: {f['reason']}")
+    for i, m in enumerate(summary["moves"], 1):
+        print(f"move {i} to {m['target_m']:g} m: " + ", ".join(
+            f"{k} {'—' if m[k] is None else f'{m[k]:.4g}'}"
+            for k in ("final_error_m", "theta_max_deg", "ts_s", "force_max_n", "force_sq_integral_n2s",
+                      "residual_swing_deg")))
+
+
+def summary_json(summary: dict[str, Any]) -> str:
+    return json.dumps(summary)

@@ -1,0 +1,1 @@
+"""The `cranegw` command line: simulate, run, demo, replay, the operator commands and config check."""

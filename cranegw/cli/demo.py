@@ -1,0 +1,117 @@
+"""`cranegw demo`: the daemon and the simulated drive in one process on a `virtual` bus.
+
+`LocalCrane` is that pair, the one wiring of daemon and drive in one process: the demo, the tests'
+harnesses and the soak benchmark all run it.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import uuid
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import can
+
+from cranegw.config import Config, with_overrides
+from cranegw.core.metrics import MoveMetrics, SettleRule, move_metrics
+from cranegw.daemon.daemon import GatewayDaemon
+from cranegw.gateway import GatewayState
+from cranegw.log.daemonlog import DaemonLog
+from sim_drive.shell import DriveShell
+
+
+def _virtual(channel: str) -> can.BusABC:
+    return can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+
+
+class LocalCrane:
+    """`async with LocalCrane(cfg) as crane:` runs a `GatewayDaemon` and a `DriveShell` on one in-process
+    virtual bus (the drive in lockstep when the daemon's tick source is), with an MCAP log in `log_dir`."""
+
+    def __init__(self, cfg: Config, *, log_dir: str | Path | None = None, writer: str = "thread",
+                 gateway_bus: Callable[[str], can.BusABC] = _virtual, fault_seed: int = 1):
+        self.cfg = cfg
+        self.channel = f"cranegw-{uuid.uuid4().hex[:8]}"
+        self.daemon = GatewayDaemon(cfg, gateway_bus(self.channel))
+        self.drive = DriveShell(cfg, _virtual(self.channel), lockstep=cfg.daemon.tick_source == "lockstep",
+                                fault_seed=fault_seed)
+        self.log = DaemonLog(cfg, str(log_dir), writer) if log_dir is not None else None
+        if self.log is not None:
+            self.log.attach(self.daemon)
+        self._tasks: list[asyncio.Task] = []
+
+    async def __aenter__(self) -> LocalCrane:
+        self._tasks = [asyncio.create_task(self.drive.run()), asyncio.create_task(self.daemon.run())]
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        self.daemon.stop()
+        self.drive.stop()
+        results = await asyncio.gather(*self._tasks, return_exceptions=True)
+        if self.log is not None:
+            self.log.close()
+        for result in results:
+            if isinstance(result, BaseException) and exc[0] is None:
+                raise result
+
+    def finished(self) -> bool:
+        """The daemon or the drive has ended (a failure: leaving the block raises it)."""
+        return any(task.done() for task in self._tasks)
+
+    def request(self, command: str, target: Any = None) -> dict[str, Any]:
+        return self.daemon.request(command, target)
+
+
+@dataclasses.dataclass
+class DemoResult:
+    metrics: MoveMetrics
+    records: list[dict[str, Any]]
+    daemon: GatewayDaemon
+    wall_s: float
+    log_dir: Path | None
+    log_paths: list[Path]
+
+
+async def run_demo(cfg: Config, target: float = 0.6, duration_s: float = 15.0, realtime: bool = False,
+                   log_dir: str | None = None) -> DemoResult:
+    """Enable, move to `target`, record `duration_s` of the move; Table-I indices from the gateway's samples."""
+    cfg = with_overrides(cfg, daemon={"tick_source": "timer" if realtime else "lockstep"})
+    # lockstep logs as fast as it ticks: a writer thread would share the GIL with the loop and halve its
+    # speed (bench.demo), a writer process works on the other core
+    crane = LocalCrane(cfg, log_dir=log_dir, writer="thread" if realtime else "process")
+    daemon = crane.daemon
+    records: list[dict[str, Any]] = []
+    move_started: list[float] = []
+
+    def collect(record: dict[str, Any]) -> None:
+        if move_started:
+            records.append(record)
+
+    daemon.on_tick.append(collect)
+    loop = asyncio.get_running_loop()
+    started = loop.time()
+    async with crane:
+        while not daemon.gateway.ready():
+            await asyncio.sleep(cfg.daemon.period_s)
+        _check(daemon.request("enable"))
+        _check(daemon.request("move", target))
+        move_started.append(daemon.now())
+        while daemon.now() - move_started[0] < duration_s:
+            if daemon.gateway.state is GatewayState.FAULT:
+                raise RuntimeError(f"demo faulted: {daemon.gateway.fault}")
+            await asyncio.sleep(0.05 if realtime else 0.01)
+    wall = loop.time() - started
+    t0 = records[0]["time_s"]
+    metrics = move_metrics([r["time_s"] - t0 for r in records], [r["trolley_position_m"] for r in records],
+                           [r["swing_angle_rad"] for r in records], [r["force_n"] for r in records], target,
+                           SettleRule.from_config(cfg.planner))
+    paths = crane.log.sink.paths if crane.log is not None else []
+    return DemoResult(metrics, records, daemon, wall, Path(log_dir) if log_dir else None, paths)
+
+
+def _check(reply: dict[str, Any]) -> None:
+    if not reply.get("ok"):
+        raise RuntimeError(f"demo: the gateway refused: {reply.get('error')}")

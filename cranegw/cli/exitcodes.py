@@ -1,0 +1,39 @@
+"""The exit codes of every `cranegw` command, in one place (the README's table is generated from here)."""
+
+from __future__ import annotations
+
+import enum
+
+
+class ExitCode(enum.IntEnum):
+    OK = 0
+    FAILED = 1
+    USAGE = 2
+    REFUSED = 3
+    TIMEOUT = 4
+    NO_DAEMON = 5
+
+    @property
+    def meaning(self) -> str:
+        return MEANINGS[self]
+
+
+MEANINGS = {
+    ExitCode.OK: "done (for `move --wait`: settled; for `replay --rerun`: every command agrees bit for bit)",
+    ExitCode.FAILED: "ran but did not succeed: the crane faulted, a move was superseded, or a rerun differs",
+    ExitCode.USAGE: "bad arguments or an invalid config (the message names the key, the value and the bound)",
+    ExitCode.REFUSED: "the daemon refused the command (the reply says why; nothing moved)",
+    ExitCode.TIMEOUT: "`--wait` ran out of time",
+    ExitCode.NO_DAEMON: "no daemon answers on the control socket",
+}
+
+
+def summary() -> str:
+    """One line per code, for `--help`."""
+    return "Exit codes:\n" + "\n".join(f"  {code.value}  {code.meaning}" for code in ExitCode)
+
+
+def markdown() -> str:
+    """The README's table."""
+    rows = [f"| {code.value} | {code.meaning.replace('|', '/')} |" for code in ExitCode]
+    return "\n".join(["| code | meaning |", "|---|---|", *rows]) + "\n"

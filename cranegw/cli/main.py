@@ -1,0 +1,252 @@
+"""cranegw: the CAN-bus drive gateway for overhead cranes (online anti-sway trajectory, PD force control)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+import can
+
+from cranegw.cli import exitcodes
+from cranegw.cli.exitcodes import ExitCode
+from cranegw.cli.operator import add_operator_commands, finite_float, positive_float
+from cranegw.config import PLANNERS, TICK_SOURCES, Config, ConfigError, load_config, with_overrides
+
+INDEX_MEANING = {
+    "xf_m": "final trolley position, m", "final_error_m": "xf − target, m",
+    "theta_max_deg": "largest swing angle, °", "tsp_s": "swing within 0.5° for good from, s",
+    "tst_s": "trolley within tolerance of xf for good from, s", "ts_s": "settling time max(tsp, tst), s",
+    "force_max_n": "largest drive force, N", "force_sq_integral_n2s": "∫Fa² dt, N²·s",
+    "residual_swing_deg": "largest swing in the last 3 s, °",
+}
+
+
+def print_metrics(metrics: dict) -> None:
+    for key, value in metrics.items():
+        shown = "— (never settled)" if value is None else f"{value:.6g}"
+        print(f"  {key:24s} {shown:18s} {INDEX_MEANING.get(key, '')}")
+
+
+def _config(args: argparse.Namespace) -> Config:
+    """The config file (or the built-in defaults) with the command line's overrides written into it, so that
+    the log's metadata and a rerun see what really ran."""
+    cfg = load_config(args.config)
+    if getattr(args, "planner", None):
+        cfg = with_overrides(cfg, planner={"kind": args.planner})
+    return cfg
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from cranegw.analysis.plotting import plot_simulation
+    from cranegw.analysis.simulation import simulate
+
+    cfg = _config(args)
+    result = simulate(cfg, args.target, args.duration, args.kinematic)
+    metrics = result.metrics.as_dict()
+    if args.csv:
+        result.trace.write_csv(args.csv)
+    if args.plot:
+        mode = "kinematic" if args.kinematic else "closed loop"
+        plot_simulation(args.plot, result.trace.columns, f"cranegw simulate: {result.planner}, {mode}, "
+                        f"target {args.target:g} m")
+    if args.json:
+        print(json.dumps({"planner": result.planner, "kinematic": result.kinematic, "target_m": args.target,
+                          **metrics}))
+    else:
+        print(f"planner {result.planner} ({'kinematic' if args.kinematic else 'closed loop'}), "
+              f"target {args.target:g} m, {args.duration:g} s; the paper's Table-I indices:")
+        print_metrics(metrics)
+        for what, path in (("plot", args.plot), ("CSV", args.csv)):
+            if path:
+                print(f"  {what}: {path}")
+    return ExitCode.OK
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    import asyncio
+
+    from cranegw.daemon.service import serve
+    from cranegw.io.bus import parse_bus_spec
+    from cranegw.io.logfmt import setup_logging
+
+    setup_logging(args.verbose)
+    cfg = _config(args)
+    if args.bus:
+        interface, channel = parse_bus_spec(args.bus)
+        cfg = with_overrides(cfg, bus={"interface": interface, "channel": channel})
+    daemon = {key: value for key, value in (("socket", args.socket), ("log_dir", args.log_dir),
+                                            ("tick_source", args.tick_source)) if value is not None}
+    if daemon:
+        cfg = with_overrides(cfg, daemon=daemon)
+    return asyncio.run(serve(cfg))
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    import asyncio
+
+    from cranegw.analysis.plotting import plot_demo
+    from cranegw.cli.demo import run_demo
+
+    cfg = _config(args)
+    result = asyncio.run(run_demo(cfg, args.target, args.duration, realtime=args.realtime, log_dir=args.log_dir))
+    metrics = result.metrics.as_dict()
+    plot = args.plot or str(result.log_dir / "demo.png")
+    plot_demo(plot, result.records, f"cranegw demo: {result.daemon.gateway.axis.law.planner.kind} over CAN "
+                                    f"({'real time' if args.realtime else 'lockstep'}), target {args.target:g} m")
+    if args.json:
+        print(json.dumps({"planner": result.daemon.gateway.axis.law.planner.kind, "target_m": args.target,
+                          **metrics, "log": [str(p) for p in result.log_paths], "plot": plot,
+                          "wall_s": result.wall_s, "ticks": result.daemon.stats.ticks}))
+    else:
+        print(f"demo: {result.daemon.gateway.axis.law.planner.kind} over a virtual CAN bus with the simulated drive, "
+              f"{'real time' if args.realtime else 'lockstep'}: {args.duration:g} s in {result.wall_s:.2f} s wall; "
+              "the paper's Table-I indices:")
+        print_metrics(metrics)
+        print(f"  MCAP log: {', '.join(str(p) for p in result.log_paths)}")
+        print(f"  plot:     {plot}")
+    return ExitCode.OK
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from cranegw.analysis import replay
+    from cranegw.core.metrics import SettleRule
+    from cranegw.log.canframes import export_candump
+    from cranegw.log.reader import log_files
+
+    for name in args.files:
+        if not Path(name).exists():
+            raise ValueError(f"{name}: no such file or directory")
+    if args.start is not None and args.end is not None and args.end <= args.start:
+        raise ValueError(f"--end {args.end:g} must be after --start {args.start:g}")
+    files = log_files(args.files)
+    if not files:
+        raise ValueError(f"no MCAP files in {', '.join(args.files)}")
+    files, note = replay.select_run(files)
+    if note:
+        print(f"cranegw replay: {note}", file=sys.stderr)
+    if args.play:
+        from cranegw.io.bus import parse_bus_spec
+
+        interface, channel = parse_bus_spec(args.play)
+        with can.Bus(interface=interface, channel=channel) as bus:
+            sent = replay.play(files, bus, args.speed, args.loop, args.start, args.end)
+        print(f"sent {sent} frames to {args.play}")
+        return ExitCode.OK
+    if args.export_candump:
+        with open(args.export_candump, "w", encoding="utf-8") as out:
+            n = export_candump(files, out)
+        print(f"wrote {n} frames to {args.export_candump}")
+        return ExitCode.OK
+    run = replay.load_run(files, args.start, args.end)
+    if not run.ticks:
+        raise RuntimeError(f"{', '.join(str(f) for f in files)}: no readable ticks (a file cut short before its "
+                           "first chunk, or a window without ticks)")
+    if args.rerun:
+        cfg = load_config(args.config) if args.config else replay.config_of(files)
+        result = replay.rerun(files, cfg)
+        print(f"rerun: {result.ticks} commands compared, {result.differing} differ, largest difference "
+              f"{result.worst_force_n:.6g} N" + (f"; first: {result.first_difference}" if result.first_difference
+                                                  else ""))
+        return ExitCode.OK if result.differing == 0 and result.ticks > 0 else ExitCode.FAILED
+    cfg = replay.config_of(files)
+    summary = replay.analyse(run, SettleRule.from_config(cfg.planner))
+    if args.csv:
+        replay.write_csv(run, args.csv)
+    if args.plot:
+        replay.plot(run, args.plot)
+    if args.json:
+        print(replay.summary_json(summary))
+    else:
+        replay.print_summary(summary, files)
+    return ExitCode.OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="cranegw", description=__doc__, epilog=exitcodes.summary(),
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    sim = sub.add_parser("simulate", help="run planner, controller and crane model offline, without CAN")
+    sim.add_argument("--config", help="YAML config (default: built-in, the paper's crane)")
+    sim.add_argument("--planner", choices=PLANNERS, help="override planner.kind")
+    sim.add_argument("--target", type=finite_float, default=0.6, help="target trolley position, m (0.6)")
+    sim.add_argument("--duration", type=positive_float, default=15.0, help="simulated time, s (15)")
+    sim.add_argument("--kinematic", action="store_true",
+                     help="the paper's kinematic simulation (planned acceleration into (4), no forces)")
+    sim.add_argument("--json", action="store_true", help="print one JSON object with the Table-I indices")
+    sim.add_argument("--plot", metavar="OUT.png", help="draw position, swing angle and force")
+    sim.add_argument("--csv", metavar="OUT.csv", help="write the per-tick signals")
+    sim.set_defaults(func=_cmd_simulate)
+
+    run = sub.add_parser("run", help="the gateway daemon (foreground; systemd Type=notify)")
+    run.add_argument("--config", help="YAML config (default: built-in, the paper's crane)")
+    run.add_argument("--bus", metavar="INTERFACE:CHANNEL",
+                     help="override bus.*: socketcan:can0, socketcan:vcan0, virtual:demo, remote:ws://127.0.0.1:54701/")
+    run.add_argument("--socket", metavar="PATH", help="override daemon.socket (control socket path)")
+    run.add_argument("--log-dir", metavar="DIR", help="override daemon.log_dir (MCAP files)")
+    run.add_argument("--planner", choices=PLANNERS, help="override planner.kind")
+    run.add_argument("--tick-source", choices=TICK_SOURCES, help="override daemon.tick_source")
+    run.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    run.set_defaults(func=_cmd_run)
+
+    demo = sub.add_parser("demo", help="daemon + simulated drive in one process on a virtual bus: move to 0.6 m")
+    demo.add_argument("--config", help="YAML config (default: built-in, the paper's crane)")
+    demo.add_argument("--planner", choices=PLANNERS, help="override planner.kind")
+    demo.add_argument("--target", type=finite_float, default=0.6, help="target trolley position, m (0.6)")
+    demo.add_argument("--duration", type=positive_float, default=15.0, help="time recorded after the move, s (15)")
+    demo.add_argument("--realtime", action="store_true", help="timer ticks in real time instead of lockstep")
+    demo.add_argument("--json", action="store_true", help="print one JSON object (keys as simulate --json)")
+    demo.add_argument("--plot", metavar="OUT.png", help="plot file (default: demo.png in the log directory)")
+    demo.add_argument("--log-dir", metavar="DIR", default="./cranegw-logs", help="MCAP log directory (./cranegw-logs)")
+    demo.set_defaults(func=_cmd_demo)
+
+    rep = sub.add_parser("replay", help="analyse, re-send or re-run MCAP logs (a rotated set reads as one run)")
+    rep.add_argument("files", nargs="+", metavar="FILE", help="MCAP files or log directories")
+    rep.add_argument("--json", action="store_true", help="print one JSON object")
+    rep.add_argument("--plot", metavar="OUT.png", help="planned and actual position, swing, force, tick lateness")
+    rep.add_argument("--csv", metavar="OUT.csv", help="write the tick records")
+    rep.add_argument("--start", type=finite_float, metavar="S", help="from S seconds after the log's start")
+    rep.add_argument("--end", type=finite_float, metavar="S", help="up to S seconds after the log's start")
+    rep.add_argument("--play", metavar="INTERFACE:CHANNEL", help="re-send the logged frames onto a bus")
+    rep.add_argument("--speed", type=positive_float, default=1.0, help="--play speed factor (1)")
+    rep.add_argument("--loop", action="store_true", help="--play over and over")
+    rep.add_argument("--rerun", action="store_true",
+                     help="feed the logged inputs through a fresh gateway of the current code; exit 0 only if "
+                          "every command agrees bit for bit")
+    rep.add_argument("--config", help="--rerun with this config instead of the one logged in the file")
+    rep.add_argument("--export-candump", metavar="OUT.log", help="write can-utils candump -l format")
+    rep.set_defaults(func=_cmd_replay)
+
+    add_operator_commands(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (ConfigError, ValueError) as exc:
+        print(f"cranegw: {exc}", file=sys.stderr)
+        return ExitCode.USAGE
+    except OSError as exc:
+        print(f"cranegw: {exc.strerror or exc}: {exc.filename or ''}".rstrip(": "), file=sys.stderr)
+        return ExitCode.USAGE
+    except RuntimeError as exc:  # the operation ran and failed: a demo that faulted, a log that cannot be finished
+        print(f"cranegw: {exc}", file=sys.stderr)
+        return ExitCode.FAILED
+
+
+def entry() -> int:
+    """The `cranegw` command: `main` as a process of its own."""
+    # `cranegw status | head` ends quietly, like any CLI tool (only here: a library caller keeps its own)
+    signal.signal(signal.SIGPIPE, signal.SIG_DFL)
+    return main()
+
+
+if __name__ == "__main__":
+    sys.exit(entry())

@@ -1,0 +1,206 @@
+"""The operator commands of `cranegw`: they talk to a running daemon over its control socket.
+
+The socket is `--socket PATH`, else `$CRANEGW_SOCKET`, else daemon.socket's default
+(/run/cranegw/cranegw.sock). `config check FILE` validates a config and its frame mapping offline.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from typing import Any, TextIO
+
+from cranegw.cli.exitcodes import ExitCode
+from cranegw.control.client import ControlClient, NoDaemon, default_socket
+from cranegw.control.commands import COMMANDS, TargetError, finite_metres
+
+WAIT_POLL_S = 0.05
+WATCH_REFRESH_S = 0.25
+
+
+def finite_float(text: str) -> float:
+    """argparse type: a finite number (refuses nan, inf and overflowing literals such as 1e999)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    try:
+        return finite_metres(value)
+    except TargetError:
+        raise argparse.ArgumentTypeError(f"not a finite number: {text!r}") from None
+
+
+def positive_float(text: str) -> float:
+    value = finite_float(text)
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"must be positive: {text!r}")
+    return value
+
+
+def socket_path(args: argparse.Namespace) -> str:
+    return default_socket(args.socket)
+
+
+def wait_settled(client: ControlClient, target: float, timeout_s: float, out: TextIO) -> int:
+    """Poll status until the move to `target` settled by the daemon's settle rule (0), failed or ran out of
+    time."""
+    deadline = time.monotonic() + timeout_s
+    status: dict[str, Any] = {}
+    while True:
+        status = client.request("status")
+        state = status.get("state")
+        if state == "FAULT":
+            print(f"cranegw: fault during the move: {status.get('fault')}", file=sys.stderr)
+            return ExitCode.FAILED
+        moved_to = status.get("target_m")
+        if state == "DISABLED" or moved_to is None or abs(moved_to - target) > 1e-9:
+            print(f"cranegw: the move to {target:g} m was superseded (now {state}, target "
+                  f"{_fmt(moved_to, '.4f', ' m')})", file=sys.stderr)
+            return ExitCode.FAILED
+        if state == "HOLDING" and status.get("settled"):
+            print(f"settled at {status['trolley_position_m']:.4f} m, swing "
+                  f"{_fmt(status.get('swing_angle_deg'), '.3f', '°')}", file=out)
+            return ExitCode.OK
+        if time.monotonic() >= deadline:
+            print(f"cranegw: not settled within {timeout_s:g} s: {state}, x = "
+                  f"{_fmt(status.get('trolley_position_m'), '.4f', ' m')}, swing "
+                  f"{_fmt(status.get('swing_angle_deg'), '.3f', '°')}", file=sys.stderr)
+            return ExitCode.TIMEOUT
+        time.sleep(WAIT_POLL_S)
+
+
+def _fmt(value: Any, spec: str, unit: str = "") -> str:
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
+        return "—"
+    return f"{value:{spec}}{unit}"
+
+
+def format_status(status: dict[str, Any]) -> str:
+    """The human-readable status: one quantity per line."""
+    ticks = status.get("tick_stats") or {}
+    lines = [
+        f"state      {status.get('state')}",
+        f"position   {_fmt(status.get('trolley_position_m'), '.4f', ' m')}",
+        f"target     {_fmt(status.get('target_m'), '.4f', ' m')}",
+        f"swing      {_fmt(status.get('swing_angle_deg'), '+.3f', '°')}",
+        f"force      {_fmt(status.get('force_n'), '+.2f', ' N')}",
+        f"fault      {status.get('fault') or '—'}",
+        f"planner    {status.get('planner', '—')}",
+        f"ticks      {status.get('ticks', '—')} (missed {status.get('missed_ticks', '—')}); lateness p50 "
+        f"{_fmt(ticks.get('lateness_p50_ms'), '.3f')}, p99 {_fmt(ticks.get('lateness_p99_ms'), '.3f')}, max "
+        f"{_fmt(ticks.get('lateness_max_ms'), '.3f', ' ms')} over the run",
+        f"frames     rejected {status.get('frames_rejected', '—')}",
+    ]
+    return "\n".join(lines)
+
+
+def _report(reply: dict[str, Any], out: TextIO) -> int:
+    if reply["ok"]:
+        print(reply.get("message", "ok"), file=out)
+        return ExitCode.OK
+    print(f"cranegw: refused: {reply.get('error')}", file=sys.stderr)
+    return ExitCode.REFUSED
+
+
+def _connect(args: argparse.Namespace) -> ControlClient:
+    return ControlClient(socket_path(args))
+
+
+def _with_daemon(run: Any) -> Any:
+    """Maps the ways of not reaching the daemon to their exit codes and messages."""
+
+    def command(args: argparse.Namespace) -> int:
+        try:
+            return run(args)
+        except NoDaemon as exc:
+            print(f"cranegw: {exc}", file=sys.stderr)
+            return ExitCode.NO_DAEMON
+        except PermissionError as exc:
+            print(f"cranegw: refused: {socket_path(args)}: {exc.strerror} (root or the daemon's "
+                  "daemon.socket_group only)", file=sys.stderr)
+            return ExitCode.REFUSED
+
+    return command
+
+
+@_with_daemon
+def _cmd_move(args: argparse.Namespace) -> int:
+    with _connect(args) as client:
+        reply = client.request("move", args.target)
+        code = _report(reply, sys.stdout)
+        if code != ExitCode.OK or not args.wait:
+            return code
+        return wait_settled(client, args.target, args.timeout, sys.stdout)
+
+
+@_with_daemon
+def _cmd_simple(args: argparse.Namespace) -> int:
+    with _connect(args) as client:
+        return _report(client.request(args.command), sys.stdout)
+
+
+@_with_daemon
+def _cmd_status(args: argparse.Namespace) -> int:
+    with _connect(args) as client:
+        if not args.watch:
+            reply = client.request("status")
+            print(json.dumps(reply) if args.json else format_status(reply))
+            return ExitCode.OK if reply["ok"] else ExitCode.REFUSED
+        try:
+            while True:
+                reply = client.request("status")
+                if args.json:
+                    print(json.dumps(reply), flush=True)
+                else:
+                    sys.stdout.write("\x1b[H\x1b[2J" + format_status(reply) + f"\n\n{socket_path(args)}  "
+                                     f"{time.strftime('%H:%M:%S')}  (Ctrl-C ends)\n")
+                    sys.stdout.flush()
+                time.sleep(WATCH_REFRESH_S)
+        except KeyboardInterrupt:
+            return ExitCode.OK
+
+
+def _cmd_config_check(args: argparse.Namespace) -> int:
+    from cranegw.config import ConfigError, load_config
+    from cranegw.protocol import protocol_class
+
+    try:
+        cfg = load_config(args.file)
+    except ConfigError as exc:
+        problems = exc.problems
+    else:
+        problems = [f"{args.file}: {p}" for p in protocol_class(cfg.protocol).config_problems(cfg)]
+    for problem in problems:
+        print(problem)
+    return ExitCode.USAGE if problems else ExitCode.OK
+
+
+def add_operator_commands(sub: argparse._SubParsersAction) -> None:
+    """The operator commands and `config check`, added to cranegw's subcommands."""
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--socket", metavar="PATH",
+                        help="control socket (default: $CRANEGW_SOCKET, else /run/cranegw/cranegw.sock)")
+    for command in COMMANDS.values():
+        parser = sub.add_parser(command.name, parents=[common], help=command.help)
+        if command.name == "move":
+            parser.add_argument("target", metavar="TARGET_M", type=finite_float, help="target trolley position, m")
+            parser.add_argument("--wait", action="store_true",
+                                help="return once settled (exit 0), fault (1), timeout (4)")
+            parser.add_argument("--timeout", type=positive_float, default=60.0, metavar="S",
+                                help="for --wait, s (60)")
+            parser.set_defaults(func=_cmd_move)
+        elif command.name == "status":
+            parser.add_argument("--json", action="store_true", help="one JSON object (with --watch: one per line)")
+            parser.add_argument("--watch", action="store_true", help="refresh a few times a second until Ctrl-C")
+            parser.set_defaults(func=_cmd_status)
+        else:
+            parser.set_defaults(func=_cmd_simple)
+
+    config = sub.add_parser("config", help="configuration tools")
+    config_sub = config.add_subparsers(dest="config_command", required=True, metavar="ACTION")
+    check = config_sub.add_parser("check", help="validate a config and its frame mapping; print every problem")
+    check.add_argument("file", metavar="FILE", help="YAML config")
+    check.set_defaults(func=_cmd_config_check)

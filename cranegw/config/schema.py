@@ -1,0 +1,205 @@
+"""The configuration schema: every key, its unit, default and bound, in one place.
+
+The defaults are the paper's crane and gains (Sun & Fang 2013, eq. 46), so `cranegw run` without
+`--config` drives the paper's laboratory crane. `config/paper.yaml` states the same values explicitly.
+The checks (types, bounds, cross-checks) are in `cranegw.config.loading`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import can
+
+PACKAGE_DATA = Path(__file__).resolve().parents[1] / "data"
+DEFAULT_DBC = PACKAGE_DATA / "cranegw.dbc"
+
+
+def _key(default: Any, doc: str, unit: str = "", lo: float | None = None, hi: float | None = None,
+         lo_open: bool = False, choices: tuple[str, ...] | None = None) -> Any:
+    """A schema field: default, meaning, unit and bounds (inclusive unless `lo_open`)."""
+    meta = {"doc": doc, "unit": unit, "lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices}
+    if isinstance(default, (dict, list)):
+        return field(default_factory=lambda: type(default)(default), metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class CraneConfig:
+    """The crane as the planner and controller believe it (and the simulated plant, unless overridden)."""
+
+    trolley_mass_kg: float = _key(7.0, "trolley mass M", "kg", 0.01, 1e6, lo_open=True)
+    payload_mass_kg: float = _key(1.025, "payload mass m", "kg", 0.0, 1e6, lo_open=True)
+    rope_length_m: float = _key(0.75, "rope length l", "m", 0.05, 100.0)
+    gravity_m_s2: float = _key(9.8, "gravitational acceleration g", "m/s²", 9.7, 9.9)
+    friction_coulomb_n: float = _key(4.4, "girder friction fr0 in fr = fr0·tanh(ẋ/ξ) − kr·|ẋ|·ẋ", "N", 0.0, 1e5)
+    friction_xi_m_s: float = _key(0.01, "friction smoothing speed ξ", "m/s", 1e-5, 10.0)
+    friction_kr_n_s2_m2: float = _key(0.5, "friction speed coefficient kr", "N·s²/m²", -1e4, 1e4)
+
+
+@dataclass(frozen=True)
+class ReferenceConfig:
+    """The S-shaped positioning reference (47), from (k1, k2) or from the bounds (kv, ka)."""
+
+    k1_per_s: float = _key(1.2, "k1 = 2·ka/kv (ignored when kv and ka are given)", "1/s", 0.0, 100.0, lo_open=True)
+    k2_per_m: float = _key(0.48, "k2 = 2·ka/kv² (ignored when kv and ka are given)", "1/m", 0.0, 1e3, lo_open=True)
+    epsilon: float = _key(3.5, "time shift ε of (47): the start lies ε/k1 before the acceleration peak",
+                          "", 0.5, 50.0)
+    kv_m_s: float | None = _key(None, "velocity bound kv; with ka_m_s2 replaces k1, k2", "m/s", 0.0, 20.0,
+                                lo_open=True)
+    ka_m_s2: float | None = _key(None, "acceleration bound ka; with kv_m_s replaces k1, k2", "m/s²", 0.0,
+                                 20.0, lo_open=True)
+
+
+
+PLANNERS = ("reference", "sun-fang", "sun-fang-measured", "zv", "zvd")
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    kind: str = _key("sun-fang", "trajectory planner", choices=PLANNERS)
+    swing_gain: float = _key(8.0, "swing-elimination gain λ of (9); must satisfy (14): λ > 1/cos(swing_limit)",
+                             "m/(s·rad)", 0.0, 1000.0, lo_open=True)
+    swing_limit_deg: float = _key(10.0, "largest swing amplitude θmax assumed by the gain check (14)", "°",
+                                  0.0, 80.0, lo_open=True)
+    substeps: int = _key(1, "RK4 sub-steps of the pendulum model (6) per control period", "", 1, 100)
+    reference: ReferenceConfig = field(default_factory=ReferenceConfig)
+    swing_rate_filter_s: float = _key(0.01, "sun-fang-measured: time constant of the measured swing-rate filter",
+                                      "s", 0.0, 1.0)
+    invariant_filter_s: float = _key(1.5, "sun-fang-measured: time constant with which the position offset "
+                                     "left by unmodelled swing is returned to the target", "s", 0.05, 100.0)
+    settle_tolerance_m: float = _key(0.001, "a move is settled when |x − target| is within this", "m",
+                                     1e-6, 1.0)
+    settle_swing_deg: float = _key(0.5, "… and |θ| is within this", "°", 0.0, 10.0)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Fa = −kp·e − kd·ė + fr0·tanh(ẋ/ξ) − kr·|ẋ|·ẋ (+ feed-forward), saturated to force_limit_n."""
+
+    kp_n_m: float = _key(250.0, "proportional gain kp", "N/m", 0.0, 1e7)
+    kd_n_s_m: float = _key(30.0, "derivative gain kd", "N·s/m", 0.0, 1e6)
+    friction_compensation: bool = _key(True, "add the friction feed-forward fr0·tanh(ẋ/ξ) − kr·|ẋ|·ẋ")
+    acceleration_feedforward: str = _key(
+        "auto", "add (M + m)·ẍc: auto = off for the paper's open-loop planners (paper-faithful), on for "
+        "sun-fang-measured, whose swing feedback through the trolley is unstable at λ = 8 without it",
+        choices=("auto", "on", "off"))
+    velocity_filter_s: float = _key(0.01, "time constant of the trolley-velocity estimate from encoder positions",
+                                    "s", 0.0, 1.0)
+    force_limit_n: float = _key(60.0, "drive force limit; commands are saturated to ±this", "N", 0.0, 1e6,
+                                lo_open=True)
+
+
+@dataclass(frozen=True)
+class LimitsConfig:
+    travel_min_m: float = _key(-0.1, "soft travel limit, lower end: targets and positions below are refused",
+                               "m", -1e4, 1e4)
+    travel_max_m: float = _key(2.0, "soft travel limit, upper end", "m", -1e4, 1e4)
+    max_speed_m_s: float = _key(1.5, "physical top speed: an encoder step implying more is implausible", "m/s",
+                                0.0, 100.0, lo_open=True)
+    swing_max_deg: float = _key(30.0, "physical swing limit: a larger measured angle is implausible", "°",
+                                0.0, 89.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class SensorConfig:
+    """What the simulated drive's sensors deliver (and what `simulate` feeds the planner)."""
+
+    encoder_resolution_m: float = _key(1e-5, "encoder quantum (one count)", "m", 1e-9, 0.01)
+    angle_resolution_deg: float = _key(0.01, "swing-angle sensor quantum", "°", 1e-6, 1.0)
+    rate_resolution_rad_s: float = _key(1e-4, "swing-rate quantum (when the frame mapping has a swing rate; "
+                                        "without one the gateway differentiates the angle)", "rad/s", 1e-7, 1.0)
+    position_noise_m: float = _key(0.0, "encoder noise, standard deviation", "m", 0.0, 0.01)
+    angle_noise_deg: float = _key(0.0, "swing-angle noise, standard deviation", "°", 0.0, 5.0)
+    latency_s: float = _key(0.0, "sensor latency (delivered this much after sampling)", "s", 0.0, 0.1)
+    noise_seed: int = _key(1, "seed of the sensor-noise generator (runs are reproducible)", "", 0, 2**32 - 1)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The simulated plant: the physical crane, which may differ from what the planner believes."""
+
+    rope_length_m: float | None = _key(None, "actual rope length (default: crane.rope_length_m)", "m",
+                                       0.05, 100.0)
+    payload_mass_kg: float | None = _key(None, "actual payload mass (default: crane.payload_mass_kg)", "kg",
+                                         0.0, 1e6, lo_open=True)
+    model_step_s: float = _key(0.001, "integration step of the nonlinear model (force held between commands)",
+                               "s", 1e-5, 0.001)
+    initial_swing_deg: float = _key(0.0, "payload swing angle at start", "°", -45.0, 45.0)
+    watchdog_periods: float = _key(4.0, "drive watchdog: no valid command for this many periods → zero force and "
+                                   "COMMAND_TIMEOUT", "", 1.0, 100.0)
+    gust_time_s: float | None = _key(None, "time of a force impulse on the payload", "s", 0.0, 1e6)
+    gust_impulse_n_s: float = _key(0.0, "size of that impulse (horizontal, on the payload)", "N·s", -1e4, 1e4)
+    sensors: SensorConfig = field(default_factory=SensorConfig)
+
+    def plant(self, crane: CraneConfig) -> CraneConfig:
+        """The physical crane: the believed one with this section's overrides."""
+        changes = {k: v for k, v in (("rope_length_m", self.rope_length_m),
+                                     ("payload_mass_kg", self.payload_mass_kg)) if v is not None}
+        return dataclasses.replace(crane, **changes)
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    interface: str = _key("virtual", "python-can interface", choices=tuple(sorted(can.VALID_INTERFACES)))
+    channel: str = _key("cranegw", "python-can channel (can0, vcan0, a virtual bus name, ws://127.0.0.1:54701/)")
+    bitrate: int = _key(500000, "CAN bit rate (set on the interface by systemd-networkd for socketcan)",
+                        "bit/s", 10000, 1000000)
+
+
+@dataclass(frozen=True)
+class FramesConfig:
+    """Which DBC message and signal carries each role (swap the DBC and this mapping, never the code)."""
+
+    dbc: str = _key(str(DEFAULT_DBC), "DBC file defining every frame (relative paths: to the config file)")
+    roles: dict = _key({}, "role → {message: NAME, signals: {quantity: SIGNAL}}; empty: the built-in mapping")  # noqa: RUF009 (_key returns a field with a default_factory)
+
+
+TICK_SOURCES = ("timer", "lockstep", "sync")
+
+
+@dataclass(frozen=True)
+class DaemonConfig:
+    period_s: float = _key(0.005, "control period", "s", 0.001, 0.020)
+    tick_source: str = _key("timer", "what triggers a tick", choices=TICK_SOURCES)
+    socket: str = _key("/run/cranegw/cranegw.sock", "control socket path")
+    socket_group: str | None = _key(None, "group whose members may use the control socket (besides root)")
+    log_dir: str = _key("./cranegw-logs", "MCAP log directory (empty: no MCAP log, for benchmarks only)")
+    encoder_timeout_periods: float = _key(3.0, "no valid encoder frame for this many periods → FAULT", "",
+                                          1.0, 100.0)
+    e2e_fault_after: int = _key(3, "protected frames of one role not accepted in a row (CRC error, repeated, "
+                                "wrong sequence, or a tick without one) → FAULT", "", 1, 15)
+    send_fault_after: int = _key(1, "ticks in a row whose command could not be sent → FAULT; 1 (default): the "
+                                 "first send failure faults within its tick", "", 1, 100)
+    swing_loss_reaction: str = _key(
+        "stop", "sun-fang-measured, swing sensor lost while enabled: stop = controlled anti-sway stop on the "
+        "model swing, then hold (moves refused until reset); fallback = continue on the model swing, later "
+        "moves at most swing_loss_speed_m_s", choices=("stop", "fallback"))
+    swing_loss_speed_m_s: float = _key(0.2, "fallback: velocity bound kv of the moves planned after a "
+                                       "swing-sensor loss", "m/s", 0.0, 20.0, lo_open=True)
+    realtime_priority: int | None = _key(None, "SCHED_FIFO priority when the system permits (None: off)", "",
+                                         1, 99)
+    lock_memory: bool = _key(False, "mlockall() when the system permits")
+
+
+PROTOCOLS = ("dbc",)
+
+
+@dataclass(frozen=True)
+class Config:
+    protocol: str = _key("dbc", "drive protocol on the bus: dbc = the frames of `frames.dbc` with E2E protection",
+                         choices=PROTOCOLS)
+    crane: CraneConfig = field(default_factory=CraneConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    limits: LimitsConfig = field(default_factory=LimitsConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    bus: BusConfig = field(default_factory=BusConfig)
+    frames: FramesConfig = field(default_factory=FramesConfig)
+    daemon: DaemonConfig = field(default_factory=DaemonConfig)
+    source: str = field(default="<built-in defaults>", compare=False, metadata={"internal": True})
+
+

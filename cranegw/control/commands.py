@@ -1,0 +1,71 @@
+"""The operator's commands: the one list the gateway, the control socket and the CLI share.
+
+A target is in metres. It names the axis or axes it is for: a bare number on a one-axis crane, or a
+mapping axis → number (`{"trolley": 0.6}`). Anything that is not a finite number is refused here,
+before it reaches the gateway; the gateway then checks it against the travel limits.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from cranegw.core.numbers import is_real_number
+
+
+@dataclass(frozen=True)
+class Command:
+    name: str
+    help: str
+    takes_target: bool = False
+
+
+COMMANDS: dict[str, Command] = {c.name: c for c in (
+    Command("move", "move the trolley to TARGET_M (m)", takes_target=True),
+    Command("stop", "controlled anti-sway stop: at rest as soon as the limits allow, no swing left"),
+    Command("estop", "zero force and disable at once (latched FAULT; reset clears it)"),
+    Command("enable", "enable the drive and hold position"),
+    Command("disable", "disable the drive (not while moving)"),
+    Command("reset", "clear a latched fault once its cause is gone"),
+    Command("status", "state, position, swing, target, force, fault, ticks"),
+)}
+
+
+class TargetError(ValueError):
+    """A target that is not a finite number of metres for each axis."""
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + "…"
+
+
+def finite_metres(value: Any, what: str = "target") -> float:
+    """`value` as a float if it is a finite real number; TargetError otherwise."""
+    if not is_real_number(value):
+        if isinstance(value, int) and not isinstance(value, bool):
+            raise TargetError(f"{what} must be a finite number of metres, got an integer too large")
+        raise TargetError(f"{what} must be a finite number of metres, got {_short(value)}")
+    number = float(value)
+    if not math.isfinite(number):
+        raise TargetError(f"{what} must be a finite number of metres, got {number!r}")
+    return number
+
+
+def parse_target(value: Any, axes: Sequence[str]) -> tuple[float, ...]:
+    """The target of every axis (m), in the order of `axes`: a number for a one-axis crane, or a mapping
+    that names every axis."""
+    if isinstance(value, Mapping):
+        unknown = sorted(set(map(str, value)) - set(axes))
+        missing = [axis for axis in axes if axis not in value]
+        if unknown or missing:
+            raise TargetError(f"target must name the axes {', '.join(axes)}"
+                              + (f"; unknown: {', '.join(unknown)}" if unknown else "")
+                              + (f"; missing: {', '.join(missing)}" if missing else ""))
+        return tuple(finite_metres(value[axis], f"target of {axis}") for axis in axes)
+    if len(axes) != 1:
+        raise TargetError(f"target must name the axes {', '.join(axes)}, e.g. "
+                          + "{" + ", ".join(f'"{a}": 0.5' for a in axes) + "}")
+    return (finite_metres(value),)

@@ -1,0 +1,80 @@
+"""The control socket's wire protocol: one JSON object per line each way.
+
+Request: ``{"command": "move", "target": 0.6}`` (``target`` only with ``move``: a number, or a mapping
+axis → number). Reply: ``{"ok": true, "message": …, …}`` or ``{"ok": false, "error": …}``. Malformed
+JSON, a non-object, unknown keys or commands, and a target that is not a finite number (NaN, ±Infinity,
+1e999, strings, booleans, nested values) are refused here, before they reach the gateway.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from typing import Any
+
+from cranegw.control.commands import COMMANDS, TargetError, finite_metres
+from cranegw.core.numbers import json_safe
+
+
+class RequestError(ValueError):
+    """A request line that must not reach the gateway; the message is the reply's error."""
+
+
+def _refuse_constant(name: str) -> float:
+    raise RequestError(f"{name} is not a number a crane can move to")
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit] + "…"
+
+
+def parse_request(line: bytes) -> tuple[str, Any]:
+    """One request line → (command, target: None, a float in m, or a mapping axis → float in m);
+    raises RequestError for anything else."""
+    try:
+        data = json.loads(line.decode("utf-8"), parse_constant=_refuse_constant)
+    except RequestError:
+        raise
+    except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+        raise RequestError(f"malformed JSON: {exc}") from None
+    if not isinstance(data, dict):
+        raise RequestError(f"a request is a JSON object, got {type(data).__name__}")
+    unknown = sorted(set(data) - {"command", "target"})
+    if unknown:
+        raise RequestError(f"unknown keys {', '.join(repr(k) for k in unknown)} (known: command, target)")
+    command = data.get("command")
+    if not isinstance(command, str) or command not in COMMANDS:
+        raise RequestError(f"unknown command {_short(command)} (known: {', '.join(COMMANDS)})")
+    target = data.get("target")
+    if not COMMANDS[command].takes_target:
+        if target is not None:
+            raise RequestError(f"{command} takes no target")
+        return command, None
+    try:
+        if isinstance(target, Mapping):
+            return command, {str(axis): finite_metres(value, f"target of {axis}") for axis, value in target.items()}
+        return command, finite_metres(target)
+    except TargetError as exc:
+        raise RequestError(str(exc)) from None
+
+
+def encode_reply(reply: dict[str, Any]) -> bytes:
+    """One reply line; values that are not finite numbers become null (JSON has no NaN)."""
+    try:
+        text = json.dumps(reply, allow_nan=False, separators=(",", ":"))
+    except ValueError:
+        text = json.dumps(json_safe(reply), separators=(",", ":"))
+    return text.encode() + b"\n"
+
+
+def error_reply(message: str) -> bytes:
+    return encode_reply({"ok": False, "error": message})
+
+
+def encode_request(command: str, target: Any = None) -> bytes:
+    """One request line (the client's side)."""
+    message: dict[str, Any] = {"command": command}
+    if target is not None:
+        message["target"] = target
+    return json.dumps(message).encode() + b"\n"

@@ -1,0 +1,142 @@
+"""When a move is settled, and the paper's Table-I indices: one implementation for everyone.
+
+`SettleRule` is the one settle rule: the gateway ends a move by it (live, with a hold time), and the
+Table-I indices measure a record by its bands (after the fact). Its bands are the config's
+`planner.settle_tolerance_m` and `planner.settle_swing_deg` (0.5°, the paper's swing band).
+
+Definitions (Sun & Fang 2013, Table I and its text):
+- xf: the final trolley position; final error xf − target.
+- θmax: max |θ| over the record.
+- tsp: the moment after which |θ(t)| is within the swing band for good (0 if it never leaves it).
+- tst: the moment after which the trolley stays within the position band of xf for good.
+- ts = max(tsp, tst).
+- Fa,max: max |Fa|; ∫Fa² dt over the record (trapezoidal; the paper integrates 0–15 s).
+- residual swing: max |θ| over the last 3 s of the record.
+Times are measured from the start of the record (the move's start).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from cranegw.config import PlannerConfig
+
+RESIDUAL_WINDOW_S = 3.0
+
+
+@dataclass(frozen=True)
+class SettleRule:
+    """A move is settled once trolley and plan are within `position_tolerance_m` of the target, the swing
+    within `swing_deg` and the trolley slower than `speed_m_s`, all held for `hold_s`."""
+
+    position_tolerance_m: float
+    swing_deg: float
+    speed_m_s: float = 0.005
+    hold_s: float = 0.3
+
+    @classmethod
+    def from_config(cls, planner: PlannerConfig) -> SettleRule:
+        return cls(planner.settle_tolerance_m, planner.settle_swing_deg)
+
+    def holds(self, position_m: float, planned_m: float, target_m: float, swing_angle_rad: float,
+              velocity_m_s: float) -> bool:
+        """The settle criteria at one instant (without the hold time)."""
+        tol = self.position_tolerance_m
+        return (abs(position_m - target_m) <= tol and abs(planned_m - target_m) <= tol
+                and abs(math.degrees(swing_angle_rad)) <= self.swing_deg and abs(velocity_m_s) <= self.speed_m_s)
+
+
+class SettleTimer:
+    """The hold time of a `SettleRule`, fed one instant at a time (time passed in, s)."""
+
+    def __init__(self, rule: SettleRule):
+        self.rule = rule
+        self._since: float | None = None
+
+    def reset(self) -> None:
+        self._since = None
+
+    def update(self, now: float, holds: bool) -> bool:
+        """True once the criteria have held for the rule's hold time."""
+        if not holds:
+            self._since = None
+            return False
+        if self._since is None:
+            self._since = now
+        return now - self._since >= self.rule.hold_s
+
+
+@dataclass(frozen=True)
+class MoveMetrics:
+    xf_m: float
+    final_error_m: float
+    theta_max_deg: float
+    tsp_s: float | None
+    tst_s: float | None
+    ts_s: float | None
+    force_max_n: float
+    force_sq_integral_n2s: float
+    residual_swing_deg: float
+
+    def as_dict(self) -> dict[str, float | None]:
+        return asdict(self)
+
+
+def _settle_time(t: np.ndarray, inside: np.ndarray) -> float | None:
+    """The first time after which `inside` holds to the end; None if the last sample is outside."""
+    if not inside[-1]:
+        return None
+    outside = np.flatnonzero(~inside)
+    if outside.size == 0:
+        return 0.0
+    return float(t[outside[-1] + 1] - t[0])
+
+
+def move_metrics(time_s: Sequence[float], trolley_position_m: Sequence[float], swing_angle_rad: Sequence[float],
+                 force_n: Sequence[float], target_m: float, settle: SettleRule) -> MoveMetrics:
+    """Table-I indices of one move from sampled signals (all the same length, time ascending); the bands of
+    tsp and tst are those of `settle`."""
+    t = np.asarray(time_s, dtype=float)
+    x = np.asarray(trolley_position_m, dtype=float)
+    th = np.degrees(np.asarray(swing_angle_rad, dtype=float))
+    f = np.asarray(force_n, dtype=float)
+    if not (t.size == x.size == th.size == f.size) or t.size < 2:
+        raise ValueError("metrics need at least two samples of equal-length signals")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(x)) and np.all(np.isfinite(th)) and np.all(np.isfinite(f))):
+        raise ValueError("metrics need finite signals")
+    if np.any(np.diff(t) <= 0):
+        raise ValueError("metrics need strictly ascending time")
+    xf = float(x[-1])
+    tsp = _settle_time(t, np.abs(th) <= settle.swing_deg)
+    tst = _settle_time(t, np.abs(x - xf) <= settle.position_tolerance_m)
+    ts = None if tsp is None or tst is None else max(tsp, tst)
+    tail = t >= t[-1] - RESIDUAL_WINDOW_S
+    return MoveMetrics(
+        xf_m=xf,
+        final_error_m=xf - target_m,
+        theta_max_deg=float(np.max(np.abs(th))),
+        tsp_s=tsp,
+        tst_s=tst,
+        ts_s=ts,
+        force_max_n=float(np.max(np.abs(f))),
+        force_sq_integral_n2s=float(np.sum(0.5 * (f[1:] ** 2 + f[:-1] ** 2) * np.diff(t))),
+        residual_swing_deg=float(np.max(np.abs(th[tail]))),
+    )
+
+
+PAPER_TABLE_I = {
+    "proposed (Sun & Fang 2013, experiment)": {"xf_m": 0.598, "theta_max_deg": 1.63, "ts_s": 7.5,
+                                                "force_max_n": 11.56, "force_sq_integral_n2s": 118.60},
+    "kinematic-coupling planning (Sun et al. 2012, experiment)": {
+        "xf_m": 0.596, "theta_max_deg": 2.12, "ts_s": 6.1, "force_max_n": 15.08, "force_sq_integral_n2s": 279.26},
+}
+
+
+def format_value(value: float | None, digits: int = 3) -> str:
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "—"
+    return f"{value:.{digits}f}"

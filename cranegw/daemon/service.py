@@ -1,0 +1,104 @@
+"""`cranegw run`: the daemon as a service (systemd Type=notify), composed from its shells."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import os
+import signal
+
+from cranegw.config import Config
+from cranegw.control.server import ControlServer
+from cranegw.daemon import sdnotify
+from cranegw.daemon.daemon import GatewayDaemon
+from cranegw.gateway import Event
+from cranegw.io.bus import BusError, id_filters, open_bus
+from cranegw.log.daemonlog import DaemonLog
+from cranegw.protocol import create
+
+log = logging.getLogger("cranegw")
+
+
+def _realtime(cfg: Config) -> None:
+    """SCHED_FIFO and mlockall when asked and permitted; never required."""
+    prio = cfg.daemon.realtime_priority
+    if prio is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+            log.info("SCHED_FIFO priority %d", prio)
+        except (OSError, AttributeError) as exc:
+            log.warning("SCHED_FIFO not permitted (%s): running with normal scheduling", exc)
+    if cfg.daemon.lock_memory:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.mlockall(3) != 0:  # MCL_CURRENT | MCL_FUTURE
+            log.warning("mlockall not permitted (errno %d): memory may be paged", ctypes.get_errno())
+        else:
+            log.info("memory locked (mlockall)")
+
+
+async def serve(cfg: Config) -> int:
+    """Run the daemon on `cfg` until SIGTERM or SIGINT (a controlled stop); the exit code."""
+    # kernel filters on socketcan; elsewhere python-can filters in software, which also drops error frames
+    # (bus-off would go unseen), and the gateway ignores foreign IDs itself anyway
+    filters = id_filters(create(cfg).receive_ids()) if cfg.bus.interface == "socketcan" else None
+    try:
+        bus = open_bus(cfg.bus, filters)
+    except BusError as exc:
+        log.error("%s", exc)
+        return 1
+    log.info("bus %s:%s open (%s protocol)", cfg.bus.interface, cfg.bus.channel, cfg.protocol)
+    daemon = GatewayDaemon(cfg, bus)
+    directory = cfg.daemon.log_dir
+    mcap = DaemonLog(cfg, directory) if directory else None
+    if mcap is not None:
+        mcap.attach(daemon)
+    else:
+        log.warning("MCAP logging is off (empty log directory)")
+    control = None
+    if cfg.daemon.socket:
+
+        def audit(message: str, data: dict) -> None:
+            if mcap is not None:
+                mcap.event(Event(daemon.now(), "audit", message, data))
+
+        control = ControlServer(cfg.daemon.socket, daemon, cfg.daemon.socket_group, audit=audit)
+        try:
+            await control.start()
+        except (RuntimeError, ValueError, OSError) as exc:
+            log.error("control socket %s: %s", cfg.daemon.socket, exc)
+            if mcap is not None:
+                mcap.close()
+            bus.shutdown()
+            return 1
+        log.info("control socket %s", cfg.daemon.socket)
+    loop = asyncio.get_running_loop()
+    stopping: list[asyncio.Task] = []
+
+    def on_signal(signame: str) -> None:
+        if stopping:
+            return
+        log.info("%s: controlled stop", signame)
+        sdnotify.stopping()
+        stopping.append(loop.create_task(daemon.controlled_stop()))
+
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        loop.add_signal_handler(sig, on_signal, sig.name)
+    _realtime(cfg)
+    try:
+        await daemon.run()
+    finally:
+        if control is not None:
+            await control.close()
+        if mcap is not None:
+            mcap.close()
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            loop.remove_signal_handler(sig)
+    if stopping:
+        with contextlib.suppress(Exception):
+            await stopping[0]
+    last_log = mcap.sink.paths[-1] if mcap is not None and mcap.sink.paths else "-"
+    log.info("stopped (%s); log %s", daemon.gateway.state.value, last_log)
+    return 0

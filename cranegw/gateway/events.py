@@ -1,0 +1,34 @@
+"""What the gateway tells the log and the operator: events, and replies to requests."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+# state: a transition; fault: a latched fault or its reset; command: an operator command (accepted or
+# refused); target: a new target; sensor: the swing sensor lost or back; bus: a receive or send failure;
+# audit: what the control socket refused before it reached the gateway
+EVENT_KINDS = ("state", "fault", "command", "target", "sensor", "bus", "audit")
+
+
+@dataclass
+class Event:
+    """Something the log and the operator must know, at `time` (s, the gateway's clock)."""
+
+    time: float
+    kind: str
+    message: str
+    data: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Reply:
+    ok: bool
+    message: str = ""
+    data: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"ok": self.ok}
+        out["message" if self.ok else "error"] = self.message
+        out.update(self.data)
+        return out

@@ -1,0 +1,449 @@
+"""The gateway's functional core: frames in, command frames out, one tick at a time, no I/O.
+
+The daemon shell feeds it received frames (`on_frame`), bus failures (`on_bus_failure`,
+`on_send_failure`), operator requests (`request`) and ticks (`tick`), each with the time on the
+monotonic clock (s) passed in, and sends the frames it returns. Everything the log needs comes back as
+data: the tick record and events. Fed the same inputs at the same times, it gives the same frames:
+`cranegw replay --rerun` feeds it a log.
+
+What it is made of:
+- a `DriveProtocol` (cranegw.protocol) that turns frames into samples and commands into frames;
+- the inputs and their supervision (cranegw.gateway.supervision);
+- the axes (cranegw.gateway.axis), each with its control law, target and settle check;
+- the state machine (cranegw.gateway.state) over all axes, latching FAULT with its reason;
+- the swing-loss mode (cranegw.gateway.swingloss).
+
+Supervision (docs/SAFETY.md has the whole fault table): every input has a freshness deadline; protected
+frames are classified end to end by the protocol and `daemon.e2e_fault_after` bad ones in a row fault;
+error frames, bus-off, a foreign frame with our command ID, implausible sensor values,
+`daemon.send_fault_after` send failures in a row, a stalled control loop and a drive that reports
+FAULT or stops its heartbeat all latch FAULT.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from cranegw.config import Config
+from cranegw.control.commands import COMMANDS, TargetError, parse_target
+from cranegw.core.numbers import is_real_number, json_safe
+from cranegw.core.sensors import Measurement
+from cranegw.gateway.axis import Axis
+from cranegw.gateway.events import Event, Reply
+from cranegw.gateway.record import tick_record
+from cranegw.gateway.state import GatewayState
+from cranegw.gateway.supervision import Input, implausible, late, make_inputs, missing
+from cranegw.gateway.swingloss import SwingLoss
+from cranegw.protocol import create
+from cranegw.protocol.base import (
+    DRIVE_STATUS,
+    HEARTBEAT,
+    POSITION,
+    SAFE_COMMAND,
+    SWING,
+    AxisCommand,
+    CommandError,
+    DriveProtocol,
+    Frame,
+    ProtocolFault,
+    Rejection,
+    inputs_of,
+)
+
+# error class bits of a SocketCAN error frame's identifier (linux/can/error.h), for the fault reason
+CAN_ERROR_CLASSES = ((0x001, "TX timeout"), (0x002, "arbitration lost"), (0x004, "controller problem"),
+                     (0x008, "protocol violation"), (0x010, "transceiver status"), (0x020, "no ACK"),
+                     (0x040, "bus-off"), (0x080, "bus error"), (0x100, "controller restarted"))
+
+
+def error_frame_reason(arbitration_id: int) -> str:
+    """What a CAN error frame reports, from its error class bits."""
+    names = [name for bit, name in CAN_ERROR_CLASSES if arbitration_id & bit]
+    return ", ".join(names) if names else f"error class 0x{arbitration_id:03X}"
+
+
+class Gateway:
+    """Supervision, state machine and the axes' control laws behind a drive protocol."""
+
+    def __init__(self, cfg: Config, protocol: DriveProtocol | None = None):
+        self.cfg = cfg
+        self.protocol = protocol or create(cfg)
+        self.period = cfg.daemon.period_s
+        self.inputs: dict[str, Input] = make_inputs(self.protocol.inputs, cfg)
+        swing = inputs_of(self.protocol, SWING)
+        swing_input = swing[0].name if swing else None
+        self.axes = tuple(Axis(spec.axis, cfg, spec.name, swing_input) for spec in inputs_of(self.protocol, POSITION))
+        self.axis_names = tuple(axis.name for axis in self.axes)
+        self.state = GatewayState.DISABLED
+        self.fault: str | None = None
+        self.events: list[Event] = []
+        self.tick_index = 0
+        self.last_tick: float | None = None
+        self.missed_ticks = 0
+        self.frames_rejected = 0
+        self.send_failures_in_row = 0
+        self.send_failures = 0
+        self.swing_loss = SwingLoss(cfg)
+        self.last_commands = [AxisCommand(0.0, False, False) for _ in self.axes]
+
+    @property
+    def axis(self) -> Axis:
+        """The axis of a one-axis crane."""
+        (axis,) = self.axes
+        return axis
+
+    @property
+    def uses_measured_swing(self) -> bool:
+        return self.axes[0].law.planner.uses_measured_swing
+
+    # ---- inputs -------------------------------------------------------------------------------------
+
+    def on_frame(self, now: float, arbitration_id: int, data: bytes, is_extended_id: bool = False,
+                 is_error_frame: bool = False, is_remote_frame: bool = False) -> str | None:
+        """Take one received frame; returns its classification (for the log) or None if ignored."""
+        if is_error_frame:
+            self._latch(now, f"CAN error frame: {error_frame_reason(arbitration_id)}")
+            return "error_frame"
+        result = self.protocol.receive(now, Frame(arbitration_id, bytes(data), is_extended_id, False, is_remote_frame))
+        if result is None:
+            return None
+        if isinstance(result, ProtocolFault):
+            self._latch(now, result.reason)
+            return result.status
+        if isinstance(result, Rejection):
+            self.frames_rejected += 1
+            if result.in_row >= result.limit:
+                self._latch(now, f"{result.input}: {result.in_row} bad frames in a row ({result.status})")
+            return result.status
+        slot = self.inputs[result.input]
+        if slot.spec.kind == HEARTBEAT:
+            slot.received_at, slot.values = now, result.values
+            return result.status
+        reason = implausible(self.cfg, slot, result)
+        if reason:
+            self._latch(now, reason)
+            return "implausible"
+        slot.values, slot.received_at, slot.fresh = result.values, now, True
+        if slot.spec.kind == DRIVE_STATUS and result.values["condition"] == "FAULT" \
+                and self.state is not GatewayState.FAULT:
+            self._latch(now, f"drive reports FAULT ({result.values['fault']})")
+        return result.status
+
+    def on_bus_failure(self, now: float, reason: str) -> None:
+        """Receive failed, bus-off, …: FAULT at once."""
+        self._event(now, "bus", f"receive failed: {reason}", {"failure": "receive", "reason": reason})
+        self._latch(now, f"bus failure: {reason}")
+
+    def on_send_failure(self, now: float, reason: str, frame_index: int = 0) -> None:
+        """Frame `frame_index` of this tick could not be sent (never retried later: the next tick sends fresh
+        frames)."""
+        self._event(now, "bus", f"send failed: {reason}", {"failure": "send", "reason": reason,
+                                                           "frame_index": frame_index})
+        self.send_failures += 1
+        self.send_failures_in_row += 1
+        limit = self.cfg.daemon.send_fault_after
+        if self.send_failures_in_row >= limit:
+            self._latch(now, f"bus failure: {self.send_failures_in_row} send failure(s) in a row "
+                             f"(daemon.send_fault_after = {limit}): {reason}")
+
+    def on_sent(self) -> None:
+        """This tick's command went out."""
+        self.send_failures_in_row = 0
+
+    # ---- operator requests --------------------------------------------------------------------------
+
+    def request(self, now: float, command: str, target: Any = None) -> Reply:
+        """An operator command (`cranegw.control.commands`); every one but status is audited as an event."""
+        spec = COMMANDS.get(command) if isinstance(command, str) else None
+        if spec is None:
+            reply = Reply(False, f"unknown command {command!r} (known: {', '.join(COMMANDS)})")
+        elif spec.takes_target:
+            reply = getattr(self, f"_on_{command}")(now, target)
+        else:
+            reply = getattr(self, f"_on_{command}")(now)
+        if command != "status":
+            logged = json_safe(target) if target is None or is_real_number(target) or isinstance(target, dict) \
+                else repr(target)
+            self._event(now, "command", f"{command} {'accepted' if reply.ok else 'refused'}: {reply.message}",
+                        {"command": command, "target": logged, "accepted": reply.ok})
+        return reply
+
+    def _on_move(self, now: float, target: Any) -> Reply:
+        try:
+            targets = parse_target(target, self.axis_names)
+        except TargetError as exc:
+            return Reply(False, str(exc))
+        lim = self.cfg.limits
+        for value in targets:
+            if not lim.travel_min_m <= value <= lim.travel_max_m:
+                return Reply(False, f"target {value:g} m outside the travel limits {lim.travel_min_m:g} … "
+                                    f"{lim.travel_max_m:g} m")
+        if not self.state.active:
+            return Reply(False, f"cannot move while {self.state.value}" +
+                         (f" ({self.fault})" if self.fault else ": enable first"))
+        loss = self.swing_loss
+        if loss.active and loss.speed_limit is None:
+            if loss.reaction == "stop":
+                return Reply(False, f"{loss.reason}: moves refused until reset")
+            if self.state is GatewayState.MOVING:
+                return Reply(False, f"{loss.reason}: let this move end; later moves are speed-limited")
+            self._limit_speed(now)
+        for axis, value in zip(self.axes, targets, strict=True):
+            old = axis.target
+            axis.retarget(value)
+            self._event(now, "target", f"target {old} → {value:g} m", {"old": old, "new": value, "axis": axis.name})
+        self._set_state(now, GatewayState.MOVING)
+        return Reply(True, "moving to " + ", ".join(f"{value:g} m" for value in targets))
+
+    def _on_stop(self, now: float) -> Reply:
+        if not self.state.active:
+            return Reply(False, f"nothing to stop while {self.state.value}")
+        stops = []
+        for axis in self.axes:
+            stop_at = axis.law.planner.stopping_position()
+            old = axis.target
+            axis.retarget(stop_at)
+            stops.append(stop_at)
+            self._event(now, "target", f"stop: target {old} → {stop_at:.4f} m",
+                        {"old": old, "new": stop_at, "axis": axis.name})
+        self._set_state(now, GatewayState.MOVING)
+        return Reply(True, "stopping at " + ", ".join(f"{value:.4f} m" for value in stops))
+
+    def _on_estop(self, now: float) -> Reply:
+        self._latch(now, "emergency stop requested by the operator")
+        return Reply(True, "zero force, drive disabled; reset to clear")
+
+    def _on_enable(self, now: float) -> Reply:
+        if self.state is GatewayState.FAULT:
+            return Reply(False, f"faulted ({self.fault}): reset first")
+        if self.swing_loss.active and self.state is GatewayState.DISABLED:
+            return Reply(False, f"{self.swing_loss.reason}: reset first")
+        if self.state is not GatewayState.DISABLED:
+            return Reply(True, f"already {self.state.value}")
+        gaps = missing(self.inputs, now)
+        if gaps:
+            return Reply(False, f"cannot enable: {gaps}")
+        self._hold_here(self._law_time(now))
+        self._set_state(now, GatewayState.HOLDING)
+        return Reply(True, "enabled, holding position")
+
+    def _on_disable(self, now: float) -> Reply:
+        if self.state is GatewayState.MOVING:
+            return Reply(False, "moving: use stop (controlled) or estop, then disable")
+        if self.state is GatewayState.FAULT:
+            return Reply(True, "faulted: the drive is already disabled")
+        self._set_state(now, GatewayState.DISABLED)
+        return Reply(True, "disabled")
+
+    def _on_reset(self, now: float) -> Reply:
+        loss = self.swing_loss
+        if self.state is not GatewayState.FAULT:
+            if not loss.active:
+                return Reply(True, f"no fault to clear ({self.state.value})")
+            if self.state is GatewayState.MOVING:
+                return Reply(False, f"{loss.reason}: moving; reset once holding")
+        gaps = missing(self.inputs, now)
+        if gaps:
+            return Reply(False, f"fault cause still present: {gaps}")
+        if loss.active:
+            self._clear_swing_loss(now)
+        if self.state is not GatewayState.FAULT:
+            return Reply(True, f"swing sensor back in use; {self.state.value}")
+        cleared = self.fault
+        self.protocol.reset()
+        self.fault = None
+        self.send_failures_in_row = 0
+        self._event(now, "fault", f"fault cleared by reset: {cleared}", {"cleared": cleared})
+        self._set_state(now, GatewayState.DISABLED)
+        return Reply(True, f"cleared: {cleared}; DISABLED")
+
+    def _on_status(self, now: float) -> Reply:
+        return Reply(True, self.state.value, self.status(now))
+
+    # ---- the tick -----------------------------------------------------------------------------------
+
+    def tick(self, now: float, missed: int = 0) -> tuple[list[Frame], dict[str, Any]]:
+        """One control period at time `now`: returns the frames to send and the tick record for the log."""
+        self.tick_index += 1
+        self.missed_ticks += missed
+        self._supervise(now)
+        active = self.state.active
+        commands = []
+        measurements = []
+        for axis in self.axes:
+            measurement = axis.measurement(self.inputs)
+            if active and self.swing_loss.active:
+                measurement = Measurement(measurement.position_m,
+                                          *self.swing_loss.model.step(now, axis.law.planner.setpoint.acceleration))
+            if active:
+                force = axis.update(now, measurement).force
+                if self.state is GatewayState.MOVING and axis.settle_reached(now, measurement.position_m,
+                                                                              self._settle_swing(axis, measurement)):
+                    self._set_state(now, GatewayState.HOLDING)
+            else:
+                self._hold_axis(axis, now)
+                force = 0.0
+            commands.append(AxisCommand(force, active, self.state is GatewayState.FAULT))
+            measurements.append(measurement)
+        frames = self._frames(now, commands)
+        axis = self.axes[0]
+        record = tick_record(self.tick_index, now, self.state.value, axis.law, measurements[0], axis.target,
+                             commands[0].force_n, active, self.missed_ticks, active and self.swing_loss.active,
+                             self.inputs)
+        for slot in self.inputs.values():
+            slot.fresh = False
+        self.last_tick = now
+        return frames, record
+
+    def _frames(self, now: float, commands: list[AxisCommand]) -> list[Frame]:
+        try:
+            frames = self.protocol.frames(now, self.state.value, commands)
+        except CommandError as exc:
+            self._latch(now, f"command cannot be encoded: {exc}")
+            commands = [SAFE_COMMAND for _ in self.axes]
+            frames = self.protocol.frames(now, self.state.value, commands)
+        self.last_commands = commands
+        return frames
+
+    def _settle_swing(self, axis: Axis, measurement: Measurement) -> float:
+        """The swing the settle rule judges: the measured one (or the model's after a loss), the planner's
+        when there is no swing sensor."""
+        if axis.swing_input is not None and self.inputs[axis.swing_input].received_at is not None:
+            return measurement.swing_angle_rad
+        return axis.law.planner.setpoint.swing_angle
+
+    def _supervise(self, now: float) -> None:
+        """Freshness deadlines, while the drive is enabled (when disabled, `enable` checks them instead)."""
+        if not self.state.active:
+            return
+        timeout = self.cfg.daemon.encoder_timeout_periods * self.period
+        if self.last_tick is not None and late(now - self.last_tick, timeout):
+            # the loop itself stalled (blocked, SIGSTOP, overload): the drive's watchdog may have cut in
+            self._latch(now, f"control loop stalled: {(now - self.last_tick) * 1000:.1f} ms between ticks "
+                             f"(deadline {timeout * 1000:.1f} ms)")
+            return
+        for axis in self.axes:
+            position = self.inputs[axis.position_input]
+            if position.received_at is not None and not position.fresh:
+                self.protocol.idle(axis.position_input)
+            if position.overdue(now):
+                self._latch(now, position.stale_message(now))
+                return
+        for slot in self.inputs.values():
+            kind = slot.spec.kind
+            if slot.received_at is None or not slot.overdue(now):
+                continue
+            if kind == SWING:
+                if self.uses_measured_swing and not self.swing_loss.active:
+                    self._swing_lost(now, slot.stale_message(now, " lost"))
+            elif kind == DRIVE_STATUS:
+                self._latch(now, slot.stale_message(now))
+                return
+        for slot in self.inputs.values():
+            if slot.spec.kind == HEARTBEAT and slot.received_at is not None and slot.overdue(now):
+                self._latch(now, slot.stale_message(now))
+                return
+
+    def _swing_lost(self, now: float, why: str) -> None:
+        """Continue on the model swing from where the measured one left off."""
+        sp = self.axes[0].law.planner.setpoint
+        self.swing_loss.begin(self.last_tick if self.last_tick is not None else now, why, sp.swing_angle,
+                              sp.swing_rate)
+        reaction = self.swing_loss.reaction
+        if reaction == "stop":
+            what = "controlled stop on the model swing, moves refused until reset"
+            if self.state is GatewayState.MOVING:
+                for axis in self.axes:
+                    stop_at = axis.law.planner.stopping_position()
+                    old = axis.target
+                    axis.retarget(stop_at)
+                    self._event(now, "target", f"swing sensor lost: target {old} → {stop_at:.4f} m",
+                                {"old": old, "new": stop_at, "axis": axis.name})
+        else:
+            what = (f"continuing on the model swing, later moves at most "
+                    f"{self.swing_loss.speed_m_s:g} m/s")
+        self._event(now, "sensor", f"{why}: {what}", {"reason": why, "reaction": reaction, "swing_source": "model"})
+
+    def _limit_speed(self, now: float) -> None:
+        """Re-plan at rest here with the reference's velocity bound lowered to swing_loss_speed_m_s."""
+        for axis in self.axes:
+            self._rebuild_axis(axis, now, self.swing_loss.slow_curve(axis.law.planner.reference.curve))
+        kv = self.swing_loss.speed_limit
+        self._event(now, "sensor", f"swing sensor lost: moves speed-limited to {kv:g} m/s",
+                    {"speed_limit_m_s": kv, "reset_time_s": self._law_time(now)})
+
+    def _clear_swing_loss(self, now: float) -> None:
+        cleared = self.swing_loss.clear()
+        for axis in self.axes:
+            self._rebuild_axis(axis, now, None)
+        self._event(now, "sensor", f"swing sensor back in use after reset ({cleared})",
+                    {"cleared": cleared, "swing_source": "measured"})
+
+    def _law_time(self, now: float) -> float:
+        """When a request restarts the control law: at the last tick, since the next one may be due already
+        (a request is served between ticks, possibly after the deadline of a tick that has not run yet)."""
+        return self.last_tick if self.last_tick is not None else now
+
+    def _rebuild_axis(self, axis: Axis, now: float, curve: Any) -> None:
+        """A fresh control law at rest where the trolley is (only ever while holding or disabled)."""
+        measurement = axis.measurement(self.inputs)
+        swing = self.swing_loss.model.swing_angle if self.swing_loss.active else measurement.swing_angle_rad
+        axis.rebuild(self._law_time(now), curve, measurement.position_m, swing, axis.has_position(self.inputs))
+
+    def _hold_axis(self, axis: Axis, now: float) -> None:
+        measurement = axis.measurement(self.inputs)
+        axis.hold(now, measurement.position_m, measurement.swing_angle_rad, axis.has_position(self.inputs))
+
+    def _hold_here(self, now: float) -> None:
+        """Restart every axis's control law at rest where it is."""
+        for axis in self.axes:
+            self._hold_axis(axis, now)
+
+    def _set_state(self, now: float, state: GatewayState, **data: Any) -> None:
+        if state is self.state:
+            return
+        old, self.state = self.state, state
+        for axis in self.axes:
+            axis.restart_settle()
+        self._event(now, "state", f"{old.value} → {state.value}", {"old": old.value, "new": state.value, **data})
+
+    def _latch(self, now: float, reason: str) -> None:
+        if self.state is GatewayState.FAULT:
+            return
+        self.fault = reason
+        self._event(now, "fault", reason, {"reason": reason})
+        self._set_state(now, GatewayState.FAULT)
+
+    def _event(self, now: float, kind: str, message: str, data: dict[str, Any] | None = None) -> None:
+        self.events.append(Event(now, kind, message, data or {}))
+
+    def drain_events(self) -> list[Event]:
+        events, self.events = self.events, []
+        return events
+
+    def ready(self) -> bool:
+        """The bus is up and the first valid sensor frames are in (for READY=1)."""
+        return all(slot.received_at is not None for slot in self.inputs.values() if slot.spec.kind in (POSITION, SWING))
+
+    def lockstep_complete(self) -> bool:
+        """A period's frames are in: every encoder, and the drive status (the drive sends it last). A lost
+        swing sensor then does not hold lockstep up (it is supervised like any other input)."""
+        return all(slot.fresh for slot in self.inputs.values() if slot.spec.kind in (POSITION, DRIVE_STATUS))
+
+    def status(self, now: float) -> dict[str, Any]:
+        axis = self.axes[0]
+        position = self.inputs[axis.position_input].values.get("position_m")
+        swing = self.inputs[axis.swing_input].values if axis.swing_input is not None else {}
+        th = swing.get("swing_angle_rad")
+        return {
+            "state": self.state.value, "fault": self.fault,
+            "trolley_position_m": position,
+            "swing_angle_deg": math.degrees(th) if th is not None else None,
+            "target_m": axis.target, "settled": axis.settled, "force_n": self.last_commands[0].force_n,
+            "planner": axis.law.planner.kind, "protocol": self.protocol.name,
+            "ticks": self.tick_index, "missed_ticks": self.missed_ticks,
+            "frames_rejected": self.frames_rejected, "send_failures": self.send_failures,
+            "degraded": self.swing_loss.reason, "speed_limit_m_s": self.swing_loss.speed_limit,
+            "e2e": self.protocol.e2e_counts(),
+        }

@@ -1,0 +1,21 @@
+"""The gateway's state machine: DISABLED → HOLDING (enabled, holding position) → MOVING → HOLDING.
+
+FAULT is latched with its reason (zero force, drive disabled, quick stop) and only `reset` clears it,
+once its cause is gone. Start-up is always DISABLED: a restart never resumes motion.
+"""
+
+from __future__ import annotations
+
+import enum
+
+
+class GatewayState(enum.Enum):
+    DISABLED = "DISABLED"
+    HOLDING = "HOLDING"
+    MOVING = "MOVING"
+    FAULT = "FAULT"
+
+    @property
+    def active(self) -> bool:
+        """The drive is enabled and the control law runs."""
+        return self in (GatewayState.HOLDING, GatewayState.MOVING)

@@ -1,0 +1,83 @@
+"""Supervision of the gateway's inputs: the newest sample of each, its freshness and its plausibility.
+
+Every input has a freshness deadline on the monotonic clock the shell passes in (bus timestamps never
+enter here): its own (a heartbeat's), else `daemon.encoder_timeout_periods` periods. A sample is
+implausible when it lies outside what the crane can physically do: a position outside the travel
+limits or a step faster than the top speed, a swing beyond the physical swing limit.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from cranegw.config import Config
+from cranegw.protocol.base import HEARTBEAT, POSITION, SWING, InputSpec, Sample
+
+# a position step may exceed the top speed by this many encoder steps (quantisation, sampling jitter)
+JUMP_ALLOWANCE_STEPS = 3
+
+
+def late(age: float, deadline: float) -> bool:
+    """Past the deadline by more than rounding (1 ns): a sample exactly one deadline old is still on time."""
+    return age > deadline + 1e-9
+
+
+class Input:
+    """The newest accepted sample of one input, with its receive time (s)."""
+
+    __slots__ = ("deadline", "fresh", "received_at", "spec", "values")
+
+    def __init__(self, spec: InputSpec, deadline: float):
+        self.spec = spec
+        self.deadline = deadline
+        self.values: dict[str, Any] = {}
+        self.received_at: float | None = None
+        self.fresh = False           # a new accepted sample since the last tick
+
+    def age(self, now: float) -> float:
+        return math.inf if self.received_at is None else now - self.received_at
+
+    def overdue(self, now: float) -> bool:
+        return late(self.age(now), self.deadline)
+
+    def stale_message(self, now: float, lost: str = "") -> str:
+        """`<label>[ lost]: no valid frame for … ms (deadline … ms)`."""
+        what = "none" if self.spec.kind == HEARTBEAT else "no valid frame"
+        return (f"{self.spec.label}{lost}: {what} for {self.age(now) * 1000:.1f} ms "
+                f"(deadline {self.deadline * 1000:.1f} ms)")
+
+
+def make_inputs(specs: tuple[InputSpec, ...], cfg: Config) -> dict[str, Input]:
+    default = cfg.daemon.encoder_timeout_periods * cfg.daemon.period_s
+    return {spec.name: Input(spec, spec.timeout_s if spec.timeout_s is not None else default) for spec in specs}
+
+
+def implausible(cfg: Config, slot: Input, sample: Sample) -> str | None:
+    """Why a sample cannot be true of the crane, or None."""
+    limits = cfg.limits
+    kind = slot.spec.kind
+    if kind == POSITION:
+        x = sample.values["position_m"]
+        if not limits.travel_min_m <= x <= limits.travel_max_m:
+            return f"trolley position {x:.4f} m outside the travel limits {limits.travel_min_m:g} … " \
+                   f"{limits.travel_max_m:g} m"
+        if slot.values and sample.steps is not None:
+            step = abs(x - slot.values["position_m"])
+            allowed = (limits.max_speed_m_s * sample.steps * cfg.daemon.period_s
+                       + JUMP_ALLOWANCE_STEPS * slot.spec.resolution)
+            if step > allowed:
+                return f"{slot.spec.label} jumped {step * 1000:.2f} mm in {sample.steps} period(s): more than the " \
+                       f"physical top speed {limits.max_speed_m_s:g} m/s allows"
+    elif kind == SWING:
+        th = sample.values["swing_angle_rad"]
+        if abs(th) > math.radians(limits.swing_max_deg):
+            return f"swing angle {math.degrees(th):.2f}° beyond the physical limit {limits.swing_max_deg:g}°"
+    return None
+
+
+def missing(inputs: dict[str, Input], now: float) -> str:
+    """The inputs an enable needs that are not fresh, or "" (a heartbeat is not needed to enable)."""
+    stale = [f"{name} (age {slot.age(now) * 1000:.0f} ms)" if slot.received_at is not None else f"{name} (none yet)"
+             for name, slot in inputs.items() if slot.spec.kind != HEARTBEAT and slot.overdue(now)]
+    return ("no fresh " + ", ".join(stale)) if stale else ""

@@ -1,0 +1,218 @@
+"""Reading the daemon's logs: a rotated set (or a directory) as one run, a file cut short read to its damage.
+
+`read_messages` yields in log-time order; `read_in_sequence` in the order the daemon logged (its
+sequence numbers), which is what a rerun needs. A file cut short by SIGKILL is read up to the damage
+(its last, unfinished chunk is lost).
+"""
+
+from __future__ import annotations
+
+import heapq
+import os
+import struct
+import zlib
+from collections.abc import Iterable, Iterator
+from io import BytesIO
+from pathlib import Path
+from typing import Any
+
+import zstandard
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, Metadata
+from mcap.records import Message as McapMessage
+from mcap.stream_reader import StreamReader
+
+from cranegw.log import rotation
+from cranegw.log.encoding import decode_message
+from cranegw.log.mcapfile import MSG_FIELDS, MSG_FIXED, RECORD_HEADER
+
+PathsOrDir = str | os.PathLike | Iterable[str | os.PathLike]
+
+# What a file cut short (SIGKILL, full disk) raises when read past its end.
+_DAMAGE = (McapError, zstandard.ZstdError, struct.error, ValueError, EOFError, UnicodeDecodeError)
+
+
+def log_files(paths_or_dir: PathsOrDir) -> list[Path]:
+    """The MCAP files of a directory (or given as paths), in the order they were written."""
+    items = [paths_or_dir] if isinstance(paths_or_dir, (str, os.PathLike)) else list(paths_or_dir)
+    files: list[Path] = []
+    for item in map(Path, items):
+        if item.is_dir():
+            files += sorted(item.glob("*.mcap"), key=lambda p: rotation.log_sort_key(p.name))
+        else:
+            files.append(item)
+    return files
+
+
+def _records(path: Path) -> Iterator[Any]:
+    """The top-level records of a file, up to its end or to the first damage (a file cut short)."""
+    with open(path, "rb") as stream:
+        records = StreamReader(stream, emit_chunks=True, record_size_limit=1 << 30).records
+        while True:
+            try:
+                record = next(records)
+            except StopIteration:
+                return
+            except _DAMAGE:
+                return
+            yield record
+
+
+def _chunk_body(chunk: Chunk) -> bytes | None:
+    """The uncompressed records of a chunk, or None if the chunk is damaged."""
+    try:
+        if chunk.compression == "zstd":
+            body = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
+        elif chunk.compression == "":
+            body = chunk.data
+        else:
+            raise McapError(f"unsupported chunk compression {chunk.compression!r}")
+    except zstandard.ZstdError:
+        return None
+    if len(body) != chunk.uncompressed_size or (chunk.uncompressed_crc and zlib.crc32(body) != chunk.uncompressed_crc):
+        return None
+    return body
+
+
+def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | None, end_ns: int | None,
+                   counts: dict[str, int] | None = None) -> Iterator[tuple[int, int, str, bytes]]:
+    """(log time, order, topic, data) of one file in log-time order; topics in `counts` are counted there.
+
+    Messages are held back until a chunk starting later is read, so the order is exact as long as no
+    message is older than the start of a chunk written before it (the writer closes chunks in time).
+    """
+    channels: dict[int, str] = {}
+    pending: list[tuple[int, int, str, bytes]] = []
+    order = 0
+
+    def wanted(channel_id: int, log_time: int) -> str | None:
+        topic = channels.get(channel_id)
+        if topic is None or (topics is not None and topic not in topics):
+            return None
+        if (start_ns is not None and log_time < start_ns) or (end_ns is not None and log_time >= end_ns):
+            return None
+        return topic
+
+    for record in _records(path):
+        if isinstance(record, Channel):
+            channels[record.id] = record.topic
+        elif isinstance(record, Chunk):
+            while pending and pending[0][0] < record.message_start_time:
+                yield heapq.heappop(pending)
+            if (end_ns is not None and record.message_start_time >= end_ns) or (
+                    start_ns is not None and record.message_end_time < start_ns):
+                continue
+            body = _chunk_body(record)
+            if body is None:
+                break
+            pos, size = 0, len(body)
+            while pos + 9 <= size:
+                opcode, length = RECORD_HEADER.unpack_from(body, pos)
+                begin, pos = pos + 9, pos + 9 + length
+                if pos > size:
+                    break
+                if opcode == Opcode.MESSAGE:
+                    channel_id, _seq, log_time, _pub = MSG_FIELDS.unpack_from(body, begin)
+                    if topic := wanted(channel_id, log_time):
+                        if counts is not None and topic in counts:
+                            counts[topic] += 1
+                            continue
+                        heapq.heappush(pending, (log_time, order, topic, body[begin + MSG_FIXED:pos]))
+                        order += 1
+                elif opcode == Opcode.CHANNEL:
+                    channel = Channel.read(ReadDataStream(BytesIO(body[begin:pos])))
+                    channels[channel.id] = channel.topic
+        elif isinstance(record, McapMessage) and (topic := wanted(record.channel_id, record.log_time)):
+            if counts is not None and topic in counts:
+                counts[topic] += 1
+                continue
+            heapq.heappush(pending, (record.log_time, order, topic, record.data))
+            order += 1
+    while pending:
+        yield heapq.heappop(pending)
+
+
+def read_raw_messages(paths_or_dir: PathsOrDir, topics: Iterable[str] | None = None,
+                      start_ns: int | None = None, end_ns: int | None = None,
+                      counts: dict[str, int] | None = None) -> Iterator[tuple[str, int, bytes]]:
+    """(topic, log_time_ns, JSON bytes) of a rotated set as one run, in log-time order; [start_ns, end_ns).
+
+    Messages of the topics that are keys of `counts` are only counted into it (nothing decoded nor
+    ordered: counting the frames of an hour costs a fraction of yielding them).
+    """
+    wanted = frozenset(topics) if topics is not None else None
+    iterators = [
+        ((log_time, index, order, topic, data) for log_time, order, topic, data
+         in _file_messages(path, wanted, start_ns, end_ns, counts))
+        for index, path in enumerate(log_files(paths_or_dir))
+    ]
+    for log_time, _index, _order, topic, data in heapq.merge(*iterators):
+        yield topic, log_time, data
+
+
+def read_messages(paths_or_dir: PathsOrDir, topics: Iterable[str] | None = None,
+                  start_ns: int | None = None, end_ns: int | None = None) -> Iterator[tuple[str, int, dict]]:
+    """(topic, log_time_ns, message) of a rotated set (or a directory) as one run, in log-time order.
+
+    Only messages with start_ns ≤ log_time < end_ns are read. A file cut short by SIGKILL is read up to
+    the damage (its last, unfinished chunk is lost).
+    """
+    for topic, log_time, data in read_raw_messages(paths_or_dir, topics, start_ns, end_ns):
+        yield topic, log_time, decode_message(data)
+
+
+def read_metadata(path: str | os.PathLike) -> dict[str, dict[str, str]]:
+    """The metadata records of one file (name → key/value), e.g. `cranegw.config` and `cranegw.version`."""
+    return {r.name: dict(r.metadata) for r in _records(Path(path)) if isinstance(r, Metadata)}
+
+
+
+
+class LogOrderError(ValueError):
+    """The messages of a log are not in the order of their sequence numbers (not a cranegw daemon log)."""
+
+
+def read_in_sequence(paths_or_dir: PathsOrDir, topics: Iterable[str] | None = None
+                     ) -> Iterator[tuple[int, int, str, bytes]]:
+    """(sequence, publish time ns, topic, JSON bytes) of a rotated set in the order the daemon logged them.
+
+    The daemon's sinks number every message; a chunk holds a run of consecutive numbers, grouped by
+    channel, so each chunk is put back in order on its own. Messages without a number (0: a drop report)
+    are skipped. Raises `LogOrderError` if a chunk reaches back before the one written before it.
+    """
+    wanted = frozenset(topics) if topics is not None else None
+    last = 0
+    for path in log_files(paths_or_dir):
+        channels: dict[int, str] = {}
+        for record in _records(path):
+            if isinstance(record, Channel):
+                channels[record.id] = record.topic
+                continue
+            if not isinstance(record, Chunk):
+                continue
+            body = _chunk_body(record)
+            if body is None:
+                break
+            messages = []
+            pos, size = 0, len(body)
+            while pos + 9 <= size:
+                opcode, length = RECORD_HEADER.unpack_from(body, pos)
+                begin, pos = pos + 9, pos + 9 + length
+                if pos > size:
+                    break
+                if opcode == Opcode.MESSAGE:
+                    channel_id, sequence, _log_time, publish = MSG_FIELDS.unpack_from(body, begin)
+                    topic = channels.get(channel_id)
+                    if sequence and topic is not None and (wanted is None or topic in wanted):
+                        messages.append((sequence, publish, topic, body[begin + MSG_FIXED:pos]))
+                elif opcode == Opcode.CHANNEL:
+                    channel = Channel.read(ReadDataStream(BytesIO(body[begin:pos])))
+                    channels[channel.id] = channel.topic
+            messages.sort()
+            if messages and messages[0][0] <= last:
+                raise LogOrderError(f"{path.name}: message {messages[0][0]} after message {last}")
+            if messages:
+                last = messages[-1][0]
+            yield from messages

@@ -1,0 +1,155 @@
+"""The drive-protocol interface: frames in and out of the gateway, in the crane's own quantities.
+
+A protocol is to the gateway what a python-can interface is to `can.BusABC`: one small interface, and a
+plugin per way of talking to drives and sensors. It turns received frames into typed results (a
+`Sample` of an input, a `Rejection` by its end-to-end check, a `ProtocolFault`), turns the axes' force
+commands into the frames of one tick, and owns the frames sent at start-up and shut-down. It keeps no
+clock: every call gets the time (s, the gateway's monotonic clock) passed in.
+
+Inputs are what the gateway supervises, each with a kind:
+- `position`: an axis encoder; `values["position_m"]` (m);
+- `swing`: the swing sensor; `values["swing_angle_rad"]` and, when it has one, `values["swing_rate_rad_s"]`;
+- `drive_status`: a drive's state; `values["condition"]` (one of `DRIVE_CONDITIONS`), `values["fault"]`
+  (the drive's fault name, "NONE" without one) and `values["actual_force_n"]` (N);
+- `heartbeat`: a node's life sign; `values["condition"]`.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, ClassVar, NamedTuple
+
+from cranegw.config import Config
+
+POSITION, SWING, DRIVE_STATUS, HEARTBEAT = "position", "swing", "drive_status", "heartbeat"
+DRIVE_CONDITIONS = ("DISABLED", "ENABLED", "QUICK_STOP", "FAULT")
+
+
+class Frame(NamedTuple):
+    """One classical CAN frame as the protocol sees it."""
+
+    arbitration_id: int
+    data: bytes
+    is_extended_id: bool = False
+    is_error_frame: bool = False
+    is_remote_frame: bool = False
+
+
+@dataclass(frozen=True)
+class InputSpec:
+    """One supervised input of the gateway."""
+
+    name: str                     # also the name in the tick record's `<name>_age_s`
+    kind: str                     # POSITION, SWING, DRIVE_STATUS or HEARTBEAT
+    axis: str | None              # the axis it belongs to; None: shared by all axes
+    label: str                    # how fault messages name it
+    timeout_s: float | None = None    # its own freshness deadline; None: daemon.encoder_timeout_periods
+    resolution: float = 0.0       # one step of its main quantity (m for a position), for plausibility
+    quantities: tuple[str, ...] = ()  # the keys of its samples' values
+
+
+@dataclass(slots=True)
+class Sample:
+    """Accepted values of one input."""
+
+    input: str
+    values: dict[str, Any]
+    steps: int | None             # sensor periods since the previous accepted sample (None: unknown)
+    status: str                   # how the frame was classified, for the log ("ok", "initial", …)
+
+
+@dataclass(frozen=True, slots=True)
+class Rejection:
+    """A frame of a protected input that its end-to-end check refused."""
+
+    input: str
+    status: str                   # "crc_error", "repeated", "wrong_sequence", …
+    in_row: int                   # results in a row not accepted, this one included
+    limit: int                    # this many in a row are a fault
+
+
+@dataclass(frozen=True, slots=True)
+class ProtocolFault:
+    """A frame that proves something is wrong on the bus (another node sending our command)."""
+
+    reason: str
+    status: str
+
+
+@dataclass(slots=True)
+class AxisCommand:
+    """What one axis's drive is told this tick."""
+
+    force_n: float
+    enable: bool
+    quick_stop: bool
+
+
+SAFE_COMMAND = AxisCommand(0.0, False, True)
+
+Received = Sample | Rejection | ProtocolFault
+
+
+class CommandError(ValueError):
+    """A command cannot be put into a frame (out of the frame's range, not finite)."""
+
+
+class DriveProtocol(ABC):
+    """The gateway's side of one drive protocol; one instance per gateway."""
+
+    name: ClassVar[str]
+    inputs: tuple[InputSpec, ...]
+    sync_id: int | None = None    # the frame that triggers a tick under daemon.tick_source: sync
+
+    @abstractmethod
+    def receive(self, now: float, frame: Frame) -> Received | None:
+        """Classify one received frame (not an error frame); None for a frame of no input."""
+
+    @abstractmethod
+    def idle(self, input_name: str) -> None:
+        """A tick passed without a new sample of this input (end-to-end: no new data)."""
+
+    @abstractmethod
+    def frames(self, now: float, state: str, commands: Sequence[AxisCommand]) -> list[Frame]:
+        """The frames of one tick for the gateway `state` and one command per axis; raises `CommandError`."""
+
+    @abstractmethod
+    def reset(self) -> None:
+        """The operator cleared a fault: the end-to-end checks start afresh."""
+
+    @abstractmethod
+    def receive_ids(self) -> list[int]:
+        """The 11-bit identifiers the gateway must receive (kernel filters on socketcan)."""
+
+    @classmethod
+    def config_problems(cls, cfg: Config) -> list[str]:
+        """Every problem of the config for this protocol, one line each (`cranegw config check`)."""
+        return []
+
+    def start(self, now: float) -> list[Frame]:
+        """Frames to send once, before the first tick."""
+        return []
+
+    def stop(self, now: float) -> list[Frame]:
+        """Frames to send once, after the last tick."""
+        return []
+
+    def e2e_counts(self) -> dict[str, dict[str, int]]:
+        """Per protected input, how many frames had each end-to-end result (for `status`)."""
+        return {}
+
+
+def inputs_of(protocol: DriveProtocol, kind: str) -> list[InputSpec]:
+    return [spec for spec in protocol.inputs if spec.kind == kind]
+
+
+def swing_has_rate(protocol: DriveProtocol) -> bool:
+    """The swing sensor reports its rate (else the gateway differentiates the angle)."""
+    return any("swing_rate_rad_s" in spec.quantities for spec in inputs_of(protocol, SWING))
+
+
+__all__ = ["DRIVE_CONDITIONS", "DRIVE_STATUS", "HEARTBEAT", "POSITION", "SAFE_COMMAND", "SWING", "AxisCommand",
+           "CommandError", "DriveProtocol", "Frame", "InputSpec", "ProtocolFault", "Received", "Rejection",
+           "Sample", "inputs_of", "swing_has_rate"]

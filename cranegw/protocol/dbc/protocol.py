@@ -1,0 +1,154 @@
+"""The DBC protocol: the gateway's own frames of `frames.dbc`, with alive counter and CRC-8 (E2E).
+
+Inputs (the built-in mapping; a role that is not mapped is no input):
+- `encoder` (role encoder): the trolley position;
+- `swing` (role swing): the swing angle, and its rate when the mapping has one;
+- `status` (role status): the drive's state, latched fault and applied force;
+- `drive_heartbeat` (role drive_heartbeat): the drive's heartbeat, due within 1.5 of its DBC cycle time.
+The protected roles go through an `E2EReceiver` each. Each tick sends the trolley command (role command)
+and, at its DBC cycle time, the gateway heartbeat with the gateway's state.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+from cranegw.config import Config
+from cranegw.protocol.base import (
+    DRIVE_STATUS,
+    HEARTBEAT,
+    POSITION,
+    SWING,
+    AxisCommand,
+    DriveProtocol,
+    Frame,
+    InputSpec,
+    ProtocolFault,
+    Received,
+    Rejection,
+    Sample,
+)
+from cranegw.protocol.dbc.check import mapping_problems
+from cranegw.protocol.dbc.codec import FrameCodec
+from cranegw.protocol.e2e import COUNTER_MODULUS, AliveCounter, E2EReceiver
+
+DEFAULT_HEARTBEAT_PERIOD_S = 0.05   # when the DBC gives the gateway heartbeat no cycle time
+HEARTBEAT_TIMEOUT_PERIODS = 1.5     # a heartbeat is late after this many of its cycle times
+
+# input name → (role, kind, label); the trolley axis's roles
+_INPUTS = (("encoder", POSITION, "encoder"), ("swing", SWING, "swing sensor"), ("status", DRIVE_STATUS, "drive status"),
+           ("drive_heartbeat", HEARTBEAT, "drive heartbeat"))
+AXIS = "trolley"
+
+
+class DbcProtocol(DriveProtocol):
+    name = "dbc"
+
+    def __init__(self, cfg: Config, codec: FrameCodec | None = None):
+        self.codec = codec or FrameCodec(cfg.frames)
+        codec = self.codec
+        self._conditions = {v: k for k, v in codec.choices("status", "drive_state").items()}
+        self._faults = {v: k for k, v in codec.choices("status", "fault_code").items()}
+        inputs = []
+        for role, kind, label in _INPUTS:
+            if not codec.has_role(role):
+                continue
+            timeout = None
+            if kind == HEARTBEAT:
+                period = codec.period_s(role)
+                if period is None:
+                    continue        # a heartbeat without a cycle time cannot be supervised
+                timeout = HEARTBEAT_TIMEOUT_PERIODS * period
+            resolution = codec.resolution(role, "trolley_position_m") if kind == POSITION else 0.0
+            quantities = tuple(self._quantities(role, dict.fromkeys(codec.quantities(role), 0)))
+            inputs.append(InputSpec(role, kind, AXIS if kind != SWING else None, label, timeout, resolution,
+                                    quantities))
+        self.inputs = tuple(inputs)
+        self._names = frozenset(spec.name for spec in inputs)
+        fault_after = cfg.daemon.e2e_fault_after
+        self._e2e = {spec.name: E2EReceiver(max_lost=1, fault_after=fault_after) for spec in self.inputs
+                     if codec.is_protected(spec.name)}
+        self._counters: dict[str, int] = {}
+        self._command_id = codec.arbitration_id("command")
+        self._command_counter = AliveCounter()
+        self._heartbeat_counter = AliveCounter()
+        self.heartbeat_period = codec.period_s("gateway_heartbeat") or DEFAULT_HEARTBEAT_PERIOD_S
+        self._next_heartbeat: float | None = None
+        self._gateway_states = codec.choices("gateway_heartbeat", "gateway_state")
+        self.sync_id = codec.arbitration_id("sync") if codec.has_role("sync") else None
+
+    @classmethod
+    def config_problems(cls, cfg: Config) -> list[str]:
+        return mapping_problems(cfg)
+
+    def receive(self, now: float, frame: Frame) -> Received | None:
+        if not frame.is_extended_id and frame.arbitration_id == self._command_id:
+            return ProtocolFault(f"masquerade: a frame with our command ID 0x{frame.arbitration_id:03X} was sent "
+                                 "by another node", "masquerade")
+        if frame.is_remote_frame:
+            return None
+        decoded = self.codec.decode(frame.arbitration_id, frame.data, frame.is_extended_id)
+        if decoded is None:
+            return None
+        role, values = decoded.role, decoded.values
+        if role not in self._names:
+            return None
+        if role == "drive_heartbeat":
+            return Sample(role, self._quantities(role, values), None, "ok")
+        receiver = self._e2e[role]
+        status = receiver.check(decoded.counter, decoded.crc_ok)
+        if not status.accepted:
+            return Rejection(role, status.value, receiver.bad_in_row, receiver.fault_after)
+        previous = self._counters.get(role)
+        steps = None if previous is None else (decoded.counter - previous) % COUNTER_MODULUS or COUNTER_MODULUS
+        self._counters[role] = decoded.counter
+        return Sample(role, self._quantities(role, values), steps, status.value)
+
+    def _condition(self, value: int) -> str:
+        return self._conditions.get(value, str(value))
+
+    def _quantities(self, role: str, values: dict[str, Any]) -> dict[str, Any]:
+        if role == "encoder":
+            return {"position_m": values["trolley_position_m"]}
+        if role == "drive_heartbeat":
+            return {"condition": self._condition(values["drive_state"])}
+        if role == "swing":
+            out = {"swing_angle_rad": values["swing_angle_rad"]}
+            if "swing_rate_rad_s" in values:
+                out["swing_rate_rad_s"] = values["swing_rate_rad_s"]
+            return out
+        return {"condition": self._condition(values["drive_state"]),
+                "fault": self._faults.get(values["fault_code"], str(values["fault_code"])),
+                "actual_force_n": values["actual_force_n"]}
+
+    def idle(self, input_name: str) -> None:
+        self._e2e[input_name].no_new_data()
+
+    def frames(self, now: float, state: str, commands: Sequence[AxisCommand]) -> list[Frame]:
+        (command,) = commands
+        values = {"force_n": command.force_n, "enable": command.enable, "quick_stop": command.quick_stop}
+        frames = [Frame(*self.codec.encode("command", values, self._command_counter.peek()))]
+        self._command_counter.next()
+        if self._next_heartbeat is None or now >= self._next_heartbeat - 1e-9:
+            self._next_heartbeat = (self._next_heartbeat or now) + self.heartbeat_period
+            if self._next_heartbeat <= now:
+                self._next_heartbeat = now + self.heartbeat_period
+            frames.append(Frame(*self.codec.encode("gateway_heartbeat", {"gateway_state": self._gateway_states[state]},
+                                                   self._heartbeat_counter.next())))
+        return frames
+
+    def reset(self) -> None:
+        for receiver in self._e2e.values():
+            receiver.reset()
+
+    def receive_ids(self) -> list[int]:
+        roles = ("encoder", "swing", "status", "drive_heartbeat", "sync", "command")
+        return [self.codec.arbitration_id(role) for role in roles if self.codec.has_role(role)]
+
+    def e2e_counts(self) -> dict[str, dict[str, int]]:
+        return {name: {s.value: n for s, n in receiver.counts.items() if n} for name, receiver in self._e2e.items()}
+
+    def receiver(self, input_name: str) -> E2EReceiver:
+        """The end-to-end check of a protected input (tests look at its counts)."""
+        return self._e2e[input_name]

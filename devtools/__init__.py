@@ -1,0 +1,1 @@
+"""Development tools, not installed with cranegw: test and benchmark harnesses, the reference-doc generator."""
