@@ -19,8 +19,11 @@ from cranegw.cli.demo import run_demo
 from cranegw.cli.main import main as cli_main
 from cranegw.config import Config, with_overrides
 from cranegw.core.metrics import SettleRule
+from cranegw.gateway import GatewayState
 from cranegw.io.hub import running_hub
-from cranegw.log.reader import log_files
+from cranegw.log.daemonlog import EVENT_TOPIC
+from cranegw.log.reader import log_files, read_messages
+from devtools.harness import running
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -181,3 +184,32 @@ def test_replay_errors_are_messages_with_exit_2(tmp_path, capsys):
     foreign.write_bytes(b"not an mcap file")
     assert cli_main(["replay", str(foreign)]) == 2
     assert "not a readable cranegw log" in capsys.readouterr().err
+
+
+def test_a_run_after_a_swing_sensor_loss_fallback_reruns_bit_for_bit(tmp_path):
+    cfg = with_overrides(Config(), planner={"kind": "sun-fang-measured"},
+                         daemon={"swing_loss_reaction": "fallback"})
+
+    async def scenario() -> None:
+        async with running(cfg, log_dir=tmp_path) as p:
+            await p.start_move(0.4, moving_s=1.0)
+            p.inject("stop", role="swing")                          # gone for good
+            assert await p.until(lambda: p.gw.swing_loss.active and p.gw.state is GatewayState.HOLDING, 60.0)
+            assert p.daemon.request("move", 0.1)["ok"] and p.gw.swing_loss.speed_limit == 0.2
+            assert await p.until(lambda: p.gw.state is GatewayState.HOLDING, 60.0)
+    asyncio.run(scenario())
+    files = log_files([str(tmp_path)])
+    result = replay.rerun(files, replay.config_of(files))
+    assert result.ticks > 1000 and result.differing == 0
+    events = [m for _, _, m in read_messages(files, [EVENT_TOPIC])]
+    assert any("speed-limited" in e["message"] for e in events)
+
+
+def test_a_log_written_before_the_layered_package_still_replays(capsys):
+    old = ROOT / "tests/data/pre-layers.mcap"      # `cranegw demo --duration 2` of commit 6364faa
+    assert cli_main(["replay", str(old), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["ticks"] > 400 and summary["faults"] == [] and len(summary["moves"]) == 1
+    assert summary["moves"][0]["target_m"] == 0.6
+    assert cli_main(["replay", str(old), "--rerun"]) == 2
+    assert "written before cranegw logged its inputs in order" in capsys.readouterr().err

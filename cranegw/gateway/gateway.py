@@ -47,7 +47,7 @@ from cranegw.protocol.base import (
     DriveProtocol,
     Frame,
     ProtocolFault,
-    Rejection,
+    Sample,
     inputs_of,
 )
 
@@ -71,6 +71,11 @@ class Gateway:
         self.protocol = protocol or create(cfg)
         self.period = cfg.daemon.period_s
         self.inputs: dict[str, Input] = make_inputs(self.protocol.inputs, cfg)
+        by_kind = {kind: [slot for slot in self.inputs.values() if slot.spec.kind == kind]
+                   for kind in (POSITION, SWING, DRIVE_STATUS, HEARTBEAT)}
+        self._positions, self._swings = by_kind[POSITION], by_kind[SWING]
+        # supervised once their first sample is in: the drive's status, then the heartbeats
+        self._supervised_after_start = by_kind[DRIVE_STATUS] + by_kind[HEARTBEAT]
         swing = inputs_of(self.protocol, SWING)
         swing_input = swing[0].name if swing else None
         self.axes = tuple(Axis(spec.axis, cfg, spec.name, swing_input) for spec in inputs_of(self.protocol, POSITION))
@@ -105,28 +110,29 @@ class Gateway:
         if is_error_frame:
             self._latch(now, f"CAN error frame: {error_frame_reason(arbitration_id)}")
             return "error_frame"
-        result = self.protocol.receive(now, Frame(arbitration_id, bytes(data), is_extended_id, False, is_remote_frame))
+        result = self.protocol.receive(now, arbitration_id, data, is_extended_id, is_remote_frame)
         if result is None:
             return None
-        if isinstance(result, ProtocolFault):
-            self._latch(now, result.reason)
-            return result.status
-        if isinstance(result, Rejection):
+        if type(result) is not Sample:
+            if isinstance(result, ProtocolFault):
+                self._latch(now, result.reason)
+                return result.status
             self.frames_rejected += 1
             if result.in_row >= result.limit:
                 self._latch(now, f"{result.input}: {result.in_row} bad frames in a row ({result.status})")
             return result.status
         slot = self.inputs[result.input]
-        if slot.spec.kind == HEARTBEAT:
+        kind = slot.spec.kind
+        if kind == HEARTBEAT:
             slot.received_at, slot.values = now, result.values
             return result.status
-        reason = implausible(self.cfg, slot, result)
-        if reason:
-            self._latch(now, reason)
-            return "implausible"
+        if kind != DRIVE_STATUS:
+            reason = implausible(self.cfg, slot, result)
+            if reason:
+                self._latch(now, reason)
+                return "implausible"
         slot.values, slot.received_at, slot.fresh = result.values, now, True
-        if slot.spec.kind == DRIVE_STATUS and result.values["condition"] == "FAULT" \
-                and self.state is not GatewayState.FAULT:
+        if kind == DRIVE_STATUS and result.values["condition"] == "FAULT" and self.state is not GatewayState.FAULT:
             self._latch(now, f"drive reports FAULT ({result.values['fault']})")
         return result.status
 
@@ -268,12 +274,14 @@ class Gateway:
         self.tick_index += 1
         self.missed_ticks += missed
         self._supervise(now)
-        active = self.state.active
+        state = self.state
+        active = state is GatewayState.HOLDING or state is GatewayState.MOVING
+        swing_model = active and self.swing_loss.reason is not None
         commands = []
         measurements = []
         for axis in self.axes:
             measurement = axis.measurement(self.inputs)
-            if active and self.swing_loss.active:
+            if swing_model:
                 measurement = Measurement(measurement.position_m,
                                           *self.swing_loss.model.step(now, axis.law.planner.setpoint.acceleration))
             if active:
@@ -289,8 +297,7 @@ class Gateway:
         frames = self._frames(now, commands)
         axis = self.axes[0]
         record = tick_record(self.tick_index, now, self.state.value, axis.law, measurements[0], axis.target,
-                             commands[0].force_n, active, self.missed_ticks, active and self.swing_loss.active,
-                             self.inputs)
+                             commands[0].force_n, active, self.missed_ticks, swing_model, self.inputs)
         for slot in self.inputs.values():
             slot.fresh = False
         self.last_tick = now
@@ -323,25 +330,18 @@ class Gateway:
             self._latch(now, f"control loop stalled: {(now - self.last_tick) * 1000:.1f} ms between ticks "
                              f"(deadline {timeout * 1000:.1f} ms)")
             return
-        for axis in self.axes:
-            position = self.inputs[axis.position_input]
-            if position.received_at is not None and not position.fresh:
-                self.protocol.idle(axis.position_input)
-            if position.overdue(now):
-                self._latch(now, position.stale_message(now))
-                return
-        for slot in self.inputs.values():
-            kind = slot.spec.kind
-            if slot.received_at is None or not slot.overdue(now):
-                continue
-            if kind == SWING:
-                if self.uses_measured_swing and not self.swing_loss.active:
-                    self._swing_lost(now, slot.stale_message(now, " lost"))
-            elif kind == DRIVE_STATUS:
+        for slot in self._positions:
+            if slot.received_at is not None and not slot.fresh:
+                self.protocol.idle(slot.spec.name)
+            if slot.overdue(now):
                 self._latch(now, slot.stale_message(now))
                 return
-        for slot in self.inputs.values():
-            if slot.spec.kind == HEARTBEAT and slot.received_at is not None and slot.overdue(now):
+        for slot in self._swings:
+            if slot.received_at is not None and slot.overdue(now) and self.uses_measured_swing \
+                    and not self.swing_loss.active:
+                self._swing_lost(now, slot.stale_message(now, " lost"))
+        for slot in self._supervised_after_start:
+            if slot.received_at is not None and slot.overdue(now):
                 self._latch(now, slot.stale_message(now))
                 return
 

@@ -39,7 +39,8 @@ class Input:
         return math.inf if self.received_at is None else now - self.received_at
 
     def overdue(self, now: float) -> bool:
-        return late(self.age(now), self.deadline)
+        """No sample for longer than the deadline (or none at all)."""
+        return self.received_at is None or now - self.received_at > self.deadline + 1e-9
 
     def stale_message(self, now: float, lost: str = "") -> str:
         """`<label>[ lost]: no valid frame for … ms (deadline … ms)`."""

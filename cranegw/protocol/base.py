@@ -104,7 +104,8 @@ class DriveProtocol(ABC):
     sync_id: int | None = None    # the frame that triggers a tick under daemon.tick_source: sync
 
     @abstractmethod
-    def receive(self, now: float, frame: Frame) -> Received | None:
+    def receive(self, now: float, arbitration_id: int, data: bytes, is_extended_id: bool = False,
+                is_remote_frame: bool = False) -> Received | None:
         """Classify one received frame (not an error frame); None for a frame of no input."""
 
     @abstractmethod

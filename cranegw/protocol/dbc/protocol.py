@@ -11,7 +11,7 @@ and, at its DBC cycle time, the gateway heartbeat with the gateway's state.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from cranegw.config import Config
@@ -50,6 +50,7 @@ class DbcProtocol(DriveProtocol):
         codec = self.codec
         self._conditions = {v: k for k, v in codec.choices("status", "drive_state").items()}
         self._faults = {v: k for k, v in codec.choices("status", "fault_code").items()}
+        translators = self._translators()
         inputs = []
         for role, kind, label in _INPUTS:
             if not codec.has_role(role):
@@ -61,11 +62,11 @@ class DbcProtocol(DriveProtocol):
                     continue        # a heartbeat without a cycle time cannot be supervised
                 timeout = HEARTBEAT_TIMEOUT_PERIODS * period
             resolution = codec.resolution(role, "trolley_position_m") if kind == POSITION else 0.0
-            quantities = tuple(self._quantities(role, dict.fromkeys(codec.quantities(role), 0)))
+            quantities = tuple(translators[role](dict.fromkeys(codec.quantities(role), 0)))
             inputs.append(InputSpec(role, kind, AXIS if kind != SWING else None, label, timeout, resolution,
                                     quantities))
         self.inputs = tuple(inputs)
-        self._names = frozenset(spec.name for spec in inputs)
+        self._translate = {spec.name: translators[spec.name] for spec in inputs}
         fault_after = cfg.daemon.e2e_fault_after
         self._e2e = {spec.name: E2EReceiver(max_lost=1, fault_after=fault_after) for spec in self.inputs
                      if codec.is_protected(spec.name)}
@@ -82,45 +83,49 @@ class DbcProtocol(DriveProtocol):
     def config_problems(cls, cfg: Config) -> list[str]:
         return mapping_problems(cfg)
 
-    def receive(self, now: float, frame: Frame) -> Received | None:
-        if not frame.is_extended_id and frame.arbitration_id == self._command_id:
-            return ProtocolFault(f"masquerade: a frame with our command ID 0x{frame.arbitration_id:03X} was sent "
+    def receive(self, now: float, arbitration_id: int, data: bytes, is_extended_id: bool = False,
+                is_remote_frame: bool = False) -> Received | None:
+        if arbitration_id == self._command_id and not is_extended_id:
+            return ProtocolFault(f"masquerade: a frame with our command ID 0x{arbitration_id:03X} was sent "
                                  "by another node", "masquerade")
-        if frame.is_remote_frame:
+        if is_remote_frame:
             return None
-        decoded = self.codec.decode(frame.arbitration_id, frame.data, frame.is_extended_id)
+        decoded = self.codec.decode(arbitration_id, data, is_extended_id)
         if decoded is None:
             return None
-        role, values = decoded.role, decoded.values
-        if role not in self._names:
+        role = decoded.role
+        translate = self._translate.get(role)
+        if translate is None:
             return None
-        if role == "drive_heartbeat":
-            return Sample(role, self._quantities(role, values), None, "ok")
-        receiver = self._e2e[role]
-        status = receiver.check(decoded.counter, decoded.crc_ok)
+        receiver = self._e2e.get(role)
+        if receiver is None:
+            return Sample(role, translate(decoded.values), None, "ok")
+        counter = decoded.counter
+        status = receiver.check(counter, decoded.crc_ok)
         if not status.accepted:
             return Rejection(role, status.value, receiver.bad_in_row, receiver.fault_after)
         previous = self._counters.get(role)
-        steps = None if previous is None else (decoded.counter - previous) % COUNTER_MODULUS or COUNTER_MODULUS
-        self._counters[role] = decoded.counter
-        return Sample(role, self._quantities(role, values), steps, status.value)
+        self._counters[role] = counter
+        steps = None if previous is None else (counter - previous) % COUNTER_MODULUS or COUNTER_MODULUS
+        return Sample(role, translate(decoded.values), steps, status.value)
 
     def _condition(self, value: int) -> str:
         return self._conditions.get(value, str(value))
 
-    def _quantities(self, role: str, values: dict[str, Any]) -> dict[str, Any]:
-        if role == "encoder":
-            return {"position_m": values["trolley_position_m"]}
-        if role == "drive_heartbeat":
-            return {"condition": self._condition(values["drive_state"])}
-        if role == "swing":
-            out = {"swing_angle_rad": values["swing_angle_rad"]}
-            if "swing_rate_rad_s" in values:
-                out["swing_rate_rad_s"] = values["swing_rate_rad_s"]
-            return out
-        return {"condition": self._condition(values["drive_state"]),
-                "fault": self._faults.get(values["fault_code"], str(values["fault_code"])),
-                "actual_force_n": values["actual_force_n"]}
+    def _translators(self) -> dict[str, Callable[[dict[str, Any]], dict[str, Any]]]:
+        """Per role: the codec's quantities → the input's values (`cranegw.protocol.base`)."""
+        conditions, faults = self._conditions, self._faults
+
+        def status(v: dict[str, Any]) -> dict[str, Any]:
+            return {"condition": conditions.get(v["drive_state"], str(v["drive_state"])),
+                    "fault": faults.get(v["fault_code"], str(v["fault_code"])), "actual_force_n": v["actual_force_n"]}
+
+        return {
+            "encoder": lambda v: {"position_m": v["trolley_position_m"]},
+            "swing": lambda v: v,        # the same names: swing_angle_rad, swing_rate_rad_s when mapped
+            "status": status,
+            "drive_heartbeat": lambda v: {"condition": conditions.get(v["drive_state"], str(v["drive_state"]))},
+        }
 
     def idle(self, input_name: str) -> None:
         self._e2e[input_name].no_new_data()
@@ -128,14 +133,16 @@ class DbcProtocol(DriveProtocol):
     def frames(self, now: float, state: str, commands: Sequence[AxisCommand]) -> list[Frame]:
         (command,) = commands
         values = {"force_n": command.force_n, "enable": command.enable, "quick_stop": command.quick_stop}
-        frames = [Frame(*self.codec.encode("command", values, self._command_counter.peek()))]
+        arbitration_id, data = self.codec.encode("command", values, self._command_counter.peek())
+        frames = [Frame(arbitration_id, data)]
         self._command_counter.next()
         if self._next_heartbeat is None or now >= self._next_heartbeat - 1e-9:
             self._next_heartbeat = (self._next_heartbeat or now) + self.heartbeat_period
             if self._next_heartbeat <= now:
                 self._next_heartbeat = now + self.heartbeat_period
-            frames.append(Frame(*self.codec.encode("gateway_heartbeat", {"gateway_state": self._gateway_states[state]},
-                                                   self._heartbeat_counter.next())))
+            values = {"gateway_state": self._gateway_states[state]}
+            arbitration_id, data = self.codec.encode("gateway_heartbeat", values, self._heartbeat_counter.next())
+            frames.append(Frame(arbitration_id, data))
         return frames
 
     def reset(self) -> None:
