@@ -205,6 +205,7 @@ def test_status_watch_refreshes_until_ctrl_c(lockstep, sock_path):
     assert len(ticks) >= 3 and ticks == sorted(ticks) and ticks[-1] > ticks[0]
 
 
+@pytest.mark.slow
 def test_status_watch_terminal_view(lockstep, sock_path):
     watch = subprocess.Popen([CRANEGW, "status", "--watch", "--socket", str(sock_path)],
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

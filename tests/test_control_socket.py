@@ -304,6 +304,7 @@ def test_fuzz_1000_requests_nothing_moves_every_reply_well_formed(sock_path):
     assert sum(a.data["reason"] == "malformed" for a in d.audits) < 100     # summarised, not one per request
 
 
+@pytest.mark.slow
 def test_fuzz_while_holding_target_never_changes(sock_path):
     rng = random.Random(7)
     cfg = with_overrides(Config(), daemon={"encoder_timeout_periods": 100.0})

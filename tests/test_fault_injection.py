@@ -139,6 +139,7 @@ def test_a_flood_of_random_ids_gives_no_false_fault():
     assert p.gw.state is not GatewayState.FAULT and p.faults() == []
 
 
+@pytest.mark.slow
 def test_a_flood_of_random_ids_keeps_tick_lateness_within_budget():
     async def window(p: Pair, seconds: float) -> dict[str, float]:
         start = len(p.records)
@@ -161,6 +162,7 @@ def test_a_flood_of_random_ids_keeps_tick_lateness_within_budget():
     assert flooded["p99"] < max(2e-3, 3 * quiet["p99"])
 
 
+@pytest.mark.slow
 def test_a_dropped_frame_stays_dropped_with_the_shipped_lockstep_waits(monkeypatch):
     # The gateway gives up waiting for the dropped encoder frame before the drive re-sends its period's
     # frames; a re-send once came first, with a fresh encoder frame, and the drop was never seen.
@@ -237,6 +239,7 @@ def test_recv_raises_fault_within_one_tick_and_the_process_stays_up():
 
 # ---- clocks and a blocked loop (real time) -----------------------------------------------------------------
 
+@pytest.mark.slow
 def test_the_wall_clock_jumping_1_h_gives_no_spurious_and_no_missed_timeout(monkeypatch):
     real_time = time.time
     started = time.monotonic()
@@ -311,6 +314,7 @@ def _watchdog_held(trace: list[tuple[float, float, float | None, str]], after: f
     assert all(force == 0.0 for _, force in late)
 
 
+@pytest.mark.slow
 def test_the_event_loop_blocked_30_ms_trips_the_drive_watchdog_and_the_daemon_ends_in_fault():
     async def attempt() -> tuple[Pair, _DriveThread, float] | None:
         channel = f"fault-{uuid.uuid4().hex[:8]}"

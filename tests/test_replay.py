@@ -186,6 +186,7 @@ def test_replay_errors_are_messages_with_exit_2(tmp_path, capsys):
     assert "not a readable cranegw log" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_a_run_after_a_swing_sensor_loss_fallback_reruns_bit_for_bit(tmp_path):
     cfg = with_overrides(Config(), planner={"kind": "sun-fang-measured"},
                          daemon={"swing_loss_reaction": "fallback"})

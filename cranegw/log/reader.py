@@ -76,6 +76,17 @@ def _chunk_body(chunk: Chunk) -> bytes | None:
     return body
 
 
+def _chunk_records(body: bytes) -> Iterator[tuple[int, int, int]]:
+    """(opcode, start, end) of each record in a chunk's body, up to the first one cut short."""
+    pos, size = 0, len(body)
+    while pos + 9 <= size:
+        opcode, length = RECORD_HEADER.unpack_from(body, pos)
+        begin, pos = pos + 9, pos + 9 + length
+        if pos > size:
+            return
+        yield opcode, begin, pos
+
+
 def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | None, end_ns: int | None,
                    counts: dict[str, int] | None = None) -> Iterator[tuple[int, int, str, bytes]]:
     """(log time, order, topic, data) of one file in log-time order; topics in `counts` are counted there.
@@ -83,49 +94,54 @@ def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | No
     Messages are held back until a chunk starting later is read, so the order is exact as long as no
     message is older than the start of a chunk written before it (the writer closes chunks in time).
     """
-    channels: dict[int, str] = {}
+    wanted: dict[int, str] = {}            # channel id → topic, for the channels asked for
+    counting = frozenset(counts or ())
+    lo = -1 if start_ns is None else start_ns
+    hi = 1 << 64 if end_ns is None else end_ns
     pending: list[tuple[int, int, str, bytes]] = []
     order = 0
 
-    def wanted(channel_id: int, log_time: int) -> str | None:
-        topic = channels.get(channel_id)
-        if topic is None or (topics is not None and topic not in topics):
-            return None
-        if (start_ns is not None and log_time < start_ns) or (end_ns is not None and log_time >= end_ns):
-            return None
-        return topic
+    def channel(record: Channel) -> None:
+        if topics is None or record.topic in topics:
+            wanted[record.id] = record.topic
 
     for record in _records(path):
         if isinstance(record, Channel):
-            channels[record.id] = record.topic
+            channel(record)
         elif isinstance(record, Chunk):
             while pending and pending[0][0] < record.message_start_time:
                 yield heapq.heappop(pending)
-            if (end_ns is not None and record.message_start_time >= end_ns) or (
-                    start_ns is not None and record.message_end_time < start_ns):
+            if record.message_start_time >= hi or record.message_end_time < lo:
                 continue
             body = _chunk_body(record)
             if body is None:
                 break
+            # the records walked inline, not by `_chunk_records`: a generator step per record costs a tenth
+            # of replaying an hour
             pos, size = 0, len(body)
             while pos + 9 <= size:
                 opcode, length = RECORD_HEADER.unpack_from(body, pos)
-                begin, pos = pos + 9, pos + 9 + length
-                if pos > size:
+                begin, end = pos + 9, pos + 9 + length
+                if end > size:
                     break
+                pos = end
                 if opcode == Opcode.MESSAGE:
                     channel_id, _seq, log_time, _pub = MSG_FIELDS.unpack_from(body, begin)
-                    if topic := wanted(channel_id, log_time):
-                        if counts is not None and topic in counts:
-                            counts[topic] += 1
-                            continue
-                        heapq.heappush(pending, (log_time, order, topic, body[begin + MSG_FIXED:pos]))
-                        order += 1
+                    topic = wanted.get(channel_id)
+                    if topic is None or not lo <= log_time < hi:
+                        continue
+                    if topic in counting:
+                        counts[topic] += 1
+                        continue
+                    heapq.heappush(pending, (log_time, order, topic, body[begin + MSG_FIXED:end]))
+                    order += 1
                 elif opcode == Opcode.CHANNEL:
-                    channel = Channel.read(ReadDataStream(BytesIO(body[begin:pos])))
-                    channels[channel.id] = channel.topic
-        elif isinstance(record, McapMessage) and (topic := wanted(record.channel_id, record.log_time)):
-            if counts is not None and topic in counts:
+                    channel(Channel.read(ReadDataStream(BytesIO(body[begin:end]))))
+        elif isinstance(record, McapMessage):
+            topic = wanted.get(record.channel_id)
+            if topic is None or not lo <= record.log_time < hi:
+                continue
+            if topic in counting:
                 counts[topic] += 1
                 continue
             heapq.heappush(pending, (record.log_time, order, topic, record.data))
@@ -196,12 +212,7 @@ def read_in_sequence(paths_or_dir: PathsOrDir, topics: Iterable[str] | None = No
             if body is None:
                 break
             messages = []
-            pos, size = 0, len(body)
-            while pos + 9 <= size:
-                opcode, length = RECORD_HEADER.unpack_from(body, pos)
-                begin, pos = pos + 9, pos + 9 + length
-                if pos > size:
-                    break
+            for opcode, begin, pos in _chunk_records(body):
                 if opcode == Opcode.MESSAGE:
                     channel_id, sequence, _log_time, publish = MSG_FIELDS.unpack_from(body, begin)
                     topic = channels.get(channel_id)
