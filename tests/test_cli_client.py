@@ -194,9 +194,14 @@ def test_status_json_and_text(lockstep, sock_path):
     assert "position   0.0000 m" in out and "lateness" in out
 
 
+def _interruptible() -> None:
+    # as at a terminal: a shell's background job (CI started with `&`) inherits SIGINT ignored
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_status_watch_refreshes_until_ctrl_c(lockstep, sock_path):
     watch = subprocess.Popen([CRANEGW, "status", "--watch", "--json", "--socket", str(sock_path)],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_interruptible)
     lines = [watch.stdout.readline() for _ in range(3)]
     watch.send_signal(signal.SIGINT)
     rest, err = watch.communicate(timeout=30)
@@ -208,7 +213,7 @@ def test_status_watch_refreshes_until_ctrl_c(lockstep, sock_path):
 @pytest.mark.slow
 def test_status_watch_terminal_view(lockstep, sock_path):
     watch = subprocess.Popen([CRANEGW, "status", "--watch", "--socket", str(sock_path)],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_interruptible)
     time.sleep(4.0)    # interpreter start-up alone takes seconds on a loaded machine
     watch.send_signal(signal.SIGINT)
     out, err = watch.communicate(timeout=30)
