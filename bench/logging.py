@@ -28,8 +28,9 @@ from typing import Any  # noqa: E402
 
 from bench import command_line  # noqa: E402
 from bench.workload import BusyCrane  # noqa: E402
+from cranegw.config import Config  # noqa: E402
 from cranegw.log.canframes import FRAMES_TOPIC  # noqa: E402
-from cranegw.log.daemonlog import CHANNELS, EVENT_TOPIC, TICK_TOPIC, DaemonLog  # noqa: E402
+from cranegw.log.daemonlog import EVENT_TOPIC, TICK_TOPIC, DaemonLog, channels  # noqa: E402
 from cranegw.log.files import RotatingMcapWriter  # noqa: E402
 from cranegw.log.mcapfile import DEFAULT_ZSTD_LEVEL as ZSTD_LEVEL  # noqa: E402
 from cranegw.log.metadata import run_metadata  # noqa: E402
@@ -73,7 +74,7 @@ def write(logged: list[Logged], level: int, topics: frozenset[str] | None = None
     The bytes exclude what every file has once (metadata with the config, schemas, summary: `empty_file`).
     """
     with tempfile.TemporaryDirectory() as tmp:
-        writer = RotatingMcapWriter(tmp, CHANNELS, run_metadata(), zstd_level=level, max_file_bytes=None,
+        writer = RotatingMcapWriter(tmp, channels(Config()), run_metadata(), zstd_level=level, max_file_bytes=None,
                                     max_file_age_s=None)
         flush_every = 1_000_000_000  # the logger closes a chunk every second of log time
         next_flush = logged[0][1] + flush_every
@@ -93,7 +94,7 @@ def write(logged: list[Logged], level: int, topics: frozenset[str] | None = None
 def empty_file(level: int) -> int:
     """Bytes of a log file without messages: paid once per file (a file holds up to an hour or 64 MB)."""
     with tempfile.TemporaryDirectory() as tmp:
-        RotatingMcapWriter(tmp, CHANNELS, run_metadata(), zstd_level=level).close()
+        RotatingMcapWriter(tmp, channels(Config()), run_metadata(), zstd_level=level).close()
         return sum(p.stat().st_size for p in Path(tmp).glob("*.mcap"))
 
 

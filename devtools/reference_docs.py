@@ -59,6 +59,11 @@ def config_reference() -> str:
                 walk(value, key + ".")
                 continue
             meta = f.metadata
+            if meta.get("entries") is not None:
+                doc = meta.get("doc", "").replace("|", "\\|")
+                lines.append(f"| `{key}` |  | {{}} | {' / '.join(meta['choices'])} | {doc} |")
+                walk(meta["entries"](), f"{key}.<axis>.")
+                continue
             doc = meta.get("doc", "").replace("|", "\\|")
             lines.append(f"| `{key}` | {meta.get('unit', '')} | {_default(value)} | {_bound(meta)} | {doc} |")
 

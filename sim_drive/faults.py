@@ -20,8 +20,8 @@ as a JSON object on the runtime control (`{"fault": "drop", "role": "encoder", "
   bus_off     an error frame with the bus-off class, then silence for `duration` s, then "restarted"
   mute        the drive ignores every command for `duration` s (its watchdog trips)
 
-Common keys: `role` (encoder, swing, status, drive_heartbeat; none: every frame), `at` (node time at
-which the fault starts; none: at once). Counts default to 1, bits to 1.
+Common keys: `role` (encoder, swing, status, drive_heartbeat, and the bridge_ twins of a two-axis crane;
+none: every frame), `at` (node time at which the fault starts; none: at once). Counts default to 1, bits to 1.
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ from typing import Any, NamedTuple
 from cranegw.protocol.dbc.codec import FrameCodec
 
 KINDS = ("drop", "stop", "freeze", "delay", "flip", "repeat", "masquerade", "flood", "error_frame", "bus_off", "mute")
-ROLES = ("encoder", "swing", "status", "drive_heartbeat")
+ROLES = ("encoder", "swing", "status", "drive_heartbeat", "bridge_encoder", "bridge_status", "bridge_drive_heartbeat")
 CAN_ERR_PROT, CAN_ERR_BUSERROR, CAN_ERR_BUSOFF, CAN_ERR_RESTARTED = 0x008, 0x080, 0x040, 0x100
 STANDARD_IDS = 0x800
 

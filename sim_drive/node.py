@@ -1,34 +1,35 @@
-"""The simulated drive's functional core: command frames in, sensor and status frames out, no I/O.
+"""The simulated drive node's functional core: command frames in, sensor and status frames out, no I/O.
 
-It applies the gateway's force command to the nonlinear crane model, publishes the encoder, swing
-sensor and drive status every period through realistic sensors, and has the drive-side watchdog of a
-real servo drive: no valid command for 4 periods, or no gateway heartbeat for 1.5 of its periods,
-gives zero force and a latched COMMAND_TIMEOUT in the status. The fault clears when the gateway sends a
-valid command with enable = 0 (it acknowledges), so motion never resumes by itself.
+It applies the gateway's force commands to the nonlinear crane model (the 2-D crane with one axis, the
+3-D crane with two), publishes each axis's encoder, the swing sensor and each drive's status every period
+through realistic sensors, and each drive has the watchdog of a real servo drive: no valid command for 4
+periods, or no gateway heartbeat for 1.5 of its periods, gives zero force and a latched COMMAND_TIMEOUT in
+its status. The fault clears when the gateway sends a valid command with enable = 0 (it acknowledges), so
+motion never resumes by itself.
 """
 
 from __future__ import annotations
 
-import math
-
-from cranegw.config import Config
-from cranegw.core.physics import CraneModel
-from cranegw.core.sensors import Measurement, Sensors
-from cranegw.protocol.dbc.codec import FrameCodec
+from cranegw.config import BRIDGE, TROLLEY, Config, axis_names, axis_sensors
+from cranegw.core.physics import crane_model
+from cranegw.core.sensors import Measurement, Sensors, for_axis
+from cranegw.protocol.dbc.codec import DecodedFrame, FrameCodec, codec_for
 from cranegw.protocol.e2e import AliveCounter, E2EReceiver
 
+# per axis: the roles of its drive's command, status and heartbeat, its encoder and its encoder quantity
+ROLES = {TROLLEY: ("command", "status", "drive_heartbeat", "encoder", "trolley_position_m"),
+         BRIDGE: ("bridge_command", "bridge_status", "bridge_drive_heartbeat", "bridge_encoder", "bridge_position_m")}
 
-class DriveNode:
-    """One simulated drive with its crane. Times are the node's own clock in s (physics time in lockstep)."""
 
-    def __init__(self, cfg: Config, codec: FrameCodec | None = None):
+class SimDrive:
+    """One simulated servo drive: its command check, state, watchdog, applied force and status frames."""
+
+    def __init__(self, axis: str, cfg: Config, codec: FrameCodec):
+        self.axis = axis
         self.cfg = cfg
-        self.codec = codec or FrameCodec(cfg.frames)
+        self.codec = codec
+        self.command_role, self.status_role, self.heartbeat_role, _, _ = ROLES[axis]
         self.period = cfg.daemon.period_s
-        self.model = CraneModel(cfg.sim.plant(cfg.crane), cfg.sim.model_step_s, math.radians(cfg.sim.initial_swing_deg))
-        # the swing sensor reports its rate when the frame mapping carries one; else the gateway differentiates
-        with_rate = self.codec.has_role("swing") and "swing_rate_rad_s" in self.codec.quantities("swing")
-        self.sensors = Sensors(cfg.sim.sensors, with_rate)
         self.state = "DISABLED"
         self.fault_code = "NONE"
         self.force = 0.0                 # applied force, N
@@ -36,35 +37,18 @@ class DriveNode:
         self.enabled = False
         self.quick_stop = False
         self.last_command_at: float | None = None
-        self.last_heartbeat_at: float | None = None
         self.commands_received = 0
         self.commands_rejected = 0
         self._e2e = E2EReceiver(max_lost=1, fault_after=3)
-        self._counters = {role: AliveCounter() for role in ("encoder", "swing", "status", "drive_heartbeat")}
-        self._states = self.codec.choices("status", "drive_state")
-        self._faults = self.codec.choices("status", "fault_code")
-        hb = self.codec.period_s("gateway_heartbeat")
-        self.heartbeat_timeout = 1.5 * hb if hb else None
-        own_hb = self.codec.period_s("drive_heartbeat") if self.codec.has_role("drive_heartbeat") else None
-        self.heartbeat_period = own_hb
+        self._status_counter = AliveCounter()
+        self._heartbeat_counter = AliveCounter()
+        self._states = codec.choices(self.status_role, "drive_state")
+        self._faults = codec.choices(self.status_role, "fault_code")
+        self.heartbeat_period = codec.period_s(self.heartbeat_role) if codec.has_role(self.heartbeat_role) else None
         self._next_heartbeat = 0.0
-        self._gust_done = cfg.sim.gust_time_s is None
-        self.sensors.sample(0.0, self.model.trolley_position, self.model.swing_angle, self.model.swing_rate)
 
-    @property
-    def t(self) -> float:
-        return self.model.t
-
-    def on_frame(self, now: float, arbitration_id: int, data: bytes, is_extended_id: bool = False) -> bool:
-        """Take a received frame; True when it was a valid command (lockstep steps on those)."""
-        decoded = self.codec.decode(arbitration_id, data, is_extended_id)
-        if decoded is None:
-            return False
-        if decoded.role == "gateway_heartbeat":
-            self.last_heartbeat_at = now
-            return False
-        if decoded.role != "command":
-            return False
+    def on_command(self, now: float, decoded: DecodedFrame) -> bool:
+        """A frame of this drive's command role; True when it was a valid command."""
         status = self._e2e.check(decoded.counter, decoded.crc_ok)
         if not status.accepted:
             self.commands_rejected += 1
@@ -83,11 +67,8 @@ class DriveNode:
         self.enabled = bool(v["enable"]) and not self.quick_stop
         self.commanded_force = float(v["force_n"])
         self.state = "QUICK_STOP" if self.quick_stop else ("ENABLED" if self.enabled else "DISABLED")
-        self._apply()
-        return True
-
-    def _apply(self) -> None:
         self.force = self.commanded_force if self.state == "ENABLED" else 0.0
+        return True
 
     def _trip(self, code: str) -> None:
         if self.state != "FAULT":
@@ -95,54 +76,147 @@ class DriveNode:
             self.enabled = False
         self.force = 0.0
 
-    def watchdog(self, now: float) -> None:
+    def watchdog(self, now: float, last_heartbeat_at: float | None, heartbeat_timeout: float | None) -> None:
         """The drive-side watchdog, checked every period on the node's clock."""
         if self.state not in ("ENABLED", "QUICK_STOP"):
             return
         command_late = (self.last_command_at is None
                         or now - self.last_command_at > self.cfg.sim.watchdog_periods * self.period + 1e-9)
-        heartbeat_late = (self.heartbeat_timeout is not None and self.last_heartbeat_at is not None
-                          and now - self.last_heartbeat_at > self.heartbeat_timeout + 1e-9)
+        heartbeat_late = (heartbeat_timeout is not None and last_heartbeat_at is not None
+                          and now - last_heartbeat_at > heartbeat_timeout + 1e-9)
         if command_late or heartbeat_late:
             self._trip("COMMAND_TIMEOUT")
 
+    def heartbeat_frames(self, now: float) -> list[tuple[int, bytes]]:
+        if self.heartbeat_period is None or now < self._next_heartbeat - 1e-9:
+            return []
+        # phase-locked to the first heartbeat: rounding each to the next tick must not add up
+        self._next_heartbeat = max(self._next_heartbeat + self.heartbeat_period, now)
+        return [self.codec.encode(self.heartbeat_role, {"drive_state": self._states[self.state]},
+                                  self._heartbeat_counter.next())]
+
+    def status_frame(self) -> tuple[int, bytes]:
+        return self.codec.encode(self.status_role, {
+            "drive_state": self._states[self.state], "fault_code": self._faults[self.fault_code],
+            "actual_force_n": self.force}, self._status_counter.next())
+
+
+class DriveNode:
+    """The simulated drives of the crane with their crane. Times are the node's own clock in s (physics time
+    in lockstep). The trolley drive's state is also the node's (`state`, `force`, … of one-axis code)."""
+
+    def __init__(self, cfg: Config, codec: FrameCodec | None = None):
+        self.cfg = cfg
+        self.codec = codec or codec_for(cfg)
+        self.axes = axis_names(cfg)
+        self.period = cfg.daemon.period_s
+        self.model = crane_model(cfg)
+        self.drives = [SimDrive(axis, cfg, self.codec) for axis in self.axes]
+        self._by_command = {self.codec.arbitration_id(d.command_role): d for d in self.drives}
+        # the swing sensor reports its rate when the frame mapping carries one; else the gateway differentiates
+        with_rate = self.codec.has_role("swing") and "swing_rate_rad_s" in self.codec.quantities("swing")
+        self.sensors = [Sensors(for_axis(axis_sensors(cfg, axis), i), with_rate) for i, axis in enumerate(self.axes)]
+        self._encoder_counters = [AliveCounter() for _ in self.axes]
+        self._swing_counter = AliveCounter()
+        self.last_heartbeat_at: float | None = None
+        hb = self.codec.period_s("gateway_heartbeat")
+        self.heartbeat_timeout = 1.5 * hb if hb else None
+        self._gust_done = cfg.sim.gust_time_s is None
+        self._sample()
+
+    @property
+    def command_ids(self) -> frozenset[int]:
+        return frozenset(self._by_command)
+
+    @property
+    def trolley(self) -> SimDrive:
+        return self.drives[0]
+
+    @property
+    def state(self) -> str:
+        """The trolley drive's state (what one-axis code watches)."""
+        return self.drives[0].state
+
+    @property
+    def fault_code(self) -> str:
+        return self.drives[0].fault_code
+
+    @property
+    def force(self) -> float:
+        """The force the trolley drive applies, N."""
+        return self.drives[0].force
+
+    @property
+    def last_command_at(self) -> float | None:
+        return self.drives[0].last_command_at
+
+    @property
+    def t(self) -> float:
+        return self.model.t
+
+    def on_frame(self, now: float, arbitration_id: int, data: bytes, is_extended_id: bool = False) -> bool:
+        """Take a received frame; True when it was a valid command (lockstep steps on those)."""
+        decoded = self.codec.decode(arbitration_id, data, is_extended_id)
+        if decoded is None:
+            return False
+        if decoded.role == "gateway_heartbeat":
+            self.last_heartbeat_at = now
+            return False
+        drive = self._by_command.get(arbitration_id)
+        return drive.on_command(now, decoded) if drive is not None else False
+
+    def watchdog(self, now: float) -> None:
+        """The drives' watchdogs, checked every period on the node's clock."""
+        for drive in self.drives:
+            drive.watchdog(now, self.last_heartbeat_at, self.heartbeat_timeout)
+
     def advance(self, duration: float) -> None:
-        """Physics for `duration` s with the applied force held; the gust (if configured) on the way."""
+        """Physics for `duration` s with the applied forces held; the gust (if configured) on the way."""
         gust = self.cfg.sim.gust_time_s
+        forces = tuple(drive.force for drive in self.drives)
         t0 = self.model.t
         if not self._gust_done and gust is not None and t0 <= gust < t0 + duration:
             if gust > t0:
-                self.model.advance(self.force, gust - t0)
-            self.model.payload_impulse(self.cfg.sim.gust_impulse_n_s)
+                self.model.apply(forces, gust - t0)
+            self.model.impulse(self.cfg.sim.gust_impulse_n_s, self.cfg.sim.gust_impulse_y_n_s)
             self._gust_done = True
-            self.model.advance(self.force, t0 + duration - self.model.t)
+            self.model.apply(forces, t0 + duration - self.model.t)
         else:
-            self.model.advance(self.force, duration)
-        m = self.model
-        self.sensors.sample(m.t, m.trolley_position, m.swing_angle, m.swing_rate)
+            self.model.apply(forces, duration)
+        self._sample()
+
+    def _sample(self) -> None:
+        t = self.model.t
+        for sensor, (position, _, angle, rate) in zip(self.sensors, self.model.axis_states(), strict=True):
+            sensor.sample(t, position, angle, rate)
 
     def reading(self) -> Measurement | None:
-        return self.sensors.read(self.model.t)
+        """The trolley axis's newest delivered sensor reading."""
+        return self.sensors[0].read(self.model.t)
 
     def output_frames(self, now: float) -> list[tuple[int, bytes]]:
-        """The frames of one period: encoder, swing, heartbeat (when due), status last: a lockstep gateway
+        """The frames of one period: encoders, swing, heartbeats (when due), statuses last: a lockstep gateway
         ticks on the full set, so everything of the period must have arrived by then."""
         frames = []
-        r = self.reading()
-        if r is not None:
-            frames.append(self.codec.encode("encoder", {"trolley_position_m": r.position_m},
-                                            self._counters["encoder"].next()))
+        readings = [sensor.read(self.model.t) for sensor in self.sensors]
+        if all(r is not None for r in readings):
+            for axis, counter, r in zip(self.axes, self._encoder_counters, readings, strict=True):
+                _, _, _, role, quantity = ROLES[axis]
+                frames.append(self.codec.encode(role, {quantity: r.position_m}, counter.next()))
             if self.codec.has_role("swing"):
-                values = {"swing_angle_rad": r.swing_angle_rad}
-                if r.swing_rate_rad_s is not None:
-                    values["swing_rate_rad_s"] = r.swing_rate_rad_s
-                frames.append(self.codec.encode("swing", values, self._counters["swing"].next()))
-        if self.heartbeat_period is not None and now >= self._next_heartbeat - 1e-9:
-            # phase-locked to the first heartbeat: rounding each to the next tick must not add up
-            self._next_heartbeat = max(self._next_heartbeat + self.heartbeat_period, now)
-            frames.append(self.codec.encode("drive_heartbeat", {"drive_state": self._states[self.state]},
-                                            self._counters["drive_heartbeat"].next()))
-        frames.append(self.codec.encode("status", {
-            "drive_state": self._states[self.state], "fault_code": self._faults[self.fault_code],
-            "actual_force_n": self.force}, self._counters["status"].next()))
+                frames.append(self.codec.encode("swing", self._swing_values(readings), self._swing_counter.next()))
+        for drive in self.drives:
+            frames += drive.heartbeat_frames(now)
+        frames += [drive.status_frame() for drive in self.drives]
         return frames
+
+    def _swing_values(self, readings: list[Measurement]) -> dict[str, float]:
+        quantities = self.codec.quantities("swing")
+        values = {"swing_angle_rad": readings[0].swing_angle_rad}
+        if readings[0].swing_rate_rad_s is not None:
+            values["swing_rate_rad_s"] = readings[0].swing_rate_rad_s
+        if len(readings) > 1 and "swing_angle_y_rad" in quantities:
+            values["swing_angle_y_rad"] = readings[1].swing_angle_rad
+            if "swing_rate_y_rad_s" in quantities and readings[1].swing_rate_rad_s is not None:
+                values["swing_rate_y_rad_s"] = readings[1].swing_rate_rad_s
+        return values

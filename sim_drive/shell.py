@@ -57,7 +57,6 @@ class DriveShell:
         self.period = cfg.daemon.period_s
         self.port: BusPort | None = None
         self.on_period: list[Callable[[float, DriveNode], None]] = []
-        self._command_id = self.node.codec.arbitration_id("command")
         self._stopping = asyncio.Event()
         self.send_failures = 0
         self._period_frames: list[OutFrame] = []
@@ -88,21 +87,23 @@ class DriveShell:
             except Exception:  # a full queue or a lost hub: the drive carries on, like a real node would
                 self.send_failures += 1
 
-    def _drain(self, now: float) -> int:
-        """Feed the received frames to the node; the number of commands received (lockstep steps on them)."""
-        commands = 0
+    def _drain(self, now: float) -> set[int]:
+        """Feed the received frames to the node; the identifiers of the commands received (a lockstep drive
+        steps once every drive has its command)."""
+        commands: set[int] = set()
         answering = self.faults.accepts_commands(self.node.t)
+        command_ids = self.node.command_ids
         self.port.poll()
         while self.port.rx:
             received_at, msg = self.port.rx.popleft()
             if msg.is_error_frame:
                 continue
-            if not answering and msg.arbitration_id == self._command_id and not msg.is_extended_id:
-                commands += 1   # muted: the command is not taken, but a lockstep drive still steps its clock
+            if not answering and msg.arbitration_id in command_ids and not msg.is_extended_id:
+                commands.add(msg.arbitration_id)   # muted: not taken, but a lockstep drive still steps its clock
                 continue
             if self.node.on_frame(now if self.lockstep else received_at, msg.arbitration_id, bytes(msg.data),
                                   msg.is_extended_id):
-                commands += 1
+                commands.add(msg.arbitration_id)
         return commands
 
     async def run(self) -> None:
@@ -137,8 +138,11 @@ class DriveShell:
         node = self.node
         self._send(node.t)
         last_sent = time.monotonic()
+        commanded: set[int] = set()
         while not self._stopping.is_set():
-            if self._drain(node.t):
+            commanded |= self._drain(node.t)
+            if commanded >= node.command_ids:
+                commanded.clear()
                 # as in real time: the watchdog judges what has arrived by now, then the physics runs on
                 # (after the advance, a frame of the same tick still in flight would look late)
                 node.watchdog(node.t)

@@ -163,7 +163,10 @@ def _as_nobody(path: Path, extra_groups: list[int] | None = None, group: int = 6
         s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
         s.settimeout(10)
         s.connect({str(path)!r})
-        s.sendall(b'{{"command": "enable"}}\\n')
+        try:
+            s.sendall(b'{{"command": "enable"}}\\n')
+        except BrokenPipeError:
+            pass        # the daemon refused the peer before it had sent: its reply is still there to read
         data = b""
         while not data.endswith(b"\\n"):
             chunk = s.recv(4096)
@@ -173,7 +176,8 @@ def _as_nobody(path: Path, extra_groups: list[int] | None = None, group: int = 6
         print(json.dumps({{"uid": os.getuid(), "groups": os.getgroups(), "reply": data.decode()}}))
     """)
     out = subprocess.run([SYSTEM_PYTHON, "-c", script], user=65534, group=group,
-                         extra_groups=extra_groups or [], capture_output=True, text=True, timeout=30, check=True)
+                         extra_groups=extra_groups or [], capture_output=True, text=True, timeout=30)
+    assert out.returncode == 0, out.stderr
     return json.loads(out.stdout)
 
 

@@ -286,13 +286,27 @@ def test_swing_sensor_loss_does_not_matter_to_the_model_planner():
 
 def test_the_swing_model_is_the_pendulum():
     model = SwingModel(0.75, 9.8)
-    model.start(0.0, 0.05, 0.0)
+    model.start(0.0, (0.05,), (0.0,))
     period = 2 * math.pi * math.sqrt(0.75 / 9.8)
-    theta, _ = model.step(period, 0.0)
+    (theta,), _ = model.step(period, (0.0,))
     assert theta == pytest.approx(0.05, abs=2e-4)   # small amplitude: one period later it is back
-    model.start(0.0, 0.0, 0.0)
-    model.step(0.01, 1.0)
-    assert model.swing_angle < 0.0                    # accelerating towards +x swings the payload back
+    model.start(0.0, (0.0,), (0.0,))
+    model.step(0.01, (1.0,))
+    assert model.swing_angles[0] < 0.0                # accelerating towards +x swings the payload back
+
+
+def test_the_two_axis_swing_model_is_the_2d_pendulum_in_each_direction():
+    planar = SwingModel(0.75, 9.8, axes=2)
+    planar.start(0.0, (0.05, 0.0), (0.0, 0.0))
+    single = SwingModel(0.75, 9.8)
+    single.start(0.0, (0.05,), (0.0,))
+    for k in range(1, 200):
+        (x, y), _ = planar.step(k * 0.005, (0.3, 0.0))
+        (s,), _ = single.step(k * 0.005, (0.3,))
+    assert x == pytest.approx(s, abs=1e-12) and y == 0.0
+    planar.start(0.0, (0.0, 0.0), (0.0, 0.0))
+    planar.step(0.01, (0.0, 1.0))
+    assert planar.swing_angles[1] < 0.0 and planar.swing_angles[0] == 0.0
 
 
 # ---- heartbeats and the drive's watchdog -----------------------------------------------------------------------

@@ -21,13 +21,13 @@ def _planner(cfg: Config, kind: str) -> Config:
 
 def test_swing_elimination_alone_never_increases_V():
     """(7)–(9): with ẍr = 0, V = ½·l·θ̇² + g·(1 − cos θ) is non-increasing from an initial swing."""
-    p = SunFangPlanner(SCurve(1.2, 0.48, 3.5), 8.0, 0.75, 9.8, 0.005)
-    p.reset(0.0, 0.0)
-    p.theta, p.theta_rate = math.radians(8.0), 0.3
+    p = SunFangPlanner(SCurve(1.2, 0.48, 3.5), (8.0,), 0.75, 9.8, 0.005)
+    p.reset(0.0, (0.0,))
+    p.theta, p.theta_rate = [math.radians(8.0)], [0.3]
     energy = []
     for k in range(1, 2001):
         p.step(k * 0.005)
-        energy.append(0.5 * 0.75 * p.theta_rate**2 + 9.8 * (1 - math.cos(p.theta)))
+        energy.append(0.5 * 0.75 * p.theta_rate[0]**2 + 9.8 * (1 - math.cos(p.theta[0])))
     e = np.array(energy)
     assert np.all(np.diff(e) <= 1e-12)
     assert e[-1] < 1e-6 * e[0]
@@ -79,15 +79,15 @@ def test_measured_swing_damps_what_the_model_cannot_know_and_still_positions(sim
 @pytest.mark.parametrize("kind", ["reference", "sun-fang", "sun-fang-measured", "zv", "zvd"])
 def test_retarget_mid_motion_is_continuous_and_ends_at_the_newest_target(kind):
     p = make_planner(_planner(CFG, kind))
-    p.retarget(0.6)
+    p.retarget((0.6,))
     prev = None
     for k in range(6001):
         t = k * 0.005
         if k == 600:
-            p.retarget(0.2)          # reverse mid-move
+            p.retarget((0.2,))       # reverse mid-move
         if k == 601:
-            p.retarget(0.9)          # and again, the next tick
-        sp = p.step(t)
+            p.retarget((0.9,))       # and again, the next tick
+        (sp,) = p.step(t, (0.0,), (0.0,), (0.0,))
         if prev is not None:
             assert abs(sp.position - prev[0]) < 0.005
             assert abs(sp.velocity - prev[1]) < 0.05
@@ -99,12 +99,12 @@ def test_retarget_mid_motion_is_continuous_and_ends_at_the_newest_target(kind):
 
 def test_retarget_leaves_swing_elimination_state_untouched():
     p = make_planner(_planner(CFG, "sun-fang"))
-    p.retarget(0.6)
+    p.retarget((0.6,))
     for k in range(1, 400):
         p.step(k * 0.005)
-    state = (p.theta, p.theta_rate, p.theta_integral)
-    p.retarget(1.0)
-    assert (p.theta, p.theta_rate, p.theta_integral) == state
+    state = (list(p.theta), list(p.theta_rate), list(p.integral))
+    p.retarget((1.0,))
+    assert (p.theta, p.theta_rate, p.integral) == state
 
 
 def test_gain_check_names_key_value_and_bound():
@@ -119,16 +119,16 @@ def test_gain_check_names_key_value_and_bound():
 def test_non_finite_inputs_are_errors_not_forces(bad):
     law = ControlLaw(CFG)
     with pytest.raises(ValueError):
-        law.update(0.0, Measurement(bad, 0.0, None))
+        law.update(0.0, [Measurement(bad, 0.0, None)])
     with pytest.raises(ValueError):
-        law.retarget(bad)
+        law.retarget((bad,))
 
 
 def test_controller_saturates_and_flags():
     cfg = with_overrides(CFG, controller={"force_limit_n": 5.0})
     law = ControlLaw(cfg)
-    law.retarget(0.6)
-    command = law.update(0.0, Measurement(-0.5, 0.0, None))            # 0.5 m behind the plan: kp·e = 125 N
+    law.retarget((0.6,))
+    (command,) = law.update(0.0, [Measurement(-0.5, 0.0, None)])      # 0.5 m behind the plan: kp·e = 125 N
     assert command.saturated and command.force == 5.0 and command.unsaturated_force > 100
 
 

@@ -13,15 +13,15 @@ import csv
 import json
 import math
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import can
 
-from cranegw.config import Config, config_from_mapping
-from cranegw.core.metrics import SettleRule, move_metrics
+from cranegw.config import Config, config_from_mapping, field_name
+from cranegw.core.metrics import MoveMetrics, PlanarMetrics, SettleRule, move_metrics, planar_metrics
 from cranegw.core.tickstats import percentiles
 from cranegw.gateway import Gateway
 from cranegw.log.canframes import FRAMES_TOPIC, can_message
@@ -71,13 +71,21 @@ def load_run(paths: Iterable[str], start_s: float | None = None, end_s: float | 
     return run
 
 
-def find_moves(run: Run) -> list[tuple[float, float | None, float]]:
-    """(start time, end time or None, target) of each move: from a target event to the next one."""
-    targets = [(e["time_s"], e["data"]["new"]) for e in run.events if e["kind"] == "target"]
+def find_moves(run: Run, axes: Sequence[str] = ("trolley",)) -> list[tuple[float, float | None, tuple[float, ...]]]:
+    """(start time, end time or None, targets) of each move: from a retarget to the next one. A retarget is one
+    target event per axis at the same time (a log of a one-axis crane, or older, names no axis)."""
+    starts: list[tuple[float, dict[str, float]]] = []
+    for e in run.events:
+        if e["kind"] != "target":
+            continue
+        axis = e["data"].get("axis", axes[0])
+        if not starts or starts[-1][0] != e["time_s"]:
+            starts.append((e["time_s"], {}))
+        starts[-1][1][axis] = e["data"]["new"]
     moves = []
-    for i, (t, target) in enumerate(targets):
-        end = targets[i + 1][0] if i + 1 < len(targets) else None
-        moves.append((t, end, target))
+    for i, (t, targets) in enumerate(starts):
+        end = starts[i + 1][0] if i + 1 < len(starts) else None
+        moves.append((t, end, tuple(targets[axis] for axis in axes)))
     return moves
 
 
@@ -92,18 +100,30 @@ def _tick_time(record: dict[str, Any]) -> float:
     return record["time_s"]
 
 
-def analyse(run: Run, settle: SettleRule) -> dict[str, Any]:
-    """The replay summary (the `--json` object); the settling indices by `settle`."""
+def record_metrics(records: list[dict[str, Any]], axes: Sequence[str], targets: Sequence[float],
+                   settle: SettleRule) -> MoveMetrics | PlanarMetrics:
+    """The Table-I indices of a move from the gateway's tick records (times from the first record)."""
+    t0 = records[0]["time_s"]
+    time_s = [r["time_s"] - t0 for r in records]
+    series = [tuple([r[field_name(axis, key)] for r in records]
+                    for key in ("trolley_position_m", "swing_angle_rad", "force_n")) for axis in axes]
+    if len(axes) == 1:
+        (x, th, f), = series
+        return move_metrics(time_s, x, th, f, targets[0], settle)
+    return planar_metrics(time_s, axes, series, targets, settle)
+
+
+def analyse(run: Run, settle: SettleRule, axes: Sequence[str] = ("trolley",)) -> dict[str, Any]:
+    """The replay summary (the `--json` object) of a crane of these axes; the settling indices by `settle`."""
     lateness = [r["lateness_s"] for r in run.ticks if r.get("lateness_s") is not None]
     moves = []
-    for start, end, target in find_moves(run):
+    for start, end, targets in find_moves(run, axes):
         recs = move_records(run, start, end)
         if len(recs) < MIN_MOVE_TICKS:
             continue
-        t0 = recs[0]["time_s"]
-        m = move_metrics([r["time_s"] - t0 for r in recs], [r["trolley_position_m"] for r in recs],
-                         [r["swing_angle_rad"] for r in recs], [r["force_n"] for r in recs], target, settle)
-        moves.append({"start_s": start, "target_m": target, "ticks": len(recs), **m.as_dict()})
+        m = record_metrics(recs, axes, targets, settle)
+        moves.append({"start_s": start, "target_m": targets[0] if len(axes) == 1 else list(targets),
+                      "ticks": len(recs), **m.as_dict()})
     # the run's own clock (in lockstep it runs faster than the wall clock of the log times)
     duration = run.ticks[-1]["time_s"] - run.ticks[0]["time_s"] if len(run.ticks) > 1 else 0.0
     return {
@@ -262,20 +282,15 @@ def write_csv(run: Run, path: str) -> None:
         w.writerows(run.ticks)
 
 
-def plot(run: Run, path: str) -> None:
-    from cranegw.analysis.plotting import plot_run
+def plot(run: Run, path: str, axes: Sequence[str], rope_length_m: float) -> None:
+    from cranegw.analysis.plotting import plot_motion
 
     if not run.ticks:
         raise ValueError("the log holds no ticks")
     t0 = run.ticks[0]["time_s"]
-    col = {k: [r[k] for r in run.ticks] for k in ("trolley_position_m", "planned_position_m", "swing_angle_rad",
-                                                 "force_n", "lateness_s")}
-    plot_run(path, [r["time_s"] - t0 for r in run.ticks], [
-        ("x [m]", [("encoder", col["trolley_position_m"]), ("planned xc", col["planned_position_m"])]),
-        ("θ [deg]", [("swing sensor", [math.degrees(v) for v in col["swing_angle_rad"]])]),
-        ("Fa [N]", [("force command", col["force_n"])]),
-        ("lateness [ms]", [("tick lateness", [v * 1e3 for v in col["lateness_s"]])]),
-    ], f"cranegw replay: {len(run.ticks)} ticks")
+    plot_motion(path, [r["time_s"] - t0 for r in run.ticks], lambda key: [r[key] for r in run.ticks], axes,
+                f"cranegw replay: {len(run.ticks)} ticks", rope_length_m,
+                extra=[("lateness [ms]", [("tick lateness", [r["lateness_s"] * 1e3 for r in run.ticks])])])
 
 
 def print_summary(summary: dict[str, Any], files: list[Path]) -> None:
@@ -288,7 +303,8 @@ def print_summary(summary: dict[str, Any], files: list[Path]) -> None:
     for f in summary["faults"]:
         print(f"fault at {f['time_s']:.3f} s: {f['reason']}")
     for i, m in enumerate(summary["moves"], 1):
-        print(f"move {i} to {m['target_m']:g} m: " + ", ".join(
+        target = m["target_m"] if isinstance(m["target_m"], list) else [m["target_m"]]
+        print(f"move {i} to {', '.join(f'{x:g}' for x in target)} m: " + ", ".join(
             f"{k} {'—' if m[k] is None else f'{m[k]:.4g}'}"
             for k in ("final_error_m", "theta_max_deg", "ts_s", "force_max_n", "force_sq_integral_n2s",
                       "residual_swing_deg")))

@@ -8,109 +8,160 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from cranegw.config import Config
+from cranegw.config import Config, axis_crane, axis_names, axis_sensors, carriage_mass_kg, field_name
 from cranegw.core.law import ControlLaw
-from cranegw.core.metrics import MoveMetrics, SettleRule, move_metrics
-from cranegw.core.physics import CraneModel, KinematicPendulum
+from cranegw.core.metrics import MoveMetrics, PlanarMetrics, SettleRule, move_metrics, planar_metrics
+from cranegw.core.physics import KinematicPendulum, KinematicPendulum3D, crane_model
 from cranegw.core.planner import make_planner
-from cranegw.core.sensors import Measurement, Sensors
+from cranegw.core.sensors import Measurement, Sensors, for_axis
 from cranegw.protocol import create
 from cranegw.protocol.base import swing_has_rate
 
-TRACE_COLUMNS = ("time_s", "trolley_position_m", "planned_position_m", "reference_position_m",
-                 "swing_angle_rad", "planner_swing_angle_rad", "force_n", "saturated")
+AXIS_COLUMNS = ("trolley_position_m", "planned_position_m", "reference_position_m", "swing_angle_rad",
+                "planner_swing_angle_rad", "force_n", "saturated")
+
+
+def trace_columns(axes: tuple[str, ...]) -> tuple[str, ...]:
+    """time_s, then each axis's columns (the trolley's by their one-axis names, the bridge's prefixed)."""
+    return ("time_s", *(field_name(axis, column) for axis in axes for column in AXIS_COLUMNS))
 
 
 @dataclass
 class Trace:
     """Signals sampled once per control tick."""
 
-    columns: dict[str, list[float]] = field(default_factory=lambda: {c: [] for c in TRACE_COLUMNS})
+    axes: tuple[str, ...] = ("trolley",)
+    columns: dict[str, list[float]] = field(default_factory=dict)
 
-    def append(self, *values: float) -> None:
-        for name, value in zip(TRACE_COLUMNS, values, strict=True):
-            self.columns[name].append(value)
+    def __post_init__(self) -> None:
+        self.columns = {c: [] for c in trace_columns(self.axes)}
+
+    def append(self, t: float, rows: list[tuple[float, ...]]) -> None:
+        """One tick: the time and one row of `AXIS_COLUMNS` values per axis."""
+        self.columns["time_s"].append(t)
+        for axis, row in zip(self.axes, rows, strict=True):
+            for column, value in zip(AXIS_COLUMNS, row, strict=True):
+                self.columns[field_name(axis, column)].append(value)
 
     def array(self, name: str) -> np.ndarray:
         return np.asarray(self.columns[name], dtype=float)
 
     def write_csv(self, path: str) -> None:
+        names = list(self.columns)
         with open(path, "w", newline="", encoding="utf-8") as fh:
             w = csv.writer(fh)
-            w.writerow(TRACE_COLUMNS)
-            w.writerows(zip(*(self.columns[c] for c in TRACE_COLUMNS), strict=True))
+            w.writerow(names)
+            w.writerows(zip(*(self.columns[c] for c in names), strict=True))
 
 
 @dataclass
 class SimulationResult:
     trace: Trace
-    metrics: MoveMetrics
-    target_m: float
+    metrics: MoveMetrics | PlanarMetrics
+    targets: tuple[float, ...]
     planner: str
     kinematic: bool
 
 
-def _metrics(trace: Trace, cfg: Config, target: float) -> MoveMetrics:
-    return move_metrics(trace.array("time_s"), trace.array("trolley_position_m"), trace.array("swing_angle_rad"),
-                        trace.array("force_n"), target, SettleRule.from_config(cfg.planner))
+def trace_metrics(trace: Trace, cfg: Config, targets: tuple[float, ...]) -> MoveMetrics | PlanarMetrics:
+    """The Table-I indices of the trace: `move_metrics` for one axis, `planar_metrics` for two."""
+    rule = SettleRule.from_config(cfg.planner)
+    t = trace.array("time_s")
+    series = [tuple(trace.array(field_name(axis, c)) for c in ("trolley_position_m", "swing_angle_rad", "force_n"))
+              for axis in trace.axes]
+    if len(trace.axes) == 1:
+        (x, th, f), = series
+        return move_metrics(t, x, th, f, targets[0], rule)
+    return planar_metrics(t, trace.axes, series, targets, rule)
 
 
-def simulate_closed_loop(cfg: Config, target: float, duration_s: float) -> SimulationResult:
-    """PD controller driving the nonlinear model; sensors quantised as configured for the simulated drive."""
+def simulate_closed_loop(cfg: Config, targets: tuple[float, ...], duration_s: float) -> SimulationResult:
+    """PD controllers driving the nonlinear model; sensors quantised as configured for the simulated drive."""
     period = cfg.daemon.period_s
-    plant = cfg.sim.plant(cfg.crane)
-    model = CraneModel(plant, cfg.sim.model_step_s, math.radians(cfg.sim.initial_swing_deg))
-    sensors = Sensors(cfg.sim.sensors, swing_has_rate(create(cfg)))
+    axes = axis_names(cfg)
+    model = crane_model(cfg)
+    with_rate = swing_has_rate(create(cfg))
+    sensors = [Sensors(for_axis(axis_sensors(cfg, axis), i), with_rate) for i, axis in enumerate(axes)]
     law = ControlLaw(cfg)
-    trace = Trace()
+    trace = Trace(axes)
     gust_t = cfg.sim.gust_time_s
+    gust = (cfg.sim.gust_impulse_n_s, cfg.sim.gust_impulse_y_n_s)
     n = round(duration_s / period)
-    law.retarget(target)
+    law.retarget(targets)
     for k in range(n + 1):
         t = k * period
-        sensors.sample(t, model.trolley_position, model.swing_angle, model.swing_rate)
-        command = law.update(t, sensors.read(t) or Measurement(0.0, 0.0, None))
-        sp = law.planner.setpoint
-        trace.append(t, model.trolley_position, sp.position, sp.reference_position, model.swing_angle,
-                     sp.swing_angle, command.force, command.saturated)
+        states = model.axis_states()
+        for sensor, (position, _, angle, rate) in zip(sensors, states, strict=True):
+            sensor.sample(t, position, angle, rate)
+        commands = law.update(t, [sensor.read(t) or Measurement(0.0, 0.0, None) for sensor in sensors])
+        trace.append(t, [(position, sp.position, sp.reference_position, angle, sp.swing_angle, c.force, c.saturated)
+                         for (position, _, angle, _), sp, c in zip(states, law.planner.setpoints, commands,
+                                                                   strict=True)])
         if k == n:
             break
+        forces = tuple(c.force for c in commands)
         if gust_t is not None and t <= gust_t < t + period:
-            model.advance(command.force, gust_t - t) if gust_t > t else None
-            model.payload_impulse(cfg.sim.gust_impulse_n_s)
-            model.advance(command.force, t + period - gust_t)
+            model.apply(forces, gust_t - t) if gust_t > t else None
+            model.impulse(*gust)
+            model.apply(forces, t + period - gust_t)
         else:
-            model.advance(command.force, period)
-    return SimulationResult(trace, _metrics(trace, cfg, target), target, law.planner.kind, kinematic=False)
+            model.apply(forces, period)
+    return SimulationResult(trace, trace_metrics(trace, cfg, targets), targets, law.planner.kind, kinematic=False)
 
 
-def simulate_kinematic(cfg: Config, target: float, duration_s: float) -> SimulationResult:
-    """The paper's kinematic simulation: the planned acceleration substituted into (4), no force loop.
+def simulate_kinematic(cfg: Config, targets: tuple[float, ...], duration_s: float) -> SimulationResult:
+    """The paper's kinematic simulation: the planned acceleration substituted into (4) (Remark 3's kinematics
+    with two axes), no force loop.
 
-    The trolley is where the plan says; the payload follows (4) with ẍc held over each period. The force
-    column is the Fa that (1) and (3) would need for that motion.
+    The axes are where the plan says; the payload follows the kinematics with ẍc held over each period. The
+    force columns are the forces the crane model would need for that motion.
     """
     period = cfg.daemon.period_s
+    axes = axis_names(cfg)
     plant = cfg.sim.plant(cfg.crane)
-    pendulum = KinematicPendulum(plant, cfg.sim.model_step_s, math.radians(cfg.sim.initial_swing_deg))
     planner = make_planner(cfg)
-    planner.retarget(target)
-    trace = Trace()
-    velocity = 0.0
+    planner.retarget(targets)
+    trace = Trace(axes)
     n = round(duration_s / period)
-    for k in range(n + 1):
-        t = k * period
-        sp = planner.step(t, pendulum.swing_angle, pendulum.swing_rate, velocity)
-        velocity = sp.velocity
-        trace.append(t, sp.position, sp.position, sp.reference_position, pendulum.swing_angle, sp.swing_angle,
-                     pendulum.implied_force(sp.velocity, sp.acceleration), False)
-        if k < n:
-            pendulum.advance(sp.acceleration, period)
-    return SimulationResult(trace, _metrics(trace, cfg, target), target, planner.kind, kinematic=True)
+    if len(axes) == 1:
+        pendulum = KinematicPendulum(axis_crane(cfg, "trolley", plant), cfg.sim.model_step_s,
+                                     math.radians(cfg.sim.initial_swing_deg))
+        velocity = 0.0
+        for k in range(n + 1):
+            t = k * period
+            (sp,) = planner.step(t, (pendulum.swing_angle,), (pendulum.swing_rate,), (velocity,))
+            velocity = sp.velocity
+            trace.append(t, [(sp.position, sp.position, sp.reference_position, pendulum.swing_angle, sp.swing_angle,
+                              pendulum.implied_force(sp.velocity, sp.acceleration), False)])
+            if k < n:
+                pendulum.advance(sp.acceleration, period)
+    else:
+        trolley = axis_crane(cfg, "trolley", plant)
+        pendulum3 = KinematicPendulum3D(trolley, carriage_mass_kg(cfg, "bridge"), trolley,
+                                        axis_crane(cfg, "bridge", plant), cfg.sim.model_step_s,
+                                        math.radians(cfg.sim.initial_swing_deg),
+                                        math.radians(cfg.sim.initial_swing_y_deg))
+        velocities = (0.0, 0.0)
+        for k in range(n + 1):
+            t = k * period
+            angles = (pendulum3.swing_angle_x, pendulum3.swing_angle_y)
+            sps = planner.step(t, angles, (pendulum3.swing_rate_x, pendulum3.swing_rate_y), velocities)
+            velocities = tuple(sp.velocity for sp in sps)
+            forces = pendulum3.implied_forces(velocities, tuple(sp.acceleration for sp in sps))
+            trace.append(t, [(sp.position, sp.position, sp.reference_position, angle, sp.swing_angle, force, False)
+                             for sp, angle, force in zip(sps, angles, forces, strict=True)])
+            if k < n:
+                pendulum3.advance(sps[0].acceleration, sps[1].acceleration, period)
+    return SimulationResult(trace, trace_metrics(trace, cfg, targets), targets, planner.kind, kinematic=True)
 
 
-def simulate(cfg: Config, target: float, duration_s: float, kinematic: bool = False) -> SimulationResult:
-    if not (math.isfinite(target) and math.isfinite(duration_s)) or duration_s <= 0:
-        raise ValueError(f"target and duration must be finite, duration positive: {target!r}, {duration_s!r}")
+def simulate(cfg: Config, targets: float | tuple[float, ...], duration_s: float, kinematic: bool = False
+             ) -> SimulationResult:
+    """Move the configured crane to `targets` (m: a number for one axis, one per axis otherwise)."""
+    targets = (targets,) if isinstance(targets, (int, float)) else tuple(targets)
+    if len(targets) != len(axis_names(cfg)):
+        raise ValueError(f"{len(targets)} target(s) for the axes {', '.join(axis_names(cfg))}")
+    if not (all(math.isfinite(x) for x in targets) and math.isfinite(duration_s)) or duration_s <= 0:
+        raise ValueError(f"targets and duration must be finite, duration positive: {targets!r}, {duration_s!r}")
     run = simulate_kinematic if kinematic else simulate_closed_loop
-    return run(cfg, target, duration_s)
+    return run(cfg, targets, duration_s)

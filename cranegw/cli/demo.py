@@ -15,8 +15,9 @@ from typing import Any
 
 import can
 
-from cranegw.config import Config, with_overrides
-from cranegw.core.metrics import MoveMetrics, SettleRule, move_metrics
+from cranegw.analysis.replay import record_metrics
+from cranegw.config import Config, axis_names, with_overrides
+from cranegw.core.metrics import MoveMetrics, PlanarMetrics, SettleRule
 from cranegw.daemon.daemon import GatewayDaemon
 from cranegw.gateway import GatewayState
 from cranegw.log.daemonlog import DaemonLog
@@ -67,7 +68,7 @@ class LocalCrane:
 
 @dataclasses.dataclass
 class DemoResult:
-    metrics: MoveMetrics
+    metrics: MoveMetrics | PlanarMetrics
     records: list[dict[str, Any]]
     daemon: GatewayDaemon
     wall_s: float
@@ -75,9 +76,11 @@ class DemoResult:
     log_paths: list[Path]
 
 
-async def run_demo(cfg: Config, target: float = 0.6, duration_s: float = 15.0, realtime: bool = False,
-                   log_dir: str | None = None) -> DemoResult:
-    """Enable, move to `target`, record `duration_s` of the move; Table-I indices from the gateway's samples."""
+async def run_demo(cfg: Config, targets: float | tuple[float, ...] = 0.6, duration_s: float = 15.0,
+                   realtime: bool = False, log_dir: str | None = None) -> DemoResult:
+    """Enable, move to `targets` (one per axis; a number for one axis), record `duration_s` of the move;
+    Table-I indices from the gateway's samples."""
+    targets = (targets,) if isinstance(targets, (int, float)) else tuple(targets)
     cfg = with_overrides(cfg, daemon={"tick_source": "timer" if realtime else "lockstep"})
     # lockstep logs as fast as it ticks: a writer thread would share the GIL with the loop and halve its
     # speed (bench.demo), a writer process works on the other core
@@ -97,17 +100,15 @@ async def run_demo(cfg: Config, target: float = 0.6, duration_s: float = 15.0, r
         while not daemon.gateway.ready():
             await asyncio.sleep(cfg.daemon.period_s)
         _check(daemon.request("enable"))
-        _check(daemon.request("move", target))
+        _check(daemon.request("move", targets[0] if len(targets) == 1 else dict(zip(axis_names(cfg), targets,
+                                                                                        strict=True))))
         move_started.append(daemon.now())
         while daemon.now() - move_started[0] < duration_s:
             if daemon.gateway.state is GatewayState.FAULT:
                 raise RuntimeError(f"demo faulted: {daemon.gateway.fault}")
             await asyncio.sleep(0.05 if realtime else 0.01)
     wall = loop.time() - started
-    t0 = records[0]["time_s"]
-    metrics = move_metrics([r["time_s"] - t0 for r in records], [r["trolley_position_m"] for r in records],
-                           [r["swing_angle_rad"] for r in records], [r["force_n"] for r in records], target,
-                           SettleRule.from_config(cfg.planner))
+    metrics = record_metrics(records, axis_names(cfg), targets, SettleRule.from_config(cfg.planner))
     paths = crane.log.sink.paths if crane.log is not None else []
     return DemoResult(metrics, records, daemon, wall, Path(log_dir) if log_dir else None, paths)
 

@@ -14,7 +14,7 @@ import can
 from cranegw.cli import exitcodes
 from cranegw.cli.exitcodes import ExitCode
 from cranegw.cli.operator import add_operator_commands, finite_float, positive_float
-from cranegw.config import PLANNERS, TICK_SOURCES, Config, ConfigError, load_config, with_overrides
+from cranegw.config import PLANNERS, TICK_SOURCES, Config, ConfigError, axis_names, load_config, with_overrides
 
 INDEX_MEANING = {
     "xf_m": "final trolley position, m", "final_error_m": "xf − target, m",
@@ -25,10 +25,42 @@ INDEX_MEANING = {
 }
 
 
-def print_metrics(metrics: dict) -> None:
+def print_metrics(metrics: dict, indent: str = "  ") -> None:
     for key, value in metrics.items():
-        shown = "— (never settled)" if value is None else f"{value:.6g}"
-        print(f"  {key:24s} {shown:18s} {INDEX_MEANING.get(key, '')}")
+        if key == "axes":
+            for axis, indices in value.items():
+                print(f"{indent}{axis}:")
+                print_metrics(indices, indent + "  ")
+            continue
+        if value is None:
+            shown = "— (never settled)"
+        elif isinstance(value, list):
+            shown = ", ".join(f"{v:.6g}" for v in value)
+        else:
+            shown = f"{value:.6g}"
+        print(f"{indent}{key:24s} {shown:18s} {INDEX_MEANING.get(key, '')}")
+
+
+DEFAULT_TARGETS = {1: (0.6,), 2: (0.6, 0.4)}   # the paper's move; on two axes the 0.6 m × 0.4 m diagonal
+
+
+def _targets(cfg: Config, values: list[float] | None) -> tuple[float, ...]:
+    """--target: one value per axis of the configured crane (m)."""
+    names = axis_names(cfg)
+    if values is None:
+        return DEFAULT_TARGETS[len(names)]
+    if len(values) != len(names):
+        raise ValueError(f"--target takes {len(names)} value(s), one per axis ({', '.join(names)}); got "
+                         f"{len(values)}")
+    return tuple(values)
+
+
+def _shown(targets: tuple[float, ...]) -> str:
+    return ", ".join(f"{x:g}" for x in targets) + " m"
+
+
+def _json_target(targets: tuple[float, ...]) -> float | list[float]:
+    return targets[0] if len(targets) == 1 else list(targets)
 
 
 def _config(args: argparse.Namespace) -> Config:
@@ -45,20 +77,21 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from cranegw.analysis.simulation import simulate
 
     cfg = _config(args)
-    result = simulate(cfg, args.target, args.duration, args.kinematic)
+    targets = _targets(cfg, args.target)
+    result = simulate(cfg, targets, args.duration, args.kinematic)
     metrics = result.metrics.as_dict()
     if args.csv:
         result.trace.write_csv(args.csv)
     if args.plot:
         mode = "kinematic" if args.kinematic else "closed loop"
-        plot_simulation(args.plot, result.trace.columns, f"cranegw simulate: {result.planner}, {mode}, "
-                        f"target {args.target:g} m")
+        plot_simulation(args.plot, result.trace, cfg.sim.plant(cfg.crane).rope_length_m,
+                        f"cranegw simulate: {result.planner}, {mode}, target {_shown(targets)}")
     if args.json:
-        print(json.dumps({"planner": result.planner, "kinematic": result.kinematic, "target_m": args.target,
-                          **metrics}))
+        print(json.dumps({"planner": result.planner, "kinematic": result.kinematic,
+                          "target_m": _json_target(targets), **metrics}))
     else:
         print(f"planner {result.planner} ({'kinematic' if args.kinematic else 'closed loop'}), "
-              f"target {args.target:g} m, {args.duration:g} s; the paper's Table-I indices:")
+              f"target {_shown(targets)}, {args.duration:g} s; the paper's Table-I indices:")
         print_metrics(metrics)
         for what, path in (("plot", args.plot), ("CSV", args.csv)):
             if path:
@@ -92,17 +125,19 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from cranegw.cli.demo import run_demo
 
     cfg = _config(args)
-    result = asyncio.run(run_demo(cfg, args.target, args.duration, realtime=args.realtime, log_dir=args.log_dir))
+    targets = _targets(cfg, args.target)
+    result = asyncio.run(run_demo(cfg, targets, args.duration, realtime=args.realtime, log_dir=args.log_dir))
     metrics = result.metrics.as_dict()
+    kind = result.daemon.gateway.law.planner.kind
     plot = args.plot or str(result.log_dir / "demo.png")
-    plot_demo(plot, result.records, f"cranegw demo: {result.daemon.gateway.axis.law.planner.kind} over CAN "
-                                    f"({'real time' if args.realtime else 'lockstep'}), target {args.target:g} m")
+    plot_demo(plot, result.records, axis_names(cfg), cfg.crane.rope_length_m, f"cranegw demo: {kind} over CAN "
+              f"({'real time' if args.realtime else 'lockstep'}), target {_shown(targets)}")
     if args.json:
-        print(json.dumps({"planner": result.daemon.gateway.axis.law.planner.kind, "target_m": args.target,
+        print(json.dumps({"planner": kind, "target_m": _json_target(targets),
                           **metrics, "log": [str(p) for p in result.log_paths], "plot": plot,
                           "wall_s": result.wall_s, "ticks": result.daemon.stats.ticks}))
     else:
-        print(f"demo: {result.daemon.gateway.axis.law.planner.kind} over a virtual CAN bus with the simulated drive, "
+        print(f"demo: {kind} over a virtual CAN bus with the simulated drive, "
               f"{'real time' if args.realtime else 'lockstep'}: {args.duration:g} s in {result.wall_s:.2f} s wall; "
               "the paper's Table-I indices:")
         print_metrics(metrics)
@@ -153,11 +188,11 @@ def _cmd_replay(args: argparse.Namespace) -> int:
                                                   else ""))
         return ExitCode.OK if result.differing == 0 and result.ticks > 0 else ExitCode.FAILED
     cfg = replay.config_of(files)
-    summary = replay.analyse(run, SettleRule.from_config(cfg.planner))
+    summary = replay.analyse(run, SettleRule.from_config(cfg.planner), axis_names(cfg))
     if args.csv:
         replay.write_csv(run, args.csv)
     if args.plot:
-        replay.plot(run, args.plot)
+        replay.plot(run, args.plot, axis_names(cfg), cfg.crane.rope_length_m)
     if args.json:
         print(replay.summary_json(summary))
     else:
@@ -173,7 +208,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim = sub.add_parser("simulate", help="run planner, controller and crane model offline, without CAN")
     sim.add_argument("--config", help="YAML config (default: built-in, the paper's crane)")
     sim.add_argument("--planner", choices=PLANNERS, help="override planner.kind")
-    sim.add_argument("--target", type=finite_float, default=0.6, help="target trolley position, m (0.6)")
+    sim.add_argument("--target", type=finite_float, nargs="+", metavar="M",
+                     help="target position of each axis, m (0.6; on a two-axis crane two values, 0.6 0.4)")
     sim.add_argument("--duration", type=positive_float, default=15.0, help="simulated time, s (15)")
     sim.add_argument("--kinematic", action="store_true",
                      help="the paper's kinematic simulation (planned acceleration into (4), no forces)")
@@ -196,7 +232,8 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="daemon + simulated drive in one process on a virtual bus: move to 0.6 m")
     demo.add_argument("--config", help="YAML config (default: built-in, the paper's crane)")
     demo.add_argument("--planner", choices=PLANNERS, help="override planner.kind")
-    demo.add_argument("--target", type=finite_float, default=0.6, help="target trolley position, m (0.6)")
+    demo.add_argument("--target", type=finite_float, nargs="+", metavar="M",
+                      help="target position of each axis, m (0.6; on a two-axis crane two values, 0.6 0.4)")
     demo.add_argument("--duration", type=positive_float, default=15.0, help="time recorded after the move, s (15)")
     demo.add_argument("--realtime", action="store_true", help="timer ticks in real time instead of lockstep")
     demo.add_argument("--json", action="store_true", help="print one JSON object (keys as simulate --json)")

@@ -44,10 +44,19 @@ def socket_path(args: argparse.Namespace) -> str:
     return default_socket(args.socket)
 
 
-def wait_settled(client: ControlClient, target: float, timeout_s: float, out: TextIO) -> int:
-    """Poll status until the move to `target` settled by the daemon's settle rule (0), failed or ran out of
-    time."""
+def _axes(status: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """Per axis its position, target, swing and force, from a status reply (a one-axis daemon's: the trolley)."""
+    if "axes" in status:
+        return status["axes"]
+    return {"trolley": {"position_m": status.get("trolley_position_m"), "target_m": status.get("target_m"),
+                        "swing_angle_deg": status.get("swing_angle_deg"), "force_n": status.get("force_n")}}
+
+
+def wait_settled(client: ControlClient, targets: dict[str, float], timeout_s: float, out: TextIO) -> int:
+    """Poll status until the move to `targets` (axis → m) settled by the daemon's settle rule (0), failed or
+    ran out of time."""
     deadline = time.monotonic() + timeout_s
+    wanted = ", ".join(f"{x:g}" for x in targets.values()) + " m"
     status: dict[str, Any] = {}
     while True:
         status = client.request("status")
@@ -55,19 +64,21 @@ def wait_settled(client: ControlClient, target: float, timeout_s: float, out: Te
         if state == "FAULT":
             print(f"cranegw: fault during the move: {status.get('fault')}", file=sys.stderr)
             return ExitCode.FAILED
-        moved_to = status.get("target_m")
-        if state == "DISABLED" or moved_to is None or abs(moved_to - target) > 1e-9:
-            print(f"cranegw: the move to {target:g} m was superseded (now {state}, target "
-                  f"{_fmt(moved_to, '.4f', ' m')})", file=sys.stderr)
+        axes = _axes(status)
+        moved_to = [axes.get(name, {}).get("target_m") for name in targets]
+        if state == "DISABLED" or any(m is None or abs(m - x) > 1e-9 for m, x in zip(moved_to, targets.values(),
+                                                                                     strict=True)):
+            print(f"cranegw: the move to {wanted} was superseded (now {state}, target "
+                  f"{', '.join(_fmt(m, '.4f', ' m') for m in moved_to)})", file=sys.stderr)
             return ExitCode.FAILED
+        where = ", ".join(_fmt(a.get("position_m"), ".4f", " m") for a in axes.values())
+        swing = ", ".join(_fmt(a.get("swing_angle_deg"), ".3f", "°") for a in axes.values())
         if state == "HOLDING" and status.get("settled"):
-            print(f"settled at {status['trolley_position_m']:.4f} m, swing "
-                  f"{_fmt(status.get('swing_angle_deg'), '.3f', '°')}", file=out)
+            print(f"settled at {where}, swing {swing}", file=out)
             return ExitCode.OK
         if time.monotonic() >= deadline:
-            print(f"cranegw: not settled within {timeout_s:g} s: {state}, x = "
-                  f"{_fmt(status.get('trolley_position_m'), '.4f', ' m')}, swing "
-                  f"{_fmt(status.get('swing_angle_deg'), '.3f', '°')}", file=sys.stderr)
+            print(f"cranegw: not settled within {timeout_s:g} s: {state}, at {where}, swing {swing}",
+                  file=sys.stderr)
             return ExitCode.TIMEOUT
         time.sleep(WAIT_POLL_S)
 
@@ -79,14 +90,20 @@ def _fmt(value: Any, spec: str, unit: str = "") -> str:
 
 
 def format_status(status: dict[str, Any]) -> str:
-    """The human-readable status: one quantity per line."""
+    """The human-readable status: one quantity per line (per axis on a two-axis crane)."""
     ticks = status.get("tick_stats") or {}
-    lines = [
-        f"state      {status.get('state')}",
-        f"position   {_fmt(status.get('trolley_position_m'), '.4f', ' m')}",
-        f"target     {_fmt(status.get('target_m'), '.4f', ' m')}",
-        f"swing      {_fmt(status.get('swing_angle_deg'), '+.3f', '°')}",
-        f"force      {_fmt(status.get('force_n'), '+.2f', ' N')}",
+    axes = _axes(status)
+    rows = (("position", "position_m", ".4f", " m"), ("target", "target_m", ".4f", " m"),
+            ("swing", "swing_angle_deg", "+.3f", "°"), ("force", "force_n", "+.2f", " N"))
+    lines = [f"state      {status.get('state')}"]
+    if len(axes) > 1:
+        lines.append("           " + "".join(f"{name:>14s}" for name in axes))
+        lines += [f"{label:10s} " + "".join(f"{_fmt(a.get(key), spec, unit):>14s}" for a in axes.values())
+                  for label, key, spec, unit in rows]
+    else:
+        (a,) = axes.values()
+        lines += [f"{label:10s} {_fmt(a.get(key), spec, unit)}" for label, key, spec, unit in rows]
+    lines += [
         f"fault      {status.get('fault') or '—'}",
         f"planner    {status.get('planner', '—')}",
         f"ticks      {status.get('ticks', '—')} (missed {status.get('missed_ticks', '—')}); lateness p50 "
@@ -129,11 +146,16 @@ def _with_daemon(run: Any) -> Any:
 @_with_daemon
 def _cmd_move(args: argparse.Namespace) -> int:
     with _connect(args) as client:
-        reply = client.request("move", args.target)
+        names = list(_axes(client.request("status")))
+        if len(args.target) != len(names):
+            print(f"cranegw: the crane has the axes {', '.join(names)}: give one target each", file=sys.stderr)
+            return ExitCode.USAGE
+        targets = dict(zip(names, args.target, strict=True))
+        reply = client.request("move", args.target[0] if len(names) == 1 else targets)
         code = _report(reply, sys.stdout)
         if code != ExitCode.OK or not args.wait:
             return code
-        return wait_settled(client, args.target, args.timeout, sys.stdout)
+        return wait_settled(client, targets, args.timeout, sys.stdout)
 
 
 @_with_daemon
@@ -186,7 +208,8 @@ def add_operator_commands(sub: argparse._SubParsersAction) -> None:
     for command in COMMANDS.values():
         parser = sub.add_parser(command.name, parents=[common], help=command.help)
         if command.name == "move":
-            parser.add_argument("target", metavar="TARGET_M", type=finite_float, help="target trolley position, m")
+            parser.add_argument("target", metavar="TARGET_M", type=finite_float, nargs="+",
+                                help="target position of each axis, m (two on a two-axis crane: trolley, bridge)")
             parser.add_argument("--wait", action="store_true",
                                 help="return once settled (exit 0), fault (1), timeout (4)")
             parser.add_argument("--timeout", type=positive_float, default=60.0, metavar="S",

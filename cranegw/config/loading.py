@@ -15,6 +15,7 @@ from typing import Any
 
 import yaml
 
+from cranegw.config.axes import axis_limits, axis_names, axis_swing_gain
 from cranegw.config.schema import Config
 
 
@@ -106,25 +107,63 @@ def _build(cls: type, data: Any, path: str, problems: list[str]) -> Any:
         sub = f"{path + '.' if path else ''}{name}"
         if dataclasses.is_dataclass(f.default_factory if f.default_factory is not dataclasses.MISSING else None):
             values[name] = _build(f.default_factory, data[name], sub, problems)
+        elif f.metadata.get("entries") is not None:
+            values[name] = _build_entries(f, data[name], sub, problems)
         else:
             values[name] = _check_value(sub, data[name], f, problems)
     return cls(**values)
 
 
+def _build_entries(f: dataclasses.Field, data: Any, path: str, problems: list[str]) -> dict:
+    """A mapping of names (the field's `choices`, in their order) → sections of its `entries` dataclass."""
+    if data is None:
+        return {}
+    if not isinstance(data, Mapping):
+        problems.append(f"{path}: must be a mapping of {' / '.join(f.metadata['choices'])} → sections")
+        return {}
+    names = f.metadata["choices"]
+    for unknown in sorted(set(data) - set(names), key=str):
+        problems.append(f"{path}.{unknown}: unknown (known: {', '.join(names)})")
+    return {name: _build(f.metadata["entries"], data[name], f"{path}.{name}", problems)
+            for name in names if name in data}
+
+
+def gain_bound_3d(swing_limit_deg: float) -> tuple[float, float]:
+    """The smallest admissible (λx, λy) of Remark 3's components: the coefficient of each axis's swing rate,
+    λx·cos θx·cos θy and λy·cos θy, must exceed 1 over the swing range, as λ·cos θ does in (14)."""
+    c = math.cos(math.radians(swing_limit_deg))
+    return 1.0 / (c * c), 1.0 / c
+
+
 def _cross_checks(cfg: Config, problems: list[str]) -> None:
-    bound = gain_bound(cfg.planner.swing_limit_deg)
-    if not cfg.planner.swing_gain > bound:
-        problems.append(
-            f"planner.swing_gain = {cfg.planner.swing_gain:g}: must satisfy (14) λ > 1/cos(θ_limit) = {bound:.4f} "
-            f"for planner.swing_limit_deg = {cfg.planner.swing_limit_deg:g}°")
+    limit = cfg.planner.swing_limit_deg
+    names = axis_names(cfg)
+    if len(names) == 1:
+        bound = gain_bound(limit)
+        if not cfg.planner.swing_gain > bound:
+            problems.append(
+                f"planner.swing_gain = {cfg.planner.swing_gain:g}: must satisfy (14) λ > 1/cos(θ_limit) = "
+                f"{bound:.4f} for planner.swing_limit_deg = {limit:g}°")
+    else:
+        for name, bound, what in zip(names, gain_bound_3d(limit), ("1/cos²(θ_limit)", "1/cos(θ_limit)"), strict=True):
+            gain = axis_swing_gain(cfg, name)
+            if not gain > bound:
+                problems.append(f"axes.{name}.swing_gain (or planner.swing_gain) = {gain:g}: must satisfy the "
+                                f"3-D analogue of (14), λ > {what} = {bound:.4f} for planner.swing_limit_deg = "
+                                f"{limit:g}°")
+        if cfg.axes["bridge"].carriage_mass_kg is None:
+            problems.append("axes.bridge.carriage_mass_kg: a value is required (the bridge girder's mass)")
     ref = cfg.planner.reference
     if (ref.kv_m_s is None) != (ref.ka_m_s2 is None):
         problems.append("planner.reference: give both kv_m_s and ka_m_s2, or neither (then k1_per_s, k2_per_m)")
-    if cfg.limits.travel_min_m >= cfg.limits.travel_max_m:
-        problems.append(f"limits.travel_min_m = {cfg.limits.travel_min_m:g} must be below "
-                        f"limits.travel_max_m = {cfg.limits.travel_max_m:g}")
-    if not cfg.limits.travel_min_m <= 0.0 <= cfg.limits.travel_max_m:
-        problems.append("limits: the start position 0 m must lie within travel_min_m … travel_max_m")
+    for name in names:
+        lim = axis_limits(cfg, name)
+        where = "limits" if name not in cfg.axes else f"axes.{name} / limits"
+        if lim.travel_min_m >= lim.travel_max_m:
+            problems.append(f"{where}: travel_min_m = {lim.travel_min_m:g} must be below travel_max_m = "
+                            f"{lim.travel_max_m:g}")
+        if not lim.travel_min_m <= 0.0 <= lim.travel_max_m:
+            problems.append(f"{where}: the start position 0 m must lie within travel_min_m … travel_max_m")
 
 
 def config_from_mapping(data: Any, source: str = "<mapping>") -> Config:
@@ -165,7 +204,12 @@ def config_to_mapping(cfg: Any) -> dict:
         if f.metadata.get("internal"):
             continue
         v = getattr(cfg, f.name)
-        out[f.name] = config_to_mapping(v) if dataclasses.is_dataclass(v) else v
+        if dataclasses.is_dataclass(v):
+            out[f.name] = config_to_mapping(v)
+        elif f.metadata.get("entries") is not None:
+            out[f.name] = {name: config_to_mapping(entry) for name, entry in v.items()}
+        else:
+            out[f.name] = v
     return out
 
 

@@ -19,9 +19,10 @@ DEFAULT_DBC = PACKAGE_DATA / "cranegw.dbc"
 
 
 def _key(default: Any, doc: str, unit: str = "", lo: float | None = None, hi: float | None = None,
-         lo_open: bool = False, choices: tuple[str, ...] | None = None) -> Any:
-    """A schema field: default, meaning, unit and bounds (inclusive unless `lo_open`)."""
-    meta = {"doc": doc, "unit": unit, "lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices}
+         lo_open: bool = False, choices: tuple[str, ...] | None = None, entries: type | None = None) -> Any:
+    """A schema field: default, meaning, unit and bounds (inclusive unless `lo_open`); `entries`: a mapping of
+    `choices` → sections of that dataclass."""
+    meta = {"doc": doc, "unit": unit, "lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "entries": entries}
     if isinstance(default, (dict, list)):
         return field(default_factory=lambda: type(default)(default), metadata=meta)
     return field(default=default, metadata=meta)
@@ -128,11 +129,16 @@ class SimConfig:
                                          0.0, 1e6, lo_open=True)
     model_step_s: float = _key(0.001, "integration step of the nonlinear model (force held between commands)",
                                "s", 1e-5, 0.001)
-    initial_swing_deg: float = _key(0.0, "payload swing angle at start", "°", -45.0, 45.0)
+    initial_swing_deg: float = _key(0.0, "payload swing angle at start (θx: in the trolley's direction)", "°",
+                                    -45.0, 45.0)
+    initial_swing_y_deg: float = _key(0.0, "two axes: payload swing angle θy at start (in the bridge's direction)",
+                                      "°", -45.0, 45.0)
     watchdog_periods: float = _key(4.0, "drive watchdog: no valid command for this many periods → zero force and "
                                    "COMMAND_TIMEOUT", "", 1.0, 100.0)
     gust_time_s: float | None = _key(None, "time of a force impulse on the payload", "s", 0.0, 1e6)
-    gust_impulse_n_s: float = _key(0.0, "size of that impulse (horizontal, on the payload)", "N·s", -1e4, 1e4)
+    gust_impulse_n_s: float = _key(0.0, "size of that impulse (horizontal, on the payload, along x)", "N·s",
+                                   -1e4, 1e4)
+    gust_impulse_y_n_s: float = _key(0.0, "two axes: the impulse's component along y", "N·s", -1e4, 1e4)
     sensors: SensorConfig = field(default_factory=SensorConfig)
 
     def plant(self, crane: CraneConfig) -> CraneConfig:
@@ -140,6 +146,40 @@ class SimConfig:
         changes = {k: v for k, v in (("rope_length_m", self.rope_length_m),
                                      ("payload_mass_kg", self.payload_mass_kg)) if v is not None}
         return dataclasses.replace(crane, **changes)
+
+
+AXES = ("trolley", "bridge")   # x along the bridge, y along the bay: the bridge carries the trolley
+
+
+@dataclass(frozen=True)
+class AxisConfig:
+    """One axis of the crane, where it differs from the one-axis keys (crane, controller, limits, sim.sensors).
+
+    `trolley` moves along the bridge (x) and carries the payload; `bridge` moves along the bay (y) and
+    carries the trolley: its drive moves bridge + trolley + payload.
+    """
+
+    carriage_mass_kg: float | None = _key(None, "mass of this axis's own carriage: the trolley M (default "
+                                          "crane.trolley_mass_kg) or the bridge girder (required)", "kg", 0.01, 1e6,
+                                          lo_open=True)
+    friction_coulomb_n: float | None = _key(None, "fr0 of this axis (default crane.friction_coulomb_n)", "N", 0.0, 1e5)
+    friction_xi_m_s: float | None = _key(None, "ξ of this axis (default crane.friction_xi_m_s)", "m/s", 1e-5, 10.0)
+    friction_kr_n_s2_m2: float | None = _key(None, "kr of this axis (default crane.friction_kr_n_s2_m2)", "N·s²/m²",
+                                             -1e4, 1e4)
+    force_limit_n: float | None = _key(None, "force limit of this axis's drive (default controller.force_limit_n)",
+                                       "N", 0.0, 1e6, lo_open=True)
+    kp_n_m: float | None = _key(None, "kp of this axis (default controller.kp_n_m)", "N/m", 0.0, 1e7)
+    kd_n_s_m: float | None = _key(None, "kd of this axis (default controller.kd_n_s_m)", "N·s/m", 0.0, 1e6)
+    swing_gain: float | None = _key(None, "λ of this axis's swing-elimination component (default "
+                                    "planner.swing_gain)", "m/(s·rad)", 0.0, 1000.0, lo_open=True)
+    travel_min_m: float | None = _key(None, "lower soft travel limit (default limits.travel_min_m)", "m", -1e4, 1e4)
+    travel_max_m: float | None = _key(None, "upper soft travel limit (default limits.travel_max_m)", "m", -1e4, 1e4)
+    max_speed_m_s: float | None = _key(None, "physical top speed (default limits.max_speed_m_s)", "m/s", 0.0, 100.0,
+                                       lo_open=True)
+    encoder_resolution_m: float | None = _key(None, "simulated encoder quantum (default "
+                                              "sim.sensors.encoder_resolution_m)", "m", 1e-9, 0.01)
+    position_noise_m: float | None = _key(None, "simulated encoder noise (default sim.sensors.position_noise_m)", "m",
+                                          0.0, 0.01)
 
 
 @dataclass(frozen=True)
@@ -193,6 +233,8 @@ class Config:
     protocol: str = _key("dbc", "drive protocol on the bus: dbc = the frames of `frames.dbc` with E2E protection",
                          choices=PROTOCOLS)
     crane: CraneConfig = field(default_factory=CraneConfig)
+    axes: dict = _key({}, "axis name → what differs for that axis (AxisConfig); empty: one axis, the trolley; with "  # noqa: RUF009 (_key returns a field with a default_factory)
+                      "bridge: two axes", choices=AXES, entries=AxisConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     limits: LimitsConfig = field(default_factory=LimitsConfig)

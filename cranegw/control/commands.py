@@ -23,7 +23,7 @@ class Command:
 
 
 COMMANDS: dict[str, Command] = {c.name: c for c in (
-    Command("move", "move the trolley to TARGET_M (m)", takes_target=True),
+    Command("move", "move to TARGET_M (m): the trolley, and the bridge on a two-axis crane", takes_target=True),
     Command("stop", "controlled anti-sway stop: at rest as soon as the limits allow, no swing left"),
     Command("estop", "zero force and disable at once (latched FAULT; reset clears it)"),
     Command("enable", "enable the drive and hold position"),

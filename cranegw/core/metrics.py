@@ -17,6 +17,7 @@ Times are measured from the start of the record (the move's start).
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -126,6 +127,66 @@ def move_metrics(time_s: Sequence[float], trolley_position_m: Sequence[float], s
         force_sq_integral_n2s=float(np.sum(0.5 * (f[1:] ** 2 + f[:-1] ** 2) * np.diff(t))),
         residual_swing_deg=float(np.max(np.abs(th[tail]))),
     )
+
+
+def path_deviation(positions: Sequence[Sequence[float]], start: Sequence[float], target: Sequence[float]) -> float:
+    """The largest distance (m) of the points (one sequence per axis) from the segment start → target."""
+    p = np.asarray(positions, dtype=float).T
+    a, b = np.asarray(start, dtype=float), np.asarray(target, dtype=float)
+    ab = b - a
+    length2 = float(ab @ ab)
+    s = np.clip((p - a) @ ab / length2, 0.0, 1.0) if length2 > 0.0 else np.zeros(len(p))
+    return float(np.max(np.linalg.norm(p - (a + s[:, None] * ab), axis=1)))
+
+
+@dataclass(frozen=True)
+class PlanarMetrics:
+    """The Table-I indices of a move of several axes. The shared ones are planar: `final_error_m` is the
+    distance to the target, `theta_max_deg` and `residual_swing_deg` the swing magnitude √(θx² + θy²), `ts_s`
+    the moment the magnitude and every axis have settled; `force_max_n` is the largest of any axis,
+    `force_sq_integral_n2s` their sum; `path_deviation_max_m` the largest distance from the straight line
+    start → target. `axes` holds each axis's own indices."""
+
+    xf_m: tuple[float, ...]
+    final_error_m: float
+    theta_max_deg: float
+    tsp_s: float | None
+    tst_s: float | None
+    ts_s: float | None
+    force_max_n: float
+    force_sq_integral_n2s: float
+    residual_swing_deg: float
+    path_deviation_max_m: float
+    axes: dict[str, MoveMetrics]
+
+    def as_dict(self) -> dict:
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "axes"}
+        out["xf_m"] = list(self.xf_m)
+        out["axes"] = {name: m.as_dict() for name, m in self.axes.items()}
+        return out
+
+
+def planar_metrics(time_s: Sequence[float], axes: Sequence[str],
+                   series: Sequence[tuple[Sequence[float], Sequence[float], Sequence[float]]],
+                   targets: Sequence[float], settle: SettleRule) -> PlanarMetrics:
+    """`PlanarMetrics` of sampled signals: `series` holds per axis its positions, its swing angles (in its
+    direction) and its forces."""
+    per_axis = {name: move_metrics(time_s, x, th, f, target, settle)
+                for name, (x, th, f), target in zip(axes, series, targets, strict=True)}
+    t = np.asarray(time_s, dtype=float)
+    magnitude = np.hypot(*(np.asarray(th, dtype=float) for _, th, _ in series))
+    whole = move_metrics(t, np.zeros_like(t), magnitude, np.zeros_like(t), 0.0, settle)
+    xf = tuple(m.xf_m for m in per_axis.values())
+    tst = [m.tst_s for m in per_axis.values()]
+    tst_all = None if any(v is None for v in tst) else max(tst)
+    return PlanarMetrics(
+        xf_m=xf, final_error_m=math.dist(xf, targets), theta_max_deg=whole.theta_max_deg, tsp_s=whole.tsp_s,
+        tst_s=tst_all, ts_s=None if whole.tsp_s is None or tst_all is None else max(whole.tsp_s, tst_all),
+        force_max_n=max(m.force_max_n for m in per_axis.values()),
+        force_sq_integral_n2s=sum(m.force_sq_integral_n2s for m in per_axis.values()),
+        residual_swing_deg=whole.residual_swing_deg,
+        path_deviation_max_m=path_deviation([x for x, _, _ in series], [x[0] for x, _, _ in series], targets),
+        axes=per_axis)
 
 
 PAPER_TABLE_I = {

@@ -1,24 +1,31 @@
 """Online trajectory planners: the positioning reference plus a swing-elimination or shaping part.
 
-Every planner has the same three calls, all with time passed in (s) and no I/O:
-`reset(t, position)`, `retarget(target)` (effective from the last tick) and
-`step(t, swing_angle, swing_rate, trolley_velocity)`, the last returning the planned setpoint
-(xc, ẋc, ẍc) of (13), (16), (17) in a `Setpoint` that is updated in place (no per-tick allocation).
-The measured inputs of `step` are used only by planners whose `uses_measured_swing` is true
-(`sun-fang-measured`); the others ignore them. `PLANNERS` maps each `planner.kind` to its class.
+Every planner plans one axis or two (the trolley along x, the bridge along y) and has the same calls, all
+with time passed in (s) and no I/O: `reset(t, positions)`, `retarget(targets)` (effective from the last
+tick), `stopping_positions()` and `step(t, swing_angles, swing_rates, velocities)`, the last returning the
+planned setpoint (xc, ẋc, ẍc) of (13), (16), (17) of each axis in a `Setpoint` that is updated in place (no
+per-tick allocation). The measured inputs of `step` (one value per axis) are used only by planners whose
+`uses_measured_swing` is true (`sun-fang-measured`); the others ignore them. `PLANNERS` maps each
+`planner.kind` to its class.
+
+With one axis the swing-elimination part is the paper's 2-D law, ẍe = λθ̇. With two axes it is Remark 3's
+3-D one: ẍe = λx·(Cx·Cy·θ̇x − Sx·Sy·θ̇y) = λx·d(Sx·Cy)/dt and ÿe = λy·θ̇y, so with σx = Sx·Cy and σy = θy
+both axes read xe = λ·∫σ, ẋe = λ·σ, ẍe = λ·σ̇ (with one axis σ = θ).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import ClassVar
 
-from cranegw.config import Config
+from cranegw.config import Config, axis_names, axis_swing_gain
+from cranegw.core.physics import swing_accelerations_3d
 from cranegw.core.scurve import PositioningReference, SCurve, reference_curve
 
 
 class Setpoint:
-    """The planned trolley motion and the planner's view of the swing, at one tick."""
+    """The planned motion of one axis and the planner's view of the swing in its direction, at one tick."""
 
     __slots__ = ("acceleration", "position", "reference_acceleration", "reference_position",
                  "reference_velocity", "swing_angle", "swing_rate", "velocity")
@@ -30,7 +37,7 @@ class Setpoint:
         self.reference_position = 0.0     # xr, m
         self.reference_velocity = 0.0     # ẋr, m/s
         self.reference_acceleration = 0.0  # ẍr, m/s²
-        self.swing_angle = 0.0            # θ the swing-elimination part uses, rad
+        self.swing_angle = 0.0            # θ in this axis's direction that the swing-elimination part uses, rad
         self.swing_rate = 0.0             # θ̇, rad/s
 
     def as_dict(self) -> dict[str, float]:
@@ -46,111 +53,133 @@ class Planner:
 
     @classmethod
     def from_config(cls, cfg: Config, curve: SCurve) -> Planner:
-        return cls(curve)
+        return cls(curve, len(axis_names(cfg)))
 
-    def __init__(self, curve: SCurve):
-        self.reference = PositioningReference(curve)
-        self.setpoint = Setpoint()
+    def __init__(self, curve: SCurve, axes: int = 1):
+        self.axes = axes
+        self.reference = PositioningReference(curve, (0.0,) * axes)
+        self.setpoints = tuple(Setpoint() for _ in range(axes))
         self._t = 0.0
 
     @property
-    def target(self) -> float:
-        return self.reference.target
+    def targets(self) -> tuple[float, ...]:
+        return self.reference.targets
 
-    def reset(self, t: float, position: float) -> None:
-        """Start at rest at `position` (m), with no swing, at time t."""
-        self.reference = PositioningReference(self.reference.curve, position, t)
+    def reset(self, t: float, positions: Sequence[float]) -> None:
+        """Start at rest at `positions` (m, one per axis), with no swing, at time t."""
+        self.reference = PositioningReference(self.reference.curve, tuple(positions), t)
         self._t = t
         self._restart()
         self._fill(t)
 
-    def retarget(self, target: float) -> None:
-        """Head for `target` (m) from the last tick on: the swing-elimination state is not touched."""
-        self.reference.retarget(self._t, target)
+    def retarget(self, targets: Sequence[float]) -> None:
+        """Head for `targets` (m) from the last tick on: the swing-elimination state is not touched."""
+        self.reference.retarget(self._t, tuple(targets))
 
-    def stopping_position(self) -> float:
-        """The target of a controlled stop: the reference brakes from the last tick at its bound ka."""
-        return self.reference.stopping_position(self._t)
+    def stopping_positions(self) -> tuple[float, ...]:
+        """The targets of a controlled stop: the reference brakes from the last tick at its bound ka."""
+        return self.reference.stopping_positions(self._t)
 
-    def step(self, t: float, swing_angle: float = 0.0, swing_rate: float = 0.0,
-             trolley_velocity: float = 0.0) -> Setpoint:
+    def step(self, t: float, swing_angles: Sequence[float] = (), swing_rates: Sequence[float] = (),
+             velocities: Sequence[float] = ()) -> tuple[Setpoint, ...]:
         if not t >= self._t:
             raise ValueError(f"planner time must not go back: {t} after {self._t}")
-        self._advance(t, swing_angle, swing_rate, trolley_velocity)
+        self._advance(t, swing_angles, swing_rates, velocities)
         self._t = t
         self._fill(t)
-        return self.setpoint
+        return self.setpoints
 
     def _restart(self) -> None:
         """Clear the swing-elimination state (subclasses)."""
 
-    def _advance(self, t: float, swing_angle: float, swing_rate: float, trolley_velocity: float) -> None:
+    def _advance(self, t: float, swing_angles: Sequence[float], swing_rates: Sequence[float],
+                 velocities: Sequence[float]) -> None:
         """Integrate the planner's own state from self._t to t (subclasses)."""
 
     def _fill(self, t: float) -> None:
-        sp = self.setpoint
-        sp.reference_position, sp.reference_velocity, sp.reference_acceleration = self.reference.sample(t)
-        sp.position, sp.velocity, sp.acceleration = (
-            sp.reference_position, sp.reference_velocity, sp.reference_acceleration)
+        for sp, (x, v, a) in zip(self.setpoints, self.reference.sample(t), strict=True):
+            sp.reference_position, sp.reference_velocity, sp.reference_acceleration = x, v, a
+            sp.position, sp.velocity, sp.acceleration = x, v, a
 
 
 class _SwingEliminationPlanner(Planner):
-    """What both Sun & Fang planners share: the gain λ, the believed pendulum, the swing state (θ, θ̇, ∫θ)."""
+    """What both Sun & Fang planners share: the gains λ, the believed pendulum, the swing state of each axis
+    (θ, θ̇ in its direction, and ∫σ)."""
 
-    def __init__(self, curve: SCurve, swing_gain: float, rope_length_m: float, gravity_m_s2: float):
-        super().__init__(curve)
-        self.swing_gain = swing_gain
+    def __init__(self, curve: SCurve, swing_gains: Sequence[float], rope_length_m: float, gravity_m_s2: float):
+        super().__init__(curve, len(swing_gains))
+        self.swing_gains = tuple(swing_gains)
         self.rope_length = rope_length_m
         self.gravity = gravity_m_s2
-        self.theta = 0.0
-        self.theta_rate = 0.0
-        self.theta_integral = 0.0
+        self.theta = [0.0] * self.axes
+        self.theta_rate = [0.0] * self.axes
+        self.integral = [0.0] * self.axes        # ∫σ dt per axis
 
     def _restart(self) -> None:
-        self.theta = self.theta_rate = self.theta_integral = 0.0
+        self.theta = [0.0] * self.axes
+        self.theta_rate = [0.0] * self.axes
+        self.integral = [0.0] * self.axes
+
+    def _sigma(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(σ, σ̇) of each axis from the swing state: θ, θ̇ with one axis; Remark 3's with two."""
+        if self.axes == 1:
+            return (self.theta[0],), (self.theta_rate[0],)
+        (th, ph), (om, pr) = self.theta, self.theta_rate
+        sx, cx, sy, cy = math.sin(th), math.cos(th), math.sin(ph), math.cos(ph)
+        return (sx * cy, ph), (cx * cy * om - sx * sy * pr, pr)
 
     def _fill(self, t: float) -> None:
         super()._fill(t)
-        self.setpoint.swing_angle, self.setpoint.swing_rate = self.theta, self.theta_rate
+        for sp, theta, rate in zip(self.setpoints, self.theta, self.theta_rate, strict=True):
+            sp.swing_angle, sp.swing_rate = theta, rate
 
 
 class SunFangPlanner(_SwingEliminationPlanner):
-    """The paper: ẍc = ẍr + λθ̇ with θ from integrating (6) online by RK4 (`substeps` per period).
+    """The paper: ẍc = ẍr + ẍe with the swing from integrating the pendulum online by RK4 (`substeps` per
+    period), driven by the planned acceleration itself: (6) with one axis, Remark 3's kinematics with two.
 
-    The state (θ, θ̇, ∫θ) is integrated together, so xc = xr + λ∫θ (17) is as accurate as θ itself.
+    The swing state and ∫σ are integrated together, so xc = xr + λ∫σ (17) is as accurate as θ itself.
     """
 
     kind = "sun-fang"
 
-    def __init__(self, curve: SCurve, swing_gain: float, rope_length_m: float, gravity_m_s2: float,
+    def __init__(self, curve: SCurve, swing_gains: Sequence[float], rope_length_m: float, gravity_m_s2: float,
                  max_step_s: float):
-        super().__init__(curve, swing_gain, rope_length_m, gravity_m_s2)
+        super().__init__(curve, swing_gains, rope_length_m, gravity_m_s2)
         self.max_step = max_step_s
 
     @classmethod
     def from_config(cls, cfg: Config, curve: SCurve) -> Planner:
         p, crane = cfg.planner, cfg.crane
-        return cls(curve, p.swing_gain, crane.rope_length_m, crane.gravity_m_s2, cfg.daemon.period_s / p.substeps)
+        gains = [axis_swing_gain(cfg, name) for name in axis_names(cfg)]
+        return cls(curve, gains, crane.rope_length_m, crane.gravity_m_s2, cfg.daemon.period_s / p.substeps)
 
     def _rate(self, theta: float, omega: float, xr_acc: float) -> float:
         # (6): l θ̈ + λ cos θ θ̇ + g sin θ = −cos θ ẍr
         cos_t = math.cos(theta)
-        return -(cos_t * (xr_acc + self.swing_gain * omega) + self.gravity * math.sin(theta)) / self.rope_length
+        return -(cos_t * (xr_acc + self.swing_gains[0] * omega) + self.gravity * math.sin(theta)) / self.rope_length
 
-    def _advance(self, t: float, swing_angle: float, swing_rate: float, trolley_velocity: float) -> None:
+    def _advance(self, t: float, swing_angles: Sequence[float], swing_rates: Sequence[float],
+                 velocities: Sequence[float]) -> None:
         span = t - self._t
         if span <= 0.0:
             return
         n = max(1, math.ceil(span / self.max_step - 1e-9))
         h = span / n
+        if self.axes == 1:
+            self._advance_2d(n, h)
+        else:
+            self._advance_3d(n, h)
+
+    def _advance_2d(self, n: int, h: float) -> None:
         ref = self.reference
-        th, om, z = self.theta, self.theta_rate, self.theta_integral
+        th, om, z = self.theta[0], self.theta_rate[0], self.integral[0]
         t0 = self._t
-        a0 = ref.sample(t0)[2]
+        a0 = ref.accelerations(t0)[0]
         for i in range(n):
             ta = t0 + i * h
-            am = ref.sample(ta + 0.5 * h)[2]
-            a1 = ref.sample(ta + h)[2]
+            am = ref.accelerations(ta + 0.5 * h)[0]
+            a1 = ref.accelerations(ta + h)[0]
             k1t, k1o = om, self._rate(th, om, a0)
             k2t, k2o = om + 0.5 * h * k1o, self._rate(th + 0.5 * h * k1t, om + 0.5 * h * k1o, am)
             k3t, k3o = om + 0.5 * h * k2o, self._rate(th + 0.5 * h * k2t, om + 0.5 * h * k2o, am)
@@ -159,30 +188,62 @@ class SunFangPlanner(_SwingEliminationPlanner):
             th += h / 6.0 * (k1t + 2.0 * k2t + 2.0 * k3t + k4t)
             om += h / 6.0 * (k1o + 2.0 * k2o + 2.0 * k3o + k4o)
             a0 = a1
-        self.theta, self.theta_rate, self.theta_integral = th, om, z
+        self.theta[0], self.theta_rate[0], self.integral[0] = th, om, z
+
+    def _derivative_3d(self, s: tuple[float, ...], reference: tuple[float, ...]) -> tuple[float, ...]:
+        """d/dt of (θx, θ̇x, θy, θ̇y, ∫σx, ∫σy) under ẍc = ẍr + λx·σ̇x, ÿc = ÿr + λy·θ̇y."""
+        th, om, ph, pr = s[0], s[1], s[2], s[3]
+        sx, cx, sy, cy = math.sin(th), math.cos(th), math.sin(ph), math.cos(ph)
+        lx, ly = self.swing_gains
+        x_acc = reference[0] + lx * (cx * cy * om - sx * sy * pr)
+        y_acc = reference[1] + ly * pr
+        ax, ay = swing_accelerations_3d(th, om, ph, pr, x_acc, y_acc, self.rope_length, self.gravity)
+        return om, ax, pr, ay, sx * cy, ph
+
+    def _advance_3d(self, n: int, h: float) -> None:
+        ref, f = self.reference, self._derivative_3d
+        (th, ph), (om, pr), (zx, zy) = self.theta, self.theta_rate, self.integral
+        s = (th, om, ph, pr, zx, zy)
+        t0 = self._t
+        a0 = ref.accelerations(t0)
+        for i in range(n):
+            ta = t0 + i * h
+            am = ref.accelerations(ta + 0.5 * h)
+            a1 = ref.accelerations(ta + h)
+            k1 = f(s, a0)
+            k2 = f(tuple(v + 0.5 * h * d for v, d in zip(s, k1, strict=True)), am)
+            k3 = f(tuple(v + 0.5 * h * d for v, d in zip(s, k2, strict=True)), am)
+            k4 = f(tuple(v + h * d for v, d in zip(s, k3, strict=True)), a1)
+            s = tuple(v + h / 6.0 * (a + 2.0 * b + 2.0 * c + d)
+                      for v, a, b, c, d in zip(s, k1, k2, k3, k4, strict=True))
+            a0 = a1
+        self.theta, self.theta_rate, self.integral = [s[0], s[2]], [s[1], s[3]], [s[4], s[5]]
 
     def _fill(self, t: float) -> None:
         super()._fill(t)
-        sp, lam = self.setpoint, self.swing_gain
-        sp.position += lam * self.theta_integral
-        sp.velocity += lam * self.theta
-        sp.acceleration += lam * self.theta_rate
+        sigma, sigma_rate = self._sigma()
+        for sp, lam, z, sg, sr in zip(self.setpoints, self.swing_gains, self.integral, sigma, sigma_rate, strict=True):
+            sp.position += lam * z
+            sp.velocity += lam * sg
+            sp.acceleration += lam * sr
 
 
 class MeasuredSwingPlanner(_SwingEliminationPlanner):
     """`sun-fang-measured`: the swing-elimination part driven by the measured swing (θm, θ̇m).
 
     It damps swing the model cannot know (an initial swing, a gust, a wrong rope length). Used naively,
-    xe = λ∫θm would leave the trolley off target: the integral of the real swing over a move is set by
+    xe = λ∫σm would leave the trolley off target: the integral of the real swing over a move is set by
     physics, not by the planner (linearised (4): g·∫θ dt = −Δ(l·θ̇ + ẋ)), so an initial swing rate, a gust
-    or a sensor bias leaves λ∫θm ≠ 0 for good. Positioning stays exact by subtracting the filtered
-    invariant Π = ∫θm + (l·θ̇m + ẋ)/g, whose final value equals ∫θm once swing and trolley are at rest:
+    or a sensor bias leaves λ∫σm ≠ 0 for good. Positioning stays exact by subtracting, per axis, the
+    filtered invariant Π = ∫σm + (l·θ̇m + ẋ)/g, whose final value equals ∫σm once swing and trolley are at
+    rest:
 
-        xe = λ·(∫θm − Π̄),   Π̄ = first-order low-pass of Π with time constant `invariant_filter_s`.
+        xe = λ·(∫σm − Π̄),   Π̄ = first-order low-pass of Π with time constant `invariant_filter_s`.
 
     In the undisturbed linear case Π is constant, Π̄ = Π and xe is the paper's λ∫θ exactly; after a
     disturbance Π̄ follows Π within a few time constants, so xe → 0 and xc → xr → target. Its rate
-    ẋe = λθm − λ·(Π − Π̄)/τ is the paper's λθm plus the slow return term.
+    ẋe = λσm − λ·(Π − Π̄)/τ is the paper's λθm plus the slow return term. With two axes the linearised
+    kinematics of Remark 3 are one such equation per axis, with σx = Sx·Cy and σy = θy.
     """
 
     kind = "sun-fang-measured"
@@ -190,45 +251,54 @@ class MeasuredSwingPlanner(_SwingEliminationPlanner):
     # its swing feedback through the trolley is unstable at the paper's λ = 8 without it
     feedforward_by_default = True
 
-    def __init__(self, curve: SCurve, swing_gain: float, rope_length_m: float, gravity_m_s2: float,
+    def __init__(self, curve: SCurve, swing_gains: Sequence[float], rope_length_m: float, gravity_m_s2: float,
                  invariant_filter_s: float):
-        super().__init__(curve, swing_gain, rope_length_m, gravity_m_s2)
+        super().__init__(curve, swing_gains, rope_length_m, gravity_m_s2)
         self.filter_time = invariant_filter_s
-        self.invariant = 0.0
-        self.invariant_filtered = 0.0
+        self.invariant = [0.0] * self.axes
+        self.invariant_filtered = [0.0] * self.axes
         self._started = False
 
     @classmethod
     def from_config(cls, cfg: Config, curve: SCurve) -> Planner:
         p, crane = cfg.planner, cfg.crane
-        return cls(curve, p.swing_gain, crane.rope_length_m, crane.gravity_m_s2, p.invariant_filter_s)
+        gains = [axis_swing_gain(cfg, name) for name in axis_names(cfg)]
+        return cls(curve, gains, crane.rope_length_m, crane.gravity_m_s2, p.invariant_filter_s)
 
     def _restart(self) -> None:
         super()._restart()
-        self.invariant = self.invariant_filtered = 0.0
+        self.invariant = [0.0] * self.axes
+        self.invariant_filtered = [0.0] * self.axes
         self._started = False
 
-    def _advance(self, t: float, swing_angle: float, swing_rate: float, trolley_velocity: float) -> None:
+    def _advance(self, t: float, swing_angles: Sequence[float], swing_rates: Sequence[float],
+                 velocities: Sequence[float]) -> None:
         span = t - self._t
-        if span > 0.0:
-            self.theta_integral += 0.5 * (self.theta + swing_angle) * span
-        self.theta, self.theta_rate = swing_angle, swing_rate
-        self.invariant = self.theta_integral + (self.rope_length * swing_rate + trolley_velocity) / self.gravity
-        if not self._started:
-            self.invariant_filtered = self.invariant
-            self._started = True
-        elif span > 0.0:
-            self.invariant_filtered += (self.invariant - self.invariant_filtered) * (
-                1.0 - math.exp(-span / self.filter_time))
+        before, _ = self._sigma()
+        self.theta, self.theta_rate = list(swing_angles), list(swing_rates)
+        now, _ = self._sigma()
+        blend = 1.0 - math.exp(-span / self.filter_time) if span > 0.0 else 0.0
+        for i in range(self.axes):
+            if span > 0.0:
+                self.integral[i] += 0.5 * (before[i] + now[i]) * span
+            self.invariant[i] = self.integral[i] + (self.rope_length * swing_rates[i] + velocities[i]) / self.gravity
+            if not self._started:
+                self.invariant_filtered[i] = self.invariant[i]
+            elif span > 0.0:
+                self.invariant_filtered[i] += (self.invariant[i] - self.invariant_filtered[i]) * blend
+        self._started = True
 
     def _fill(self, t: float) -> None:
         super()._fill(t)
-        sp, lam = self.setpoint, self.swing_gain
-        sp.position += lam * (self.theta_integral - self.invariant_filtered)
-        returning = (self.invariant - self.invariant_filtered) / self.filter_time
-        sp.velocity += lam * (self.theta - returning)
-        # d/dt of the return term, with Π̇ = 0 (the invariant's value in the linear model)
-        sp.acceleration += lam * (self.theta_rate + returning / self.filter_time)
+        sigma, sigma_rate = self._sigma()
+        tau = self.filter_time
+        for i, sp in enumerate(self.setpoints):
+            lam = self.swing_gains[i]
+            sp.position += lam * (self.integral[i] - self.invariant_filtered[i])
+            returning = (self.invariant[i] - self.invariant_filtered[i]) / tau
+            sp.velocity += lam * (sigma[i] - returning)
+            # d/dt of the return term, with Π̇ = 0 (the invariant's value in the linear model)
+            sp.acceleration += lam * (sigma_rate[i] + returning / tau)
 
 
 class ShaperPlanner(Planner):
@@ -236,25 +306,26 @@ class ShaperPlanner(Planner):
 
     The shaped setpoint is Σ Aᵢ·xr(t − tᵢ), with impulses tuned to the undamped pendulum ω = √(g/l):
     ZV: A = (½, ½), t = (0, π/ω); ZVD: A = (¼, ½, ¼), t = (0, π/ω, 2π/ω). The reference is kept in a
-    preallocated delay line on the control-period grid and read with linear interpolation.
+    preallocated delay line on the control-period grid and read with linear interpolation. Shaping is
+    linear, so a planar move stays on its line.
     """
 
     # (amplitude, delay in half periods π/ω) of each impulse
     shape: ClassVar[tuple[tuple[float, float], ...]] = ()
 
-    def __init__(self, curve: SCurve, rope_length_m: float, gravity_m_s2: float, period_s: float):
-        super().__init__(curve)
+    def __init__(self, curve: SCurve, rope_length_m: float, gravity_m_s2: float, period_s: float, axes: int = 1):
+        super().__init__(curve, axes)
         half = math.pi * math.sqrt(rope_length_m / gravity_m_s2)
         self.impulses = tuple((amplitude, halves * half) for amplitude, halves in self.shape)
         self.period = period_s
         self._size = math.ceil(self.impulses[-1][1] / period_s) + 3
-        self._line: list[tuple[float, float, float]] = []
+        self._line: list[tuple[tuple[float, float, float], ...]] = []
         self._grid_t = 0.0
         self._grid_k = 0
 
     @classmethod
     def from_config(cls, cfg: Config, curve: SCurve) -> Planner:
-        return cls(curve, cfg.crane.rope_length_m, cfg.crane.gravity_m_s2, cfg.daemon.period_s)
+        return cls(curve, cfg.crane.rope_length_m, cfg.crane.gravity_m_s2, cfg.daemon.period_s, len(axis_names(cfg)))
 
     def _restart(self) -> None:
         initial = self.reference.sample(self._t)
@@ -262,32 +333,35 @@ class ShaperPlanner(Planner):
         self._grid_t = self._t
         self._grid_k = 0
 
-    def _advance(self, t: float, swing_angle: float, swing_rate: float, trolley_velocity: float) -> None:
+    def _advance(self, t: float, swing_angles: Sequence[float], swing_rates: Sequence[float],
+                 velocities: Sequence[float]) -> None:
         while self._grid_t + self.period <= t + 1e-12:
             self._grid_k += 1
             self._grid_t += self.period
             self._line[self._grid_k % self._size] = self.reference.sample(self._grid_t)
 
-    def _delayed(self, t: float) -> tuple[float, float, float]:
+    def _delayed(self, t: float) -> tuple[tuple[float, float, float], ...]:
         back = (self._grid_t - t) / self.period
         if back <= 0.0:
             return self.reference.sample(t)
         i = min(int(back), self._size - 2)
         frac = min(1.0, back - i)
-        hi = self._line[(self._grid_k - i) % self._size]
-        lo = self._line[(self._grid_k - i - 1) % self._size]
-        return (hi[0] + (lo[0] - hi[0]) * frac, hi[1] + (lo[1] - hi[1]) * frac, hi[2] + (lo[2] - hi[2]) * frac)
+        his = self._line[(self._grid_k - i) % self._size]
+        los = self._line[(self._grid_k - i - 1) % self._size]
+        return tuple((hi[0] + (lo[0] - hi[0]) * frac, hi[1] + (lo[1] - hi[1]) * frac, hi[2] + (lo[2] - hi[2]) * frac)
+                     for hi, lo in zip(his, los, strict=True))
 
     def _fill(self, t: float) -> None:
         super()._fill(t)
-        sp = self.setpoint
-        x = v = a = 0.0
-        for amplitude, delay in self.impulses:
-            dx, dv, da = self._delayed(t - delay)
-            x += amplitude * dx
-            v += amplitude * dv
-            a += amplitude * da
-        sp.position, sp.velocity, sp.acceleration = x, v, a
+        delayed = [(amplitude, self._delayed(t - delay)) for amplitude, delay in self.impulses]
+        for k, sp in enumerate(self.setpoints):
+            x = v = a = 0.0
+            for amplitude, samples in delayed:
+                dx, dv, da = samples[k]
+                x += amplitude * dx
+                v += amplitude * dv
+                a += amplitude * da
+            sp.position, sp.velocity, sp.acceleration = x, v, a
 
 
 class ZvPlanner(ShaperPlanner):
@@ -305,8 +379,8 @@ PLANNERS: dict[str, type[Planner]] = {cls.kind: cls for cls in (
 
 
 def make_planner(cfg: Config, curve: SCurve | None = None) -> Planner:
-    """The configured planner with the crane as the planner believes it, at rest at 0 m; `curve` replaces
-    the configured S-curve (a speed-limited re-plan)."""
+    """The configured planner for the configured axes, with the crane as the planner believes it, at rest at
+    0 m; `curve` replaces the configured S-curve (a speed-limited re-plan)."""
     planner = PLANNERS[cfg.planner.kind].from_config(cfg, curve or reference_curve(cfg.planner.reference))
-    planner.reset(0.0, 0.0)
+    planner.reset(0.0, (0.0,) * planner.axes)
     return planner

@@ -113,10 +113,17 @@ def reference_curve(ref: ReferenceConfig) -> SCurve:
 
 
 class PositioningReference:
-    """The online, retargetable positioning reference xr(t): (47) segments joined by a decaying carry.
+    """The online, retargetable positioning reference of one axis or more: (47) segments along the straight
+    line to the target, joined by a decaying carry.
 
-    `retarget(t, target)` costs O(1) and may be called at any time; `sample(t)` then gives (xr, ẋr, ẍr) for
-    any t after the last retarget. Times in s, positions in m.
+    A move of several axes is one S-curve s(τ) along the path, of length D = |target − start|, projected on
+    the axes by the unit vector u: every axis starts and arrives together, on the line, and the vector speed
+    and acceleration keep the bounds kv and ka. The carry (a vector: each axis's velocity mismatch at a
+    retarget) decays with one time constant for all axes. With one axis u = ±1 and this is the 1-D
+    reference exactly.
+
+    `retarget(t, targets)` costs O(1) and may be called at any time; `sample(t)` then gives (xr, ẋr, ẍr) of
+    every axis for any t after the last retarget. Times in s, positions in m.
     """
 
     __slots__ = (
@@ -124,23 +131,25 @@ class PositioningReference:
         "_carry_tau",
         "_carry_velocity",
         "_curve",
+        "_direction",
         "_end_time",
         "_length",
         "_phase0",
         "_start",
         "_t1",
-        "target",
+        "targets",
     )
 
-    def __init__(self, curve: SCurve, position: float = 0.0, t: float = 0.0):
+    def __init__(self, curve: SCurve, positions: tuple[float, ...] = (0.0,), t: float = 0.0):
         self._curve = curve
-        self.target = position
+        self.targets = tuple(positions)
         self._t1 = t
         self._phase0 = 0.0
         self._length = 0.0
-        self._start = position
-        self._carry_offset = 0.0
-        self._carry_velocity = 0.0
+        self._direction = (1.0,) + (0.0,) * (len(positions) - 1)
+        self._start = self.targets
+        self._carry_offset = (0.0,) * len(positions)
+        self._carry_velocity = (0.0,) * len(positions)
         self._carry_tau = 1.0
         self._end_time = t
 
@@ -148,72 +157,103 @@ class PositioningReference:
     def curve(self) -> SCurve:
         return self._curve
 
-    def sample(self, t: float) -> tuple[float, float, float]:
-        """(xr, ẋr, ẍr) at time t (m, m/s, m/s²)."""
+    def sample(self, t: float) -> tuple[tuple[float, float, float], ...]:
+        """(xr, ẋr, ẍr) of each axis at time t (m, m/s, m/s²)."""
         if t >= self._end_time:
-            return self.target, 0.0, 0.0
+            return tuple((x, 0.0, 0.0) for x in self.targets)
         c, d = self._curve, self._length
         s = t - self._t1
         tau = self._phase0 + s
         decay = math.exp(-s / self._carry_tau)
-        dv, T = self._carry_velocity, self._carry_tau
-        return (self._start + self._carry_offset + c.position(tau, d) + dv * T * (1.0 - decay),
-                c.velocity(tau, d) + dv * decay,
-                c.acceleration(tau, d) - dv / T * decay)
+        T = self._carry_tau
+        x, v, a = c.position(tau, d), c.velocity(tau, d), c.acceleration(tau, d)
+        return tuple((x0 + c0 + u * x + dv * T * (1.0 - decay), u * v + dv * decay, u * a - dv / T * decay)
+                     for x0, c0, u, dv in zip(self._start, self._carry_offset, self._direction,
+                                              self._carry_velocity, strict=True))
 
-    def stopping_position(self, t: float) -> float:
+    def accelerations(self, t: float) -> tuple[float, ...]:
+        """ẍr of each axis at time t (m/s²)."""
+        if t >= self._end_time:
+            return (0.0,) * len(self.targets)
+        c = self._curve
+        s = t - self._t1
+        decay = math.exp(-s / self._carry_tau)
+        a = c.acceleration(self._phase0 + s, self._length)
+        T = self._carry_tau
+        return tuple(u * a - dv / T * decay for u, dv in zip(self._direction, self._carry_velocity, strict=True))
+
+    def stopping_positions(self, t: float) -> tuple[float, ...]:
         """Where the reference comes to rest if it brakes from time t as hard as the bound ka allows."""
-        x1, v1, _ = self.sample(t)
+        sample = self.sample(t)
         c = self._curve
-        return x1 + v1 * max(0.25 / c.k1, abs(v1) / c.acceleration_bound_m_s2)
+        speed = math.hypot(*(v for _, v, _ in sample))
+        brake = max(0.25 / c.k1, speed / c.acceleration_bound_m_s2)
+        return tuple(x + v * brake for x, v, _ in sample)
 
-    def retarget(self, t: float, target: float) -> None:
-        """Head for `target` from time t on, keeping position and velocity continuous."""
-        if not math.isfinite(target):
-            raise ValueError(f"target must be finite, got {target!r}")
-        x1, v1, _ = self.sample(t)
+    def retarget(self, t: float, targets: tuple[float, ...]) -> None:
+        """Head for `targets` (one per axis) from time t on, keeping position and velocity continuous."""
+        if len(targets) != len(self.targets):
+            raise ValueError(f"{len(targets)} targets for {len(self.targets)} axes")
+        if not all(math.isfinite(x) for x in targets):
+            raise ValueError(f"targets must be finite, got {targets!r}")
+        sample = self.sample(t)
+        x1 = tuple(x for x, _, _ in sample)
+        v1 = tuple(v for _, v, _ in sample)
         c = self._curve
-        gap = target - x1
         plan = None
-        if v1 != 0.0 and gap * v1 > 0.0:
-            plan = self._solve(x1, v1, target, match_speed=True)
+        if any(v1) and sum((g - x) * v for g, x, v in zip(targets, x1, v1, strict=True)) > 0.0:
+            plan = self._solve(x1, v1, targets, match_speed=True)
         if plan is None:
-            plan = self._solve(x1, v1, target, match_speed=False)
-        length, phase0, dv, tau_c = plan
-        self.target = target
+            plan = self._solve(x1, v1, targets, match_speed=False)
+        length, direction, phase0, dv, tau_c = plan
+        self.targets = tuple(targets)
         self._t1 = t
         self._start = x1
         self._length = length
+        self._direction = direction
         self._phase0 = phase0
-        self._carry_offset = -c.position(phase0, length)
+        start = c.position(phase0, length)
+        self._carry_offset = tuple(-u * start for u in direction)
         self._carry_velocity = dv
         self._carry_tau = tau_c
         settle_carry = tau_c * 80.0  # e^-80 · |Δv|·T is far below a nanometre
-        self._end_time = t + max(c.duration_s(length) - phase0, settle_carry if dv else 0.0)
+        self._end_time = t + max(c.duration_s(length) - phase0, settle_carry if any(dv) else 0.0)
 
-    def _solve(self, x1: float, v1: float, target: float, match_speed: bool
-               ) -> tuple[float, float, float, float] | None:
-        """Segment length D, start phase τ0, carry Δv and carry time constant T that end exactly at target."""
+    def _solve(self, x1: tuple[float, ...], v1: tuple[float, ...], targets: tuple[float, ...], match_speed: bool
+               ) -> tuple[float, tuple[float, ...], float, tuple[float, ...], float] | None:
+        """Path length D, direction u, start phase τ0, carry Δv and its time constant T that end exactly at the
+        targets: x1 − u·s(τ0) + u·D + Δv·T = targets, with Δv = v1 − u·ṡ(τ0)."""
         c = self._curve
         tau_min = 0.25 / c.k1
         ka = c.acceleration_bound_m_s2
-        length = target - x1
-        phase0, dv, tau_c = 0.0, 0.0, tau_min
+        length, direction = _polar(tuple(g - x for g, x in zip(targets, x1, strict=True)))
+        phase0, dv, tau_c = 0.0, (0.0,) * len(x1), tau_min
         for _ in range(60):
             phase0 = 0.0
             if match_speed:
-                found = c.phase_for_speed(abs(v1), length)
+                found = c.phase_for_speed(sum(u * v for u, v in zip(direction, v1, strict=True)), length)
                 if found is None:
                     return None
                 phase0 = found
-            dv = v1 - c.velocity(phase0, length)
-            tau_c = max(tau_min, abs(dv) / ka)
-            # end = x1 − pos(τ0) + D + Δv·T must equal the target
-            new_length = target - x1 - dv * tau_c + c.position(phase0, length)
-            if match_speed and new_length * v1 <= 0.0:
+            speed = c.velocity(phase0, length)
+            dv = tuple(v - u * speed for u, v in zip(direction, v1, strict=True))
+            tau_c = max(tau_min, math.hypot(*dv) / ka)
+            start = c.position(phase0, length)
+            rest = tuple(g - x - d * tau_c + u * start
+                         for g, x, d, u in zip(targets, x1, dv, direction, strict=True))
+            if match_speed and sum(r * v for r, v in zip(rest, v1, strict=True)) <= 0.0:
                 return None
-            converged = abs(new_length - length) <= 1e-13 * max(1.0, abs(length))
-            length = new_length
+            change = math.hypot(*(r - u * length for r, u in zip(rest, direction, strict=True)))
+            converged = change <= 1e-13 * max(1.0, length)
+            length, direction = _polar(rest)
             if converged:
                 break
-        return length, phase0, dv, tau_c
+        return length, direction, phase0, dv, tau_c
+
+
+def _polar(vector: tuple[float, ...]) -> tuple[float, tuple[float, ...]]:
+    """(length, unit vector) of `vector`; a zero vector points along the first axis."""
+    length = math.hypot(*vector)
+    if length == 0.0:
+        return 0.0, (1.0,) + (0.0,) * (len(vector) - 1)
+    return length, tuple(x / length for x in vector)

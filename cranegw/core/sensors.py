@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import random
 from collections import deque
@@ -50,3 +51,10 @@ class Sensors:
         while self._queue and self._queue[0][0] <= t + 1e-12:
             self._latest = self._queue.popleft()[1]
         return self._latest
+
+
+def for_axis(cfg: SensorConfig, axis_index: int) -> SensorConfig:
+    """Each axis's sensors draw their own noise: the first axis keeps the configured seed, the next add one."""
+    if axis_index == 0:
+        return cfg
+    return dataclasses.replace(cfg, noise_seed=(cfg.noise_seed + axis_index) % 2**32)

@@ -1,72 +1,54 @@
-"""One axis of the crane in the gateway: its inputs, its control law, its target and its settle check.
+"""One axis of the crane in the gateway: its inputs, its target and its settle check.
 
-A crane with two axes is two `Axis` instances under one state machine (`cranegw.gateway.gateway`).
+A crane with two axes is two `Axis` instances under one state machine and one control law (the planner
+plans both axes together: a planar move and the 3-D swing couple them).
 """
 
 from __future__ import annotations
 
 from cranegw.config import Config
-from cranegw.core.controller import ForceCommand
-from cranegw.core.law import ControlLaw
 from cranegw.core.metrics import SettleRule, SettleTimer
-from cranegw.core.scurve import SCurve
 from cranegw.core.sensors import Measurement
 from cranegw.gateway.supervision import Input
 
+# the swing values of an axis's direction in a swing input's samples
+SWING_KEYS = {"trolley": ("swing_angle_rad", "swing_rate_rad_s"), "bridge": ("swing_angle_y_rad", "swing_rate_y_rad_s")}
+
 
 class Axis:
-    """The axis `name`, measured by the input `position_input` and, for its swing, `swing_input` (or none)."""
+    """The axis `name` (index `index` of the control law), measured by the input `position_input` and, for its
+    swing, `swing_input` (or none)."""
 
-    def __init__(self, name: str, cfg: Config, position_input: str, swing_input: str | None):
+    def __init__(self, name: str, index: int, cfg: Config, position_input: str, swing_input: str | None):
         self.name = name
-        self.cfg = cfg
+        self.index = index
         self.position_input = position_input
         self.swing_input = swing_input
-        self.law = ControlLaw(cfg)
+        self._angle_key, self._rate_key = SWING_KEYS[name]
         self.target: float | None = None
         self.settled = False         # the last move ended by the settle rule, and no move began since
         self._settle = SettleTimer(SettleRule.from_config(cfg.planner))
 
-    @property
-    def command(self) -> ForceCommand:
-        return self.law.controller.command
-
     def measurement(self, inputs: dict[str, Input]) -> Measurement:
-        """The newest samples: position (m), swing angle (rad, 0 without a swing sensor), swing rate (rad/s
-        from the sensor, None without one)."""
+        """The newest samples: position (m), swing angle in this axis's direction (rad, 0 without a swing
+        sensor), swing rate (rad/s from the sensor, None without one)."""
         position = inputs[self.position_input].values.get("position_m", 0.0)
         swing = inputs[self.swing_input].values if self.swing_input is not None else {}
-        return Measurement(position, swing.get("swing_angle_rad", 0.0), swing.get("swing_rate_rad_s"))
+        return Measurement(position, swing.get(self._angle_key, 0.0), swing.get(self._rate_key))
 
     def has_position(self, inputs: dict[str, Input]) -> bool:
         return inputs[self.position_input].received_at is not None
 
-    def hold(self, t: float, position: float, swing_angle: float, known: bool) -> None:
-        """Restart the control law at rest at `position` (m) at time t; `known`: a position was received
-        (else there is no target)."""
-        self.law.reset(t, position, swing_angle)
-        self.target = position if known else None
-
-    def rebuild(self, t: float, curve: SCurve | None, position: float, swing_angle: float, known: bool) -> None:
-        """A fresh control law with another S-curve (None: the configured one), at rest at `position`."""
-        self.law = ControlLaw(self.cfg, curve)
-        self.hold(t, position, swing_angle, known)
-
     def retarget(self, target: float) -> None:
-        self.law.retarget(target)
         self.target = target
         self.settled = False
         self._settle.reset()
 
-    def update(self, t: float, measurement: Measurement) -> ForceCommand:
-        return self.law.update(t, measurement)
-
-    def settle_reached(self, now: float, position: float, swing_angle: float) -> bool:
-        """Feed one tick of a move to the settle rule; True once the move has settled."""
-        sp = self.law.planner.setpoint
+    def settle_reached(self, now: float, position: float, planned: float, swing_angle: float, velocity: float) -> bool:
+        """Feed one tick of a move to the settle rule (swing: the magnitude the crane's rule judges); True once
+        this axis has settled."""
         target = self.target if self.target is not None else position
-        holds = self._settle.rule.holds(position, sp.position, target, swing_angle, self.law.trolley_velocity)
-        if self._settle.update(now, holds):
+        if self._settle.update(now, self._settle.rule.holds(position, planned, target, swing_angle, velocity)):
             self.settled = True
         return self.settled
 

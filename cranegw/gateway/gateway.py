@@ -25,9 +25,11 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from cranegw.config import Config
+from cranegw.config import Config, ConfigError, axis_limits, axis_names
 from cranegw.control.commands import COMMANDS, TargetError, parse_target
+from cranegw.core.law import ControlLaw
 from cranegw.core.numbers import is_real_number, json_safe
+from cranegw.core.scurve import SCurve
 from cranegw.core.sensors import Measurement
 from cranegw.gateway.axis import Axis
 from cranegw.gateway.events import Event, Reply
@@ -64,7 +66,7 @@ def error_frame_reason(arbitration_id: int) -> str:
 
 
 class Gateway:
-    """Supervision, state machine and the axes' control laws behind a drive protocol."""
+    """Supervision, state machine and the control law of the crane's axes behind a drive protocol."""
 
     def __init__(self, cfg: Config, protocol: DriveProtocol | None = None):
         self.cfg = cfg
@@ -74,12 +76,19 @@ class Gateway:
         by_kind = {kind: [slot for slot in self.inputs.values() if slot.spec.kind == kind]
                    for kind in (POSITION, SWING, DRIVE_STATUS, HEARTBEAT)}
         self._positions, self._swings = by_kind[POSITION], by_kind[SWING]
-        # supervised once their first sample is in: the drive's status, then the heartbeats
+        # supervised once their first sample is in: the drives' statuses, then the heartbeats
         self._supervised_after_start = by_kind[DRIVE_STATUS] + by_kind[HEARTBEAT]
         swing = inputs_of(self.protocol, SWING)
         swing_input = swing[0].name if swing else None
-        self.axes = tuple(Axis(spec.axis, cfg, spec.name, swing_input) for spec in inputs_of(self.protocol, POSITION))
-        self.axis_names = tuple(axis.name for axis in self.axes)
+        positions = {spec.axis: spec.name for spec in inputs_of(self.protocol, POSITION)}
+        self.axis_names = axis_names(cfg)
+        missing_axes = [name for name in self.axis_names if name not in positions]
+        if missing_axes:
+            raise ConfigError([f"axis {name}: the {self.protocol.name} protocol has no position input for it"
+                               for name in missing_axes])
+        self.axes = tuple(Axis(name, i, cfg, positions[name], swing_input) for i, name in enumerate(self.axis_names))
+        self.law = ControlLaw(cfg)
+        self.limits = tuple(axis_limits(cfg, name) for name in self.axis_names)
         self.state = GatewayState.DISABLED
         self.fault: str | None = None
         self.events: list[Event] = []
@@ -99,8 +108,12 @@ class Gateway:
         return axis
 
     @property
+    def targets(self) -> tuple[float | None, ...]:
+        return tuple(axis.target for axis in self.axes)
+
+    @property
     def uses_measured_swing(self) -> bool:
-        return self.axes[0].law.planner.uses_measured_swing
+        return self.law.planner.uses_measured_swing
 
     # ---- inputs -------------------------------------------------------------------------------------
 
@@ -180,10 +193,10 @@ class Gateway:
             targets = parse_target(target, self.axis_names)
         except TargetError as exc:
             return Reply(False, str(exc))
-        lim = self.cfg.limits
-        for value in targets:
+        for axis, value, lim in zip(self.axes, targets, self.limits, strict=True):
             if not lim.travel_min_m <= value <= lim.travel_max_m:
-                return Reply(False, f"target {value:g} m outside the travel limits {lim.travel_min_m:g} … "
+                which = "" if len(self.axes) == 1 else f"{axis.name} "
+                return Reply(False, f"{which}target {value:g} m outside the travel limits {lim.travel_min_m:g} … "
                                     f"{lim.travel_max_m:g} m")
         if not self.state.active:
             return Reply(False, f"cannot move while {self.state.value}" +
@@ -195,24 +208,23 @@ class Gateway:
             if self.state is GatewayState.MOVING:
                 return Reply(False, f"{loss.reason}: let this move end; later moves are speed-limited")
             self._limit_speed(now)
+        self._retarget(now, targets, "target {old} → {new:g} m")
+        self._set_state(now, GatewayState.MOVING)
+        return Reply(True, "moving to " + ", ".join(f"{value:g} m" for value in targets))
+
+    def _retarget(self, now: float, targets: tuple[float, ...], what: str) -> None:
+        """Every axis heads for its target from the last tick on; one target event per axis."""
+        self.law.retarget(targets)
         for axis, value in zip(self.axes, targets, strict=True):
             old = axis.target
             axis.retarget(value)
-            self._event(now, "target", f"target {old} → {value:g} m", {"old": old, "new": value, "axis": axis.name})
-        self._set_state(now, GatewayState.MOVING)
-        return Reply(True, "moving to " + ", ".join(f"{value:g} m" for value in targets))
+            self._event(now, "target", what.format(old=old, new=value), {"old": old, "new": value, "axis": axis.name})
 
     def _on_stop(self, now: float) -> Reply:
         if not self.state.active:
             return Reply(False, f"nothing to stop while {self.state.value}")
-        stops = []
-        for axis in self.axes:
-            stop_at = axis.law.planner.stopping_position()
-            old = axis.target
-            axis.retarget(stop_at)
-            stops.append(stop_at)
-            self._event(now, "target", f"stop: target {old} → {stop_at:.4f} m",
-                        {"old": old, "new": stop_at, "axis": axis.name})
+        stops = self.law.planner.stopping_positions()
+        self._retarget(now, stops, "stop: target {old} → {new:.4f} m")
         self._set_state(now, GatewayState.MOVING)
         return Reply(True, "stopping at " + ", ".join(f"{value:.4f} m" for value in stops))
 
@@ -230,7 +242,7 @@ class Gateway:
         gaps = missing(self.inputs, now)
         if gaps:
             return Reply(False, f"cannot enable: {gaps}")
-        self._hold_here(self._law_time(now))
+        self._hold(self._law_time(now), [axis.measurement(self.inputs) for axis in self.axes])
         self._set_state(now, GatewayState.HOLDING)
         return Reply(True, "enabled, holding position")
 
@@ -277,27 +289,28 @@ class Gateway:
         state = self.state
         active = state is GatewayState.HOLDING or state is GatewayState.MOVING
         swing_model = active and self.swing_loss.reason is not None
-        commands = []
-        measurements = []
-        for axis in self.axes:
-            measurement = axis.measurement(self.inputs)
-            if swing_model:
-                measurement = Measurement(measurement.position_m,
-                                          *self.swing_loss.model.step(now, axis.law.planner.setpoint.acceleration))
-            if active:
-                force = axis.update(now, measurement).force
-                if self.state is GatewayState.MOVING and axis.settle_reached(now, measurement.position_m,
-                                                                              self._settle_swing(axis, measurement)):
+        measurements = [axis.measurement(self.inputs) for axis in self.axes]
+        law = self.law
+        if swing_model:
+            angles, rates = self.swing_loss.model.step(now, [sp.acceleration for sp in law.planner.setpoints])
+            measurements = [Measurement(m.position_m, angle, rate)
+                            for m, angle, rate in zip(measurements, angles, rates, strict=True)]
+        if active:
+            forces = [c.force for c in law.update(now, measurements)]
+            if self.state is GatewayState.MOVING:
+                swing = math.hypot(*self._settle_swings(measurements))
+                settled = [axis.settle_reached(now, m.position_m, sp.position, swing, law.velocities[axis.index])
+                           for axis, m, sp in zip(self.axes, measurements, law.planner.setpoints, strict=True)]
+                if all(settled):
                     self._set_state(now, GatewayState.HOLDING)
-            else:
-                self._hold_axis(axis, now)
-                force = 0.0
-            commands.append(AxisCommand(force, active, self.state is GatewayState.FAULT))
-            measurements.append(measurement)
-        frames = self._frames(now, commands)
-        axis = self.axes[0]
-        record = tick_record(self.tick_index, now, self.state.value, axis.law, measurements[0], axis.target,
-                             commands[0].force_n, active, self.missed_ticks, swing_model, self.inputs)
+        else:
+            self._hold(now, measurements)
+            forces = [0.0] * len(self.axes)
+        quick_stop = self.state is GatewayState.FAULT
+        frames = self._frames(now, [AxisCommand(force, active, quick_stop) for force in forces])
+        record = tick_record(self.tick_index, now, self.state.value, law, self.axis_names, measurements, self.targets,
+                             [c.force_n for c in self.last_commands], active, self.missed_ticks, swing_model,
+                             self.inputs)
         for slot in self.inputs.values():
             slot.fresh = False
         self.last_tick = now
@@ -313,12 +326,13 @@ class Gateway:
         self.last_commands = commands
         return frames
 
-    def _settle_swing(self, axis: Axis, measurement: Measurement) -> float:
-        """The swing the settle rule judges: the measured one (or the model's after a loss), the planner's
-        when there is no swing sensor."""
-        if axis.swing_input is not None and self.inputs[axis.swing_input].received_at is not None:
-            return measurement.swing_angle_rad
-        return axis.law.planner.setpoint.swing_angle
+    def _settle_swings(self, measurements: list[Measurement]) -> list[float]:
+        """The swing the settle rule judges, per axis: the measured one (or the model's after a loss), the
+        planner's when there is no swing sensor."""
+        swing = self.axes[0].swing_input
+        if swing is not None and self.inputs[swing].received_at is not None:
+            return [m.swing_angle_rad for m in measurements]
+        return [sp.swing_angle for sp in self.law.planner.setpoints]
 
     def _supervise(self, now: float) -> None:
         """Freshness deadlines, while the drive is enabled (when disabled, `enable` checks them instead)."""
@@ -347,19 +361,15 @@ class Gateway:
 
     def _swing_lost(self, now: float, why: str) -> None:
         """Continue on the model swing from where the measured one left off."""
-        sp = self.axes[0].law.planner.setpoint
-        self.swing_loss.begin(self.last_tick if self.last_tick is not None else now, why, sp.swing_angle,
-                              sp.swing_rate)
+        setpoints = self.law.planner.setpoints
+        self.swing_loss.begin(self.last_tick if self.last_tick is not None else now, why,
+                              [sp.swing_angle for sp in setpoints], [sp.swing_rate for sp in setpoints])
         reaction = self.swing_loss.reaction
         if reaction == "stop":
             what = "controlled stop on the model swing, moves refused until reset"
             if self.state is GatewayState.MOVING:
-                for axis in self.axes:
-                    stop_at = axis.law.planner.stopping_position()
-                    old = axis.target
-                    axis.retarget(stop_at)
-                    self._event(now, "target", f"swing sensor lost: target {old} → {stop_at:.4f} m",
-                                {"old": old, "new": stop_at, "axis": axis.name})
+                self._retarget(now, self.law.planner.stopping_positions(),
+                               "swing sensor lost: target {old} → {new:.4f} m")
         else:
             what = (f"continuing on the model swing, later moves at most "
                     f"{self.swing_loss.speed_m_s:g} m/s")
@@ -367,16 +377,14 @@ class Gateway:
 
     def _limit_speed(self, now: float) -> None:
         """Re-plan at rest here with the reference's velocity bound lowered to swing_loss_speed_m_s."""
-        for axis in self.axes:
-            self._rebuild_axis(axis, now, self.swing_loss.slow_curve(axis.law.planner.reference.curve))
+        self._rebuild_law(now, self.swing_loss.slow_curve(self.law.planner.reference.curve))
         kv = self.swing_loss.speed_limit
         self._event(now, "sensor", f"swing sensor lost: moves speed-limited to {kv:g} m/s",
                     {"speed_limit_m_s": kv, "reset_time_s": self._law_time(now)})
 
     def _clear_swing_loss(self, now: float) -> None:
         cleared = self.swing_loss.clear()
-        for axis in self.axes:
-            self._rebuild_axis(axis, now, None)
+        self._rebuild_law(now, None)
         self._event(now, "sensor", f"swing sensor back in use after reset ({cleared})",
                     {"cleared": cleared, "swing_source": "measured"})
 
@@ -385,20 +393,22 @@ class Gateway:
         (a request is served between ticks, possibly after the deadline of a tick that has not run yet)."""
         return self.last_tick if self.last_tick is not None else now
 
-    def _rebuild_axis(self, axis: Axis, now: float, curve: Any) -> None:
-        """A fresh control law at rest where the trolley is (only ever while holding or disabled)."""
-        measurement = axis.measurement(self.inputs)
-        swing = self.swing_loss.model.swing_angle if self.swing_loss.active else measurement.swing_angle_rad
-        axis.rebuild(self._law_time(now), curve, measurement.position_m, swing, axis.has_position(self.inputs))
+    def _rebuild_law(self, now: float, curve: SCurve | None) -> None:
+        """A fresh control law with another S-curve (None: the configured one), at rest where the axes are
+        (only ever while holding or disabled)."""
+        self.law = ControlLaw(self.cfg, curve)
+        measurements = [axis.measurement(self.inputs) for axis in self.axes]
+        if self.swing_loss.active:
+            measurements = [Measurement(m.position_m, angle, None)
+                            for m, angle in zip(measurements, self.swing_loss.model.swing_angles, strict=True)]
+        self._hold(self._law_time(now), measurements)
 
-    def _hold_axis(self, axis: Axis, now: float) -> None:
-        measurement = axis.measurement(self.inputs)
-        axis.hold(now, measurement.position_m, measurement.swing_angle_rad, axis.has_position(self.inputs))
-
-    def _hold_here(self, now: float) -> None:
-        """Restart every axis's control law at rest where it is."""
-        for axis in self.axes:
-            self._hold_axis(axis, now)
+    def _hold(self, now: float, measurements: list[Measurement]) -> None:
+        """Restart the control law at rest where the axes are: no target without a position."""
+        self.law.reset(now, [m.position_m for m in measurements], [m.swing_angle_rad for m in measurements])
+        for axis, m in zip(self.axes, measurements, strict=True):
+            axis.target = m.position_m if axis.has_position(self.inputs) else None
+            axis.settled = False
 
     def _set_state(self, now: float, state: GatewayState, **data: Any) -> None:
         if state is self.state:
@@ -432,18 +442,26 @@ class Gateway:
         return all(slot.fresh for slot in self.inputs.values() if slot.spec.kind in (POSITION, DRIVE_STATUS))
 
     def status(self, now: float) -> dict[str, Any]:
-        axis = self.axes[0]
-        position = self.inputs[axis.position_input].values.get("position_m")
-        swing = self.inputs[axis.swing_input].values if axis.swing_input is not None else {}
-        th = swing.get("swing_angle_rad")
-        return {
-            "state": self.state.value, "fault": self.fault,
-            "trolley_position_m": position,
-            "swing_angle_deg": math.degrees(th) if th is not None else None,
-            "target_m": axis.target, "settled": axis.settled, "force_n": self.last_commands[0].force_n,
-            "planner": axis.law.planner.kind, "protocol": self.protocol.name,
+        out: dict[str, Any] = {"state": self.state.value, "fault": self.fault}
+        per_axis = {}
+        for axis, command in zip(self.axes, self.last_commands, strict=True):
+            m = axis.measurement(self.inputs)
+            has_swing = axis.swing_input is not None and bool(self.inputs[axis.swing_input].values)
+            per_axis[axis.name] = {
+                "position_m": self.inputs[axis.position_input].values.get("position_m"),
+                "swing_angle_deg": math.degrees(m.swing_angle_rad) if has_swing else None,
+                "target_m": axis.target, "settled": axis.settled, "force_n": command.force_n}
+        trolley = per_axis["trolley"]
+        out.update({"trolley_position_m": trolley["position_m"], "swing_angle_deg": trolley["swing_angle_deg"],
+                    "target_m": trolley["target_m"], "settled": all(a["settled"] for a in per_axis.values()),
+                    "force_n": trolley["force_n"]})
+        if len(self.axes) > 1:
+            out["axes"] = per_axis
+        out.update({
+            "planner": self.law.planner.kind, "protocol": self.protocol.name,
             "ticks": self.tick_index, "missed_ticks": self.missed_ticks,
             "frames_rejected": self.frames_rejected, "send_failures": self.send_failures,
             "degraded": self.swing_loss.reason, "speed_limit_m_s": self.swing_loss.speed_limit,
             "e2e": self.protocol.e2e_counts(),
-        }
+        })
+        return out

@@ -8,8 +8,10 @@ exact, so that `cranegw replay --rerun` can compare bit for bit.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
+from cranegw.config import field_name
 from cranegw.core.law import ControlLaw
 from cranegw.core.sensors import Measurement
 from cranegw.gateway.supervision import Input
@@ -67,31 +69,52 @@ TICK_SCHEMA: dict[str, Any] = {
 }
 
 
-def tick_record(tick: int, now: float, state: str, law: ControlLaw, measurement: Measurement, target: float | None,
-                force: float, active: bool, missed_ticks: int, swing_model: bool,
-                inputs: dict[str, Input]) -> dict[str, Any]:
-    """The record of one tick of a one-axis crane (a fresh dict: the log serialises it later)."""
-    sp = law.planner.setpoint
-    c = law.controller.command
-    x, th, rate = measurement
-    rec: dict[str, Any] = {
-        "tick": tick, "time_s": now, "state": state,
-        "trolley_position_m": x, "trolley_velocity_m_s": law.trolley_velocity,
-        "swing_angle_rad": th, "swing_rate_measured_rad_s": rate, "swing_rate_rad_s": law.swing_rate,
-        "target_m": target,
-        "reference_position_m": sp.reference_position, "reference_velocity_m_s": sp.reference_velocity,
-        "reference_acceleration_m_s2": sp.reference_acceleration,
-        "model_swing_angle_rad": sp.swing_angle, "model_swing_rate_rad_s": sp.swing_rate,
-        "planned_position_m": sp.position, "planned_velocity_m_s": sp.velocity,
-        "planned_acceleration_m_s2": sp.acceleration,
-        "error_m": c.error if active else 0.0, "error_rate_m_s": c.error_rate if active else 0.0,
-        "p_term_n": c.proportional_term if active else 0.0, "d_term_n": c.derivative_term if active else 0.0,
-        "friction_term_n": c.friction_term if active else 0.0,
-        "feedforward_n": c.acceleration_term if active else 0.0,
-        "saturated": bool(c.saturated) if active else False,
-        "force_n": force, "enable": active, "missed_ticks": missed_ticks,
-        "swing_model": swing_model,
-    }
+# the fields of one axis, in the order of the record: the trolley's by these names, the bridge's prefixed
+AXIS_FIELDS = ("trolley_position_m", "trolley_velocity_m_s", "swing_angle_rad", "swing_rate_measured_rad_s",
+               "swing_rate_rad_s", "target_m", "reference_position_m", "reference_velocity_m_s",
+               "reference_acceleration_m_s2", "model_swing_angle_rad", "model_swing_rate_rad_s", "planned_position_m",
+               "planned_velocity_m_s", "planned_acceleration_m_s2", "error_m", "error_rate_m_s", "p_term_n",
+               "d_term_n", "friction_term_n", "feedforward_n", "saturated", "force_n")
+
+
+def tick_schema(axes: Sequence[str]) -> dict[str, Any]:
+    """The record's schema for a crane of these axes: each axis's fields (the bridge's describing y and θy)."""
+    properties = {}
+    for key, prop in TICK_SCHEMA["properties"].items():
+        if key in AXIS_FIELDS or key in ("encoder_age_s", "status_age_s"):
+            for axis in axes:
+                doc = prop.get("description", "")
+                properties[field_name(axis, key)] = {**prop, "description": f"{axis}: {doc}" if axis != "trolley"
+                                                     else doc}
+        else:
+            properties[key] = prop
+    return {**TICK_SCHEMA, "properties": properties}
+
+
+def tick_record(tick: int, now: float, state: str, law: ControlLaw, axes: Sequence[str],
+                measurements: Sequence[Measurement], targets: Sequence[float | None], forces: Sequence[float],
+                active: bool, missed_ticks: int, swing_model: bool, inputs: dict[str, Input]) -> dict[str, Any]:
+    """The record of one tick (a fresh dict: the log serialises it later)."""
+    rec: dict[str, Any] = {"tick": tick, "time_s": now, "state": state}
+    for i, axis in enumerate(axes):
+        sp = law.planner.setpoints[i]
+        c = law.controllers[i].command
+        x, th, rate = measurements[i]
+        values = (
+            x, law.velocities[i], th, rate, law.swing_rates[i], targets[i],
+            sp.reference_position, sp.reference_velocity, sp.reference_acceleration, sp.swing_angle, sp.swing_rate,
+            sp.position, sp.velocity, sp.acceleration,
+            c.error if active else 0.0, c.error_rate if active else 0.0,
+            c.proportional_term if active else 0.0, c.derivative_term if active else 0.0,
+            c.friction_term if active else 0.0, c.acceleration_term if active else 0.0,
+            bool(c.saturated) if active else False, forces[i])
+        if axis == "trolley":
+            rec.update(zip(AXIS_FIELDS, values, strict=True))
+        else:
+            rec.update((field_name(axis, key), value) for key, value in zip(AXIS_FIELDS, values, strict=True))
+    rec["enable"] = active
+    rec["missed_ticks"] = missed_ticks
+    rec["swing_model"] = swing_model
     for name, slot in inputs.items():
         if slot.spec.kind != HEARTBEAT:
             rec[f"{name}_age_s"] = slot.age(now) if slot.received_at is not None else None

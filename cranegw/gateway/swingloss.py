@@ -2,42 +2,60 @@
 
 When the swing sensor of a `uses_measured_swing` planner falls silent while the drive is enabled, the
 gateway does not fault. The swing-elimination part runs on `SwingModel` instead, started from the last
-angle and rate the planner used; `daemon.swing_loss_reaction` says what else happens: `stop` brakes
+angles and rates the planner used; `daemon.swing_loss_reaction` says what else happens: `stop` brakes
 with the anti-sway stop and refuses moves until reset; `fallback` lets the move end and plans the later
 ones at most `daemon.swing_loss_speed_m_s`. A reset, once the sensor is back, ends the mode.
 """
 
 from __future__ import annotations
 
-from cranegw.config import Config
-from cranegw.core.physics import Pendulum
+from collections.abc import Sequence
+
+from cranegw.config import Config, axis_names
+from cranegw.core.physics import Pendulum, Pendulum3D
 from cranegw.core.scurve import SCurve
 
 SWING_MODEL_STEP_S = 0.001
 
 
 class SwingModel:
-    """The payload pendulum (4) driven by the planned trolley acceleration, which the position controller
-    makes the trolley follow: the stand-in for a lost swing sensor."""
+    """The payload pendulum driven by the planned accelerations, which the position controllers make the axes
+    follow: the stand-in for a lost swing sensor. (4) with one axis, Remark 3's kinematics with two."""
 
-    def __init__(self, rope_length_m: float, gravity_m_s2: float, max_step_s: float = SWING_MODEL_STEP_S):
-        self.pendulum = Pendulum(rope_length_m, gravity_m_s2, max_step_s)
+    def __init__(self, rope_length_m: float, gravity_m_s2: float, axes: int = 1,
+                 max_step_s: float = SWING_MODEL_STEP_S):
+        self.axes = axes
+        self.pendulum = (Pendulum(rope_length_m, gravity_m_s2, max_step_s) if axes == 1
+                         else Pendulum3D(rope_length_m, gravity_m_s2, max_step_s))
         self.t = 0.0
 
-    def start(self, t: float, swing_angle: float, swing_rate: float) -> None:
+    def start(self, t: float, swing_angles: Sequence[float], swing_rates: Sequence[float]) -> None:
         self.t = t
-        self.pendulum.swing_angle, self.pendulum.swing_rate = swing_angle, swing_rate
+        if self.axes == 1:
+            self.pendulum.swing_angle, self.pendulum.swing_rate = swing_angles[0], swing_rates[0]
+        else:
+            p = self.pendulum
+            (p.swing_angle_x, p.swing_angle_y), (p.swing_rate_x, p.swing_rate_y) = swing_angles, swing_rates
 
-    def step(self, t: float, trolley_acceleration: float) -> tuple[float, float]:
-        """Advance to t (s) with the trolley acceleration (m/s²) held; returns (θ rad, θ̇ rad/s)."""
+    def step(self, t: float, accelerations: Sequence[float]) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """Advance to t (s) with the accelerations (m/s², one per axis) held; (angles rad, rates rad/s)."""
         if t > self.t:
-            self.pendulum.advance(trolley_acceleration, t - self.t)
+            if self.axes == 1:
+                self.pendulum.advance(accelerations[0], t - self.t)
+            else:
+                self.pendulum.advance(accelerations[0], accelerations[1], t - self.t)
             self.t = t
-        return self.pendulum.swing_angle, self.pendulum.swing_rate
+        return self.swing_angles, self.swing_rates
 
     @property
-    def swing_angle(self) -> float:
-        return self.pendulum.swing_angle
+    def swing_angles(self) -> tuple[float, ...]:
+        p = self.pendulum
+        return (p.swing_angle,) if self.axes == 1 else (p.swing_angle_x, p.swing_angle_y)
+
+    @property
+    def swing_rates(self) -> tuple[float, ...]:
+        p = self.pendulum
+        return (p.swing_rate,) if self.axes == 1 else (p.swing_rate_x, p.swing_rate_y)
 
 
 class SwingLoss:
@@ -46,7 +64,7 @@ class SwingLoss:
     def __init__(self, cfg: Config):
         self.reaction = cfg.daemon.swing_loss_reaction
         self.speed_m_s = cfg.daemon.swing_loss_speed_m_s
-        self.model = SwingModel(cfg.crane.rope_length_m, cfg.crane.gravity_m_s2)
+        self.model = SwingModel(cfg.crane.rope_length_m, cfg.crane.gravity_m_s2, len(axis_names(cfg)))
         self.reason: str | None = None
         self.speed_limit: float | None = None   # kv of the speed-limited law, m/s
 
@@ -54,8 +72,8 @@ class SwingLoss:
     def active(self) -> bool:
         return self.reason is not None
 
-    def begin(self, t: float, reason: str, swing_angle: float, swing_rate: float) -> None:
-        self.model.start(t, swing_angle, swing_rate)
+    def begin(self, t: float, reason: str, swing_angles: Sequence[float], swing_rates: Sequence[float]) -> None:
+        self.model.start(t, swing_angles, swing_rates)
         self.reason = reason
 
     def slow_curve(self, curve: SCurve) -> SCurve:

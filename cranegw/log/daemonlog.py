@@ -14,9 +14,9 @@ from typing import Any
 
 import can
 
-from cranegw.config import Config
+from cranegw.config import Config, axis_names
 from cranegw.gateway.events import EVENT_KINDS, Event
-from cranegw.gateway.record import TICK_SCHEMA
+from cranegw.gateway.record import tick_schema
 from cranegw.log.canframes import FRAME_SCHEMA, FRAMES_TOPIC, frame_message
 from cranegw.log.metadata import run_metadata
 from cranegw.log.sinks import LogSink, ProcessLogSink, ThreadLogSink
@@ -36,7 +36,12 @@ EVENT_SCHEMA: dict[str, Any] = {
     },
 }
 
-CHANNELS = {TICK_TOPIC: TICK_SCHEMA, EVENT_TOPIC: EVENT_SCHEMA, FRAMES_TOPIC: FRAME_SCHEMA}
+def channels(cfg: Config) -> dict[str, dict[str, Any]]:
+    """The daemon's channels for the configured crane (the tick record names every axis's fields)."""
+    return {TICK_TOPIC: tick_schema(axis_names(cfg)), EVENT_TOPIC: EVENT_SCHEMA, FRAMES_TOPIC: FRAME_SCHEMA}
+
+
+
 SINKS = {"thread": ThreadLogSink, "process": ProcessLogSink}
 
 
@@ -59,7 +64,7 @@ class DaemonLog:
     def __init__(self, cfg: Config, log_dir: str, writer: str = "thread", **sink_options: Any):
         if writer not in SINKS:
             raise ValueError(f"writer must be one of {', '.join(SINKS)}, not {writer!r}")
-        self.sink: LogSink = SINKS[writer](log_dir, CHANNELS, run_metadata(cfg), **sink_options)
+        self.sink: LogSink = SINKS[writer](log_dir, channels(cfg), run_metadata(cfg), **sink_options)
 
     @classmethod
     def over(cls, sink: LogSink) -> DaemonLog:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from cranegw.config import Config
+from cranegw.config import Config, axis_names
 from cranegw.protocol.dbc.layout import build_layouts, format_number
 
 
@@ -12,7 +12,7 @@ def mapping_problems(cfg: Config) -> list[str]:
     """Every problem of the DBC, the mapping, and the ranges the configured crane needs, one per line
     (empty when all is well); for `cranegw config check`."""
     problems: list[str] = []
-    layouts = build_layouts(cfg.frames, problems)
+    layouts = build_layouts(cfg.frames, problems, len(axis_names(cfg)) == 2)
     lim = cfg.limits
     needs = [
         ("encoder", "trolley_position_m", lim.travel_min_m, lim.travel_max_m,

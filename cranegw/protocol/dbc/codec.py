@@ -33,7 +33,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from cranegw.config import ConfigError, FramesConfig
+from cranegw.config import Config, ConfigError, FramesConfig, axis_names
 from cranegw.protocol.base import CommandError
 from cranegw.protocol.crc import crc8
 from cranegw.protocol.dbc.layout import Field, Layout, build_layouts, format_number
@@ -60,15 +60,16 @@ class DecodedFrame:
 
 
 class FrameCodec:
-    """Encodes crane quantities into frames and decodes received frames, per `FramesConfig`.
+    """Encodes crane quantities into frames and decodes received frames, per `FramesConfig`; `two_axes`:
+    the built-in mapping is the two-axis one, and the bridge's roles must be mapped.
 
     Raises `ConfigError` listing every problem of the DBC and the mapping.
     """
 
-    def __init__(self, frames: FramesConfig | None = None):
+    def __init__(self, frames: FramesConfig | None = None, two_axes: bool = False):
         frames = frames if frames is not None else FramesConfig()
         problems: list[str] = []
-        self._layouts = build_layouts(frames, problems)
+        self._layouts = build_layouts(frames, problems, two_axes)
         if problems:
             raise ConfigError(problems)
         self.dbc_path = frames.dbc
@@ -205,3 +206,8 @@ class FrameCodec:
             values[f.quantity] = float(v) if f.kind == FLOAT else (bool(v) if f.kind == BOOL else int(v))
         counter = int(raw[lay.counter_signal]) if lay.counter_signal is not None else None
         return DecodedFrame(lay.role, values, counter, crc_ok)
+
+
+def codec_for(cfg: Config) -> FrameCodec:
+    """The codec of the configured frames and axes."""
+    return FrameCodec(cfg.frames, two_axes=len(axis_names(cfg)) == 2)

@@ -15,7 +15,16 @@ from cantools.database.can import Message, Signal
 
 from cranegw.config import FramesConfig
 from cranegw.protocol.crc import crc8
-from cranegw.protocol.dbc.roles import BOOL, DEFAULT_ROLES, PROTECTION, QUANTITY_KINDS, ROLES, STANDARD_ID_MASK
+from cranegw.protocol.dbc.roles import (
+    BOOL,
+    BRIDGE_ROLES,
+    DEFAULT_ROLES,
+    PROTECTION,
+    QUANTITY_KINDS,
+    ROLES,
+    STANDARD_ID_MASK,
+    TWO_AXIS_ROLES,
+)
 
 
 def format_number(value: float) -> str:
@@ -192,9 +201,10 @@ def _load_dbc(path: str, problems: list[str]) -> cantools.database.Database | No
     return db
 
 
-def build_layouts(frames: FramesConfig, problems: list[str]) -> dict[str, Layout]:
+def build_layouts(frames: FramesConfig, problems: list[str], two_axes: bool = False) -> dict[str, Layout]:
+    """The layout of every mapped role (`frames.roles`, or the built-in mapping of a one- or two-axis crane)."""
     db = _load_dbc(frames.dbc, problems)
-    roles = frames.roles or DEFAULT_ROLES
+    roles = frames.roles or (TWO_AXIS_ROLES if two_axes else DEFAULT_ROLES)
     if db is None:
         return {}
     if not isinstance(roles, Mapping):
@@ -203,8 +213,9 @@ def build_layouts(frames: FramesConfig, problems: list[str]) -> dict[str, Layout
     for role in sorted(set(roles) - set(ROLES), key=str):
         problems.append(f"frames.roles.{role}: unknown role (known: {', '.join(ROLES)})")
     for role, spec in ROLES.items():
-        if spec.needed and role not in roles:
-            problems.append(f"frames.roles: role {role} is missing")
+        if (spec.needed or (two_axes and role in BRIDGE_ROLES)) and role not in roles:
+            problems.append(f"frames.roles: role {role} is missing" + (" (a two-axis crane)" if not spec.needed
+                                                                         else ""))
     layouts: dict[str, Layout] = {}
     for role, entry in roles.items():
         if role in ROLES:

@@ -1,12 +1,13 @@
 """The DBC protocol: the gateway's own frames of `frames.dbc`, with alive counter and CRC-8 (E2E).
 
-Inputs (the built-in mapping; a role that is not mapped is no input):
-- `encoder` (role encoder): the trolley position;
-- `swing` (role swing): the swing angle, and its rate when the mapping has one;
-- `status` (role status): the drive's state, latched fault and applied force;
-- `drive_heartbeat` (role drive_heartbeat): the drive's heartbeat, due within 1.5 of its DBC cycle time.
-The protected roles go through an `E2EReceiver` each. Each tick sends the trolley command (role command)
-and, at its DBC cycle time, the gateway heartbeat with the gateway's state.
+Inputs (a role that is not mapped is no input):
+- `encoder` (role encoder): the trolley position; `bridge_encoder` on a two-axis crane;
+- `swing` (role swing): the swing angle, its rate when the mapping has one, and on a two-axis crane θy;
+- `status` (role status): the trolley drive's state, latched fault and applied force; `bridge_status`;
+- `drive_heartbeat`, `bridge_drive_heartbeat`: the drives' heartbeats, due within 1.5 of their DBC cycle
+  time.
+The protected roles go through an `E2EReceiver` each. Each tick sends each axis's command (role command,
+bridge_command) and, at its DBC cycle time, the gateway heartbeat with the gateway's state.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from cranegw.config import Config
+from cranegw.config import BRIDGE, TROLLEY, Config, axis_names
 from cranegw.protocol.base import (
     DRIVE_STATUS,
     HEARTBEAT,
@@ -30,30 +31,36 @@ from cranegw.protocol.base import (
     Sample,
 )
 from cranegw.protocol.dbc.check import mapping_problems
-from cranegw.protocol.dbc.codec import FrameCodec
+from cranegw.protocol.dbc.codec import FrameCodec, codec_for
 from cranegw.protocol.e2e import COUNTER_MODULUS, AliveCounter, E2EReceiver
 
 DEFAULT_HEARTBEAT_PERIOD_S = 0.05   # when the DBC gives the gateway heartbeat no cycle time
 HEARTBEAT_TIMEOUT_PERIODS = 1.5     # a heartbeat is late after this many of its cycle times
 
-# input name → (role, kind, label); the trolley axis's roles
-_INPUTS = (("encoder", POSITION, "encoder"), ("swing", SWING, "swing sensor"), ("status", DRIVE_STATUS, "drive status"),
-           ("drive_heartbeat", HEARTBEAT, "drive heartbeat"))
-AXIS = "trolley"
+# per axis: (role, kind, label) of its inputs; its command role
+_AXIS_INPUTS = {
+    TROLLEY: (("encoder", POSITION, "encoder"), ("status", DRIVE_STATUS, "drive status"),
+              ("drive_heartbeat", HEARTBEAT, "drive heartbeat")),
+    BRIDGE: (("bridge_encoder", POSITION, "bridge encoder"), ("bridge_status", DRIVE_STATUS, "bridge drive status"),
+             ("bridge_drive_heartbeat", HEARTBEAT, "bridge drive heartbeat")),
+}
+_COMMANDS = {TROLLEY: "command", BRIDGE: "bridge_command"}
+_POSITIONS = {"encoder": "trolley_position_m", "bridge_encoder": "bridge_position_m"}
 
 
 class DbcProtocol(DriveProtocol):
     name = "dbc"
 
     def __init__(self, cfg: Config, codec: FrameCodec | None = None):
-        self.codec = codec or FrameCodec(cfg.frames)
+        self.codec = codec or codec_for(cfg)
         codec = self.codec
-        self._conditions = {v: k for k, v in codec.choices("status", "drive_state").items()}
-        self._faults = {v: k for k, v in codec.choices("status", "fault_code").items()}
-        translators = self._translators()
+        self.axes = axis_names(cfg)
+        roles = [(role, kind, label, axis) for axis in self.axes for role, kind, label in _AXIS_INPUTS[axis]]
+        roles.insert(1, ("swing", SWING, "swing sensor", None))
+        translators = {role: self._translator(role, kind) for role, kind, _, _ in roles if codec.has_role(role)}
         inputs = []
-        for role, kind, label in _INPUTS:
-            if not codec.has_role(role):
+        for role, kind, label, axis in roles:
+            if role not in translators:
                 continue
             timeout = None
             if kind == HEARTBEAT:
@@ -61,23 +68,41 @@ class DbcProtocol(DriveProtocol):
                 if period is None:
                     continue        # a heartbeat without a cycle time cannot be supervised
                 timeout = HEARTBEAT_TIMEOUT_PERIODS * period
-            resolution = codec.resolution(role, "trolley_position_m") if kind == POSITION else 0.0
+            resolution = codec.resolution(role, _POSITIONS[role]) if kind == POSITION else 0.0
             quantities = tuple(translators[role](dict.fromkeys(codec.quantities(role), 0)))
-            inputs.append(InputSpec(role, kind, AXIS if kind != SWING else None, label, timeout, resolution,
-                                    quantities))
+            inputs.append(InputSpec(role, kind, axis, label, timeout, resolution, quantities))
         self.inputs = tuple(inputs)
         self._translate = {spec.name: translators[spec.name] for spec in inputs}
         fault_after = cfg.daemon.e2e_fault_after
         self._e2e = {spec.name: E2EReceiver(max_lost=1, fault_after=fault_after) for spec in self.inputs
                      if codec.is_protected(spec.name)}
         self._counters: dict[str, int] = {}
-        self._command_id = codec.arbitration_id("command")
-        self._command_counter = AliveCounter()
+        self._commands = [_COMMANDS[axis] for axis in self.axes]
+        self._command_ids = {codec.arbitration_id(role) for role in self._commands}
+        self._command_counters = [AliveCounter() for _ in self.axes]
         self._heartbeat_counter = AliveCounter()
         self.heartbeat_period = codec.period_s("gateway_heartbeat") or DEFAULT_HEARTBEAT_PERIOD_S
         self._next_heartbeat: float | None = None
         self._gateway_states = codec.choices("gateway_heartbeat", "gateway_state")
         self.sync_id = codec.arbitration_id("sync") if codec.has_role("sync") else None
+
+    def _translator(self, role: str, kind: str) -> Callable[[dict[str, Any]], dict[str, Any]]:
+        """The codec's quantities of `role` → its input's values (`cranegw.protocol.base`)."""
+        if kind == POSITION:
+            key = _POSITIONS[role]
+            return lambda v: {"position_m": v[key]}
+        if kind == SWING:
+            return lambda v: v      # the same names: swing_angle_rad, swing_rate_rad_s, swing_angle_y_rad, …
+        conditions = {v: k for k, v in self.codec.choices(role, "drive_state").items()}
+        if kind == HEARTBEAT:
+            return lambda v: {"condition": conditions.get(v["drive_state"], str(v["drive_state"]))}
+        faults = {v: k for k, v in self.codec.choices(role, "fault_code").items()}
+
+        def status(v: dict[str, Any]) -> dict[str, Any]:
+            return {"condition": conditions.get(v["drive_state"], str(v["drive_state"])),
+                    "fault": faults.get(v["fault_code"], str(v["fault_code"])), "actual_force_n": v["actual_force_n"]}
+
+        return status
 
     @classmethod
     def config_problems(cls, cfg: Config) -> list[str]:
@@ -85,7 +110,7 @@ class DbcProtocol(DriveProtocol):
 
     def receive(self, now: float, arbitration_id: int, data: bytes, is_extended_id: bool = False,
                 is_remote_frame: bool = False) -> Received | None:
-        if arbitration_id == self._command_id and not is_extended_id:
+        if arbitration_id in self._command_ids and not is_extended_id:
             return ProtocolFault(f"masquerade: a frame with our command ID 0x{arbitration_id:03X} was sent "
                                  "by another node", "masquerade")
         if is_remote_frame:
@@ -109,33 +134,17 @@ class DbcProtocol(DriveProtocol):
         steps = None if previous is None else (counter - previous) % COUNTER_MODULUS or COUNTER_MODULUS
         return Sample(role, translate(decoded.values), steps, status.value)
 
-    def _condition(self, value: int) -> str:
-        return self._conditions.get(value, str(value))
-
-    def _translators(self) -> dict[str, Callable[[dict[str, Any]], dict[str, Any]]]:
-        """Per role: the codec's quantities → the input's values (`cranegw.protocol.base`)."""
-        conditions, faults = self._conditions, self._faults
-
-        def status(v: dict[str, Any]) -> dict[str, Any]:
-            return {"condition": conditions.get(v["drive_state"], str(v["drive_state"])),
-                    "fault": faults.get(v["fault_code"], str(v["fault_code"])), "actual_force_n": v["actual_force_n"]}
-
-        return {
-            "encoder": lambda v: {"position_m": v["trolley_position_m"]},
-            "swing": lambda v: v,        # the same names: swing_angle_rad, swing_rate_rad_s when mapped
-            "status": status,
-            "drive_heartbeat": lambda v: {"condition": conditions.get(v["drive_state"], str(v["drive_state"]))},
-        }
-
     def idle(self, input_name: str) -> None:
         self._e2e[input_name].no_new_data()
 
     def frames(self, now: float, state: str, commands: Sequence[AxisCommand]) -> list[Frame]:
-        (command,) = commands
-        values = {"force_n": command.force_n, "enable": command.enable, "quick_stop": command.quick_stop}
-        arbitration_id, data = self.codec.encode("command", values, self._command_counter.peek())
-        frames = [Frame(arbitration_id, data)]
-        self._command_counter.next()
+        frames = []
+        for role, counter, command in zip(self._commands, self._command_counters, commands, strict=True):
+            values = {"force_n": command.force_n, "enable": command.enable, "quick_stop": command.quick_stop}
+            arbitration_id, data = self.codec.encode(role, values, counter.peek())
+            frames.append(Frame(arbitration_id, data))
+        for counter in self._command_counters:
+            counter.next()
         if self._next_heartbeat is None or now >= self._next_heartbeat - 1e-9:
             self._next_heartbeat = (self._next_heartbeat or now) + self.heartbeat_period
             if self._next_heartbeat <= now:
@@ -150,7 +159,7 @@ class DbcProtocol(DriveProtocol):
             receiver.reset()
 
     def receive_ids(self) -> list[int]:
-        roles = ("encoder", "swing", "status", "drive_heartbeat", "sync", "command")
+        roles = [spec.name for spec in self.inputs] + ["sync", *self._commands]
         return [self.codec.arbitration_id(role) for role in roles if self.codec.has_role(role)]
 
     def e2e_counts(self) -> dict[str, dict[str, int]]:

@@ -3,8 +3,9 @@
 `frames.roles` in the config maps each *role* to a DBC message and each *quantity* (what the gateway
 and the drive compute with, in SI units) to a signal of that message; `DEFAULT_ROLES` is the mapping of
 the built-in `cranegw.dbc`. The quantities `counter` (4-bit alive counter) and `crc` (CRC-8 byte) are
-the end-to-end protection. The roles `encoder`, `swing`, `command` and `status` belong to the trolley
-axis.
+the end-to-end protection. The roles `encoder`, `command`, `status` and `drive_heartbeat` belong to the
+trolley axis; their `bridge_` twins to the bridge of a two-axis crane, whose `swing` frame carries both
+angles (`swing_angle_y_rad`: θy). `TWO_AXIS_ROLES` is the built-in mapping of a two-axis crane.
 """
 
 from __future__ import annotations
@@ -17,7 +18,8 @@ STANDARD_ID_MASK = 0x7FF
 # quantity → how its value is typed on the Python side
 FLOAT, INT, BOOL = "float", "int", "bool"
 QUANTITY_KINDS: dict[str, str] = {
-    "trolley_position_m": FLOAT, "swing_angle_rad": FLOAT, "swing_rate_rad_s": FLOAT,
+    "trolley_position_m": FLOAT, "bridge_position_m": FLOAT, "swing_angle_rad": FLOAT, "swing_rate_rad_s": FLOAT,
+    "swing_angle_y_rad": FLOAT, "swing_rate_y_rad_s": FLOAT,
     "force_n": FLOAT, "enable": BOOL, "quick_stop": BOOL,
     "drive_state": INT, "fault_code": INT, "actual_force_n": FLOAT, "gateway_state": INT,
 }
@@ -44,15 +46,23 @@ GATEWAY_STATES = ("DISABLED", "HOLDING", "MOVING", "FAULT")
 ROLES: dict[str, RoleSpec] = {
     "command": RoleSpec(("force_n", "enable", "quick_stop"), protected=True, default_data_id=0xC010),
     "encoder": RoleSpec(("trolley_position_m",), protected=True, default_data_id=0xC100),
-    "swing": RoleSpec(("swing_angle_rad",), ("swing_rate_rad_s",), protected=True, needed=False,
-                      default_data_id=0xC110),
+    "swing": RoleSpec(("swing_angle_rad",), ("swing_rate_rad_s", "swing_angle_y_rad", "swing_rate_y_rad_s"),
+                      protected=True, needed=False, default_data_id=0xC110),
     "status": RoleSpec(("drive_state", "fault_code", "actual_force_n"), protected=True,
                        default_data_id=0xC180, choices=(("drive_state", DRIVE_STATES),
                                                         ("fault_code", DRIVE_FAULTS))),
     "gateway_heartbeat": RoleSpec(("gateway_state",), choices=(("gateway_state", GATEWAY_STATES),)),
     "drive_heartbeat": RoleSpec(("drive_state",), needed=False, choices=(("drive_state", DRIVE_STATES),)),
     "sync": RoleSpec((), needed=False),
+    "bridge_command": RoleSpec(("force_n", "enable", "quick_stop"), protected=True, needed=False,
+                               default_data_id=0xC011),
+    "bridge_encoder": RoleSpec(("bridge_position_m",), protected=True, needed=False, default_data_id=0xC101),
+    "bridge_status": RoleSpec(("drive_state", "fault_code", "actual_force_n"), protected=True, needed=False,
+                              default_data_id=0xC181, choices=(("drive_state", DRIVE_STATES),
+                                                               ("fault_code", DRIVE_FAULTS))),
+    "bridge_drive_heartbeat": RoleSpec(("drive_state",), needed=False, choices=(("drive_state", DRIVE_STATES),)),
 }
+BRIDGE_ROLES = ("bridge_command", "bridge_encoder", "bridge_status")   # what a two-axis crane must map
 
 DEFAULT_ROLES: dict[str, dict[str, Any]] = {
     "command": {"message": "DriveCommand", "signals": {
@@ -72,4 +82,21 @@ DEFAULT_ROLES: dict[str, dict[str, Any]] = {
     "drive_heartbeat": {"message": "DriveHeartbeat", "signals": {
         "drive_state": "DriveHeartbeatState", "counter": "DriveHeartbeatCounter"}},
     "sync": {"message": "Sync", "signals": {"counter": "SyncCounter"}},
+}
+
+TWO_AXIS_ROLES: dict[str, dict[str, Any]] = {
+    **{role: entry for role, entry in DEFAULT_ROLES.items() if role != "swing"},
+    "swing": {"message": "SwingAngles", "data_id": 0xC111, "signals": {
+        "swing_angle_rad": "SwingAngleX", "swing_angle_y_rad": "SwingAngleY",
+        "counter": "SwingAnglesCounter", "crc": "SwingAnglesCrc"}},
+    "bridge_command": {"message": "BridgeCommand", "signals": {
+        "force_n": "BridgeForceSetpoint", "enable": "BridgeEnable", "quick_stop": "BridgeQuickStop",
+        "counter": "BridgeCommandCounter", "crc": "BridgeCommandCrc"}},
+    "bridge_encoder": {"message": "BridgeEncoder", "signals": {
+        "bridge_position_m": "BridgePosition", "counter": "BridgeEncoderCounter", "crc": "BridgeEncoderCrc"}},
+    "bridge_status": {"message": "BridgeStatus", "signals": {
+        "drive_state": "BridgeState", "fault_code": "BridgeFaultCode", "actual_force_n": "BridgeActualForce",
+        "counter": "BridgeStatusCounter", "crc": "BridgeStatusCrc"}},
+    "bridge_drive_heartbeat": {"message": "BridgeDriveHeartbeat", "signals": {
+        "drive_state": "BridgeDriveHeartbeatState", "counter": "BridgeDriveHeartbeatCounter"}},
 }
