@@ -146,7 +146,8 @@ class Gateway:
                 return "implausible"
         slot.values, slot.received_at, slot.fresh = result.values, now, True
         if kind == DRIVE_STATUS and result.values["condition"] == "FAULT" and self.state is not GatewayState.FAULT:
-            self._latch(now, f"drive reports FAULT ({result.values['fault']})")
+            drive = slot.spec.label.removesuffix(" status")
+            self._latch(now, f"{drive} reports FAULT ({result.values['fault']})")
         return result.status
 
     def on_bus_failure(self, now: float, reason: str) -> None:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from cranegw.config import Config
+from cranegw.config import TROLLEY, Config, axis_limits
 from cranegw.protocol.base import HEARTBEAT, POSITION, SWING, InputSpec, Sample
 
 # a position step may exceed the top speed by this many encoder steps (quantisation, sampling jitter)
@@ -55,14 +55,15 @@ def make_inputs(specs: tuple[InputSpec, ...], cfg: Config) -> dict[str, Input]:
 
 
 def implausible(cfg: Config, slot: Input, sample: Sample) -> str | None:
-    """Why a sample cannot be true of the crane, or None."""
-    limits = cfg.limits
+    """Why a sample cannot be true of the crane, or None (positions against their own axis's limits)."""
     kind = slot.spec.kind
     if kind == POSITION:
+        axis = slot.spec.axis or TROLLEY
+        limits = axis_limits(cfg, axis)
         x = sample.values["position_m"]
         if not limits.travel_min_m <= x <= limits.travel_max_m:
-            return f"trolley position {x:.4f} m outside the travel limits {limits.travel_min_m:g} … " \
-                   f"{limits.travel_max_m:g} m"
+            return f"{axis} position {x:.4f} m outside the travel limits " \
+                   f"{limits.travel_min_m:g} … {limits.travel_max_m:g} m"
         if slot.values and sample.steps is not None:
             step = abs(x - slot.values["position_m"])
             allowed = (limits.max_speed_m_s * sample.steps * cfg.daemon.period_s
@@ -71,9 +72,12 @@ def implausible(cfg: Config, slot: Input, sample: Sample) -> str | None:
                 return f"{slot.spec.label} jumped {step * 1000:.2f} mm in {sample.steps} period(s): more than the " \
                        f"physical top speed {limits.max_speed_m_s:g} m/s allows"
     elif kind == SWING:
-        th = sample.values["swing_angle_rad"]
-        if abs(th) > math.radians(limits.swing_max_deg):
-            return f"swing angle {math.degrees(th):.2f}° beyond the physical limit {limits.swing_max_deg:g}°"
+        limit = math.radians(cfg.limits.swing_max_deg)
+        for key, direction in (("swing_angle_rad", ""), ("swing_angle_y_rad", " in y")):
+            th = sample.values.get(key)
+            if th is not None and abs(th) > limit:
+                return f"swing angle{direction} {math.degrees(th):.2f}° beyond the physical limit " \
+                       f"{cfg.limits.swing_max_deg:g}°"
     return None
 
 
