@@ -33,6 +33,7 @@ BENCHES: list[tuple[str, str, list[str]]] = [
     ("logging", "MCAP logging: bytes per hour by channel, writer cost (issue 4; the effect on the loop: "
                 "real-time section)", []),
     ("replay", "A one-hour lockstep log and `cranegw replay --json` on it (issue 4)", []),
+    ("two_axis", "Two axes: every planner over the two-axis crane (issue 14)", []),
 ]
 KEPT_SECTION = "Soak"
 

@@ -150,7 +150,7 @@ class RecordingRig(CoreRig):
 
     def _period(self) -> None:
         super()._period()
-        self.drive_trace.append((self.drive.t, self.drive.force, self.drive.model.swing_angle))
+        self.drive_trace.append((self.drive.t, self.drive.force, self.drive.model.axis_states()[0][2]))
 
     def start_move(self, target: float = 0.6, warmup_s: float = 0.05) -> None:
         self.run(warmup_s)

@@ -75,8 +75,10 @@ def trace_metrics(trace: Trace, cfg: Config, targets: tuple[float, ...]) -> Move
     return planar_metrics(t, trace.axes, series, targets, rule)
 
 
-def simulate_closed_loop(cfg: Config, targets: tuple[float, ...], duration_s: float) -> SimulationResult:
-    """PD controllers driving the nonlinear model; sensors quantised as configured for the simulated drive."""
+def simulate_closed_loop(cfg: Config, targets: tuple[float, ...], duration_s: float,
+                         retarget: tuple[float, tuple[float, ...]] | None = None) -> SimulationResult:
+    """PD controllers driving the nonlinear model; sensors quantised as configured for the simulated drive.
+    `retarget`: (time s, new targets) of a retarget mid-move (Remark 2)."""
     period = cfg.daemon.period_s
     axes = axis_names(cfg)
     model = crane_model(cfg)
@@ -90,6 +92,9 @@ def simulate_closed_loop(cfg: Config, targets: tuple[float, ...], duration_s: fl
     law.retarget(targets)
     for k in range(n + 1):
         t = k * period
+        if retarget is not None and k == round(retarget[0] / period):
+            law.retarget(retarget[1])
+            targets = retarget[1]
         states = model.axis_states()
         for sensor, (position, _, angle, rate) in zip(sensors, states, strict=True):
             sensor.sample(t, position, angle, rate)
@@ -155,13 +160,17 @@ def simulate_kinematic(cfg: Config, targets: tuple[float, ...], duration_s: floa
     return SimulationResult(trace, trace_metrics(trace, cfg, targets), targets, planner.kind, kinematic=True)
 
 
-def simulate(cfg: Config, targets: float | tuple[float, ...], duration_s: float, kinematic: bool = False
-             ) -> SimulationResult:
-    """Move the configured crane to `targets` (m: a number for one axis, one per axis otherwise)."""
+def simulate(cfg: Config, targets: float | tuple[float, ...], duration_s: float, kinematic: bool = False,
+             retarget: tuple[float, tuple[float, ...]] | None = None) -> SimulationResult:
+    """Move the configured crane to `targets` (m: a number for one axis, one per axis otherwise); closed loop,
+    `retarget` (time s, targets) changes them mid-move."""
     targets = (targets,) if isinstance(targets, (int, float)) else tuple(targets)
     if len(targets) != len(axis_names(cfg)):
         raise ValueError(f"{len(targets)} target(s) for the axes {', '.join(axis_names(cfg))}")
     if not (all(math.isfinite(x) for x in targets) and math.isfinite(duration_s)) or duration_s <= 0:
         raise ValueError(f"targets and duration must be finite, duration positive: {targets!r}, {duration_s!r}")
-    run = simulate_kinematic if kinematic else simulate_closed_loop
-    return run(cfg, targets, duration_s)
+    if kinematic:
+        if retarget is not None:
+            raise ValueError("a retarget mid-move is simulated in closed loop only")
+        return simulate_kinematic(cfg, targets, duration_s)
+    return simulate_closed_loop(cfg, targets, duration_s, retarget)
