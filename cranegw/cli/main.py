@@ -23,14 +23,27 @@ INDEX_MEANING = {
     "force_max_n": "largest drive force, N", "force_sq_integral_n2s": "∫Fa² dt, N²·s",
     "residual_swing_deg": "largest swing in the last 3 s, °",
 }
+PLANAR_MEANING = {   # the top-level indices of a crane with several axes (theirs: under `axes`)
+    **INDEX_MEANING,
+    "xf_m": "final position of each axis, m", "final_error_m": "distance from xf to the target, m",
+    "theta_max_deg": "largest swing magnitude √(θx²+θy²), °",
+    "tst_s": "every axis within tolerance of xf for good from, s",
+    "force_max_n": "largest force of any drive, N", "force_sq_integral_n2s": "∫ΣFa² dt over the drives, N²·s",
+    "residual_swing_deg": "largest swing magnitude in the last 3 s, °",
+    "path_deviation_max_m": "largest distance from the straight line start → target, m",
+}
+AXIS_MEANING = {**INDEX_MEANING, "xf_m": "final position of the axis, m",
+                "theta_max_deg": "largest swing angle in the axis's direction, °",
+                "tst_s": "the axis within tolerance of xf for good from, s"}
 
 
-def print_metrics(metrics: dict, indent: str = "  ") -> None:
+def print_metrics(metrics: dict, indent: str = "  ", meaning: dict[str, str] | None = None) -> None:
+    meaning = meaning or (PLANAR_MEANING if "axes" in metrics else INDEX_MEANING)
     for key, value in metrics.items():
         if key == "axes":
             for axis, indices in value.items():
                 print(f"{indent}{axis}:")
-                print_metrics(indices, indent + "  ")
+                print_metrics(indices, indent + "  ", AXIS_MEANING)
             continue
         if value is None:
             shown = "— (never settled)"
@@ -38,7 +51,7 @@ def print_metrics(metrics: dict, indent: str = "  ") -> None:
             shown = ", ".join(f"{v:.6g}" for v in value)
         else:
             shown = f"{value:.6g}"
-        print(f"{indent}{key:24s} {shown:18s} {INDEX_MEANING.get(key, '')}")
+        print(f"{indent}{key:24s} {shown:18s} {meaning.get(key, '')}")
 
 
 DEFAULT_TARGETS = {1: (0.6,), 2: (0.6, 0.4)}   # the paper's move; on two axes the 0.6 m × 0.4 m diagonal
