@@ -29,7 +29,7 @@ from typing import Any  # noqa: E402
 from bench import command_line  # noqa: E402
 from bench.workload import BusyCrane  # noqa: E402
 from cranegw.log.canframes import FRAMES_TOPIC  # noqa: E402
-from cranegw.log.daemonlog import CHANNELS, EVENT_TOPIC, TICK_TOPIC, DaemonLog  # noqa: E402
+from cranegw.log.daemonlog import CHANNELS, DECIMALS, EVENT_TOPIC, TICK_TOPIC, DaemonLog  # noqa: E402
 from cranegw.log.files import RotatingMcapWriter  # noqa: E402
 from cranegw.log.mcapfile import DEFAULT_ZSTD_LEVEL as ZSTD_LEVEL  # noqa: E402
 from cranegw.log.metadata import run_metadata  # noqa: E402
@@ -60,7 +60,7 @@ def collect(seconds: float) -> tuple[list[Logged], int]:
     """The (topic, log time ns, message) the daemon's log gets over `seconds` of crane time; ticks."""
     crane = BusyCrane()
     recorder = _Recorder()
-    DaemonLog.over(recorder).attach(crane.rig)
+    DaemonLog.over(recorder, crane.rig.cfg).attach(crane.rig)
     ticks = crane.ticks_in(seconds / 3600)
     for _ in range(ticks):
         crane.step()
@@ -74,7 +74,7 @@ def write(logged: list[Logged], level: int, topics: frozenset[str] | None = None
     """
     with tempfile.TemporaryDirectory() as tmp:
         writer = RotatingMcapWriter(tmp, CHANNELS, run_metadata(), zstd_level=level, max_file_bytes=None,
-                                    max_file_age_s=None)
+                                    max_file_age_s=None, decimals=DECIMALS)
         flush_every = 1_000_000_000  # the logger closes a chunk every second of log time
         next_flush = logged[0][1] + flush_every
         cpu0 = time.process_time()
@@ -93,7 +93,7 @@ def write(logged: list[Logged], level: int, topics: frozenset[str] | None = None
 def empty_file(level: int) -> int:
     """Bytes of a log file without messages: paid once per file (a file holds up to an hour or 64 MB)."""
     with tempfile.TemporaryDirectory() as tmp:
-        RotatingMcapWriter(tmp, CHANNELS, run_metadata(), zstd_level=level).close()
+        RotatingMcapWriter(tmp, CHANNELS, run_metadata(), zstd_level=level, decimals=DECIMALS).close()
         return sum(p.stat().st_size for p in Path(tmp).glob("*.mcap"))
 
 
@@ -107,11 +107,12 @@ def main(argv: list[str] | None = None) -> int:
     # log times come at the workload's speed, not the crane's: chunks are closed per second of crane time
     span = logged[-1][1] - logged[0][1]
     stretch = 1e9 * args.seconds / span
-    logged = [(topic, logged[0][1] + round((t - logged[0][1]) * stretch), m) for topic, t, m in logged]
+    logged = [(topic, logged[0][1] + round((t - logged[0][1]) * stretch), m, p) for topic, t, m, p in logged]
     per_hour = 3600 / args.seconds
-    counts = {topic: sum(1 for t, _, _ in logged if t == topic) for topic in (TICK_TOPIC, FRAMES_TOPIC, EVENT_TOPIC)}
+    counts = {topic: sum(1 for t, *_ in logged if t == topic) for topic in (TICK_TOPIC, FRAMES_TOPIC, EVENT_TOPIC)}
+    frames = sum(len(m["frames"]) for t, _, m, _ in logged if t == FRAMES_TOPIC)
     print(f"{ticks} ticks ({args.seconds:g} s of crane time at 5 ms): {counts[TICK_TOPIC]} ticks, "
-          f"{counts[FRAMES_TOPIC]} frames, {counts[EVENT_TOPIC]} events logged")
+          f"{frames} frames in {counts[FRAMES_TOPIC]} messages, {counts[EVENT_TOPIC]} events logged")
     print()
     print("| zstd level | MB per hour | B per tick | writer CPU (% of a core) |")
     print("|---|---|---|---|")
@@ -129,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
     for topic in (TICK_TOPIC, FRAMES_TOPIC, EVENT_TOPIC):
         size, _ = write(logged, ZSTD_LEVEL, frozenset([topic]))
         print(f"| {topic} | {counts[topic] / ticks:.2f} | {size * per_hour / 1e6:.1f} |")
-    headers_only = [(topic, t, {}) for topic, t, _ in logged]
+    headers_only = [(topic, t, {}, p) for topic, t, _, p in logged]
     size, _ = write(headers_only, ZSTD_LEVEL)
     print(f"| the MCAP message records alone (every message's body `{{}}`) | {len(logged) / ticks:.2f} | "
           f"{size * per_hour / 1e6:.1f} |")
@@ -139,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"- ≤ 30 MB per hour at the daemon's zstd {ZSTD_LEVEL}: {mb_h:.1f} MB → {'met' if mb_h <= 30 else 'MISSED'}")
     budget = 30e6 / (len(logged) * per_hour)
     print(f"  (30 MB per hour is {budget:.1f} B per logged message, compressed and with its MCAP record: "
-          f"{len(logged) / ticks:.2f} messages per tick, each frame its own can_msgs/Frame message)")
+          f"{len(logged) / ticks:.2f} messages per tick, the frames logged one after another in one message)")
     print(command_line("bench.logging", argv))
     return 0
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import base64
 import io
 import json
 import math
@@ -21,6 +22,7 @@ from mcap.reader import make_reader
 from cranegw.log import rotation
 from cranegw.log.canframes import (
     FRAME_SCHEMA,
+    FRAMES_SCHEMA,
     FRAMES_TOPIC,
     McapCanReader,
     McapCanWriter,
@@ -28,7 +30,9 @@ from cranegw.log.canframes import (
     candump_line,
     export_candump,
     frame_message,
+    frame_payload,
     frame_stamp_ns,
+    frames_of,
 )
 from cranegw.log.encoding import encode_message, rounding_plan
 from cranegw.log.files import RotatingMcapWriter
@@ -43,18 +47,25 @@ TICK_SCHEMA = {
     "type": "object",
     "properties": {
         "tick": {"type": "integer"},
-        "trolley_position_m": {"type": "number", "multipleOf": 1e-5},
-        "force_n": {"type": "number", "multipleOf": 0.01},
-        "planner": {"type": "object", "properties": {"xr_m": {"type": "number", "multipleOf": 1e-4}}},
+        "trolley_position_m": {"type": "number"},
+        "force_n": {"type": "number"},
+        "planner": {"type": "object", "properties": {"xr_m": {"type": "number"}}},
     },
 }
+TICK_DECIMALS = {"trolley_position_m": 5, "force_n": 2, "planner": {"xr_m": 4}}
+DECIMALS = {"/tick": TICK_DECIMALS}
 EVENT_SCHEMA = {"title": "test.Event", "type": "object", "properties": {"kind": {"type": "string"}}}
-CHANNELS = {"/tick": TICK_SCHEMA, "/events": EVENT_SCHEMA, FRAMES_TOPIC: FRAME_SCHEMA}
+CHANNELS = {"/tick": TICK_SCHEMA, "/events": EVENT_SCHEMA, FRAMES_TOPIC: FRAMES_SCHEMA}
 
 
 def tick(k: int) -> dict:
     return {"tick": k, "trolley_position_m": k * 0.001234567, "force_n": -1.0 / (k + 3),
             "planner": {"xr_m": k * 0.1111111}}
+
+
+def frames(*msgs: can.Message, direction: str = "rx") -> dict:
+    """A frames-channel message holding these frames (gateway time: their bus stamps)."""
+    return {"frames": [frame_message(m, direction, m.timestamp) for m in msgs]}
 
 
 def frame(k: int, stamp_ns: int, **kwargs) -> can.Message:
@@ -106,40 +117,53 @@ def test_size_cap_deletes_oldest_but_never_the_current_file():
 
 def test_frame_message_has_the_can_msgs_frame_fields_and_direction():
     msg = frame(7, T0 + 123_456_789, is_rx=False)
-    out = frame_message(msg, "tx")
+    out = frame_message(msg, "tx", 12.5)
     assert out == {"header": {"stamp": {"sec": T0 // 10**9, "nsec": 123_457_000}, "frame_id": "can0"},
                    "id": 0x181, "is_rtr": False, "is_extended": False, "is_error": False, "dlc": 3,
-                   "data": [7, 0xAB, 0xCD, 0, 0, 0, 0, 0], "direction": "tx"}
+                   "data": "B6vNAAAAAAA=", "direction": "tx", "time_s": 12.5}
+    assert base64.b64decode(out["data"]) == bytes([7, 0xAB, 0xCD, 0, 0, 0, 0, 0])
     assert set(out) == set(FRAME_SCHEMA["properties"])
     back = can_message(out)
     assert back.equals(msg, timestamp_delta=1e-6) and not back.is_rx
+    # the interface and the stamp can be given (the daemon names its bus; lockstep stamps crane time)
+    named = frame_message(msg, "tx", 12.5, frame_id="vcan0", stamp_s=12.5)
+    assert named["header"] == {"stamp": {"sec": 12, "nsec": 500_000_000}, "frame_id": "vcan0"}
+    # a frame logged before base64 (a list of bytes, one frame per message) still reads
+    old = {**out, "data": [7, 0xAB, 0xCD, 0, 0, 0, 0, 0]}
+    del old["time_s"]
+    [again] = frames_of(old, 2_000_000_000)
+    assert frame_payload(again) == bytes([7, 0xAB, 0xCD]) and again["time_s"] == 2.0
     with pytest.raises(ValueError):
-        frame_message(msg, "sideways")
+        frame_message(msg, "sideways", 0.0)
     with pytest.raises(ValueError):
-        frame_message(can.Message(is_fd=True, data=bytes(12)), "rx")
+        frame_message(can.Message(is_fd=True, data=bytes(12)), "rx", 0.0)
 
 
-def test_encoding_writes_declared_decimals_and_nan_as_null():
-    plan = rounding_plan(TICK_SCHEMA)
+def test_encoding_writes_declared_decimals_and_leaves_out_what_does_not_exist():
+    plan = rounding_plan(TICK_DECIMALS, TICK_SCHEMA)
     assert plan == {"trolley_position_m": 5, "force_n": 2, "planner": {"xr_m": 4}}
     data = encode_message(plan, {"tick": 3, "trolley_position_m": 1.5, "force_n": float("nan"),
-                                         "planner": {"xr_m": 0.123456}, "note": "a\"b"})
-    assert data == b'{"tick":3,"trolley_position_m":1.50000,"force_n":null,"planner":{"xr_m":0.1235},"note":"a\\"b"}'
+                                 "planner": {"xr_m": 0.123456}, "note": "a\"b", "target_m": None})
+    assert data == b'{"tick":3,"trolley_position_m":1.50000,"planner":{"xr_m":0.1235},"note":"a\\"b"}'
     assert json.loads(data)["trolley_position_m"] == 1.5
-    assert encode_message({}, {"x": float("inf"), "y": [1.0, float("-inf")]}) == b'{"x":null,"y":[1.0,null]}'
-    with pytest.raises(ValueError, match="power of ten"):
-        rounding_plan({"properties": {"x": {"type": "number", "multipleOf": 0.5}}})
+    # deeper down (free-form event data) a non-finite number is null
+    assert encode_message({}, {"x": float("inf"), "y": [1.0, float("-inf")], "z": {"old": None}}) == \
+        b'{"y":[1.0,null],"z":{"old":null}}'
+    with pytest.raises(ValueError, match="integer 0"):
+        rounding_plan({"tick": 3}, TICK_SCHEMA)         # decimals of an integer property
+    with pytest.raises(ValueError, match="x: decimals"):
+        rounding_plan({"x": 2}, TICK_SCHEMA)            # a field the schema does not have
 
 
 # ------------------------------------------------------------------------------------------- round trip
 
 def test_round_trip_through_the_background_logger(tmp_path):
     meta = run_metadata()
-    with ThreadLogSink(tmp_path, CHANNELS, meta, clock_ns=FakeClock()) as logger:
+    with ThreadLogSink(tmp_path, CHANNELS, meta, clock_ns=FakeClock(), decimals=DECIMALS) as logger:
         for k in range(300):
             t = T0 + k * 5_000_000
             assert logger.log("/tick", t, tick(k))
-            logger.log(FRAMES_TOPIC, t, frame_message(frame(k, t - 100_000), "rx"))
+            logger.log(FRAMES_TOPIC, t, frames(frame(k, t - 100_000)))
         logger.log("/events", T0 + 7, {"kind": "target_change"})
         with pytest.raises(KeyError):
             logger.log("/nope", T0, {})
@@ -152,8 +176,8 @@ def test_round_trip_through_the_background_logger(tmp_path):
     ticks = [m for topic, _, m in got if topic == "/tick"]
     assert ticks[10] == {"tick": 10, "trolley_position_m": round(10 * 0.001234567, 5),
                          "force_n": round(-1 / 13, 2), "planner": {"xr_m": round(1.111111, 4)}}
-    frames = [m for topic, _, m in got if topic == FRAMES_TOPIC]
-    assert [f["data"][0] for f in frames] == [k & 0xFF for k in range(300)]
+    logged = [f for topic, _, m in got if topic == FRAMES_TOPIC for f in m["frames"]]
+    assert [frame_payload(f)[0] for f in logged] == [k & 0xFF for k in range(300)]
     assert got[2] == ("/events", T0 + 7, {"kind": "target_change"})  # after both messages at T0
     assert read_metadata(path)["cranegw.version"] == meta["cranegw.version"]
     # the mcap library itself reads the finished file: summary, statistics, JSON-schema channels
@@ -182,7 +206,7 @@ def test_files_are_read_the_same_by_the_mcap_library(tmp_path, indexed):
     writer = RotatingMcapWriter(tmp_path, CHANNELS, indexed=indexed, clock_ns=FakeClock())
     for k in range(50):
         writer.write("/tick", T0 + k, tick(k))
-        writer.write(FRAMES_TOPIC, T0 + k, frame_message(frame(k, T0 + k), "rx"))
+        writer.write(FRAMES_TOPIC, T0 + k, frames(frame(k, T0 + k)))
         if k % 10 == 9:
             writer.flush()
     writer.close()
@@ -252,7 +276,7 @@ def test_size_cap_deletes_the_oldest_files(tmp_path):
     foreign.write_bytes(b"x" * 100_000)
     clock = FakeClock()
     writer = RotatingMcapWriter(tmp_path, CHANNELS, max_file_bytes=2000, max_file_age_s=None,
-                                        max_total_bytes=9000, zstd_level=1, clock_ns=clock)
+                                max_total_bytes=15000, zstd_level=1, clock_ns=clock)
     for k in range(3000):
         clock.now_ns = T0 + k * 5_000_000
         writer.write("/tick", clock.now_ns, tick(k))
@@ -262,7 +286,7 @@ def test_size_cap_deletes_the_oldest_files(tmp_path):
     left = [p for p in log_files(tmp_path) if p != foreign]
     assert len(writer.paths) > len(left) >= 2
     assert left == writer.paths[-len(left):]  # the newest survive
-    assert sum(p.stat().st_size for p in left) <= 9000
+    assert sum(p.stat().st_size for p in left) <= 15000
     assert foreign.exists()  # not ours: never deleted
     ticks = [m["tick"] for topic, _, m in read_messages(left) if topic == "/tick"]
     assert ticks[-1] == 2999 and ticks == list(range(ticks[0], 3000))
@@ -479,35 +503,35 @@ def test_python_can_player_replays_our_file(tmp_path):
 # ------------------------------------------------------------------------------------------------ candump
 
 def test_candump_export_format(tmp_path):
-    frames = [
-        frame_message(frame(0, 1_699_999_999_123_456_000, data=bytes.fromhex("DEADBEEF")), "rx"),
+    listed = [
+        frame_message(frame(0, 1_699_999_999_123_456_000, data=bytes.fromhex("DEADBEEF")), "rx", 1.0),
         frame_message(frame(0, 1_699_999_999_200_000_000, arbitration_id=0x1ABCDEF0, is_extended_id=True,
-                                    data=b"\x01"), "tx"),
-        frame_message(frame(0, 1_699_999_999_300_000_000, is_remote_frame=True, data=b"", dlc=2), "rx"),
-        frame_message(frame(0, 1_699_999_999_400_000_000, data=b""), "rx"),
+                            data=b"\x01"), "tx", 1.1),
+        frame_message(frame(0, 1_699_999_999_300_000_000, is_remote_frame=True, data=b"", dlc=2), "rx", 1.2),
+        frame_message(frame(0, 1_699_999_999_400_000_000, data=b""), "rx", 1.3),
         frame_message(can.Message(timestamp=1_699_999_999.5, is_error_frame=True, arbitration_id=0x80,
-                                          is_extended_id=False, channel="can1", data=bytes(8)), "rx"),
+                                  is_extended_id=False, channel="can1", data=bytes(8)), "rx", 1.4),
     ]
-    lines = [candump_line(f) for f in frames]
+    lines = [candump_line(f) for f in listed]
     assert lines == [
-        "(1699999999.123456) can0 181#DEADBEEF",
-        "(1699999999.200000) can0 1ABCDEF0#01",
-        "(1699999999.300000) can0 181#R2",
-        "(1699999999.400000) can0 181#",
+        "(1699999999.123456) can0 181#DEADBEEF R",
+        "(1699999999.200000) can0 1ABCDEF0#01 T",
+        "(1699999999.300000) can0 181#R2 R",
+        "(1699999999.400000) can0 181# R",
         "(1699999999.500000) can1 20000080#0000000000000000",
     ]
     writer = RotatingMcapWriter(tmp_path / "logs", CHANNELS, clock_ns=FakeClock())
-    for f in frames[:2]:
-        writer.write(FRAMES_TOPIC, frame_stamp_ns(f), f)
+    # logged out of bus-time order (a frame that arrived while a tick computed comes after its sent frame)
+    writer.write(FRAMES_TOPIC, frame_stamp_ns(listed[0]), {"frames": [listed[1], listed[0]]})
     writer.write("/tick", T0, tick(0))
     writer.close()
     out = io.StringIO()
     assert export_candump(tmp_path / "logs", out) == 2
     assert out.getvalue() == lines[0] + "\n" + lines[1] + "\n"
-    # python-can's own candump reader understands the export
+    # python-can's own candump reader understands the export, direction marks included
     exported = tmp_path / "out.log"
     exported.write_text(out.getvalue())
     back = list(can.LogReader(exported))
-    assert [(m.arbitration_id, bytes(m.data), m.is_extended_id) for m in back] == [
-        (0x181, bytes.fromhex("DEADBEEF"), False), (0x1ABCDEF0, b"\x01", True)]
+    assert [(m.arbitration_id, bytes(m.data), m.is_extended_id, m.is_rx) for m in back] == [
+        (0x181, bytes.fromhex("DEADBEEF"), False, True), (0x1ABCDEF0, b"\x01", True, False)]
     assert math.isclose(back[0].timestamp, 1699999999.123456, abs_tol=1e-6)

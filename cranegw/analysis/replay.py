@@ -24,8 +24,16 @@ from cranegw.config import Config, config_from_mapping
 from cranegw.core.metrics import SettleRule, move_metrics
 from cranegw.core.tickstats import percentiles
 from cranegw.gateway import Gateway
-from cranegw.log.canframes import FRAMES_TOPIC, can_message
-from cranegw.log.daemonlog import EVENT_TOPIC, TICK_TOPIC
+from cranegw.log.canframes import (
+    FRAME_MARK,
+    FRAMES_TOPIC,
+    can_message,
+    frame_payload,
+    frame_stamp_ns,
+    frames_of,
+    logged_frames,
+)
+from cranegw.log.daemonlog import EVENT_TOPIC, LOG_TOPIC, TICK_TOPIC
 from cranegw.log.encoding import decode_message
 from cranegw.log.metadata import config_from_metadata
 from cranegw.log.reader import log_files, read_in_sequence, read_messages, read_metadata, read_raw_messages
@@ -57,9 +65,10 @@ def load_run(paths: Iterable[str], start_s: float | None = None, end_s: float | 
         start_ns = None if start_s is None else base + round(start_s * 1e9)
         end_ns = None if end_s is None else base + round(end_s * 1e9)
     run = Run()
-    # frames are counted, not decoded: they are four fifths of the messages
+    # frames are counted, not decoded: they are most of the bytes
     counts = {FRAMES_TOPIC: 0}
-    for topic, log_time, data in read_raw_messages(files, start_ns=start_ns, end_ns=end_ns, counts=counts):
+    for topic, log_time, data in read_raw_messages(files, start_ns=start_ns, end_ns=end_ns, counts=counts,
+                                                   count_marker=FRAME_MARK):
         run.last_ns = log_time
         if topic == TICK_TOPIC:
             run.ticks.append(decode_message(data))
@@ -172,14 +181,26 @@ def rerun(files: list[Path], cfg: Config) -> RerunResult:
     confirm_sent = False                    # the last tick's first frame went out (no send failure logged)
     expected: int | None = None
     missed = 0
-    for sequence, publish_ns, topic, data in read_in_sequence(files, (TICK_TOPIC, EVENT_TOPIC, FRAMES_TOPIC)):
+    for sequence, publish_ns, topic, data in read_in_sequence(files, (TICK_TOPIC, EVENT_TOPIC, LOG_TOPIC,
+                                                                      FRAMES_TOPIC)):
         if expected is not None and sequence != expected:
             raise RerunError(f"messages {expected} … {sequence - 1} are missing from the log (the writer "
                              "dropped them): a rerun cannot be exact")
         expected = sequence + 1
+        if topic == LOG_TOPIC:
+            continue  # the events again, as log lines
         message = decode_message(data)
-        if topic == FRAMES_TOPIC and message["direction"] == "tx":
-            sent.append((message["id"], bytes(message["data"][:message["dlc"]])))
+        if topic == FRAMES_TOPIC:
+            for frame in frames_of(message, publish_ns):
+                if frame["direction"] == "tx":
+                    sent.append((frame["id"], frame_payload(frame)))
+                    continue
+                if confirm_sent:
+                    gw.on_sent()
+                    confirm_sent = False
+                gw.on_frame(frame["time_s"], frame["id"], frame_payload(frame), frame["is_extended"],
+                            frame["is_error"], frame["is_rtr"])
+            gw.drain_events()
             continue
         if topic == EVENT_TOPIC and message["kind"] == "bus" and message["data"]["failure"] == "send":
             if message["data"]["frame_index"] > 0 and confirm_sent:
@@ -190,10 +211,7 @@ def rerun(files: list[Path], cfg: Config) -> RerunResult:
         if confirm_sent:
             gw.on_sent()
             confirm_sent = False
-        if topic == FRAMES_TOPIC:
-            gw.on_frame(publish_ns / 1e9, message["id"], bytes(message["data"][:message["dlc"]]),
-                        message["is_extended"], message["is_error"], message["is_rtr"])
-        elif topic == EVENT_TOPIC:
+        if topic == EVENT_TOPIC:
             if message["kind"] == "command":
                 gw.request(message["time_s"], message["data"]["command"], message["data"]["target"])
             elif message["kind"] == "bus":
@@ -235,7 +253,8 @@ def play(paths: Iterable[str], bus: can.BusABC, speed: float = 1.0, loop: bool =
     sent = 0
     while True:
         t_log0 = t_wall0 = None
-        for _, log_time, frame in read_messages(files, topics=[FRAMES_TOPIC]):
+        for frame in logged_frames(files):
+            log_time = frame_stamp_ns(frame)
             if t_log0 is None:
                 t_log0, t_wall0 = log_time, time.perf_counter()
             offset = (log_time - t_log0) / 1e9
@@ -255,7 +274,7 @@ def play(paths: Iterable[str], bus: can.BusABC, speed: float = 1.0, loop: bool =
 def write_csv(run: Run, path: str) -> None:
     if not run.ticks:
         raise ValueError("the log holds no ticks")
-    columns = list(run.ticks[0])
+    columns = list(dict.fromkeys(key for record in run.ticks for key in record))  # a value may come later
     with open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, columns, extrasaction="ignore")
         w.writeheader()

@@ -33,8 +33,9 @@ class LocalCrane:
 
     def __init__(self, cfg: Config, *, log_dir: str | Path | None = None, writer: str = "thread",
                  gateway_bus: Callable[[str], can.BusABC] = _virtual, fault_seed: int = 1):
-        self.cfg = cfg
         self.channel = f"cranegw-{uuid.uuid4().hex[:8]}"
+        # the bus it really runs on, in the config: the log names this interface and its metadata says so
+        cfg = self.cfg = with_overrides(cfg, bus={"interface": "virtual", "channel": self.channel})
         self.daemon = GatewayDaemon(cfg, gateway_bus(self.channel))
         self.drive = DriveShell(cfg, _virtual(self.channel), lockstep=cfg.daemon.tick_source == "lockstep",
                                 fault_seed=fault_seed)

@@ -21,6 +21,7 @@ from cranegw.config import Config
 from cranegw.core.tickstats import TickStats
 from cranegw.daemon import sdnotify
 from cranegw.gateway import Event, Gateway, GatewayState
+from cranegw.gateway.events import event_level
 from cranegw.io.bus import BusError, BusPort
 from cranegw.io.clock import Clock, MonotonicClock, VirtualClock
 from cranegw.io.ticksource import Tick, lockstep_ticks, sync_ticks, timer_ticks
@@ -137,6 +138,7 @@ class GatewayDaemon:
         self._drain()
         frames, record = gw.tick(now, tick.missed)
         for index, frame in enumerate(frames):
+            handed_to_bus = time.time()
             try:
                 self.port.send(frame.arbitration_id, frame.data)
             except BusError as exc:
@@ -145,8 +147,9 @@ class GatewayDaemon:
             if index == 0:
                 gw.on_sent()
             if self.on_frame:
-                msg = can.Message(timestamp=time.time(), arbitration_id=frame.arbitration_id, data=frame.data,
-                                  is_extended_id=frame.is_extended_id)
+                # stamped when handed to the bus, as a receiver's stamp is taken when it came off it
+                msg = can.Message(timestamp=handed_to_bus, arbitration_id=frame.arbitration_id, data=frame.data,
+                                  is_extended_id=frame.is_extended_id, is_rx=False)
                 for hook in self.on_frame:
                     hook(now, msg, "tx")
         done_ns = time.monotonic_ns()
@@ -164,8 +167,7 @@ class GatewayDaemon:
 
     def _flush_events(self) -> None:
         for event in self.gateway.drain_events():
-            level = logging.WARNING if event.kind in ("fault", "bus") else logging.INFO
-            log.log(level, "%s: %s", event.kind, event.message)
+            log.log(logging.getLevelName(event_level(event)), "%s: %s", event.kind, event.message)
             for hook in self.on_event:
                 hook(event)
 

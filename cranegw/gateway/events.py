@@ -21,6 +21,21 @@ class Event:
     data: dict[str, Any] = field(default_factory=dict)
 
 
+def event_level(event: Event) -> str:
+    """How serious an event is, as a log level: ERROR for a latched fault, WARNING for what degrades or was
+    refused (a bus failure, a swing sensor lost, a refused command, an audit), INFO for the rest."""
+    data = event.data
+    if event.kind == "fault":
+        return "INFO" if "cleared" in data else "ERROR"
+    if event.kind in ("bus", "audit"):
+        return "WARNING"
+    if event.kind == "sensor":
+        return "INFO" if data.get("swing_source") == "measured" else "WARNING"
+    if event.kind == "command" and data.get("accepted") is False:
+        return "WARNING"
+    return "INFO"
+
+
 @dataclass
 class Reply:
     ok: bool

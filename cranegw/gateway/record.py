@@ -1,9 +1,12 @@
 """The tick record: what one control tick used, planned, commanded and took, beside its JSON schema.
 
 The gateway builds the record; the daemon's shell adds the timing fields (`deadline_ns`, `wake_ns`,
-`lateness_s`, `compute_s`). Numbers carry `multipleOf` where a rounded value is all anyone needs (the
-log stays small); the inputs and the output of the control law (tick time, sensor values, force) are
-exact, so that `cranegw replay --rerun` can compare bit for bit.
+`lateness_s`, `compute_s`). `TICK_DECIMALS` gives the decimals the log writes of the fields where a
+rounded value is all anyone needs (the log stays small); they are not in the schema, whose validators
+would read a `multipleOf` as a rule the rounded binary floats break. The inputs and the output of the
+control law (tick time, sensor values, force) are exact, so that `cranegw replay --rerun` can compare bit
+for bit. A value that does not exist (no target yet, no swing-rate sensor, an input never received) is
+None here and left out of the logged message: a schema property has one type, and null is not a number.
 """
 
 from __future__ import annotations
@@ -16,11 +19,11 @@ from cranegw.gateway.supervision import Input
 from cranegw.protocol.base import HEARTBEAT
 
 _EXACT = {"type": "number"}
-_NULLABLE = {"type": ["number", "null"]}
+_DECIMALS = "decimals"  # taken out of the schema into TICK_DECIMALS below
 
 
-def _num(step: float, doc: str) -> dict[str, Any]:
-    return {"type": "number", "multipleOf": step, "description": doc}
+def _num(decimals: int, doc: str) -> dict[str, Any]:
+    return {"type": "number", "description": doc, _DECIMALS: decimals}
 
 
 TICK_SCHEMA: dict[str, Any] = {
@@ -33,38 +36,40 @@ TICK_SCHEMA: dict[str, Any] = {
         "state": {"type": "string", "enum": ["DISABLED", "HOLDING", "MOVING", "FAULT"]},
         "trolley_position_m": {**_EXACT, "description": "encoder position used, m"},
         "swing_angle_rad": {**_EXACT, "description": "measured swing angle used, rad"},
-        "swing_rate_measured_rad_s": {**_NULLABLE, "description": "sensor swing rate used (null: estimated)"},
+        "swing_rate_measured_rad_s": {**_EXACT, "description": "sensor swing rate used, rad/s (absent: estimated)"},
         "force_n": {**_EXACT, "description": "force commanded, N"},
-        "trolley_velocity_m_s": _num(1e-6, "estimated trolley velocity, m/s"),
-        "swing_rate_rad_s": _num(1e-6, "swing rate used by the planner, rad/s"),
-        "target_m": {**_NULLABLE, "description": "current target, m"},
-        "reference_position_m": _num(1e-7, "xr, m"),
-        "reference_velocity_m_s": _num(1e-7, "ẋr, m/s"),
-        "reference_acceleration_m_s2": _num(1e-6, "ẍr, m/s²"),
-        "model_swing_angle_rad": _num(1e-7, "planner's swing θ (model or measured), rad"),
-        "model_swing_rate_rad_s": _num(1e-6, "planner's swing rate, rad/s"),
-        "planned_position_m": _num(1e-7, "xc, m"),
-        "planned_velocity_m_s": _num(1e-7, "ẋc, m/s"),
-        "planned_acceleration_m_s2": _num(1e-6, "ẍc, m/s²"),
-        "error_m": _num(1e-7, "e = x − xc, m"),
-        "error_rate_m_s": _num(1e-6, "ė, m/s"),
-        "p_term_n": _num(1e-4, "−kp·e, N"),
-        "d_term_n": _num(1e-4, "−kd·ė, N"),
-        "friction_term_n": _num(1e-4, "friction feed-forward, N"),
-        "feedforward_n": _num(1e-4, "(M + m)·ẍc when enabled, N"),
+        "trolley_velocity_m_s": _num(6, "estimated trolley velocity, m/s"),
+        "swing_rate_rad_s": _num(6, "swing rate used by the planner, rad/s"),
+        "target_m": {**_EXACT, "description": "current target, m (absent: none)"},
+        "reference_position_m": _num(7, "xr, m"),
+        "reference_velocity_m_s": _num(7, "ẋr, m/s"),
+        "reference_acceleration_m_s2": _num(6, "ẍr, m/s²"),
+        "model_swing_angle_rad": _num(7, "planner's swing θ (model or measured), rad"),
+        "model_swing_rate_rad_s": _num(6, "planner's swing rate, rad/s"),
+        "planned_position_m": _num(7, "xc, m"),
+        "planned_velocity_m_s": _num(7, "ẋc, m/s"),
+        "planned_acceleration_m_s2": _num(6, "ẍc, m/s²"),
+        "error_m": _num(7, "e = x − xc, m"),
+        "error_rate_m_s": _num(6, "ė, m/s"),
+        "p_term_n": _num(4, "−kp·e, N"),
+        "d_term_n": _num(4, "−kd·ė, N"),
+        "friction_term_n": _num(4, "friction feed-forward, N"),
+        "feedforward_n": _num(4, "(M + m)·ẍc when enabled, N"),
         "saturated": {"type": "boolean"},
         "swing_model": {"type": "boolean", "description": "swing sensor lost: the swing input is the model's"},
         "enable": {"type": "boolean"},
         "missed_ticks": {"type": "integer"},
-        "encoder_age_s": {"type": ["number", "null"], "description": "age of the encoder sample, s"},
-        "swing_age_s": {"type": ["number", "null"], "description": "age of the swing sample, s"},
-        "status_age_s": {"type": ["number", "null"], "description": "age of the drive status, s"},
+        "encoder_age_s": {**_EXACT, "description": "age of the encoder sample, s (absent: none received yet)"},
+        "swing_age_s": {**_EXACT, "description": "age of the swing sample, s (absent: none received yet)"},
+        "status_age_s": {**_EXACT, "description": "age of the drive status, s (absent: none received yet)"},
         "deadline_ns": {"type": "integer", "description": "tick deadline, monotonic ns"},
         "wake_ns": {"type": "integer", "description": "wake-up, monotonic ns"},
-        "lateness_s": _num(1e-7, "wake-up − deadline, s"),
-        "compute_s": _num(1e-7, "wake-up to command sent, s"),
+        "lateness_s": _num(7, "wake-up − deadline, s"),
+        "compute_s": _num(7, "wake-up to command sent, s"),
     },
 }
+TICK_DECIMALS: dict[str, int] = {name: prop.pop(_DECIMALS) for name, prop in TICK_SCHEMA["properties"].items()
+                                 if _DECIMALS in prop}
 
 
 def tick_record(tick: int, now: float, state: str, law: ControlLaw, measurement: Measurement, target: float | None,

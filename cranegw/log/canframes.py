@@ -1,13 +1,18 @@
 """The CAN-frame channel of the logs, its conversions, and the python-can log-format plugins.
 
-Every frame the gateway received or sent is a message on `FRAMES_TOPIC`: the fields of ROS can_msgs/Frame
-plus the direction seen from the gateway. `can.LogReader("x.mcap")`, `can.Logger("x.mcap")` and
+Every frame the gateway received or sent is on `FRAMES_TOPIC`: the fields of ROS can_msgs/Frame plus the
+direction seen from the gateway and the gateway's clock. Frames logged one after another go in one
+message (`FRAMES_SCHEMA`: one tick's frames, as a rule), because an indexed MCAP file pays 16 uncompressed
+bytes of message index per message: a message per frame made the hour's log half again as large.
+`can.LogReader("x.mcap")`, `can.Logger("x.mcap")` and
 `python -m can.player x.mcap` work on these frames through the `can.io.message_reader` /
 `can.io.message_writer` entry points (see pyproject.toml); `export_candump` writes can-utils' format.
 """
 
 from __future__ import annotations
 
+import base64
+import heapq
 import os
 from collections.abc import Iterator
 from typing import Any, TextIO
@@ -21,11 +26,16 @@ from cranegw.log.metadata import software_versions
 from cranegw.log.reader import PathsOrDir, read_messages
 
 FRAMES_TOPIC = "/can/frames"
+FRAME_MARK = b'"direction":'  # once in every frame's JSON (a key, never inside a string value): counts frames
 CAN_ERR_FLAG = 0x20000000
+# how far out of bus-time order the frames of a log may be (a frame that arrived while a tick computed is
+# logged with the next tick's): the candump export puts them back in order within this window
+EXPORT_REORDER_NS = 1_000_000_000
 
 FRAME_SCHEMA: dict[str, Any] = {
     "title": "cranegw.CanFrame",
-    "description": "A raw CAN frame, field for field ROS can_msgs/Frame, plus the direction seen from the gateway",
+    "description": "A raw CAN frame, field for field ROS can_msgs/Frame, plus the direction seen from the gateway "
+                   "and the gateway's clock",
     "type": "object",
     "properties": {
         "header": {
@@ -33,10 +43,11 @@ FRAME_SCHEMA: dict[str, Any] = {
             "properties": {
                 "stamp": {
                     "type": "object",
-                    "description": "bus timestamp (µs resolution)",
+                    "description": "bus timestamp (µs resolution): when the frame came off the bus (rx) or was "
+                                   "handed to it (tx); crane time in lockstep",
                     "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
                 },
-                "frame_id": {"type": "string", "description": "CAN channel (interface) name"},
+                "frame_id": {"type": "string", "description": "CAN interface (bus.channel), the same both ways"},
             },
         },
         "id": {"type": "integer", "minimum": 0, "description": "arbitration id (11 or 29 bit)"},
@@ -44,63 +55,101 @@ FRAME_SCHEMA: dict[str, Any] = {
         "is_extended": {"type": "boolean"},
         "is_error": {"type": "boolean"},
         "dlc": {"type": "integer", "minimum": 0, "maximum": 8},
-        "data": {"type": "array", "items": {"type": "integer", "minimum": 0, "maximum": 255},
-                 "minItems": 8, "maxItems": 8, "description": "payload, zero-padded to 8 bytes"},
+        "data": {"type": "string", "contentEncoding": "base64",
+                 "description": "payload bytes (uint8[8]), zero-padded to 8, base64"},
         "direction": {"type": "string", "enum": ["rx", "tx"]},
+        "time_s": {"type": "number", "description": "gateway clock when received (rx) or sent (tx), s"},
     },
 }
 
+FRAMES_SCHEMA: dict[str, Any] = {
+    "title": "cranegw.CanFrames",
+    "description": "CAN frames received and sent one after another, with nothing else logged between them "
+                   "(one tick's, as a rule), in the order the gateway saw them",
+    "type": "object",
+    "properties": {"frames": {"type": "array", "items": FRAME_SCHEMA}},
+}
 
-def frame_message(msg: can.Message, direction: str) -> dict:
-    """The frames-channel message (ROS can_msgs/Frame fields + direction "rx"/"tx") of a python-can frame.
 
-    The bus timestamp is kept to the microsecond: a float epoch timestamp holds no finer time.
+def frame_message(msg: can.Message, direction: str, time_s: float, frame_id: str | None = None,
+                  stamp_s: float | None = None) -> dict:
+    """One frame of a frames-channel message (ROS can_msgs/Frame fields + direction "rx"/"tx" + gateway
+    time) of a python-can frame; `frame_id` (default: the frame's channel) names the interface and
+    `stamp_s` (default: its timestamp) is the bus stamp.
+
+    The stamp is kept to the microsecond: a float epoch timestamp holds no finer time.
     """
     if direction not in ("rx", "tx"):
         raise ValueError(f"direction must be 'rx' or 'tx', not {direction!r}")
     if msg.is_fd or len(msg.data) > 8:
         raise ValueError("can_msgs/Frame holds classic CAN frames only (at most 8 data bytes)")
-    stamp_ns = round(msg.timestamp * 1e6) * 1000
+    stamp_ns = round((msg.timestamp if stamp_s is None else stamp_s) * 1e6) * 1000
     payload = b"" if msg.is_remote_frame else bytes(msg.data)
+    if frame_id is None:
+        frame_id = "" if msg.channel is None else str(msg.channel)
     return {
         "header": {"stamp": {"sec": stamp_ns // 1_000_000_000, "nsec": stamp_ns % 1_000_000_000},
-                   "frame_id": "" if msg.channel is None else str(msg.channel)},
+                   "frame_id": frame_id},
         "id": msg.arbitration_id,
         "is_rtr": msg.is_remote_frame,
         "is_extended": msg.is_extended_id,
         "is_error": msg.is_error_frame,
         "dlc": msg.dlc,
-        "data": list(payload.ljust(8, b"\0")),
+        "data": base64.b64encode(payload.ljust(8, b"\0")).decode(),
         "direction": direction,
+        "time_s": time_s,
     }
 
 
+def frames_of(message: dict, publish_time_ns: int) -> list[dict]:
+    """The frames of a frames-channel message: its `frames`; a log written before frames were batched has
+    one frame per message, whose gateway time is the message's publish time."""
+    if "frames" in message:
+        return message["frames"]
+    return [{**message, "time_s": publish_time_ns / 1e9}]
+
+
+def frame_payload(frame: dict) -> bytes:
+    """The `dlc` payload bytes of a frame (base64; a list of byte values in logs before base64)."""
+    data = frame["data"]
+    raw = base64.b64decode(data) if isinstance(data, str) else bytes(data)
+    return raw[:frame["dlc"]]
+
+
 def frame_stamp_ns(frame: dict) -> int:
-    """The bus timestamp of a frames-channel message, ns since the epoch."""
+    """The bus timestamp of a frame, ns since the epoch (crane time in lockstep)."""
     stamp = frame["header"]["stamp"]
     return stamp["sec"] * 1_000_000_000 + stamp["nsec"]
 
 
 def can_message(frame: dict) -> can.Message:
-    """The python-can frame of a frames-channel message (inverse of `frame_message`)."""
-    dlc = frame["dlc"]
+    """The python-can frame of a frame (inverse of `frame_message`)."""
     return can.Message(
         timestamp=frame_stamp_ns(frame) / 1e9,
         arbitration_id=frame["id"],
         is_extended_id=frame["is_extended"],
         is_remote_frame=frame["is_rtr"],
         is_error_frame=frame["is_error"],
-        dlc=dlc,
-        data=b"" if frame["is_rtr"] else bytes(frame["data"][:dlc]),
+        dlc=frame["dlc"],
+        data=b"" if frame["is_rtr"] else frame_payload(frame),
         channel=frame["header"]["frame_id"] or None,
         is_rx=frame.get("direction", "rx") == "rx",
     )
 
 
-def candump_line(frame: dict) -> str:
-    """One line of can-utils `candump -l` format: `(1699999999.123456) can0 123#DEADBEEF`."""
+def logged_frames(paths_or_dir: PathsOrDir, start_ns: int | None = None,
+                  end_ns: int | None = None) -> Iterator[dict]:
+    """The frames of a log, message after message (log-time order), each message's in the order logged."""
+    for _, log_time, message in read_messages(paths_or_dir, topics=[FRAMES_TOPIC], start_ns=start_ns,
+                                              end_ns=end_ns):
+        yield from frames_of(message, log_time)
+
+
+def candump_line(frame: dict, default_channel: str = "can0") -> str:
+    """One line of can-utils `candump -l` format with python-can's direction mark:
+    `(1699999999.123456) can0 123#DEADBEEF R` (T: sent by the gateway; error frames have no mark)."""
     stamp = frame["header"]["stamp"]
-    channel = frame["header"]["frame_id"] or "can0"
+    channel = frame["header"]["frame_id"] or default_channel
     if frame["is_error"]:
         ident = f"{CAN_ERR_FLAG | frame['id']:08X}"
     elif frame["is_extended"]:
@@ -109,16 +158,28 @@ def candump_line(frame: dict) -> str:
         ident = f"{frame['id']:03X}"
     dlc = frame["dlc"]
     rtr = "R" + (f"{dlc:X}" if dlc else "")  # can-utils prints a remote frame's non-zero DLC after R
-    payload = rtr if frame["is_rtr"] else bytes(frame["data"][:dlc]).hex().upper()
-    return f"({stamp['sec']}.{stamp['nsec'] // 1000:06d}) {channel} {ident}#{payload}"
+    payload = rtr if frame["is_rtr"] else frame_payload(frame).hex().upper()
+    mark = "" if frame["is_error"] else (" T" if frame.get("direction") == "tx" else " R")
+    return f"({stamp['sec']}.{stamp['nsec'] // 1000:06d}) {channel} {ident}#{payload}{mark}"
 
 
 def export_candump(paths_or_dir: PathsOrDir, out: TextIO, start_ns: int | None = None,
                    end_ns: int | None = None) -> int:
-    """Write the logged frames as `candump -l` lines to `out`; returns the number of frames written."""
+    """Write the logged frames as `candump -l` lines to `out`, in bus-time order; returns the number written.
+
+    A frame that arrived while a tick computed is logged after that tick's sent frames, though stamped
+    before them: frames are put back in stamp order within `EXPORT_REORDER_NS`.
+    """
+    held: list[tuple[int, int, dict]] = []
     count = 0
-    for _, _, frame in read_messages(paths_or_dir, topics=[FRAMES_TOPIC], start_ns=start_ns, end_ns=end_ns):
-        out.write(candump_line(frame) + "\n")
+    for order, frame in enumerate(logged_frames(paths_or_dir, start_ns, end_ns)):
+        stamp = frame_stamp_ns(frame)
+        heapq.heappush(held, (stamp, order, frame))
+        while held[0][0] < stamp - EXPORT_REORDER_NS:
+            out.write(candump_line(heapq.heappop(held)[2]) + "\n")
+            count += 1
+    while held:
+        out.write(candump_line(heapq.heappop(held)[2]) + "\n")
         count += 1
     return count
 
@@ -130,7 +191,7 @@ class McapCanReader(MessageReader):
         self._paths = file
 
     def __iter__(self) -> Iterator[can.Message]:
-        for _, _, frame in read_messages(self._paths, topics=[FRAMES_TOPIC]):
+        for frame in logged_frames(self._paths):
             yield can_message(frame)
 
     def stop(self) -> None:
@@ -140,7 +201,8 @@ class McapCanReader(MessageReader):
 class McapCanWriter(SizedMessageWriter):
     """`can.Logger("x.mcap")`: writes received frames to our frames channel (one file, no rotation).
 
-    A frame's log time is its bus timestamp; chunks are closed every second of log time or 1 MB.
+    One frame per message (python-can hands them over one at a time), its log time and `time_s` its bus
+    timestamp (there is no gateway clock); chunks are closed every second of log time or 1 MB.
     """
 
     def __init__(self, file: str | os.PathLike, channel: str = "can0", **kwargs: Any) -> None:
@@ -148,21 +210,18 @@ class McapCanWriter(SizedMessageWriter):
         self._file = McapFile(self._stream)
         self._file.start(f"cranegw/{software_versions()['cranegw']}")
         self._file.add_metadata("cranegw.version", software_versions())
-        self._channel_id = self._file.add_channel(FRAMES_TOPIC, FRAME_SCHEMA)
+        self._channel_id = self._file.add_channel(FRAMES_TOPIC, FRAMES_SCHEMA)
         self._default_channel = channel
         self._chunk_start_ns: int | None = None
 
     def on_message_received(self, msg: can.Message) -> None:
-        if msg.channel is None:
-            msg = can.Message(timestamp=msg.timestamp, arbitration_id=msg.arbitration_id,
-                              is_extended_id=msg.is_extended_id, is_remote_frame=msg.is_remote_frame,
-                              is_error_frame=msg.is_error_frame, dlc=msg.dlc, data=msg.data,
-                              channel=self._default_channel, is_rx=msg.is_rx, check=False)
-        frame = frame_message(msg, "rx" if msg.is_rx else "tx")
+        frame_id = self._default_channel if msg.channel is None else str(msg.channel)
+        frame = frame_message(msg, "rx" if msg.is_rx else "tx", msg.timestamp, frame_id)
         log_time = frame_stamp_ns(frame)
         if self._chunk_start_ns is None:
             self._chunk_start_ns = log_time
-        self._file.add_message(self._channel_id, log_time, encode_message({}, frame), group=msg.arbitration_id)
+        self._file.add_message(self._channel_id, log_time, encode_message({}, {"frames": [frame]}),
+                               group=msg.arbitration_id)
         if log_time - self._chunk_start_ns >= 1_000_000_000 or self._file.pending_bytes >= CHUNK_BYTES:
             self._file.flush_chunk()
             self._chunk_start_ns = None

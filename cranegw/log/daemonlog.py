@@ -1,10 +1,13 @@
 """What the daemon logs to MCAP: its channels and the hooks that fill them.
 
 Channels: `/cranegw/tick` (the tick record, `cranegw.gateway.record`), `/cranegw/event` (the gateway's
-events) and `/can/frames` (every frame received and sent). Log time is the wall clock (ns); the publish
-time of a message is the gateway's own clock at the moment it happened (ns), and its sequence number
-the order of the hooks: `cranegw replay --rerun` feeds the frames and requests back into a gateway at
-those times, in that order.
+events), `/cranegw/log` (the same events as `foxglove.Log`, for the Log panels of Foxglove and
+Lichtblick) and `/can/frames` (every frame received and sent; the frames logged one after another go in
+one message). The publish time of a message is the gateway's own clock at the moment it happened (ns),
+and its sequence number the order of the hooks: `cranegw replay --rerun` feeds the frames and requests
+back into a gateway at those times, in that order. Log time is the wall clock (ns since the epoch); in
+lockstep it is the crane time (the gateway clock, from 0), and so are the frames' bus stamps, so that a
+viewer's timeline shows the crane's seconds, not the few wall seconds a lockstep run takes.
 """
 
 from __future__ import annotations
@@ -15,14 +18,15 @@ from typing import Any
 import can
 
 from cranegw.config import Config
-from cranegw.gateway.events import EVENT_KINDS, Event
-from cranegw.gateway.record import TICK_SCHEMA
-from cranegw.log.canframes import FRAME_SCHEMA, FRAMES_TOPIC, frame_message
+from cranegw.gateway.events import EVENT_KINDS, Event, event_level
+from cranegw.gateway.record import TICK_DECIMALS, TICK_SCHEMA
+from cranegw.log.canframes import FRAMES_SCHEMA, FRAMES_TOPIC, frame_message
 from cranegw.log.metadata import run_metadata
 from cranegw.log.sinks import LogSink, ProcessLogSink, ThreadLogSink
 
 TICK_TOPIC = "/cranegw/tick"
 EVENT_TOPIC = "/cranegw/event"
+LOG_TOPIC = "/cranegw/log"
 
 EVENT_SCHEMA: dict[str, Any] = {
     "title": "cranegw.Event",
@@ -32,17 +36,46 @@ EVENT_SCHEMA: dict[str, Any] = {
         "time_s": {"type": "number", "description": "daemon clock, s"},
         "kind": {"type": "string", "enum": list(EVENT_KINDS)},
         "message": {"type": "string"},
-        "data": {"type": "object"},
+        "data": {"type": "object", "description": "the event's details (keys depend on the kind)",
+                 "properties": {}},
     },
 }
 
-CHANNELS = {TICK_TOPIC: TICK_SCHEMA, EVENT_TOPIC: EVENT_SCHEMA, FRAMES_TOPIC: FRAME_SCHEMA}
+# Foxglove's well-known log message (the schema name and field names are what its Log panel reads)
+FOXGLOVE_LEVELS = {"UNKNOWN": 0, "DEBUG": 1, "INFO": 2, "WARNING": 3, "ERROR": 4, "FATAL": 5}
+FOXGLOVE_LOG_SCHEMA: dict[str, Any] = {
+    "title": "foxglove.Log",
+    "description": "a gateway event as a log line",
+    "type": "object",
+    "properties": {
+        "timestamp": {"type": "object", "title": "time", "description": "when it happened (log time)",
+                      "properties": {"sec": {"type": "integer", "minimum": 0},
+                                     "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999}}},
+        "level": {"title": "foxglove.LogLevel", "description": "log level",
+                  "oneOf": [{"title": name, "const": value} for name, value in FOXGLOVE_LEVELS.items()]},
+        "message": {"type": "string", "description": "the event's message"},
+        "name": {"type": "string", "description": "the event's kind, e.g. cranegw.fault"},
+        "file": {"type": "string", "description": "unused (empty)"},
+        "line": {"type": "integer", "minimum": 0, "description": "unused (0)"},
+    },
+}
+
+CHANNELS = {TICK_TOPIC: TICK_SCHEMA, EVENT_TOPIC: EVENT_SCHEMA, LOG_TOPIC: FOXGLOVE_LOG_SCHEMA,
+            FRAMES_TOPIC: FRAMES_SCHEMA}
+DECIMALS = {TICK_TOPIC: TICK_DECIMALS}
 SINKS = {"thread": ThreadLogSink, "process": ProcessLogSink}
 
 
 def event_message(event: Event) -> dict[str, Any]:
     """The event-channel message of a gateway event."""
     return {"time_s": event.time, "kind": event.kind, "message": event.message, "data": event.data}
+
+
+def log_message(event: Event, log_time_ns: int) -> dict[str, Any]:
+    """The `foxglove.Log` message of a gateway event."""
+    return {"timestamp": {"sec": log_time_ns // 1_000_000_000, "nsec": log_time_ns % 1_000_000_000},
+            "level": FOXGLOVE_LEVELS[event_level(event)], "message": event.message,
+            "name": f"cranegw.{event.kind}", "file": "", "line": 0}
 
 
 def _ns(t: float) -> int:
@@ -59,14 +92,22 @@ class DaemonLog:
     def __init__(self, cfg: Config, log_dir: str, writer: str = "thread", **sink_options: Any):
         if writer not in SINKS:
             raise ValueError(f"writer must be one of {', '.join(SINKS)}, not {writer!r}")
-        self.sink: LogSink = SINKS[writer](log_dir, CHANNELS, run_metadata(cfg), **sink_options)
+        sink = SINKS[writer](log_dir, CHANNELS, run_metadata(cfg), decimals=DECIMALS, **sink_options)
+        self._setup(sink, cfg)
 
     @classmethod
-    def over(cls, sink: LogSink) -> DaemonLog:
+    def over(cls, sink: LogSink, cfg: Config) -> DaemonLog:
         """The same hooks over another sink (bench.logging records the messages in memory)."""
         log = cls.__new__(cls)
-        log.sink = sink
+        log._setup(sink, cfg)
         return log
+
+    def _setup(self, sink: LogSink, cfg: Config) -> None:
+        self.sink = sink
+        self.crane_time = cfg.daemon.tick_source == "lockstep"
+        self.interface = cfg.bus.channel
+        self._frames: list[dict[str, Any]] = []
+        self._frames_times = (0, 0)           # log time and publish time of the first pending frame
 
     def attach(self, daemon: Any) -> None:
         daemon.on_tick.append(self.tick)
@@ -78,14 +119,34 @@ class DaemonLog:
         """About a second of logging at 5 ms is queued: a lockstep simulation waits for the writer."""
         return self.sink.backlogged()
 
+    def _log_ns(self, publish_ns: int) -> int:
+        return publish_ns if self.crane_time else time.time_ns()
+
+    def _flush_frames(self) -> None:
+        if self._frames:
+            log_ns, publish_ns = self._frames_times
+            self.sink.log(FRAMES_TOPIC, log_ns, {"frames": self._frames}, publish_ns)
+            self._frames = []
+
     def tick(self, record: dict[str, Any]) -> None:
-        self.sink.log(TICK_TOPIC, time.time_ns(), record, _ns(record["time_s"]))
+        self._flush_frames()
+        publish = _ns(record["time_s"])
+        self.sink.log(TICK_TOPIC, self._log_ns(publish), record, publish)
 
     def event(self, event: Event) -> None:
-        self.sink.log(EVENT_TOPIC, time.time_ns(), event_message(event), _ns(event.time))
+        self._flush_frames()
+        publish = _ns(event.time)
+        log_ns = self._log_ns(publish)
+        self.sink.log(EVENT_TOPIC, log_ns, event_message(event), publish)
+        self.sink.log(LOG_TOPIC, log_ns, log_message(event, log_ns), publish)
 
     def frame(self, at: float, msg: can.Message, direction: str) -> None:
-        self.sink.log(FRAMES_TOPIC, time.time_ns(), frame_message(msg, direction.split(":")[0]), _ns(at))
+        publish = _ns(at)
+        if not self._frames:
+            self._frames_times = (self._log_ns(publish), publish)
+        self._frames.append(frame_message(msg, direction.split(":")[0], at, self.interface,
+                                          at if self.crane_time else None))
 
     def close(self) -> None:
+        self._flush_frames()
         self.sink.close()

@@ -1,7 +1,9 @@
-"""Encoding the log's messages: compact JSON, floats written with the decimals their schema declares.
+"""Encoding the log's messages: compact JSON, floats written with the decimals declared for their field.
 
-The schema states the meaningful precision of a value (`multipleOf`, a power of ten); writing a float
-with just those decimals is most of what keeps the log small (a float's noise digits do not compress).
+A channel's decimals (field → decimals, e.g. `cranegw.gateway.record.TICK_DECIMALS`) state the meaningful
+precision of a value; writing a float with just those decimals is most of what keeps the log small (a
+float's noise digits do not compress). They live beside the schema, not in it: a `multipleOf` would be
+checked by JSON-schema validators, and rounded binary floats fail it.
 """
 
 from __future__ import annotations
@@ -15,27 +17,20 @@ import orjson
 from cranegw.core.numbers import json_safe
 
 
-def _decimals_of(step: float, where: str) -> int:
-    decimals = round(-math.log10(step))
-    if not math.isclose(10.0 ** -decimals, step, rel_tol=1e-9):
-        raise ValueError(f"{where}: multipleOf {step} is not a power of ten")
-    return decimals
-
-
-def rounding_plan(schema: dict, where: str = "") -> dict:
-    """Field → decimals (or a nested plan) for every number property declaring `multipleOf` (a power of ten).
-
-    The schema states the meaningful precision of a value; rounding to it is most of what keeps the log
-    small (a float's noise digits do not compress).
-    """
+def rounding_plan(decimals: dict, schema: dict, where: str = "") -> dict:
+    """The encoder's plan from a channel's decimals (field → decimals, or a nested mapping for an object
+    field), checked against its schema: every field named is a number (or object) property of it."""
     plan: dict = {}
-    for name, prop in schema.get("properties", {}).items():
-        if prop.get("type") == "number" and "multipleOf" in prop:
-            plan[name] = _decimals_of(prop["multipleOf"], f"{where}{name}")
-        elif prop.get("type") == "object":
-            sub = rounding_plan(prop, f"{where}{name}.")
-            if sub:
-                plan[name] = sub
+    properties = schema.get("properties", {})
+    for name, rule in decimals.items():
+        prop = properties.get(name, {})
+        if isinstance(rule, dict) and prop.get("type") == "object":
+            plan[name] = rounding_plan(rule, prop, f"{where}{name}.")
+        elif type(rule) is int and 0 <= rule <= 15 and prop.get("type") == "number":
+            plan[name] = rule
+        else:
+            raise ValueError(f"{where}{name}: decimals {rule!r} for a {prop.get('type', 'missing')} property "
+                             "(an integer 0 … 15 for a number, a mapping for an object)")
     return plan
 
 
@@ -55,9 +50,11 @@ def _plain(value: Any) -> str:
         return _dumps(json_safe(value))
 
 
-def _json_with_plan(plan: dict, message: dict) -> str:
+def _json_with_plan(plan: dict, message: dict, top: bool = False) -> str:
     parts = []
     for key, value in message.items():
+        if top and (value is None or (type(value) is float and not math.isfinite(value))):
+            continue  # a value that does not exist is left out: a schema property has one type, never null
         prefix = _KEYS.get(key)
         if prefix is None:
             prefix = _KEYS.setdefault(key, _dumps(key) + ":") if len(_KEYS) < 10_000 else _dumps(key) + ":"
@@ -74,10 +71,9 @@ def _json_with_plan(plan: dict, message: dict) -> str:
 
 def encode_message(plan: dict, message: dict) -> bytes:
     """Compact JSON of a message; floats of fields in `plan` (see `rounding_plan`) written with exactly
-    their declared decimals; NaN and infinities as null."""
-    if plan:
-        return _json_with_plan(plan, message).encode()
-    return _plain(message).encode()
+    their decimals. A field of the message whose value is None, NaN or infinite is left out; deeper
+    down (free-form data) NaN and infinities are written as null."""
+    return _json_with_plan(plan, message, top=True).encode()
 
 
 def decode_message(data: bytes) -> Any:

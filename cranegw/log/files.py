@@ -23,18 +23,22 @@ class RotatingMcapWriter:
     """Synchronous writer of a rotated set of MCAP files in `log_dir` (no threads: see `McapLogger`).
 
     `clock_ns` (wall clock, ns since the epoch) names the files and ages them; inject it in tests.
+    `decimals`: topic → the decimals of its fields (`cranegw.log.encoding.rounding_plan`). `indexed`: a
+    message index after every chunk, chunk indexes and statistics in the summary (`McapFile`).
     """
 
     def __init__(self, log_dir: str | os.PathLike, channels: dict[str, dict],
                  metadata: dict[str, dict[str, str]] | None = None, *,
                  max_file_bytes: int | None = 64_000_000, max_file_age_s: float | None = 3600.0,
                  max_total_bytes: int | None = 2_000_000_000, zstd_level: int = DEFAULT_ZSTD_LEVEL,
-                 indexed: bool = False, prefix: str = rotation.LOG_PREFIX,
-                 clock_ns: Callable[[], int] = time.time_ns):
+                 indexed: bool = True, prefix: str = rotation.LOG_PREFIX,
+                 clock_ns: Callable[[], int] = time.time_ns, decimals: dict[str, dict] | None = None):
         self.log_dir = Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self._schemas = dict(channels)
-        self._plans = {topic: rounding_plan(schema, f"{topic}: ") for topic, schema in self._schemas.items()}
+        decimals = decimals or {}
+        self._plans = {topic: rounding_plan(decimals.get(topic, {}), schema, f"{topic}: ")
+                       for topic, schema in self._schemas.items()}
         self._metadata = dict(metadata or {})
         self._max_file_bytes = max_file_bytes
         self._max_file_age_s = max_file_age_s
@@ -86,10 +90,10 @@ class RotatingMcapWriter:
         self._stream.close()
         self._file = None
 
-    def add_channel(self, topic: str, schema: dict) -> None:
+    def add_channel(self, topic: str, schema: dict, decimals: dict | None = None) -> None:
         """A channel registered after the start (it is registered in every later file too)."""
         self._schemas[topic] = schema
-        self._plans[topic] = rounding_plan(schema, f"{topic}: ")
+        self._plans[topic] = rounding_plan(decimals or {}, schema, f"{topic}: ")
         self._channel_ids[topic] = self._file.add_channel(topic, schema)
 
     def write(self, topic: str, log_time_ns: int, message: dict, publish_time_ns: int | None = None,

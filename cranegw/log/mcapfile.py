@@ -2,8 +2,14 @@
 
 Channels are JSON-schema / JSON. A chunk holds the messages added since the last `flush_chunk`, grouped
 by channel (and by a group key such as the CAN id) rather than in time order, which compresses better.
-`indexed=True` adds a message index per chunk and a chunk index in the summary, so that a viewer can
-seek without reading the whole file.
+
+Indexed (the default): every chunk is followed at once by its message indexes (per channel: log time and
+offset of each message), and the summary holds a chunk index per chunk and the statistics, so that an
+indexed reader (`@mcap/core`'s `McapIndexedReader`, Foxglove, Lichtblick) seeks without reading the file
+whole. Crash safety does not depend on the summary: each chunk and its message indexes are on disk when
+`flush_chunk` returns, so a file cut short (SIGKILL, power loss) loses only the chunk being filled; it has
+no summary, so indexed readers refuse it until `cranegw replay --recover` (or `mcap recover`) rewrites it.
+`indexed=False` leaves out message and chunk indexes (a file a viewer must read whole).
 """
 
 from __future__ import annotations
@@ -53,7 +59,7 @@ class McapFile:
     nor a chunk be closed on time.
     """
 
-    def __init__(self, out: IO[bytes], *, zstd_level: int = DEFAULT_ZSTD_LEVEL, indexed: bool = False):
+    def __init__(self, out: IO[bytes], *, zstd_level: int = DEFAULT_ZSTD_LEVEL, indexed: bool = True):
         self._out = out
         self._compressor = zstandard.ZstdCompressor(level=zstd_level)
         self._indexed = indexed

@@ -88,8 +88,10 @@ def _chunk_records(body: bytes) -> Iterator[tuple[int, int, int]]:
 
 
 def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | None, end_ns: int | None,
-                   counts: dict[str, int] | None = None) -> Iterator[tuple[int, int, str, bytes]]:
-    """(log time, order, topic, data) of one file in log-time order; topics in `counts` are counted there.
+                   counts: dict[str, int] | None = None, count_marker: bytes | None = None
+                   ) -> Iterator[tuple[int, int, str, bytes]]:
+    """(log time, order, topic, data) of one file in log-time order; topics in `counts` are counted there
+    (the occurrences of `count_marker` in each message, or one per message).
 
     Messages are held back until a chunk starting later is read, so the order is exact as long as no
     message is older than the start of a chunk written before it (the writer closes chunks in time).
@@ -131,7 +133,7 @@ def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | No
                     if topic is None or not lo <= log_time < hi:
                         continue
                     if topic in counting:
-                        counts[topic] += 1
+                        counts[topic] += body.count(count_marker, begin + MSG_FIXED, end) if count_marker else 1
                         continue
                     heapq.heappush(pending, (log_time, order, topic, body[begin + MSG_FIXED:end]))
                     order += 1
@@ -142,7 +144,7 @@ def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | No
             if topic is None or not lo <= record.log_time < hi:
                 continue
             if topic in counting:
-                counts[topic] += 1
+                counts[topic] += record.data.count(count_marker) if count_marker else 1
                 continue
             heapq.heappush(pending, (record.log_time, order, topic, record.data))
             order += 1
@@ -152,16 +154,18 @@ def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | No
 
 def read_raw_messages(paths_or_dir: PathsOrDir, topics: Iterable[str] | None = None,
                       start_ns: int | None = None, end_ns: int | None = None,
-                      counts: dict[str, int] | None = None) -> Iterator[tuple[str, int, bytes]]:
+                      counts: dict[str, int] | None = None, count_marker: bytes | None = None
+                      ) -> Iterator[tuple[str, int, bytes]]:
     """(topic, log_time_ns, JSON bytes) of a rotated set as one run, in log-time order; [start_ns, end_ns).
 
     Messages of the topics that are keys of `counts` are only counted into it (nothing decoded nor
-    ordered: counting the frames of an hour costs a fraction of yielding them).
+    ordered: counting the frames of an hour costs a fraction of yielding them): each adds the number of
+    times `count_marker` occurs in it (e.g. a key every item of a batch has), or 1 without one.
     """
     wanted = frozenset(topics) if topics is not None else None
     iterators = [
         ((log_time, index, order, topic, data) for log_time, order, topic, data
-         in _file_messages(path, wanted, start_ns, end_ns, counts))
+         in _file_messages(path, wanted, start_ns, end_ns, counts, count_marker))
         for index, path in enumerate(log_files(paths_or_dir))
     ]
     for log_time, _index, _order, topic, data in heapq.merge(*iterators):
@@ -182,8 +186,6 @@ def read_messages(paths_or_dir: PathsOrDir, topics: Iterable[str] | None = None,
 def read_metadata(path: str | os.PathLike) -> dict[str, dict[str, str]]:
     """The metadata records of one file (name → key/value), e.g. `cranegw.config` and `cranegw.version`."""
     return {r.name: dict(r.metadata) for r in _records(Path(path)) if isinstance(r, Metadata)}
-
-
 
 
 class LogOrderError(ValueError):

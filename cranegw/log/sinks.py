@@ -2,8 +2,9 @@
 
 `log(topic, log_time_ns, message, publish_time_ns)` never blocks the control loop: a sink queues the
 message and returns; its writer serialises (JSON, floats rounded to the `multipleOf` their schema
-declares), compresses (zstd) and writes a `RotatingMcapWriter`. A full queue drops the message and
-counts it; the count is itself logged on `DROPS_TOPIC`. Every message gets the next sequence number
+declare), compresses (zstd) and writes a `RotatingMcapWriter`. A full queue drops the message and
+counts it; the count is itself logged on `DROPS_TOPIC`, at the log time of the last message queued (the
+log's own clock: crane time in lockstep). Every message gets the next sequence number
 (a dropped one leaves a gap), so the log keeps the order of the hooks even where log times tie. Chunks
 are closed at least every `flush_interval_s`, so a SIGKILL loses at most that much. `close()` (the
 daemon's SIGTERM path) drains the queue and finishes the file with its summary.
@@ -90,11 +91,11 @@ class ThreadLogSink:
         self._queue_size = queue_size
         self._flush_interval_s = flush_interval_s
         self._batch_interval_s = batch_interval_s
-        self._clock_ns = clock_ns
         self._writer_nice = writer_nice
         self.dropped = 0
         self._dropped_logged = 0
         self._sequence = 0
+        self._last_log_ns = 0
         self.error: BaseException | None = None
         self._stop = threading.Event()
         self.writer = RotatingMcapWriter(log_dir, channels, metadata, clock_ns=clock_ns, **writer_options)
@@ -106,6 +107,7 @@ class ThreadLogSink:
         if topic not in self._topics:
             raise KeyError(f"topic {topic!r} is not registered with the logger")
         self._sequence += 1
+        self._last_log_ns = log_time_ns
         if len(self._queue) >= self._queue_size:
             self.dropped += 1
             return False
@@ -142,7 +144,7 @@ class ThreadLogSink:
     def _log_drops(self) -> None:
         dropped = self.dropped
         if dropped != self._dropped_logged:
-            self.writer.write(DROPS_TOPIC, self._clock_ns(),
+            self.writer.write(DROPS_TOPIC, self._last_log_ns,
                               {"dropped_total": dropped, "queue_capacity": self._queue_size})
             self._dropped_logged = dropped
 
@@ -214,6 +216,7 @@ class ProcessLogSink:
         self.dropped = 0
         self._dropped_logged = 0
         self._sequence = 0
+        self._last_log_ns = 0
         self._next_drop_report = 0.0
         self.error: BaseException | None = None
         # A plain child interpreter reading its stdin (not multiprocessing: no fork of a threaded daemon,
@@ -240,8 +243,9 @@ class ProcessLogSink:
             raise KeyError(f"topic {topic!r} is not registered with the logger")
         if self.dropped != self._dropped_logged and time.monotonic() >= self._next_drop_report:
             self._next_drop_report = time.monotonic() + 1.0
-            self._send(DROPS_TOPIC, time.time_ns(), {"dropped_total": self.dropped, "queue_capacity": -1})
+            self._send(DROPS_TOPIC, self._last_log_ns, {"dropped_total": self.dropped, "queue_capacity": -1})
         self._sequence += 1
+        self._last_log_ns = log_time_ns
         return self._send(topic, log_time_ns, message, publish_time_ns, self._sequence)
 
     def _send(self, topic: str, log_time_ns: int, message: dict, publish_time_ns: int | None = None,
@@ -298,7 +302,7 @@ class ProcessLogSink:
         if self.dropped != self._dropped_logged:
             os.set_blocking(self._fd, True)
             with contextlib.suppress(OSError):
-                self._send(DROPS_TOPIC, time.time_ns(), {"dropped_total": self.dropped, "queue_capacity": -1})
+                self._send(DROPS_TOPIC, self._last_log_ns, {"dropped_total": self.dropped, "queue_capacity": -1})
         os.close(self._fd)
         exitcode = self._process.wait(timeout_s)
         if exitcode != 0:
