@@ -125,6 +125,14 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     files = log_files(args.files)
     if not files:
         raise ValueError(f"no MCAP files in {', '.join(args.files)}")
+    if args.recover:
+        from cranegw.log.recovery import recover
+
+        out_dir = Path(args.recover)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for path in files:
+            print(f"{path.name}: {recover(path, out_dir / path.name)} messages → {out_dir / path.name}")
+        return ExitCode.OK
     files, note = replay.select_run(files)
     if note:
         print(f"cranegw replay: {note}", file=sys.stderr)
@@ -219,6 +227,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "every command agrees bit for bit")
     rep.add_argument("--config", help="--rerun with this config instead of the one logged in the file")
     rep.add_argument("--export-candump", metavar="OUT.log", help="write can-utils candump -l format")
+    rep.add_argument("--recover", metavar="OUT_DIR",
+                     help="rewrite each file (one cut short by a crash too) finished and indexed into OUT_DIR, "
+                          "for the viewers")
     rep.set_defaults(func=_cmd_replay)
 
     add_operator_commands(sub)

@@ -1,0 +1,55 @@
+"""A log file cut short (SIGKILL, power loss) rewritten as a finished, indexed file.
+
+A file cut short has every chunk but the one being filled, each followed by its message indexes, but no
+summary: `cranegw replay` reads it as it is, while an indexed reader (Foxglove, Lichtblick, `@mcap/core`)
+needs the summary's chunk indexes. `recover` copies what is readable (metadata, channels, every intact
+chunk with its messages' log times, publish times and sequence numbers, in their chunks) into a new file
+and finishes it, so that `replay --rerun` and the viewers both read the copy.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, Header, Metadata, Schema
+
+from cranegw.log.mcapfile import MSG_FIELDS, MSG_FIXED, McapFile
+from cranegw.log.reader import _chunk_body, _chunk_records, _records
+
+
+def recover(source: str | os.PathLike, target: str | os.PathLike) -> int:
+    """Write the readable part of `source` to `target` (a new file) as a finished, indexed MCAP file; returns
+    the number of messages copied. `source` may be finished already: the copy then holds all of it."""
+    records = _records(Path(source))
+    header = next(records, None)
+    if not isinstance(header, Header):
+        raise ValueError(f"{source}: not an MCAP file (no header)")
+    schemas: dict[int, dict] = {}
+    channels: dict[int, int] = {}           # channel id in the source → in the copy
+    copied = 0
+    with open(target, "xb") as out:
+        mcap = McapFile(out)
+        mcap.start(header.library)
+        for record in records:
+            if isinstance(record, Metadata):
+                mcap.add_metadata(record.name, dict(record.metadata))
+            elif isinstance(record, Schema):
+                schemas[record.id] = json.loads(record.data)
+            elif isinstance(record, Channel) and record.id not in channels:
+                channels[record.id] = mcap.add_channel(record.topic, schemas[record.schema_id])
+            elif isinstance(record, Chunk):
+                body = _chunk_body(record)
+                if body is None:
+                    break
+                for opcode, begin, end in _chunk_records(body):
+                    if opcode == Opcode.MESSAGE:
+                        channel_id, sequence, log_time, publish = MSG_FIELDS.unpack_from(body, begin)
+                        mcap.add_message(channels[channel_id], log_time, body[begin + MSG_FIXED:end], publish,
+                                         sequence)
+                        copied += 1
+                mcap.flush_chunk()
+        mcap.finish()
+    return copied

@@ -1,0 +1,52 @@
+// What a Foxglove/Lichtblick user's tools see in one cranegw MCAP file, printed as JSON:
+// every message read by @mcap/core's indexed reader (the one those viewers seek with), each validated by
+// Ajv in strict mode against its channel's schema. Usage: node check-log.mjs FILE.mcap
+import { open } from "node:fs/promises";
+
+import { McapIndexedReader } from "@mcap/core";
+import { loadDecompressHandlers } from "@mcap/support";
+import Ajv from "ajv";
+
+const path = process.argv[2];
+const handle = await open(path, "r");
+const { size } = await handle.stat();
+const readable = {
+  size: async () => BigInt(size),
+  read: async (offset, length) => {
+    const buffer = new Uint8Array(Number(length));
+    await handle.read(buffer, 0, buffer.length, Number(offset));
+    return buffer;
+  },
+};
+const reader = await McapIndexedReader.Initialize({ readable, decompressHandlers: await loadDecompressHandlers() });
+const ajv = new Ajv({ strict: true, allErrors: false });
+const validators = new Map();
+for (const channel of reader.channelsById.values()) {
+  const schema = reader.schemasById.get(channel.schemaId);
+  const text = new TextDecoder().decode(schema.data);
+  validators.set(channel.id, { topic: channel.topic, validate: ajv.compile(JSON.parse(text)) });
+}
+const topics = {};
+const errors = [];
+let previous = -1n;
+let outOfOrder = 0;
+for await (const message of reader.readMessages()) {
+  const { topic, validate } = validators.get(message.channelId);
+  const counts = (topics[topic] ??= { read: 0, invalid: 0 });
+  counts.read += 1;
+  if (message.logTime < previous) outOfOrder += 1;
+  previous = message.logTime;
+  if (!validate(JSON.parse(new TextDecoder().decode(message.data)))) {
+    counts.invalid += 1;
+    if (errors.length < 5) errors.push(`${topic}: ${ajv.errorsText(validate.errors)}`);
+  }
+}
+await handle.close();
+const stats = reader.statistics;
+console.log(JSON.stringify({
+  topics,
+  errors,
+  outOfOrder,
+  chunks: reader.chunkIndexes.length,
+  statistics: stats && { messageCount: Number(stats.messageCount), chunkCount: stats.chunkCount },
+}));
