@@ -180,7 +180,7 @@ def test_a_file_cut_by_kill_9_is_read_and_recovered_for_the_viewers(tmp_path):
     [cut] = log_files(log_dir)
     readable = list(read_raw_messages(cut))
     assert killed_ns - readable[-1][1] < 1.3e9          # at most the last second (plus scheduling) lost
-    with pytest.raises(RuntimeError, match="not indexed|Unable to read footer|too small|magic"):
+    with pytest.raises(RuntimeError, match=r"not indexed|Unable to read footer|too small|magic"):
         node_check(cut)                                  # an indexed reader needs the summary …
     assert cli_main(["replay", str(log_dir), "--recover", str(out_dir)]) == 0
     [copy] = log_files(out_dir)

@@ -79,7 +79,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         interface, channel = parse_bus_spec(args.bus)
         cfg = with_overrides(cfg, bus={"interface": interface, "channel": channel})
     daemon = {key: value for key, value in (("socket", args.socket), ("log_dir", args.log_dir),
-                                            ("tick_source", args.tick_source)) if value is not None}
+                                            ("tick_source", args.tick_source), ("foxglove", args.foxglove),
+                                            ("metrics", args.metrics)) if value is not None}
     if daemon:
         cfg = with_overrides(cfg, daemon=daemon)
     return asyncio.run(serve(cfg))
@@ -198,6 +199,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--log-dir", metavar="DIR", help="override daemon.log_dir (MCAP files)")
     run.add_argument("--planner", choices=PLANNERS, help="override planner.kind")
     run.add_argument("--tick-source", choices=TICK_SOURCES, help="override daemon.tick_source")
+    run.add_argument("--foxglove", metavar="[HOST:]PORT",
+                     help="override daemon.foxglove: stream the log's channels live to Foxglove/Lichtblick over "
+                          "WebSocket (HOST 127.0.0.1 unless given; off by default)")
+    run.add_argument("--metrics", metavar="[HOST:]PORT",
+                     help="override daemon.metrics: serve Prometheus metrics at http://HOST:PORT/metrics (HOST "
+                          "127.0.0.1 unless given; off by default)")
     run.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     run.set_defaults(func=_cmd_run)
 

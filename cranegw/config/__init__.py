@@ -5,6 +5,7 @@ from cranegw.config.loading import (
     config_from_mapping,
     config_to_mapping,
     gain_bound,
+    listen_address,
     load_config,
     with_overrides,
 )
@@ -30,5 +31,5 @@ __all__ = [
     "DEFAULT_DBC", "PLANNERS", "PROTOCOLS", "TICK_SOURCES", "BusConfig", "Config", "ConfigError",
     "ControllerConfig", "CraneConfig", "DaemonConfig", "FramesConfig", "LimitsConfig", "PlannerConfig",
     "ReferenceConfig", "SensorConfig", "SimConfig", "config_from_mapping", "config_to_mapping", "gain_bound",
-    "load_config", "with_overrides",
+    "listen_address", "load_config", "with_overrides",
 ]

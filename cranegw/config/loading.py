@@ -111,7 +111,29 @@ def _build(cls: type, data: Any, path: str, problems: list[str]) -> Any:
     return cls(**values)
 
 
+def listen_address(spec: str, default_host: str = "127.0.0.1") -> tuple[str, int]:
+    """`[HOST:]PORT` → (host, port): `8765`, `0.0.0.0:8765`, `[::1]:8765` (port 0: any free port);
+    ValueError says what is wrong."""
+    host, sep, port = spec.rpartition(":")
+    bracketed = host.startswith("[") and host.endswith("]")
+    if not sep:
+        host = default_host
+    elif bracketed:
+        host = host[1:-1]
+    if not port.isdigit() or int(port) > 65535 or (sep and not host) or (":" in host and not bracketed):
+        raise ValueError(f"{spec!r}: expected [HOST:]PORT with a port 0 … 65535 (e.g. 8765, 127.0.0.1:8765, "
+                         "[::1]:8765)")
+    return host, int(port)
+
+
 def _cross_checks(cfg: Config, problems: list[str]) -> None:
+    for key in ("foxglove", "metrics"):
+        spec = getattr(cfg.daemon, key)
+        if spec:
+            try:
+                listen_address(spec)
+            except ValueError as exc:
+                problems.append(f"daemon.{key} = {exc}")
     bound = gain_bound(cfg.planner.swing_limit_deg)
     if not cfg.planner.swing_gain > bound:
         problems.append(

@@ -183,6 +183,12 @@ class DaemonConfig:
     realtime_priority: int | None = _key(None, "SCHED_FIFO priority when the system permits (None: off)", "",
                                          1, 99)
     lock_memory: bool = _key(False, "mlockall() when the system permits")
+    foxglove: str = _key("", "live view: [HOST:]PORT of a Foxglove WebSocket server streaming the log's channels "
+                         "(empty: off; HOST defaults to 127.0.0.1)")
+    metrics: str = _key("", "plant metrics: [HOST:]PORT of a Prometheus exposition over HTTP (empty: off; HOST "
+                        "defaults to 127.0.0.1)")
+    instance: str = _key("", "the crane's name: the instance label of the metrics (empty: the config file's name "
+                         "without .yaml, cranegw for the built-in defaults)")
 
 
 PROTOCOLS = ("dbc",)

@@ -12,6 +12,8 @@ from cranegw.config import Config
 from cranegw.control.server import ControlServer
 from cranegw.daemon import sdnotify
 from cranegw.daemon.daemon import GatewayDaemon
+from cranegw.daemon.liveview import LiveView
+from cranegw.daemon.metrics import PlantMetrics, instance_name
 from cranegw.gateway import Event
 from cranegw.io.bus import BusError, id_filters, open_bus
 from cranegw.log.daemonlog import DaemonLog
@@ -57,6 +59,25 @@ async def serve(cfg: Config) -> int:
         mcap.attach(daemon)
     else:
         log.warning("MCAP logging is off (empty log directory)")
+    servers: list[LiveView | PlantMetrics] = []
+    try:
+        if cfg.daemon.foxglove:
+            live = LiveView(cfg.daemon.foxglove, f"cranegw {instance_name(cfg)}")
+            servers.append(live)
+            live.hooks(cfg).attach(daemon)
+        if cfg.daemon.metrics:
+            metrics = PlantMetrics(daemon.gateway, instance_name(cfg), mcap.sink if mcap is not None else None)
+            servers.append(metrics)
+            metrics.attach(daemon)
+            metrics.serve(cfg.daemon.metrics)
+    except (RuntimeError, OSError) as exc:  # the address is taken or not ours
+        log.error("live view / metrics: %s", exc)
+        for server in servers:
+            server.close()
+        if mcap is not None:
+            mcap.close()
+        bus.shutdown()
+        return 1
     control = None
     if cfg.daemon.socket:
 
@@ -69,6 +90,8 @@ async def serve(cfg: Config) -> int:
             await control.start()
         except (RuntimeError, ValueError, OSError) as exc:
             log.error("control socket %s: %s", cfg.daemon.socket, exc)
+            for server in servers:
+                server.close()
             if mcap is not None:
                 mcap.close()
             bus.shutdown()
@@ -92,6 +115,8 @@ async def serve(cfg: Config) -> int:
     finally:
         if control is not None:
             await control.close()
+        for server in servers:
+            server.close()
         if mcap is not None:
             mcap.close()
         for sig in (signal.SIGTERM, signal.SIGINT):

@@ -1,0 +1,142 @@
+"""Plant metrics: a Prometheus exposition (prometheus-client) of what the gateway does.
+
+Counted from the daemon's hooks (in the control loop, a few counter increments per tick): ticks, their
+lateness (a histogram) and missed ticks, frames received, sent and rejected (by reason), faults (by
+reason). Read when scraped (in the exposition's thread): the state, the end-to-end check results per
+input and status, the log's drops and bytes. Every metric is `cranegw_…` with an `instance` label, the
+crane's name (`daemon.instance`). Off unless `daemon.metrics` (or `cranegw run --metrics`) names an
+address; loopback by default.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import can
+from prometheus_client import CollectorRegistry, Counter, Histogram, start_http_server
+from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
+from prometheus_client.registry import Collector
+
+from cranegw.config import Config, listen_address
+from cranegw.gateway import Event, Gateway, GatewayState
+from cranegw.log.sinks import LogSink
+from cranegw.protocol.e2e import E2EStatus
+
+log = logging.getLogger("cranegw")
+
+# what a received frame's classification means for the count of rejected frames: None (not one of ours)
+# and the accepting end-to-end results are not rejections; every other classification names its reason
+ACCEPTED = frozenset({None, E2EStatus.INITIAL.value, E2EStatus.OK.value, E2EStatus.SOME_LOST.value})
+LATENESS_BUCKETS_S = (5e-5, 1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3, 1e-2, 2e-2, 5e-2, 0.1)
+
+
+def instance_name(cfg: Config) -> str:
+    """The crane's name in the metrics: `daemon.instance`, else the config file's name without .yaml."""
+    if cfg.daemon.instance:
+        return cfg.daemon.instance
+    source = Path(cfg.source)
+    return source.stem if source.suffix in (".yaml", ".yml") else "cranegw"
+
+
+class PlantMetrics:
+    """The metrics of one gateway; `attach` to a daemon's hooks, `serve` to expose them over HTTP."""
+
+    def __init__(self, gateway: Gateway, instance: str, log_sink: LogSink | None = None):
+        self.registry = CollectorRegistry()
+        self.instance = instance
+        label = {"instance": instance}
+
+        def counter(name: str, doc: str, *labels: str) -> Counter:
+            return Counter(name, doc, ["instance", *labels], registry=self.registry)
+
+        self._ticks = counter("cranegw_ticks", "control ticks run").labels(**label)
+        self._missed = counter("cranegw_missed_ticks", "control ticks missed (the loop woke too late for them)"
+                               ).labels(**label)
+        self._lateness = Histogram("cranegw_tick_lateness_seconds", "wake-up after the tick's deadline, s",
+                                   ["instance"], buckets=LATENESS_BUCKETS_S, registry=self.registry).labels(**label)
+        self._received = counter("cranegw_frames_received", "CAN frames received").labels(**label)
+        self._sent = counter("cranegw_frames_sent", "CAN frames sent").labels(**label)
+        self._rejected = counter("cranegw_frames_rejected", "received frames refused, by reason (E2E result, "
+                                 "implausible, error frame, another node's command)", "reason")
+        self._faults = counter("cranegw_faults", "faults latched, by reason", "reason")
+        self._missed_seen = 0
+        self.registry.register(_ReadAtScrape(gateway, instance, log_sink))
+        self._server: Any = None
+
+    def attach(self, daemon: Any) -> None:
+        daemon.on_tick.append(self.tick)
+        daemon.on_event.append(self.event)
+        daemon.on_frame.append(self.frame)
+
+    def tick(self, record: dict[str, Any]) -> None:
+        self._ticks.inc()
+        self._lateness.observe(record["lateness_s"])
+        missed = record["missed_ticks"]  # the gateway's running total
+        if missed > self._missed_seen:
+            self._missed.inc(missed - self._missed_seen)
+            self._missed_seen = missed
+
+    def event(self, event: Event) -> None:
+        if event.kind == "fault" and "cleared" not in event.data:
+            self._faults.labels(instance=self.instance, reason=event.data.get("reason", event.message)).inc()
+
+    def frame(self, at: float, msg: can.Message, direction: str) -> None:
+        if direction == "tx":
+            self._sent.inc()
+            return
+        self._received.inc()
+        status = direction.partition(":")[2] or None
+        if status not in ACCEPTED:
+            self._rejected.labels(instance=self.instance, reason=status).inc()
+
+    def serve(self, address: str) -> tuple[str, int]:
+        """Start the exposition on [HOST:]PORT (a thread of prometheus-client's); the address it listens on."""
+        host, port = listen_address(address)
+        self._server, _ = start_http_server(port, host, registry=self.registry)
+        port = self._server.server_address[1]
+        log.info("metrics: http://%s:%d/metrics", host if ":" not in host else f"[{host}]", port)
+        return host, port
+
+    def close(self) -> None:
+        if self._server is not None:
+            self._server.shutdown()
+            self._server.server_close()
+
+
+class _ReadAtScrape(Collector):
+    """What is read when scraped: the state, the E2E results, the log's drops and bytes."""
+
+    def __init__(self, gateway: Gateway, instance: str, log_sink: LogSink | None):
+        self._gateway, self._instance, self._sink = gateway, instance, log_sink
+
+    def collect(self) -> Iterator[Any]:
+        state = GaugeMetricFamily("cranegw_state", "gateway state (1: the current one)",
+                                  labels=["instance", "state"])
+        current = self._gateway.state
+        for s in GatewayState:
+            state.add_metric([self._instance, s.value], 1.0 if s is current else 0.0)
+        yield state
+        e2e = CounterMetricFamily("cranegw_e2e_status", "end-to-end check results, per protected input and status",
+                                  labels=["instance", "input", "status"])
+        for name, counts in self._gateway.protocol.e2e_counts().items():
+            for status, n in counts.items():
+                e2e.add_metric([self._instance, name, status], n)
+        yield e2e
+        if self._sink is None:
+            return
+        dropped = CounterMetricFamily("cranegw_log_dropped", "log messages dropped (the writer fell behind)",
+                                      labels=["instance"])
+        dropped.add_metric([self._instance], self._sink.dropped)
+        yield dropped
+        size = GaugeMetricFamily("cranegw_log_bytes", "bytes of the log files this run has written (on disk now)",
+                                 labels=["instance"])
+        total = 0
+        for path in self._sink.paths:
+            with contextlib.suppress(FileNotFoundError):  # rotated away over the size cap
+                total += path.stat().st_size
+        size.add_metric([self._instance], total)
+        yield size
