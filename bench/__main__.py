@@ -30,6 +30,7 @@ BENCHES: list[tuple[str, str, list[str]]] = [
     ("codec", "Frame codec cost per frame (issue 3)", []),
     ("demo", "Lockstep demo speed (issue 3)", []),
     ("realtime", "Real time: tick lateness, compute, CPU of `cranegw run` (issues 3, 8)", []),
+    ("liveview", "Live view and metrics: tick lateness side by side with them off (issue 16)", []),
     ("logging", "MCAP logging: bytes per hour by channel, writer cost (issue 4; the effect on the loop: "
                 "real-time section)", []),
     ("replay", "A one-hour lockstep log and `cranegw replay --json` on it (issue 4)", []),
