@@ -60,11 +60,13 @@ async def serve(cfg: Config) -> int:
     else:
         log.warning("MCAP logging is off (empty log directory)")
     servers: list[LiveView | PlantMetrics] = []
+    logs = [mcap] if mcap is not None else []
     try:
         if cfg.daemon.foxglove:
             live = LiveView(cfg.daemon.foxglove, f"cranegw {instance_name(cfg)}")
             servers.append(live)
-            live.hooks(cfg).attach(daemon)
+            logs.append(live.hooks(cfg))
+            logs[-1].attach(daemon)
         if cfg.daemon.metrics:
             metrics = PlantMetrics(daemon.gateway, instance_name(cfg), mcap.sink if mcap is not None else None)
             servers.append(metrics)
@@ -82,8 +84,8 @@ async def serve(cfg: Config) -> int:
     if cfg.daemon.socket:
 
         def audit(message: str, data: dict) -> None:
-            if mcap is not None:
-                mcap.event(Event(daemon.now(), "audit", message, data))
+            for daemon_log in logs:
+                daemon_log.event(Event(daemon.now(), "audit", message, data))
 
         control = ControlServer(cfg.daemon.socket, daemon, cfg.daemon.socket_group, audit=audit)
         try:
