@@ -65,7 +65,7 @@ def tick(k: int) -> dict:
 
 def frames(*msgs: can.Message, direction: str = "rx") -> dict:
     """A frames-channel message holding these frames (gateway time: their bus stamps)."""
-    return {"frames": [frame_message(m, direction, m.timestamp) for m in msgs]}
+    return {"frames": [frame_message(m, direction) for m in msgs]}
 
 
 def frame(k: int, stamp_ns: int, **kwargs) -> can.Message:
@@ -117,22 +117,24 @@ def test_size_cap_deletes_oldest_but_never_the_current_file():
 
 def test_frame_message_has_the_can_msgs_frame_fields_and_direction():
     msg = frame(7, T0 + 123_456_789, is_rx=False)
-    out = frame_message(msg, "tx", 12.5)
+    out = frame_message(msg, "tx", 250_000)
     assert out == {"header": {"stamp": {"sec": T0 // 10**9, "nsec": 123_457_000}, "frame_id": "can0"},
                    "id": 0x181, "is_rtr": False, "is_extended": False, "is_error": False, "dlc": 3,
-                   "data": "B6vNAAAAAAA=", "direction": "tx", "time_s": 12.5}
+                   "data": "B6vNAAAAAAA=", "direction": "tx", "offset_ns": 250_000}
     assert base64.b64decode(out["data"]) == bytes([7, 0xAB, 0xCD, 0, 0, 0, 0, 0])
     assert set(out) == set(FRAME_SCHEMA["properties"])
     back = can_message(out)
     assert back.equals(msg, timestamp_delta=1e-6) and not back.is_rx
     # the interface and the stamp can be given (the daemon names its bus; lockstep stamps crane time)
-    named = frame_message(msg, "tx", 12.5, frame_id="vcan0", stamp_s=12.5)
+    named = frame_message(msg, "tx", frame_id="vcan0", stamp_s=12.5)
     assert named["header"] == {"stamp": {"sec": 12, "nsec": 500_000_000}, "frame_id": "vcan0"}
+    # the gateway time of a frame: the message's publish time plus its offset
+    assert frames_of({"frames": [out]}, 2_000_000_000) == [(2_000_250_000, out)]
     # a frame logged before base64 (a list of bytes, one frame per message) still reads
     old = {**out, "data": [7, 0xAB, 0xCD, 0, 0, 0, 0, 0]}
-    del old["time_s"]
-    [again] = frames_of(old, 2_000_000_000)
-    assert frame_payload(again) == bytes([7, 0xAB, 0xCD]) and again["time_s"] == 2.0
+    del old["offset_ns"]
+    [(at_ns, again)] = frames_of(old, 2_000_000_000)
+    assert frame_payload(again) == bytes([7, 0xAB, 0xCD]) and at_ns == 2_000_000_000
     with pytest.raises(ValueError):
         frame_message(msg, "sideways", 0.0)
     with pytest.raises(ValueError):
@@ -504,13 +506,13 @@ def test_python_can_player_replays_our_file(tmp_path):
 
 def test_candump_export_format(tmp_path):
     listed = [
-        frame_message(frame(0, 1_699_999_999_123_456_000, data=bytes.fromhex("DEADBEEF")), "rx", 1.0),
+        frame_message(frame(0, 1_699_999_999_123_456_000, data=bytes.fromhex("DEADBEEF")), "rx"),
         frame_message(frame(0, 1_699_999_999_200_000_000, arbitration_id=0x1ABCDEF0, is_extended_id=True,
-                            data=b"\x01"), "tx", 1.1),
-        frame_message(frame(0, 1_699_999_999_300_000_000, is_remote_frame=True, data=b"", dlc=2), "rx", 1.2),
-        frame_message(frame(0, 1_699_999_999_400_000_000, data=b""), "rx", 1.3),
+                            data=b"\x01"), "tx"),
+        frame_message(frame(0, 1_699_999_999_300_000_000, is_remote_frame=True, data=b"", dlc=2), "rx"),
+        frame_message(frame(0, 1_699_999_999_400_000_000, data=b""), "rx"),
         frame_message(can.Message(timestamp=1_699_999_999.5, is_error_frame=True, arbitration_id=0x80,
-                                  is_extended_id=False, channel="can1", data=bytes(8)), "rx", 1.4),
+                                  is_extended_id=False, channel="can1", data=bytes(8)), "rx"),
     ]
     lines = [candump_line(f) for f in listed]
     assert lines == [

@@ -191,14 +191,14 @@ def rerun(files: list[Path], cfg: Config) -> RerunResult:
             continue  # the events again, as log lines
         message = decode_message(data)
         if topic == FRAMES_TOPIC:
-            for frame in frames_of(message, publish_ns):
+            for at_ns, frame in frames_of(message, publish_ns):
                 if frame["direction"] == "tx":
                     sent.append((frame["id"], frame_payload(frame)))
                     continue
                 if confirm_sent:
                     gw.on_sent()
                     confirm_sent = False
-                gw.on_frame(frame["time_s"], frame["id"], frame_payload(frame), frame["is_extended"],
+                gw.on_frame(at_ns / 1e9, frame["id"], frame_payload(frame), frame["is_extended"],
                             frame["is_error"], frame["is_rtr"])
             gw.drain_events()
             continue

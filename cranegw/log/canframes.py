@@ -58,7 +58,8 @@ FRAME_SCHEMA: dict[str, Any] = {
         "data": {"type": "string", "contentEncoding": "base64",
                  "description": "payload bytes (uint8[8]), zero-padded to 8, base64"},
         "direction": {"type": "string", "enum": ["rx", "tx"]},
-        "time_s": {"type": "number", "description": "gateway clock when received (rx) or sent (tx), s"},
+        "offset_ns": {"type": "integer", "description": "gateway clock when received (rx) or sent (tx), less the "
+                                                       "message's publish time (that of its first frame), ns"},
     },
 }
 
@@ -71,11 +72,11 @@ FRAMES_SCHEMA: dict[str, Any] = {
 }
 
 
-def frame_message(msg: can.Message, direction: str, time_s: float, frame_id: str | None = None,
+def frame_message(msg: can.Message, direction: str, offset_ns: int = 0, frame_id: str | None = None,
                   stamp_s: float | None = None) -> dict:
-    """One frame of a frames-channel message (ROS can_msgs/Frame fields + direction "rx"/"tx" + gateway
-    time) of a python-can frame; `frame_id` (default: the frame's channel) names the interface and
-    `stamp_s` (default: its timestamp) is the bus stamp.
+    """One frame of a frames-channel message (ROS can_msgs/Frame fields + direction "rx"/"tx" + its gateway
+    time as an offset from the message's publish time) of a python-can frame; `frame_id` (default: the
+    frame's channel) names the interface and `stamp_s` (default: its timestamp) is the bus stamp.
 
     The stamp is kept to the microsecond: a float epoch timestamp holds no finer time.
     """
@@ -97,16 +98,16 @@ def frame_message(msg: can.Message, direction: str, time_s: float, frame_id: str
         "dlc": msg.dlc,
         "data": base64.b64encode(payload.ljust(8, b"\0")).decode(),
         "direction": direction,
-        "time_s": time_s,
+        "offset_ns": offset_ns,
     }
 
 
-def frames_of(message: dict, publish_time_ns: int) -> list[dict]:
-    """The frames of a frames-channel message: its `frames`; a log written before frames were batched has
-    one frame per message, whose gateway time is the message's publish time."""
+def frames_of(message: dict, publish_time_ns: int) -> list[tuple[int, dict]]:
+    """(gateway time ns, frame) of each frame of a frames-channel message; a log written before frames were
+    batched has one frame per message, at the message's publish time."""
     if "frames" in message:
-        return message["frames"]
-    return [{**message, "time_s": publish_time_ns / 1e9}]
+        return [(publish_time_ns + frame["offset_ns"], frame) for frame in message["frames"]]
+    return [(publish_time_ns, message)]
 
 
 def frame_payload(frame: dict) -> bytes:
@@ -142,7 +143,8 @@ def logged_frames(paths_or_dir: PathsOrDir, start_ns: int | None = None,
     """The frames of a log, message after message (log-time order), each message's in the order logged."""
     for _, log_time, message in read_messages(paths_or_dir, topics=[FRAMES_TOPIC], start_ns=start_ns,
                                               end_ns=end_ns):
-        yield from frames_of(message, log_time)
+        for _, frame in frames_of(message, log_time):
+            yield frame
 
 
 def candump_line(frame: dict, default_channel: str = "can0") -> str:
@@ -201,8 +203,8 @@ class McapCanReader(MessageReader):
 class McapCanWriter(SizedMessageWriter):
     """`can.Logger("x.mcap")`: writes received frames to our frames channel (one file, no rotation).
 
-    One frame per message (python-can hands them over one at a time), its log time and `time_s` its bus
-    timestamp (there is no gateway clock); chunks are closed every second of log time or 1 MB.
+    One frame per message (python-can hands them over one at a time), its log time its bus timestamp
+    (there is no gateway clock); chunks are closed every second of log time or 1 MB.
     """
 
     def __init__(self, file: str | os.PathLike, channel: str = "can0", **kwargs: Any) -> None:
@@ -216,7 +218,7 @@ class McapCanWriter(SizedMessageWriter):
 
     def on_message_received(self, msg: can.Message) -> None:
         frame_id = self._default_channel if msg.channel is None else str(msg.channel)
-        frame = frame_message(msg, "rx" if msg.is_rx else "tx", msg.timestamp, frame_id)
+        frame = frame_message(msg, "rx" if msg.is_rx else "tx", 0, frame_id)
         log_time = frame_stamp_ns(frame)
         if self._chunk_start_ns is None:
             self._chunk_start_ns = log_time

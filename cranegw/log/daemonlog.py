@@ -144,8 +144,8 @@ class DaemonLog:
         publish = _ns(at)
         if not self._frames:
             self._frames_times = (self._log_ns(publish), publish)
-        self._frames.append(frame_message(msg, direction.split(":")[0], at, self.interface,
-                                          at if self.crane_time else None))
+        self._frames.append(frame_message(msg, direction.split(":")[0], publish - self._frames_times[1],
+                                          self.interface, at if self.crane_time else None))
 
     def close(self) -> None:
         self._flush_frames()
