@@ -20,13 +20,12 @@ import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Metadata
+from mcap.records import Channel, Chunk, Header, Metadata, Schema
 from mcap.records import Message as McapMessage
-from mcap.stream_reader import StreamReader
 
 from cranegw.log import rotation
 from cranegw.log.encoding import decode_message
-from cranegw.log.mcapfile import MSG_FIELDS, MSG_FIXED, RECORD_HEADER
+from cranegw.log.mcapfile import MCAP_MAGIC, MSG_FIELDS, MSG_FIXED, RECORD_HEADER
 
 PathsOrDir = str | os.PathLike | Iterable[str | os.PathLike]
 
@@ -46,18 +45,37 @@ def log_files(paths_or_dir: PathsOrDir) -> list[Path]:
     return files
 
 
+# the records of the data section a reader of ours needs; the rest (message indexes above all: 16 bytes per
+# message, which mcap's StreamReader would parse into tuples) are skipped unread
+_PARSED = {Opcode.HEADER: Header.read, Opcode.SCHEMA: Schema.read, Opcode.CHANNEL: Channel.read,
+           Opcode.METADATA: Metadata.read, Opcode.CHUNK: Chunk.read}
+_RECORD_LIMIT = 1 << 30
+
+
 def _records(path: Path) -> Iterator[Any]:
-    """The top-level records of a file, up to its end or to the first damage (a file cut short)."""
+    """The records of a file's data section (header, schemas, channels, metadata, chunks, messages), up to its
+    end or to the first damage (a file cut short)."""
     with open(path, "rb") as stream:
-        records = StreamReader(stream, emit_chunks=True, record_size_limit=1 << 30).records
+        if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            return
         while True:
-            try:
-                record = next(records)
-            except StopIteration:
+            head = stream.read(RECORD_HEADER.size)
+            if len(head) < RECORD_HEADER.size:
                 return
+            opcode, length = RECORD_HEADER.unpack(head)
+            if opcode == Opcode.DATA_END or length > _RECORD_LIMIT:
+                return
+            if opcode not in _PARSED and opcode != Opcode.MESSAGE:
+                stream.seek(length, os.SEEK_CUR)
+                continue
+            body = stream.read(length)
+            if len(body) < length:
+                return
+            try:
+                data = ReadDataStream(BytesIO(body))
+                yield McapMessage.read(data, length) if opcode == Opcode.MESSAGE else _PARSED[opcode](data)
             except _DAMAGE:
                 return
-            yield record
 
 
 def _chunk_body(chunk: Chunk) -> bytes | None:
