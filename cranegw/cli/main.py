@@ -125,7 +125,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         interface, channel = parse_bus_spec(args.bus)
         cfg = with_overrides(cfg, bus={"interface": interface, "channel": channel})
     daemon = {key: value for key, value in (("socket", args.socket), ("log_dir", args.log_dir),
-                                            ("tick_source", args.tick_source)) if value is not None}
+                                            ("tick_source", args.tick_source), ("foxglove", args.foxglove),
+                                            ("metrics", args.metrics)) if value is not None}
     if daemon:
         cfg = with_overrides(cfg, daemon=daemon)
     return asyncio.run(serve(cfg))
@@ -173,6 +174,14 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     files = log_files(args.files)
     if not files:
         raise ValueError(f"no MCAP files in {', '.join(args.files)}")
+    if args.recover:
+        from cranegw.log.recovery import recover
+
+        out_dir = Path(args.recover)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for path in files:
+            print(f"{path.name}: {recover(path, out_dir / path.name)} messages → {out_dir / path.name}")
+        return ExitCode.OK
     files, note = replay.select_run(files)
     if note:
         print(f"cranegw replay: {note}", file=sys.stderr)
@@ -239,6 +248,12 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--log-dir", metavar="DIR", help="override daemon.log_dir (MCAP files)")
     run.add_argument("--planner", choices=PLANNERS, help="override planner.kind")
     run.add_argument("--tick-source", choices=TICK_SOURCES, help="override daemon.tick_source")
+    run.add_argument("--foxglove", metavar="[HOST:]PORT",
+                     help="override daemon.foxglove: stream the log's channels live to Foxglove/Lichtblick over "
+                          "WebSocket (HOST 127.0.0.1 unless given; off by default)")
+    run.add_argument("--metrics", metavar="[HOST:]PORT",
+                     help="override daemon.metrics: serve Prometheus metrics at http://HOST:PORT/metrics (HOST "
+                          "127.0.0.1 unless given; off by default)")
     run.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     run.set_defaults(func=_cmd_run)
 
@@ -269,6 +284,9 @@ def build_parser() -> argparse.ArgumentParser:
                           "every command agrees bit for bit")
     rep.add_argument("--config", help="--rerun with this config instead of the one logged in the file")
     rep.add_argument("--export-candump", metavar="OUT.log", help="write can-utils candump -l format")
+    rep.add_argument("--recover", metavar="OUT_DIR",
+                     help="rewrite each file (one cut short by a crash too) finished and indexed into OUT_DIR, "
+                          "for the viewers")
     rep.set_defaults(func=_cmd_replay)
 
     add_operator_commands(sub)

@@ -18,6 +18,7 @@ from cranegw.config.loading import (
     config_to_mapping,
     gain_bound,
     gain_bound_3d,
+    listen_address,
     load_config,
     with_overrides,
 )
@@ -74,6 +75,7 @@ __all__ = [
     "field_name",
     "gain_bound",
     "gain_bound_3d",
+    "listen_address",
     "load_config",
     "with_overrides",
 ]

@@ -20,13 +20,12 @@ import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Metadata
+from mcap.records import Channel, Chunk, Header, Metadata, Schema
 from mcap.records import Message as McapMessage
-from mcap.stream_reader import StreamReader
 
 from cranegw.log import rotation
 from cranegw.log.encoding import decode_message
-from cranegw.log.mcapfile import MSG_FIELDS, MSG_FIXED, RECORD_HEADER
+from cranegw.log.mcapfile import MCAP_MAGIC, MSG_FIELDS, MSG_FIXED, RECORD_HEADER
 
 PathsOrDir = str | os.PathLike | Iterable[str | os.PathLike]
 
@@ -46,18 +45,37 @@ def log_files(paths_or_dir: PathsOrDir) -> list[Path]:
     return files
 
 
+# the records of the data section a reader of ours needs; the rest (message indexes above all: 16 bytes per
+# message, which mcap's StreamReader would parse into tuples) are skipped unread
+_PARSED = {Opcode.HEADER: Header.read, Opcode.SCHEMA: Schema.read, Opcode.CHANNEL: Channel.read,
+           Opcode.METADATA: Metadata.read, Opcode.CHUNK: Chunk.read}
+_RECORD_LIMIT = 1 << 30
+
+
 def _records(path: Path) -> Iterator[Any]:
-    """The top-level records of a file, up to its end or to the first damage (a file cut short)."""
+    """The records of a file's data section (header, schemas, channels, metadata, chunks, messages), up to its
+    end or to the first damage (a file cut short)."""
     with open(path, "rb") as stream:
-        records = StreamReader(stream, emit_chunks=True, record_size_limit=1 << 30).records
+        if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
+            return
         while True:
-            try:
-                record = next(records)
-            except StopIteration:
+            head = stream.read(RECORD_HEADER.size)
+            if len(head) < RECORD_HEADER.size:
                 return
+            opcode, length = RECORD_HEADER.unpack(head)
+            if opcode == Opcode.DATA_END or length > _RECORD_LIMIT:
+                return
+            if opcode not in _PARSED and opcode != Opcode.MESSAGE:
+                stream.seek(length, os.SEEK_CUR)
+                continue
+            body = stream.read(length)
+            if len(body) < length:
+                return
+            try:
+                data = ReadDataStream(BytesIO(body))
+                yield McapMessage.read(data, length) if opcode == Opcode.MESSAGE else _PARSED[opcode](data)
             except _DAMAGE:
                 return
-            yield record
 
 
 def _chunk_body(chunk: Chunk) -> bytes | None:
@@ -88,8 +106,10 @@ def _chunk_records(body: bytes) -> Iterator[tuple[int, int, int]]:
 
 
 def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | None, end_ns: int | None,
-                   counts: dict[str, int] | None = None) -> Iterator[tuple[int, int, str, bytes]]:
-    """(log time, order, topic, data) of one file in log-time order; topics in `counts` are counted there.
+                   counts: dict[str, int] | None = None, count_marker: bytes | None = None
+                   ) -> Iterator[tuple[int, int, str, bytes]]:
+    """(log time, order, topic, data) of one file in log-time order; topics in `counts` are counted there
+    (the occurrences of `count_marker` in each message, or one per message).
 
     Messages are held back until a chunk starting later is read, so the order is exact as long as no
     message is older than the start of a chunk written before it (the writer closes chunks in time).
@@ -131,7 +151,7 @@ def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | No
                     if topic is None or not lo <= log_time < hi:
                         continue
                     if topic in counting:
-                        counts[topic] += 1
+                        counts[topic] += body.count(count_marker, begin + MSG_FIXED, end) if count_marker else 1
                         continue
                     heapq.heappush(pending, (log_time, order, topic, body[begin + MSG_FIXED:end]))
                     order += 1
@@ -142,7 +162,7 @@ def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | No
             if topic is None or not lo <= record.log_time < hi:
                 continue
             if topic in counting:
-                counts[topic] += 1
+                counts[topic] += record.data.count(count_marker) if count_marker else 1
                 continue
             heapq.heappush(pending, (record.log_time, order, topic, record.data))
             order += 1
@@ -152,16 +172,18 @@ def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | No
 
 def read_raw_messages(paths_or_dir: PathsOrDir, topics: Iterable[str] | None = None,
                       start_ns: int | None = None, end_ns: int | None = None,
-                      counts: dict[str, int] | None = None) -> Iterator[tuple[str, int, bytes]]:
+                      counts: dict[str, int] | None = None, count_marker: bytes | None = None
+                      ) -> Iterator[tuple[str, int, bytes]]:
     """(topic, log_time_ns, JSON bytes) of a rotated set as one run, in log-time order; [start_ns, end_ns).
 
     Messages of the topics that are keys of `counts` are only counted into it (nothing decoded nor
-    ordered: counting the frames of an hour costs a fraction of yielding them).
+    ordered: counting the frames of an hour costs a fraction of yielding them): each adds the number of
+    times `count_marker` occurs in it (e.g. a key every item of a batch has), or 1 without one.
     """
     wanted = frozenset(topics) if topics is not None else None
     iterators = [
         ((log_time, index, order, topic, data) for log_time, order, topic, data
-         in _file_messages(path, wanted, start_ns, end_ns, counts))
+         in _file_messages(path, wanted, start_ns, end_ns, counts, count_marker))
         for index, path in enumerate(log_files(paths_or_dir))
     ]
     for log_time, _index, _order, topic, data in heapq.merge(*iterators):
@@ -182,8 +204,6 @@ def read_messages(paths_or_dir: PathsOrDir, topics: Iterable[str] | None = None,
 def read_metadata(path: str | os.PathLike) -> dict[str, dict[str, str]]:
     """The metadata records of one file (name → key/value), e.g. `cranegw.config` and `cranegw.version`."""
     return {r.name: dict(r.metadata) for r in _records(Path(path)) if isinstance(r, Metadata)}
-
-
 
 
 class LogOrderError(ValueError):
