@@ -416,8 +416,13 @@ def test_daemon_sigkilled_mid_move_the_drive_zeroes_force_within_4_periods(hub, 
 
 @pytest.mark.slow
 def test_daemon_sigstopped_50_ms_then_continued_no_motion_until_reset(hub, tmp_path):
-    with _DriveThread(Config(), can.Bus(interface="remote", channel=hub.partition(":")[2])) as drive:
-        proc, sock = retry_on_proven_stall(lambda: _moving_gateway(hub, tmp_path, drive), "moving before the stop")
+    def stop_continue_reset(drive: _DriveThread) -> tuple[float, float] | None:
+        """(when stopped, how far the trolley moved after), or None when the gateway was not moving before
+        the stop or faulted again right after the reset (which only a stalled machine excuses)."""
+        prepared = _moving_gateway(hub, tmp_path, drive)
+        if prepared is None:
+            return None
+        proc, sock = prepared
         try:
             stopped_at = time.monotonic()
             os.kill(proc.pid, signal.SIGSTOP)
@@ -432,10 +437,18 @@ def test_daemon_sigstopped_50_ms_then_continued_no_motion_until_reset(hub, tmp_p
                 assert status["state"] == "FAULT", status
                 assert client.request("status")["state"] == "FAULT"      # never resumes by itself
                 assert client.request("reset")["ok"]
-                assert client.request("status")["state"] == "DISABLED"
+                after = client.request("status")
+                if after["state"] != "DISABLED":
+                    print(f"after the reset: {after['state']} ({after.get('fault')})")
+                    return None
         finally:
             proc.kill()
             proc.wait(10)
+        return stopped_at, moved
+
+    with _DriveThread(Config(), can.Bus(interface="remote", channel=hub.partition(":")[2])) as drive:
+        stopped_at, moved = retry_on_proven_stall(lambda: stop_continue_reset(drive),
+                                                  "moving before the stop, DISABLED after the reset")
     _watchdog_held(drive.trace, stopped_at)
     settled = [force for now, force, _, _ in drive.trace if stopped_at + 0.1 < now]
     assert settled and all(force == 0.0 for force in settled)
