@@ -1,6 +1,8 @@
-# The paper's crane and gains: Sun & Fang (2013), eq. (46) and Section 4. The built-in defaults are the
-# same values; this file states them so that a user can copy and change them. Keys, units and bounds:
-# README.md, "Configuration reference".
+# The paper's crane and gains: Sun & Fang (2013), eq. (46) and Section 4, with the paper's own control law:
+# friction feed-forward on the measured velocity from a filtered difference of encoder positions. This file
+# reproduces the Table-I figures of docs/BENCHMARKS.md ("The paper's move"). The built-in defaults are the
+# same crane and gains with the feed-forward on the planned velocity and a velocity observer, which do not
+# chatter at standstill (docs/CONTROL.md). Keys, units and bounds: README.md, "Configuration reference".
 crane:
   trolley_mass_kg: 7.0
   payload_mass_kg: 1.025
@@ -20,7 +22,8 @@ planner:
 controller:
   kp_n_m: 250.0
   kd_n_s_m: 30.0
-  friction_compensation: true
+  friction_compensation: measured   # fr0·tanh(ẋ/ξ) − kr·|ẋ|·ẋ on the measured ẋ, as in the paper
+  velocity_estimator: difference    # ẋ: backward difference through a 10 ms low-pass
   acceleration_feedforward: auto
 daemon:
   period_s: 0.005

@@ -6,6 +6,8 @@ from cranegw.config.loading import (
     config_to_mapping,
     gain_bound,
     load_config,
+    rope_range,
+    swing_gain_for,
     with_overrides,
 )
 from cranegw.config.schema import (
@@ -20,6 +22,7 @@ from cranegw.config.schema import (
     DaemonConfig,
     FramesConfig,
     LimitsConfig,
+    MinTimeConfig,
     PlannerConfig,
     ReferenceConfig,
     SensorConfig,
@@ -28,7 +31,7 @@ from cranegw.config.schema import (
 
 __all__ = [
     "DEFAULT_DBC", "PLANNERS", "PROTOCOLS", "TICK_SOURCES", "BusConfig", "Config", "ConfigError",
-    "ControllerConfig", "CraneConfig", "DaemonConfig", "FramesConfig", "LimitsConfig", "PlannerConfig",
+    "ControllerConfig", "CraneConfig", "DaemonConfig", "FramesConfig", "LimitsConfig", "MinTimeConfig", "PlannerConfig",
     "ReferenceConfig", "SensorConfig", "SimConfig", "config_from_mapping", "config_to_mapping", "gain_bound",
-    "load_config", "with_overrides",
+    "load_config", "rope_range", "swing_gain_for", "with_overrides",
 ]

@@ -15,7 +15,7 @@ from typing import Any
 
 import yaml
 
-from cranegw.config.schema import Config
+from cranegw.config.schema import Config, CraneConfig, PlannerConfig
 
 
 class _Loader(yaml.SafeLoader):
@@ -45,6 +45,21 @@ def gain_bound(swing_limit_deg: float) -> float:
     return 1.0 / math.cos(math.radians(swing_limit_deg))
 
 
+def swing_gain_for(planner: PlannerConfig, rope_length_m: float, gravity_m_s2: float) -> float:
+    """λ (m/(s·rad)) for a rope length: 2ζ·√(g·l) when `swing_damping` ζ is given, else `swing_gain`.
+
+    Linearised, (6) reads l·θ̈ + λ·θ̇ + g·θ = −ẍr: the loop's damping ratio is λ/(2·√(g·l)), so a fixed λ
+    that damps the paper's 0.75 m rope at ζ = 1.47 damps a 3 m rope at 0.74 only."""
+    if planner.swing_damping is None:
+        return planner.swing_gain
+    return 2.0 * planner.swing_damping * math.sqrt(gravity_m_s2 * rope_length_m)
+
+
+def rope_range(crane: CraneConfig) -> tuple[float, float]:
+    """The rope lengths (m) the planner must work over: today the one configured length (no hoisting yet)."""
+    return crane.rope_length_m, crane.rope_length_m
+
+
 def _check_value(path: str, value: Any, f: dataclasses.Field, problems: list[str]) -> Any:
     meta = f.metadata
     kind = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
@@ -72,7 +87,20 @@ def _check_value(path: str, value: Any, f: dataclasses.Field, problems: list[str
         if hi is not None and value > hi:
             problems.append(f"{path} = {value!r}: must be ≤ {hi} {unit}".rstrip())
         return value if is_int else float(value)
+    if kind.startswith("tuple"):
+        if not isinstance(value, (list, tuple)) or not all(
+                not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) for v in value):
+            problems.append(f"{path}: must be a list of finite numbers")
+            return f.default
+        lo, hi = meta.get("lo"), meta.get("hi")
+        outside = [v for v in value if (lo is not None and v < lo) or (hi is not None and v > hi)]
+        if outside:
+            problems.append(f"{path}: {outside[0]!r} outside {lo} … {hi} {meta.get('unit', '')}".rstrip())
+        return tuple(float(v) for v in value)
     if kind.startswith("str"):
+        legacy = meta.get("legacy") or {}
+        if isinstance(value, bool) and value in legacy:
+            return legacy[value]
         if not isinstance(value, str):
             hint = (" (YAML reads unquoted on/off/yes/no as booleans: write \"on\" or \"off\" in quotes)"
                     if isinstance(value, bool) else "")
@@ -111,12 +139,38 @@ def _build(cls: type, data: Any, path: str, problems: list[str]) -> Any:
     return cls(**values)
 
 
-def _cross_checks(cfg: Config, problems: list[str]) -> None:
-    bound = gain_bound(cfg.planner.swing_limit_deg)
-    if not cfg.planner.swing_gain > bound:
+def _gain_checks(cfg: Config, problems: list[str]) -> None:
+    """(14) at the shortest rope of the range (λ = 2ζ·√(g·l) grows with l); λ's own bound at the longest."""
+    p, g = cfg.planner, cfg.crane.gravity_m_s2
+    bound = gain_bound(p.swing_limit_deg)
+    shortest, longest = rope_range(cfg.crane)
+    low, high = swing_gain_for(p, shortest, g), swing_gain_for(p, longest, g)
+    if p.swing_damping is None:
+        if not low > bound:
+            problems.append(
+                f"planner.swing_gain = {low:g}: must satisfy (14) λ > 1/cos(θ_limit) = {bound:.4f} "
+                f"for planner.swing_limit_deg = {p.swing_limit_deg:g}°")
+        return
+    if not low > bound:
         problems.append(
-            f"planner.swing_gain = {cfg.planner.swing_gain:g}: must satisfy (14) λ > 1/cos(θ_limit) = {bound:.4f} "
-            f"for planner.swing_limit_deg = {cfg.planner.swing_limit_deg:g}°")
+            f"planner.swing_damping = {p.swing_damping:g}: λ = 2ζ·√(g·l) = {low:.4f} at the shortest rope "
+            f"{shortest:g} m must satisfy (14) λ > 1/cos(θ_limit) = {bound:.4f} for planner.swing_limit_deg = "
+            f"{p.swing_limit_deg:g}°: ζ > {bound / (2.0 * math.sqrt(g * shortest)):.4f}")
+    if high > _SWING_GAIN_MAX:
+        problems.append(f"planner.swing_damping = {p.swing_damping:g}: λ = {high:.1f} at the longest rope "
+                        f"{longest:g} m exceeds the bound of planner.swing_gain, {_SWING_GAIN_MAX:g}")
+
+
+def _min_time_checks(cfg: Config, problems: list[str]) -> None:
+    mt = cfg.planner.min_time
+    if cfg.planner.kind == "min-time" and (not mt.jerk_m_s3 or mt.move_m <= 0.0):
+        problems.append("planner.kind = 'min-time' needs planner.min_time.move_m > 0 and its jerk_m_s3 profile "
+                        "(written by `python -m bench.bound --write FILE`)")
+
+
+def _cross_checks(cfg: Config, problems: list[str]) -> None:
+    _gain_checks(cfg, problems)
+    _min_time_checks(cfg, problems)
     ref = cfg.planner.reference
     if (ref.kv_m_s is None) != (ref.ka_m_s2 is None):
         problems.append("planner.reference: give both kv_m_s and ka_m_s2, or neither (then k1_per_s, k2_per_m)")
@@ -125,6 +179,9 @@ def _cross_checks(cfg: Config, problems: list[str]) -> None:
                         f"limits.travel_max_m = {cfg.limits.travel_max_m:g}")
     if not cfg.limits.travel_min_m <= 0.0 <= cfg.limits.travel_max_m:
         problems.append("limits: the start position 0 m must lie within travel_min_m … travel_max_m")
+
+
+_SWING_GAIN_MAX = next(f for f in dataclasses.fields(PlannerConfig) if f.name == "swing_gain").metadata["hi"]
 
 
 def config_from_mapping(data: Any, source: str = "<mapping>") -> Config:
@@ -151,6 +208,10 @@ def load_config(path: str | Path | None) -> Config:
         data = yaml.load(text, Loader=_Loader)  # a SafeLoader subclass: no arbitrary objects
     except yaml.YAMLError as exc:
         raise ConfigError([f"{p}: not valid YAML: {exc}"]) from None
+    planner = data.get("planner") if isinstance(data, Mapping) else None
+    if isinstance(planner, Mapping) and planner.get("swing_gain") is not None \
+            and planner.get("swing_damping") is not None:
+        raise ConfigError([f"{p}: planner: give swing_gain (a fixed λ) or swing_damping (λ = 2ζ·√(g·l)), not both"])
     cfg = config_from_mapping(data, str(p))
     dbc = Path(cfg.frames.dbc)
     if not dbc.is_absolute():

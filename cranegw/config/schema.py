@@ -19,9 +19,10 @@ DEFAULT_DBC = PACKAGE_DATA / "cranegw.dbc"
 
 
 def _key(default: Any, doc: str, unit: str = "", lo: float | None = None, hi: float | None = None,
-         lo_open: bool = False, choices: tuple[str, ...] | None = None) -> Any:
-    """A schema field: default, meaning, unit and bounds (inclusive unless `lo_open`)."""
-    meta = {"doc": doc, "unit": unit, "lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices}
+         lo_open: bool = False, choices: tuple[str, ...] | None = None, legacy: dict | None = None) -> Any:
+    """A schema field: default, meaning, unit and bounds (inclusive unless `lo_open`); `legacy` maps values
+    an older schema allowed (e.g. a boolean) to the choice they now read as."""
+    meta = {"doc": doc, "unit": unit, "lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "legacy": legacy}
     if isinstance(default, (dict, list)):
         return field(default_factory=lambda: type(default)(default), metadata=meta)
     return field(default=default, metadata=meta)
@@ -55,7 +56,18 @@ class ReferenceConfig:
 
 
 
-PLANNERS = ("reference", "sun-fang", "sun-fang-measured", "zv", "zvd")
+PLANNERS = ("reference", "sun-fang", "sun-fang-measured", "zv", "zvd", "min-time")
+
+
+@dataclass(frozen=True)
+class MinTimeConfig:
+    """The minimum-time trajectory of one fixed move (written by `python -m bench.bound --write`)."""
+
+    move_m: float = _key(0.0, "length of the one move the trajectory makes (either direction, from rest)", "m",
+                         0.0, 1e4)
+    step_s: float = _key(0.005, "time step of the jerk profile", "s", 1e-4, 1.0)
+    jerk_m_s3: tuple = _key((), "trolley jerk in each step, from rest to rest with no residual swing (the "
+                            "linearised pendulum (4))", "m/s³", -1e4, 1e4)
 
 
 @dataclass(frozen=True)
@@ -63,32 +75,48 @@ class PlannerConfig:
     kind: str = _key("sun-fang", "trajectory planner", choices=PLANNERS)
     swing_gain: float = _key(8.0, "swing-elimination gain λ of (9); must satisfy (14): λ > 1/cos(swing_limit)",
                              "m/(s·rad)", 0.0, 1000.0, lo_open=True)
+    swing_damping: float | None = _key(
+        None, "damping ratio ζ of the swing-elimination loop; when given, λ = 2ζ·√(g·l) with the rope length l "
+        "replaces swing_gain (the gain check (14) then holds over the rope range)", "", 0.0, 100.0, lo_open=True)
     swing_limit_deg: float = _key(10.0, "largest swing amplitude θmax assumed by the gain check (14)", "°",
                                   0.0, 80.0, lo_open=True)
     substeps: int = _key(1, "RK4 sub-steps of the pendulum model (6) per control period", "", 1, 100)
     reference: ReferenceConfig = field(default_factory=ReferenceConfig)
     swing_rate_filter_s: float = _key(0.01, "sun-fang-measured: time constant of the measured swing-rate filter",
                                       "s", 0.0, 1.0)
+    swing_angle_filter_s: float = _key(1.0, "sun-fang-measured: time constant with which the swing angle fused "
+                                       "with the integral of the swing rate follows the angle sensor (0: the "
+                                       "measured angle as it is)", "s", 0.0, 100.0)
     invariant_filter_s: float = _key(1.5, "sun-fang-measured: time constant with which the position offset "
                                      "left by unmodelled swing is returned to the target", "s", 0.05, 100.0)
     settle_tolerance_m: float = _key(0.001, "a move is settled when |x − target| is within this", "m",
                                      1e-6, 1.0)
     settle_swing_deg: float = _key(0.5, "… and |θ| is within this", "°", 0.0, 10.0)
+    min_time: MinTimeConfig = field(default_factory=MinTimeConfig)
 
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    """Fa = −kp·e − kd·ė + fr0·tanh(ẋ/ξ) − kr·|ẋ|·ẋ (+ feed-forward), saturated to force_limit_n."""
+    """Fa = −kp·e − kd·ė + fr0·tanh(v/ξ) − kr·|v|·v (+ feed-forward), saturated to force_limit_n."""
 
     kp_n_m: float = _key(250.0, "proportional gain kp", "N/m", 0.0, 1e7)
     kd_n_s_m: float = _key(30.0, "derivative gain kd", "N·s/m", 0.0, 1e6)
-    friction_compensation: bool = _key(True, "add the friction feed-forward fr0·tanh(ẋ/ξ) − kr·|ẋ|·ẋ")
+    friction_compensation: str = _key(
+        "planned", "friction feed-forward fr0·tanh(v/ξ) − kr·|v|·v on: planned = the planned velocity ẋc (no "
+        "force chatter at standstill); measured = the measured velocity (the paper's law, Table I); off = none. "
+        "true/false (before issue 18) read as measured/off", choices=("planned", "measured", "off"),
+        legacy={True: "measured", False: "off"})
     acceleration_feedforward: str = _key(
         "auto", "add (M + m)·ẍc: auto = off for the paper's open-loop planners (paper-faithful), on for "
         "sun-fang-measured, whose swing feedback through the trolley is unstable at λ = 8 without it",
         choices=("auto", "on", "off"))
-    velocity_filter_s: float = _key(0.01, "time constant of the trolley-velocity estimate from encoder positions",
-                                    "s", 0.0, 1.0)
+    velocity_estimator: str = _key(
+        "observer", "trolley velocity from the encoder: observer = kinematic observer driven by the planned "
+        "acceleration; difference = filtered difference (the paper's experiment)", choices=("observer", "difference"))
+    velocity_observer_rad_s: float = _key(20.0, "observer: bandwidth (double pole) of the velocity observer",
+                                          "rad/s", 0.0, 1000.0, lo_open=True)
+    velocity_filter_s: float = _key(0.01, "difference: time constant of the filtered difference of encoder "
+                                    "positions", "s", 0.0, 1.0)
     force_limit_n: float = _key(60.0, "drive force limit; commands are saturated to ±this", "N", 0.0, 1e6,
                                 lo_open=True)
 

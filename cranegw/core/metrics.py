@@ -13,6 +13,9 @@ Definitions (Sun & Fang 2013, Table I and its text):
 - Fa,max: max |Fa|; ∫Fa² dt over the record (trapezoidal; the paper integrates 0–15 s).
 - residual swing: max |θ| over the last 3 s of the record.
 Times are measured from the start of the record (the move's start).
+
+Force at standstill (issue 18), from ts to the end of the record: the total variation Σ|ΔFa| per 6 s, and
+the reversals, the times Fa swings from beyond +0.05 N to beyond −0.05 N or back.
 """
 
 from __future__ import annotations
@@ -26,6 +29,12 @@ import numpy as np
 from cranegw.config import PlannerConfig
 
 RESIDUAL_WINDOW_S = 3.0
+STANDSTILL_NORM_S = 6.0
+STANDSTILL_MIN_S = 1.0
+# A reversal smaller than ±0.05 N (about 1 % of the paper's Coulomb friction fr0 = 4.4 N) does not overcome
+# the friction that keeps the drive train in contact, so it does not cross the gearbox backlash; the PD's
+# one-count steps (kp·10 µm = 2.5 mN) and the payload's reaction to a 0.05° swing (m·g·θ = 9 mN) stay below.
+REVERSAL_BAND_N = 0.05
 
 
 @dataclass(frozen=True)
@@ -140,3 +149,40 @@ def format_value(value: float | None, digits: int = 3) -> str:
     if value is None or (isinstance(value, float) and math.isnan(value)):
         return "—"
     return f"{value:.{digits}f}"
+
+
+@dataclass(frozen=True)
+class StandstillForce:
+    """The drive force once a move has settled: total variation per 6 s (N) and reversals beyond ±0.05 N."""
+
+    variation_n_per_6s: float | None
+    reversals: int | None
+
+    def as_dict(self) -> dict[str, float | int | None]:
+        return asdict(self)
+
+
+def force_reversals(force_n: Sequence[float], band_n: float = REVERSAL_BAND_N) -> int:
+    """How often the force swings from ≥ +band to ≤ −band or back (a Schmitt trigger on its sign)."""
+    count, side = 0, 0
+    for f in force_n:
+        now = 1 if f >= band_n else -1 if f <= -band_n else 0
+        if now and side and now != side:
+            count += 1
+        if now:
+            side = now
+    return count
+
+
+def standstill_force(time_s: Sequence[float], force_n: Sequence[float], settle_time_s: float | None
+                     ) -> StandstillForce:
+    """The force from the settling time ts (s from the record's start) to the end; None when the move never
+    settled or settled less than a second before the end."""
+    t = np.asarray(time_s, dtype=float)
+    f = np.asarray(force_n, dtype=float)
+    if settle_time_s is None or t[-1] - t[0] - settle_time_s < STANDSTILL_MIN_S:
+        return StandstillForce(None, None)
+    window = f[t - t[0] >= settle_time_s - 1e-9]
+    span = t[-1] - t[0] - settle_time_s
+    return StandstillForce(float(np.sum(np.abs(np.diff(window)))) * STANDSTILL_NORM_S / span,
+                           force_reversals(window.tolist()))

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from typing import ClassVar
 
-from cranegw.config import Config
+from cranegw.config import Config, swing_gain_for
 from cranegw.core.scurve import PositioningReference, SCurve, reference_curve
 
 
@@ -95,7 +95,10 @@ class Planner:
 
 
 class _SwingEliminationPlanner(Planner):
-    """What both Sun & Fang planners share: the gain λ, the believed pendulum, the swing state (θ, θ̇, ∫θ)."""
+    """What both Sun & Fang planners share: the gain λ, the believed pendulum, the swing state (θ, θ̇, ∫θ).
+
+    λ is `planner.swing_gain`, or 2ζ·√(g·l) for the rope length l when `planner.swing_damping` ζ is given
+    (`cranegw.config.swing_gain_for`)."""
 
     def __init__(self, curve: SCurve, swing_gain: float, rope_length_m: float, gravity_m_s2: float):
         super().__init__(curve)
@@ -130,7 +133,8 @@ class SunFangPlanner(_SwingEliminationPlanner):
     @classmethod
     def from_config(cls, cfg: Config, curve: SCurve) -> Planner:
         p, crane = cfg.planner, cfg.crane
-        return cls(curve, p.swing_gain, crane.rope_length_m, crane.gravity_m_s2, cfg.daemon.period_s / p.substeps)
+        return cls(curve, swing_gain_for(p, crane.rope_length_m, crane.gravity_m_s2), crane.rope_length_m,
+                   crane.gravity_m_s2, cfg.daemon.period_s / p.substeps)
 
     def _rate(self, theta: float, omega: float, xr_acc: float) -> float:
         # (6): l θ̈ + λ cos θ θ̇ + g sin θ = −cos θ ẍr
@@ -201,7 +205,8 @@ class MeasuredSwingPlanner(_SwingEliminationPlanner):
     @classmethod
     def from_config(cls, cfg: Config, curve: SCurve) -> Planner:
         p, crane = cfg.planner, cfg.crane
-        return cls(curve, p.swing_gain, crane.rope_length_m, crane.gravity_m_s2, p.invariant_filter_s)
+        return cls(curve, swing_gain_for(p, crane.rope_length_m, crane.gravity_m_s2), crane.rope_length_m,
+                   crane.gravity_m_s2, p.invariant_filter_s)
 
     def _restart(self) -> None:
         super()._restart()
