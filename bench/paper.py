@@ -3,24 +3,26 @@
     .venv/bin/python -m bench.paper
 
 Kinematic: the paper's simulation (the planned acceleration substituted into (4); Fa is the force (1)
-and (3) would need). Closed loop: the PD controller with the paper's gains driving the nonlinear model
-through the simulated sensors. 15 s, as the paper's ∫Fa² dt.
+and (3) would need). Closed loop: the PD controller with the paper's gains and law (config/paper.yaml:
+friction feed-forward on the measured velocity) driving the nonlinear model through the simulated
+sensors. 15 s, as the paper's ∫Fa² dt.
 """
 
 from __future__ import annotations
 
 import sys
 
-from bench.control_quality import HEADER, _row
+from bench.control_quality import PAPER_HEADER as HEADER
+from bench.control_quality import ROOT, _row
 from cranegw.analysis.simulation import simulate
-from cranegw.config import Config, with_overrides
+from cranegw.config import load_config, with_overrides
 from cranegw.core.metrics import PAPER_TABLE_I, format_value
 
 PLANNERS = ("reference", "zv", "zvd", "sun-fang", "sun-fang-measured")
 
 
 def main(argv: list[str] | None = None) -> int:
-    cfg = Config()
+    cfg = load_config(ROOT / "config" / "paper.yaml")
     for kinematic in (True, False):
         print(f"**{'kinematic (the paper’s simulation)' if kinematic else 'closed loop (PD, paper gains)'}**\n")
         print(HEADER)

@@ -72,6 +72,10 @@ class Planner:
         """The target of a controlled stop: the reference brakes from the last tick at its bound ka."""
         return self.reference.stopping_position(self._t)
 
+    def refusal(self, target: float) -> str | None:
+        """Why this planner cannot head for `target` (m) from the last tick, or None when it can."""
+        return None
+
     def step(self, t: float, swing_angle: float = 0.0, swing_rate: float = 0.0,
              trolley_velocity: float = 0.0) -> Setpoint:
         if not t >= self._t:
@@ -305,8 +309,108 @@ class ZvdPlanner(ShaperPlanner):
     shape = ((0.25, 0.0), (0.5, 1.0), (0.25, 2.0))
 
 
+class MinimumTimePlanner(Planner):
+    """`min-time`: a precomputed minimum-time trajectory (`planner.min_time`, written offline by
+    `python -m bench.bound --write`), for moves of exactly ±`move_m` from rest only.
+
+    The jerk is held over each step, so position, velocity and acceleration are exact polynomials at any
+    tick time; no solver runs here. It is the limit the online planners are compared with, not a
+    replacement: it cannot be retargeted during a move. A controlled stop during a move hands the motion
+    over to the S-curve reference, which brakes from the planned position and velocity.
+    """
+
+    kind = "min-time"
+    # an open-loop trajectory whose zero residual swing needs the trolley to follow its acceleration too
+    feedforward_by_default = True
+    _TOLERANCE_M = 1e-6
+
+    def __init__(self, curve: SCurve, move_m: float, step_s: float, jerk_m_s3: tuple[float, ...]):
+        self.move_m, self.step_s = move_m, step_s
+        self._jerk = jerk_m_s3
+        # (x, ẋ, ẍ) at the start of each step of the unit-direction move
+        knots = [(0.0, 0.0, 0.0)]
+        for j in jerk_m_s3:
+            knots.append(self._advance_knot(*knots[-1], j, step_s))
+        end = knots[-1]
+        if abs(end[0] - move_m) > self._TOLERANCE_M or abs(end[1]) > 1e-6 or abs(end[2]) > 1e-6:
+            raise ValueError(f"planner.min_time: the jerk profile ends at x = {end[0]:.6f} m, ẋ = {end[1]:.2e} m/s, "
+                             f"ẍ = {end[2]:.2e} m/s², not at rest at move_m = {move_m:g} m")
+        self._knots = knots
+        self._start_t: float | None = None
+        self._origin = 0.0
+        self._direction = 0.0
+        super().__init__(curve)
+
+    @classmethod
+    def from_config(cls, cfg: Config, curve: SCurve) -> Planner:
+        mt = cfg.planner.min_time
+        return cls(curve, mt.move_m, mt.step_s, mt.jerk_m_s3)
+
+    @staticmethod
+    def _advance_knot(x: float, v: float, a: float, j: float, h: float) -> tuple[float, float, float]:
+        return x + h * (v + h * (a / 2.0 + h * j / 6.0)), v + h * (a + h * j / 2.0), a + h * j
+
+    @property
+    def duration_s(self) -> float:
+        return len(self._jerk) * self.step_s
+
+    @property
+    def moving(self) -> bool:
+        return self._start_t is not None and self._t < self._start_t + self.duration_s
+
+    def refusal(self, target: float) -> str | None:
+        if self.moving:
+            return "min-time: a fixed-target trajectory cannot be retargeted during a move (stop it, or let it end)"
+        here = self.setpoint.position
+        if abs(target - here) > self._TOLERANCE_M and abs(abs(target - here) - self.move_m) > self._TOLERANCE_M:
+            return (f"min-time: its trajectory moves exactly {self.move_m:g} m from rest; {target:g} m is "
+                    f"{target - here:+.6f} m from {here:.6f} m")
+        return None
+
+    def retarget(self, target: float) -> None:
+        if not math.isfinite(target):
+            raise ValueError(f"target must be finite, got {target!r}")
+        if self.moving:
+            # a controlled stop: the S-curve takes over from the planned motion
+            sp = self.setpoint
+            self.reference = PositioningReference.moving(self.reference.curve, self._t, sp.position, sp.velocity)
+            self._start_t = None
+            self.reference.retarget(self._t, target)
+            return
+        problem = self.refusal(target)
+        if problem is not None:
+            raise ValueError(problem)
+        here = self.setpoint.position
+        self.reference = PositioningReference(self.reference.curve, target, self._t)
+        if abs(target - here) > self._TOLERANCE_M:
+            self._start_t, self._origin = self._t, here
+            self._direction = (target - here) / self.move_m
+
+    def stopping_position(self) -> float:
+        if not self.moving:
+            return super().stopping_position()
+        sp, c = self.setpoint, self.reference.curve
+        return sp.position + sp.velocity * max(0.25 / c.k1, abs(sp.velocity) / c.acceleration_bound_m_s2)
+
+    def _restart(self) -> None:
+        self._start_t = None
+
+    def _fill(self, t: float) -> None:
+        super()._fill(t)
+        if self._start_t is None:
+            return
+        s = t - self._start_t
+        if s >= self.duration_s:
+            self._start_t = None
+            return
+        k = min(int(s / self.step_s), len(self._jerk) - 1)
+        x, v, a = self._advance_knot(*self._knots[k], self._jerk[k], s - k * self.step_s)
+        sp, d = self.setpoint, self._direction
+        sp.position, sp.velocity, sp.acceleration = self._origin + d * x, d * v, d * a
+
+
 PLANNERS: dict[str, type[Planner]] = {cls.kind: cls for cls in (
-    Planner, SunFangPlanner, MeasuredSwingPlanner, ZvPlanner, ZvdPlanner)}
+    Planner, SunFangPlanner, MeasuredSwingPlanner, ZvPlanner, ZvdPlanner, MinimumTimePlanner)}
 
 
 def make_planner(cfg: Config, curve: SCurve | None = None) -> Planner:

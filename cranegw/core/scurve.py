@@ -144,6 +144,17 @@ class PositioningReference:
         self._carry_tau = 1.0
         self._end_time = t
 
+    @classmethod
+    def moving(cls, curve: SCurve, t: float, position: float, velocity: float) -> PositioningReference:
+        """A reference at `position` (m) with `velocity` (m/s) at time t, braking on its carry term alone: it
+        takes over a motion planned by something else, and `retarget` then continues from it."""
+        ref = cls(curve, position, t)
+        ref._carry_velocity = velocity
+        ref._carry_tau = max(0.25 / curve.k1, abs(velocity) / curve.acceleration_bound_m_s2)
+        ref.target = position + velocity * ref._carry_tau
+        ref._end_time = t + 80.0 * ref._carry_tau if velocity else t
+        return ref
+
     @property
     def curve(self) -> SCurve:
         return self._curve

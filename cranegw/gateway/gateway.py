@@ -188,6 +188,10 @@ class Gateway:
         if not self.state.active:
             return Reply(False, f"cannot move while {self.state.value}" +
                          (f" ({self.fault})" if self.fault else ": enable first"))
+        for axis, value in zip(self.axes, targets, strict=True):
+            problem = axis.law.planner.refusal(value)
+            if problem is not None:
+                return Reply(False, problem)
         loss = self.swing_loss
         if loss.active and loss.speed_limit is None:
             if loss.reaction == "stop":
