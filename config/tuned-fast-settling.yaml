@@ -1,11 +1,16 @@
-# The paper's crane, tuned for settling time: the same shorter S-curve ramp as tuned-low-swing.yaml and
-# a small swing gain λ = 2.25, so that the λ∫θ tail settles ~1 s sooner (4.7–5.3 s in the rope-error,
-# payload and noise scenarios) at the price of more swing during the move (θmax 2.2–2.7° instead of
-# 1.4–1.5°). The trade-off is measured in docs/BENCHMARKS.md (`python -m bench.control_quality`, "tuned B").
+# The paper's crane tuned for settling time by `python -m bench.tune --write config/tuned-fast-settling.yaml`
+# (seeded; objective and constraints: bench/tune.py). Worst settling time over the scenarios
+# without the gust: 1.20 × the minimum-time bound at its θmax (4.200 s,
+# bench.bound); every scenario: docs/BENCHMARKS.md. The S-curve stays within the limits of the paper's
+# S-curve on the 0.6 m move; λ = 2ζ·√(g·l) follows the rope length. Keys not given keep the built-in
+# values.
 planner:
   kind: sun-fang-measured
-  swing_gain: 2.25             # λ; gain check (14): λ > 1/cos(10°) = 1.0154
+  swing_damping: 0.8653993404878706
+  invariant_filter_s: 1.1339556650295544
   reference:
-    epsilon: 2.0
+    kv_m_s: 0.25140989336986735
+    ka_m_s2: 0.2528277379369923
+    epsilon: 1.2399002207266696
 controller:
-  acceleration_feedforward: "on"
+  acceleration_feedforward: 'on'
