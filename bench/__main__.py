@@ -1,11 +1,13 @@
 """`python -m bench`: run every benchmark in one go and rewrite docs/BENCHMARKS.md with their figures.
 
-    .venv/bin/python -m bench [--only NAME ...] [--no-write]
+    .venv/bin/python -m bench [--only NAME ...] [--update] [--no-write]
 
 Each benchmark runs as its own process (so one's threads and garbage do not disturb the next), prints
 its figures, goals and the exact command; the document is those outputs under a header naming the
 machine and the date. The one-hour soak (`python -m bench.soak --duration 3600`) is not part of this
-run (it takes an hour); its latest figures are kept in their own section.
+run (it takes an hour); its latest figures are kept in their own section. `--only NAME ... --update`
+rewrites only those sections of the document and keeps the others (and the header) as they were.
+Needs the `bench` extra (`pip install -e '.[bench]'`: scipy, for the minimum-time bound).
 """
 
 from __future__ import annotations
@@ -25,7 +27,9 @@ DOC = ROOT / "docs" / "BENCHMARKS.md"
 
 BENCHES: list[tuple[str, str, list[str]]] = [
     ("paper", "The paper's move: every planner, kinematic and closed loop, beside Table I (issue 2)", []),
-    ("control_quality", "Control quality and robustness, every planner × scenario (issue 8)", []),
+    ("control_quality", "Control quality and robustness, every planner × scenario (issues 8, 18)", []),
+    ("chatter", "Force chatter at standstill: the paper's law beside each remedy (issue 18)", []),
+    ("bound", "The minimum-time bound of the paper's move (issue 18)", []),
     ("planner", "Planner + controller tick cost and simulate speed (issue 2)", []),
     ("codec", "Frame codec cost per frame (issue 3)", []),
     ("demo", "Lockstep demo speed (issue 3)", []),
@@ -56,10 +60,27 @@ def kept_section(text: str, title: str) -> str | None:
     return match.group(0).rstrip() + "\n" if match else None
 
 
+def _topic(title: str) -> str:
+    """A section's title without its "(issue …)" tail, so that a section keeps its place when the issues it
+    serves change."""
+    return re.sub(r" \(issues? [^)]*\)$", "", title)
+
+
+def updated(previous: str, sections: list[str]) -> str:
+    """`previous` with the sections of the same topic replaced by `sections`, new ones in BENCHES order."""
+    parts = re.split(r"(?m)^(?=## )", previous)
+    head, old = parts[0], {_topic(p.splitlines()[0][3:]): p for p in parts[1:]}
+    new = {_topic(s.splitlines()[0][3:]): s for s in sections}
+    order = [_topic(title) for _, title, _ in BENCHES]
+    topics = [t for t in order if t in old or t in new] + [t for t in old if t not in order]
+    return head + "".join((new.get(t) or old[t]).rstrip() + "\n\n" for t in topics).rstrip() + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="+", metavar="NAME", help=f"some of: {', '.join(b[0] for b in BENCHES)}")
     parser.add_argument("--no-write", action="store_true", help="print only; leave docs/BENCHMARKS.md alone")
+    parser.add_argument("--update", action="store_true", help="with --only: rewrite only those sections")
     args = parser.parse_args(argv)
     started = time.perf_counter()
     header = machine()
@@ -78,9 +99,13 @@ def main(argv: list[str] | None = None) -> int:
         sections.append(f"## {title}\n\nTook {took:.0f} s.\n\n{output}\n")
     total = time.perf_counter() - started
     print(f"all benchmarks: {total:.0f} s")
+    previous = DOC.read_text(encoding="utf-8") if DOC.exists() else ""
+    if args.only and args.update and not args.no_write:
+        DOC.write_text(updated(previous, sections), encoding="utf-8")
+        print(f"updated {', '.join(args.only)} in {DOC.relative_to(ROOT)}")
+        return 0
     if args.no_write or args.only:
         return 0
-    previous = DOC.read_text(encoding="utf-8") if DOC.exists() else ""
     soak = kept_section(previous, KEPT_SECTION) or (f"## {KEPT_SECTION}\n\nNot run yet: "
                                                     "`python -m bench.soak --duration 3600`.\n")
     today = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")

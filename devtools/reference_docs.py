@@ -32,6 +32,8 @@ def _default(value: object) -> str:
         return "built-in `cranegw.dbc`"
     if value == {}:
         return "{} (built-in)"
+    if value == ():
+        return "[] (empty)"
     return f"`{value}`"
 
 

@@ -68,7 +68,7 @@ def test_an_unquoted_on_is_refused_with_the_yaml_reason(tmp_path):
     assert load_config(path).controller.acceleration_feedforward == "on"
 
 
-@pytest.mark.parametrize("name", ["paper.yaml", "tuned-low-swing.yaml", "tuned-fast-settling.yaml"])
+@pytest.mark.parametrize("name", ["paper.yaml", "tuned-low-swing.yaml", "tuned-fast-settling.yaml", "min-time.yaml"])
 def test_the_shipped_configs_load(name):
     cfg = load_config(ROOT / "config" / name)
     assert cfg.crane == Config().crane                  # every shipped config is the paper's crane

@@ -11,6 +11,7 @@ import pytest
 from bench.bound import MoveLimits, discretise, feasible_jerk, minimum_time, move_limits, reference_peaks
 from bench.tune import Candidate
 from cranegw.analysis.simulation import simulate
+from cranegw.cli.main import main as cli_main
 from cranegw.config import Config, ConfigError, config_from_mapping, load_config, with_overrides
 from cranegw.core.estimator import RateEstimator, SwingAngleFusion, VelocityObserver
 from cranegw.core.law import ControlLaw
@@ -261,3 +262,10 @@ def test_gateway_refuses_a_move_the_min_time_planner_cannot_make():
     # S-curve alone carries on, as the `reference` planner would)
     assert sp.position == pytest.approx(axis.target, abs=1e-9) and abs(sp.velocity) < 1e-9
     assert 0.0 < axis.target < 0.6 and rig.state in (GatewayState.MOVING, GatewayState.HOLDING)
+
+
+def test_config_check_refuses_a_min_time_profile_that_does_not_end_at_rest(tmp_path, capsys):
+    path = tmp_path / "bad.yaml"
+    path.write_text("planner:\n  kind: min-time\n  min_time:\n    move_m: 0.6\n    jerk_m_s3: [1.0, -1.0]\n")
+    assert cli_main(["config", "check", str(path)]) == 2
+    assert "not at rest at move_m = 0.6 m" in capsys.readouterr().out

@@ -22,6 +22,8 @@ INDEX_MEANING = {
     "tst_s": "trolley within tolerance of xf for good from, s", "ts_s": "settling time max(tsp, tst), s",
     "force_max_n": "largest drive force, N", "force_sq_integral_n2s": "∫Fa² dt, N²·s",
     "residual_swing_deg": "largest swing in the last 3 s, °",
+    "variation_n_per_6s": "Fa total variation from ts to the end, N per 6 s",
+    "reversals": "Fa reversals beyond ±0.05 N from ts to the end",
 }
 
 
@@ -43,10 +45,13 @@ def _config(args: argparse.Namespace) -> Config:
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from cranegw.analysis.plotting import plot_simulation
     from cranegw.analysis.simulation import simulate
+    from cranegw.core.metrics import standstill_force
 
     cfg = _config(args)
     result = simulate(cfg, args.target, args.duration, args.kinematic)
-    metrics = result.metrics.as_dict()
+    trace = result.trace
+    standstill = standstill_force(trace.array("time_s"), trace.array("force_n"), result.metrics.ts_s)
+    metrics = {**result.metrics.as_dict(), **standstill.as_dict()}
     if args.csv:
         result.trace.write_csv(args.csv)
     if args.plot:
@@ -58,7 +63,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                           **metrics}))
     else:
         print(f"planner {result.planner} ({'kinematic' if args.kinematic else 'closed loop'}), "
-              f"target {args.target:g} m, {args.duration:g} s; the paper's Table-I indices:")
+              f"target {args.target:g} m, {args.duration:g} s; the paper's Table-I indices and the force at "
+              "standstill:")
         print_metrics(metrics)
         for what, path in (("plot", args.plot), ("CSV", args.csv)):
             if path:

@@ -165,6 +165,7 @@ def _cmd_status(args: argparse.Namespace) -> int:
 
 def _cmd_config_check(args: argparse.Namespace) -> int:
     from cranegw.config import ConfigError, load_config
+    from cranegw.core.planner import make_planner
     from cranegw.protocol import protocol_class
 
     try:
@@ -173,6 +174,10 @@ def _cmd_config_check(args: argparse.Namespace) -> int:
         problems = exc.problems
     else:
         problems = [f"{args.file}: {p}" for p in protocol_class(cfg.protocol).config_problems(cfg)]
+        try:
+            make_planner(cfg)  # a min-time jerk profile that does not end at rest at its move
+        except ValueError as exc:
+            problems.append(f"{args.file}: {exc}")
     for problem in problems:
         print(problem)
     return ExitCode.USAGE if problems else ExitCode.OK
