@@ -60,6 +60,10 @@ def kept_section(text: str, title: str) -> str | None:
     return match.group(0).rstrip() + "\n" if match else None
 
 
+def _today() -> str:
+    return datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
+
+
 def _topic(title: str) -> str:
     """A section's title without its "(issue …)" tail, so that a section keeps its place when the issues it
     serves change."""
@@ -96,7 +100,9 @@ def main(argv: list[str] | None = None) -> int:
         if proc.returncode != 0:
             output += f"\n\nFAILED (exit {proc.returncode}):\n```\n{proc.stderr.strip()[-3000:]}\n```"
         print(f"== {name} ({took:.0f} s)\n{output}\n", flush=True)
-        sections.append(f"## {title}\n\nTook {took:.0f} s.\n\n{output}\n")
+        note = (f" Rewritten on {_today()} by `python -m bench --only {' '.join(args.only)} --update`; the header "
+                "is that of the last full run." if args.only and args.update else "")
+        sections.append(f"## {title}\n\nTook {took:.0f} s.{note}\n\n{output}\n")
     total = time.perf_counter() - started
     print(f"all benchmarks: {total:.0f} s")
     previous = DOC.read_text(encoding="utf-8") if DOC.exists() else ""
@@ -108,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     soak = kept_section(previous, KEPT_SECTION) or (f"## {KEPT_SECTION}\n\nNot run yet: "
                                                     "`python -m bench.soak --duration 3600`.\n")
-    today = datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    today = _today()
     DOC.write_text(
         "# Benchmarks\n\n"
         f"Written by `python -m bench` on {today}, in {total:.0f} s (goal, issue 8: the whole run under "

@@ -179,10 +179,12 @@ def gain_set_label(label: str, path: Path | None) -> str:
 
 
 def markdown(grids: dict[str, Results], bounds: Bounds, titles: dict[str, str]) -> str:
+    lim = bounds.limits
     out = ["![Payload swing per scenario and planner](control_quality.png)\n",
-           f"Bound: the minimum-time trajectory for the crane's limits on this move, {bounds.limits.describe()[:-12]}, "
-           "at each planner's own θmax in the nominal scenario, with no residual swing (`python -m bench.bound`). "
-           "Standstill: from ts to the end of the 20 s run.\n"]
+           f"Bound: the minimum-time trajectory for the crane's limits on this move, |ẋ| ≤ {lim.velocity_m_s:.4f} m/s, "
+           f"|ẍ| ≤ {lim.acceleration_m_s2:.4f} m/s², |x⃛| ≤ {lim.jerk_m_s3:.4f} m/s³ (the paper's S-curve's peaks), "
+           "and each planner's own θmax in the nominal scenario, rounded up to 0.1°, with no residual swing "
+           "(`python -m bench.bound`). Standstill: from ts to the end of the 20 s run.\n"]
     for label, grid in grids.items():
         out.append(f"### {titles[label]}\n")
         planners = sorted({p for _, p in grid}, key=PLANNERS.index)
