@@ -15,15 +15,21 @@ import sys
 import time
 
 from bench import command_line
+from bench.control_quality import MIN_TIME
 from cranegw.analysis.simulation import simulate
-from cranegw.config import PLANNERS, Config, with_overrides
+from cranegw.config import PLANNERS, Config, load_config, with_overrides
 from cranegw.core.law import ControlLaw
 from cranegw.core.sensors import Measurement
 from cranegw.core.tickstats import percentiles
 
 
+def planner_config(kind: str) -> Config:
+    """The built-in defaults with another planner; min-time plays config/min-time.yaml's trajectory."""
+    return load_config(MIN_TIME) if kind == "min-time" else with_overrides(Config(), planner={"kind": kind})
+
+
 def tick_cost(kind: str, ticks: int) -> dict[str, float]:
-    cfg = with_overrides(Config(), planner={"kind": kind})
+    cfg = planner_config(kind)
     trace = simulate(cfg, 0.6, ticks * cfg.daemon.period_s).trace.columns
     xs, ths = trace["trolley_position_m"], trace["swing_angle_rad"]
     law = ControlLaw(cfg)
@@ -47,7 +53,7 @@ def simulate_wall(kind: str, repeats: int) -> float:
     walls = []
     for _ in range(repeats):
         t0 = time.perf_counter()
-        simulate(with_overrides(Config(), planner={"kind": kind}), 0.6, 15.0)
+        simulate(planner_config(kind), 0.6, 15.0)
         walls.append(time.perf_counter() - t0)
     return sorted(walls)[len(walls) // 2]
 
