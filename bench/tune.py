@@ -1,6 +1,6 @@
 """A reproducible search for the fast-settling tuning of `sun-fang-measured` on the paper's crane.
 
-    .venv/bin/python -m bench.tune [--seed 18] [--random 16] [--refine 24] [--write config/tuned-fast-settling.yaml]
+    .venv/bin/python -m bench.tune [--seed 18] [--random 16] [--refine 24] [--start FILE] [--write FILE]
 
 Searched: the S-curve (47) — its shape k2 = 2·ka/kv² and time shift ε, with k1 = 2·ka/kv then the largest
 that keeps the reference within the crane's limits on the 0.6 m move, the peak velocity, acceleration and
@@ -14,9 +14,11 @@ the candidate's own nominal θmax, over the eight scenarios of bench.control_qua
 every scenario settles with residual swing < 0.5° and Fa within the force limit; nominal, the force at
 standstill varies < 2 N per 6 s with no reversal and |xf − pr| ≤ 0.1 mm.
 
-Search: `--random` candidates drawn uniformly (seeded), then `--refine` steps of a (1+1) evolution
-strategy around the best (seeded, step size halved after four failures in a row). The default budget
-runs in a few minutes here; the lead's long search: `--random 64 --refine 192`.
+Search: a start candidate (issue 8's tuning, or `--start FILE`), `--random` candidates drawn uniformly
+(seeded), then `--refine` steps of a (1+1) evolution strategy around the best (seeded, step size halved
+after four failures in a row). It is a local search: a longer one is not always better, so a long search
+starts from the shipped tuning and can only improve on it. The default budget runs in about a minute
+here; the lead's long search: `--random 64 --refine 192 --start config/tuned-fast-settling.yaml`.
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ from bench.control_quality import (
     run_one,
     scenario_config,
 )
-from cranegw.config import Config, ConfigError, config_from_mapping
+from cranegw.config import Config, ConfigError, config_from_mapping, load_config
 from cranegw.core.metrics import format_value
 
 PLANNER = "sun-fang-measured"
@@ -68,6 +70,17 @@ class Candidate:
     values: dict[str, float]
     feedforward: str
     k1_per_s: float = math.nan
+
+    @classmethod
+    def from_config(cls, cfg: Config) -> Candidate:
+        """The searched values of a `sun-fang-measured` config (λ as ζ at the configured rope)."""
+        p, crane = cfg.planner, cfg.crane
+        ref = p.reference
+        k2 = 2.0 * ref.ka_m_s2 / ref.kv_m_s ** 2 if ref.kv_m_s is not None else ref.k2_per_m
+        zeta = p.swing_damping if p.swing_damping is not None else (
+            p.swing_gain / (2.0 * math.sqrt(crane.gravity_m_s2 * crane.rope_length_m)))
+        return cls({"k2_per_m": k2, "epsilon": ref.epsilon, "swing_damping": zeta,
+                    "invariant_filter_s": p.invariant_filter_s}, cfg.controller.acceleration_feedforward)
 
     def fit(self, limits: MoveLimits) -> Candidate:
         """k1 as large as the limits allow: the reference scales in time with k1 at fixed k2 and ε (velocity
@@ -160,14 +173,16 @@ def mutate(rng: random.Random, best: Candidate, sigma: float, limits: MoveLimits
     return Candidate(values, feedforward).fit(limits)
 
 
-def search(seed: int, n_random: int, n_refine: int, log=print) -> tuple[Candidate, Evaluation, Tuner]:
+def search(seed: int, n_random: int, n_refine: int, start: Candidate | None = None, log=print
+           ) -> tuple[Candidate, Evaluation, Tuner]:
     rng = random.Random(seed)
     tuner = Tuner()
     best, best_eval = None, None
-    # the first candidate is issue 8's tuning (the paper's k2, ε = 2, λ = 2.25 as ζ), its k1 fitted to the
-    # limits, so that the search never returns anything worse
-    start = Candidate({"k2_per_m": 0.48, "epsilon": 2.0, "swing_damping": 2.25 / (2.0 * math.sqrt(9.8 * 0.75)),
-                       "invariant_filter_s": 1.5}, "on").fit(tuner.limits)
+    # the first candidate (by default issue 8's tuning: the paper's k2, ε = 2, λ = 2.25 as ζ), its k1 fitted
+    # to the limits: the search never returns anything worse
+    issue_8 = {"k2_per_m": 0.48, "epsilon": 2.0, "swing_damping": 2.25 / (2.0 * math.sqrt(9.8 * 0.75)),
+               "invariant_filter_s": 1.5}
+    start = (start or Candidate(issue_8, "on")).fit(tuner.limits)
     pool = [start] + [draw(rng, tuner.limits) for _ in range(n_random)]
     for i, cand in enumerate(pool):
         ev = tuner.evaluate(cand)
@@ -214,11 +229,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=18)
     parser.add_argument("--random", type=int, default=16, help="candidates drawn at random")
     parser.add_argument("--refine", type=int, default=24, help="refinement steps around the best")
+    parser.add_argument("--start", type=Path, help="a sun-fang-measured config to start from")
     parser.add_argument("--write", type=Path, help="write the best tuning as a config file")
     args = parser.parse_args(argv)
     argv = sys.argv[1:] if argv is None else argv
     started = time.perf_counter()
-    best, ev, tuner = search(args.seed, args.random, args.refine)
+    start = Candidate.from_config(load_config(args.start)) if args.start else None
+    best, ev, tuner = search(args.seed, args.random, args.refine, start)
     print(f"limits (the paper's S-curve on the {TARGET_M:g} m move): {tuner.limits.describe()}")
     final = tuner.evaluate(best, list(SCENARIOS))
     print(f"\nbest: {best.describe()}\nobjective {ev.objective:.3f}" + (f" (penalised: {ev.why})" if ev.why else ""))
