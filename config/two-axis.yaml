@@ -30,10 +30,8 @@ planner:
     k1_per_s: 1.2
     k2_per_m: 0.48
     epsilon: 3.5
-controller:
-  kp_n_m: 250.0
+controller:                    # the trolley's PD; friction feed-forward and velocity estimate: the defaults
+  kp_n_m: 250.0                #   (on the planned velocity, by the observer: no force chatter at standstill)
   kd_n_s_m: 30.0
-  friction_compensation: true
-  acceleration_feedforward: auto
 daemon:
   period_s: 0.005

@@ -11,6 +11,7 @@ from cranegw.config.axes import (
     axis_swing_gain,
     carriage_mass_kg,
     field_name,
+    swing_gain_for,
 )
 from cranegw.config.loading import (
     ConfigError,
@@ -20,6 +21,7 @@ from cranegw.config.loading import (
     gain_bound_3d,
     listen_address,
     load_config,
+    rope_range,
     with_overrides,
 )
 from cranegw.config.schema import (
@@ -36,6 +38,7 @@ from cranegw.config.schema import (
     DaemonConfig,
     FramesConfig,
     LimitsConfig,
+    MinTimeConfig,
     PlannerConfig,
     ReferenceConfig,
     SensorConfig,
@@ -59,6 +62,7 @@ __all__ = [
     "DaemonConfig",
     "FramesConfig",
     "LimitsConfig",
+    "MinTimeConfig",
     "PlannerConfig",
     "ReferenceConfig",
     "SensorConfig",
@@ -77,5 +81,7 @@ __all__ = [
     "gain_bound_3d",
     "listen_address",
     "load_config",
+    "rope_range",
+    "swing_gain_for",
     "with_overrides",
 ]

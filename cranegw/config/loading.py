@@ -16,7 +16,7 @@ from typing import Any
 import yaml
 
 from cranegw.config.axes import axis_limits, axis_names, axis_swing_gain
-from cranegw.config.schema import Config
+from cranegw.config.schema import Config, CraneConfig, PlannerConfig
 
 
 class _Loader(yaml.SafeLoader):
@@ -46,6 +46,11 @@ def gain_bound(swing_limit_deg: float) -> float:
     return 1.0 / math.cos(math.radians(swing_limit_deg))
 
 
+def rope_range(crane: CraneConfig) -> tuple[float, float]:
+    """The rope lengths (m) the planner must work over: today the one configured length (no hoisting yet)."""
+    return crane.rope_length_m, crane.rope_length_m
+
+
 def _check_value(path: str, value: Any, f: dataclasses.Field, problems: list[str]) -> Any:
     meta = f.metadata
     kind = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
@@ -73,7 +78,20 @@ def _check_value(path: str, value: Any, f: dataclasses.Field, problems: list[str
         if hi is not None and value > hi:
             problems.append(f"{path} = {value!r}: must be ≤ {hi} {unit}".rstrip())
         return value if is_int else float(value)
+    if kind.startswith("tuple"):
+        if not isinstance(value, (list, tuple)) or not all(
+                not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v) for v in value):
+            problems.append(f"{path}: must be a list of finite numbers")
+            return f.default
+        lo, hi = meta.get("lo"), meta.get("hi")
+        outside = [v for v in value if (lo is not None and v < lo) or (hi is not None and v > hi)]
+        if outside:
+            problems.append(f"{path}: {outside[0]!r} outside {lo} … {hi} {meta.get('unit', '')}".rstrip())
+        return tuple(float(v) for v in value)
     if kind.startswith("str"):
+        legacy = meta.get("legacy") or {}
+        if isinstance(value, bool) and value in legacy:
+            return legacy[value]
         if not isinstance(value, str):
             hint = (" (YAML reads unquoted on/off/yes/no as booleans: write \"on\" or \"off\" in quotes)"
                     if isinstance(value, bool) else "")
@@ -150,6 +168,50 @@ def gain_bound_3d(swing_limit_deg: float) -> tuple[float, float]:
     return 1.0 / (c * c), 1.0 / c
 
 
+def _gain_checks(cfg: Config, problems: list[str]) -> None:
+    """(14), or its 3-D analogue with two axes, at the shortest rope of the range (λ = 2ζ·√(g·l) grows with l);
+    λ's own bound at the longest."""
+    p, g = cfg.planner, cfg.crane.gravity_m_s2
+    names = axis_names(cfg)
+    limit = p.swing_limit_deg
+    shortest, longest = rope_range(cfg.crane)
+    if len(names) == 1:
+        checks = [(names[0], gain_bound(limit), "1/cos(θ_limit)", "(14)")]
+    else:
+        checks = [(name, bound, what, "the 3-D analogue of (14)") for name, bound, what
+                  in zip(names, gain_bound_3d(limit), ("1/cos²(θ_limit)", "1/cos(θ_limit)"), strict=True)]
+    for name, bound, what, rule in checks:
+        own = name in cfg.axes and cfg.axes[name].swing_gain is not None
+        low, high = axis_swing_gain(cfg, name, shortest), axis_swing_gain(cfg, name, longest)
+        if own or p.swing_damping is None:
+            if not low > bound:
+                key = ("planner.swing_gain" if len(names) == 1
+                       else f"axes.{name}.swing_gain (or planner.swing_gain)")
+                problems.append(f"{key} = {low:g}: must satisfy {rule} λ > {what} = {bound:.4f} for "
+                                f"planner.swing_limit_deg = {limit:g}°")
+            continue
+        if not low > bound:
+            problems.append(
+                f"planner.swing_damping = {p.swing_damping:g}: λ = 2ζ·√(g·l) = {low:.4f} at the shortest rope "
+                f"{shortest:g} m must satisfy {rule} λ > {what} = {bound:.4f} for planner.swing_limit_deg = "
+                f"{limit:g}°: ζ > {bound / (2.0 * math.sqrt(g * shortest)):.4f}")
+        if high > _SWING_GAIN_MAX:
+            problems.append(f"planner.swing_damping = {p.swing_damping:g}: λ = {high:.1f} at the longest rope "
+                            f"{longest:g} m exceeds the bound of planner.swing_gain, {_SWING_GAIN_MAX:g}")
+
+
+def _min_time_checks(cfg: Config, problems: list[str]) -> None:
+    mt = cfg.planner.min_time
+    if cfg.planner.kind != "min-time":
+        return
+    if not mt.jerk_m_s3 or mt.move_m <= 0.0:
+        problems.append("planner.kind = 'min-time' needs planner.min_time.move_m > 0 and its jerk_m_s3 profile "
+                        "(written by `python -m bench.bound --write FILE`)")
+    if len(axis_names(cfg)) > 1:
+        problems.append("planner.kind = 'min-time' plays a one-axis trajectory: a two-axis crane needs another "
+                        "planner")
+
+
 def _cross_checks(cfg: Config, problems: list[str]) -> None:
     for key in ("foxglove", "metrics"):
         spec = getattr(cfg.daemon, key)
@@ -158,27 +220,14 @@ def _cross_checks(cfg: Config, problems: list[str]) -> None:
                 listen_address(spec)
             except ValueError as exc:
                 problems.append(f"daemon.{key} = {exc}")
-    limit = cfg.planner.swing_limit_deg
-    names = axis_names(cfg)
-    if len(names) == 1:
-        bound = gain_bound(limit)
-        if not cfg.planner.swing_gain > bound:
-            problems.append(
-                f"planner.swing_gain = {cfg.planner.swing_gain:g}: must satisfy (14) λ > 1/cos(θ_limit) = "
-                f"{bound:.4f} for planner.swing_limit_deg = {limit:g}°")
-    else:
-        for name, bound, what in zip(names, gain_bound_3d(limit), ("1/cos²(θ_limit)", "1/cos(θ_limit)"), strict=True):
-            gain = axis_swing_gain(cfg, name)
-            if not gain > bound:
-                problems.append(f"axes.{name}.swing_gain (or planner.swing_gain) = {gain:g}: must satisfy the "
-                                f"3-D analogue of (14), λ > {what} = {bound:.4f} for planner.swing_limit_deg = "
-                                f"{limit:g}°")
-        if cfg.axes["bridge"].carriage_mass_kg is None:
-            problems.append("axes.bridge.carriage_mass_kg: a value is required (the bridge girder's mass)")
+    _gain_checks(cfg, problems)
+    _min_time_checks(cfg, problems)
+    if len(axis_names(cfg)) > 1 and cfg.axes["bridge"].carriage_mass_kg is None:
+        problems.append("axes.bridge.carriage_mass_kg: a value is required (the bridge girder's mass)")
     ref = cfg.planner.reference
     if (ref.kv_m_s is None) != (ref.ka_m_s2 is None):
         problems.append("planner.reference: give both kv_m_s and ka_m_s2, or neither (then k1_per_s, k2_per_m)")
-    for name in names:
+    for name in axis_names(cfg):
         lim = axis_limits(cfg, name)
         where = "limits" if name not in cfg.axes else f"axes.{name} / limits"
         if lim.travel_min_m >= lim.travel_max_m:
@@ -186,6 +235,9 @@ def _cross_checks(cfg: Config, problems: list[str]) -> None:
                             f"{lim.travel_max_m:g}")
         if not lim.travel_min_m <= 0.0 <= lim.travel_max_m:
             problems.append(f"{where}: the start position 0 m must lie within travel_min_m … travel_max_m")
+
+
+_SWING_GAIN_MAX = next(f for f in dataclasses.fields(PlannerConfig) if f.name == "swing_gain").metadata["hi"]
 
 
 def config_from_mapping(data: Any, source: str = "<mapping>") -> Config:
@@ -212,6 +264,10 @@ def load_config(path: str | Path | None) -> Config:
         data = yaml.load(text, Loader=_Loader)  # a SafeLoader subclass: no arbitrary objects
     except yaml.YAMLError as exc:
         raise ConfigError([f"{p}: not valid YAML: {exc}"]) from None
+    planner = data.get("planner") if isinstance(data, Mapping) else None
+    if isinstance(planner, Mapping) and planner.get("swing_gain") is not None \
+            and planner.get("swing_damping") is not None:
+        raise ConfigError([f"{p}: planner: give swing_gain (a fixed λ) or swing_damping (λ = 2ζ·√(g·l)), not both"])
     cfg = config_from_mapping(data, str(p))
     dbc = Path(cfg.frames.dbc)
     if not dbc.is_absolute():

@@ -7,15 +7,15 @@ from collections.abc import Sequence
 
 from cranegw.config import Config, axis_controller, axis_crane, axis_names
 from cranegw.core.controller import ForceCommand, TrackingController
-from cranegw.core.estimator import RateEstimator
+from cranegw.core.estimator import RateEstimator, SwingAngleFusion, VelocityObserver
 from cranegw.core.planner import Planner, make_planner
 from cranegw.core.scurve import SCurve
 from cranegw.core.sensors import Measurement
 
 
 class ControlLaw:
-    """Sensor samples in, drive forces out: per axis a velocity and a swing-rate estimate and a PD controller
-    (with the axis's own masses, friction and force limit), one planner for all axes.
+    """Sensor samples in, drive forces out: per axis a velocity, a swing-rate and a swing-angle estimate and a PD
+    controller (with the axis's own masses, friction and force limit), one planner for all axes.
 
     `curve` replaces the configured S-curve (a speed-limited re-plan); everything else is the config's.
     """
@@ -26,10 +26,15 @@ class ControlLaw:
         self.planner: Planner = make_planner(cfg, curve)
         self.controllers = tuple(TrackingController(axis_controller(cfg, name), axis_crane(cfg, name),
                                                     self.planner.feedforward_by_default) for name in self.names)
-        self.velocity_estimators = tuple(RateEstimator(cfg.controller.velocity_filter_s) for _ in self.names)
+        c = cfg.controller
+        self.velocity_estimators = tuple(
+            VelocityObserver(c.velocity_observer_rad_s) if c.velocity_estimator == "observer"
+            else RateEstimator(c.velocity_filter_s) for _ in self.names)
         self.swing_rate_estimators = tuple(RateEstimator(cfg.planner.swing_rate_filter_s) for _ in self.names)
+        self.swing_angle_estimators = tuple(SwingAngleFusion(cfg.planner.swing_angle_filter_s) for _ in self.names)
         self.velocities = [0.0] * len(self.names)     # estimated axis velocities, m/s
         self.swing_rates = [0.0] * len(self.names)    # swing rate in each axis's direction, rad/s
+        self.swing_angles = [0.0] * len(self.names)   # swing angle in each axis's direction, rad
 
     def reset(self, t: float, positions: Sequence[float], swing_angles: Sequence[float] | None = None) -> None:
         """Start at rest where the axes are: the plan holds position (a restart never resumes motion)."""
@@ -38,18 +43,25 @@ class ControlLaw:
         for i, (position, angle) in enumerate(zip(positions, angles, strict=True)):
             self.velocity_estimators[i].reset(t, position)
             self.swing_rate_estimators[i].reset(t, angle)
+            self.swing_angle_estimators[i].reset(t, angle)
             self.velocities[i] = self.swing_rates[i] = 0.0
+            self.swing_angles[i] = angle
 
     def retarget(self, targets: Sequence[float]) -> None:
         self.planner.retarget(targets)
 
     def update(self, t: float, measurements: Sequence[Measurement]) -> tuple[ForceCommand, ...]:
         """The forces for the samples taken at time t (s), one `Measurement` per axis; a sensor's own swing
-        rate when it has one."""
+        rate when it has one.
+
+        The velocity observers' accelerations are the ones planned at the last tick, which the axes were
+        commanded to follow since."""
         for i, (position, swing_angle, swing_rate) in enumerate(measurements):
-            self.velocities[i] = self.velocity_estimators[i].update(t, position)
+            planned = self.planner.setpoints[i].acceleration
+            self.velocities[i] = self.velocity_estimators[i].update(t, position, planned)
             estimated_rate = self.swing_rate_estimators[i].update(t, swing_angle)
             self.swing_rates[i] = estimated_rate if swing_rate is None else swing_rate
-        setpoints = self.planner.step(t, [m.swing_angle_rad for m in measurements], self.swing_rates, self.velocities)
+            self.swing_angles[i] = self.swing_angle_estimators[i].update(t, swing_angle, self.swing_rates[i])
+        setpoints = self.planner.step(t, self.swing_angles, self.swing_rates, self.velocities)
         return tuple(controller.update(sp, m.position_m, v) for controller, sp, m, v
                      in zip(self.controllers, setpoints, measurements, self.velocities, strict=True))

@@ -153,6 +153,19 @@ class PositioningReference:
         self._carry_tau = 1.0
         self._end_time = t
 
+    @classmethod
+    def moving(cls, curve: SCurve, t: float, positions: tuple[float, ...], velocities: tuple[float, ...]
+               ) -> PositioningReference:
+        """A reference at `positions` (m) with `velocities` (m/s) at time t, braking on its carry term alone: it
+        takes over a motion planned by something else, and `retarget` then continues from it."""
+        ref = cls(curve, positions, t)
+        speed = math.hypot(*velocities)
+        ref._carry_velocity = tuple(velocities)
+        ref._carry_tau = max(0.25 / curve.k1, speed / curve.acceleration_bound_m_s2)
+        ref.targets = tuple(x + v * ref._carry_tau for x, v in zip(positions, velocities, strict=True))
+        ref._end_time = t + 80.0 * ref._carry_tau if speed else t
+        return ref
+
     @property
     def curve(self) -> SCurve:
         return self._curve

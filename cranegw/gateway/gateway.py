@@ -202,6 +202,9 @@ class Gateway:
         if not self.state.active:
             return Reply(False, f"cannot move while {self.state.value}" +
                          (f" ({self.fault})" if self.fault else ": enable first"))
+        problem = self.law.planner.refusal(targets)
+        if problem is not None:
+            return Reply(False, problem)
         loss = self.swing_loss
         if loss.active and loss.speed_limit is None:
             if loss.reaction == "stop":
