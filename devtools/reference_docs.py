@@ -34,6 +34,8 @@ def _default(value: object) -> str:
         return "{} (built-in)"
     if value == "":
         return "empty"
+    if value == ():
+        return "[] (empty)"
     return f"`{value}`"
 
 

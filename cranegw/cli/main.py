@@ -8,13 +8,23 @@ import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import can
 
 from cranegw.cli import exitcodes
 from cranegw.cli.exitcodes import ExitCode
 from cranegw.cli.operator import add_operator_commands, finite_float, positive_float
-from cranegw.config import PLANNERS, TICK_SOURCES, Config, ConfigError, axis_names, load_config, with_overrides
+from cranegw.config import (
+    PLANNERS,
+    TICK_SOURCES,
+    Config,
+    ConfigError,
+    axis_names,
+    field_name,
+    load_config,
+    with_overrides,
+)
 
 INDEX_MEANING = {
     "xf_m": "final trolley position, m", "final_error_m": "xf − target, m",
@@ -22,6 +32,8 @@ INDEX_MEANING = {
     "tst_s": "trolley within tolerance of xf for good from, s", "ts_s": "settling time max(tsp, tst), s",
     "force_max_n": "largest drive force, N", "force_sq_integral_n2s": "∫Fa² dt, N²·s",
     "residual_swing_deg": "largest swing in the last 3 s, °",
+    "variation_n_per_6s": "Fa total variation from ts to the end, N per 6 s",
+    "reversals": "Fa reversals beyond ±0.05 N from ts to the end",
 }
 PLANAR_MEANING = {   # the top-level indices of a crane with several axes (theirs: under `axes`)
     **INDEX_MEANING,
@@ -85,14 +97,26 @@ def _config(args: argparse.Namespace) -> Config:
     return cfg
 
 
+def _with_standstill(metrics: dict, trace: Any, standstill_force: Any) -> dict:
+    """The metrics with the force at standstill after the move's settling time: of the one drive, or of
+    each axis's drive under `axes`."""
+    t, settled = trace.array("time_s"), metrics["ts_s"]
+    if "axes" not in metrics:
+        return {**metrics, **standstill_force(t, trace.array("force_n"), settled).as_dict()}
+    for axis, indices in metrics["axes"].items():
+        indices.update(standstill_force(t, trace.array(field_name(axis, "force_n")), settled).as_dict())
+    return metrics
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from cranegw.analysis.plotting import plot_simulation
     from cranegw.analysis.simulation import simulate
+    from cranegw.core.metrics import standstill_force
 
     cfg = _config(args)
     targets = _targets(cfg, args.target)
     result = simulate(cfg, targets, args.duration, args.kinematic)
-    metrics = result.metrics.as_dict()
+    metrics = _with_standstill(result.metrics.as_dict(), result.trace, standstill_force)
     if args.csv:
         result.trace.write_csv(args.csv)
     if args.plot:
@@ -104,7 +128,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                           "target_m": _json_target(targets), **metrics}))
     else:
         print(f"planner {result.planner} ({'kinematic' if args.kinematic else 'closed loop'}), "
-              f"target {_shown(targets)}, {args.duration:g} s; the paper's Table-I indices:")
+              f"target {_shown(targets)}, {args.duration:g} s; the paper's Table-I indices and the force at "
+              "standstill:")
         print_metrics(metrics)
         for what, path in (("plot", args.plot), ("CSV", args.csv)):
             if path:

@@ -6,6 +6,7 @@ The trolley of a one-axis crane sees the sections themselves (the very objects):
 from __future__ import annotations
 
 import dataclasses
+import math
 
 from cranegw.config.schema import (
     AXES,
@@ -14,6 +15,7 @@ from cranegw.config.schema import (
     ControllerConfig,
     CraneConfig,
     LimitsConfig,
+    PlannerConfig,
     SensorConfig,
 )
 
@@ -76,9 +78,24 @@ def axis_sensors(cfg: Config, name: str) -> SensorConfig:
     return dataclasses.replace(cfg.sim.sensors, **changes) if changes else cfg.sim.sensors
 
 
-def axis_swing_gain(cfg: Config, name: str) -> float:
+def swing_gain_for(planner: PlannerConfig, rope_length_m: float, gravity_m_s2: float) -> float:
+    """λ (m/(s·rad)) for a rope length: 2ζ·√(g·l) when `swing_damping` ζ is given, else `swing_gain`.
+
+    Linearised, (6) reads l·θ̈ + λ·θ̇ + g·θ = −ẍr: the loop's damping ratio is λ/(2·√(g·l)), so a fixed λ
+    that damps the paper's 0.75 m rope at ζ = 1.47 damps a 3 m rope at 0.74 only."""
+    if planner.swing_damping is None:
+        return planner.swing_gain
+    return 2.0 * planner.swing_damping * math.sqrt(gravity_m_s2 * rope_length_m)
+
+
+def axis_swing_gain(cfg: Config, name: str, rope_length_m: float | None = None) -> float:
+    """λ of an axis's swing-elimination component for a rope length (default crane.rope_length_m): the
+    axis's own swing_gain when it has one, else the planner's (`swing_gain_for`)."""
     gain = _entry(cfg, name).swing_gain
-    return cfg.planner.swing_gain if gain is None else gain
+    if gain is not None:
+        return gain
+    length = cfg.crane.rope_length_m if rope_length_m is None else rope_length_m
+    return swing_gain_for(cfg.planner, length, cfg.crane.gravity_m_s2)
 
 
 def field_name(axis: str, key: str) -> str:
