@@ -20,20 +20,36 @@ as a JSON object on the runtime control (`{"fault": "drop", "role": "encoder", "
   bus_off     an error frame with the bus-off class, then silence for `duration` s, then "restarted"
   mute        the drive ignores every command for `duration` s (its watchdog trips)
 
-Common keys: `role` (encoder, swing, status, drive_heartbeat; none: every frame), `at` (node time at
-which the fault starts; none: at once). Counts default to 1, bits to 1.
+CANopen nodes only (`node` names the node ID; the simulated nodes act on them, see sim_drive/canopen):
+
+  emcy         the node sends an EMCY with error `code` (a drive also goes to FAULT with it in 0x603F)
+  reboot       the node restarts by itself: boot-up message, pre-operational, its PDO set-up gone
+  preop        the node falls back to pre-operational by itself (its heartbeat says so, its PDOs stop)
+  sdo_abort    the node refuses SDO access to `index`:`subindex` with abort `code` (0x06090030 by default)
+  device_type  the node's device type 0x1000 reads `value`
+  pdo_map      the node's TPDO1 mapping is fixed to another one and ignores writes to it
+
+Common keys: `role` (DBC: encoder, swing, status, drive_heartbeat; CANopen: encoder, swing, status,
+drive_position, drive_heartbeat, encoder_heartbeat, swing_heartbeat; none: every frame), `at` (node time at
+which the fault starts; none: at once). Counts default to 1, bits to 1. Numbers may be hexadecimal (0x…)
+for `code`, `index`, `subindex` and `value`.
 """
 
 from __future__ import annotations
 
 import random
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
 from cranegw.protocol.dbc.codec import FrameCodec
 
-KINDS = ("drop", "stop", "freeze", "delay", "flip", "repeat", "masquerade", "flood", "error_frame", "bus_off", "mute")
-ROLES = ("encoder", "swing", "status", "drive_heartbeat")
+FRAME_KINDS = ("drop", "stop", "freeze", "delay", "flip", "repeat", "masquerade", "flood", "error_frame", "bus_off",
+               "mute")
+NODE_KINDS = ("emcy", "reboot", "preop", "sdo_abort", "device_type", "pdo_map")
+KINDS = FRAME_KINDS + NODE_KINDS
+ROLES = ("encoder", "swing", "status", "drive_position", "drive_heartbeat", "encoder_heartbeat", "swing_heartbeat")
+DBC_ROLES = ("encoder", "swing", "status", "drive_heartbeat")
 CAN_ERR_PROT, CAN_ERR_BUSERROR, CAN_ERR_BUSOFF, CAN_ERR_RESTARTED = 0x008, 0x080, 0x040, 0x100
 STANDARD_IDS = 0x800
 
@@ -55,6 +71,11 @@ class Fault:
     at: float | None = None          # node time s; None: when added
     duration: float | None = None    # s; None: until cleared (timed kinds)
     delay: float = 0.0               # s (delay)
+    node: int | None = None          # CANopen node ID (node kinds)
+    code: int | None = None          # EMCY error code, SDO abort code
+    index: int | None = None         # object (sdo_abort)
+    subindex: int = 0
+    value: int | None = None         # device_type
     done: int = 0                    # frames affected so far
     started: bool = False
     ended: bool = False
@@ -66,7 +87,7 @@ class Fault:
             self.duration is None or t < self.at + self.duration - 1e-9)
 
     def finished(self, t: float) -> bool:
-        if self.kind in ("drop", "flip", "repeat", "masquerade", "error_frame"):
+        if self.kind in ("drop", "flip", "repeat", "masquerade", "error_frame", *NODE_KINDS):
             return self.done >= self.count
         if self.kind == "delay" and self.held:
             return False
@@ -75,8 +96,11 @@ class Fault:
         return self.duration is not None and self.at is not None and t >= self.at + self.duration - 1e-9
 
     def as_dict(self) -> dict[str, Any]:
-        return {"fault": self.kind, "role": self.role, "count": self.count, "bits": self.bits, "at": self.at,
-                "duration": self.duration, "delay": self.delay, "done": self.done}
+        out = {"fault": self.kind, "role": self.role, "count": self.count, "bits": self.bits, "at": self.at,
+               "duration": self.duration, "delay": self.delay, "done": self.done}
+        if self.kind in NODE_KINDS:
+            out.update(node=self.node, code=self.code, index=self.index, subindex=self.subindex, value=self.value)
+        return out
 
 
 def _number(key: str, value: Any, integer: bool = False) -> float | int:
@@ -89,6 +113,17 @@ def _number(key: str, value: Any, integer: bool = False) -> float | int:
         raise ValueError(f"fault {key}={value!r}: must be {'an integer' if integer else 'a number'}")
     if not value >= 0 or value == float("inf"):
         raise ValueError(f"fault {key}={value!r}: must be finite and ≥ 0")
+    return value
+
+
+def _integer(key: str, value: Any) -> int:
+    if isinstance(value, str):
+        try:
+            return int(value, 0)
+        except ValueError:
+            raise ValueError(f"fault {key}={value!r}: not an integer") from None
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ValueError(f"fault {key}={value!r}: must be an integer ≥ 0")
     return value
 
 
@@ -108,10 +143,23 @@ def fault_from_mapping(spec: dict[str, Any]) -> Fault:
             setattr(fault, key, _number(key, value, integer=True))
         elif key in ("at", "duration", "delay"):
             setattr(fault, key, float(_number(key, value)))
+        elif key in ("node", "code", "index", "subindex", "value") and kind in NODE_KINDS:
+            setattr(fault, key, _integer(key, value))
         else:
-            raise ValueError(f"fault {kind}: unknown key {key!r} (role, count, bits, at, duration, delay)")
+            keys = "node, code, index, subindex, value, at" if kind in NODE_KINDS else \
+                "role, count, bits, at, duration, delay"
+            raise ValueError(f"fault {kind}: unknown key {key!r} ({keys})")
     if fault.kind == "flip" and not 1 <= fault.bits <= 64:
         raise ValueError(f"fault flip bits={fault.bits}: must be 1 … 64")
+    if fault.kind in NODE_KINDS:
+        if fault.node is None or not 1 <= fault.node <= 127:
+            raise ValueError(f"fault {kind}: needs node=1 … 127 (the CANopen node ID)")
+        if kind == "emcy" and fault.code is None:
+            raise ValueError("fault emcy: needs code= (the EMCY error code, e.g. 0x2310)")
+        if kind == "sdo_abort" and fault.index is None:
+            raise ValueError("fault sdo_abort: needs index= (the object refused, e.g. 0x6060)")
+        if kind == "device_type" and fault.value is None:
+            raise ValueError("fault device_type: needs value= (the device type read, e.g. 0x00010196)")
     return fault
 
 
@@ -127,24 +175,60 @@ def parse_fault(text: str) -> Fault:
     return fault_from_mapping(spec)
 
 
+@dataclass(frozen=True)
+class FrameTargets:
+    """What a fault can aim at on one protocol: the frames of each role, every identifier in use, a command
+    frame that looks valid (the masquerade), and the node faults the protocol's nodes can act on."""
+
+    roles: dict[str, int]                       # role → arbitration ID
+    known_ids: frozenset[int]
+    command: Callable[[int], tuple[int, bytes]]  # counter → a zero-force command frame
+    node_kinds: tuple[str, ...] = ()
+
+    @classmethod
+    def of_codec(cls, codec: FrameCodec) -> FrameTargets:
+        """The DBC protocol's frames."""
+
+        def command(counter: int) -> tuple[int, bytes]:
+            return codec.encode("command", {"force_n": 0.0, "enable": False, "quick_stop": False}, counter)
+
+        return cls({role: codec.arbitration_id(role) for role in DBC_ROLES if codec.has_role(role)},
+                   frozenset(codec.arbitration_id(role) for role in codec.roles), command)
+
+
 class FaultInjector:
     """The active faults of one drive and what they do to its frames."""
 
-    def __init__(self, codec: FrameCodec, seed: int = 1):
-        self.codec = codec
+    def __init__(self, targets: FrameCodec | FrameTargets, seed: int = 1):
+        if isinstance(targets, FrameCodec):
+            targets = FrameTargets.of_codec(targets)
+        self.targets = targets
         self.rng = random.Random(seed)
         self.faults: list[Fault] = []
         self.injected: dict[str, int] = dict.fromkeys(KINDS, 0)
-        self._roles = {codec.arbitration_id(role): role for role in ROLES if codec.has_role(role)}
-        known = {codec.arbitration_id(role) for role in codec.roles}
-        self._foreign_ids = [i for i in range(STANDARD_IDS) if i not in known]
+        self._roles = {arbitration_id: role for role, arbitration_id in targets.roles.items()}
+        self._foreign_ids = [i for i in range(STANDARD_IDS) if i not in targets.known_ids]
         self._command_counter = 0
 
     def add(self, fault: Fault, t: float) -> Fault:
+        """Start a fault (at `t`, node time, unless it says when); ValueError when this protocol has no such
+        role or cannot act on the kind."""
+        if fault.role is not None and fault.role not in self.targets.roles:
+            raise ValueError(f"fault role={fault.role!r}: this drive's roles are {', '.join(self.targets.roles)}")
+        if fault.kind in NODE_KINDS and fault.kind not in self.targets.node_kinds:
+            raise ValueError(f"fault {fault.kind}: only CANopen nodes act on it (sim-drive --protocol canopen)")
         if fault.at is None:
             fault.at = t
         self.faults.append(fault)
         return fault
+
+    def node_faults(self, t: float) -> list[Fault]:
+        """The node faults whose time has come (each once): the nodes act on them."""
+        due = [f for f in self.faults if f.kind in NODE_KINDS and f.active(t)]
+        for fault in due:
+            self._count(fault)
+        self.faults = [f for f in self.faults if f not in due]
+        return due
 
     def clear(self, kind: str | None = None) -> int:
         """Remove the faults of `kind` (None: all); frames held back by `delay` are dropped too."""
@@ -159,9 +243,11 @@ class FaultInjector:
         """The frames to send this period instead of `frames`."""
         out = [OutFrame(i, d) for i, d in frames]
         for fault in self.faults:
+            if fault.kind in NODE_KINDS:
+                continue
             if fault.active(t) or (fault.kind == "delay" and fault.held) or (fault.kind == "bus_off" and fault.started):
                 out = self._apply(fault, t, out)
-        self.faults = [f for f in self.faults if not f.finished(t)]
+        self.faults = [f for f in self.faults if f.kind in NODE_KINDS or not f.finished(t)]
         return out
 
     def _matches(self, fault: Fault, frame: OutFrame) -> bool:
@@ -239,7 +325,6 @@ class FaultInjector:
             return [OutFrame(CAN_ERR_PROT | CAN_ERR_BUSERROR, bytes(8), True) for _ in range(n)]
         frames = []
         for _ in range(n):
-            frames.append(OutFrame(*self.codec.encode("command", {"force_n": 0.0, "enable": False, "quick_stop": False},
-                                                      self._command_counter)))
+            frames.append(OutFrame(*self.targets.command(self._command_counter)))
             self._command_counter = (self._command_counter + 1) % 16
         return frames

@@ -9,26 +9,27 @@ valid command with enable = 0 (it acknowledges), so motion never resumes by itse
 
 from __future__ import annotations
 
-import math
-
 from cranegw.config import Config
 from cranegw.core.physics import CraneModel
 from cranegw.core.sensors import Measurement, Sensors
 from cranegw.protocol.dbc.codec import FrameCodec
 from cranegw.protocol.e2e import AliveCounter, E2EReceiver
+from sim_drive.faults import FrameTargets
+from sim_drive.plant import Plant
 
 
 class DriveNode:
     """One simulated drive with its crane. Times are the node's own clock in s (physics time in lockstep)."""
 
+    answers_at_once = False       # it sends once per period, whatever it received
+
     def __init__(self, cfg: Config, codec: FrameCodec | None = None):
         self.cfg = cfg
         self.codec = codec or FrameCodec(cfg.frames)
         self.period = cfg.daemon.period_s
-        self.model = CraneModel(cfg.sim.plant(cfg.crane), cfg.sim.model_step_s, math.radians(cfg.sim.initial_swing_deg))
         # the swing sensor reports its rate when the frame mapping carries one; else the gateway differentiates
         with_rate = self.codec.has_role("swing") and "swing_rate_rad_s" in self.codec.quantities("swing")
-        self.sensors = Sensors(cfg.sim.sensors, with_rate)
+        self.plant = Plant(cfg, with_rate)
         self.state = "DISABLED"
         self.fault_code = "NONE"
         self.force = 0.0                 # applied force, N
@@ -48,12 +49,32 @@ class DriveNode:
         own_hb = self.codec.period_s("drive_heartbeat") if self.codec.has_role("drive_heartbeat") else None
         self.heartbeat_period = own_hb
         self._next_heartbeat = 0.0
-        self._gust_done = cfg.sim.gust_time_s is None
-        self.sensors.sample(0.0, self.model.trolley_position, self.model.swing_angle, self.model.swing_rate)
+        self.command_ids = frozenset((self.codec.arbitration_id("command"),))
+        self.step_ids = self.command_ids          # a lockstep period steps on every command
+        self.gateway_heartbeat_id = self.codec.arbitration_id("gateway_heartbeat")
+
+    def fault_targets(self) -> FrameTargets:
+        return FrameTargets.of_codec(self.codec)
+
+    def repeat_frames(self, t: float) -> list[tuple[int, bytes]]:
+        """Lockstep without a command for long: this period's frames again, freshly counted."""
+        return self.output_frames(t)
+
+    def apply(self, fault: object) -> None:
+        """Node faults are CANopen's (the fault injector refuses them for this drive)."""
+        raise ValueError("the DBC drive has no node faults")
+
+    @property
+    def model(self) -> CraneModel:
+        return self.plant.model
+
+    @property
+    def sensors(self) -> Sensors:
+        return self.plant.sensors
 
     @property
     def t(self) -> float:
-        return self.model.t
+        return self.plant.t
 
     def on_frame(self, now: float, arbitration_id: int, data: bytes, is_extended_id: bool = False) -> bool:
         """Take a received frame; True when it was a valid command (lockstep steps on those)."""
@@ -107,22 +128,11 @@ class DriveNode:
             self._trip("COMMAND_TIMEOUT")
 
     def advance(self, duration: float) -> None:
-        """Physics for `duration` s with the applied force held; the gust (if configured) on the way."""
-        gust = self.cfg.sim.gust_time_s
-        t0 = self.model.t
-        if not self._gust_done and gust is not None and t0 <= gust < t0 + duration:
-            if gust > t0:
-                self.model.advance(self.force, gust - t0)
-            self.model.payload_impulse(self.cfg.sim.gust_impulse_n_s)
-            self._gust_done = True
-            self.model.advance(self.force, t0 + duration - self.model.t)
-        else:
-            self.model.advance(self.force, duration)
-        m = self.model
-        self.sensors.sample(m.t, m.trolley_position, m.swing_angle, m.swing_rate)
+        """Physics for `duration` s with the applied force held."""
+        self.plant.advance(self.force, duration)
 
     def reading(self) -> Measurement | None:
-        return self.sensors.read(self.model.t)
+        return self.plant.reading()
 
     def output_frames(self, now: float) -> list[tuple[int, bytes]]:
         """The frames of one period: encoder, swing, heartbeat (when due), status last: a lockstep gateway

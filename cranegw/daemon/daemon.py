@@ -77,7 +77,7 @@ class GatewayDaemon:
             deadline = time.monotonic() + timeout_s
             while self.gateway.state is GatewayState.MOVING and time.monotonic() < deadline:
                 await asyncio.sleep(self.period)
-        if self.gateway.state is GatewayState.HOLDING:
+        if self.gateway.state in (GatewayState.HOLDING, GatewayState.ENABLING):
             self.request("disable")
         await asyncio.sleep(3 * self.period)  # let the disabled commands go out
         self.stop()

@@ -17,7 +17,8 @@ Supervision (docs/SAFETY.md has the whole fault table): every input has a freshn
 frames are classified end to end by the protocol and `daemon.e2e_fault_after` bad ones in a row fault;
 error frames, bus-off, a foreign frame with our command ID, implausible sensor values,
 `daemon.send_fault_after` send failures in a row, a stalled control loop and a drive that reports
-FAULT or stops its heartbeat all latch FAULT.
+FAULT or stops its heartbeat all latch FAULT, and so does whatever the protocol's own supervision reports
+(`DriveProtocol.supervise`: CANopen's boot, SYNC and CiA 402 deadlines).
 """
 
 from __future__ import annotations
@@ -47,6 +48,7 @@ from cranegw.protocol.base import (
     DriveProtocol,
     Frame,
     ProtocolFault,
+    Received,
     Sample,
     inputs_of,
 )
@@ -73,7 +75,7 @@ class Gateway:
         self.inputs: dict[str, Input] = make_inputs(self.protocol.inputs, cfg)
         by_kind = {kind: [slot for slot in self.inputs.values() if slot.spec.kind == kind]
                    for kind in (POSITION, SWING, DRIVE_STATUS, HEARTBEAT)}
-        self._positions, self._swings = by_kind[POSITION], by_kind[SWING]
+        self._positions, self._swings, self._drive_status = by_kind[POSITION], by_kind[SWING], by_kind[DRIVE_STATUS]
         # supervised once their first sample is in: the drive's status, then the heartbeats
         self._supervised_after_start = by_kind[DRIVE_STATUS] + by_kind[HEARTBEAT]
         swing = inputs_of(self.protocol, SWING)
@@ -114,13 +116,7 @@ class Gateway:
         if result is None:
             return None
         if type(result) is not Sample:
-            if isinstance(result, ProtocolFault):
-                self._latch(now, result.reason)
-                return result.status
-            self.frames_rejected += 1
-            if result.in_row >= result.limit:
-                self._latch(now, f"{result.input}: {result.in_row} bad frames in a row ({result.status})")
-            return result.status
+            return self._not_a_sample(now, result)
         slot = self.inputs[result.input]
         kind = slot.spec.kind
         if kind == HEARTBEAT:
@@ -132,8 +128,23 @@ class Gateway:
                 self._latch(now, reason)
                 return "implausible"
         slot.values, slot.received_at, slot.fresh = result.values, now, True
-        if kind == DRIVE_STATUS and result.values["condition"] == "FAULT" and self.state is not GatewayState.FAULT:
-            self._latch(now, f"drive reports FAULT ({result.values['fault']})")
+        if kind == DRIVE_STATUS:
+            condition = result.values["condition"]
+            if condition == "FAULT" and self.state is not GatewayState.FAULT:
+                self._latch(now, f"drive reports FAULT ({result.values['fault']})")
+            elif condition != "ENABLED" and self.state.active and self.protocol.enable_handshake:
+                # enabled only after the drive confirmed it: a drive that leaves ENABLED by itself is a fault
+                detail = result.values.get("detail", condition)
+                self._latch(now, f"{slot.spec.label}: the drive left ENABLED ({detail})")
+        return result.status
+
+    def _not_a_sample(self, now: float, result: Received) -> str:
+        if isinstance(result, ProtocolFault):
+            self._latch(now, result.reason)
+            return result.status
+        self.frames_rejected += 1
+        if result.in_row >= result.limit:
+            self._latch(now, f"{result.input}: {result.in_row} bad frames in a row ({result.status})")
         return result.status
 
     def on_bus_failure(self, now: float, reason: str) -> None:
@@ -186,8 +197,8 @@ class Gateway:
                 return Reply(False, f"target {value:g} m outside the travel limits {lim.travel_min_m:g} … "
                                     f"{lim.travel_max_m:g} m")
         if not self.state.active:
-            return Reply(False, f"cannot move while {self.state.value}" +
-                         (f" ({self.fault})" if self.fault else ": enable first"))
+            hint = ": the drive is being enabled" if self.state is GatewayState.ENABLING else ": enable first"
+            return Reply(False, f"cannot move while {self.state.value}" + (f" ({self.fault})" if self.fault else hint))
         loss = self.swing_loss
         if loss.active and loss.speed_limit is None:
             if loss.reaction == "stop":
@@ -227,10 +238,13 @@ class Gateway:
             return Reply(False, f"{self.swing_loss.reason}: reset first")
         if self.state is not GatewayState.DISABLED:
             return Reply(True, f"already {self.state.value}")
-        gaps = missing(self.inputs, now)
+        gaps = self.protocol.not_ready() or missing(self.inputs, now)
         if gaps:
             return Reply(False, f"cannot enable: {gaps}")
         self._hold_here(self._law_time(now))
+        if self.protocol.enable_handshake:
+            self._set_state(now, GatewayState.ENABLING)
+            return Reply(True, "enabling: holding at zero force until the drive confirms")
         self._set_state(now, GatewayState.HOLDING)
         return Reply(True, "enabled, holding position")
 
@@ -273,9 +287,15 @@ class Gateway:
         """One control period at time `now`: returns the frames to send and the tick record for the log."""
         self.tick_index += 1
         self.missed_ticks += missed
+        for result in self.protocol.supervise(now):
+            self._not_a_sample(now, result)
         self._supervise(now)
+        if self.state is GatewayState.ENABLING and self._drives_enabled():
+            self._hold_here(self._law_time(now))
+            self._set_state(now, GatewayState.HOLDING)
         state = self.state
         active = state is GatewayState.HOLDING or state is GatewayState.MOVING
+        enabling = state is GatewayState.ENABLING
         swing_model = active and self.swing_loss.reason is not None
         commands = []
         measurements = []
@@ -292,7 +312,7 @@ class Gateway:
             else:
                 self._hold_axis(axis, now)
                 force = 0.0
-            commands.append(AxisCommand(force, active, self.state is GatewayState.FAULT))
+            commands.append(AxisCommand(force, active or enabling, self.state is GatewayState.FAULT))
             measurements.append(measurement)
         frames = self._frames(now, commands)
         axis = self.axes[0]
@@ -320,9 +340,13 @@ class Gateway:
             return measurement.swing_angle_rad
         return axis.law.planner.setpoint.swing_angle
 
+    def _drives_enabled(self) -> bool:
+        return all(slot.values.get("condition") == "ENABLED" for slot in self._drive_status)
+
     def _supervise(self, now: float) -> None:
-        """Freshness deadlines, while the drive is enabled (when disabled, `enable` checks them instead)."""
-        if not self.state.active:
+        """Freshness deadlines, while the drive is enabled or being enabled (when disabled, `enable` checks
+        them instead)."""
+        if not self.state.supervised:
             return
         timeout = self.cfg.daemon.encoder_timeout_periods * self.period
         if self.last_tick is not None and late(now - self.last_tick, timeout):
@@ -419,6 +443,8 @@ class Gateway:
         self.events.append(Event(now, kind, message, data or {}))
 
     def drain_events(self) -> list[Event]:
+        for time_s, message, data in self.protocol.notes():
+            self._event(time_s, "protocol", message, data)
         events, self.events = self.events, []
         return events
 
@@ -428,7 +454,11 @@ class Gateway:
 
     def lockstep_complete(self) -> bool:
         """A period's frames are in: every encoder, and the drive status (the drive sends it last). A lost
-        swing sensor then does not hold lockstep up (it is supervised like any other input)."""
+        swing sensor then does not hold lockstep up (it is supervised like any other input). A protocol that
+        knows better (which frames answer its own requests) says so itself."""
+        ready = self.protocol.lockstep_ready()
+        if ready is not None:
+            return ready
         return all(slot.fresh for slot in self.inputs.values() if slot.spec.kind in (POSITION, DRIVE_STATUS))
 
     def status(self, now: float) -> dict[str, Any]:
@@ -445,5 +475,5 @@ class Gateway:
             "ticks": self.tick_index, "missed_ticks": self.missed_ticks,
             "frames_rejected": self.frames_rejected, "send_failures": self.send_failures,
             "degraded": self.swing_loss.reason, "speed_limit_m_s": self.swing_loss.speed_limit,
-            "e2e": self.protocol.e2e_counts(),
+            "e2e": self.protocol.e2e_counts(), **self.protocol.status_info(),
         }

@@ -30,7 +30,7 @@ TICK_SCHEMA: dict[str, Any] = {
     "properties": {
         "tick": {"type": "integer"},
         "time_s": {**_EXACT, "description": "trajectory time (monotonic clock, or virtual in lockstep), s"},
-        "state": {"type": "string", "enum": ["DISABLED", "HOLDING", "MOVING", "FAULT"]},
+        "state": {"type": "string", "enum": ["DISABLED", "ENABLING", "HOLDING", "MOVING", "FAULT"]},
         "trolley_position_m": {**_EXACT, "description": "encoder position used, m"},
         "swing_angle_rad": {**_EXACT, "description": "measured swing angle used, rad"},
         "swing_rate_measured_rad_s": {**_NULLABLE, "description": "sensor swing rate used (null: estimated)"},

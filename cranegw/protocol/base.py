@@ -10,8 +10,17 @@ Inputs are what the gateway supervises, each with a kind:
 - `position`: an axis encoder; `values["position_m"]` (m);
 - `swing`: the swing sensor; `values["swing_angle_rad"]` and, when it has one, `values["swing_rate_rad_s"]`;
 - `drive_status`: a drive's state; `values["condition"]` (one of `DRIVE_CONDITIONS`), `values["fault"]`
-  (the drive's fault name, "NONE" without one) and `values["actual_force_n"]` (N);
+  (the drive's fault name, "NONE" without one) and `values["actual_force_n"]` (N); optionally
+  `values["detail"]`, the drive's state in the protocol's own words (for messages);
 - `heartbeat`: a node's life sign; `values["condition"]`.
+
+A protocol with states of its own (CANopen: boot over many ticks, the CiA 402 enable handshake, SYNC,
+deadlines of its own) uses the optional parts: `supervise` (what it detects at the start of a tick),
+`not_ready` (why the drives cannot be enabled yet), `enable_handshake` (the gateway passes through
+ENABLING until every drive status reports ENABLED, and faults when one leaves ENABLED while enabled),
+`lockstep_ready` (which frames a lockstep tick waits for), `periodic_frames` (frames for the interface's
+own periodic sender), `notes` (what it reports for the event log), `status_info` and `describe` (a frame
+in its own words, for the log).
 """
 
 from __future__ import annotations
@@ -25,6 +34,7 @@ from cranegw.config import Config
 
 POSITION, SWING, DRIVE_STATUS, HEARTBEAT = "position", "swing", "drive_status", "heartbeat"
 DRIVE_CONDITIONS = ("DISABLED", "ENABLED", "QUICK_STOP", "FAULT")
+HEARTBEAT_TIMEOUT_PERIODS = 1.5     # a heartbeat is late after this many of its cycle times
 
 
 class Frame(NamedTuple):
@@ -102,6 +112,7 @@ class DriveProtocol(ABC):
     name: ClassVar[str]
     inputs: tuple[InputSpec, ...]
     sync_id: int | None = None    # the frame that triggers a tick under daemon.tick_source: sync
+    enable_handshake: ClassVar[bool] = False   # the drives confirm enabling over ticks (gateway state ENABLING)
 
     @abstractmethod
     def receive(self, now: float, arbitration_id: int, data: bytes, is_extended_id: bool = False,
@@ -141,6 +152,36 @@ class DriveProtocol(ABC):
         """Per protected input, how many frames had each end-to-end result (for `status`)."""
         return {}
 
+    def supervise(self, now: float) -> list[ProtocolFault | Rejection]:
+        """At the start of every tick, in every gateway state: what the protocol's own deadlines found."""
+        return []
+
+    def not_ready(self) -> str:
+        """Why the drives cannot be enabled now ("" when they can), e.g. a boot still running."""
+        return ""
+
+    def lockstep_ready(self) -> bool | None:
+        """Lockstep: whether the frames the next tick waits for are in; None: the gateway decides from its
+        inputs (every position and drive status fresh)."""
+        return None
+
+    def periodic_frames(self) -> list[tuple[Frame, float]]:
+        """Frames (with their period, s) that the daemon hands to the interface's periodic sender (the
+        kernel's broadcast manager) instead of sending them from the tick."""
+        return []
+
+    def notes(self) -> list[tuple[str, dict[str, Any]]]:
+        """What happened since the last call that the event log should say: (message, data) pairs."""
+        return []
+
+    def status_info(self) -> dict[str, Any]:
+        """Keys added to the gateway's `status` reply."""
+        return {}
+
+    def describe(self, arbitration_id: int, data: bytes) -> dict[str, Any] | None:
+        """A frame in the protocol's own words, for the log; None: nothing to add to the raw frame."""
+        return None
+
 
 def inputs_of(protocol: DriveProtocol, kind: str) -> list[InputSpec]:
     return [spec for spec in protocol.inputs if spec.kind == kind]
@@ -151,6 +192,6 @@ def swing_has_rate(protocol: DriveProtocol) -> bool:
     return any("swing_rate_rad_s" in spec.quantities for spec in inputs_of(protocol, SWING))
 
 
-__all__ = ["DRIVE_CONDITIONS", "DRIVE_STATUS", "HEARTBEAT", "POSITION", "SAFE_COMMAND", "SWING", "AxisCommand",
-           "CommandError", "DriveProtocol", "Frame", "InputSpec", "ProtocolFault", "Received", "Rejection",
-           "Sample", "inputs_of", "swing_has_rate"]
+__all__ = ["DRIVE_CONDITIONS", "DRIVE_STATUS", "HEARTBEAT", "HEARTBEAT_TIMEOUT_PERIODS", "POSITION", "SAFE_COMMAND",
+           "SWING", "AxisCommand", "CommandError", "DriveProtocol", "Frame", "InputSpec", "ProtocolFault", "Received",
+           "Rejection", "Sample", "inputs_of", "swing_has_rate"]

@@ -18,6 +18,7 @@ from cranegw.config import Config
 from cranegw.protocol.base import (
     DRIVE_STATUS,
     HEARTBEAT,
+    HEARTBEAT_TIMEOUT_PERIODS,
     POSITION,
     SWING,
     AxisCommand,
@@ -34,7 +35,6 @@ from cranegw.protocol.dbc.codec import FrameCodec
 from cranegw.protocol.e2e import COUNTER_MODULUS, AliveCounter, E2EReceiver
 
 DEFAULT_HEARTBEAT_PERIOD_S = 0.05   # when the DBC gives the gateway heartbeat no cycle time
-HEARTBEAT_TIMEOUT_PERIODS = 1.5     # a heartbeat is late after this many of its cycle times
 
 # input name → (role, kind, label); the trolley axis's roles
 _INPUTS = (("encoder", POSITION, "encoder"), ("swing", SWING, "swing sensor"), ("status", DRIVE_STATUS, "drive status"),
