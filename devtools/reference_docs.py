@@ -29,7 +29,7 @@ def _default(value: object) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, str) and value.startswith(str(DEFAULT_DBC.parent)):
-        return "built-in `cranegw.dbc`"
+        return f"built-in `{Path(value).name}`"
     if value == {}:
         return "{} (built-in)"
     return f"`{value}`"

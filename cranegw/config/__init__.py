@@ -10,10 +10,15 @@ from cranegw.config.loading import (
 )
 from cranegw.config.schema import (
     DEFAULT_DBC,
+    EDS_DIR,
     PLANNERS,
     PROTOCOLS,
     TICK_SOURCES,
     BusConfig,
+    CanopenConfig,
+    CanopenDriveConfig,
+    CanopenEncoderConfig,
+    CanopenInclinometerConfig,
     Config,
     ControllerConfig,
     CraneConfig,
@@ -27,7 +32,8 @@ from cranegw.config.schema import (
 )
 
 __all__ = [
-    "DEFAULT_DBC", "PLANNERS", "PROTOCOLS", "TICK_SOURCES", "BusConfig", "Config", "ConfigError",
+    "DEFAULT_DBC", "EDS_DIR", "PLANNERS", "PROTOCOLS", "TICK_SOURCES", "BusConfig", "CanopenConfig",
+    "CanopenDriveConfig", "CanopenEncoderConfig", "CanopenInclinometerConfig", "Config", "ConfigError",
     "ControllerConfig", "CraneConfig", "DaemonConfig", "FramesConfig", "LimitsConfig", "PlannerConfig",
     "ReferenceConfig", "SensorConfig", "SimConfig", "config_from_mapping", "config_to_mapping", "gain_bound",
     "load_config", "with_overrides",

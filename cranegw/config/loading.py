@@ -155,7 +155,17 @@ def load_config(path: str | Path | None) -> Config:
     dbc = Path(cfg.frames.dbc)
     if not dbc.is_absolute():
         cfg = dataclasses.replace(cfg, frames=dataclasses.replace(cfg.frames, dbc=str((p.parent / dbc).resolve())))
-    return cfg
+    return _eds_relative_to(cfg, p.parent)
+
+
+def _eds_relative_to(cfg: Config, directory: Path) -> Config:
+    """Every `canopen.*.eds` path relative to the config file's directory."""
+    nodes = {}
+    for f in dataclasses.fields(cfg.canopen):
+        node = getattr(cfg.canopen, f.name)
+        if dataclasses.is_dataclass(node) and not Path(node.eds).is_absolute():
+            nodes[f.name] = dataclasses.replace(node, eds=str((directory / node.eds).resolve()))
+    return dataclasses.replace(cfg, canopen=dataclasses.replace(cfg.canopen, **nodes)) if nodes else cfg
 
 
 def config_to_mapping(cfg: Any) -> dict:

@@ -16,6 +16,7 @@ import can
 
 PACKAGE_DATA = Path(__file__).resolve().parents[1] / "data"
 DEFAULT_DBC = PACKAGE_DATA / "cranegw.dbc"
+EDS_DIR = PACKAGE_DATA / "canopen"
 
 
 def _key(default: Any, doc: str, unit: str = "", lo: float | None = None, hi: float | None = None,
@@ -185,12 +186,89 @@ class DaemonConfig:
     lock_memory: bool = _key(False, "mlockall() when the system permits")
 
 
-PROTOCOLS = ("dbc",)
+PDO_SETUPS = ("configure", "check")
+MOTOR_KINDS = ("linear", "rotary")
+
+
+@dataclass(frozen=True)
+class CanopenDriveConfig:
+    """A CiA 402 servo drive in cyclic synchronous torque (CST): RPDO1 controlword + target torque, TPDO1
+    statusword + torque actual, TPDO2 position actual + velocity actual."""
+
+    node_id: int = _key(1, "CANopen node ID", "", 1, 127)
+    eds: str = _key(str(EDS_DIR / "cranegw-drive-402.eds"), "EDS file of the drive (relative paths: to the config "
+                    "file)")
+    motor: str = _key("linear", "linear: 0x6076 is the rated force in mN; rotary: the rated torque in mNm, turned "
+                      "into force by radius_m, gear_ratio and efficiency", choices=MOTOR_KINDS)
+    radius_m: float = _key(0.05, "rotary: radius of the wheel or drum that moves the trolley", "m", 0.0, 10.0,
+                           lo_open=True)
+    gear_ratio: float = _key(1.0, "rotary: motor turns per wheel turn", "", 0.0, 1e4, lo_open=True)
+    efficiency: float = _key(1.0, "rotary: mechanical efficiency η of the gear and wheel (T = F·r / (i·η))", "",
+                             0.0, 1.0, lo_open=True)
+    increments_per_m: float = _key(100000.0, "position actual 0x6064 increments per m of trolley travel (and "
+                                   "velocity actual 0x606C increments/s per m/s)", "1/m", 0.0, 1e12, lo_open=True)
+    max_torque_permille: int | None = _key(None, "max torque 0x6072 written at boot, ‰ of the rated torque (none: "
+                                           "controller.force_limit_n in ‰, rounded up)", "‰", 1, 32767)
+    quick_stop_option: int = _key(2, "quick stop option code 0x605A written at boot (2: ramp, then Switch on "
+                                  "disabled; 6: ramp, then stay in Quick stop active)", "", -32768, 32767)
+    abort_connection_option: int = _key(3, "abort connection option code 0x6007 written at boot: the drive's "
+                                        "reaction to the gateway's heartbeat lost (0 none, 1 fault, 2 disable "
+                                        "voltage, 3 quick stop)", "", 0, 3)
+
+
+@dataclass(frozen=True)
+class CanopenEncoderConfig:
+    """A CiA 406 encoder on the axis: TPDO1 position value 0x6004."""
+
+    node_id: int | None = _key(2, "CANopen node ID (none: the axis position is the drive's position actual "
+                               "0x6064)", "", 1, 127)
+    eds: str = _key(str(EDS_DIR / "cranegw-encoder-406.eds"), "EDS file of the encoder (relative paths: to the "
+                    "config file)")
+    increments_per_m: float = _key(100000.0, "position value 0x6004 increments per m of trolley travel", "1/m",
+                                   0.0, 1e12, lo_open=True)
+
+
+@dataclass(frozen=True)
+class CanopenInclinometerConfig:
+    """A CiA 410 swing sensor (a rope-angle sensor at the trolley): TPDO1 slope long16 0x6010."""
+
+    node_id: int | None = _key(3, "CANopen node ID (none: no swing sensor)", "", 1, 127)
+    eds: str = _key(str(EDS_DIR / "cranegw-inclinometer-410.eds"), "EDS file of the swing sensor (relative "
+                    "paths: to the config file)")
+    resolution_mdeg: int = _key(10, "resolution 0x6000 written at boot, in 0.001° (10: the slope 0x6010 counts "
+                                "0.01°)", "m°", 1, 1000)
+
+
+@dataclass(frozen=True)
+class CanopenConfig:
+    """The CANopen network: the gateway is its NMT master, SYNC producer and heartbeat consumer."""
+
+    master_node_id: int = _key(127, "the gateway's own node ID: its heartbeat is 0x700 + this, and the drive's "
+                               "heartbeat consumer 0x1016 watches it", "", 1, 127)
+    heartbeat_ms: int = _key(50, "heartbeat producer time 0x1017 written to every node, and the gateway's own; "
+                             "a heartbeat missing for 1.5 of these faults", "ms", 10, 10000)
+    pdo_setup: str = _key("configure", "at boot: configure = write the PDO maps and communication parameters, then "
+                          "read them back; check = only read and compare (a drive configured by its own tool)",
+                          choices=PDO_SETUPS)
+    sdo_timeout_s: float = _key(0.1, "an SDO answer later than this at boot faults", "s", 0.001, 10.0)
+    boot_timeout_s: float = _key(2.0, "boot-up after NMT reset communication, and the first PDOs after NMT start, "
+                                 "later than this fault", "s", 0.01, 60.0)
+    state_timeout_s: float = _key(0.5, "a CiA 402 step (shutdown, switch on, enable operation, fault reset) not "
+                                  "confirmed by the statusword within this faults", "s", 0.001, 10.0)
+    tpdo_missing_fault_after: int = _key(1, "SYNCs in a row after which a TPDO did not arrive before the next tick "
+                                         "→ FAULT", "", 1, 100)
+    trolley_drive: CanopenDriveConfig = field(default_factory=CanopenDriveConfig)
+    trolley_encoder: CanopenEncoderConfig = field(default_factory=CanopenEncoderConfig)
+    swing_sensor: CanopenInclinometerConfig = field(default_factory=CanopenInclinometerConfig)
+
+
+PROTOCOLS = ("dbc", "canopen")
 
 
 @dataclass(frozen=True)
 class Config:
-    protocol: str = _key("dbc", "drive protocol on the bus: dbc = the frames of `frames.dbc` with E2E protection",
+    protocol: str = _key("dbc", "drive protocol on the bus: dbc = the frames of `frames.dbc` with E2E protection; "
+                         "canopen = CiA 402 drive (CST), CiA 406 encoder, CiA 410 swing sensor (`canopen.*`)",
                          choices=PROTOCOLS)
     crane: CraneConfig = field(default_factory=CraneConfig)
     planner: PlannerConfig = field(default_factory=PlannerConfig)
@@ -199,6 +277,7 @@ class Config:
     sim: SimConfig = field(default_factory=SimConfig)
     bus: BusConfig = field(default_factory=BusConfig)
     frames: FramesConfig = field(default_factory=FramesConfig)
+    canopen: CanopenConfig = field(default_factory=CanopenConfig)
     daemon: DaemonConfig = field(default_factory=DaemonConfig)
     source: str = field(default="<built-in defaults>", compare=False, metadata={"internal": True})
 

@@ -12,7 +12,8 @@ from cranegw.config import Config
 from cranegw.protocol.base import DriveProtocol
 
 # protocol name → "module:class", imported when first used
-PLUGINS = {"dbc": "cranegw.protocol.dbc.protocol:DbcProtocol"}
+PLUGINS = {"dbc": "cranegw.protocol.dbc.protocol:DbcProtocol",
+           "canopen": "cranegw.protocol.canopen.protocol:CanopenProtocol"}
 
 
 def protocol_class(name: str) -> type[DriveProtocol]:

@@ -1,0 +1,220 @@
+"""The nodes of a CANopen crane, from the config and their EDS files: roles, labels, PDO maps, scaling.
+
+The gateway needs, per axis, a CiA 402 drive and (optionally) a CiA 406 encoder, and one CiA 410 swing
+sensor for the crane (optional). `AXES` names each axis's config sections: a second axis is a row here
+plus its `canopen.<axis>_drive` and `canopen.<axis>_encoder` sections (the schema's dataclasses), not new
+code. The inputs of the first axis (the trolley) keep the DBC protocol's names (`encoder`, `status`,
+`swing`), so that tick records and tools read the same keys on both protocols; another axis's carry its
+name as a prefix (`bridge_encoder`).
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from canopen import import_od
+from canopen.objectdictionary import ObjectDictionary, ODArray, ODRecord, ODVariable
+
+from cranegw.config import CanopenConfig, CanopenDriveConfig, CanopenEncoderConfig, Config
+from cranegw.protocol.canopen.objects import (
+    CONTROLWORD,
+    ENCODER_POSITION,
+    INCLINOMETER_SLOPE,
+    POSITION_ACTUAL,
+    RPDO_BASES,
+    RPDO_COMM,
+    RPDO_MAP,
+    STATUSWORD,
+    TARGET_TORQUE,
+    TORQUE_ACTUAL,
+    TPDO_BASES,
+    TPDO_COMM,
+    TPDO_MAP,
+    VELOCITY_ACTUAL,
+    mapping_entry,
+)
+
+# axis name → (its drive's config section, its encoder's config section)
+AXES = (("trolley", "trolley_drive", "trolley_encoder"),)
+SWING_SECTION = "swing_sensor"
+FIRST_AXIS = AXES[0][0]
+
+
+class NodeError(ValueError):
+    """The config or an EDS does not describe nodes the gateway can drive (the message says which)."""
+
+
+@dataclass(frozen=True)
+class PdoEntry:
+    variable: ODVariable
+
+    @property
+    def mapping(self) -> int:
+        return mapping_entry(self.variable.index, self.variable.subindex, len(self.variable))
+
+    def describe(self) -> str:
+        return f"0x{self.variable.index:04X}:{self.variable.subindex:02X} {self.variable.name}"
+
+
+@dataclass(frozen=True)
+class Pdo:
+    """One PDO as the gateway sets it up: transmission type 1 (every SYNC)."""
+
+    transmit: bool                 # a TPDO (the node sends it), else an RPDO
+    number: int                    # 1 … 4
+    cob_id: int
+    entries: tuple[PdoEntry, ...]
+    layout: struct.Struct          # the entries, little-endian, one after the other
+
+    @property
+    def comm_index(self) -> int:
+        return (TPDO_COMM if self.transmit else RPDO_COMM) + self.number - 1
+
+    @property
+    def map_index(self) -> int:
+        return (TPDO_MAP if self.transmit else RPDO_MAP) + self.number - 1
+
+    @property
+    def name(self) -> str:
+        return f"{'T' if self.transmit else 'R'}PDO{self.number} (0x{self.cob_id:03X})"
+
+
+@dataclass
+class NodeSpec:
+    """One node: its ID, role (drive, encoder, inclinometer), axis, EDS and PDOs."""
+
+    node_id: int
+    role: str
+    axis: str | None
+    name: str                      # "trolley drive"
+    section: str                   # its config section: canopen.<section>
+    od: ObjectDictionary
+    eds: str
+    tpdos: tuple[Pdo, ...] = ()
+    rpdos: tuple[Pdo, ...] = ()
+    inputs: dict[str, str] = field(default_factory=dict)   # what its frames feed: "status" → input name, …
+
+    @property
+    def label(self) -> str:
+        return f"node {self.node_id} ({self.name})"
+
+    def variable(self, index: int, subindex: int = 0) -> ODVariable:
+        """The object of the EDS; `NodeError` when the EDS lacks it."""
+        try:
+            obj = self.od[index]
+            if isinstance(obj, (ODRecord, ODArray)):
+                obj = obj[subindex]
+        except KeyError:
+            raise NodeError(f"{self.label}: {self.eds} has no object 0x{index:04X}:{subindex:02X}") from None
+        return obj
+
+
+def input_name(axis: str | None, what: str) -> str:
+    """The gateway input of an axis's node: `encoder` on the first axis, `bridge_encoder` on another."""
+    return what if axis in (None, FIRST_AXIS) else f"{axis}_{what}"
+
+
+def _od(eds: str, node_id: int, label: str) -> ObjectDictionary:
+    path = Path(eds)
+    if not path.is_file():
+        raise NodeError(f"{label}: EDS {eds}: no such file")
+    try:
+        return import_od(str(path), node_id)
+    except Exception as exc:  # configparser, ValueError, KeyError: whatever a broken EDS raises
+        raise NodeError(f"{label}: EDS {eds} cannot be read: {exc}") from None
+
+
+def _pdo(node: NodeSpec, transmit: bool, number: int, objects: tuple[int, ...]) -> Pdo:
+    entries = tuple(PdoEntry(node.variable(index)) for index in objects)
+    formats = []
+    for entry in entries:
+        fmt = ODVariable.STRUCT_TYPES.get(entry.variable.data_type)
+        if not isinstance(fmt, struct.Struct) or entry.variable.data_type in (0x08, 0x11):
+            raise NodeError(f"{node.label}: {entry.describe()} has data type 0x{entry.variable.data_type or 0:04X}, "
+                            "not an integer of 8, 16, 32 or 64 bits")
+        formats.append(fmt.format.lstrip("<"))
+    layout = struct.Struct("<" + "".join(formats))
+    if layout.size > 8:
+        raise NodeError(f"{node.label}: PDO {number} would hold {layout.size} bytes (8 at most)")
+    base = (TPDO_BASES if transmit else RPDO_BASES)[number - 1]
+    return Pdo(transmit, number, base + node.node_id, entries, layout)
+
+
+def _node(section: str, node_cfg: CanopenDriveConfig | CanopenEncoderConfig, role: str, axis: str | None,
+          name: str) -> NodeSpec:
+    node_id = node_cfg.node_id
+    label = f"node {node_id} ({name}, canopen.{section})"
+    return NodeSpec(node_id, role, axis, name, section, _od(node_cfg.eds, node_id, label), node_cfg.eds)
+
+
+def crane_nodes(cfg: Config) -> list[NodeSpec]:
+    """Every node of the configured crane, drives first; `NodeError` names the first problem."""
+    co: CanopenConfig = cfg.canopen
+    nodes: list[NodeSpec] = []
+    for axis, drive_section, encoder_section in AXES:
+        drive_cfg = getattr(co, drive_section)
+        encoder_cfg = getattr(co, encoder_section)
+        drive = _node(drive_section, drive_cfg, "drive", axis, f"{axis} drive")
+        drive.rpdos = (_pdo(drive, False, 1, (CONTROLWORD, TARGET_TORQUE)),)
+        drive.tpdos = (_pdo(drive, True, 1, (STATUSWORD, TORQUE_ACTUAL)),
+                       _pdo(drive, True, 2, (POSITION_ACTUAL, VELOCITY_ACTUAL)))
+        drive.inputs = {"status": input_name(axis, "status"), "heartbeat": input_name(axis, "drive_heartbeat")}
+        nodes.append(drive)
+        if encoder_cfg.node_id is None:
+            drive.inputs["position"] = input_name(axis, "encoder")
+        else:
+            encoder = _node(encoder_section, encoder_cfg, "encoder", axis, f"{axis} encoder")
+            encoder.tpdos = (_pdo(encoder, True, 1, (ENCODER_POSITION,)),)
+            encoder.inputs = {"position": input_name(axis, "encoder"),
+                              "heartbeat": input_name(axis, "encoder_heartbeat")}
+            nodes.append(encoder)
+    swing = co.swing_sensor
+    if swing.node_id is not None:
+        sensor = _node(SWING_SECTION, swing, "inclinometer", None, "swing sensor")
+        sensor.tpdos = (_pdo(sensor, True, 1, (INCLINOMETER_SLOPE,)),)
+        sensor.inputs = {"swing": "swing", "heartbeat": "swing_heartbeat"}
+        nodes.append(sensor)
+    ids = [node.node_id for node in nodes] + [co.master_node_id]
+    for node in nodes:
+        if ids.count(node.node_id) > 1:
+            raise NodeError(f"{node.label}: node ID {node.node_id} is used twice (canopen.master_node_id included)")
+    return nodes
+
+
+def interpolation_period(period_s: float) -> tuple[int, int]:
+    """0x60C2:01 (value, U8) and :02 (index, I8) for the period: value × 10^index s, the coarsest exact one."""
+    for index in range(-3, -7, -1):
+        value = period_s / 10.0 ** index
+        if abs(value - round(value)) < 1e-6 and 1 <= round(value) <= 255:
+            return round(value), index
+    raise NodeError(f"daemon.period_s = {period_s:g}: not a whole number of ms, 0.1 ms, 10 µs or µs below 256 "
+                    "(the drive's interpolation period 0x60C2)")
+
+
+@dataclass(frozen=True)
+class DriveScaling:
+    """Force in N ↔ torque in ‰ of the rated torque 0x6076; position and velocity increments ↔ m, m/s."""
+
+    permille_per_n: float          # ‰ of the rated torque per N of trolley force
+    increments_per_m: float
+
+    @classmethod
+    def of(cls, drive: CanopenDriveConfig, rated: int) -> DriveScaling:
+        """`rated`: 0x6076, mN (linear motor) or mNm (rotary: T = F·r / (i·η))."""
+        metres = 1.0 if drive.motor == "linear" else drive.radius_m / (drive.gear_ratio * drive.efficiency)
+        return cls(1e6 * metres / rated, drive.increments_per_m)
+
+    def permille(self, force_n: float) -> float:
+        return force_n * self.permille_per_n
+
+    def force_n(self, permille: int) -> float:
+        return permille / self.permille_per_n
+
+    def max_torque_permille(self, drive: CanopenDriveConfig, force_limit_n: float) -> int:
+        """0x6072 as written at boot: the configured value, else the force limit rounded up to a whole ‰."""
+        if drive.max_torque_permille is not None:
+            return drive.max_torque_permille
+        return min(32767, math.ceil(self.permille(force_limit_n) - 1e-9))
