@@ -42,8 +42,7 @@ from cranegw.control.server import ControlServer
 from cranegw.daemon.daemon import GatewayDaemon
 from cranegw.gateway import Event, Gateway, GatewayState
 from sim_drive.faults import Fault, FaultInjector
-from sim_drive.node import DriveNode
-from sim_drive.shell import DriveShell
+from sim_drive.shell import DriveShell, simulated_drive
 
 
 class CoreRig:
@@ -52,8 +51,8 @@ class CoreRig:
         if planner is not None:
             self.cfg = with_overrides(self.cfg, planner={"kind": planner})
         self.gw = Gateway(self.cfg)
-        self.drive = DriveNode(self.cfg)
-        self.faults = FaultInjector(self.drive.codec)
+        self.drive = simulated_drive(self.cfg)
+        self.faults = FaultInjector(self.drive.fault_targets())
         self.period = self.cfg.daemon.period_s
         self.t0 = t0                 # the gateway's monotonic clock starts anywhere
         self.k = 0
@@ -64,7 +63,7 @@ class CoreRig:
         self.on_frame: list[Callable[[float, can.Message, str], None]] = []
         # "the log writer is behind": whoever steps the rig faster than real time waits while one is true
         self.backpressure: list[Callable[[], bool]] = []
-        self._heartbeat_id = self.drive.codec.arbitration_id("gateway_heartbeat")
+        self._heartbeat_id = self.drive.gateway_heartbeat_id
 
     @property
     def t(self) -> float:
@@ -129,6 +128,46 @@ class CoreRig:
         reply = self.gw.request(self.t, command, target).as_dict()
         self._flush_events()
         return reply
+
+
+class CanopenRig(CoreRig):
+    """A `CoreRig` on the CANopen protocol: the gateway and the simulated CANopen nodes frame by frame.
+
+    As in a lockstep shell, the nodes step on SYNC: each step, their frames (TPDOs of the last SYNC, SDO
+    answers, heartbeats, EMCYs) go to the gateway, the gateway ticks, its frames go to the nodes (the RPDO
+    dropped while the drive is muted), and on its SYNC the drive's watchdog runs and the physics advance one
+    period.
+    """
+
+    def __init__(self, cfg: Config | None = None, planner: str | None = None, t0: float = 0.0):
+        super().__init__(with_overrides(cfg or Config(), protocol="canopen"), planner, t0)
+
+    def _period(self) -> None:
+        now, drive = self.t, self.drive
+        for fault in self.faults.node_faults(drive.t):
+            drive.apply(fault)
+        for frame in self.faults.transform(drive.t, drive.output_frames(drive.t)):
+            status = self.gw.on_frame(now, frame.arbitration_id, frame.data, False, frame.is_error_frame)
+            self._frame_hooks(now, frame.arbitration_id, frame.data, "rx" if status is None else f"rx:{status}",
+                              frame.is_error_frame)
+        out, record = self.gw.tick(now)
+        stepped = False
+        for frame in out:
+            self._frame_hooks(now, frame.arbitration_id, frame.data, "tx")
+            if frame.arbitration_id == self._heartbeat_id and self.block_heartbeat:
+                continue
+            if frame.arbitration_id in drive.command_ids and not self.faults.accepts_commands(drive.t):
+                continue
+            stepped |= drive.on_frame(drive.t, frame.arbitration_id, frame.data)
+        deadline_ns = round(now * 1e9)
+        record.update(deadline_ns=deadline_ns, wake_ns=deadline_ns, lateness_s=0.0, compute_s=0.0)
+        for hook in self.on_tick:
+            hook(record)
+        self._flush_events()
+        if stepped:
+            drive.watchdog(drive.t)
+            drive.advance(self.period)
+        self.k += 1
 
 
 class RecordingRig(CoreRig):

@@ -9,7 +9,7 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from cranegw.config import ConfigError, load_config, with_overrides
+from cranegw.config import PROTOCOLS, ConfigError, load_config, with_overrides
 from cranegw.io.bus import BusError, open_bus, parse_bus_spec
 from cranegw.io.logfmt import setup_logging
 from sim_drive.faults import KINDS, parse_fault
@@ -29,6 +29,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="sim-drive", description="Simulated crane drive on a CAN bus")
     parser.add_argument("--config", help="YAML config (default: built-in, the paper's crane)")
     parser.add_argument("--bus", metavar="INTERFACE:CHANNEL", help="override bus.* (e.g. socketcan:vcan0)")
+    parser.add_argument("--protocol", choices=PROTOCOLS, help="override protocol: the DBC drive or the CANopen nodes")
     parser.add_argument("--lockstep", action="store_true",
                         help="advance one period per received command (for a gateway with tick_source lockstep)")
     parser.add_argument("--fault", action="append", default=[], metavar="KIND[:key=value,…]",
@@ -43,17 +44,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         faults = [parse_fault(spec) for spec in args.fault]
         cfg = load_config(args.config)
+        if args.protocol:
+            cfg = with_overrides(cfg, protocol=args.protocol)
         if args.bus:
             interface, channel = parse_bus_spec(args.bus)
             cfg = with_overrides(cfg, bus={"interface": interface, "channel": channel})
-        bus = open_bus(cfg.bus)
+        shell = DriveShell(cfg, None, lockstep=args.lockstep, faults=faults, fault_seed=args.fault_seed,
+                           control=args.control)
+        shell.bus = open_bus(cfg.bus)
     except (ConfigError, ValueError, BusError) as exc:
         print(f"sim-drive: {exc}", file=sys.stderr)
         return 2
-    log.info("simulated drive on %s:%s (%s)", cfg.bus.interface, cfg.bus.channel,
+    log.info("simulated %s drive on %s:%s (%s)", cfg.protocol, cfg.bus.interface, cfg.bus.channel,
              "lockstep" if args.lockstep else "real time")
-    asyncio.run(_serve(DriveShell(cfg, bus, lockstep=args.lockstep, faults=faults, fault_seed=args.fault_seed,
-                                  control=args.control)))
+    asyncio.run(_serve(shell))
     return 0
 
 

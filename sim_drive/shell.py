@@ -24,6 +24,7 @@ import can
 from cranegw.config import Config
 from cranegw.io.bus import BusPort
 from cranegw.io.ticker import PeriodicTicker
+from sim_drive.canopen.crane import CanopenCrane
 from sim_drive.faults import Fault, FaultInjector, OutFrame, fault_from_mapping
 from sim_drive.node import DriveNode
 
@@ -35,6 +36,11 @@ LOCKSTEP_REPUBLISH_S = 2.5
 CONTROL_LINE_MAX = 4096
 
 log = logging.getLogger("sim-drive")
+
+
+def simulated_drive(cfg: Config) -> DriveNode | CanopenCrane:
+    """The simulated drive (and its sensors) of the configured protocol."""
+    return CanopenCrane(cfg) if cfg.protocol == "canopen" else DriveNode(cfg)
 
 
 class DriveShell:
@@ -49,15 +55,14 @@ class DriveShell:
         self.cfg = cfg
         self.bus = bus
         self.lockstep = lockstep
-        self.node = DriveNode(cfg)
-        self.faults = FaultInjector(self.node.codec, fault_seed)
+        self.node = simulated_drive(cfg)
+        self.faults = FaultInjector(self.node.fault_targets(), fault_seed)
         for fault in faults:
             self.faults.add(fault, 0.0)
         self.control_path = control
         self.period = cfg.daemon.period_s
         self.port: BusPort | None = None
-        self.on_period: list[Callable[[float, DriveNode], None]] = []
-        self._command_id = self.node.codec.arbitration_id("command")
+        self.on_period: list[Callable[[float, DriveNode | CanopenCrane], None]] = []
         self._stopping = asyncio.Event()
         self.send_failures = 0
         self._period_frames: list[OutFrame] = []
@@ -66,17 +71,24 @@ class DriveShell:
         self._stopping.set()
 
     def _send(self, now: float) -> None:
+        for fault in self.faults.node_faults(self.node.t):
+            self.node.apply(fault)
         self._period_frames = self.faults.transform(self.node.t, self.node.output_frames(now))
         self._transmit(self._period_frames)
         for hook in self.on_period:
             hook(now, self.node)
+
+    def _answer(self, now: float) -> None:
+        """Real time, a node that answers at once: what the frames just received call for (TPDOs after SYNC,
+        SDO answers), now rather than at the next period."""
+        self._transmit(self.faults.transform(self.node.t, self.node.output_frames(now)))
 
     def _resend(self) -> None:
         """Lockstep, no command came: this period's frames again, freshly counted (an identical copy would be
         a repeat to the gateway's E2E check), but only those that went out: a frame the fault injector
         dropped stays dropped, and the re-send uses up no fault's count."""
         sent = {frame.arbitration_id for frame in self._period_frames if not frame.is_error_frame}
-        self._transmit([OutFrame(arbitration_id, data) for arbitration_id, data in self.node.output_frames(self.node.t)
+        self._transmit([OutFrame(arbitration_id, data) for arbitration_id, data in self.node.repeat_frames(self.node.t)
                         if arbitration_id in sent])
 
     def _transmit(self, frames: list[OutFrame]) -> None:
@@ -97,8 +109,9 @@ class DriveShell:
             received_at, msg = self.port.rx.popleft()
             if msg.is_error_frame:
                 continue
-            if not answering and msg.arbitration_id == self._command_id and not msg.is_extended_id:
-                commands += 1   # muted: the command is not taken, but a lockstep drive still steps its clock
+            if not answering and msg.arbitration_id in self.node.command_ids and not msg.is_extended_id:
+                # muted: the command is not taken, but a lockstep drive still steps its clock on it
+                commands += msg.arbitration_id in self.node.step_ids
                 continue
             if self.node.on_frame(now if self.lockstep else received_at, msg.arbitration_id, bytes(msg.data),
                                   msg.is_extended_id):
@@ -122,6 +135,7 @@ class DriveShell:
     async def _run_realtime(self) -> None:
         ticker = PeriodicTicker(self.period)
         node = self.node
+        answering = asyncio.create_task(self._answer_at_once()) if node.answers_at_once else None
         try:
             while not self._stopping.is_set():
                 _, missed = await ticker.wait()
@@ -132,6 +146,20 @@ class DriveShell:
                 self._send(now)
         finally:
             ticker.close()
+            if answering is not None:
+                answering.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await answering
+
+    async def _answer_at_once(self) -> None:
+        while not self._stopping.is_set():
+            await self.port.wait(0.05)
+            if self.port.rx:
+                now = time.monotonic()
+                self._drain(now)
+                self._answer(now)
+            elif self.port.error is not None:
+                return
 
     async def _run_lockstep(self) -> None:
         node = self.node

@@ -94,9 +94,13 @@ async def run_demo(cfg: Config, target: float = 0.6, duration_s: float = 15.0, r
     loop = asyncio.get_running_loop()
     started = loop.time()
     async with crane:
-        while not daemon.gateway.ready():
+        while not daemon.gateway.ready() or daemon.gateway.protocol.not_ready():
+            if crane.finished() or daemon.gateway.state is GatewayState.FAULT:
+                raise RuntimeError(f"demo: the gateway did not come up: {daemon.gateway.fault}")
             await asyncio.sleep(cfg.daemon.period_s)
         _check(daemon.request("enable"))
+        while daemon.gateway.state is GatewayState.ENABLING:
+            await asyncio.sleep(cfg.daemon.period_s)
         _check(daemon.request("move", target))
         move_started.append(daemon.now())
         while daemon.now() - move_started[0] < duration_s:

@@ -14,7 +14,7 @@ import can
 from cranegw.cli import exitcodes
 from cranegw.cli.exitcodes import ExitCode
 from cranegw.cli.operator import add_operator_commands, finite_float, positive_float
-from cranegw.config import PLANNERS, TICK_SOURCES, Config, ConfigError, load_config, with_overrides
+from cranegw.config import PLANNERS, PROTOCOLS, TICK_SOURCES, Config, ConfigError, load_config, with_overrides
 
 INDEX_MEANING = {
     "xf_m": "final trolley position, m", "final_error_m": "xf − target, m",
@@ -37,6 +37,8 @@ def _config(args: argparse.Namespace) -> Config:
     cfg = load_config(args.config)
     if getattr(args, "planner", None):
         cfg = with_overrides(cfg, planner={"kind": args.planner})
+    if getattr(args, "protocol", None):
+        cfg = with_overrides(cfg, protocol=args.protocol)
     return cfg
 
 
@@ -189,6 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--socket", metavar="PATH", help="override daemon.socket (control socket path)")
     run.add_argument("--log-dir", metavar="DIR", help="override daemon.log_dir (MCAP files)")
     run.add_argument("--planner", choices=PLANNERS, help="override planner.kind")
+    run.add_argument("--protocol", choices=PROTOCOLS, help="override protocol (the drive protocol on the bus)")
     run.add_argument("--tick-source", choices=TICK_SOURCES, help="override daemon.tick_source")
     run.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     run.set_defaults(func=_cmd_run)
@@ -196,6 +199,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="daemon + simulated drive in one process on a virtual bus: move to 0.6 m")
     demo.add_argument("--config", help="YAML config (default: built-in, the paper's crane)")
     demo.add_argument("--planner", choices=PLANNERS, help="override planner.kind")
+    demo.add_argument("--protocol", choices=PROTOCOLS, help="override protocol (the drive protocol on the bus)")
     demo.add_argument("--target", type=finite_float, default=0.6, help="target trolley position, m (0.6)")
     demo.add_argument("--duration", type=positive_float, default=15.0, help="time recorded after the move, s (15)")
     demo.add_argument("--realtime", action="store_true", help="timer ticks in real time instead of lockstep")

@@ -1,0 +1,455 @@
+"""The simulated CANopen crane: a CiA 402 drive, a CiA 406 encoder and a CiA 410 swing sensor on canopen's
+`LocalNode`, around one crane model (`sim_drive.plant`).
+
+Each node has its EDS as object dictionary, canopen's SDO server and NMT slave (boot-up, heartbeat from
+0x1017, NMT commands), canopen's EMCY producer and PDO maps (read from its own object dictionary at NMT
+start). What LocalNode leaves out is done here: TPDOs go out on SYNC (transmission type 1–240), a
+synchronous RPDO takes effect at the next SYNC, process values (statusword, positions, slope) are read
+through callbacks from the one store that holds them, and NMT reset communication restores the
+communication objects. The drive runs the CiA 402 state machine (`sim_drive.canopen.cia402`); in cyclic
+synchronous torque its target torque (‰ of 0x6076, clamped at 0x6072) is the force on the trolley.
+
+Its watchdogs, as a real drive is configured: no RPDO for `sim.watchdog_periods` periods while operation
+is enabled → FAULT with EMCY 0x8250 (RPDO timeout); the gateway's heartbeat (consumer 0x1016) lost → EMCY
+0x8130, and the abort connection option 0x6007 (1 fault, 2 disable voltage, 3 quick stop).
+
+The simulated 410 node stands for a rope-angle sensor at the trolley: an accelerometer-only inclinometer
+on the hook would read about zero swing (the specific force on a pendulum lies along the rope).
+
+The crane answers frames as `DriveNode` does (`on_frame`, `watchdog`, `advance`, `output_frames`), so that
+`sim_drive.shell.DriveShell` and the test rigs run either; here SYNC, not the command, is what steps a
+lockstep period.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+from canopen import LocalNode, import_od
+from canopen.objectdictionary import ODVariable
+from canopen.pdo.base import PdoMap
+from canopen.sdo.exceptions import SdoAbortedError
+
+from cranegw.config import Config
+from cranegw.core.sensors import Measurement
+from cranegw.protocol.canopen import objects as co
+from cranegw.protocol.canopen.nodes import DriveScaling, NodeSpec, crane_nodes
+from sim_drive.canopen.cia402 import FAULT, Cia402
+from sim_drive.canopen.network import FrameNetwork
+from sim_drive.faults import NODE_KINDS, Fault, FrameTargets
+from sim_drive.plant import Plant
+
+COMMUNICATION_OBJECTS = range(0x1000, 0x2000)
+VALUE_RANGE_EXCEEDED = 0x06090030
+RPDO_TIMEOUT, HEARTBEAT_ERROR = 0x8250, 0x8130
+
+
+class _Local(LocalNode):
+    """LocalNode whose SDO server refuses the objects a fault names (internal reads are not refused)."""
+
+    def __init__(self, node_id: int, od: Any):
+        super().__init__(node_id, od)
+        self.aborts: dict[tuple[int, int], int] = {}
+
+    def get_data(self, index: int, subindex: int, check_readable: bool = False) -> bytes:
+        if check_readable and (index, subindex) in self.aborts:
+            raise SdoAbortedError(self.aborts[(index, subindex)])
+        return super().get_data(index, subindex, check_readable)
+
+    def set_data(self, index: int, subindex: int, data: bytes, check_writable: bool = False) -> None:
+        if check_writable and (index, subindex) in self.aborts:
+            raise SdoAbortedError(self.aborts[(index, subindex)])
+        super().set_data(index, subindex, data, check_writable)
+
+
+class SimNode:
+    """One simulated node: EDS, SDO server, NMT slave with heartbeat, EMCY, TPDOs on SYNC."""
+
+    def __init__(self, network: FrameNetwork, spec: NodeSpec):
+        self.spec = spec
+        self.local = _Local(spec.node_id, import_od(spec.eds, spec.node_id))
+        network.add_node(self.local)
+        network.unsubscribe(co.NMT_ID, self.local.nmt.on_command)    # LocalNode's NMT sends no boot-up
+        network.subscribe(co.NMT_ID, self._on_nmt)
+        self.local.add_read_callback(self._read)
+        self.local.add_write_callback(self._write)
+        self.live: dict[tuple[int, int], Callable[[], int]] = {(co.ERROR_REGISTER, 0): lambda: self.error_register}
+        self.fixed: dict[tuple[int, int], int] = {}     # what a fault makes an object read
+        self.error_register = 0
+        self.tpdos: list[PdoMap] = []
+        self.latched: list[tuple[int, int, bytes]] = []  # the last synchronous RPDO, applied at the next SYNC
+        for pdo in self.local.rpdo.map.values():
+            pdo.add_callback(self._on_rpdo)
+
+    @property
+    def operational(self) -> bool:
+        return self.local.nmt.state == "OPERATIONAL"
+
+    # ---- NMT ----------------------------------------------------------------------------------------
+
+    def power_on(self) -> None:
+        self._reset(communication_only=False)
+
+    def _reset(self, communication_only: bool) -> None:
+        """Reset node or communication: the objects back to their EDS values, boot-up, pre-operational."""
+        store = self.local.data_store
+        for index in list(store):
+            if not communication_only or index in COMMUNICATION_OBJECTS:
+                del store[index]
+        self.tpdos = []
+        self.latched = []
+        self.left_operational()
+        self.local.nmt.send_command(co.NMT_RESET_COMMUNICATION)          # → INITIALISING: the boot-up message
+        self.local.nmt.send_command(co.NMT_COMMANDS["PRE-OPERATIONAL"])  # → heartbeat per 0x1017
+
+    def _on_nmt(self, can_id: int, data: bytes, timestamp: float) -> None:
+        if len(data) < 2 or data[1] not in (0, self.spec.node_id):
+            return
+        command = data[0]
+        if command in (co.NMT_COMMANDS["RESET"], co.NMT_RESET_COMMUNICATION):
+            self._reset(communication_only=command == co.NMT_RESET_COMMUNICATION)
+        elif command == co.NMT_START:
+            self.local.nmt.send_command(command)
+            self.local.tpdo.read()
+            self.local.rpdo.read()
+            self.tpdos = [p for p in self.local.tpdo.map.values() if p.enabled and 1 <= (p.trans_type or 0) <= 240]
+        elif command in (co.NMT_COMMANDS["STOPPED"], co.NMT_COMMANDS["PRE-OPERATIONAL"]):
+            if self.operational:
+                self.left_operational()
+            self.local.nmt.send_command(command)
+
+    def left_operational(self) -> None:
+        """What a node does when it stops being operational (a drive: its abort connection option)."""
+
+    # ---- objects ------------------------------------------------------------------------------------
+
+    def _read(self, index: int, subindex: int, od: Any) -> int | None:
+        key = (index, subindex)
+        if key in self.fixed:
+            return self.fixed[key]
+        getter = self.live.get(key)
+        return None if getter is None else getter()
+
+    def _write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
+        """Writes the node acts on (a drive's controlword, its mode); raises SdoAbortedError to refuse."""
+
+    def value(self, index: int, subindex: int = 0) -> int:
+        """An object's value from the one store (a live value, else what was written, else the EDS default)."""
+        obj = self.local.object_dictionary[index]
+        if not isinstance(obj, ODVariable):
+            obj = obj[subindex]
+        return obj.decode_raw(self.local.get_data(index, subindex))
+
+    # ---- PDOs ---------------------------------------------------------------------------------------
+
+    def _on_rpdo(self, pdo: PdoMap) -> None:
+        if self.operational:
+            self.latched = [(var.index, var.subindex, bytes(var.get_data())) for var in pdo]
+
+    def apply_rpdo(self, now: float) -> bool:
+        """SYNC: the synchronous RPDO received since the last one takes effect; True when there was one."""
+        latched, self.latched = self.latched, []
+        for index, subindex, data in latched:
+            self.local.set_data(index, subindex, data)
+        return bool(latched)
+
+    def transmit_tpdos(self) -> None:
+        if not self.operational:
+            return
+        get = self.local.get_data
+        for pdo in self.tpdos:
+            for var in pdo:
+                var.set_data(get(var.index, var.subindex))
+            pdo.transmit()
+
+    def sample(self, reading: Measurement | None) -> None:
+        """The sensor values at this SYNC."""
+
+    # ---- faults -------------------------------------------------------------------------------------
+
+    def emcy(self, code: int) -> None:
+        self.error_register |= 0x01 | (0x10 if code & 0xFF00 == 0x8100 else 0)
+        self.local.emcy.send(code, self.error_register)
+
+    def inject(self, fault: Fault) -> None:
+        kind = fault.kind
+        if kind == "emcy":
+            self.emcy(fault.code)
+        elif kind == "reboot":
+            self._reset(communication_only=False)
+        elif kind == "preop":
+            if self.operational:
+                self.left_operational()
+            self.local.nmt.send_command(co.NMT_COMMANDS["PRE-OPERATIONAL"])
+        elif kind == "sdo_abort":
+            self.local.aborts[(fault.index, fault.subindex)] = fault.code or VALUE_RANGE_EXCEEDED
+        elif kind == "device_type":
+            self.fixed[(co.DEVICE_TYPE, 0)] = fault.value
+        elif kind == "pdo_map":
+            # a fixed TPDO1 map that ignores writes: its first object mapped with half its length
+            first = self.local.object_dictionary[co.TPDO_MAP][1].default
+            self.fixed[(co.TPDO_MAP, 0)] = 1
+            self.fixed[(co.TPDO_MAP, 1)] = first & ~0xFF | max(8, (first & 0xFF) // 2)
+
+
+class SimDrive402(SimNode):
+    """The CiA 402 drive in cyclic synchronous torque, moving the crane model."""
+
+    def __init__(self, network: FrameNetwork, spec: NodeSpec, cfg: Config, master_node_id: int):
+        super().__init__(network, spec)
+        self.cfg = cfg
+        self.drive_cfg = getattr(cfg.canopen, spec.section)
+        self.period = cfg.daemon.period_s
+        self.device = Cia402()
+        self.mode = 0
+        self.error_code = 0
+        self.last_rpdo_at: float | None = None
+        self.consumer: tuple[int, float] | None = None   # (node watched, timeout s) from 0x1016:01
+        self.master_heartbeat_at: float | None = None
+        self.heartbeat_lost = False
+        self.position_m = 0.0
+        self.velocity_m_s = 0.0
+        self.master_node_id = master_node_id
+        per_m = self.drive_cfg.increments_per_m
+        self.live.update({
+            (co.STATUSWORD, 0): lambda: self.device.statusword,
+            (co.MODES_OF_OPERATION_DISPLAY, 0): lambda: self.mode,
+            (co.POSITION_ACTUAL, 0): lambda: round(self.position_m * per_m),
+            (co.VELOCITY_ACTUAL, 0): lambda: round(self.velocity_m_s * per_m),
+            (co.TORQUE_ACTUAL, 0): lambda: round(self.torque_permille()),
+            (co.ERROR_CODE, 0): lambda: self.error_code,
+        })
+
+    def _write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
+        value = od.decode_raw(data)
+        if index == co.CONTROLWORD:
+            was = self.device.state
+            self.device.evaluate(value)
+            if was == FAULT and self.device.state != FAULT:
+                self.error_code = 0
+                self.error_register = 0
+                self.local.emcy.reset()
+        elif index == co.MODES_OF_OPERATION:
+            if value not in (0, co.CST):
+                raise SdoAbortedError(VALUE_RANGE_EXCEEDED)     # the simulated drive has CST only
+            self.mode = value
+        elif index == co.QUICK_STOP_OPTION:
+            self.device.quick_stop_option = value
+        elif index == co.CONSUMER_HEARTBEAT and subindex == 1:
+            node, ms = value >> 16 & 0x7F, value & 0xFFFF
+            self.consumer = (node, ms / 1000.0) if node and ms else None
+            self.master_heartbeat_at = None
+
+    def torque_permille(self) -> float:
+        if not self.device.torque_on or self.mode != co.CST:
+            return 0.0
+        limit = self.value(co.MAX_TORQUE)
+        target = self.value(co.TARGET_TORQUE) + self.value(0x60B2)
+        return float(max(-limit, min(limit, target)))
+
+    @property
+    def force(self) -> float:
+        permille = self.torque_permille()
+        if permille == 0.0:
+            return 0.0
+        return DriveScaling.of(self.drive_cfg, self.value(co.RATED_TORQUE)).force_n(permille)
+
+    def apply_rpdo(self, now: float) -> bool:
+        if super().apply_rpdo(now):
+            self.last_rpdo_at = now
+            return True
+        return False
+
+    def on_heartbeat(self, now: float, node_id: int) -> None:
+        if self.consumer is not None and node_id == self.consumer[0]:
+            self.master_heartbeat_at = now
+            self.heartbeat_lost = False
+
+    def watchdog(self, now: float) -> None:
+        if self.device.torque_on:
+            limit = self.cfg.sim.watchdog_periods * self.period
+            if self.last_rpdo_at is None or now - self.last_rpdo_at > limit + 1e-9:
+                self.trip(RPDO_TIMEOUT)
+        if self.consumer is not None and self.master_heartbeat_at is not None and not self.heartbeat_lost \
+                and now - self.master_heartbeat_at > self.consumer[1] + 1e-9:
+            self.heartbeat_lost = True
+            self.emcy(HEARTBEAT_ERROR)
+            self.abort_connection(HEARTBEAT_ERROR)
+
+    def abort_connection(self, code: int) -> None:
+        option = self.value(co.ABORT_CONNECTION_OPTION)
+        if option == 1:
+            self.trip(code, emcy=False)
+        elif option == 2:
+            self.device.disable_voltage()
+        elif option == 3:
+            self.device.quick_stop()
+
+    def left_operational(self) -> None:
+        if self.device.torque_on:
+            self.abort_connection(HEARTBEAT_ERROR)
+        self.device.disable_voltage()
+
+    def trip(self, code: int, emcy: bool = True) -> None:
+        if self.device.state != FAULT:
+            self.device.trip()
+            self.error_code = code
+            if emcy:
+                self.emcy(code)
+
+    def inject(self, fault: Fault) -> None:
+        if fault.kind == "emcy":
+            self.trip(fault.code)
+        else:
+            super().inject(fault)
+
+
+class SimEncoder406(SimNode):
+    def __init__(self, network: FrameNetwork, spec: NodeSpec, cfg: Config):
+        super().__init__(network, spec)
+        per_m = getattr(cfg.canopen, spec.section).increments_per_m
+        self.position_m = 0.0
+        self.live[(co.ENCODER_POSITION, 0)] = lambda: round(self.position_m * per_m)
+
+    def sample(self, reading: Measurement | None) -> None:
+        if reading is not None:
+            self.position_m = reading.position_m
+
+
+class SimInclinometer410(SimNode):
+    def __init__(self, network: FrameNetwork, spec: NodeSpec):
+        super().__init__(network, spec)
+        self.angle_rad = 0.0
+        self.live[(co.INCLINOMETER_SLOPE, 0)] = self._slope
+
+    def _slope(self) -> int:
+        step_deg = self.value(co.INCLINOMETER_RESOLUTION) / 1000.0
+        return max(-32768, min(32767, round(math.degrees(self.angle_rad) / step_deg)))
+
+    def sample(self, reading: Measurement | None) -> None:
+        if reading is not None:
+            self.angle_rad = reading.swing_angle_rad
+
+
+class CanopenCrane:
+    """The crane's CANopen nodes on one `FrameNetwork`, stepped by SYNC in lockstep."""
+
+    answers_at_once = True        # in real time, SYNC and SDO requests are answered when they arrive
+
+    def __init__(self, cfg: Config):
+        self.cfg = cfg
+        self.period = cfg.daemon.period_s
+        self.plant = Plant(cfg, with_rate=False)
+        self.network = FrameNetwork()
+        self.nodes: dict[int, SimNode] = {}
+        self.drive: SimDrive402 | None = None
+        for spec in crane_nodes(cfg):
+            if spec.role == "drive":
+                node: SimNode = SimDrive402(self.network, spec, cfg, cfg.canopen.master_node_id)
+                self.drive = self.drive or node
+            elif spec.role == "encoder":
+                node = SimEncoder406(self.network, spec, cfg)
+            else:
+                node = SimInclinometer410(self.network, spec)
+            self.nodes[spec.node_id] = node
+        self.command_ids = frozenset(pdo.cob_id for n in self.nodes.values() for pdo in n.spec.rpdos)
+        self.step_ids = frozenset((co.SYNC_ID,))
+        self.gateway_heartbeat_id = co.HEARTBEAT_BASE + cfg.canopen.master_node_id
+        self._sync_pending = False
+        for node in self.nodes.values():
+            node.power_on()
+
+    @property
+    def t(self) -> float:
+        return self.plant.t
+
+    @property
+    def model(self) -> Any:
+        return self.plant.model
+
+    @property
+    def force(self) -> float:
+        return self.drive.force if self.drive is not None else 0.0
+
+    @property
+    def state(self) -> str:
+        return self.drive.device.state if self.drive is not None else "NONE"
+
+    @property
+    def fault_code(self) -> str:
+        code = self.drive.error_code if self.drive is not None else 0
+        return f"0x{code:04X} {co.error_text(code)}" if code else "NONE"
+
+    def on_frame(self, now: float, arbitration_id: int, data: bytes, is_extended_id: bool = False) -> bool:
+        """Take a received frame; True for SYNC (a lockstep period steps on it)."""
+        if is_extended_id:
+            return False
+        if arbitration_id == co.SYNC_ID:
+            for node in self.nodes.values():
+                node.apply_rpdo(now)
+            self._sync_pending = True
+            return True
+        if arbitration_id & 0x780 == co.HEARTBEAT_BASE:
+            for node in self.nodes.values():
+                if isinstance(node, SimDrive402):
+                    node.on_heartbeat(now, arbitration_id & 0x7F)
+        self.network.notify(arbitration_id, bytearray(data), now)
+        return False
+
+    def watchdog(self, now: float) -> None:
+        for node in self.nodes.values():
+            if isinstance(node, SimDrive402):
+                node.watchdog(now)
+
+    def advance(self, duration: float) -> None:
+        self.plant.advance(self.force, duration)
+        if self.drive is not None:
+            model = self.plant.model
+            self.drive.position_m, self.drive.velocity_m_s = model.trolley_position, model.trolley_velocity
+
+    def output_frames(self, now: float) -> list[tuple[int, bytes]]:
+        """What the nodes send now: SDO answers, boot-ups, EMCYs, heartbeats due, and after a SYNC the TPDOs."""
+        self.network.tick(now)
+        if self._sync_pending:
+            self._sync_pending = False
+            reading = self.plant.reading()
+            for node in self.nodes.values():
+                node.sample(reading)
+                node.transmit_tpdos()
+        return self.network.take()
+
+    def repeat_frames(self, t: float) -> list[tuple[int, bytes]]:
+        """Lockstep without SYNC for long: nothing to repeat (the gateway's SYNC paces every node)."""
+        return []
+
+    def apply(self, fault: Fault) -> None:
+        node = self.nodes.get(fault.node)
+        if node is None:
+            raise ValueError(f"fault {fault.kind}: no simulated node {fault.node} (nodes: "
+                             f"{', '.join(map(str, self.nodes))})")
+        node.inject(fault)
+
+    def fault_targets(self) -> FrameTargets:
+        roles: dict[str, int] = {}
+        for node in self.nodes.values():
+            spec = node.spec
+            heartbeat = co.HEARTBEAT_BASE + spec.node_id
+            if spec.role == "drive":
+                roles.update(status=spec.tpdos[0].cob_id, drive_position=spec.tpdos[1].cob_id,
+                             drive_heartbeat=heartbeat)
+            elif spec.role == "encoder":
+                roles.update(encoder=spec.tpdos[0].cob_id, encoder_heartbeat=heartbeat)
+            else:
+                roles.update(swing=spec.tpdos[0].cob_id, swing_heartbeat=heartbeat)
+        known = {co.NMT_ID, co.SYNC_ID, co.HEARTBEAT_BASE + self.cfg.canopen.master_node_id}
+        for node_id, node in self.nodes.items():
+            known |= {co.EMCY_BASE + node_id, co.SDO_TX_BASE + node_id, co.SDO_RX_BASE + node_id,
+                      co.HEARTBEAT_BASE + node_id, *(p.cob_id for p in (*node.spec.tpdos, *node.spec.rpdos))}
+        rpdo = self.drive.spec.rpdos[0] if self.drive is not None else None
+
+        def command(counter: int) -> tuple[int, bytes]:
+            return rpdo.cob_id, rpdo.layout.pack(0, 0)
+
+        return FrameTargets(roles, frozenset(known), command, NODE_KINDS)
