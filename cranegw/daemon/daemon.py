@@ -89,14 +89,37 @@ class GatewayDaemon:
         self._watchdog_interval = sdnotify.watchdog_timeout_s(os.environ, os.getpid())
         gc.collect()
         gc.freeze()  # start-up garbage is never collected again: no long GC pauses in the loop
+        periodic: list[can.broadcastmanager.CyclicSendTaskABC] = []
         try:
             self._send(self.gateway.protocol.start(self.now()))
+            periodic = self._start_periodic()
             async for tick in self._ticks():
                 self._tick(tick)
+            for task in periodic:
+                task.stop()
+            periodic = []
             self._send(self.gateway.protocol.stop(self.now()))
         finally:
+            for task in periodic:
+                task.stop()
             self.port.close()
             gc.unfreeze()
+
+    def _start_periodic(self) -> list[can.broadcastmanager.CyclicSendTaskABC]:
+        """The protocol's periodic frames through the interface's own sender (on socketcan the kernel's
+        broadcast manager: a SYNC at the period, whatever the loop does)."""
+        tasks = []
+        for frame, period in self.gateway.protocol.periodic_frames():
+            msg = can.Message(arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False)
+            try:
+                tasks.append(self.bus.send_periodic(msg, period))
+            except Exception as exc:  # no broadcast manager, a closed socket: the daemon cannot run as configured
+                for task in tasks:
+                    task.stop()
+                raise BusError(f"periodic send of 0x{frame.arbitration_id:03X} every {period * 1000:g} ms failed: "
+                               f"{exc}") from exc
+            log.info("0x%03X every %g ms by the interface's periodic sender", frame.arbitration_id, period * 1000)
+        return tasks
 
     def _ticks(self) -> AsyncIterator[Tick]:
         if self.tick_source == "timer":

@@ -47,6 +47,8 @@ FRAME_SCHEMA: dict[str, Any] = {
         "data": {"type": "array", "items": {"type": "integer", "minimum": 0, "maximum": 255},
                  "minItems": 8, "maxItems": 8, "description": "payload, zero-padded to 8 bytes"},
         "direction": {"type": "string", "enum": ["rx", "tx"]},
+        "decoded": {"type": "object", "description": "the frame in the drive protocol's own words (CANopen: "
+                    "service, node, objects and their values); absent where the protocol adds nothing"},
     },
 }
 

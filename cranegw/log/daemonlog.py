@@ -1,7 +1,8 @@
 """What the daemon logs to MCAP: its channels and the hooks that fill them.
 
 Channels: `/cranegw/tick` (the tick record, `cranegw.gateway.record`), `/cranegw/event` (the gateway's
-events) and `/can/frames` (every frame received and sent). Log time is the wall clock (ns); the publish
+events) and `/can/frames` (every frame received and sent; with the protocol's own reading of it where the
+protocol gives one: CANopen frames per node and object). Log time is the wall clock (ns); the publish
 time of a message is the gateway's own clock at the moment it happened (ns), and its sequence number
 the order of the hooks: `cranegw replay --rerun` feeds the frames and requests back into a gateway at
 those times, in that order.
@@ -20,6 +21,7 @@ from cranegw.gateway.record import TICK_SCHEMA
 from cranegw.log.canframes import FRAME_SCHEMA, FRAMES_TOPIC, frame_message
 from cranegw.log.metadata import run_metadata
 from cranegw.log.sinks import LogSink, ProcessLogSink, ThreadLogSink
+from cranegw.protocol import frame_describer
 
 TICK_TOPIC = "/cranegw/tick"
 EVENT_TOPIC = "/cranegw/event"
@@ -60,12 +62,14 @@ class DaemonLog:
         if writer not in SINKS:
             raise ValueError(f"writer must be one of {', '.join(SINKS)}, not {writer!r}")
         self.sink: LogSink = SINKS[writer](log_dir, CHANNELS, run_metadata(cfg), **sink_options)
+        self._describe = frame_describer(cfg)
 
     @classmethod
-    def over(cls, sink: LogSink) -> DaemonLog:
+    def over(cls, sink: LogSink, cfg: Config | None = None) -> DaemonLog:
         """The same hooks over another sink (bench.logging records the messages in memory)."""
         log = cls.__new__(cls)
         log.sink = sink
+        log._describe = frame_describer(cfg) if cfg is not None else None
         return log
 
     def attach(self, daemon: Any) -> None:
@@ -85,7 +89,12 @@ class DaemonLog:
         self.sink.log(EVENT_TOPIC, time.time_ns(), event_message(event), _ns(event.time))
 
     def frame(self, at: float, msg: can.Message, direction: str) -> None:
-        self.sink.log(FRAMES_TOPIC, time.time_ns(), frame_message(msg, direction.split(":")[0]), _ns(at))
+        message = frame_message(msg, direction.split(":")[0])
+        if self._describe is not None and not msg.is_error_frame:
+            decoded = self._describe(msg.arbitration_id, bytes(msg.data))
+            if decoded is not None:
+                message["decoded"] = decoded
+        self.sink.log(FRAMES_TOPIC, time.time_ns(), message, _ns(at))
 
     def close(self) -> None:
         self.sink.close()

@@ -7,6 +7,8 @@
 from __future__ import annotations
 
 import importlib
+from collections.abc import Callable
+from typing import Any
 
 from cranegw.config import Config
 from cranegw.protocol.base import DriveProtocol
@@ -27,3 +29,12 @@ def protocol_class(name: str) -> type[DriveProtocol]:
 def create(cfg: Config) -> DriveProtocol:
     """The gateway side of the configured drive protocol."""
     return protocol_class(cfg.protocol)(cfg)
+
+
+def frame_describer(cfg: Config) -> Callable[[int, bytes], dict[str, Any] | None] | None:
+    """The configured protocol's `describe` (a frame in its own words, for the log), or None when it adds
+    nothing to a raw frame."""
+    cls = protocol_class(cfg.protocol)
+    if cls.describe is DriveProtocol.describe:
+        return None
+    return cls(cfg).describe

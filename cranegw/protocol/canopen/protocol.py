@@ -367,8 +367,8 @@ class CanopenProtocol(DriveProtocol):
         node.nmt_state = state
         spec = node.spec
         if state == co.BOOT_UP:
-            if node.boot is not None and node.boot.reached(BOOT_UP):
-                return None
+            if node.boot is not None and (node.boot.reached(BOOT_UP) or node.boot.position == 0):
+                return None          # the boot-up awaited, or one from before the boot began (its reset comes)
             was_running = node.started
             self._note(now, f"{spec.label}: boot-up message" + (" mid-run: booting it again" if was_running else ""),
                        {"node": spec.node_id})
@@ -679,8 +679,19 @@ def describe_frame(protocol: CanopenProtocol, arbitration_id: int, data: bytes) 
         code, register = _EMCY.unpack_from(data)
         return {"service": "EMCY", "node": node_id, "error_code": code, "text": co.error_text(code),
                 "error_register": register}
-    if function in (co.SDO_TX_BASE, co.SDO_RX_BASE) and len(data) >= 4:
+    if function in (co.SDO_TX_BASE, co.SDO_RX_BASE) and len(data) >= 8:
         command, index, subindex = struct.unpack_from("<BHB", data)
-        return {"service": "SDO response" if function == co.SDO_TX_BASE else "SDO request", "node": node_id,
-                "command": command, "object": f"{index:04X}:{subindex:02X}"}
+        out = {"service": "SDO response" if function == co.SDO_TX_BASE else "SDO request", "node": node_id,
+               "object": f"{index:04X}:{subindex:02X}", "command": _SDO_COMMANDS.get(command & 0xE0, hex(command))}
+        if command == 0x80:
+            code = struct.unpack_from("<L", data, 4)[0]
+            out.update(command="abort", abort_code=code, text=co.abort_text(code))
+        elif command & 0x02:     # expedited: the value travels in bytes 4–7
+            size = 4 - (command >> 2 & 0x3) if command & 0x01 else 4
+            out["data"] = int.from_bytes(data[4:4 + size], "little")
+        return out
     return None
+
+
+# SDO command specifiers (bits 7–5), as the log names them: requests from the client, responses from the server
+_SDO_COMMANDS = {0x20: "download", 0x40: "upload", 0x60: "download", 0x80: "abort"}

@@ -1,0 +1,216 @@
+"""The CANopen path through the real shells: python canopen's own master against the simulated drive, the
+daemon and the simulated nodes on a bus (lockstep), the MCAP log and a bit-exact rerun, the demo beside the
+DBC path's, and real time across processes over cranegw-hub.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import can
+import canopen
+import pytest
+from canopen.profiles.p402 import BaseNode402
+
+from cranegw.analysis import replay
+from cranegw.cli.demo import run_demo
+from cranegw.config import Config, with_overrides
+from cranegw.gateway import GatewayState
+from cranegw.io import ticksource
+from cranegw.io.hub import running_hub
+from cranegw.log.canframes import FRAMES_TOPIC
+from cranegw.log.reader import log_files, read_messages
+from devtools.harness import retry_on_proven_stall, running
+from sim_drive.shell import DriveShell
+
+ROOT = Path(__file__).resolve().parents[1]
+CANOPEN = with_overrides(Config(), protocol="canopen")
+
+
+@pytest.fixture(autouse=True)
+def _short_lockstep_wait(monkeypatch):
+    # a lockstep tick whose frame was dropped on purpose waits this long (wall) before ticking without it
+    monkeypatch.setattr(ticksource, "LOCKSTEP_WAIT_S", 0.05)
+
+
+class DriveThread:
+    """A simulated CANopen crane in real time on a virtual bus, in a thread of its own."""
+
+    def __init__(self, cfg: Config, channel: str):
+        self.shell = DriveShell(cfg, can.Bus(interface="virtual", channel=channel, receive_own_messages=False),
+                                lockstep=False)
+        self.loop: asyncio.AbstractEventLoop | None = None
+        self._thread = threading.Thread(target=self._main, daemon=True)
+        self._started = threading.Event()
+
+    def _main(self) -> None:
+        async def serve() -> None:
+            self.loop = asyncio.get_running_loop()
+            self._started.set()
+            await self.shell.run()
+
+        asyncio.run(serve())
+
+    def __enter__(self) -> DriveThread:
+        self._thread.start()
+        assert self._started.wait(10)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.loop.call_soon_threadsafe(self.shell.stop)
+        self._thread.join(10)
+
+
+def test_canopens_own_basenode402_enables_the_simulated_drive_in_cst_and_a_target_torque_moves_the_trolley():
+    # a standard master: python canopen's BaseNode402 with its blocking calls, SYNC and RPDO1 from its own
+    # periodic tasks; the drive's RPDO watchdog is relaxed for the thread-based periodic sends of a busy machine
+    cfg = with_overrides(CANOPEN, sim={"watchdog_periods": 100.0})
+    channel = f"bn402-{uuid.uuid4().hex[:8]}"
+    with DriveThread(cfg, channel) as drive:
+        network = canopen.Network()
+        network.connect(interface="virtual", channel=channel, receive_own_messages=False)
+        try:
+            node = BaseNode402(1, cfg.canopen.trolley_drive.eds)
+            network.add_node(node)
+            node.nmt.send_command(0x80)                       # pre-operational: the PDO set-up is read by SDO
+            node.setup_402_state_machine()
+            assert 0x6041 in node.tpdo_values and 0x6040 in node.rpdo_pointers
+            node.nmt.state = "OPERATIONAL"
+            network.sync.start(cfg.daemon.period_s)
+            node.rpdo[1].start(cfg.daemon.period_s)          # a synchronous RPDO: the master sends it every cycle
+            node.state = "OPERATION ENABLED"
+            assert node.state == "OPERATION ENABLED"
+            node.op_mode = "CYCLIC SYNCHRONOUS TORQUE"
+            assert node.op_mode == "CYCLIC SYNCHRONOUS TORQUE"
+            x0 = drive.shell.node.model.trolley_position
+            node.rpdo[1]["Target torque"].raw = 250          # 250 ‰ of 20 N: 5 N on the trolley
+            deadline = time.monotonic() + 10.0
+            while drive.shell.node.model.trolley_position - x0 < 0.01 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert drive.shell.node.model.trolley_position - x0 >= 0.01, "the trolley did not move"
+            assert node.tpdo[1]["Torque actual value"].raw == 250
+            node.rpdo[1]["Target torque"].raw = 0
+            node.state = "SWITCH ON DISABLED"
+            assert drive.shell.node.force == 0.0
+        finally:
+            network.sync.stop()
+            network.disconnect()
+
+
+def _lockstep(cfg: Config = CANOPEN) -> Config:
+    return with_overrides(cfg, daemon={"tick_source": "lockstep"})
+
+
+def test_the_daemon_boots_enables_moves_and_a_rerun_of_its_log_is_bit_exact(tmp_path):
+    async def scenario() -> None:
+        async with running(_lockstep(), log_dir=tmp_path) as p:
+            assert await p.until(lambda: p.gw.ready() and not p.gw.protocol.not_ready())
+            assert p.daemon.request("enable")["ok"]
+            assert await p.until(lambda: p.gw.state is GatewayState.HOLDING)
+            await p.move(0.4, 2.0)
+            p.inject("emcy", node=2, code=0x7300)            # a fault, its reset and a second move in the log
+            assert await p.until(lambda: p.gw.state is GatewayState.FAULT)
+            await p.run_for(0.1)
+            assert p.daemon.request("reset")["ok"]
+            assert p.daemon.request("enable")["ok"]
+            assert await p.until(lambda: p.gw.state is GatewayState.HOLDING)
+            await p.move(0.2, 1.0)
+
+    asyncio.run(scenario())
+    files = log_files([tmp_path])
+    result = replay.rerun(files, replay.config_of(files))
+    assert result.ticks > 500 and result.differing == 0, result.first_difference
+    decoded = [m["decoded"] for _, _, m in read_messages(files, topics=[FRAMES_TOPIC]) if "decoded" in m]
+    services = {d["service"] for d in decoded}
+    assert {"NMT", "SYNC", "SDO request", "SDO response", "heartbeat", "EMCY", "TPDO1", "TPDO2", "RPDO1"} <= services
+    tpdo = next(d for d in decoded if d["service"] == "TPDO1" and d["node"] == 2)
+    assert list(tpdo["objects"]) == ["6004:00 Position value"]
+    summary = replay.analyse(replay.load_run(files), replay.SettleRule.from_config(CANOPEN.planner))
+    assert any("EMCY 0x7300" in f["reason"] for f in summary["faults"])
+
+
+def test_a_log_of_the_canopen_path_names_its_protocol_in_the_metadata_and_replays_with_it(tmp_path):
+    async def scenario() -> None:
+        async with running(_lockstep(), log_dir=tmp_path) as p:
+            assert await p.until(lambda: p.gw.ready() and not p.gw.protocol.not_ready())
+
+    asyncio.run(scenario())
+    assert replay.config_of(log_files([tmp_path])).protocol == "canopen"
+
+
+@pytest.mark.slow
+def test_the_canopen_demo_reproduces_the_dbc_demos_indices_within_5_percent():
+    dbc = asyncio.run(run_demo(Config())).metrics.as_dict()
+    co = asyncio.run(run_demo(CANOPEN)).metrics.as_dict()
+    for key in ("xf_m", "theta_max_deg", "tsp_s", "tst_s", "ts_s", "force_max_n", "force_sq_integral_n2s"):
+        assert co[key] == pytest.approx(dbc[key], rel=0.05), key
+    # the final error and the residual swing are at the sensors' resolution: one step apart at most
+    assert abs(co["final_error_m"] - dbc["final_error_m"]) <= 2e-5 + 1e-12
+    assert abs(co["residual_swing_deg"] - dbc["residual_swing_deg"]) <= 0.01 + 1e-9
+
+
+@pytest.mark.slow
+def test_cranegw_demo_protocol_canopen_json(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "cranegw", "demo", "--protocol", "canopen", "--json", "--log-dir",
+                          str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout)
+    assert abs(result["final_error_m"]) <= 2e-5 and result["theta_max_deg"] < 1.5
+    rerun = subprocess.run([sys.executable, "-m", "cranegw", "replay", str(tmp_path), "--rerun"], cwd=ROOT,
+                           capture_output=True, text=True, timeout=300)
+    assert rerun.returncode == 0 and " 0 differ" in rerun.stdout, rerun.stdout + rerun.stderr
+
+
+@pytest.mark.slow
+def test_real_time_across_processes_over_the_hub(tmp_path):
+    """`sim-drive --protocol canopen` and `cranegw run --protocol canopen` as processes on a cranegw-hub, in
+    real time: SYNC, RPDO and heartbeat from the gateway's own tick (the hub's periodic sends cannot change
+    their data). Deadlines relaxed for a shared machine (the deadlines themselves are tested in lockstep)."""
+    config = tmp_path / "crane.yaml"
+    config.write_text("protocol: canopen\ncanopen:\n  tpdo_missing_fault_after: 20\n"
+                      "daemon:\n  encoder_timeout_periods: 20\nsim:\n  watchdog_periods: 20\n")
+
+    def attempt() -> dict | None:
+        with running_hub() as channel:
+            bus = f"remote:{channel}"
+            sock = tmp_path / f"gw-{time.monotonic_ns()}.sock"
+            drive = subprocess.Popen([sys.executable, "-m", "sim_drive", "--bus", bus, "--config", str(config)],
+                                     cwd=ROOT, stderr=subprocess.DEVNULL)
+            daemon = subprocess.Popen([sys.executable, "-m", "cranegw", "run", "--bus", bus, "--config",
+                                       str(config), "--socket", str(sock), "--log-dir", str(tmp_path / "logs")],
+                                      cwd=ROOT, stderr=subprocess.PIPE, text=True)
+            try:
+                cli = [sys.executable, "-m", "cranegw"]
+                deadline = time.monotonic() + 60
+                while time.monotonic() < deadline:
+                    enable = subprocess.run([*cli, "enable", "--socket", str(sock)], capture_output=True, text=True)
+                    if enable.returncode == 0:
+                        break
+                    time.sleep(0.3)
+                else:
+                    return None
+                move = subprocess.run([*cli, "move", "0.3", "--wait", "--timeout", "30", "--socket", str(sock)],
+                                      capture_output=True, text=True, timeout=60)
+                status = json.loads(subprocess.run([*cli, "status", "--json", "--socket", str(sock)],
+                                                   capture_output=True, text=True).stdout)
+                if move.returncode != 0:
+                    return None if "FAULT" in (status.get("state") or "") else {"move": move, "status": status}
+                return {"move": move, "status": status}
+            finally:
+                for proc in (daemon, drive):
+                    proc.terminate()
+                    proc.wait(30)
+
+    result = retry_on_proven_stall(attempt, "a real-time CANopen move over the hub")
+    assert result["move"].returncode == 0, result["move"].stderr
+    status = result["status"]
+    assert status["protocol"] == "canopen" and status["state"] == "HOLDING"
+    assert abs(status["trolley_position_m"] - 0.3) < 2e-3
+    assert {n["nmt"] for n in status["canopen"].values()} == {"OPERATIONAL"}
