@@ -33,6 +33,8 @@ BENCHES: list[tuple[str, str, list[str]]] = [
     ("logging", "MCAP logging: bytes per hour by channel, writer cost (issue 4; the effect on the loop: "
                 "real-time section)", []),
     ("replay", "A one-hour lockstep log and `cranegw replay --json` on it (issue 4)", []),
+    ("canopen", "The CANopen path beside the DBC path: demo indices, lockstep speed, real-time compute (issue 13)",
+     []),
 ]
 KEPT_SECTION = "Soak"
 

@@ -27,7 +27,9 @@ from cranegw.io import ticksource
 from cranegw.io.hub import running_hub
 from cranegw.log.canframes import FRAMES_TOPIC
 from cranegw.log.reader import log_files, read_messages
-from devtools.harness import retry_on_proven_stall, running
+from cranegw.cli.exitcodes import ExitCode
+from cranegw.cli.main import main as cranegw_main
+from devtools.harness import RunningDaemon, retry_on_proven_stall, running
 from sim_drive.shell import DriveShell
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -214,3 +216,17 @@ def test_real_time_across_processes_over_the_hub(tmp_path):
     assert status["protocol"] == "canopen" and status["state"] == "HOLDING"
     assert abs(status["trolley_position_m"] - 0.3) < 2e-3
     assert {n["nmt"] for n in status["canopen"].values()} == {"OPERATIONAL"}
+
+
+def test_cranegw_enable_returns_once_the_drive_confirmed_so_that_a_move_can_follow(tmp_path, capsys):
+    sock = tmp_path / "gw.sock"
+    with RunningDaemon(sock, CANOPEN, tick_source="lockstep") as daemon:
+        daemon.wait_until(lambda: not daemon.daemon.gateway.protocol.not_ready(), 30.0, "the nodes booted")
+        daemon.wait_until(daemon.daemon.gateway.ready, 30.0, "the TPDOs flow")
+        assert cranegw_main(["enable", "--socket", str(sock)]) == ExitCode.OK
+        assert daemon.state() == "HOLDING"
+        assert cranegw_main(["move", "0.1", "--socket", str(sock)]) == ExitCode.OK
+        out = capsys.readouterr().out
+        assert "enabling" in out and "moving to 0.1 m" in out
+        states = [e.data["new"] for e in daemon.events if e.kind == "state"]
+        assert states[:3] == ["ENABLING", "HOLDING", "MOVING"]

@@ -18,6 +18,7 @@ from cranegw.control.client import ControlClient, NoDaemon, default_socket
 from cranegw.control.commands import COMMANDS, TargetError, finite_metres
 
 WAIT_POLL_S = 0.05
+ENABLE_WAIT_S = 10.0      # the drive's own step timeouts (canopen.state_timeout_s, 0.5 s) fault well before
 WATCH_REFRESH_S = 0.25
 
 
@@ -139,7 +140,27 @@ def _cmd_move(args: argparse.Namespace) -> int:
 @_with_daemon
 def _cmd_simple(args: argparse.Namespace) -> int:
     with _connect(args) as client:
-        return _report(client.request(args.command), sys.stdout)
+        reply = client.request(args.command)
+        code = _report(reply, sys.stdout)
+        if args.command == "enable" and code == ExitCode.OK:
+            return wait_enabled(client, sys.stdout)
+        return code
+
+
+def wait_enabled(client: ControlClient, out: TextIO) -> int:
+    """While the drive confirms enabling (ENABLING: the CiA 402 handshake), wait for HOLDING or a fault, so that
+    `cranegw enable && cranegw move …` works on every protocol."""
+    deadline = time.monotonic() + ENABLE_WAIT_S
+    while (status := client.request("status")).get("state") == "ENABLING" and time.monotonic() < deadline:
+        time.sleep(WAIT_POLL_S)
+    state = status.get("state")
+    if state == "FAULT":
+        print(f"cranegw: fault while enabling: {status.get('fault')}", file=sys.stderr)
+        return ExitCode.FAILED
+    if state == "ENABLING":
+        print(f"cranegw: the drive did not confirm enabling within {ENABLE_WAIT_S:g} s", file=sys.stderr)
+        return ExitCode.TIMEOUT
+    return ExitCode.OK
 
 
 @_with_daemon

@@ -273,6 +273,7 @@ class CanopenProtocol(DriveProtocol):
         drive = self.drives.get(node.spec.node_id)
         if drive is not None:
             drive.statusword, drive.state, drive.step, drive.error_code = None, "UNKNOWN", None, None
+            drive.error_sdo = None          # the node's SDO channel is the boot's again
 
     @classmethod
     def config_problems(cls, cfg: Config) -> list[str]:

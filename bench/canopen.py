@@ -1,0 +1,141 @@
+"""The CANopen path beside the DBC path, measured side by side in one run (issue 13).
+
+    .venv/bin/python -m bench.canopen [--repeats 5] [--seconds 30]
+
+1. The lockstep demo's Table-I indices (`cranegw demo --json` and `cranegw demo --protocol canopen
+   --json`: `cranegw.cli.demo.run_demo`). Goal: every index of the CANopen demo within 5 % of the DBC
+   demo's; the final error and the residual swing are one sensor step (10 µm, 0.01°) wide at most, so they
+   are compared within one step as well.
+2. Lockstep speed with the MCAP log (the process writer, as `cranegw demo` runs): `--repeats` demos of each
+   protocol, alternating, median wall time. Goals: the CANopen path no slower than the DBC path (which is
+   about 12× real time), and ≥ 20× real time.
+3. Real time across processes over a `cranegw-hub` (`bench.realtime.measure`: `cranegw run` with timer
+   ticks and its log, a `sim-drive` process, the trolley moving 0 ↔ 0.6 m), `--seconds` per protocol, the
+   two protocols in alternating rounds: tick lateness and compute (wake-up to the last frame sent) from the
+   daemon's own statistics. Goal: compute p99 on the CANopen path ≤ 0.3 ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import statistics
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from bench import command_line
+from bench.realtime import measure
+from cranegw.cli.demo import run_demo
+from cranegw.config import Config, with_overrides
+from cranegw.io.hub import running_hub
+
+ROOT = Path(__file__).resolve().parents[1]
+DURATION_S = 15.0
+PROTOCOLS = ("dbc", "canopen")
+INDICES = ("xf_m", "final_error_m", "theta_max_deg", "tsp_s", "tst_s", "ts_s", "force_max_n",
+           "force_sq_integral_n2s", "residual_swing_deg")
+ONE_STEP = {"final_error_m": 1e-5, "residual_swing_deg": 0.01}     # a sensor's resolution
+
+
+def _config(protocol: str) -> Config:
+    return with_overrides(Config(), protocol=protocol)
+
+
+def indices() -> list[str]:
+    dbc = asyncio.run(run_demo(_config("dbc"))).metrics.as_dict()
+    co = asyncio.run(run_demo(_config("canopen"))).metrics.as_dict()
+    lines = ["| index | DBC | CANopen | CANopen / DBC | within |", "|---|---|---|---|---|"]
+    worst, all_within = 0.0, True
+    for key in INDICES:
+        a, b = dbc[key], co[key]
+        ratio = b / a if a else float("nan")
+        relative_ok = a != 0 and abs(ratio - 1.0) <= 0.05
+        step_ok = key in ONE_STEP and abs(b - a) <= ONE_STEP[key] * 1.0001
+        ok = relative_ok or step_ok
+        all_within &= ok
+        if key not in ONE_STEP:
+            worst = max(worst, abs(ratio - 1.0))
+        why = "5 %" if relative_ok else (f"one step ({ONE_STEP[key]:g})" if step_ok else "NO")
+        lines.append(f"| {key} | {a:.6g} | {b:.6g} | {ratio:.4f} | {why} |")
+    lines.append("")
+    lines.append(f"- the CANopen demo's Table-I indices within 5 % of the DBC demo's (final error and residual swing "
+                 f"within one sensor step): largest relative difference {100 * worst:.2f} % → "
+                 f"{'met' if all_within else 'MISSED'}")
+    return lines
+
+
+def speed(repeats: int) -> list[str]:
+    walls: dict[str, list[float]] = {p: [] for p in PROTOCOLS}
+    for _ in range(repeats):
+        for protocol in PROTOCOLS:
+            with tempfile.TemporaryDirectory() as tmp:
+                walls[protocol].append(asyncio.run(run_demo(_config(protocol), duration_s=DURATION_S,
+                                                            log_dir=tmp)).wall_s)
+    x = {p: DURATION_S / statistics.median(w) for p, w in walls.items()}
+    return [f"lockstep demo with its MCAP log (process writer), {DURATION_S:g} s of crane time, median of {repeats}, "
+            f"alternating: DBC {x['dbc']:.1f}× real time, CANopen {x['canopen']:.1f}× (CANopen / DBC "
+            f"{x['canopen'] / x['dbc']:.2f})",
+            f"- CANopen lockstep speed with the log no lower than the DBC path's: {x['canopen']:.1f}× vs "
+            f"{x['dbc']:.1f}× → {'met' if x['canopen'] >= x['dbc'] else 'MISSED'}",
+            f"- CANopen lockstep speed with the log ≥ 20× real time: {x['canopen']:.1f}× → "
+            f"{'met' if x['canopen'] >= 20 else 'MISSED'}"]
+
+
+def realtime(seconds: float, rounds: int = 2) -> list[str]:
+    results: dict[str, list[dict]] = {p: [] for p in PROTOCOLS}
+    with running_hub() as channel, tempfile.TemporaryDirectory() as tmp:
+        bus = f"remote:{channel}"
+        work = Path(tmp)
+        for _ in range(rounds):
+            for protocol in PROTOCOLS:
+                config = work / f"{protocol}.yaml"
+                config.write_text(f"protocol: {protocol}\ndaemon:\n  period_s: 0.005\n")
+                drive = subprocess.Popen([sys.executable, "-m", "sim_drive", "--config", str(config), "--bus", bus],
+                                         cwd=ROOT, stderr=subprocess.DEVNULL)
+                try:
+                    results[protocol].append(measure(bus, config, seconds / rounds, True, work))
+                finally:
+                    drive.terminate()
+                    drive.wait(10)
+    lines = ["| protocol (5 ms, log on) | ticks | lateness p50 / p99 / max (ms) | missed | compute p50 / p99 (ms) | "
+             "CPU (% core) | faults |", "|---|---|---|---|---|---|---|"]
+    summary = {}
+    for protocol, runs in results.items():
+        s = {"ticks": sum(r["ticks_measured"] for r in runs),
+             "lat50": statistics.median(r["lateness_p50_ms"] for r in runs),
+             "lat99": max(r["lateness_p99_ms"] for r in runs), "latmax": max(r["lateness_max_ms"] for r in runs),
+             "missed": sum(r["missed"] for r in runs),
+             "c50": statistics.median(r["compute_p50_ms"] for r in runs),
+             "c99": max(r["compute_p99_ms"] for r in runs),
+             "cpu": statistics.mean(r["cpu_percent"] for r in runs),
+             "faults": [r["fault"] for r in runs if r["fault"]]}
+        summary[protocol] = s
+        lines.append(f"| {protocol} | {s['ticks']} | {s['lat50']:.3f} / {s['lat99']:.3f} / {s['latmax']:.3f} | "
+                     f"{s['missed']} | {s['c50']:.3f} / {s['c99']:.3f} | {s['cpu']:.1f} | "
+                     f"{'; '.join(s['faults']) or '—'} |")
+    c99 = summary["canopen"]["c99"]
+    lines += ["", f"- CANopen tick compute p99 ≤ 0.3 ms: {c99:.3f} ms (DBC {summary['dbc']['c99']:.3f} ms) → "
+                  f"{'met' if c99 <= 0.3 else 'MISSED'}"]
+    return lines
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=5, help="lockstep demos per protocol (5)")
+    parser.add_argument("--seconds", type=float, default=30.0, help="real-time seconds per protocol (30)")
+    args = parser.parse_args(argv)
+    print("### The demo's Table-I indices\n")
+    print("\n".join(indices()))
+    print("\n### Lockstep speed with the log\n")
+    print("\n".join(speed(args.repeats)))
+    print("\n### Real time over cranegw-hub\n")
+    print("\n".join(realtime(args.seconds)))
+    print()
+    print(command_line("bench.canopen", argv))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
