@@ -21,14 +21,14 @@ from canopen.profiles.p402 import BaseNode402
 
 from cranegw.analysis import replay
 from cranegw.cli.demo import run_demo
+from cranegw.cli.exitcodes import ExitCode
+from cranegw.cli.main import main as cranegw_main
 from cranegw.config import Config, with_overrides
 from cranegw.gateway import GatewayState
 from cranegw.io import ticksource
 from cranegw.io.hub import running_hub
 from cranegw.log.canframes import FRAMES_TOPIC
 from cranegw.log.reader import log_files, read_messages
-from cranegw.cli.exitcodes import ExitCode
-from cranegw.cli.main import main as cranegw_main
 from devtools.harness import RunningDaemon, retry_on_proven_stall, running
 from sim_drive.shell import DriveShell
 

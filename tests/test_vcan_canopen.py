@@ -6,6 +6,7 @@ a functional check of boot, PDOs, heartbeats and the move; the kernel's broadcas
 own (`tick_source: sync`): SYNC at the period on the wire, and the gateway ticking on it.
 """
 
+import itertools
 import json
 import signal
 import statistics
@@ -118,7 +119,7 @@ def test_canopen_boot_pdos_heartbeats_and_a_move_over_vcan_as_candump_sees_them(
     ids = [ident for _, ident, _ in frames]
     syncs = [k for k, ident in enumerate(ids) if ident == "080"]
     started = ids.index("201")
-    periods = [ids[a + 1:b] for a, b in zip(syncs, syncs[1:], strict=False) if a > started + 20]
+    periods = [ids[a + 1:b] for a, b in itertools.pairwise(syncs) if a > started + 20]
     assert len(periods) > 100
     for between in periods[:-5]:
         assert sorted(i for i in between if i in ("201", "181", "281", "182", "183")) == \
@@ -144,13 +145,11 @@ def test_the_kernel_broadcast_manager_sends_sync_at_the_period_and_the_tick_foll
         first = json.loads(_cli(sock, "status", "--json").stdout)["ticks"]
         time.sleep(5.0)
         last = json.loads(_cli(sock, "status", "--json").stdout)["ticks"]
-        syncs_seen = sum(1 for _, ident, _ in dump.frames() if ident == "080")
     finally:
         _finish(("daemon", daemon))
         dump.stop()
     stamps = [t for t, ident, _ in dump.frames() if ident == "080"]
     assert len(stamps) > 100, "no SYNC from the broadcast manager"
-    intervals = [b - a for a, b in zip(stamps, stamps[1:], strict=False)]
+    intervals = [b - a for a, b in itertools.pairwise(stamps)]
     assert statistics.median(intervals) == pytest.approx(PERIOD_S, rel=0.1)
     assert last - first > 0.5 * 5.0 / PERIOD_S          # the gateway ticks on the SYNCs (a slow VM misses some)
-    assert syncs_seen > 0
