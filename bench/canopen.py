@@ -12,7 +12,9 @@
 3. Real time across processes over a `cranegw-hub` (`bench.realtime.measure`: `cranegw run` with timer
    ticks and its log, a `sim-drive` process, the trolley moving 0 ↔ 0.6 m), `--seconds` per protocol, the
    two protocols in alternating rounds: tick lateness and compute (wake-up to the last frame sent) from the
-   daemon's own statistics. Goal: compute p99 on the CANopen path ≤ 0.3 ms.
+   daemon's own statistics. Goal: compute p99 on the CANopen path ≤ 0.3 ms. Beside it, the gateway core's
+   own share of a tick (taking the period's frames and ticking, no bus, no scheduler: `devtools.harness`
+   rigs), which a loaded machine disturbs far less.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import statistics
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from bench import command_line
@@ -121,6 +124,41 @@ def realtime(seconds: float, rounds: int = 2) -> list[str]:
     return lines
 
 
+def core_compute(seconds: float = 10.0) -> list[str]:
+    """The gateway core per tick on both protocols: `on_frame` for the period's frames plus `tick`, in µs."""
+    from devtools.harness import CanopenRig, CoreRig
+
+    lines = ["| protocol | ticks | core per tick p50 / p99 / max (µs) |", "|---|---|---|"]
+    for protocol, rig in (("dbc", CoreRig()), ("canopen", CanopenRig())):
+        rig.run_until(lambda rig=rig: rig.gw.ready() and not rig.gw.protocol.not_ready(), 2.0)
+        rig.request("enable")
+        rig.run(0.05)
+        rig.request("move", 0.6)
+        spent = [0]
+        gw = rig.gw
+        on_frame, tick = gw.on_frame, gw.tick
+
+        def timed(fn, spent=spent):
+            def call(*args, **kwargs):
+                t0 = time.perf_counter_ns()
+                try:
+                    return fn(*args, **kwargs)
+                finally:
+                    spent[0] += time.perf_counter_ns() - t0
+            return call
+
+        gw.on_frame, gw.tick = timed(on_frame), timed(tick)
+        per_tick = []
+        for _ in range(round(seconds / rig.period)):
+            spent[0] = 0
+            rig.step()
+            per_tick.append(spent[0] / 1000.0)
+        per_tick.sort()
+        lines.append(f"| {protocol} | {len(per_tick)} | {per_tick[len(per_tick) // 2]:.1f} / "
+                     f"{per_tick[int(0.99 * len(per_tick))]:.1f} / {per_tick[-1]:.1f} |")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5, help="lockstep demos per protocol (5)")
@@ -132,6 +170,8 @@ def main(argv: list[str] | None = None) -> int:
     print("\n".join(speed(args.repeats)))
     print("\n### Real time over cranegw-hub\n")
     print("\n".join(realtime(args.seconds)))
+    print("\n### The gateway core's share of a tick (no bus)\n")
+    print("\n".join(core_compute()))
     print()
     print(command_line("bench.canopen", argv))
     return 0

@@ -230,3 +230,88 @@ def test_cranegw_enable_returns_once_the_drive_confirmed_so_that_a_move_can_foll
         assert "enabling" in out and "moving to 0.1 m" in out
         states = [e.data["new"] for e in daemon.events if e.kind == "state"]
         assert states[:3] == ["ENABLING", "HOLDING", "MOVING"]
+
+
+# ---- the fault suite on the CANopen path, through the bus --------------------------------------------------
+
+async def _moving(p) -> None:
+    assert await p.until(lambda: p.gw.ready() and not p.gw.protocol.not_ready())
+    assert p.daemon.request("enable")["ok"]
+    assert await p.until(lambda: p.gw.state is GatewayState.HOLDING)
+    await p.move(0.6, 1.0)
+
+
+@pytest.mark.parametrize(("kind", "keys", "reason"), [
+    ("drop", {"role": "encoder", "count": 1}, "node 2 (trolley encoder): TPDO1 (0x182) missing after SYNC"),
+    ("stop", {"role": "drive_heartbeat"}, "heartbeat of node 1 (trolley drive): none for"),
+    ("masquerade", {}, "masquerade: a frame with the ID 0x201"),
+    ("error_frame", {}, "CAN error frame: protocol violation"),
+    ("bus_off", {"duration": 0.1}, "bus-off"),
+    ("emcy", {"node": 3, "code": 0x5000}, "node 3 (swing sensor): EMCY 0x5000 device hardware"),
+    ("reboot", {"node": 2}, "node 2 (trolley encoder): boot-up message mid-run"),
+    ("mute", {"duration": 1.0}, "node 1 (trolley drive): EMCY 0x8250 RPDO timeout"),
+])
+def test_frame_and_node_faults_through_the_bus(kind, keys, reason):
+    async def scenario():
+        async with running(_lockstep()) as p:
+            await _moving(p)
+            p.inject(kind, **keys)
+            await p.run_for(0.5)
+            return p
+
+    p = asyncio.run(scenario())
+    assert p.gw.state is GatewayState.FAULT
+    assert p.faults()[0].startswith(reason) or reason in p.faults()[0], p.faults()
+    assert p.records[-1]["force_n"] == 0.0 and p.drive.node.force == 0.0
+
+
+def test_a_flood_of_random_ids_gives_no_false_fault_on_canopen():
+    async def scenario():
+        async with running(_lockstep()) as p:
+            await _moving(p)
+            p.inject("flood", count=40, duration=1.0)
+            await p.run_for(1.5)
+            return p
+
+    p = asyncio.run(scenario())
+    assert p.drive.faults.injected["flood"] >= 40 * 190
+    assert p.gw.state is GatewayState.MOVING and p.faults() == []
+
+
+def test_the_runtime_fault_control_takes_canopen_node_faults(tmp_path):
+    path = str(tmp_path / "drive.sock")
+
+    async def ask(line: str) -> dict:
+        reader, writer = await asyncio.open_unix_connection(path)
+        writer.write(line.encode() + b"\n")
+        reply = json.loads(await reader.readline())
+        writer.close()
+        return reply
+
+    async def scenario():
+        async with running(_lockstep()) as p:
+            p.drive.control_path = path
+            await _moving(p)
+            replies = [await ask('{"fault": "emcy", "node": 1, "code": "0x2310"}'),
+                       await ask('{"fault": "emcy", "code": 1}'),
+                       await ask('{"fault": "stop", "role": "drive_position"}'),
+                       await ask('{"status": true}')]
+            await p.run_for(0.1)
+            return p, replies
+
+    p, replies = asyncio.run(scenario())
+    assert replies[0]["ok"] and replies[0]["fault"]["code"] == 0x2310
+    assert not replies[1]["ok"] and "node=" in replies[1]["error"]
+    assert replies[2]["ok"]
+    assert replies[3]["state"] == "FAULT" and replies[3]["fault_code"] == "0x2310 continuous over-current"
+    assert p.faults()[0] == "node 1 (trolley drive): EMCY 0x2310 continuous over-current (error register 0x01)"
+
+
+def test_sim_drive_refuses_node_faults_where_there_are_no_canopen_nodes(capsys):
+    from sim_drive.__main__ import main
+
+    assert main(["--fault", "emcy:node=1,code=0x2310"]) == 2
+    assert "only CANopen nodes act on it" in capsys.readouterr().err
+    assert main(["--protocol", "canopen", "--fault", "emcy:code=0x2310"]) == 2
+    assert "needs node=" in capsys.readouterr().err
+    assert main(["--protocol", "canopen", "--fault", "stop:role=drive_position,duration=x"]) == 2

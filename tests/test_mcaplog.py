@@ -110,7 +110,7 @@ def test_frame_message_has_the_can_msgs_frame_fields_and_direction():
     assert out == {"header": {"stamp": {"sec": T0 // 10**9, "nsec": 123_457_000}, "frame_id": "can0"},
                    "id": 0x181, "is_rtr": False, "is_extended": False, "is_error": False, "dlc": 3,
                    "data": [7, 0xAB, 0xCD, 0, 0, 0, 0, 0], "direction": "tx"}
-    assert set(out) == set(FRAME_SCHEMA["properties"])
+    assert set(out) == set(FRAME_SCHEMA["properties"]) - {"decoded"}   # decoded: added by a protocol that reads it
     back = can_message(out)
     assert back.equals(msg, timestamp_delta=1e-6) and not back.is_rx
     with pytest.raises(ValueError):

@@ -95,6 +95,10 @@ def format_status(status: dict[str, Any]) -> str:
         f"{_fmt(ticks.get('lateness_max_ms'), '.3f', ' ms')} over the run",
         f"frames     rejected {status.get('frames_rejected', '—')}",
     ]
+    for node_id, node in (status.get("canopen") or {}).items():
+        drive = f", {node['cia402']}" if node.get("cia402") else ""
+        boot = "" if node.get("boot") == "done" else f", boot {node.get('boot')}"
+        lines.append(f"node {node_id:>3}   {node.get('name')}: {node.get('nmt') or '—'}{drive}{boot}")
     return "\n".join(lines)
 
 

@@ -24,6 +24,7 @@ lockstep period.
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable
 from typing import Any
 
@@ -42,7 +43,9 @@ from sim_drive.faults import NODE_KINDS, Fault, FrameTargets
 from sim_drive.plant import Plant
 
 COMMUNICATION_OBJECTS = range(0x1000, 0x2000)
+_UNSIGNED = {8: "B", 16: "H", 32: "L", 64: "Q"}
 VALUE_RANGE_EXCEEDED = 0x06090030
+TORQUE_OFFSET = 0x60B2
 RPDO_TIMEOUT, HEARTBEAT_ERROR = 0x8250, 0x8130
 
 
@@ -79,6 +82,7 @@ class SimNode:
         self.fixed: dict[tuple[int, int], int] = {}     # what a fault makes an object read
         self.error_register = 0
         self.tpdos: list[PdoMap] = []
+        self._tpdo_layouts: list[tuple[int, struct.Struct, list[Callable[[], int]], list[int]]] = []
         self.latched: list[tuple[int, int, bytes]] = []  # the last synchronous RPDO, applied at the next SYNC
         for pdo in self.local.rpdo.map.values():
             pdo.add_callback(self._on_rpdo)
@@ -99,8 +103,10 @@ class SimNode:
             if not communication_only or index in COMMUNICATION_OBJECTS:
                 del store[index]
         self.tpdos = []
+        self._tpdo_layouts = []
         self.latched = []
         self.left_operational()
+        self.parameters()
         self.local.nmt.send_command(co.NMT_RESET_COMMUNICATION)          # → INITIALISING: the boot-up message
         self.local.nmt.send_command(co.NMT_COMMANDS["PRE-OPERATIONAL"])  # → heartbeat per 0x1017
 
@@ -115,6 +121,7 @@ class SimNode:
             self.local.tpdo.read()
             self.local.rpdo.read()
             self.tpdos = [p for p in self.local.tpdo.map.values() if p.enabled and 1 <= (p.trans_type or 0) <= 240]
+            self._tpdo_layouts = [self._compile(p) for p in self.tpdos]
         elif command in (co.NMT_COMMANDS["STOPPED"], co.NMT_COMMANDS["PRE-OPERATIONAL"]):
             if self.operational:
                 self.left_operational()
@@ -122,6 +129,9 @@ class SimNode:
 
     def left_operational(self) -> None:
         """What a node does when it stops being operational (a drive: its abort connection option)."""
+
+    def parameters(self) -> None:
+        """After a reset: the parameters the node works with, from its (restored) object dictionary."""
 
     # ---- objects ------------------------------------------------------------------------------------
 
@@ -155,14 +165,24 @@ class SimNode:
             self.local.set_data(index, subindex, data)
         return bool(latched)
 
+    def _compile(self, pdo: PdoMap) -> tuple[int, struct.Struct, list[Callable[[], int]], list[int]]:
+        """A TPDO as canopen's map says (objects, bit lengths), packed in one go: each object's live value or
+        its stored one, cut to its mapped length."""
+        getters, masks = [], []
+        for var in pdo:
+            key = (var.index, var.subindex)
+            getter = self.live.get(key) if key not in self.fixed else None
+            getters.append(getter or (lambda var=var, key=key: int(var.od.decode_raw(self.local.get_data(*key)))))
+            masks.append((1 << var.length) - 1)
+        layout = struct.Struct("<" + "".join(_UNSIGNED[var.length] for var in pdo))
+        return pdo.cob_id, layout, getters, masks
+
     def transmit_tpdos(self) -> None:
         if not self.operational:
             return
-        get = self.local.get_data
-        for pdo in self.tpdos:
-            for var in pdo:
-                var.set_data(get(var.index, var.subindex))
-            pdo.transmit()
+        send = self.local.network.send_message
+        for cob_id, layout, getters, masks in self._tpdo_layouts:
+            send(cob_id, layout.pack(*[get() & mask for get, mask in zip(getters, masks, strict=True)]))
 
     def sample(self, reading: Measurement | None) -> None:
         """The sensor values at this SYNC."""
@@ -212,6 +232,8 @@ class SimDrive402(SimNode):
         self.position_m = 0.0
         self.velocity_m_s = 0.0
         self.master_node_id = master_node_id
+        self.max_torque = self.target_torque = self.torque_offset = 0
+        self.scaling: DriveScaling | None = None
         per_m = self.drive_cfg.increments_per_m
         self.live.update({
             (co.STATUSWORD, 0): lambda: self.device.statusword,
@@ -237,24 +259,40 @@ class SimDrive402(SimNode):
             self.mode = value
         elif index == co.QUICK_STOP_OPTION:
             self.device.quick_stop_option = value
+        elif index == co.TARGET_TORQUE:
+            self.target_torque = value
+        elif index == co.MAX_TORQUE:
+            self.max_torque = value
+        elif index == TORQUE_OFFSET:
+            self.torque_offset = value
+        elif index == co.RATED_TORQUE:
+            self.scaling = DriveScaling.of(self.drive_cfg, value) if value > 0 else None
         elif index == co.CONSUMER_HEARTBEAT and subindex == 1:
             node, ms = value >> 16 & 0x7F, value & 0xFFFF
             self.consumer = (node, ms / 1000.0) if node and ms else None
             self.master_heartbeat_at = None
 
+    def parameters(self) -> None:
+        self.max_torque = self.value(co.MAX_TORQUE)
+        self.target_torque = self.value(co.TARGET_TORQUE)
+        self.torque_offset = self.value(TORQUE_OFFSET)
+        rated = self.value(co.RATED_TORQUE)
+        self.scaling = DriveScaling.of(self.drive_cfg, rated) if rated > 0 else None
+        self.mode = self.value(co.MODES_OF_OPERATION)
+        self.device.quick_stop_option = self.value(co.QUICK_STOP_OPTION)
+
     def torque_permille(self) -> float:
         if not self.device.torque_on or self.mode != co.CST:
             return 0.0
-        limit = self.value(co.MAX_TORQUE)
-        target = self.value(co.TARGET_TORQUE) + self.value(0x60B2)
-        return float(max(-limit, min(limit, target)))
+        limit = self.max_torque
+        return float(max(-limit, min(limit, self.target_torque + self.torque_offset)))
 
     @property
     def force(self) -> float:
         permille = self.torque_permille()
-        if permille == 0.0:
+        if permille == 0.0 or self.scaling is None:
             return 0.0
-        return DriveScaling.of(self.drive_cfg, self.value(co.RATED_TORQUE)).force_n(permille)
+        return self.scaling.force_n(permille)
 
     def apply_rpdo(self, now: float) -> bool:
         if super().apply_rpdo(now):
@@ -322,11 +360,21 @@ class SimInclinometer410(SimNode):
     def __init__(self, network: FrameNetwork, spec: NodeSpec):
         super().__init__(network, spec)
         self.angle_rad = 0.0
+        self.step_deg = 0.01
         self.live[(co.INCLINOMETER_SLOPE, 0)] = self._slope
 
+    def parameters(self) -> None:
+        self.step_deg = self.value(co.INCLINOMETER_RESOLUTION) / 1000.0
+
+    def _write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
+        if index == co.INCLINOMETER_RESOLUTION:
+            value = od.decode_raw(data)
+            if value <= 0:
+                raise SdoAbortedError(VALUE_RANGE_EXCEEDED)
+            self.step_deg = value / 1000.0
+
     def _slope(self) -> int:
-        step_deg = self.value(co.INCLINOMETER_RESOLUTION) / 1000.0
-        return max(-32768, min(32767, round(math.degrees(self.angle_rad) / step_deg)))
+        return max(-32768, min(32767, round(math.degrees(self.angle_rad) / self.step_deg)))
 
     def sample(self, reading: Measurement | None) -> None:
         if reading is not None:

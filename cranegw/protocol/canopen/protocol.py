@@ -151,6 +151,7 @@ class CanopenProtocol(DriveProtocol):
         self._now = 0.0
         self.inputs = self._input_specs()
         self._tpdo = {pdo.cob_id: (self.nodes[spec.node_id], pdo) for spec in self.specs for pdo in spec.tpdos}
+        self._pdo_names = pdo_describers(self.specs)
         self._masquerade = {pdo.cob_id: f"the RPDO of {spec.label}" for spec in self.specs for pdo in spec.rpdos}
         self._masquerade[self.heartbeat_id] = "the gateway's heartbeat"
         self._masquerade[co.NMT_ID] = "NMT (another NMT master)"
@@ -655,24 +656,32 @@ class CanopenProtocol(DriveProtocol):
         return describe_frame(self, arbitration_id, data)
 
 
+def pdo_describers(specs: list[NodeSpec]) -> dict[int, tuple[Pdo, str, int, tuple[str, ...]]]:
+    """Per PDO COB-ID: the PDO, its service name, its node and its objects' names, for `describe_frame`."""
+    out = {}
+    for spec in specs:
+        for pdo in (*spec.tpdos, *spec.rpdos):
+            names = tuple(f"{e.variable.index:04X}:{e.variable.subindex:02X} {e.variable.name}" for e in pdo.entries)
+            out[pdo.cob_id] = (pdo, pdo.name.split()[0], spec.node_id, names)
+    return out
+
+
+_NMT_NAMES = {v: k for k, v in co.NMT_COMMANDS.items()}
+
+
 def describe_frame(protocol: CanopenProtocol, arbitration_id: int, data: bytes) -> dict[str, Any] | None:
     """A CANopen frame per node and object, for the log."""
+    found = protocol._pdo_names.get(arbitration_id)
+    if found is not None:
+        pdo, service, node_id, names = found
+        if len(data) == pdo.layout.size:
+            return {"service": service, "node": node_id, "objects": dict(zip(names, pdo.layout.unpack(data),
+                                                                               strict=True))}
     if arbitration_id == co.NMT_ID and len(data) >= 2:
-        names = {v: k for k, v in co.NMT_COMMANDS.items()}
-        return {"service": "NMT", "command": names.get(data[0], hex(data[0])), "node": data[1]}
+        return {"service": "NMT", "command": _NMT_NAMES.get(data[0], hex(data[0])), "node": data[1]}
     if arbitration_id == co.SYNC_ID:
         return {"service": "SYNC"}
-    found = protocol._tpdo.get(arbitration_id)
-    pdo = found[1] if found is not None else None
     node_id = arbitration_id & 0x7F
-    node = protocol.nodes.get(node_id)
-    if pdo is None and node is not None:
-        pdo = next((p for p in node.spec.rpdos if p.cob_id == arbitration_id), None)
-    if pdo is not None and len(data) == pdo.layout.size:
-        values = pdo.layout.unpack(data)
-        return {"service": pdo.name.split()[0], "node": node_id, "objects": {
-            f"{e.variable.index:04X}:{e.variable.subindex:02X} {e.variable.name}": v
-            for e, v in zip(pdo.entries, values, strict=True)}}
     function = arbitration_id & 0x780
     if function == co.HEARTBEAT_BASE and data:
         return {"service": "heartbeat", "node": node_id, "state": co.nmt_state_name(data[0] & 0x7F)}
