@@ -109,6 +109,9 @@ async def run_demo(cfg: Config, target: float = 0.6, duration_s: float = 15.0, r
             await asyncio.sleep(0.05 if realtime else 0.01)
     wall = loop.time() - started
     t0 = records[0]["time_s"]
+    # the loop above notices the end some ticks late (it polls the wall clock): the indices cover the duration
+    # asked for, whatever the polling, so that lockstep demos repeat to the digit
+    records = [r for r in records if r["time_s"] - t0 < duration_s - 1e-9]
     metrics = move_metrics([r["time_s"] - t0 for r in records], [r["trolley_position_m"] for r in records],
                            [r["swing_angle_rad"] for r in records], [r["force_n"] for r in records], target,
                            SettleRule.from_config(cfg.planner))
