@@ -321,7 +321,7 @@ def test_a_drive_that_leaves_operation_enabled_by_itself_faults():
     rig = Rig().moving()
     rig.drive.drive.device.disable_voltage()        # e.g. safe torque off, or the drive's own quick stop
     message = rig.fault_after(0.1)
-    assert message == ("drive status (node 1 (trolley drive)): the drive left ENABLED (SWITCH ON DISABLED, "
+    assert message == ("node 1 (trolley drive) status: the drive left ENABLED (SWITCH ON DISABLED, "
                        "statusword 0x0240)")
 
 
@@ -334,7 +334,7 @@ def test_heartbeat_loss_of_any_node_faults_after_1_5_heartbeat_times(role, node)
     rig = Rig().moving()
     rig.inject("stop", role=role)
     message = rig.fault_after(0.2)
-    assert message.startswith(f"heartbeat of {node}: none for"), message
+    assert message.startswith(f"{node} heartbeat: none for"), message
     assert "(deadline 75.0 ms)" in message
 
 

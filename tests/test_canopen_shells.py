@@ -244,7 +244,7 @@ async def _moving(p) -> None:
 
 @pytest.mark.parametrize(("kind", "keys", "reason"), [
     ("drop", {"role": "encoder", "count": 1}, "node 2 (trolley encoder): TPDO1 (0x182) missing after SYNC"),
-    ("stop", {"role": "drive_heartbeat"}, "heartbeat of node 1 (trolley drive): none for"),
+    ("stop", {"role": "drive_heartbeat"}, "node 1 (trolley drive) heartbeat: none for"),
     ("masquerade", {}, "masquerade: a frame with the ID 0x201"),
     ("error_frame", {}, "CAN error frame: protocol violation"),
     ("bus_off", {"duration": 0.1}, "bus-off"),

@@ -169,17 +169,16 @@ class CanopenProtocol(DriveProtocol):
             node = self.nodes[spec.node_id]
             for what, name in spec.inputs.items():
                 if what == "position":
-                    specs.append(InputSpec(name, POSITION, spec.axis, f"encoder ({spec.label})", None,
-                                           1.0 / node.per_m, ("position_m",)))
+                    label = spec.label if spec.role == "encoder" else f"{spec.label} position actual"
+                    specs.append(InputSpec(name, POSITION, spec.axis, label, None, 1.0 / node.per_m, ("position_m",)))
                 elif what == "swing":
-                    specs.append(InputSpec(name, SWING, None, f"swing sensor ({spec.label})", None, 0.0,
-                                           ("swing_angle_rad",)))
+                    specs.append(InputSpec(name, SWING, None, spec.label, None, 0.0, ("swing_angle_rad",)))
                 elif what == "status":
-                    specs.append(InputSpec(name, DRIVE_STATUS, spec.axis, f"drive status ({spec.label})", None, 0.0,
+                    specs.append(InputSpec(name, DRIVE_STATUS, spec.axis, f"{spec.label} status", None, 0.0,
                                            ("condition", "fault", "actual_force_n", "detail")))
                 else:
-                    specs.append(InputSpec(name, HEARTBEAT, spec.axis, f"heartbeat of {spec.label}",
-                                           heartbeat_timeout, 0.0, ("condition",)))
+                    specs.append(InputSpec(name, HEARTBEAT, spec.axis, f"{spec.label} heartbeat", heartbeat_timeout,
+                                           0.0, ("condition",)))
         return tuple(specs)
 
     def _steps(self, node: _Node, reset: bool) -> list[Step]:
