@@ -7,8 +7,9 @@
    CANopen demo within 5 % of the DBC demo's. The other indices are shown beside them; the final error and
    the residual swing are a few sensor steps (10 µm, 0.01°), where a ratio says little.
 2. Lockstep speed with the MCAP log (the process writer, as `cranegw demo` runs): `--repeats` demos of each
-   protocol, alternating, median wall time. Goals: the CANopen path no slower than the DBC path (which is
-   about 12× real time), and ≥ 20× real time.
+   protocol, alternating, median wall time; and without the log beside it (the loop's own cost: a CANopen
+   period has more frames to log, SYNC, TPDO2 and four heartbeat producers, each with its decoded objects).
+   Goals: the CANopen path no slower than the DBC path (which is about 12× real time), and ≥ 20× real time.
 3. Real time across processes over a `cranegw-hub` (`bench.realtime.measure`: `cranegw run` with timer
    ticks and its log, a `sim-drive` process, the trolley moving 0 ↔ 0.6 m), `--seconds` per protocol, the
    two protocols in alternating rounds: tick lateness and compute (wake-up to the last frame sent) from the
@@ -64,16 +65,19 @@ def indices() -> list[str]:
 
 
 def speed(repeats: int) -> list[str]:
-    walls: dict[str, list[float]] = {p: [] for p in PROTOCOLS}
+    walls: dict[tuple[str, bool], list[float]] = {(p, log): [] for log in (True, False) for p in PROTOCOLS}
     for _ in range(repeats):
-        for protocol in PROTOCOLS:
+        for protocol, log in walls:
             with tempfile.TemporaryDirectory() as tmp:
-                walls[protocol].append(asyncio.run(run_demo(_config(protocol), duration_s=DURATION_S,
-                                                            log_dir=tmp)).wall_s)
-    x = {p: DURATION_S / statistics.median(w) for p, w in walls.items()}
+                walls[(protocol, log)].append(asyncio.run(run_demo(_config(protocol), duration_s=DURATION_S,
+                                                                   log_dir=tmp if log else None)).wall_s)
+    speeds = {key: DURATION_S / statistics.median(w) for key, w in walls.items()}
+    x = {p: speeds[(p, True)] for p in PROTOCOLS}
+    bare = {p: speeds[(p, False)] for p in PROTOCOLS}
     return [f"lockstep demo with its MCAP log (process writer), {DURATION_S:g} s of crane time, median of {repeats}, "
             f"alternating: DBC {x['dbc']:.1f}× real time, CANopen {x['canopen']:.1f}× (CANopen / DBC "
-            f"{x['canopen'] / x['dbc']:.2f})",
+            f"{x['canopen'] / x['dbc']:.2f}); without the log: DBC {bare['dbc']:.1f}×, CANopen "
+            f"{bare['canopen']:.1f}× (CANopen / DBC {bare['canopen'] / bare['dbc']:.2f})",
             f"- CANopen lockstep speed with the log no lower than the DBC path's: {x['canopen']:.1f}× vs "
             f"{x['dbc']:.1f}× → {'met' if x['canopen'] >= x['dbc'] else 'MISSED'}",
             f"- CANopen lockstep speed with the log ≥ 20× real time: {x['canopen']:.1f}× → "

@@ -443,3 +443,32 @@ def test_swing_angle_in_hundredths_of_a_degree():
     rig = Rig(with_overrides(CANOPEN, sim={"initial_swing_deg": 2.0})).booted()
     assert rig.gw.inputs["swing"].values["swing_angle_rad"] == pytest.approx(math.radians(
         round(math.degrees(rig.drive.nodes[3].angle_rad) * 100) / 100), abs=1e-12)
+
+
+def test_without_an_encoder_the_axis_position_is_the_drives_position_actual():
+    cfg = with_overrides(CANOPEN, canopen={"trolley_encoder.node_id": None})
+    rig = Rig(cfg)
+    assert [s.node_id for s in rig.gw.protocol.specs] == [1, 3]
+    assert rig.gw.inputs["encoder"].spec.label == "node 1 (trolley drive) position actual"
+    rig.moving(after_s=1.0)
+    assert rig.run_until(lambda: rig.state is GatewayState.HOLDING, 15.0), rig.gw.fault
+    assert rig.gw.inputs["encoder"].values["position_m"] == pytest.approx(0.6, abs=1e-3)
+    assert rig.drive.model.trolley_position == pytest.approx(0.6, abs=1e-3)
+
+
+def test_a_rotary_drive_gets_the_torque_of_the_force_through_radius_gear_and_efficiency(tmp_path):
+    eds = tmp_path / "rotary.eds"     # a small rotary motor: 0.2 Nm rated
+    eds.write_text(Path(CANOPEN.canopen.trolley_drive.eds).read_text().replace(
+        "ParameterName=Motor rated torque\nObjectType=0x7\nDataType=0x0007\nAccessType=rw\nDefaultValue=20000",
+        "ParameterName=Motor rated torque\nObjectType=0x7\nDataType=0x0007\nAccessType=rw\nDefaultValue=200"))
+    cfg = with_overrides(CANOPEN, canopen={"trolley_drive.eds": str(eds), "trolley_drive.motor": "rotary",
+                                           "trolley_drive.radius_m": 0.05, "trolley_drive.gear_ratio": 10.0,
+                                           "trolley_drive.efficiency": 0.9, "trolley_drive.max_torque_permille": 3000})
+    rig = Rig(cfg).moving(after_s=3.0)
+    per_n = 1e6 * (0.05 / (10.0 * 0.9)) / 200      # ‰ of 0.2 Nm per N at the trolley
+    commanded = rig.records[-1]["force_n"]
+    permille = struct.unpack("<Hh", rig.sent(0x201)[-1])[1]
+    assert permille == round(commanded * per_n)
+    assert rig.drive.force == pytest.approx(permille / per_n)          # the simulated drive turns it back
+    assert rig.run_until(lambda: rig.state is GatewayState.HOLDING, 15.0)
+    assert rig.drive.model.trolley_position == pytest.approx(0.6, abs=1e-3)
