@@ -81,7 +81,6 @@ class SimNode:
         self.live: dict[tuple[int, int], Callable[[], int]] = {(co.ERROR_REGISTER, 0): lambda: self.error_register}
         self.fixed: dict[tuple[int, int], int] = {}     # what a fault makes an object read
         self.error_register = 0
-        self.tpdos: list[PdoMap] = []
         self._tpdo_layouts: list[tuple[int, struct.Struct, list[Callable[[], int]], list[int]]] = []
         self.latched: list[tuple[int, int, bytes]] = []  # the last synchronous RPDO, applied at the next SYNC
         for pdo in self.local.rpdo.map.values():
@@ -102,7 +101,6 @@ class SimNode:
         for index in list(store):
             if not communication_only or index in COMMUNICATION_OBJECTS:
                 del store[index]
-        self.tpdos = []
         self._tpdo_layouts = []
         self.latched = []
         self.left_operational()
@@ -120,8 +118,8 @@ class SimNode:
             self.local.nmt.send_command(command)
             self.local.tpdo.read()
             self.local.rpdo.read()
-            self.tpdos = [p for p in self.local.tpdo.map.values() if p.enabled and 1 <= (p.trans_type or 0) <= 240]
-            self._tpdo_layouts = [self._compile(p) for p in self.tpdos]
+            self._tpdo_layouts = [self._compile(p) for p in self.local.tpdo.map.values()
+                                  if p.enabled and 1 <= (p.trans_type or 0) <= 240]
         elif command in (co.NMT_COMMANDS["STOPPED"], co.NMT_COMMANDS["PRE-OPERATIONAL"]):
             if self.operational:
                 self.left_operational()
