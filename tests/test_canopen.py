@@ -472,3 +472,16 @@ def test_a_rotary_drive_gets_the_torque_of_the_force_through_radius_gear_and_eff
     assert rig.drive.force == pytest.approx(permille / per_n)          # the simulated drive turns it back
     assert rig.run_until(lambda: rig.state is GatewayState.HOLDING, 15.0)
     assert rig.drive.model.trolley_position == pytest.approx(0.6, abs=1e-3)
+
+
+def test_the_shipped_canopen_config_is_the_defaults_on_can0_with_the_broadcast_manager():
+    from cranegw.config import load_config
+
+    cfg = load_config(Path(__file__).resolve().parents[1] / "config" / "canopen.yaml")
+    assert CanopenProtocol.config_problems(cfg) == []
+    assert (cfg.protocol, cfg.bus.interface, cfg.daemon.tick_source) == ("canopen", "socketcan", "sync")
+    for section in ("trolley_drive", "trolley_encoder", "swing_sensor"):
+        shipped, built_in = getattr(cfg.canopen, section), getattr(Config().canopen, section)
+        assert Path(shipped.eds).read_bytes() == Path(built_in.eds).read_bytes()   # config/canopen → package data
+        assert {k: v for k, v in vars(shipped).items() if k != "eds"} == \
+               {k: v for k, v in vars(built_in).items() if k != "eds"}
