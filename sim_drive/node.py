@@ -10,11 +10,13 @@ motion never resumes by itself.
 
 from __future__ import annotations
 
-from cranegw.config import BRIDGE, TROLLEY, Config, axis_names, axis_sensors
-from cranegw.core.physics import crane_model
-from cranegw.core.sensors import Measurement, Sensors, for_axis
+from cranegw.config import BRIDGE, TROLLEY, Config, axis_names
+from cranegw.core.physics import CraneModel, CraneModel3D
+from cranegw.core.sensors import Measurement, Sensors
 from cranegw.protocol.dbc.codec import DecodedFrame, FrameCodec, codec_for
 from cranegw.protocol.e2e import AliveCounter, E2EReceiver
+from sim_drive.faults import FrameTargets
+from sim_drive.plant import Plant
 
 # per axis: the roles of its drive's command, status and heartbeat, its encoder and its encoder quantity
 ROLES = {TROLLEY: ("command", "status", "drive_heartbeat", "encoder", "trolley_position_m"),
@@ -105,28 +107,52 @@ class DriveNode:
     """The simulated drives of the crane with their crane. Times are the node's own clock in s (physics time
     in lockstep). The trolley drive's state is also the node's (`state`, `force`, … of one-axis code)."""
 
+    answers_at_once = False       # it sends once per period, whatever it received
+
     def __init__(self, cfg: Config, codec: FrameCodec | None = None):
         self.cfg = cfg
         self.codec = codec or codec_for(cfg)
         self.axes = axis_names(cfg)
         self.period = cfg.daemon.period_s
-        self.model = crane_model(cfg)
-        self.drives = [SimDrive(axis, cfg, self.codec) for axis in self.axes]
-        self._by_command = {self.codec.arbitration_id(d.command_role): d for d in self.drives}
         # the swing sensor reports its rate when the frame mapping carries one; else the gateway differentiates
         with_rate = self.codec.has_role("swing") and "swing_rate_rad_s" in self.codec.quantities("swing")
-        self.sensors = [Sensors(for_axis(axis_sensors(cfg, axis), i), with_rate) for i, axis in enumerate(self.axes)]
+        self.plant = Plant(cfg, with_rate)
+        self.drives = [SimDrive(axis, cfg, self.codec) for axis in self.axes]
+        self._by_command = {self.codec.arbitration_id(d.command_role): d for d in self.drives}
         self._encoder_counters = [AliveCounter() for _ in self.axes]
         self._swing_counter = AliveCounter()
         self.last_heartbeat_at: float | None = None
         hb = self.codec.period_s("gateway_heartbeat")
         self.heartbeat_timeout = 1.5 * hb if hb else None
-        self._gust_done = cfg.sim.gust_time_s is None
-        self._sample()
+        self.gateway_heartbeat_id = self.codec.arbitration_id("gateway_heartbeat")
 
     @property
     def command_ids(self) -> frozenset[int]:
         return frozenset(self._by_command)
+
+    @property
+    def step_ids(self) -> frozenset[int]:
+        """A lockstep period steps once every drive's command has arrived."""
+        return self.command_ids
+
+    @property
+    def model(self) -> CraneModel | CraneModel3D:
+        return self.plant.model
+
+    @property
+    def sensors(self) -> list[Sensors]:
+        return self.plant.sensors
+
+    def fault_targets(self) -> FrameTargets:
+        return FrameTargets.of_codec(self.codec)
+
+    def repeat_frames(self, t: float) -> list[tuple[int, bytes]]:
+        """Lockstep without a command for long: this period's frames again, freshly counted."""
+        return self.output_frames(t)
+
+    def apply(self, fault: object) -> None:
+        """Node faults are CANopen's (the fault injector refuses them for this drive)."""
+        raise ValueError("the DBC drive has no node faults")
 
     @property
     def trolley(self) -> SimDrive:
@@ -171,34 +197,18 @@ class DriveNode:
             drive.watchdog(now, self.last_heartbeat_at, self.heartbeat_timeout)
 
     def advance(self, duration: float) -> None:
-        """Physics for `duration` s with the applied forces held; the gust (if configured) on the way."""
-        gust = self.cfg.sim.gust_time_s
-        forces = tuple(drive.force for drive in self.drives)
-        t0 = self.model.t
-        if not self._gust_done and gust is not None and t0 <= gust < t0 + duration:
-            if gust > t0:
-                self.model.apply(forces, gust - t0)
-            self.model.impulse(self.cfg.sim.gust_impulse_n_s, self.cfg.sim.gust_impulse_y_n_s)
-            self._gust_done = True
-            self.model.apply(forces, t0 + duration - self.model.t)
-        else:
-            self.model.apply(forces, duration)
-        self._sample()
-
-    def _sample(self) -> None:
-        t = self.model.t
-        for sensor, (position, _, angle, rate) in zip(self.sensors, self.model.axis_states(), strict=True):
-            sensor.sample(t, position, angle, rate)
+        """Physics for `duration` s with the applied forces held."""
+        self.plant.advance(tuple(drive.force for drive in self.drives), duration)
 
     def reading(self) -> Measurement | None:
         """The trolley axis's newest delivered sensor reading."""
-        return self.sensors[0].read(self.model.t)
+        return self.plant.readings()[0]
 
     def output_frames(self, now: float) -> list[tuple[int, bytes]]:
         """The frames of one period: encoders, swing, heartbeats (when due), statuses last: a lockstep gateway
         ticks on the full set, so everything of the period must have arrived by then."""
         frames = []
-        readings = [sensor.read(self.model.t) for sensor in self.sensors]
+        readings = self.plant.readings()
         if all(r is not None for r in readings):
             for axis, counter, r in zip(self.axes, self._encoder_counters, readings, strict=True):
                 _, _, _, role, quantity = ROLES[axis]

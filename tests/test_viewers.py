@@ -19,6 +19,7 @@ from cranegw.cli.demo import run_demo
 from cranegw.cli.main import main as cli_main
 from cranegw.config import Config, load_config, with_overrides
 from cranegw.gateway import GatewayState
+from cranegw.log.canframes import FRAMES_TOPIC
 from cranegw.log.daemonlog import EVENT_TOPIC, FOXGLOVE_LOG_SCHEMA, LOG_TOPIC, TICK_TOPIC, DaemonLog, channels
 from cranegw.log.reader import log_files, read_messages, read_raw_messages
 from cranegw.log.sinks import DROPS_SCHEMA, DROPS_TOPIC
@@ -27,6 +28,7 @@ from devtools.viewers import channel_schemas, node_check, schema_problems, viola
 
 ROOT = Path(__file__).resolve().parents[1]
 TWO_AXIS = load_config(ROOT / "config/two-axis.yaml")
+CANOPEN = with_overrides(Config(), protocol="canopen")
 
 
 @pytest.fixture(scope="module")
@@ -40,6 +42,14 @@ def demo_dir(tmp_path_factory) -> Path:
 def two_axis_dir(tmp_path_factory) -> Path:
     log_dir = tmp_path_factory.mktemp("viewer-two-axis")
     asyncio.run(run_demo(TWO_AXIS, (0.6, 0.4), 6.0, log_dir=str(log_dir)))
+    return log_dir
+
+
+@pytest.fixture(scope="module")
+def canopen_dir(tmp_path_factory) -> Path:
+    """A CANopen demo: boot by SDO, the CiA 402 handshake, every frame with the protocol's reading."""
+    log_dir = tmp_path_factory.mktemp("viewer-canopen")
+    asyncio.run(run_demo(CANOPEN, 0.6, 6.0, log_dir=str(log_dir)))
     return log_dir
 
 
@@ -94,9 +104,10 @@ def test_the_rule_check_refuses_what_the_viewers_refuse():
     assert problems({"oneOf": [{"title": "A", "const": 0}, {"title": "B", "const": 1}]}) == []
 
 
-@pytest.mark.parametrize("crane", ["one axis", "two axes"])
-def test_every_channel_schema_follows_the_viewers_rules(crane, demo_dir, two_axis_dir):
-    cfg, log_dir = (Config(), demo_dir) if crane == "one axis" else (TWO_AXIS, two_axis_dir)
+@pytest.mark.parametrize("crane", ["one axis", "two axes", "CANopen"])
+def test_every_channel_schema_follows_the_viewers_rules(crane, demo_dir, two_axis_dir, canopen_dir):
+    cfg, log_dir = {"one axis": (Config(), demo_dir), "two axes": (TWO_AXIS, two_axis_dir),
+                    "CANopen": (CANOPEN, canopen_dir)}[crane]
     assert schema_problems(DROPS_SCHEMA) == []
     for topic, schema in channels(cfg).items():
         assert schema_problems(schema) == [], topic
@@ -108,12 +119,20 @@ def test_every_channel_schema_follows_the_viewers_rules(crane, demo_dir, two_axi
     assert in_file[LOG_TOPIC] == FOXGLOVE_LOG_SCHEMA and FOXGLOVE_LOG_SCHEMA["title"] == "foxglove.Log"
 
 
-@pytest.mark.parametrize("which", ["demo", "two-axis demo", "faults"])
-def test_every_message_validates_against_its_schema(which, demo_dir, two_axis_dir, fault_dir):
-    log_dir = {"demo": demo_dir, "two-axis demo": two_axis_dir, "faults": fault_dir}[which]
+@pytest.mark.parametrize("which", ["demo", "two-axis demo", "CANopen demo", "faults"])
+def test_every_message_validates_against_its_schema(which, demo_dir, two_axis_dir, canopen_dir, fault_dir):
+    log_dir = {"demo": demo_dir, "two-axis demo": two_axis_dir, "CANopen demo": canopen_dir,
+               "faults": fault_dir}[which]
     seen, failed, examples = violations(log_dir)
     assert failed == Counter() and examples == []
     assert seen[TICK_TOPIC] > 500 and seen[EVENT_TOPIC] == seen[LOG_TOPIC] > 3
+    if which == "CANopen demo":
+        # the frames carry the protocol's reading: a PDO's objects as a list, one type per field
+        decoded = [f["decoded"] for _, _, m in read_messages(log_dir, topics=[FRAMES_TOPIC]) for f in m["frames"]
+                   if "decoded" in f]
+        assert {"NMT", "SDO request", "SDO response", "SYNC", "TPDO1", "TPDO2", "RPDO1", "heartbeat"} <= \
+            {d["service"] for d in decoded}
+        assert all(isinstance(o["value"], int) for d in decoded for o in d.get("objects", []))
     if which == "faults":
         events = [m for topic, _, m in read_messages(log_dir, topics=[EVENT_TOPIC])]
         assert {"fault", "sensor", "command"} <= {e["kind"] for e in events}

@@ -98,9 +98,13 @@ async def run_demo(cfg: Config, targets: float | tuple[float, ...] = 0.6, durati
     loop = asyncio.get_running_loop()
     started = loop.time()
     async with crane:
-        while not daemon.gateway.ready():
+        while not daemon.gateway.ready() or daemon.gateway.protocol.not_ready():
+            if crane.finished() or daemon.gateway.state is GatewayState.FAULT:
+                raise RuntimeError(f"demo: the gateway did not come up: {daemon.gateway.fault}")
             await asyncio.sleep(cfg.daemon.period_s)
         _check(daemon.request("enable"))
+        while daemon.gateway.state is GatewayState.ENABLING:
+            await asyncio.sleep(cfg.daemon.period_s)
         _check(daemon.request("move", targets[0] if len(targets) == 1 else dict(zip(axis_names(cfg), targets,
                                                                                         strict=True))))
         move_started.append(daemon.now())
@@ -109,6 +113,10 @@ async def run_demo(cfg: Config, targets: float | tuple[float, ...] = 0.6, durati
                 raise RuntimeError(f"demo faulted: {daemon.gateway.fault}")
             await asyncio.sleep(0.05 if realtime else 0.01)
     wall = loop.time() - started
+    t0 = records[0]["time_s"]
+    # the loop above notices the end some ticks late (it polls the wall clock): the indices cover the duration
+    # asked for, whatever the polling, so that lockstep demos repeat to the digit
+    records = [r for r in records if r["time_s"] - t0 < duration_s - 1e-9]
     metrics = record_metrics(records, axis_names(cfg), targets, SettleRule.from_config(cfg.planner))
     paths = crane.log.sink.paths if crane.log is not None else []
     return DemoResult(metrics, records, daemon, wall, Path(log_dir) if log_dir else None, paths)

@@ -17,6 +17,7 @@ from cranegw.cli.exitcodes import ExitCode
 from cranegw.cli.operator import add_operator_commands, finite_float, positive_float
 from cranegw.config import (
     PLANNERS,
+    PROTOCOLS,
     TICK_SOURCES,
     Config,
     ConfigError,
@@ -94,6 +95,8 @@ def _config(args: argparse.Namespace) -> Config:
     cfg = load_config(args.config)
     if getattr(args, "planner", None):
         cfg = with_overrides(cfg, planner={"kind": args.planner})
+    if getattr(args, "protocol", None):
+        cfg = with_overrides(cfg, protocol=args.protocol)
     return cfg
 
 
@@ -272,6 +275,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--socket", metavar="PATH", help="override daemon.socket (control socket path)")
     run.add_argument("--log-dir", metavar="DIR", help="override daemon.log_dir (MCAP files)")
     run.add_argument("--planner", choices=PLANNERS, help="override planner.kind")
+    run.add_argument("--protocol", choices=PROTOCOLS, help="override protocol (the drive protocol on the bus)")
     run.add_argument("--tick-source", choices=TICK_SOURCES, help="override daemon.tick_source")
     run.add_argument("--foxglove", metavar="[HOST:]PORT",
                      help="override daemon.foxglove: stream the log's channels live to Foxglove/Lichtblick over "
@@ -285,6 +289,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="daemon + simulated drive in one process on a virtual bus: move to 0.6 m")
     demo.add_argument("--config", help="YAML config (default: built-in, the paper's crane)")
     demo.add_argument("--planner", choices=PLANNERS, help="override planner.kind")
+    demo.add_argument("--protocol", choices=PROTOCOLS, help="override protocol (the drive protocol on the bus)")
     demo.add_argument("--target", type=finite_float, nargs="+", metavar="M",
                       help="target position of each axis, m (0.6; on a two-axis crane two values, 0.6 0.4)")
     demo.add_argument("--duration", type=positive_float, default=15.0, help="time recorded after the move, s (15)")

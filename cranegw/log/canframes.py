@@ -63,6 +63,30 @@ FRAME_SCHEMA: dict[str, Any] = {
     },
 }
 
+# a frame in the drive protocol's own words (`DriveProtocol.describe`): the frames of a protocol that gives one
+# carry it as `decoded` (`frames_schema(decoded=True)`)
+DECODED_SCHEMA: dict[str, Any] = {
+    "type": "object",
+    "description": "the frame in the drive protocol's own words (CANopen: its service, node and objects)",
+    "properties": {
+        "service": {"type": "string", "description": "NMT, SYNC, TPDO1 … RPDO4, EMCY, heartbeat, SDO request, "
+                                                     "SDO response"},
+        "node": {"type": "integer", "description": "node ID (NMT: the node addressed, 0 all)"},
+        "objects": {"type": "array", "description": "a PDO's mapped objects in order",
+                    "items": {"type": "object", "properties": {
+                        "object": {"type": "string", "description": "index:subindex, hex"},
+                        "name": {"type": "string"}, "value": {"type": "integer"}}}},
+        "command": {"type": "string", "description": "NMT command; SDO command specifier"},
+        "state": {"type": "string", "description": "heartbeat: the node's NMT state"},
+        "object": {"type": "string", "description": "SDO: the object, index:subindex, hex"},
+        "data": {"type": "integer", "description": "SDO: an expedited transfer's value"},
+        "abort_code": {"type": "integer", "description": "SDO abort code"},
+        "error_code": {"type": "integer", "description": "EMCY error code"},
+        "error_register": {"type": "integer", "description": "EMCY: the error register 0x1001"},
+        "text": {"type": "string", "description": "the meaning of an error or abort code"},
+    },
+}
+
 FRAMES_SCHEMA: dict[str, Any] = {
     "title": "cranegw.CanFrames",
     "description": "CAN frames received and sent one after another, with nothing else logged between them "
@@ -70,6 +94,14 @@ FRAMES_SCHEMA: dict[str, Any] = {
     "type": "object",
     "properties": {"frames": {"type": "array", "items": FRAME_SCHEMA}},
 }
+
+
+def frames_schema(decoded: bool) -> dict[str, Any]:
+    """The frames channel's schema; `decoded`: its frames carry the protocol's reading (`DECODED_SCHEMA`)."""
+    if not decoded:
+        return FRAMES_SCHEMA
+    frame = {**FRAME_SCHEMA, "properties": {**FRAME_SCHEMA["properties"], "decoded": DECODED_SCHEMA}}
+    return {**FRAMES_SCHEMA, "properties": {"frames": {"type": "array", "items": frame}}}
 
 
 def frame_message(msg: can.Message, direction: str, offset_ns: int = 0, frame_id: str | None = None,

@@ -2,7 +2,8 @@
 
 Channels: `/cranegw/tick` (the tick record, `cranegw.gateway.record`), `/cranegw/event` (the gateway's
 events), `/cranegw/log` (the same events as `foxglove.Log`, for the Log panels of Foxglove and
-Lichtblick) and `/can/frames` (every frame received and sent; the frames logged one after another go in
+Lichtblick) and `/can/frames` (every frame received and sent, with the protocol's own reading of it where
+the protocol gives one: CANopen frames per node and object; the frames logged one after another go in
 one message). The publish time of a message is the gateway's own clock at the moment it happened (ns),
 and its sequence number the order of the hooks: `cranegw replay --rerun` feeds the frames and requests
 back into a gateway at those times, in that order. Log time is the wall clock (ns since the epoch); in
@@ -20,9 +21,10 @@ import can
 from cranegw.config import Config, axis_names
 from cranegw.gateway.events import EVENT_KINDS, Event, event_level
 from cranegw.gateway.record import tick_decimals, tick_schema
-from cranegw.log.canframes import FRAMES_SCHEMA, FRAMES_TOPIC, frame_message
+from cranegw.log.canframes import FRAMES_TOPIC, frame_message, frames_schema
 from cranegw.log.metadata import run_metadata
 from cranegw.log.sinks import LogSink, ProcessLogSink, ThreadLogSink
+from cranegw.protocol import describes_frames, frame_describer
 
 TICK_TOPIC = "/cranegw/tick"
 EVENT_TOPIC = "/cranegw/event"
@@ -63,9 +65,10 @@ FOXGLOVE_LOG_SCHEMA: dict[str, Any] = {
 
 
 def channels(cfg: Config) -> dict[str, dict[str, Any]]:
-    """The daemon's channels for the configured crane (the tick record names every axis's fields)."""
+    """The daemon's channels for the configured crane (the tick record names every axis's fields) and protocol
+    (its frames with its own reading of them, where it gives one)."""
     return {TICK_TOPIC: tick_schema(axis_names(cfg)), EVENT_TOPIC: EVENT_SCHEMA, LOG_TOPIC: FOXGLOVE_LOG_SCHEMA,
-            FRAMES_TOPIC: FRAMES_SCHEMA}
+            FRAMES_TOPIC: frames_schema(describes_frames(cfg))}
 
 
 def decimals(cfg: Config) -> dict[str, dict[str, int]]:
@@ -116,6 +119,7 @@ class DaemonLog:
         self.interface = cfg.bus.channel
         self._frames: list[dict[str, Any]] = []
         self._frames_times = (0, 0)           # log time and publish time of the first pending frame
+        self._describe = frame_describer(cfg)
 
     def attach(self, daemon: Any) -> None:
         daemon.on_tick.append(self.tick)
@@ -152,8 +156,13 @@ class DaemonLog:
         publish = _ns(at)
         if not self._frames:
             self._frames_times = (self._log_ns(publish), publish)
-        self._frames.append(frame_message(msg, direction.split(":")[0], publish - self._frames_times[1],
-                                          self.interface, at if self.crane_time else None))
+        message = frame_message(msg, direction.split(":")[0], publish - self._frames_times[1], self.interface,
+                                at if self.crane_time else None)
+        if self._describe is not None and not msg.is_error_frame:
+            decoded = self._describe(msg.arbitration_id, bytes(msg.data))
+            if decoded is not None:
+                message["decoded"] = decoded
+        self._frames.append(message)
 
     def close(self) -> None:
         self._flush_frames()

@@ -19,6 +19,7 @@ from cranegw.config import BRIDGE, TROLLEY, Config, axis_names
 from cranegw.protocol.base import (
     DRIVE_STATUS,
     HEARTBEAT,
+    HEARTBEAT_TIMEOUT_PERIODS,
     POSITION,
     SWING,
     AxisCommand,
@@ -35,7 +36,6 @@ from cranegw.protocol.dbc.codec import FrameCodec, codec_for
 from cranegw.protocol.e2e import COUNTER_MODULUS, AliveCounter, E2EReceiver
 
 DEFAULT_HEARTBEAT_PERIOD_S = 0.05   # when the DBC gives the gateway heartbeat no cycle time
-HEARTBEAT_TIMEOUT_PERIODS = 1.5     # a heartbeat is late after this many of its cycle times
 
 # per axis: (role, kind, label) of its inputs; its command role
 _AXIS_INPUTS = {
