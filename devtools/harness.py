@@ -208,6 +208,48 @@ class RecordingRig(CoreRig):
         return [s for _, i, s in self.received if i == arbitration_id]
 
 
+class CanopenRecordingRig(CanopenRig, RecordingRig):
+    """A recording `CanopenRig` (tick records, events, every frame both ways) with the steps a CANopen test
+    takes: booted, enabled, moving, and the fault it ends in."""
+
+    def __init__(self, cfg: Config | None = None, planner: str | None = None,
+                 faults: tuple[tuple[str, dict[str, Any]], ...] = ()):
+        super().__init__(cfg, planner)
+        self.tx: list[tuple[float, can.Message]] = []
+        self.rx: list[tuple[float, can.Message]] = []
+        self.on_frame.append(lambda now, msg, d: (self.tx if d == "tx" else self.rx).append((now, msg)))
+        for kind, keys in faults:
+            self.inject(kind, **keys)
+
+    def booted(self, max_s: float = 2.0) -> CanopenRecordingRig:
+        assert self.run_until(lambda: self.gw.ready() and not self.gw.protocol.not_ready(), max_s), \
+            (self.gw.protocol.not_ready(), self.gw.fault)
+        return self
+
+    def enabled(self) -> CanopenRecordingRig:
+        self.booted()
+        assert self.request("enable")["ok"]
+        assert self.run_until(lambda: self.state is GatewayState.HOLDING, 0.5), (self.state, self.gw.fault)
+        return self
+
+    def moving(self, target: Any = 0.6, after_s: float = 1.0) -> CanopenRecordingRig:
+        self.enabled()
+        assert self.request("move", target)["ok"]
+        self.run(after_s)
+        assert self.state is GatewayState.MOVING, self.gw.fault
+        return self
+
+    def fault_after(self, max_s: float = 1.0) -> str:
+        assert self.run_until(lambda: self.state is GatewayState.FAULT, max_s), "no fault"
+        return self.gw.fault
+
+    def sent(self, arbitration_id: int) -> list[bytes]:
+        return [bytes(m.data) for _, m in self.tx if m.arbitration_id == arbitration_id]
+
+    def got(self, arbitration_id: int) -> list[bytes]:
+        return [bytes(m.data) for _, m in self.rx if m.arbitration_id == arbitration_id]
+
+
 class Pair:
     """A daemon and a simulated drive (a `LocalCrane`'s, or the drive in a thread of its own) with what the
     daemon's hooks saw: tick records and events."""

@@ -51,7 +51,8 @@ KINDS = FRAME_KINDS + NODE_KINDS
 DBC_ROLES = ("encoder", "swing", "status", "drive_heartbeat", "bridge_encoder", "bridge_status",
              "bridge_drive_heartbeat")
 CANOPEN_ROLES = ("encoder", "swing", "status", "drive_position", "drive_heartbeat", "encoder_heartbeat",
-                 "swing_heartbeat")
+                 "swing_heartbeat", "bridge_encoder", "bridge_status", "bridge_drive_position",
+                 "bridge_drive_heartbeat", "bridge_encoder_heartbeat")
 ROLES = tuple(dict.fromkeys(DBC_ROLES + CANOPEN_ROLES))
 CAN_ERR_PROT, CAN_ERR_BUSERROR, CAN_ERR_BUSOFF, CAN_ERR_RESTARTED = 0x008, 0x080, 0x040, 0x100
 STANDARD_IDS = 0x800

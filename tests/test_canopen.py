@@ -19,51 +19,11 @@ from cranegw.protocol.canopen import objects as co
 from cranegw.protocol.canopen.nodes import DriveScaling, NodeError, interpolation_period
 from cranegw.protocol.canopen.protocol import CanopenProtocol
 from cranegw.protocol.canopen.sdo import SdoFailure, SdoRequest
-from devtools.harness import CanopenRig, RecordingRig
+from devtools.harness import CanopenRecordingRig as Rig
 from sim_drive.canopen.cia402 import OE, QSA, SOD, Cia402
 
 PERIOD = 0.005
 CANOPEN = with_overrides(Config(), protocol="canopen")
-
-
-class Rig(CanopenRig, RecordingRig):
-    """A recording CanopenRig: tick records, events, frames received and what the drive applied."""
-
-    def booted(self, max_s: float = 2.0) -> Rig:
-        assert self.run_until(lambda: self.gw.ready() and not self.gw.protocol.not_ready(), max_s), \
-            (self.gw.protocol.not_ready(), self.gw.fault)
-        return self
-
-    def enabled(self) -> Rig:
-        self.booted()
-        assert self.request("enable")["ok"]
-        assert self.run_until(lambda: self.state is GatewayState.HOLDING, 0.5), (self.state, self.gw.fault)
-        return self
-
-    def moving(self, target: float = 0.6, after_s: float = 1.0) -> Rig:
-        self.enabled()
-        assert self.request("move", target)["ok"]
-        self.run(after_s)
-        assert self.state is GatewayState.MOVING, self.gw.fault
-        return self
-
-    def fault_after(self, max_s: float = 1.0) -> str:
-        assert self.run_until(lambda: self.state is GatewayState.FAULT, max_s), "no fault"
-        return self.gw.fault
-
-    def sent(self, arbitration_id: int) -> list[bytes]:
-        return [bytes(m.data) for _, m in self.tx if m.arbitration_id == arbitration_id]
-
-    def got(self, arbitration_id: int) -> list[bytes]:
-        return [bytes(m.data) for _, m in self.rx if m.arbitration_id == arbitration_id]
-
-    def __init__(self, cfg: Config | None = None, planner: str | None = None, faults: tuple = ()):
-        super().__init__(cfg, planner)
-        self.tx: list[tuple[float, object]] = []
-        self.rx: list[tuple[float, object]] = []
-        self.on_frame.append(lambda now, msg, d: (self.tx if d == "tx" else self.rx).append((now, msg)))
-        for kind, keys in faults:
-            self.inject(kind, **keys)
 
 
 def _controlwords(rig: Rig) -> list[int]:
@@ -443,7 +403,7 @@ def test_frames_are_described_per_node_and_object_for_the_log():
 def test_swing_angle_in_hundredths_of_a_degree():
     rig = Rig(with_overrides(CANOPEN, sim={"initial_swing_deg": 2.0})).booted()
     assert rig.gw.inputs["swing"].values["swing_angle_rad"] == pytest.approx(math.radians(
-        round(math.degrees(rig.drive.nodes[3].angle_rad) * 100) / 100), abs=1e-12)
+        round(math.degrees(rig.drive.nodes[3].angles_rad[0]) * 100) / 100), abs=1e-12)
 
 
 def test_without_an_encoder_the_axis_position_is_the_drives_position_actual():

@@ -268,23 +268,24 @@ MOTOR_KINDS = ("linear", "rotary")
 
 @dataclass(frozen=True)
 class CanopenDriveConfig:
-    """A CiA 402 servo drive in cyclic synchronous torque (CST): RPDO1 controlword + target torque, TPDO1
-    statusword + torque actual, TPDO2 position actual + velocity actual."""
+    """A CiA 402 servo drive of an axis in cyclic synchronous torque (CST): RPDO1 controlword + target torque,
+    TPDO1 statusword + torque actual, TPDO2 position actual + velocity actual."""
 
     node_id: int = _key(1, "CANopen node ID", "", 1, 127)
     eds: str = _key(str(EDS_DIR / "cranegw-drive-402.eds"), "EDS file of the drive (relative paths: to the config "
                     "file)")
     motor: str = _key("linear", "linear: 0x6076 is the rated force in mN; rotary: the rated torque in mNm, turned "
                       "into force by radius_m, gear_ratio and efficiency", choices=MOTOR_KINDS)
-    radius_m: float = _key(0.05, "rotary: radius of the wheel or drum that moves the trolley", "m", 0.0, 10.0,
+    radius_m: float = _key(0.05, "rotary: radius of the wheel or drum that moves the axis", "m", 0.0, 10.0,
                            lo_open=True)
     gear_ratio: float = _key(1.0, "rotary: motor turns per wheel turn", "", 0.0, 1e4, lo_open=True)
     efficiency: float = _key(1.0, "rotary: mechanical efficiency η of the gear and wheel (T = F·r / (i·η))", "",
                              0.0, 1.0, lo_open=True)
-    increments_per_m: float = _key(100000.0, "position actual 0x6064 increments per m of trolley travel (and "
+    increments_per_m: float = _key(100000.0, "position actual 0x6064 increments per m of the axis's travel (and "
                                    "velocity actual 0x606C increments/s per m/s)", "1/m", 0.0, 1e12, lo_open=True)
     max_torque_permille: int | None = _key(None, "max torque 0x6072 written at boot, ‰ of the rated torque (none: "
-                                           "controller.force_limit_n in ‰, rounded up)", "‰", 1, 32767)
+                                           "the axis's force limit in ‰, rounded up: axes.<axis>.force_limit_n, "
+                                           "else controller.force_limit_n)", "‰", 1, 32767)
     quick_stop_option: int = _key(2, "quick stop option code 0x605A written at boot (2: ramp, then Switch on "
                                   "disabled; 6: ramp, then stay in Quick stop active)", "", -32768, 32767)
     abort_connection_option: int = _key(3, "abort connection option code 0x6007 written at boot: the drive's "
@@ -300,19 +301,35 @@ class CanopenEncoderConfig:
                                "0x6064)", "", 1, 127)
     eds: str = _key(str(EDS_DIR / "cranegw-encoder-406.eds"), "EDS file of the encoder (relative paths: to the "
                     "config file)")
-    increments_per_m: float = _key(100000.0, "position value 0x6004 increments per m of trolley travel", "1/m",
+    increments_per_m: float = _key(100000.0, "position value 0x6004 increments per m of the axis's travel", "1/m",
                                    0.0, 1e12, lo_open=True)
 
 
 @dataclass(frozen=True)
+class CanopenBridgeDriveConfig(CanopenDriveConfig):
+    """The bridge's CiA 402 drive on a two-axis crane (`axes.bridge`), as the trolley's."""
+
+    node_id: int = _key(4, "CANopen node ID (used on a two-axis crane, `axes.bridge`)", "", 1, 127)
+
+
+@dataclass(frozen=True)
+class CanopenBridgeEncoderConfig(CanopenEncoderConfig):
+    """The bridge's CiA 406 encoder on a two-axis crane (`axes.bridge`), as the trolley's."""
+
+    node_id: int | None = _key(5, "CANopen node ID (used on a two-axis crane, `axes.bridge`; none: the bridge "
+                               "position is the bridge drive's position actual 0x6064)", "", 1, 127)
+
+
+@dataclass(frozen=True)
 class CanopenInclinometerConfig:
-    """A CiA 410 swing sensor (a rope-angle sensor at the trolley): TPDO1 slope long16 0x6010."""
+    """A CiA 410 swing sensor (a rope-angle sensor at the trolley): TPDO1 slope long16 0x6010 (θ, along the
+    trolley's travel x), and on a two-axis crane slope lateral16 0x6020 beside it (θy, along the bridge's y)."""
 
     node_id: int | None = _key(3, "CANopen node ID (none: no swing sensor)", "", 1, 127)
     eds: str = _key(str(EDS_DIR / "cranegw-inclinometer-410.eds"), "EDS file of the swing sensor (relative "
                     "paths: to the config file)")
     resolution_mdeg: int = _key(10, "resolution 0x6000 written at boot, in 0.001° (10: the slope 0x6010 counts "
-                                "0.01°)", "m°", 1, 1000)
+                                "0.01°, and so does 0x6020)", "m°", 1, 1000)
 
 
 @dataclass(frozen=True)
@@ -335,6 +352,8 @@ class CanopenConfig:
                                          "→ FAULT", "", 1, 100)
     trolley_drive: CanopenDriveConfig = field(default_factory=CanopenDriveConfig)
     trolley_encoder: CanopenEncoderConfig = field(default_factory=CanopenEncoderConfig)
+    bridge_drive: CanopenBridgeDriveConfig = field(default_factory=CanopenBridgeDriveConfig)
+    bridge_encoder: CanopenBridgeEncoderConfig = field(default_factory=CanopenBridgeEncoderConfig)
     swing_sensor: CanopenInclinometerConfig = field(default_factory=CanopenInclinometerConfig)
 
 

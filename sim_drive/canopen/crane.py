@@ -1,5 +1,6 @@
 """The simulated CANopen crane: per axis a CiA 402 drive and a CiA 406 encoder, and a CiA 410 swing sensor, on
-canopen's `LocalNode`, around one crane model (`sim_drive.plant`).
+canopen's `LocalNode`, around one crane model (`sim_drive.plant`: the 3-D crane on two axes, whose y the
+bridge drive moves and whose θy the swing sensor reports as its lateral slope 0x6020).
 
 Each node has its EDS as object dictionary, canopen's SDO server and NMT slave (boot-up, heartbeat from
 0x1017, NMT commands), canopen's EMCY producer and PDO maps (read from its own object dictionary at NMT
@@ -36,7 +37,7 @@ from canopen.sdo.exceptions import SdoAbortedError
 from cranegw.config import Config, axis_names
 from cranegw.core.sensors import Measurement
 from cranegw.protocol.canopen import objects as co
-from cranegw.protocol.canopen.nodes import DriveScaling, NodeSpec, crane_nodes
+from cranegw.protocol.canopen.nodes import DriveScaling, NodeSpec, crane_nodes, input_name
 from sim_drive.canopen.cia402 import FAULT, Cia402
 from sim_drive.canopen.network import FrameNetwork
 from sim_drive.faults import NODE_KINDS, Fault, FrameTargets
@@ -359,11 +360,14 @@ class SimEncoder406(SimNode):
 
 
 class SimInclinometer410(SimNode):
+    """The swing sensor: θ (along x) as its slope long16 0x6010, θy (along y) as its slope lateral16 0x6020."""
+
     def __init__(self, network: FrameNetwork, spec: NodeSpec):
         super().__init__(network, spec)
-        self.angle_rad = 0.0
+        self.angles_rad = [0.0, 0.0]
         self.step_deg = 0.01
-        self.live[(co.INCLINOMETER_SLOPE, 0)] = self._slope
+        self.live[(co.INCLINOMETER_SLOPE, 0)] = lambda: self._slope(0)
+        self.live[(co.INCLINOMETER_SLOPE_LATERAL, 0)] = lambda: self._slope(1)
 
     def parameters(self) -> None:
         self.step_deg = self.value(co.INCLINOMETER_RESOLUTION) / 1000.0
@@ -375,12 +379,13 @@ class SimInclinometer410(SimNode):
                 raise SdoAbortedError(VALUE_RANGE_EXCEEDED)
             self.step_deg = value / 1000.0
 
-    def _slope(self) -> int:
-        return max(-32768, min(32767, round(math.degrees(self.angle_rad) / self.step_deg)))
+    def _slope(self, axis_index: int) -> int:
+        return max(-32768, min(32767, round(math.degrees(self.angles_rad[axis_index]) / self.step_deg)))
 
     def sample(self, readings: list[Measurement | None]) -> None:
-        if readings[0] is not None:
-            self.angle_rad = readings[0].swing_angle_rad
+        for i, reading in enumerate(readings):
+            if reading is not None:
+                self.angles_rad[i] = reading.swing_angle_rad
 
 
 class CanopenCrane:
@@ -491,17 +496,21 @@ class CanopenCrane:
         node.inject(fault)
 
     def fault_targets(self) -> FrameTargets:
+        """The roles a fault can aim at: the trolley's by the gateway's input names (`status`, `encoder`, …),
+        the bridge's prefixed (`bridge_status`, `bridge_drive_position`, …), the drive's TPDO2 as
+        `drive_position`."""
         roles: dict[str, int] = {}
         for node in self.nodes.values():
             spec = node.spec
             heartbeat = co.HEARTBEAT_BASE + spec.node_id
             if spec.role == "drive":
-                roles.update(status=spec.tpdos[0].cob_id, drive_position=spec.tpdos[1].cob_id,
-                             drive_heartbeat=heartbeat)
+                pairs = (("status", spec.tpdos[0].cob_id), ("drive_position", spec.tpdos[1].cob_id),
+                         ("drive_heartbeat", heartbeat))
             elif spec.role == "encoder":
-                roles.update(encoder=spec.tpdos[0].cob_id, encoder_heartbeat=heartbeat)
+                pairs = (("encoder", spec.tpdos[0].cob_id), ("encoder_heartbeat", heartbeat))
             else:
-                roles.update(swing=spec.tpdos[0].cob_id, swing_heartbeat=heartbeat)
+                pairs = (("swing", spec.tpdos[0].cob_id), ("swing_heartbeat", heartbeat))
+            roles.update((input_name(spec.axis, role), cob_id) for role, cob_id in pairs)
         known = {co.NMT_ID, co.SYNC_ID, co.HEARTBEAT_BASE + self.cfg.canopen.master_node_id}
         for node_id, node in self.nodes.items():
             known |= {co.EMCY_BASE + node_id, co.SDO_TX_BASE + node_id, co.SDO_RX_BASE + node_id,

@@ -1,11 +1,14 @@
 """The nodes of a CANopen crane, from the config and their EDS files: roles, labels, PDO maps, scaling.
 
-The gateway needs, per axis, a CiA 402 drive and (optionally) a CiA 406 encoder, and one CiA 410 swing
-sensor for the crane (optional). `AXES` names each axis's config sections: a second axis is a row here
-plus its `canopen.<axis>_drive` and `canopen.<axis>_encoder` sections (the schema's dataclasses), not new
-code. The inputs of the first axis (the trolley) keep the DBC protocol's names (`encoder`, `status`,
-`swing`), so that tick records and tools read the same keys on both protocols; another axis's carry its
-name as a prefix (`bridge_encoder`).
+The gateway needs, per axis of the crane (`axis_names`: the trolley, and the bridge of a two-axis crane),
+a CiA 402 drive and (optionally) a CiA 406 encoder, and one CiA 410 swing sensor for the crane (optional;
+on two axes it reports θy as its lateral slope 0x6020 beside θx, 0x6010). `AXES` names each axis's config
+sections: an axis is a row here plus its `canopen.<axis>_drive` and `canopen.<axis>_encoder` sections
+(the schema's dataclasses), not new code. A drive's mode of operation is a `DriveMode` (today cyclic
+synchronous torque, `CST_MODE`): its 0x6060 value, its bit in 0x6502 and its RPDO1 objects. The inputs of the
+first axis (the trolley) keep the DBC protocol's names (`encoder`, `status`, `swing`), so that tick
+records and tools read the same keys on both protocols; another axis's carry its name as a prefix
+(`bridge_encoder`, `bridge_status`, `bridge_drive_heartbeat`).
 """
 
 from __future__ import annotations
@@ -18,11 +21,14 @@ from pathlib import Path
 from canopen import import_od
 from canopen.objectdictionary import ObjectDictionary, ODArray, ODRecord, ODVariable
 
-from cranegw.config import CanopenConfig, CanopenDriveConfig, CanopenEncoderConfig, Config
+from cranegw.config import CanopenConfig, CanopenDriveConfig, CanopenEncoderConfig, Config, axis_names
 from cranegw.protocol.canopen.objects import (
     CONTROLWORD,
+    CST,
+    CST_SUPPORTED,
     ENCODER_POSITION,
     INCLINOMETER_SLOPE,
+    INCLINOMETER_SLOPE_LATERAL,
     POSITION_ACTUAL,
     RPDO_BASES,
     RPDO_COMM,
@@ -38,9 +44,22 @@ from cranegw.protocol.canopen.objects import (
 )
 
 # axis name → (its drive's config section, its encoder's config section)
-AXES = (("trolley", "trolley_drive", "trolley_encoder"),)
+AXES = {"trolley": ("trolley_drive", "trolley_encoder"), "bridge": ("bridge_drive", "bridge_encoder")}
 SWING_SECTION = "swing_sensor"
-FIRST_AXIS = AXES[0][0]
+FIRST_AXIS = "trolley"
+
+
+@dataclass(frozen=True)
+class DriveMode:
+    """A CiA 402 mode of operation as the gateway runs a drive in it."""
+
+    name: str                      # as python canopen's OperationMode names it
+    value: int                     # 0x6060 / 0x6061
+    supported_bit: int             # its bit in the supported drive modes 0x6502
+    rpdo: tuple[int, ...]          # RPDO1's objects: the controlword and the cyclic setpoint
+
+
+CST_MODE = DriveMode("CYCLIC SYNCHRONOUS TORQUE", CST, CST_SUPPORTED, (CONTROLWORD, TARGET_TORQUE))
 
 
 class NodeError(ValueError):
@@ -93,6 +112,7 @@ class NodeSpec:
     section: str                   # its config section: canopen.<section>
     od: ObjectDictionary
     eds: str
+    mode: DriveMode | None = None  # a drive's mode of operation
     tpdos: tuple[Pdo, ...] = ()
     rpdos: tuple[Pdo, ...] = ()
     inputs: dict[str, str] = field(default_factory=dict)   # what its frames feed: "status" → input name, …
@@ -151,14 +171,18 @@ def _node(section: str, node_cfg: CanopenDriveConfig | CanopenEncoderConfig, rol
 
 
 def crane_nodes(cfg: Config) -> list[NodeSpec]:
-    """Every node of the configured crane, drives first; `NodeError` names the first problem."""
+    """Every node of the configured crane, axis by axis (drive, then encoder), the swing sensor last; `NodeError`
+    names the first problem."""
     co: CanopenConfig = cfg.canopen
     nodes: list[NodeSpec] = []
-    for axis, drive_section, encoder_section in AXES:
+    axes = axis_names(cfg)
+    for axis in axes:
+        drive_section, encoder_section = AXES[axis]
         drive_cfg = getattr(co, drive_section)
         encoder_cfg = getattr(co, encoder_section)
         drive = _node(drive_section, drive_cfg, "drive", axis, f"{axis} drive")
-        drive.rpdos = (_pdo(drive, False, 1, (CONTROLWORD, TARGET_TORQUE)),)
+        drive.mode = CST_MODE
+        drive.rpdos = (_pdo(drive, False, 1, CST_MODE.rpdo),)
         drive.tpdos = (_pdo(drive, True, 1, (STATUSWORD, TORQUE_ACTUAL)),
                        _pdo(drive, True, 2, (POSITION_ACTUAL, VELOCITY_ACTUAL)))
         drive.inputs = {"status": input_name(axis, "status"), "heartbeat": input_name(axis, "drive_heartbeat")}
@@ -174,7 +198,8 @@ def crane_nodes(cfg: Config) -> list[NodeSpec]:
     swing = co.swing_sensor
     if swing.node_id is not None:
         sensor = _node(SWING_SECTION, swing, "inclinometer", None, "swing sensor")
-        sensor.tpdos = (_pdo(sensor, True, 1, (INCLINOMETER_SLOPE,)),)
+        slopes = (INCLINOMETER_SLOPE, INCLINOMETER_SLOPE_LATERAL) if len(axes) > 1 else (INCLINOMETER_SLOPE,)
+        sensor.tpdos = (_pdo(sensor, True, 1, slopes),)
         sensor.inputs = {"swing": "swing", "heartbeat": "swing_heartbeat"}
         nodes.append(sensor)
     ids = [node.node_id for node in nodes] + [co.master_node_id]
@@ -198,7 +223,7 @@ def interpolation_period(period_s: float) -> tuple[int, int]:
 class DriveScaling:
     """Force in N ↔ torque in ‰ of the rated torque 0x6076; position and velocity increments ↔ m, m/s."""
 
-    permille_per_n: float          # ‰ of the rated torque per N of trolley force
+    permille_per_n: float          # ‰ of the rated torque per N of force on the axis
     increments_per_m: float
 
     @classmethod

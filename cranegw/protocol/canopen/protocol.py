@@ -6,12 +6,18 @@ one SDO request per booting node), the gateway's heartbeat when due, and SYNC la
 nodes answer SYNC with their TPDOs, which the next tick uses; a TPDO that has not arrived by the next
 tick is missing (`canopen.tpdo_missing_fault_after` in a row fault).
 
-Inputs (the first axis keeps the DBC protocol's names):
+Inputs (the first axis keeps the DBC protocol's names; the bridge's of a two-axis crane are prefixed,
+`bridge_encoder`, `bridge_status`, `bridge_drive_heartbeat`, `bridge_encoder_heartbeat`):
 - `encoder`: the CiA 406 encoder's 0x6004 (or the drive's 0x6064 without an encoder), m;
-- `swing`: the CiA 410 slope 0x6010, rad (no rate: the gateway differentiates the angle);
+- `swing`: the CiA 410 slope 0x6010, rad, and on two axes the lateral slope 0x6020 as θy (no rates: the
+  gateway differentiates the angles);
 - `status`: the drive's statusword and torque actual (TPDO1): condition, fault, actual force;
 - `drive_heartbeat`, `encoder_heartbeat`, `swing_heartbeat`: each node's heartbeat, due within 1.5 of
   `canopen.heartbeat_ms`.
+
+All drives run under the gateway's one state machine: each tick's RPDO of every drive carries the
+controlword towards the same state (ENABLING waits for every drive; a FAULT quick-stops every drive with
+zero torque).
 
 Faults of its own (ProtocolFault, each naming the node): a failed boot (SDO abort, timeout, wrong device
 type, PDO map that does not match), an EMCY, a boot-up message or another NMT state in a heartbeat after
@@ -26,7 +32,7 @@ import struct
 from collections.abc import Sequence
 from typing import Any
 
-from cranegw.config import Config
+from cranegw.config import Config, axis_controller, axis_names
 from cranegw.protocol.base import (
     DRIVE_STATUS,
     HEARTBEAT,
@@ -47,6 +53,7 @@ from cranegw.protocol.canopen import objects as co
 from cranegw.protocol.canopen.boot import BOOT_UP, NMT, OPERATIONAL, SDO, BootFailure, NodeBoot, Step
 from cranegw.protocol.canopen.check import canopen_problems
 from cranegw.protocol.canopen.nodes import (
+    CST_MODE,
     DriveScaling,
     NodeError,
     NodeSpec,
@@ -88,7 +95,7 @@ class _Drive:
     def __init__(self, node: _Node, cfg: Config):
         self.node = node
         self.cfg = getattr(cfg.canopen, node.spec.section)
-        self.force_limit_n = cfg.controller.force_limit_n
+        self.force_limit_n = axis_controller(cfg, node.spec.axis).force_limit_n
         self.rpdo: Pdo = node.spec.rpdos[0]
         self.scaling: DriveScaling | None = None        # once 0x6076 is read
         self.limit_permille = 0
@@ -139,6 +146,9 @@ class CanopenProtocol(DriveProtocol):
         self.nodes = {spec.node_id: _Node(spec, cfg) for spec in self.specs}
         self.drives = {spec.node_id: _Drive(self.nodes[spec.node_id], cfg) for spec in self.specs
                        if spec.role == "drive"}
+        # the drives in the order of the axes, as the gateway's commands come
+        self._axis_drives = [next(d for d in self.drives.values() if d.node.spec.axis == axis)
+                             for axis in axis_names(cfg)]
         self.sync_from_tick = cfg.daemon.tick_source != "sync"
         self.sync_id = None if self.sync_from_tick else co.SYNC_ID
         self.heartbeat_id = co.HEARTBEAT_BASE + co_cfg.master_node_id
@@ -150,6 +160,7 @@ class CanopenProtocol(DriveProtocol):
         self._notes: list[tuple[float, str, dict[str, Any]]] = []
         self._now = 0.0
         self.inputs = self._input_specs()
+        self._swing_keys = next((i.quantities for i in self.inputs if i.kind == SWING), ())
         self._tpdo = {pdo.cob_id: (self.nodes[spec.node_id], pdo) for spec in self.specs for pdo in spec.tpdos}
         self._pdo_names = pdo_describers(self.specs)
         self._masquerade = {pdo.cob_id: f"the RPDO of {spec.label}" for spec in self.specs for pdo in spec.rpdos}
@@ -172,7 +183,8 @@ class CanopenProtocol(DriveProtocol):
                     label = spec.label if spec.role == "encoder" else f"{spec.label} position actual"
                     specs.append(InputSpec(name, POSITION, spec.axis, label, None, 1.0 / node.per_m, ("position_m",)))
                 elif what == "swing":
-                    specs.append(InputSpec(name, SWING, None, spec.label, None, 0.0, ("swing_angle_rad",)))
+                    quantities = ("swing_angle_rad", "swing_angle_y_rad")[:len(spec.tpdos[0].entries)]
+                    specs.append(InputSpec(name, SWING, None, spec.label, None, 0.0, quantities))
                 elif what == "status":
                     specs.append(InputSpec(name, DRIVE_STATUS, spec.axis, f"{spec.label} status", None, 0.0,
                                            ("condition", "fault", "actual_force_n", "detail")))
@@ -197,27 +209,31 @@ class CanopenProtocol(DriveProtocol):
 
         steps.append(self._read(spec, co.DEVICE_TYPE, 0, device_type))
         drive = self.drives.get(spec.node_id)
+        mode = spec.mode
         if drive is not None:
-            steps.append(self._read(spec, co.SUPPORTED_DRIVE_MODES, 0, lambda v: None if (v or 0) & co.CST_SUPPORTED
-                                    else f"0x6502 = 0x{v or 0:08X}: cyclic synchronous torque (bit 9) not supported"))
+            bit = mode.supported_bit.bit_length() - 1
+            steps.append(self._read(spec, co.SUPPORTED_DRIVE_MODES, 0, lambda v: None if (v or 0) & mode.supported_bit
+                                    else f"0x6502 = 0x{v or 0:08X}: {mode.name.lower()} (bit {bit}) not supported"))
         for pdo in (*spec.rpdos, *spec.tpdos):
             steps += self._pdo_steps(spec, pdo, co_cfg.pdo_setup == "configure")
         if drive is not None:
             value, index = interpolation_period(self.period)
             consumer = co_cfg.master_node_id << 16 | round(HEARTBEAT_TIMEOUT_PERIODS * co_cfg.heartbeat_ms)
             steps += [
-                self._write(spec, co.MODES_OF_OPERATION, 0, co.CST),
+                self._write(spec, co.MODES_OF_OPERATION, 0, mode.value),
                 self._write(spec, co.INTERPOLATION_PERIOD, 1, value),
                 self._write(spec, co.INTERPOLATION_PERIOD, 2, index),
                 self._write(spec, co.CONSUMER_HEARTBEAT, 1, consumer),
                 self._write(spec, co.ABORT_CONNECTION_OPTION, 0, drive.cfg.abort_connection_option),
                 self._write(spec, co.QUICK_STOP_OPTION, 0, drive.cfg.quick_stop_option),
-                self._read(spec, co.RATED_TORQUE, 0, drive.rated),
-                Step(SDO, "write 0x6072 (max torque)", request=lambda: SdoRequest(spec.variable(co.MAX_TORQUE),
-                                                                                   drive.max_torque)),
-                self._read(spec, co.MODES_OF_OPERATION_DISPLAY, 0, lambda v: None if v == co.CST else
-                           f"modes of operation display 0x6061 = {v}: the drive did not take CST (10)"),
             ]
+            if mode is CST_MODE:       # the torque scaling: force ↔ ‰ of the rated torque, clamped at 0x6072
+                steps += [self._read(spec, co.RATED_TORQUE, 0, drive.rated),
+                          Step(SDO, "write 0x6072 (max torque)",
+                               request=lambda: SdoRequest(spec.variable(co.MAX_TORQUE), drive.max_torque))]
+            steps.append(self._read(spec, co.MODES_OF_OPERATION_DISPLAY, 0, lambda v: None if v == mode.value else
+                                    f"modes of operation display 0x6061 = {v}: the drive did not take "
+                                    f"{mode.name.lower()} ({mode.value})"))
         if spec.role == "inclinometer":
             steps.append(self._write(spec, co.INCLINOMETER_RESOLUTION, 0, co_cfg.swing_sensor.resolution_mdeg))
         steps += [self._write(spec, co.PRODUCER_HEARTBEAT, 0, co_cfg.heartbeat_ms),
@@ -324,8 +340,9 @@ class CanopenProtocol(DriveProtocol):
         role = spec.role
         if role == "encoder":
             return Sample(spec.inputs["position"], {"position_m": values[0] / node.per_m}, None, "ok")
-        if role == "inclinometer":
-            return Sample("swing", {"swing_angle_rad": math.radians(values[0] * node.step_deg)}, None, "ok")
+        if role == "inclinometer":      # 0x6010 θ, and on two axes 0x6020 θy
+            return Sample("swing", dict(zip(self._swing_keys, (math.radians(v * node.step_deg) for v in values),
+                                            strict=True)), None, "ok")
         drive = self.drives[spec.node_id]
         if pdo.number == 2:
             drive.position_m, drive.velocity_m_s = values[0] / node.per_m, values[1] / node.per_m
@@ -493,7 +510,7 @@ class CanopenProtocol(DriveProtocol):
     def frames(self, now: float, state: str, commands: Sequence[AxisCommand]) -> list[Frame]:
         self._now = now
         out: list[Frame] = []
-        for drive, command in zip(self.drives.values(), commands, strict=True):
+        for drive, command in zip(self._axis_drives, commands, strict=True):
             if drive.node.started:
                 out.append(self._rpdo(now, drive, command))
         for node in self.nodes.values():
