@@ -5,7 +5,9 @@
 1. The lockstep demo's Table-I indices (`cranegw demo --json` and `cranegw demo --protocol canopen
    --json`: `cranegw.cli.demo.run_demo`). Goal: Table I's columns (xf, θmax, ts, Fa,max, ∫Fa² dt) of the
    CANopen demo within 5 % of the DBC demo's. The other indices are shown beside them; the final error and
-   the residual swing are a few sensor steps (10 µm, 0.01°), where a ratio says little.
+   the residual swing are a few sensor steps (10 µm, 0.01°), where a ratio says little. The same for the
+   two-axis crane (`config/two-axis.yaml` against `config/canopen-two-axis.yaml`, the diagonal 0.6 m ×
+   0.4 m): Table I's columns of each axis, and the planar θmax and ts.
 2. Lockstep speed with the MCAP log (the process writer, as `cranegw demo` runs): `--repeats` demos of each
    protocol, alternating, median wall time; and without the log beside it (the loop's own cost: a CANopen
    period has more frames to log, SYNC, TPDO2 and four heartbeat producers, each with its decoded objects).
@@ -15,7 +17,7 @@
    two protocols in alternating rounds: tick lateness and compute (wake-up to the last frame sent) from the
    daemon's own statistics. Goal: compute p99 on the CANopen path ≤ 0.3 ms. Beside it, the gateway core's
    own share of a tick (taking the period's frames and ticking, no bus, no scheduler: `devtools.harness`
-   rigs), which a loaded machine disturbs far less.
+   rigs), which a loaded machine disturbs far less, on one axis and on two.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from pathlib import Path
 from bench import command_line
 from bench.realtime import measure
 from cranegw.cli.demo import run_demo
-from cranegw.config import Config, with_overrides
+from cranegw.config import Config, load_config, with_overrides
 from cranegw.io.hub import running_hub
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -41,27 +43,44 @@ PROTOCOLS = ("dbc", "canopen")
 INDICES = ("xf_m", "final_error_m", "theta_max_deg", "tsp_s", "tst_s", "ts_s", "force_max_n",
            "force_sq_integral_n2s", "residual_swing_deg")
 TABLE_I = ("xf_m", "theta_max_deg", "ts_s", "force_max_n", "force_sq_integral_n2s")   # the paper's columns
+PLANAR_INDICES = ("final_error_m", "theta_max_deg", "ts_s", "residual_swing_deg", "path_deviation_max_m")
+PLANAR = ("theta_max_deg", "ts_s")
 
 
 def _config(protocol: str) -> Config:
     return with_overrides(Config(), protocol=protocol)
 
 
+def _compare(rows: list[tuple[str, float, float, bool]], what: str) -> list[str]:
+    """A table of (index, DBC, CANopen, compared) and the 5 % goal over the compared ones."""
+    lines = ["| index | DBC | CANopen | CANopen / DBC | compared |", "|---|---|---|---|---|"]
+    worst = 0.0
+    for key, a, b, compared in rows:
+        ratio = b / a if a else float("nan")
+        if compared:
+            worst = max(worst, abs(ratio - 1.0))
+        lines.append(f"| {key} | {a:.6g} | {b:.6g} | {ratio:.4f} | {'yes' if compared else ''} |")
+    lines.append("")
+    lines.append(f"- {what} within 5 % of the DBC demo's: largest difference {100 * worst:.2f} % → "
+                 f"{'met' if worst <= 0.05 else 'MISSED'}")
+    return lines
+
+
 def indices() -> list[str]:
     dbc = asyncio.run(run_demo(_config("dbc"))).metrics.as_dict()
     co = asyncio.run(run_demo(_config("canopen"))).metrics.as_dict()
-    lines = ["| index | DBC | CANopen | CANopen / DBC | Table I |", "|---|---|---|---|---|"]
-    worst = 0.0
-    for key in INDICES:
-        a, b = dbc[key], co[key]
-        ratio = b / a if a else float("nan")
-        if key in TABLE_I:
-            worst = max(worst, abs(ratio - 1.0))
-        lines.append(f"| {key} | {a:.6g} | {b:.6g} | {ratio:.4f} | {'yes' if key in TABLE_I else ''} |")
-    lines.append("")
-    lines.append(f"- Table I's indices of the CANopen demo within 5 % of the DBC demo's: largest difference "
-                 f"{100 * worst:.2f} % → {'met' if worst <= 0.05 else 'MISSED'}")
-    return lines
+    return _compare([(key, dbc[key], co[key], key in TABLE_I) for key in INDICES],
+                    "Table I's indices of the CANopen demo")
+
+
+def indices_two_axis() -> list[str]:
+    targets = (0.6, 0.4)
+    dbc = asyncio.run(run_demo(load_config(ROOT / "config/two-axis.yaml"), targets)).metrics.as_dict()
+    co = asyncio.run(run_demo(load_config(ROOT / "config/canopen-two-axis.yaml"), targets)).metrics.as_dict()
+    rows = [(f"{axis}.{key}", dbc["axes"][axis][key], co["axes"][axis][key], key in TABLE_I)
+            for axis in ("trolley", "bridge") for key in INDICES]
+    rows += [(key, dbc[key], co[key], key in PLANAR) for key in PLANAR_INDICES]
+    return _compare(rows, "Table I's indices per axis and the planar θmax, ts of the two-axis CANopen demo")
 
 
 def speed(repeats: int) -> list[str]:
@@ -126,12 +145,16 @@ def core_compute(seconds: float = 10.0) -> list[str]:
     """The gateway core per tick on both protocols: `on_frame` for the period's frames plus `tick`, in µs."""
     from devtools.harness import CanopenRig, CoreRig
 
+    two = load_config(ROOT / "config/two-axis.yaml")
+    plane = {"trolley": 0.6, "bridge": 0.4}
     lines = ["| protocol | ticks | core per tick p50 / p99 / max (µs) |", "|---|---|---|"]
-    for protocol, rig in (("dbc", CoreRig()), ("canopen", CanopenRig())):
+    rigs = (("dbc", CoreRig(), 0.6), ("canopen", CanopenRig(), 0.6), ("dbc, two axes", CoreRig(two), plane),
+            ("canopen, two axes", CanopenRig(two), plane))
+    for protocol, rig, target in rigs:
         rig.run_until(lambda rig=rig: rig.gw.ready() and not rig.gw.protocol.not_ready(), 2.0)
         rig.request("enable")
         rig.run(0.05)
-        rig.request("move", 0.6)
+        rig.request("move", target)
         spent = [0]
         gw = rig.gw
         on_frame, tick = gw.on_frame, gw.tick
@@ -164,6 +187,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     print("### The demo's Table-I indices\n")
     print("\n".join(indices()))
+    print("\n### Two axes: the diagonal 0.6 m × 0.4 m\n")
+    print("\n".join(indices_two_axis()))
     print("\n### Lockstep speed with the log\n")
     print("\n".join(speed(args.repeats)))
     print("\n### Real time over cranegw-hub\n")

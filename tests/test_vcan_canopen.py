@@ -82,9 +82,20 @@ def _finish(*procs: tuple[str, subprocess.Popen]) -> None:
         print(f"--- {name} (exit {proc.returncode}) stderr:\n{(err or '')[-4000:]}")   # shown when a test fails
 
 
-def test_canopen_boot_pdos_heartbeats_and_a_move_over_vcan_as_candump_sees_them(tmp_path):
+# per crane: its config, the move, the nodes, the RPDOs and the TPDOs between two SYNCs, the swing TPDO's data
+CRANES = {
+    "one axis": (VM_CONFIG, ("0.3",), (1, 2, 3), ("201",), ("181", "281", "182", "183"), 4),
+    "two axes": ((ROOT / "config/two-axis.yaml").read_text().replace("daemon:\n  period_s: 0.005\n", "") + VM_CONFIG,
+                 ("0.3", "0.2"), (1, 2, 3, 4, 5), ("201", "204"), ("181", "281", "182", "184", "284", "185", "183"),
+                 8),
+}
+
+
+@pytest.mark.parametrize("crane", list(CRANES))
+def test_canopen_boot_pdos_heartbeats_and_a_move_over_vcan_as_candump_sees_them(crane, tmp_path):
+    text, target, nodes, rpdos, tpdos, swing_hex = CRANES[crane]
     config = tmp_path / "crane.yaml"
-    config.write_text(VM_CONFIG)
+    config.write_text(text)
     sock, log_dir = tmp_path / "gw.sock", tmp_path / "logs"
     dump = Candump()
     drive = subprocess.Popen([sys.executable, "-m", "sim_drive", "--bus", BUS, "--lockstep", "--config", str(config)],
@@ -97,11 +108,14 @@ def test_canopen_boot_pdos_heartbeats_and_a_move_over_vcan_as_candump_sees_them(
         while (enable := _cli(sock, "enable")).returncode != 0 and time.monotonic() < deadline:
             time.sleep(0.5)
         assert enable.returncode == 0, enable.stdout + enable.stderr
-        move = _cli(sock, "move", "0.3", "--wait", "--timeout", str(MOVE_TIMEOUT_S), timeout=MOVE_TIMEOUT_S + 30)
+        move = _cli(sock, "move", *target, "--wait", "--timeout", str(MOVE_TIMEOUT_S), timeout=MOVE_TIMEOUT_S + 30)
         assert move.returncode == 0, move.stdout + move.stderr
         status = json.loads(_cli(sock, "status", "--json").stdout)
         assert status["state"] == "HOLDING" and status["protocol"] == "canopen"
+        assert set(status["canopen"]) == {str(n) for n in nodes}
         assert abs(status["trolley_position_m"] - 0.3) < 1e-3
+        if len(target) > 1:
+            assert abs(status["axes"]["bridge"]["position_m"] - 0.2) < 1e-3
         daemon.send_signal(signal.SIGTERM)
         assert daemon.wait(120) == 0
     finally:
@@ -109,7 +123,7 @@ def test_canopen_boot_pdos_heartbeats_and_a_move_over_vcan_as_candump_sees_them(
         dump.stop()
     frames = dump.frames()
     seen = {(ident, data) for _, ident, data in frames}
-    for node in (1, 2, 3):
+    for node in nodes:
         assert ("000", f"820{node}") in seen and ("000", f"010{node}") in seen     # reset communication, start
         assert (f"70{node}", "00") in seen and (f"70{node}", "05") in seen         # boot-up, operational heartbeat
         assert any(i == f"60{node}" for i, _ in seen) and any(i == f"58{node}" for i, _ in seen)   # SDO
@@ -122,10 +136,10 @@ def test_canopen_boot_pdos_heartbeats_and_a_move_over_vcan_as_candump_sees_them(
     periods = [ids[a + 1:b] for a, b in itertools.pairwise(syncs) if a > started + 20]
     assert len(periods) > 100
     for between in periods[:-5]:
-        assert sorted(i for i in between if i in ("201", "181", "281", "182", "183")) == \
-            ["181", "182", "183", "201", "281"], between
-    rpdo = next(data for _, ident, data in frames if ident == "201")
-    assert len(rpdo) == 8                                                          # controlword + target torque
+        assert sorted(i for i in between if i in rpdos + tpdos) == sorted(rpdos + tpdos), between
+    for ident in rpdos:
+        assert len(next(data for _, i, data in frames if i == ident)) == 8         # controlword + target torque
+    assert len(next(data for _, i, data in frames if i == "183")) == swing_hex     # θ, and θy on two axes
     replay = subprocess.run([sys.executable, "-m", "cranegw", "replay", str(log_dir), "--rerun"], cwd=ROOT,
                             capture_output=True, text=True, timeout=300)
     assert replay.returncode == 0, replay.stdout + replay.stderr
