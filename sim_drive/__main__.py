@@ -30,7 +30,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--config", help="YAML config (default: built-in, the paper's crane)")
     parser.add_argument("--bus", metavar="INTERFACE:CHANNEL", help="override bus.* (e.g. socketcan:vcan0)")
     parser.add_argument("--lockstep", action="store_true",
-                        help="advance one period per received command (for a gateway with tick_source lockstep)")
+                        help="override sim.lockstep: advance one period per received command (for a gateway with "
+                             "daemon.tick_source lockstep)")
     parser.add_argument("--fault", action="append", default=[], metavar="KIND[:key=value,…]",
                         help=f"inject a fault (repeatable; kinds: {', '.join(KINDS)}; keys: role, count, bits, at, "
                              "duration, delay; see sim_drive/faults.py), e.g. stop:role=encoder,at=2,duration=0.02")
@@ -46,13 +47,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.bus:
             interface, channel = parse_bus_spec(args.bus)
             cfg = with_overrides(cfg, bus={"interface": interface, "channel": channel})
+        if args.lockstep:
+            cfg = with_overrides(cfg, sim={"lockstep": True})
         bus = open_bus(cfg.bus)
     except (ConfigError, ValueError, BusError) as exc:
         print(f"sim-drive: {exc}", file=sys.stderr)
         return 2
     log.info("simulated drive on %s:%s (%s)", cfg.bus.interface, cfg.bus.channel,
-             "lockstep" if args.lockstep else "real time")
-    asyncio.run(_serve(DriveShell(cfg, bus, lockstep=args.lockstep, faults=faults, fault_seed=args.fault_seed,
+             "lockstep" if cfg.sim.lockstep else "real time")
+    asyncio.run(_serve(DriveShell(cfg, bus, lockstep=cfg.sim.lockstep, faults=faults, fault_seed=args.fault_seed,
                                   control=args.control)))
     return 0
 

@@ -2,9 +2,10 @@
 
 It applies the gateway's force command to the nonlinear crane model, publishes the encoder, swing
 sensor and drive status every period through realistic sensors, and has the drive-side watchdog of a
-real servo drive: no valid command for 4 periods, or no gateway heartbeat for 1.5 of its periods,
-gives zero force and a latched COMMAND_TIMEOUT in the status. The fault clears when the gateway sends a
-valid command with enable = 0 (it acknowledges), so motion never resumes by itself.
+real servo drive: no valid command for `sim.watchdog_periods` (4) periods, or no gateway heartbeat for
+`sim.gateway_heartbeat_timeout_periods` (1.5) of its cycle times, gives zero force and a latched
+COMMAND_TIMEOUT in the status. The fault clears when the gateway sends a valid command with enable = 0
+(it acknowledges), so motion never resumes by itself.
 """
 
 from __future__ import annotations
@@ -44,7 +45,7 @@ class DriveNode:
         self._states = self.codec.choices("status", "drive_state")
         self._faults = self.codec.choices("status", "fault_code")
         hb = self.codec.period_s("gateway_heartbeat")
-        self.heartbeat_timeout = 1.5 * hb if hb else None
+        self.heartbeat_timeout = cfg.sim.gateway_heartbeat_timeout_periods * hb if hb else None
         own_hb = self.codec.period_s("drive_heartbeat") if self.codec.has_role("drive_heartbeat") else None
         self.heartbeat_period = own_hb
         self._next_heartbeat = 0.0
@@ -97,13 +98,24 @@ class DriveNode:
 
     def watchdog(self, now: float) -> None:
         """The drive-side watchdog, checked every period on the node's clock."""
-        if self.state not in ("ENABLED", "QUICK_STOP"):
+        if not self.watching:
             return
         command_late = (self.last_command_at is None
                         or now - self.last_command_at > self.cfg.sim.watchdog_periods * self.period + 1e-9)
         heartbeat_late = (self.heartbeat_timeout is not None and self.last_heartbeat_at is not None
                           and now - self.last_heartbeat_at > self.heartbeat_timeout + 1e-9)
         if command_late or heartbeat_late:
+            self._trip("COMMAND_TIMEOUT")
+
+    @property
+    def watching(self) -> bool:
+        """The watchdog is armed: the power stage is on (enabled) or braking (quick stop)."""
+        return self.state in ("ENABLED", "QUICK_STOP")
+
+    def commands_lost(self) -> None:
+        """The shell judged the commands lost on a clock of its own (lockstep: wall time, since the node's clock
+        stands still without commands): the watchdog trips as it does in real time."""
+        if self.watching:
             self._trip("COMMAND_TIMEOUT")
 
     def advance(self, duration: float) -> None:

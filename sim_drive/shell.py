@@ -27,11 +27,6 @@ from cranegw.io.ticker import PeriodicTicker
 from sim_drive.faults import Fault, FaultInjector, OutFrame, fault_from_mapping
 from sim_drive.node import DriveNode
 
-# Wall time after which a lockstep drive re-sends its period's frames (no command came: a lost command, or
-# a gateway that was not listening yet). Longer than the gateway's own give-up (cranegw.io.ticksource
-# LOCKSTEP_WAIT_S, 1 s): a gateway waiting for a frame the fault injector dropped ticks without it before
-# any re-send could bring a fresh one.
-LOCKSTEP_REPUBLISH_S = 2.5
 CONTROL_LINE_MAX = 4096
 
 log = logging.getLogger("sim-drive")
@@ -134,9 +129,13 @@ class DriveShell:
             ticker.close()
 
     async def _run_lockstep(self) -> None:
-        node = self.node
+        """One period per command. Without commands (wall time, `sim.lockstep_*`): the period's frames again
+        after `lockstep_resend_s` (longer than the gateway's own give-up, `daemon.lockstep_wait_s`: a gateway
+        waiting for a frame the fault injector dropped ticks without it before a re-send could bring a fresh
+        one), and COMMAND_TIMEOUT after `lockstep_command_timeout_s`, announced at once."""
+        node, sim = self.node, self.cfg.sim
         self._send(node.t)
-        last_sent = time.monotonic()
+        last_sent = last_command = time.monotonic()
         while not self._stopping.is_set():
             if self._drain(node.t):
                 # as in real time: the watchdog judges what has arrived by now, then the physics runs on
@@ -144,14 +143,24 @@ class DriveShell:
                 node.watchdog(node.t)
                 node.advance(self.period)
                 self._send(node.t)
-                last_sent = time.monotonic()
+                last_sent = last_command = time.monotonic()
                 await asyncio.sleep(0)
                 continue
-            remaining = LOCKSTEP_REPUBLISH_S - (time.monotonic() - last_sent)
+            now = time.monotonic()
+            silent = now - last_command
+            if node.watching and silent >= sim.lockstep_command_timeout_s:
+                node.commands_lost()
+                log.warning("no command for %.1f s (sim.lockstep_command_timeout_s): COMMAND_TIMEOUT", silent)
+                self._resend()
+                last_sent = now
+                continue
+            remaining = sim.lockstep_resend_s - (now - last_sent)
             if remaining <= 0:
                 self._resend()
-                last_sent = time.monotonic()
+                last_sent = now
                 continue
+            if node.watching:
+                remaining = min(remaining, sim.lockstep_command_timeout_s - silent)
             await self.port.wait(remaining)
 
     # ---- runtime fault control ----------------------------------------------------------------------

@@ -16,6 +16,7 @@ from cranegw.daemon.daemon import GatewayDaemon
 from cranegw.gateway import GatewayState
 from cranegw.io.bus import no_delay
 from cranegw.io.hub import running_hub
+from cranegw.protocol.dbc.codec import FrameCodec
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLE_ONE = ("theta_max_deg", "ts_s", "force_max_n", "force_sq_integral_n2s")
@@ -128,3 +129,29 @@ def test_sync_tick_source_ticks_once_per_sync_frame():
         return daemon.stats.ticks + daemon.stats.missed
 
     assert asyncio.run(run()) == 20   # one tick per SYNC; SYNCs that queued up behind one count as missed
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("config", "args", "lockstep"), [("sim:\n  lockstep: true\n", [], True), ("", [], False),
+                                                          ("sim:\n  lockstep: false\n", ["--lockstep"], True)])
+def test_sim_drive_runs_lockstep_from_its_config_and_the_command_line_overrides_it(remote_hub, tmp_path, config,
+                                                                                   args, lockstep):
+    path = tmp_path / "bench.yaml"
+    path.write_text(config)
+    bus = can.Bus(interface="remote", channel=remote_hub)
+    drive = subprocess.Popen([sys.executable, "-m", "sim_drive", "--config", str(path), "--bus", f"remote:{remote_hub}",
+                              *args], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    try:
+        encoder = FrameCodec(Config().frames).arbitration_id("encoder")
+        first = bus.recv(30.0)
+        assert first is not None
+        frames, end = 0, time.monotonic() + 1.0      # lockstep: one period's frames until a command comes
+        while (left := end - time.monotonic()) > 0:
+            msg = bus.recv(left)
+            frames += msg is not None and msg.arbitration_id == encoder
+    finally:
+        drive.terminate()
+        _, err = drive.communicate(timeout=10)
+        bus.shutdown()
+    assert ("(lockstep)" if lockstep else "(real time)") in err
+    assert (frames == 0) if lockstep else (frames > 50), frames

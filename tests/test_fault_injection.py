@@ -30,12 +30,12 @@ from cranegw.control.client import ControlClient
 from cranegw.core.tickstats import percentiles
 from cranegw.daemon.daemon import GatewayDaemon
 from cranegw.gateway import GatewayState
-from cranegw.io import ticksource
 from cranegw.io.hub import running_hub
 from cranegw.log.daemonlog import EVENT_TOPIC, TICK_TOPIC
 from cranegw.log.reader import read_messages
 from cranegw.protocol.e2e import E2EStatus
-from devtools.harness import Pair, retry_on_proven_stall, running
+from devtools import harness
+from devtools.harness import Pair, retry_on_proven_stall
 from sim_drive.node import DriveNode
 from sim_drive.shell import DriveShell
 
@@ -43,13 +43,13 @@ ROOT = Path(__file__).resolve().parents[1]
 PERIOD = 0.005
 WATCHDOG_PERIODS = Config().sim.watchdog_periods
 RELAXED = {"encoder_timeout_periods": 10.0}
-SHIPPED_LOCKSTEP_WAIT_S = ticksource.LOCKSTEP_WAIT_S   # real-time runs: a machine stall must not fault them
+# a lockstep tick whose sensor frame was dropped on purpose waits this long (wall) before ticking without it
+SHORT_LOCKSTEP_WAIT = {"lockstep_wait_s": 0.05}
 
 
-@pytest.fixture(autouse=True)
-def _short_lockstep_wait(monkeypatch):
-    # a lockstep tick whose sensor frame was dropped on purpose waits this long (wall) before ticking without it
-    monkeypatch.setattr(ticksource, "LOCKSTEP_WAIT_S", 0.05)
+def running(cfg: Config | None = None, **options: Any) -> Any:
+    """`devtools.harness.running` with the short lockstep wait."""
+    return harness.running(with_overrides(cfg or Config(), daemon=SHORT_LOCKSTEP_WAIT), **options)
 
 
 def _run(coro) -> Any:
@@ -163,13 +163,11 @@ def test_a_flood_of_random_ids_keeps_tick_lateness_within_budget():
 
 
 @pytest.mark.slow
-def test_a_dropped_frame_stays_dropped_with_the_shipped_lockstep_waits(monkeypatch):
+def test_a_dropped_frame_stays_dropped_with_the_shipped_lockstep_waits():
     # The gateway gives up waiting for the dropped encoder frame before the drive re-sends its period's
     # frames; a re-send once came first, with a fresh encoder frame, and the drop was never seen.
-    monkeypatch.setattr(ticksource, "LOCKSTEP_WAIT_S", SHIPPED_LOCKSTEP_WAIT_S)
-
     async def scenario() -> Pair:
-        async with running() as p:
+        async with harness.running() as p:
             await p.start_move()
             p.inject("drop", role="encoder", count=3)
             await p.run_for(0.2, wall_s=20.0)

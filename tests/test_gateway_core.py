@@ -297,22 +297,26 @@ def test_the_swing_model_is_the_pendulum():
 
 # ---- heartbeats and the drive's watchdog -----------------------------------------------------------------------
 
-def test_the_gateway_faults_when_the_drive_heartbeat_stops_for_1_5_periods():
-    rig = _moving_rig()
+@pytest.mark.parametrize(("periods", "limit_s"), [(None, 0.075), (3.0, 0.150)])
+def test_the_gateway_faults_when_the_drive_heartbeat_stops_for_1_5_periods(periods, limit_s):
+    cfg = Config() if periods is None else with_overrides(Config(), daemon={"drive_heartbeat_timeout_periods": periods})
+    rig = _moving_rig(cfg=cfg)
     last = rig.gw.inputs["drive_heartbeat"].received_at
     rig.inject("stop", role="drive_heartbeat")
-    rig.run(0.2)
+    rig.run(0.3)
     fault = _first_fault_record(rig)
-    assert 0.075 < fault["time_s"] - last <= 0.075 + PERIOD + 1e-9
+    assert limit_s < fault["time_s"] - last <= limit_s + PERIOD + 1e-9
     assert "drive heartbeat" in rig.faults_logged()[0]
 
 
-def test_the_drive_trips_when_the_gateway_heartbeat_stops_for_1_5_periods():
-    rig = _moving_rig()
+@pytest.mark.parametrize(("periods", "limit_s"), [(None, 0.075), (3.0, 0.150)])
+def test_the_drive_trips_when_the_gateway_heartbeat_stops_for_1_5_periods(periods, limit_s):
+    cfg = Config() if periods is None else with_overrides(Config(), sim={"gateway_heartbeat_timeout_periods": periods})
+    rig = _moving_rig(cfg=cfg)
     rig.block_heartbeat = True
     last = rig.drive.last_heartbeat_at
     assert rig.run_until(lambda: rig.drive.state == "FAULT", 0.5)
-    assert 0.075 < rig.drive.t - last <= 0.075 + PERIOD + 1e-9
+    assert limit_s < rig.drive.t - last <= limit_s + PERIOD + 1e-9
     assert rig.drive.fault_code == "COMMAND_TIMEOUT" and rig.drive.force == 0.0
     rig.step()
     assert rig.state is GatewayState.FAULT and "drive reports FAULT" in rig.faults_logged()[0]

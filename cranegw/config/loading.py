@@ -125,6 +125,12 @@ def _cross_checks(cfg: Config, problems: list[str]) -> None:
                         f"limits.travel_max_m = {cfg.limits.travel_max_m:g}")
     if not cfg.limits.travel_min_m <= 0.0 <= cfg.limits.travel_max_m:
         problems.append("limits: the start position 0 m must lie within travel_min_m … travel_max_m")
+    wait = cfg.daemon.lockstep_wait_s
+    for key in ("lockstep_resend_s", "lockstep_command_timeout_s"):
+        value = getattr(cfg.sim, key)
+        if not value > wait:
+            problems.append(f"sim.{key} = {value:g} s must exceed daemon.lockstep_wait_s = {wait:g} s (a lockstep "
+                            "gateway waiting for a lost frame is silent that long)")
 
 
 def config_from_mapping(data: Any, source: str = "<mapping>") -> Config:

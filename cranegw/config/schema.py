@@ -131,6 +131,20 @@ class SimConfig:
     initial_swing_deg: float = _key(0.0, "payload swing angle at start", "°", -45.0, 45.0)
     watchdog_periods: float = _key(4.0, "drive watchdog: no valid command for this many periods → zero force and "
                                    "COMMAND_TIMEOUT", "", 1.0, 100.0)
+    gateway_heartbeat_timeout_periods: float = _key(
+        1.5, "drive watchdog: no gateway heartbeat for this many of its DBC cycle times → zero force and "
+        "COMMAND_TIMEOUT", "", 1.0, 100.0)
+    lockstep: bool = _key(False, "sim-drive: advance the model one period per received command instead of on its "
+                          "own timer (for a gateway with daemon.tick_source lockstep; `cranegw demo` ties its drive "
+                          "to daemon.tick_source)")
+    lockstep_resend_s: float = _key(2.5, "lockstep: wall time without a command after which the drive sends its "
+                                    "period's frames again (a lost command, a gateway not listening yet); must "
+                                    "exceed daemon.lockstep_wait_s, so that a frame dropped on purpose stays "
+                                    "dropped", "s", 0.01, 600.0)
+    lockstep_command_timeout_s: float = _key(5.0, "lockstep: wall time without any command after which an enabled "
+                                             "drive trips COMMAND_TIMEOUT, as its watchdog does in real time (the "
+                                             "gateway died or hangs); must exceed daemon.lockstep_wait_s", "s",
+                                             0.01, 600.0)
     gust_time_s: float | None = _key(None, "time of a force impulse on the payload", "s", 0.0, 1e6)
     gust_impulse_n_s: float = _key(0.0, "size of that impulse (horizontal, on the payload)", "N·s", -1e4, 1e4)
     sensors: SensorConfig = field(default_factory=SensorConfig)
@@ -170,6 +184,10 @@ class DaemonConfig:
     log_dir: str = _key("./cranegw-logs", "MCAP log directory (empty: no MCAP log, for benchmarks only)")
     encoder_timeout_periods: float = _key(3.0, "no valid encoder frame for this many periods → FAULT", "",
                                           1.0, 100.0)
+    drive_heartbeat_timeout_periods: float = _key(1.5, "no drive heartbeat for this many of its DBC cycle times "
+                                                  "→ FAULT", "", 1.0, 100.0)
+    lockstep_wait_s: float = _key(1.0, "lockstep: wall time a tick waits for its period's sensor frames before it "
+                                  "ticks without them", "s", 0.001, 60.0)
     e2e_fault_after: int = _key(3, "protected frames of one role not accepted in a row (CRC error, repeated, "
                                 "wrong sequence, or a tick without one) → FAULT", "", 1, 15)
     send_fault_after: int = _key(1, "ticks in a row whose command could not be sent → FAULT; 1 (default): the "

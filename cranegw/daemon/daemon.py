@@ -102,8 +102,8 @@ class GatewayDaemon:
         if self.tick_source == "timer":
             return timer_ticks(self.period, self._stopping)
         if self.tick_source == "lockstep":
-            return lockstep_ticks(self.clock, self.period, self.port, self._drain, self.gateway.lockstep_complete,
-                                  self.backpressure, self._stopping)
+            return lockstep_ticks(self.clock, self.period, self.cfg.daemon.lockstep_wait_s, self.port, self._drain,
+                                  self.gateway.lockstep_complete, self.backpressure, self._stopping)
         sync_id = self.gateway.protocol.sync_id
         if sync_id is None:
             raise BusError(f"daemon.tick_source = sync, but the {self.gateway.protocol.name} protocol has no SYNC "

@@ -1,7 +1,8 @@
 """The gateway's state machine: DISABLED → HOLDING (enabled, holding position) → MOVING → HOLDING.
 
 FAULT is latched with its reason (zero force, drive disabled, quick stop) and only `reset` clears it,
-once its cause is gone. Start-up is always DISABLED: a restart never resumes motion.
+once its cause is gone. Start-up is DISABLED, and FAULT as soon as the drive reports a latched fault (the
+watchdog trip a dead predecessor left behind): a restart never resumes motion.
 """
 
 from __future__ import annotations

@@ -17,8 +17,6 @@ from cranegw.io.bus import BusPort
 from cranegw.io.clock import VirtualClock
 from cranegw.io.ticker import PeriodicTicker
 
-LOCKSTEP_WAIT_S = 1.0   # wall time a lockstep tick waits for its sensor frames before ticking without them
-
 
 @dataclass(frozen=True, slots=True)
 class Tick:
@@ -38,18 +36,18 @@ async def timer_ticks(period_s: float, stopping: asyncio.Event) -> AsyncIterator
         ticker.close()
 
 
-async def lockstep_ticks(clock: VirtualClock, period_s: float, port: BusPort, drain: Callable[[], None],
-                         complete: Callable[[], bool], backpressure: Sequence[Callable[[], bool]],
-                         stopping: asyncio.Event) -> AsyncIterator[Tick]:
-    """A tick once `complete()` (after `drain()`), or after `LOCKSTEP_WAIT_S` of wall time without; held back
-    while any `backpressure` hook says so (a log writer that is behind)."""
+async def lockstep_ticks(clock: VirtualClock, period_s: float, wait_s: float, port: BusPort,
+                         drain: Callable[[], None], complete: Callable[[], bool],
+                         backpressure: Sequence[Callable[[], bool]], stopping: asyncio.Event) -> AsyncIterator[Tick]:
+    """A tick once `complete()` (after `drain()`), or after `wait_s` of wall time without
+    (`daemon.lockstep_wait_s`); held back while any `backpressure` hook says so (a log writer that is behind)."""
     ticks = 0
     clock.set(0.0)
     while not stopping.is_set():
         waited = time.monotonic()
         drain()
         while not complete() and not stopping.is_set():
-            remaining = LOCKSTEP_WAIT_S - (time.monotonic() - waited)
+            remaining = wait_s - (time.monotonic() - waited)
             if remaining <= 0:
                 break
             await port.wait(remaining)

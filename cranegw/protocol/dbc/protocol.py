@@ -4,7 +4,8 @@ Inputs (the built-in mapping; a role that is not mapped is no input):
 - `encoder` (role encoder): the trolley position;
 - `swing` (role swing): the swing angle, and its rate when the mapping has one;
 - `status` (role status): the drive's state, latched fault and applied force;
-- `drive_heartbeat` (role drive_heartbeat): the drive's heartbeat, due within 1.5 of its DBC cycle time.
+- `drive_heartbeat` (role drive_heartbeat): the drive's heartbeat, due within
+  `daemon.drive_heartbeat_timeout_periods` (1.5) of its DBC cycle time.
 The protected roles go through an `E2EReceiver` each. Each tick sends the trolley command (role command)
 and, at its DBC cycle time, the gateway heartbeat with the gateway's state.
 """
@@ -34,7 +35,6 @@ from cranegw.protocol.dbc.codec import FrameCodec
 from cranegw.protocol.e2e import COUNTER_MODULUS, AliveCounter, E2EReceiver
 
 DEFAULT_HEARTBEAT_PERIOD_S = 0.05   # when the DBC gives the gateway heartbeat no cycle time
-HEARTBEAT_TIMEOUT_PERIODS = 1.5     # a heartbeat is late after this many of its cycle times
 
 # input name → (role, kind, label); the trolley axis's roles
 _INPUTS = (("encoder", POSITION, "encoder"), ("swing", SWING, "swing sensor"), ("status", DRIVE_STATUS, "drive status"),
@@ -60,7 +60,7 @@ class DbcProtocol(DriveProtocol):
                 period = codec.period_s(role)
                 if period is None:
                     continue        # a heartbeat without a cycle time cannot be supervised
-                timeout = HEARTBEAT_TIMEOUT_PERIODS * period
+                timeout = cfg.daemon.drive_heartbeat_timeout_periods * period
             resolution = codec.resolution(role, "trolley_position_m") if kind == POSITION else 0.0
             quantities = tuple(translators[role](dict.fromkeys(codec.quantities(role), 0)))
             inputs.append(InputSpec(role, kind, AXIS if kind != SWING else None, label, timeout, resolution,
