@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
 import os
+import re
 import socket
 import threading
 import time
@@ -12,6 +15,8 @@ from pathlib import Path
 import pytest
 
 from cranegw.daemon import sdnotify
+from cranegw.gateway import GatewayState
+from devtools.harness import running
 
 
 @pytest.fixture
@@ -101,3 +106,34 @@ def test_full_receiver_queue_never_blocks_the_sender(systemd_socket):
 )
 def test_watchdog_timeout(env, expected_s):
     assert sdnotify.watchdog_timeout_s(env, pid=4242) == expected_s
+
+
+def test_the_status_line_follows_the_state_through_enable_move_fault_and_reset(systemd_socket, monkeypatch):
+    """`systemctl status` shows STATUS=: sent before READY, at READY, and again on every change."""
+    sock, env = systemd_socket
+    monkeypatch.setenv("NOTIFY_SOCKET", env["NOTIFY_SOCKET"])
+    monkeypatch.delenv("WATCHDOG_USEC", raising=False)
+
+    async def scenario() -> None:
+        async with running() as p:
+            await p.enable()
+            await p.until(lambda: p.gw.state is GatewayState.HOLDING)
+            assert p.daemon.request("move", 0.3)["ok"]
+            assert await p.until(lambda: p.gw.state is GatewayState.HOLDING, 60.0)
+            assert p.daemon.request("estop")["ok"]
+            assert p.daemon.request("reset")["ok"]
+            await p.run_for(0.05)
+
+    asyncio.run(scenario())
+    sock.settimeout(0.2)
+    messages = []
+    with contextlib.suppress(TimeoutError):
+        while True:
+            messages.append(sock.recv(4096).decode())
+    statuses = [m.removeprefix("STATUS=") for m in messages if m.startswith("STATUS=")]
+    assert statuses[0] == "starting: waiting for the first frames of the encoder, swing sensor"
+    assert messages.index("READY=1") == 1
+    assert statuses[1] == "DISABLED"
+    assert re.fullmatch(r"HOLDING at -?0\.000\d m", statuses[2]), statuses
+    assert statuses[3:] == ["MOVING to 0.3000 m", "HOLDING at 0.3000 m",
+                            "FAULT: emergency stop requested by the operator; reset to clear", "DISABLED"]

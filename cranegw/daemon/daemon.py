@@ -24,9 +24,33 @@ from cranegw.gateway import Event, Gateway, GatewayState
 from cranegw.io.bus import BusError, BusPort
 from cranegw.io.clock import Clock, MonotonicClock, VirtualClock
 from cranegw.io.ticksource import Tick, lockstep_ticks, sync_ticks, timer_ticks
-from cranegw.protocol.base import Frame
+from cranegw.protocol.base import POSITION, SWING, Frame
 
 log = logging.getLogger("cranegw")
+
+# the events after which the line `systemctl status` shows has changed
+STATUS_EVENTS = frozenset({"state", "fault", "target", "sensor"})
+
+
+def service_status(gateway: Gateway) -> str:
+    """The one line systemd shows for the service (STATUS=): before READY what it waits for; then the state,
+    with a fault's reason, where the axes hold or move to (m), and a degraded swing source."""
+    if not gateway.ready():
+        waiting = ", ".join(slot.spec.label for slot in gateway.inputs.values()
+                            if slot.spec.kind in (POSITION, SWING) and slot.received_at is None)
+        return f"starting: waiting for the first frames of the {waiting}"
+    state = gateway.state
+    if state is GatewayState.FAULT:
+        text = f"FAULT: {gateway.fault}; reset to clear"
+    elif state.active:
+        where = ", ".join(("" if len(gateway.axes) == 1 else f"{axis.name} ") +
+                          ("—" if axis.target is None else f"{axis.target:.4f} m") for axis in gateway.axes)
+        text = f"{state.value} {'to' if state is GatewayState.MOVING else 'at'} {where}"
+    else:
+        text = state.value
+    if gateway.swing_loss.reason is not None:
+        text += f"; degraded: {gateway.swing_loss.reason}"
+    return text
 
 
 class GatewayDaemon:
@@ -87,6 +111,7 @@ class GatewayDaemon:
         self.port = BusPort(self.bus, loop, self.clock)
         self.port.start()
         self._watchdog_interval = sdnotify.watchdog_timeout_s(os.environ, os.getpid())
+        sdnotify.status(service_status(self.gateway))
         gc.collect()
         gc.freeze()  # start-up garbage is never collected again: no long GC pauses in the loop
         try:
@@ -163,17 +188,21 @@ class GatewayDaemon:
         self._service_notify()
 
     def _flush_events(self) -> None:
+        changed = False
         for event in self.gateway.drain_events():
             level = logging.WARNING if event.kind in ("fault", "bus") else logging.INFO
             log.log(level, "%s: %s", event.kind, event.message)
+            changed = changed or event.kind in STATUS_EVENTS
             for hook in self.on_event:
                 hook(event)
+        if changed and self._ready_sent:
+            sdnotify.status(service_status(self.gateway))
 
     def _service_notify(self) -> None:
         if not self._ready_sent and self.gateway.ready():
             self._ready_sent = True
             sdnotify.ready()
-            sdnotify.status(f"ready, {self.gateway.state.value}")
+            sdnotify.status(service_status(self.gateway))
         if self._watchdog_interval:
             wall = time.monotonic()
             if wall - self._last_watchdog >= self._watchdog_interval / 2:
