@@ -196,7 +196,10 @@ def test_send_failures_in_a_row_fault_after_send_fault_after(limit, failures, fa
 
 
 def test_each_tick_sends_a_fresh_command_so_a_failed_one_is_never_sent_later():
-    gw = CoreRig().gw
+    rig = CoreRig()
+    gw = rig.gw
+    for arbitration_id, data in rig.drive.output_frames(0.0):     # the drive's status is in: commands go out
+        gw.on_frame(0.0, arbitration_id, data)
     first, second = gw.tick(0.0)[0][0].arbitration_id, gw.tick(PERIOD)[0][0].arbitration_id
     frames = [gw.tick(PERIOD * k)[0][0] for k in (2, 3)]
     counters = [gw.protocol.codec.decode(f.arbitration_id, f.data).counter for f in frames]

@@ -58,6 +58,28 @@ def test_a_gateway_restarted_after_dying_enabled_comes_up_fault_with_the_drive_w
     assert rig.request("enable")["ok"] and rig.state is GatewayState.HOLDING
 
 
+def test_a_restarted_gateway_ticking_before_the_drive_s_status_is_in_cannot_acknowledge_its_fault():
+    """A command with DriveEnable = 0 clears a latched drive fault: sent before the gateway has seen the
+    fault (its first ticks, before the first status frame), it would clear COMMAND_TIMEOUT unseen and the
+    restart would come up DISABLED (found in the systemd VM, in lockstep: SIGKILL mid-move)."""
+    rig = RecordingRig()
+    rig.run(0.05)
+    assert rig.request("enable")["ok"]
+    rig.run(0.5)
+    for _ in range(round(1.0 / rig.period)):
+        rig.drive.advance(rig.period)
+        rig.drive.watchdog(rig.drive.t)
+        rig.k += 1
+    assert rig.drive.state == "FAULT"
+    rig.gw = Gateway(rig.cfg)
+    for k in range(5):                               # ticks with no frame received yet
+        frames, _ = rig.gw.tick(rig.t + k * rig.period)
+        assert frames == []
+    rig.k += 5
+    rig.run(0.05)
+    assert rig.state is GatewayState.FAULT and rig.gw.fault == "drive reports FAULT (COMMAND_TIMEOUT)"
+
+
 def test_a_gateway_restarted_after_dying_disabled_comes_up_disabled():
     rig = _restarted_core(enabled=False)
     assert rig.state is GatewayState.DISABLED and rig.gw.fault is None

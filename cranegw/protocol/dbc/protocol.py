@@ -7,7 +7,8 @@ Inputs (the built-in mapping; a role that is not mapped is no input):
 - `drive_heartbeat` (role drive_heartbeat): the drive's heartbeat, due within
   `daemon.drive_heartbeat_timeout_periods` (1.5) of its DBC cycle time.
 The protected roles go through an `E2EReceiver` each. Each tick sends the trolley command (role command)
-and, at its DBC cycle time, the gateway heartbeat with the gateway's state.
+and, at its DBC cycle time, the gateway heartbeat with the gateway's state; nothing before the drive's
+first status frame is in.
 """
 
 from __future__ import annotations
@@ -78,6 +79,10 @@ class DbcProtocol(DriveProtocol):
         self._next_heartbeat: float | None = None
         self._gateway_states = codec.choices("gateway_heartbeat", "gateway_state")
         self.sync_id = codec.arbitration_id("sync") if codec.has_role("sync") else None
+        # Nothing is sent before the drive's status is in: a command with DriveEnable = 0 acknowledges a
+        # latched drive fault, and a restarted gateway must see that fault (a dead predecessor's watchdog
+        # trip) before it can clear it.
+        self._drive_status_seen = not codec.has_role("status")
 
     @classmethod
     def config_problems(cls, cfg: Config) -> list[str]:
@@ -99,6 +104,7 @@ class DbcProtocol(DriveProtocol):
             return None
         receiver = self._e2e.get(role)
         if receiver is None:
+            self._drive_status_seen |= role == "status"
             return Sample(role, translate(decoded.values), None, "ok")
         counter = decoded.counter
         status = receiver.check(counter, decoded.crc_ok)
@@ -107,6 +113,7 @@ class DbcProtocol(DriveProtocol):
         previous = self._counters.get(role)
         self._counters[role] = counter
         steps = None if previous is None else (counter - previous) % COUNTER_MODULUS or COUNTER_MODULUS
+        self._drive_status_seen |= role == "status"
         return Sample(role, translate(decoded.values), steps, status.value)
 
     def _condition(self, value: int) -> str:
@@ -132,6 +139,8 @@ class DbcProtocol(DriveProtocol):
 
     def frames(self, now: float, state: str, commands: Sequence[AxisCommand]) -> list[Frame]:
         (command,) = commands
+        if not self._drive_status_seen:
+            return []
         values = {"force_n": command.force_n, "enable": command.enable, "quick_stop": command.quick_stop}
         arbitration_id, data = self.codec.encode("command", values, self._command_counter.peek())
         frames = [Frame(arbitration_id, data)]
