@@ -76,10 +76,10 @@ def test_the_shipped_configs_load(name):
 
 def test_the_lockstep_drive_waits_must_exceed_the_gateway_s_give_up():
     cfg = with_overrides(Config(), daemon={"lockstep_wait_s": 2.0}, sim={"lockstep_resend_s": 3.0})
-    assert cfg.sim.lockstep_command_timeout_s == 5.0
+    assert cfg.daemon.lockstep_wait_s == 2.0 and cfg.sim.lockstep_resend_s == 3.0
     with pytest.raises(ConfigError) as err:
-        config_from_mapping({"daemon": {"lockstep_wait_s": 3.0}, "sim": {"lockstep_resend_s": 2.0}})
-    assert err.value.problems == ["<mapping>: sim.lockstep_resend_s = 2 s must exceed daemon.lockstep_wait_s = 3 s "
+        config_from_mapping({"daemon": {"lockstep_wait_s": 2.5}, "sim": {"lockstep_resend_s": 2.0}})
+    assert err.value.problems == ["<mapping>: sim.lockstep_resend_s = 2 s must exceed daemon.lockstep_wait_s = 2.5 s "
                                   "(a lockstep gateway waiting for a lost frame is silent that long)"]
     with pytest.raises(ConfigError, match=r"sim\.lockstep_command_timeout_s = 1 s must exceed"):
         config_from_mapping({"daemon": {"lockstep_wait_s": 1.0}, "sim": {"lockstep_command_timeout_s": 1.0}})

@@ -141,10 +141,11 @@ class SimConfig:
                                     "period's frames again (a lost command, a gateway not listening yet); must "
                                     "exceed daemon.lockstep_wait_s, so that a frame dropped on purpose stays "
                                     "dropped", "s", 0.01, 600.0)
-    lockstep_command_timeout_s: float = _key(5.0, "lockstep: wall time without any command after which an enabled "
+    lockstep_command_timeout_s: float = _key(3.0, "lockstep: wall time without any command after which an enabled "
                                              "drive trips COMMAND_TIMEOUT, as its watchdog does in real time (the "
-                                             "gateway died or hangs); must exceed daemon.lockstep_wait_s", "s",
-                                             0.01, 600.0)
+                                             "gateway died or hangs; shorter than the unit's RestartSec=5s, so "
+                                             "that a restarted gateway finds the trip); must exceed "
+                                             "daemon.lockstep_wait_s", "s", 0.01, 600.0)
     gust_time_s: float | None = _key(None, "time of a force impulse on the payload", "s", 0.0, 1e6)
     gust_impulse_n_s: float = _key(0.0, "size of that impulse (horizontal, on the payload)", "N·s", -1e4, 1e4)
     sensors: SensorConfig = field(default_factory=SensorConfig)
