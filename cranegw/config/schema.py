@@ -188,7 +188,8 @@ class DaemonConfig:
     drive_heartbeat_timeout_periods: float = _key(1.5, "no drive heartbeat for this many of its DBC cycle times "
                                                   "→ FAULT", "", 1.0, 100.0)
     lockstep_wait_s: float = _key(1.0, "lockstep: wall time a tick waits for its period's sensor frames before it "
-                                  "ticks without them", "s", 0.001, 60.0)
+                                  "ticks without them; under systemd keep it below half of WatchdogSec= (2 s), "
+                                  "since the ticks ping the watchdog", "s", 0.001, 60.0)
     e2e_fault_after: int = _key(3, "protected frames of one role not accepted in a row (CRC error, repeated, "
                                 "wrong sequence, or a tick without one) → FAULT", "", 1, 15)
     send_fault_after: int = _key(1, "ticks in a row whose command could not be sent → FAULT; 1 (default): the "
