@@ -2,10 +2,10 @@
 
 It applies the gateway's force commands to the nonlinear crane model (the 2-D crane with one axis, the
 3-D crane with two), publishes each axis's encoder, the swing sensor and each drive's status every period
-through realistic sensors, and each drive has the watchdog of a real servo drive: no valid command for 4
-periods, or no gateway heartbeat for 1.5 of its periods, gives zero force and a latched COMMAND_TIMEOUT in
-its status. The fault clears when the gateway sends a valid command with enable = 0 (it acknowledges), so
-motion never resumes by itself.
+through realistic sensors, and each drive has the watchdog of a real servo drive: no valid command for
+`sim.watchdog_periods` (4) periods, or no gateway heartbeat for `sim.gateway_heartbeat_timeout_periods` (1.5)
+of its cycle times, gives zero force and a latched COMMAND_TIMEOUT in its status. The fault clears when the
+gateway sends a valid command with enable = 0 (it acknowledges), so motion never resumes by itself.
 """
 
 from __future__ import annotations
@@ -76,9 +76,19 @@ class SimDrive:
             self.enabled = False
         self.force = 0.0
 
+    @property
+    def watching(self) -> bool:
+        """The watchdog is armed: the power stage is on (enabled) or braking (quick stop)."""
+        return self.state in ("ENABLED", "QUICK_STOP")
+
+    def commands_lost(self) -> None:
+        """Commands judged lost on another clock (lockstep's wall time): the watchdog trips."""
+        if self.watching:
+            self._trip("COMMAND_TIMEOUT")
+
     def watchdog(self, now: float, last_heartbeat_at: float | None, heartbeat_timeout: float | None) -> None:
         """The drive-side watchdog, checked every period on the node's clock."""
-        if self.state not in ("ENABLED", "QUICK_STOP"):
+        if not self.watching:
             return
         command_late = (self.last_command_at is None
                         or now - self.last_command_at > self.cfg.sim.watchdog_periods * self.period + 1e-9)
@@ -120,7 +130,7 @@ class DriveNode:
         self._swing_counter = AliveCounter()
         self.last_heartbeat_at: float | None = None
         hb = self.codec.period_s("gateway_heartbeat")
-        self.heartbeat_timeout = 1.5 * hb if hb else None
+        self.heartbeat_timeout = cfg.sim.gateway_heartbeat_timeout_periods * hb if hb else None
         self._gust_done = cfg.sim.gust_time_s is None
         self._sample()
 
@@ -169,6 +179,17 @@ class DriveNode:
         """The drives' watchdogs, checked every period on the node's clock."""
         for drive in self.drives:
             drive.watchdog(now, self.last_heartbeat_at, self.heartbeat_timeout)
+
+    @property
+    def watching(self) -> bool:
+        """A watchdog is armed: some drive's power stage is on (enabled) or braking (quick stop)."""
+        return any(drive.watching for drive in self.drives)
+
+    def commands_lost(self) -> None:
+        """The shell judged the commands lost on a clock of its own (lockstep: wall time, since the node's clock
+        stands still without commands): the watchdogs trip as they do in real time."""
+        for drive in self.drives:
+            drive.commands_lost()
 
     def advance(self, duration: float) -> None:
         """Physics for `duration` s with the applied forces held; the gust (if configured) on the way."""

@@ -4,10 +4,11 @@ Inputs (a role that is not mapped is no input):
 - `encoder` (role encoder): the trolley position; `bridge_encoder` on a two-axis crane;
 - `swing` (role swing): the swing angle, its rate when the mapping has one, and on a two-axis crane θy;
 - `status` (role status): the trolley drive's state, latched fault and applied force; `bridge_status`;
-- `drive_heartbeat`, `bridge_drive_heartbeat`: the drives' heartbeats, due within 1.5 of their DBC cycle
-  time.
+- `drive_heartbeat`, `bridge_drive_heartbeat`: the drives' heartbeats, due within
+  `daemon.drive_heartbeat_timeout_periods` (1.5) of their DBC cycle time.
 The protected roles go through an `E2EReceiver` each. Each tick sends each axis's command (role command,
-bridge_command) and, at its DBC cycle time, the gateway heartbeat with the gateway's state.
+bridge_command) and, at its DBC cycle time, the gateway heartbeat with the gateway's state; nothing before
+every drive's first status frame is in.
 """
 
 from __future__ import annotations
@@ -35,7 +36,6 @@ from cranegw.protocol.dbc.codec import FrameCodec, codec_for
 from cranegw.protocol.e2e import COUNTER_MODULUS, AliveCounter, E2EReceiver
 
 DEFAULT_HEARTBEAT_PERIOD_S = 0.05   # when the DBC gives the gateway heartbeat no cycle time
-HEARTBEAT_TIMEOUT_PERIODS = 1.5     # a heartbeat is late after this many of its cycle times
 
 # per axis: (role, kind, label) of its inputs; its command role
 _AXIS_INPUTS = {
@@ -67,7 +67,7 @@ class DbcProtocol(DriveProtocol):
                 period = codec.period_s(role)
                 if period is None:
                     continue        # a heartbeat without a cycle time cannot be supervised
-                timeout = HEARTBEAT_TIMEOUT_PERIODS * period
+                timeout = cfg.daemon.drive_heartbeat_timeout_periods * period
             resolution = codec.resolution(role, _POSITIONS[role]) if kind == POSITION else 0.0
             quantities = tuple(translators[role](dict.fromkeys(codec.quantities(role), 0)))
             inputs.append(InputSpec(role, kind, axis, label, timeout, resolution, quantities))
@@ -85,6 +85,10 @@ class DbcProtocol(DriveProtocol):
         self._next_heartbeat: float | None = None
         self._gateway_states = codec.choices("gateway_heartbeat", "gateway_state")
         self.sync_id = codec.arbitration_id("sync") if codec.has_role("sync") else None
+        # Nothing is sent before every drive's status is in: a command with DriveEnable = 0 acknowledges a
+        # latched drive fault, and a restarted gateway must see that fault (a dead predecessor's watchdog
+        # trip) before it can clear it.
+        self._status_awaited = {spec.name for spec in self.inputs if spec.kind == DRIVE_STATUS}
 
     def _translator(self, role: str, kind: str) -> Callable[[dict[str, Any]], dict[str, Any]]:
         """The codec's quantities of `role` → its input's values (`cranegw.protocol.base`)."""
@@ -124,6 +128,7 @@ class DbcProtocol(DriveProtocol):
             return None
         receiver = self._e2e.get(role)
         if receiver is None:
+            self._status_awaited.discard(role)
             return Sample(role, translate(decoded.values), None, "ok")
         counter = decoded.counter
         status = receiver.check(counter, decoded.crc_ok)
@@ -132,12 +137,15 @@ class DbcProtocol(DriveProtocol):
         previous = self._counters.get(role)
         self._counters[role] = counter
         steps = None if previous is None else (counter - previous) % COUNTER_MODULUS or COUNTER_MODULUS
+        self._status_awaited.discard(role)
         return Sample(role, translate(decoded.values), steps, status.value)
 
     def idle(self, input_name: str) -> None:
         self._e2e[input_name].no_new_data()
 
     def frames(self, now: float, state: str, commands: Sequence[AxisCommand]) -> list[Frame]:
+        if self._status_awaited:
+            return []
         frames = []
         for role, counter, command in zip(self._commands, self._command_counters, commands, strict=True):
             values = {"force_n": command.force_n, "enable": command.enable, "quick_stop": command.quick_stop}
