@@ -25,7 +25,6 @@ from cranegw.cli.exitcodes import ExitCode
 from cranegw.cli.main import main as cranegw_main
 from cranegw.config import Config, with_overrides
 from cranegw.gateway import GatewayState
-from cranegw.io import ticksource
 from cranegw.io.hub import running_hub
 from cranegw.log.canframes import FRAMES_TOPIC
 from cranegw.log.reader import log_files, read_messages
@@ -35,13 +34,8 @@ from devtools.harness import RunningDaemon, retry_on_proven_stall, running
 from sim_drive.shell import DriveShell
 
 ROOT = Path(__file__).resolve().parents[1]
-CANOPEN = with_overrides(Config(), protocol="canopen")
-
-
-@pytest.fixture(autouse=True)
-def _short_lockstep_wait(monkeypatch):
-    # a lockstep tick whose frame was dropped on purpose waits this long (wall) before ticking without it
-    monkeypatch.setattr(ticksource, "LOCKSTEP_WAIT_S", 0.05)
+# a lockstep tick whose frame was dropped on purpose waits this long (wall) before ticking without it
+CANOPEN = with_overrides(Config(), protocol="canopen", daemon={"lockstep_wait_s": 0.05})
 
 
 class DriveThread:

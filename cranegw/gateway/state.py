@@ -3,7 +3,8 @@
 A protocol whose drives confirm enabling in steps (`DriveProtocol.enable_handshake`, CiA 402) passes
 through ENABLING on the way from DISABLED to HOLDING: zero force, the drive told to enable, until every
 drive reports ENABLED. FAULT is latched with its reason (zero force, drive disabled, quick stop) and only
-`reset` clears it, once its cause is gone. Start-up is always DISABLED: a restart never resumes motion.
+`reset` clears it, once its cause is gone. Start-up is DISABLED, and FAULT as soon as a drive reports a
+latched fault (the watchdog trip a dead predecessor left behind): a restart never resumes motion.
 """
 
 from __future__ import annotations

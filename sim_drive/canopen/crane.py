@@ -466,6 +466,18 @@ class CanopenCrane:
             if isinstance(node, SimDrive402):
                 node.watchdog(now)
 
+    @property
+    def watching(self) -> bool:
+        """A drive's RPDO watchdog is armed: its power stage is on."""
+        return any(isinstance(node, SimDrive402) and node.device.torque_on for node in self.nodes.values())
+
+    def commands_lost(self) -> None:
+        """The shell judged the RPDOs lost on a clock of its own (lockstep: wall time, since the node's clock
+        stands still without SYNC): the drives' RPDO watchdogs trip as they do in real time."""
+        for node in self.nodes.values():
+            if isinstance(node, SimDrive402) and node.device.torque_on:
+                node.trip(RPDO_TIMEOUT)
+
     def advance(self, duration: float) -> None:
         self.plant.advance(self.forces, duration)
         for axis, (position, velocity, _, _) in zip(self.axes, self.plant.model.axis_states(), strict=True):

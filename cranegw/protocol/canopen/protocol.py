@@ -174,7 +174,7 @@ class CanopenProtocol(DriveProtocol):
     # ---- set-up -------------------------------------------------------------------------------------
 
     def _input_specs(self) -> tuple[InputSpec, ...]:
-        heartbeat_timeout = HEARTBEAT_TIMEOUT_PERIODS * self.heartbeat_period
+        heartbeat_timeout = self.cfg.daemon.drive_heartbeat_timeout_periods * self.heartbeat_period
         specs = []
         for spec in self.specs:
             node = self.nodes[spec.node_id]
