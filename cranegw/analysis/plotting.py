@@ -50,7 +50,7 @@ def plot_run(path: str, time_s: Sequence[float], panels: Sequence[tuple[str, Seq
 
 
 def plot_motion(path: str, time_s: Sequence[float], column: Callable[[str], Sequence[float]],
-                axes: Sequence[str], title: str, rope_length_m: float, measured: str = "encoder",
+                axes: Sequence[str], title: str, rope_length_m: float | np.ndarray, measured: str = "encoder",
                 extra: Sequence[tuple[str, Sequence[tuple[str, Sequence[float]]]]] = ()) -> None:
     """Positions (actual, planned xc, reference xr), swing and force of every axis over time, like the
     paper's figures; with two axes also the top view: the planned and the actual path of the trolley, and the
@@ -81,13 +81,30 @@ def plot_motion(path: str, time_s: Sequence[float], column: Callable[[str], Sequ
     plot_run(path, time_s, panels, title, top_view)
 
 
+def _rope_panel(column: Callable[[str], Sequence[float]], measured: str
+                ) -> tuple[str, Sequence[tuple[str, Sequence[float]]]]:
+    return ("l [m]", [(f"rope length ({measured})", column("rope_length_m")),
+                      ("planned rope length", column("planned_rope_length_m"))])
+
+
 def plot_simulation(path: str, trace: Trace, rope_length_m: float, title: str) -> None:
+    """A simulated move; with a hoist a rope panel too, and the payload drawn on the rope as it was."""
     t = trace.columns["time_s"]
-    plot_motion(path, t, trace.columns.__getitem__, trace.axes, title, rope_length_m, measured="actual")
+    column = trace.columns.__getitem__
+    extra = [_rope_panel(column, "actual")] if trace.hoist else []
+    rope = np.asarray(column("rope_length_m")) if trace.hoist else rope_length_m
+    plot_motion(path, t, column, trace.axes, title, rope, measured="actual", extra=extra)
 
 
 def plot_demo(path: str, records: Sequence[dict], axes: Sequence[str], rope_length_m: float, title: str) -> None:
-    """The gateway's own view of a move: measured and planned positions, measured swing, commanded forces."""
+    """The gateway's own view of a move: measured and planned positions, measured swing, commanded forces; with
+    a hoist the measured and planned rope length."""
     t0 = records[0]["time_s"]
-    plot_motion(path, [r["time_s"] - t0 for r in records], lambda key: [r[key] for r in records], axes, title,
-                rope_length_m)
+
+    def column(key: str) -> list[float]:
+        return [r[key] for r in records]
+
+    hoisting = "rope_length_m" in records[0]
+    extra = [_rope_panel(column, "hoist encoder")] if hoisting else []
+    rope = np.asarray(column("rope_length_m")) if hoisting else rope_length_m
+    plot_motion(path, [r["time_s"] - t0 for r in records], column, axes, title, rope, extra=extra)

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cranegw.config import Config, axis_crane, axis_names, axis_sensors, carriage_mass_kg, field_name
+from cranegw.core.hoist import rope_estimate, rope_target_problem
 from cranegw.core.law import ControlLaw
 from cranegw.core.metrics import MoveMetrics, PlanarMetrics, SettleRule, move_metrics, planar_metrics
 from cranegw.core.physics import KinematicPendulum, KinematicPendulum3D, crane_model
@@ -19,11 +20,14 @@ from cranegw.protocol.base import swing_has_rate
 
 AXIS_COLUMNS = ("trolley_position_m", "planned_position_m", "reference_position_m", "swing_angle_rad",
                 "planner_swing_angle_rad", "force_n", "saturated")
+ROPE_COLUMNS = ("rope_length_m", "planned_rope_length_m")    # a crane with a hoist: the actual and planned l
 
 
-def trace_columns(axes: tuple[str, ...]) -> tuple[str, ...]:
-    """time_s, then each axis's columns (the trolley's by their one-axis names, the bridge's prefixed)."""
-    return ("time_s", *(field_name(axis, column) for axis in axes for column in AXIS_COLUMNS))
+def trace_columns(axes: tuple[str, ...], hoist: bool = False) -> tuple[str, ...]:
+    """time_s, then each axis's columns (the trolley's by their one-axis names, the bridge's prefixed), then
+    the rope's with a hoist."""
+    return ("time_s", *(field_name(axis, column) for axis in axes for column in AXIS_COLUMNS),
+            *(ROPE_COLUMNS if hoist else ()))
 
 
 @dataclass
@@ -31,17 +35,22 @@ class Trace:
     """Signals sampled once per control tick."""
 
     axes: tuple[str, ...] = ("trolley",)
+    hoist: bool = False
     columns: dict[str, list[float]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.columns = {c: [] for c in trace_columns(self.axes)}
+        self.columns = {c: [] for c in trace_columns(self.axes, self.hoist)}
 
-    def append(self, t: float, rows: list[tuple[float, ...]]) -> None:
-        """One tick: the time and one row of `AXIS_COLUMNS` values per axis."""
+    def append(self, t: float, rows: list[tuple[float, ...]], rope: tuple[float, float] = ()) -> None:
+        """One tick: the time, one row of `AXIS_COLUMNS` values per axis, and with a hoist the rope's
+        (actual, planned) length (m)."""
         self.columns["time_s"].append(t)
         for axis, row in zip(self.axes, rows, strict=True):
             for column, value in zip(AXIS_COLUMNS, row, strict=True):
                 self.columns[field_name(axis, column)].append(value)
+        if self.hoist:
+            for column, value in zip(ROPE_COLUMNS, rope, strict=True):
+                self.columns[column].append(value)
 
     def array(self, name: str) -> np.ndarray:
         return np.asarray(self.columns[name], dtype=float)
@@ -64,32 +73,39 @@ class SimulationResult:
 
 
 def trace_metrics(trace: Trace, cfg: Config, targets: tuple[float, ...]) -> MoveMetrics | PlanarMetrics:
-    """The Table-I indices of the trace: `move_metrics` for one axis, `planar_metrics` for two."""
+    """The Table-I indices of the trace: `move_metrics` for one axis, `planar_metrics` for two; with a hoist,
+    the rope's range too."""
     rule = SettleRule.from_config(cfg.planner)
     t = trace.array("time_s")
     series = [tuple(trace.array(field_name(axis, c)) for c in ("trolley_position_m", "swing_angle_rad", "force_n"))
               for axis in trace.axes]
+    rope = trace.array("rope_length_m") if trace.hoist else None
     if len(trace.axes) == 1:
         (x, th, f), = series
-        return move_metrics(t, x, th, f, targets[0], rule)
-    return planar_metrics(t, trace.axes, series, targets, rule)
+        return move_metrics(t, x, th, f, targets[0], rule, rope)
+    return planar_metrics(t, trace.axes, series, targets, rule, rope)
 
 
 def simulate_closed_loop(cfg: Config, targets: tuple[float, ...], duration_s: float,
-                         retarget: tuple[float, tuple[float, ...]] | None = None) -> SimulationResult:
+                         retarget: tuple[float, tuple[float, ...]] | None = None,
+                         hoist: tuple[float, ...] = ()) -> SimulationResult:
     """PD controllers driving the nonlinear model; sensors quantised as configured for the simulated drive.
-    `retarget`: (time s, new targets) of a retarget mid-move (Remark 2)."""
+    `retarget`: (time s, new targets) of a retarget mid-move (Remark 2); `hoist`: the move's rope targets (m)."""
     period = cfg.daemon.period_s
     axes = axis_names(cfg)
     model = crane_model(cfg)
     with_rate = swing_has_rate(create(cfg))
     sensors = [Sensors(for_axis(axis_sensors(cfg, axis), i), with_rate) for i, axis in enumerate(axes)]
     law = ControlLaw(cfg)
-    trace = Trace(axes)
+    hoisting = law.rope is not None
+    rope_quantum = cfg.sim.sensors.rope_length_resolution_m
+    if hoisting:
+        law.reset(0.0, (0.0,) * len(axes), rope_length_m=round(model.rope_length / rope_quantum) * rope_quantum)
+    trace = Trace(axes, hoisting)
     gust_t = cfg.sim.gust_time_s
     gust = (cfg.sim.gust_impulse_n_s, cfg.sim.gust_impulse_y_n_s)
     n = round(duration_s / period)
-    law.retarget(targets)
+    law.retarget(targets, hoist)
     for k in range(n + 1):
         t = k * period
         if retarget is not None and k == round(retarget[0] / period):
@@ -98,12 +114,16 @@ def simulate_closed_loop(cfg: Config, targets: tuple[float, ...], duration_s: fl
         states = model.axis_states()
         for sensor, (position, _, angle, rate) in zip(sensors, states, strict=True):
             sensor.sample(t, position, angle, rate)
-        commands = law.update(t, [sensor.read(t) or Measurement(0.0, 0.0, None) for sensor in sensors])
+        measured_rope = round(model.rope_length / rope_quantum) * rope_quantum if hoisting else None
+        commands = law.update(t, [sensor.read(t) or Measurement(0.0, 0.0, None) for sensor in sensors], measured_rope)
         trace.append(t, [(position, sp.position, sp.reference_position, angle, sp.swing_angle, c.force, c.saturated)
                          for (position, _, angle, _), sp, c in zip(states, law.planner.setpoints, commands,
-                                                                   strict=True)])
+                                                                   strict=True)],
+                     (model.rope_length, law.rope.plan.sample(t)[0]) if hoisting else ())
         if k == n:
             break
+        if hoisting:
+            model.hoist.command(t, law.hoist_command)
         forces = tuple(c.force for c in commands)
         if gust_t is not None and t <= gust_t < t + period:
             model.apply(forces, gust_t - t) if gust_t > t else None
@@ -114,19 +134,32 @@ def simulate_closed_loop(cfg: Config, targets: tuple[float, ...], duration_s: fl
     return SimulationResult(trace, trace_metrics(trace, cfg, targets), targets, law.planner.kind, kinematic=False)
 
 
-def simulate_kinematic(cfg: Config, targets: tuple[float, ...], duration_s: float) -> SimulationResult:
+def simulate_kinematic(cfg: Config, targets: tuple[float, ...], duration_s: float,
+                       hoist: tuple[float, ...] = (), planner_rope: bool = True) -> SimulationResult:
     """The paper's kinematic simulation: the planned acceleration substituted into (4) (Remark 3's kinematics
     with two axes), no force loop.
 
     The axes are where the plan says; the payload follows the kinematics with ẍc held over each period. The
-    force columns are the forces the crane model would need for that motion.
+    force columns are the forces the crane model would need for that motion. With a hoist the rope follows
+    its plan exactly; `planner_rope` False gives the planner no rope (it holds the start length: the
+    constant-l planner that the benchmarks compare with).
     """
     period = cfg.daemon.period_s
     axes = axis_names(cfg)
     plant = cfg.sim.plant(cfg.crane)
-    planner = make_planner(cfg)
+    rope = rope_estimate(cfg)
+    planner = make_planner(cfg, rope=rope if planner_rope else None)
     planner.retarget(targets)
-    trace = Trace(axes)
+    if hoist:
+        if rope is None:
+            raise ValueError("a hoist target needs a crane with a hoist drive (hoist.drive: velocity or position)")
+        rope.plan.retarget(0.0, hoist, planner.travel_time_s())
+    motion = rope.plan.sample if rope is not None else None
+    trace = Trace(axes, rope is not None)
+
+    def rope_columns(t: float) -> tuple[float, ...]:
+        return (motion(t)[0],) * 2 if motion is not None else ()
+
     n = round(duration_s / period)
     if len(axes) == 1:
         pendulum = KinematicPendulum(axis_crane(cfg, "trolley", plant), cfg.sim.model_step_s,
@@ -134,12 +167,15 @@ def simulate_kinematic(cfg: Config, targets: tuple[float, ...], duration_s: floa
         velocity = 0.0
         for k in range(n + 1):
             t = k * period
+            if rope is not None:
+                rope.plan.update(t)
             (sp,) = planner.step(t, (pendulum.swing_angle,), (pendulum.swing_rate,), (velocity,))
             velocity = sp.velocity
+            force = pendulum.implied_force(sp.velocity, sp.acceleration, motion(t) if motion else None)
             trace.append(t, [(sp.position, sp.position, sp.reference_position, pendulum.swing_angle, sp.swing_angle,
-                              pendulum.implied_force(sp.velocity, sp.acceleration), False)])
+                              force, False)], rope_columns(t))
             if k < n:
-                pendulum.advance(sp.acceleration, period)
+                pendulum.advance(sp.acceleration, period, motion, t)
     else:
         trolley = axis_crane(cfg, "trolley", plant)
         pendulum3 = KinematicPendulum3D(trolley, carriage_mass_kg(cfg, "bridge"), trolley,
@@ -149,28 +185,37 @@ def simulate_kinematic(cfg: Config, targets: tuple[float, ...], duration_s: floa
         velocities = (0.0, 0.0)
         for k in range(n + 1):
             t = k * period
+            if rope is not None:
+                rope.plan.update(t)
             angles = (pendulum3.swing_angle_x, pendulum3.swing_angle_y)
             sps = planner.step(t, angles, (pendulum3.swing_rate_x, pendulum3.swing_rate_y), velocities)
             velocities = tuple(sp.velocity for sp in sps)
-            forces = pendulum3.implied_forces(velocities, tuple(sp.acceleration for sp in sps))
+            forces = pendulum3.implied_forces(velocities, tuple(sp.acceleration for sp in sps),
+                                              motion(t) if motion else None)
             trace.append(t, [(sp.position, sp.position, sp.reference_position, angle, sp.swing_angle, force, False)
-                             for sp, angle, force in zip(sps, angles, forces, strict=True)])
+                             for sp, angle, force in zip(sps, angles, forces, strict=True)], rope_columns(t))
             if k < n:
-                pendulum3.advance(sps[0].acceleration, sps[1].acceleration, period)
+                pendulum3.advance(sps[0].acceleration, sps[1].acceleration, period, motion, t)
     return SimulationResult(trace, trace_metrics(trace, cfg, targets), targets, planner.kind, kinematic=True)
 
 
 def simulate(cfg: Config, targets: float | tuple[float, ...], duration_s: float, kinematic: bool = False,
-             retarget: tuple[float, tuple[float, ...]] | None = None) -> SimulationResult:
+             retarget: tuple[float, tuple[float, ...]] | None = None, hoist: tuple[float, ...] = ()
+             ) -> SimulationResult:
     """Move the configured crane to `targets` (m: a number for one axis, one per axis otherwise); closed loop,
-    `retarget` (time s, targets) changes them mid-move."""
+    `retarget` (time s, targets) changes them mid-move; `hoist`: the rope targets of the same move (m: one,
+    or two for lift-travel-lower)."""
     targets = (targets,) if isinstance(targets, (int, float)) else tuple(targets)
     if len(targets) != len(axis_names(cfg)):
         raise ValueError(f"{len(targets)} target(s) for the axes {', '.join(axis_names(cfg))}")
     if not (all(math.isfinite(x) for x in targets) and math.isfinite(duration_s)) or duration_s <= 0:
         raise ValueError(f"targets and duration must be finite, duration positive: {targets!r}, {duration_s!r}")
+    if hoist:
+        problem = rope_target_problem(cfg, hoist)
+        if problem:
+            raise ValueError(problem)
     if kinematic:
         if retarget is not None:
             raise ValueError("a retarget mid-move is simulated in closed loop only")
-        return simulate_kinematic(cfg, targets, duration_s)
-    return simulate_closed_loop(cfg, targets, duration_s, retarget)
+        return simulate_kinematic(cfg, targets, duration_s, tuple(hoist))
+    return simulate_closed_loop(cfg, targets, duration_s, retarget, tuple(hoist))

@@ -97,7 +97,18 @@ def _config(args: argparse.Namespace) -> Config:
         cfg = with_overrides(cfg, planner={"kind": args.planner})
     if getattr(args, "protocol", None):
         cfg = with_overrides(cfg, protocol=args.protocol)
+    if getattr(args, "hoist", None) and cfg.hoist.drive == "none":
+        cfg = with_overrides(cfg, hoist={"drive": "velocity"})
     return cfg
+
+
+HOIST_HELP = ("rope target(s) of the same move, m: L, or L1 L2 to lift (or lower) to L1 at once and reach L2 as the "
+              "travel ends; a crane whose config has no hoist drive gets one in velocity mode (hoist.*, "
+              "docs/HOISTING.md)")
+
+
+def _hoist_json(cfg: Config, hoist: Sequence[float] | None) -> dict:
+    return {"hoist_m": list(hoist), "hoist_drive": cfg.hoist.drive} if hoist else {}
 
 
 def _with_standstill(metrics: dict, trace: Any, standstill_force: Any) -> dict:
@@ -118,7 +129,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
     cfg = _config(args)
     targets = _targets(cfg, args.target)
-    result = simulate(cfg, targets, args.duration, args.kinematic)
+    result = simulate(cfg, targets, args.duration, args.kinematic, hoist=tuple(args.hoist or ()))
     metrics = _with_standstill(result.metrics.as_dict(), result.trace, standstill_force)
     if args.csv:
         result.trace.write_csv(args.csv)
@@ -128,7 +139,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
                         f"cranegw simulate: {result.planner}, {mode}, target {_shown(targets)}")
     if args.json:
         print(json.dumps({"planner": result.planner, "kinematic": result.kinematic,
-                          "target_m": _json_target(targets), **metrics}))
+                          "target_m": _json_target(targets), **_hoist_json(cfg, args.hoist), **metrics}))
     else:
         print(f"planner {result.planner} ({'kinematic' if args.kinematic else 'closed loop'}), "
               f"target {_shown(targets)}, {args.duration:g} s; the paper's Table-I indices and the force at "
@@ -260,6 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--planner", choices=PLANNERS, help="override planner.kind")
     sim.add_argument("--target", type=finite_float, nargs="+", metavar="M",
                      help="target position of each axis, m (0.6; on a two-axis crane two values, 0.6 0.4)")
+    sim.add_argument("--hoist", type=finite_float, nargs="+", metavar="L", help=HOIST_HELP)
     sim.add_argument("--duration", type=positive_float, default=15.0, help="simulated time, s (15)")
     sim.add_argument("--kinematic", action="store_true",
                      help="the paper's kinematic simulation (planned acceleration into (4), no forces)")

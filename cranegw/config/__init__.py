@@ -11,6 +11,7 @@ from cranegw.config.axes import (
     axis_swing_gain,
     carriage_mass_kg,
     field_name,
+    swing_gain_exponent,
     swing_gain_for,
 )
 from cranegw.config.loading import (
@@ -28,6 +29,7 @@ from cranegw.config.schema import (
     AXES,
     DEFAULT_DBC,
     EDS_DIR,
+    HOIST_DRIVES,
     PLANNERS,
     PROTOCOLS,
     TICK_SOURCES,
@@ -42,6 +44,7 @@ from cranegw.config.schema import (
     CraneConfig,
     DaemonConfig,
     FramesConfig,
+    HoistConfig,
     LimitsConfig,
     MinTimeConfig,
     PlannerConfig,
@@ -55,6 +58,7 @@ __all__ = [
     "BRIDGE",
     "DEFAULT_DBC",
     "EDS_DIR",
+    "HOIST_DRIVES",
     "PLANNERS",
     "PROTOCOLS",
     "TICK_SOURCES",
@@ -71,6 +75,7 @@ __all__ = [
     "CraneConfig",
     "DaemonConfig",
     "FramesConfig",
+    "HoistConfig",
     "LimitsConfig",
     "MinTimeConfig",
     "PlannerConfig",
@@ -92,6 +97,7 @@ __all__ = [
     "listen_address",
     "load_config",
     "rope_range",
+    "swing_gain_exponent",
     "swing_gain_for",
     "with_overrides",
 ]

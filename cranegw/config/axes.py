@@ -90,12 +90,27 @@ def swing_gain_for(planner: PlannerConfig, rope_length_m: float, gravity_m_s2: f
 
 def axis_swing_gain(cfg: Config, name: str, rope_length_m: float | None = None) -> float:
     """λ of an axis's swing-elimination component for a rope length (default crane.rope_length_m): the
-    axis's own swing_gain when it has one, else the planner's (`swing_gain_for`)."""
+    axis's own swing_gain when it has one, else the planner's (`swing_gain_for`); with a hoist and
+    `planner.swing_gain_schedule: sqrt`, a configured λ scaled by √(l / crane.rope_length_m)."""
     gain = _entry(cfg, name).swing_gain
-    if gain is not None:
-        return gain
     length = cfg.crane.rope_length_m if rope_length_m is None else rope_length_m
-    return swing_gain_for(cfg.planner, length, cfg.crane.gravity_m_s2)
+    if gain is None:
+        if cfg.planner.swing_damping is not None:
+            return swing_gain_for(cfg.planner, length, cfg.crane.gravity_m_s2)
+        gain = cfg.planner.swing_gain
+    if cfg.hoist.drive == "none" or cfg.planner.swing_gain_schedule == "fixed":
+        return gain
+    return gain * math.sqrt(length / cfg.crane.rope_length_m)
+
+
+def swing_gain_exponent(cfg: Config, name: str) -> float:
+    """e in λ(l) = λ(l0)·(l/l0)^e of an axis while a hoist changes the rope length l (l0 = crane.rope_length_m):
+    ½ for λ = 2ζ·√(g·l) and for the `sqrt` schedule, 0 for a fixed λ or a crane without a hoist."""
+    if cfg.hoist.drive == "none":
+        return 0.0
+    if _entry(cfg, name).swing_gain is None and cfg.planner.swing_damping is not None:
+        return 0.5
+    return 0.5 if cfg.planner.swing_gain_schedule == "sqrt" else 0.0
 
 
 def field_name(axis: str, key: str) -> str:

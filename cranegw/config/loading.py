@@ -16,7 +16,7 @@ from typing import Any
 import yaml
 
 from cranegw.config.axes import axis_limits, axis_names, axis_swing_gain
-from cranegw.config.schema import Config, CraneConfig, PlannerConfig
+from cranegw.config.schema import Config, PlannerConfig
 
 
 class _Loader(yaml.SafeLoader):
@@ -46,9 +46,11 @@ def gain_bound(swing_limit_deg: float) -> float:
     return 1.0 / math.cos(math.radians(swing_limit_deg))
 
 
-def rope_range(crane: CraneConfig) -> tuple[float, float]:
-    """The rope lengths (m) the planner must work over: today the one configured length (no hoisting yet)."""
-    return crane.rope_length_m, crane.rope_length_m
+def rope_range(cfg: Config) -> tuple[float, float]:
+    """The rope lengths (m) the planner must work over: the hoist's range, or the one configured length."""
+    if cfg.hoist.drive == "none":
+        return cfg.crane.rope_length_m, cfg.crane.rope_length_m
+    return cfg.hoist.rope_length_min_m, cfg.hoist.rope_length_max_m
 
 
 def _check_value(path: str, value: Any, f: dataclasses.Field, problems: list[str]) -> Any:
@@ -174,7 +176,7 @@ def _gain_checks(cfg: Config, problems: list[str]) -> None:
     p, g = cfg.planner, cfg.crane.gravity_m_s2
     names = axis_names(cfg)
     limit = p.swing_limit_deg
-    shortest, longest = rope_range(cfg.crane)
+    shortest, longest = rope_range(cfg)
     if len(names) == 1:
         checks = [(names[0], gain_bound(limit), "1/cos(θ_limit)", "(14)")]
     else:
@@ -184,11 +186,14 @@ def _gain_checks(cfg: Config, problems: list[str]) -> None:
         own = name in cfg.axes and cfg.axes[name].swing_gain is not None
         low, high = axis_swing_gain(cfg, name, shortest), axis_swing_gain(cfg, name, longest)
         if own or p.swing_damping is None:
+            key = "planner.swing_gain" if len(names) == 1 else f"axes.{name}.swing_gain (or planner.swing_gain)"
+            at = f" (scheduled ∝ √l: λ = {low:.4f} at the shortest rope {shortest:g} m)" if low != high else ""
             if not low > bound:
-                key = ("planner.swing_gain" if len(names) == 1
-                       else f"axes.{name}.swing_gain (or planner.swing_gain)")
-                problems.append(f"{key} = {low:g}: must satisfy {rule} λ > {what} = {bound:.4f} for "
+                problems.append(f"{key} = {low:g}{at}: must satisfy {rule} λ > {what} = {bound:.4f} for "
                                 f"planner.swing_limit_deg = {limit:g}°")
+            if high > _SWING_GAIN_MAX:
+                problems.append(f"{key}: λ = {high:.1f} at the longest rope {longest:g} m exceeds the bound of "
+                                f"planner.swing_gain, {_SWING_GAIN_MAX:g}")
             continue
         if not low > bound:
             problems.append(
@@ -198,6 +203,32 @@ def _gain_checks(cfg: Config, problems: list[str]) -> None:
         if high > _SWING_GAIN_MAX:
             problems.append(f"planner.swing_damping = {p.swing_damping:g}: λ = {high:.1f} at the longest rope "
                             f"{longest:g} m exceeds the bound of planner.swing_gain, {_SWING_GAIN_MAX:g}")
+
+
+def _hoist_checks(cfg: Config, problems: list[str]) -> None:
+    """The rope range holds the rope lengths the crane starts with, and sun-fang-measured stays stable over it."""
+    h = cfg.hoist
+    if h.drive == "none":
+        return
+    shortest, longest = h.rope_length_min_m, h.rope_length_max_m
+    if not shortest < longest:
+        problems.append(f"hoist: rope_length_min_m = {shortest:g} must be below rope_length_max_m = {longest:g}")
+        return
+    for key, value in (("crane.rope_length_m", cfg.crane.rope_length_m), ("sim.rope_length_m", cfg.sim.rope_length_m)):
+        if value is not None and not shortest <= value <= longest:
+            problems.append(f"{key} = {value:g}: the rope the crane starts with must lie within hoist."
+                            f"rope_length_min_m … rope_length_max_m = {shortest:g} … {longest:g} m")
+    if cfg.planner.kind == "min-time":
+        problems.append("planner.kind = 'min-time' plays a trajectory for one constant rope length: a crane with a "
+                        "hoist (hoist.drive not none) needs another planner")
+    if cfg.planner.kind == "sun-fang-measured":
+        g = cfg.crane.gravity_m_s2
+        gain = max(axis_swing_gain(cfg, name, longest) for name in axis_names(cfg))
+        tau = cfg.planner.invariant_filter_s
+        if not tau > gain / g:
+            problems.append(f"planner.invariant_filter_s = {tau:g} s must exceed λ/g = {gain / g:.3f} s at the "
+                            f"longest rope {longest:g} m (λ = {gain:.3f}): its return term feeds the trolley speed "
+                            "back with the gain λ/(g·τ), unstable from 1 on (docs/HOISTING.md)")
 
 
 def _min_time_checks(cfg: Config, problems: list[str]) -> None:
@@ -221,6 +252,7 @@ def _cross_checks(cfg: Config, problems: list[str]) -> None:
             except ValueError as exc:
                 problems.append(f"daemon.{key} = {exc}")
     _gain_checks(cfg, problems)
+    _hoist_checks(cfg, problems)
     _min_time_checks(cfg, problems)
     if len(axis_names(cfg)) > 1 and cfg.axes["bridge"].carriage_mass_kg is None:
         problems.append("axes.bridge.carriage_mass_kg: a value is required (the bridge girder's mass)")

@@ -93,6 +93,13 @@ class PlannerConfig:
                                        "measured angle as it is)", "s", 0.0, 100.0)
     invariant_filter_s: float = _key(1.5, "sun-fang-measured: time constant with which the position offset "
                                      "left by unmodelled swing is returned to the target", "s", 0.05, 100.0)
+    swing_gain_schedule: str = _key(
+        "sqrt", "while the rope length l changes (hoist.drive not none): sqrt = λ ∝ √(l), which keeps the damping "
+        "ratio λ/(2·√(g·l)) of the swing loop; fixed = λ as configured at every length (swing_damping ζ given: "
+        "λ = 2ζ·√(g·l) at every length either way)", choices=("sqrt", "fixed"))
+    hoist_correction_filter_s: float = _key(
+        0.3, "while hoisting: time constant with which the position offset that a changing rope leaves in "
+        "λ∫θ is taken out of the plan (docs/HOISTING.md)", "s", 0.01, 100.0)
     settle_tolerance_m: float = _key(0.001, "a move is settled when |x − target| is within this", "m",
                                      1e-6, 1.0)
     settle_swing_deg: float = _key(0.5, "… and |θ| is within this", "°", 0.0, 10.0)
@@ -148,6 +155,8 @@ class SensorConfig:
     angle_noise_deg: float = _key(0.0, "swing-angle noise, standard deviation", "°", 0.0, 5.0)
     latency_s: float = _key(0.0, "sensor latency (delivered this much after sampling)", "s", 0.0, 0.1)
     noise_seed: int = _key(1, "seed of the sensor-noise generator (runs are reproducible)", "", 0, 2**32 - 1)
+    rope_length_resolution_m: float = _key(1e-4, "hoist encoder quantum: one count of the rope length", "m",
+                                           1e-9, 0.01)
 
 
 @dataclass(frozen=True)
@@ -185,6 +194,10 @@ class SimConfig:
     gust_impulse_n_s: float = _key(0.0, "size of that impulse (horizontal, on the payload, along x)", "N·s",
                                    -1e4, 1e4)
     gust_impulse_y_n_s: float = _key(0.0, "two axes: the impulse's component along y", "N·s", -1e4, 1e4)
+    hoist_velocity_loop_per_s: float = _key(50.0, "the hoist drive's velocity loop bandwidth: l̈ = this · "
+                                            "(commanded − actual rope speed), within hoist_accel_limit_m_s2", "1/s",
+                                            0.1, 1e4)
+    hoist_accel_limit_m_s2: float = _key(2.0, "the hoist drive's acceleration limit", "m/s²", 0.01, 100.0)
     sensors: SensorConfig = field(default_factory=SensorConfig)
 
     def plant(self, crane: CraneConfig) -> CraneConfig:
@@ -192,6 +205,39 @@ class SimConfig:
         changes = {k: v for k, v in (("rope_length_m", self.rope_length_m),
                                      ("payload_mass_kg", self.payload_mass_kg)) if v is not None}
         return dataclasses.replace(crane, **changes)
+
+
+HOIST_DRIVES = ("none", "velocity", "position")
+
+
+@dataclass(frozen=True)
+class HoistConfig:
+    """The hoist: the drive that holds the payload on its rope and changes the rope length l.
+
+    It runs in velocity or position mode (never in torque mode: the load would fall without a brake);
+    `none` is a crane whose rope length stays crane.rope_length_m."""
+
+    drive: str = _key("none", "hoist drive: none = a fixed rope of crane.rope_length_m; velocity = the gateway "
+                      "closes the rope-length loop and commands the rope speed; position = the drive closes it and "
+                      "gets the planned rope length", choices=HOIST_DRIVES)
+    rope_length_min_m: float = _key(0.3, "shortest rope (upper hoist limit): rope targets and readings below are "
+                                    "refused", "m", 0.05, 100.0)
+    rope_length_max_m: float = _key(1.5, "longest rope (lower hoist limit)", "m", 0.05, 100.0)
+    speed_m_s: float = _key(0.2, "rope-speed bound kv of the hoist's S-curve (47)", "m/s", 0.0, 10.0, lo_open=True)
+    accel_m_s2: float = _key(0.4, "rope-acceleration bound ka of the hoist's S-curve (47)", "m/s²", 0.0, 10.0,
+                             lo_open=True)
+    epsilon: float = _key(3.5, "time shift ε of the hoist's S-curve", "", 0.5, 50.0)
+    max_speed_m_s: float = _key(0.5, "physical top rope speed: a hoist-encoder step implying more is implausible",
+                                "m/s", 0.0, 100.0, lo_open=True)
+    position_gain_per_s: float = _key(10.0, "rope-length loop gain: commanded speed = planned speed + this · "
+                                      "(planned − measured length); the gateway's in velocity mode, the drive's "
+                                      "in position mode", "1/s", 0.0, 1000.0, lo_open=True)
+    following_error_m: float = _key(0.02, "|planned − measured rope length| beyond this → FAULT", "m", 1e-5, 10.0)
+    slack_load_fraction: float = _key(0.2, "rope tension reported by the hoist drive below this fraction of the "
+                                      "payload's weight m·g → FAULT (slack rope: the load sits on something)", "",
+                                      0.0, 1.0)
+    rope_filter_s: float = _key(0.05, "time constant with which the planners' rope length follows the hoist "
+                                "encoder (the plan plus the filtered measured tracking error)", "s", 0.0, 10.0)
 
 
 AXES = ("trolley", "bridge")   # x along the bridge, y along the bay: the bridge carries the trolley
@@ -391,6 +437,7 @@ class Config:
     planner: PlannerConfig = field(default_factory=PlannerConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     limits: LimitsConfig = field(default_factory=LimitsConfig)
+    hoist: HoistConfig = field(default_factory=HoistConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     bus: BusConfig = field(default_factory=BusConfig)
     frames: FramesConfig = field(default_factory=FramesConfig)

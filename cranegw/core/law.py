@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from cranegw.config import Config, axis_controller, axis_crane, axis_names
 from cranegw.core.controller import ForceCommand, TrackingController
 from cranegw.core.estimator import RateEstimator, SwingAngleFusion, VelocityObserver
+from cranegw.core.hoist import RopeEstimate, rope_estimate
 from cranegw.core.planner import Planner, make_planner
 from cranegw.core.scurve import SCurve
 from cranegw.core.sensors import Measurement
@@ -17,13 +18,20 @@ class ControlLaw:
     """Sensor samples in, drive forces out: per axis a velocity, a swing-rate and a swing-angle estimate and a PD
     controller (with the axis's own masses, friction and force limit), one planner for all axes.
 
+    With a hoist (`hoist.drive` velocity or position) it plans the rope too and gives `hoist_command`: the
+    rope speed (m/s) in velocity mode, planned speed plus `hoist.position_gain_per_s` times the planned minus
+    the measured length; the planned rope length (m) in position mode.
+
     `curve` replaces the configured S-curve (a speed-limited re-plan); everything else is the config's.
     """
 
     def __init__(self, cfg: Config, curve: SCurve | None = None):
         self.cfg = cfg
         self.names = axis_names(cfg)
-        self.planner: Planner = make_planner(cfg, curve)
+        self.rope: RopeEstimate | None = rope_estimate(cfg)
+        self.planner: Planner = make_planner(cfg, curve, self.rope)
+        self.hoist_command = 0.0 if cfg.hoist.drive == "velocity" else cfg.crane.rope_length_m
+        self.rope_length = cfg.crane.rope_length_m    # the hoist encoder's last rope length, m
         self.controllers = tuple(TrackingController(axis_controller(cfg, name), axis_crane(cfg, name),
                                                     self.planner.feedforward_by_default) for name in self.names)
         c = cfg.controller
@@ -36,9 +44,15 @@ class ControlLaw:
         self.swing_rates = [0.0] * len(self.names)    # swing rate in each axis's direction, rad/s
         self.swing_angles = [0.0] * len(self.names)   # swing angle in each axis's direction, rad
 
-    def reset(self, t: float, positions: Sequence[float], swing_angles: Sequence[float] | None = None) -> None:
-        """Start at rest where the axes are: the plan holds position (a restart never resumes motion)."""
+    def reset(self, t: float, positions: Sequence[float], swing_angles: Sequence[float] | None = None,
+              rope_length_m: float | None = None) -> None:
+        """Start at rest where the axes (and the rope, m) are: the plan holds position (a restart never resumes
+        motion)."""
         angles = swing_angles if swing_angles is not None else (0.0,) * len(self.names)
+        if self.rope is not None:
+            self.rope_length = self.rope_length if rope_length_m is None else rope_length_m
+            self.rope.reset(t, self.rope_length)
+            self._command_hoist(t)
         self.planner.reset(t, positions)
         for i, (position, angle) in enumerate(zip(positions, angles, strict=True)):
             self.velocity_estimators[i].reset(t, position)
@@ -47,15 +61,41 @@ class ControlLaw:
             self.velocities[i] = self.swing_rates[i] = 0.0
             self.swing_angles[i] = angle
 
-    def retarget(self, targets: Sequence[float]) -> None:
+    def retarget(self, targets: Sequence[float], rope_lengths: Sequence[float] = ()) -> None:
+        """Head for `targets` (m) from the last tick; with `rope_lengths` (m, one or two) the hoist heads for
+        them in the same move (the second timed to arrive with the travel)."""
         self.planner.retarget(targets)
+        if rope_lengths:
+            if self.rope is None:
+                raise ValueError("this crane has no hoist drive (hoist.drive: none)")
+            self.rope.plan.retarget(self.planner.last_time, rope_lengths, self.planner.travel_time_s())
 
-    def update(self, t: float, measurements: Sequence[Measurement]) -> tuple[ForceCommand, ...]:
+    def stopping_targets(self) -> tuple[float, ...]:
+        """A controlled stop: the axes' stopping positions; the rope brakes too and stays where it stops."""
+        if self.rope is not None:
+            self.rope.plan.stop(self.planner.last_time)
+        return self.planner.stopping_positions()
+
+    def _command_hoist(self, t: float) -> None:
+        planned_length, planned_rate, _ = self.rope.plan.sample(t)
+        if self.cfg.hoist.drive == "position":
+            self.hoist_command = planned_length
+        else:
+            self.hoist_command = planned_rate + self.cfg.hoist.position_gain_per_s * (planned_length - self.rope_length)
+
+    def update(self, t: float, measurements: Sequence[Measurement], rope_length_m: float | None = None
+               ) -> tuple[ForceCommand, ...]:
         """The forces for the samples taken at time t (s), one `Measurement` per axis; a sensor's own swing
-        rate when it has one.
+        rate when it has one; with a hoist, the hoist encoder's rope length (m), and `hoist_command` after.
 
         The velocity observers' accelerations are the ones planned at the last tick, which the axes were
         commanded to follow since."""
+        if self.rope is not None:
+            if rope_length_m is not None:
+                self.rope_length = rope_length_m
+            self.rope.plan.update(t)
+            self.rope.measure(t, self.rope_length)
+            self._command_hoist(t)
         for i, (position, swing_angle, swing_rate) in enumerate(measurements):
             planned = self.planner.setpoints[i].acceleration
             self.velocities[i] = self.velocity_estimators[i].update(t, position, planned)

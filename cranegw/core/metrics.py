@@ -91,9 +91,24 @@ class MoveMetrics:
     force_max_n: float
     force_sq_integral_n2s: float
     residual_swing_deg: float
+    rope_length_min_m: float | None = None    # a crane with a hoist: the rope's range over the move
+    rope_length_max_m: float | None = None
 
     def as_dict(self) -> dict[str, float | None]:
-        return asdict(self)
+        out = asdict(self)
+        if self.rope_length_min_m is None:
+            del out["rope_length_min_m"], out["rope_length_max_m"]
+        return out
+
+
+def rope_extent(rope_length_m: Sequence[float] | None) -> dict[str, float]:
+    """{rope_length_min_m, rope_length_max_m} of sampled rope lengths; {} without a hoist."""
+    if rope_length_m is None:
+        return {}
+    rope = np.asarray(rope_length_m, dtype=float)
+    if rope.size == 0 or not np.all(np.isfinite(rope)):
+        raise ValueError("metrics need finite rope lengths")
+    return {"rope_length_min_m": float(np.min(rope)), "rope_length_max_m": float(np.max(rope))}
 
 
 def _settle_time(t: np.ndarray, inside: np.ndarray) -> float | None:
@@ -107,9 +122,10 @@ def _settle_time(t: np.ndarray, inside: np.ndarray) -> float | None:
 
 
 def move_metrics(time_s: Sequence[float], trolley_position_m: Sequence[float], swing_angle_rad: Sequence[float],
-                 force_n: Sequence[float], target_m: float, settle: SettleRule) -> MoveMetrics:
+                 force_n: Sequence[float], target_m: float, settle: SettleRule,
+                 rope_length_m: Sequence[float] | None = None) -> MoveMetrics:
     """Table-I indices of one move from sampled signals (all the same length, time ascending); the bands of
-    tsp and tst are those of `settle`."""
+    tsp and tst are those of `settle`; with `rope_length_m`, the rope's range too."""
     t = np.asarray(time_s, dtype=float)
     x = np.asarray(trolley_position_m, dtype=float)
     th = np.degrees(np.asarray(swing_angle_rad, dtype=float))
@@ -135,6 +151,7 @@ def move_metrics(time_s: Sequence[float], trolley_position_m: Sequence[float], s
         force_max_n=float(np.max(np.abs(f))),
         force_sq_integral_n2s=float(np.sum(0.5 * (f[1:] ** 2 + f[:-1] ** 2) * np.diff(t))),
         residual_swing_deg=float(np.max(np.abs(th[tail]))),
+        **rope_extent(rope_length_m),
     )
 
 
@@ -167,9 +184,12 @@ class PlanarMetrics:
     residual_swing_deg: float
     path_deviation_max_m: float
     axes: dict[str, MoveMetrics]
+    rope_length_min_m: float | None = None
+    rope_length_max_m: float | None = None
 
     def as_dict(self) -> dict:
-        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "axes"}
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if f.name != "axes"
+               and not (f.name.startswith("rope_") and getattr(self, f.name) is None)}
         out["xf_m"] = list(self.xf_m)
         out["axes"] = {name: m.as_dict() for name, m in self.axes.items()}
         return out
@@ -177,7 +197,8 @@ class PlanarMetrics:
 
 def planar_metrics(time_s: Sequence[float], axes: Sequence[str],
                    series: Sequence[tuple[Sequence[float], Sequence[float], Sequence[float]]],
-                   targets: Sequence[float], settle: SettleRule) -> PlanarMetrics:
+                   targets: Sequence[float], settle: SettleRule, rope_length_m: Sequence[float] | None = None
+                   ) -> PlanarMetrics:
     """`PlanarMetrics` of sampled signals: `series` holds per axis its positions, its swing angles (in its
     direction) and its forces."""
     per_axis = {name: move_metrics(time_s, x, th, f, target, settle)
@@ -195,7 +216,7 @@ def planar_metrics(time_s: Sequence[float], axes: Sequence[str],
         force_sq_integral_n2s=sum(m.force_sq_integral_n2s for m in per_axis.values()),
         residual_swing_deg=whole.residual_swing_deg,
         path_deviation_max_m=path_deviation([x for x, _, _ in series], [x[0] for x, _, _ in series], targets),
-        axes=per_axis)
+        axes=per_axis, **rope_extent(rope_length_m))
 
 
 PAPER_TABLE_I = {

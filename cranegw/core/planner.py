@@ -12,6 +12,13 @@ to its class.
 With one axis the swing-elimination part is the paper's 2-D law, ẍe = λθ̇. With two axes it is Remark 3's
 3-D one: ẍe = λx·(Cx·Cy·θ̇x − Sx·Sy·θ̇y) = λx·d(Sx·Cy)/dt and ÿe = λy·θ̇y, so with σx = Sx·Cy and σy = θy
 both axes read xe = λ·∫σ, ẋe = λ·σ, ẍe = λ·σ̇ (with one axis σ = θ).
+
+A crane with a hoist gives its planner a `RopeEstimate` (`rope`): the rope length l(t) with l̇ and l̈.
+The planners' pendulum then has its 2·l̇·θ̇ term, λ follows l (`swing_gain_exponent`), and the
+swing-elimination part keeps positioning exact with the correction of docs/HOISTING.md: linearised,
+the payload p = x + l·σ obeys p̈ = (l̈ − g)·σ, so ∫λσ dt = R(t) − [λ·ṗ/g] with Ṙ = (λ·l̈·σ + λ̇·ṗ)/g. At
+rest ṗ = 0, so xe = ∫λσ − R ends at zero; R changes only while the rope does, and without a hoist R ≡ 0
+and the plan is the paper's, bit for bit.
 """
 
 from __future__ import annotations
@@ -20,7 +27,8 @@ import math
 from collections.abc import Sequence
 from typing import ClassVar
 
-from cranegw.config import Config, axis_names, axis_swing_gain
+from cranegw.config import Config, axis_names, axis_swing_gain, rope_range, swing_gain_exponent
+from cranegw.core.hoist import RopeEstimate, move_time_s
 from cranegw.core.physics import swing_accelerations_3d
 from cranegw.core.scurve import PositioningReference, SCurve, reference_curve
 
@@ -61,10 +69,24 @@ class Planner:
         self.reference = PositioningReference(curve, (0.0,) * axes)
         self.setpoints = tuple(Setpoint() for _ in range(axes))
         self._t = 0.0
+        self.rope: RopeEstimate | None = None    # the rope length l(t) of a crane with a hoist
+        self.gain_exponents = (0.0,) * axes      # λ ∝ l^e while the rope length changes
 
     @property
     def targets(self) -> tuple[float, ...]:
         return self.reference.targets
+
+    @property
+    def last_time(self) -> float:
+        """The time of the last tick (s): retargets take effect from it."""
+        return self._t
+
+    def travel_time_s(self) -> float:
+        """How long the reference takes from the last tick to its targets, from rest (s): a combined move's
+        hoist times its second rope target by it."""
+        here = tuple(x for x, _, _ in self.reference.sample(self._t))
+        distance = math.hypot(*(g - x for g, x in zip(self.targets, here, strict=True)))
+        return move_time_s(self.reference.curve, distance)
 
     def reset(self, t: float, positions: Sequence[float]) -> None:
         """Start at rest at `positions` (m, one per axis), with no swing, at time t."""
@@ -128,6 +150,24 @@ class _SwingEliminationPlanner(Planner):
         self.theta_rate = [0.0] * self.axes
         self.integral = [0.0] * self.axes
 
+    def _gains(self, rope_length: float, rope_rate: float) -> tuple[list[float], list[float]]:
+        """(λ, λ̇) of each axis for the rope at length l (m) and rate l̇ (m/s): λ = λ0·(l/l0)^e."""
+        gains, rates = [], []
+        for lam, e in zip(self.swing_gains, self.gain_exponents, strict=True):
+            if e:
+                lam *= (rope_length / self.rope_length) ** e
+            gains.append(lam)
+            rates.append(e * lam * rope_rate / rope_length)
+        return gains, rates
+
+    def _sigma_of(self, theta: Sequence[float], rate: Sequence[float]) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(σ, σ̇) of each axis for swing angles and rates: θ, θ̇ with one axis; Remark 3's with two."""
+        if self.axes == 1:
+            return (theta[0],), (rate[0],)
+        (th, ph), (om, pr) = theta, rate
+        sx, cx, sy, cy = math.sin(th), math.cos(th), math.sin(ph), math.cos(ph)
+        return (sx * cy, ph), (cx * cy * om - sx * sy * pr, pr)
+
     def _sigma(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """(σ, σ̇) of each axis from the swing state: θ, θ̇ with one axis; Remark 3's with two."""
         if self.axes == 1:
@@ -155,17 +195,27 @@ class SunFangPlanner(_SwingEliminationPlanner):
                  max_step_s: float):
         super().__init__(curve, swing_gains, rope_length_m, gravity_m_s2)
         self.max_step = max_step_s
+        self.correction_filter = 0.3     # τ of R̄, s (planner.hoist_correction_filter_s)
+        self.correction = [0.0] * self.axes
+        self.correction_filtered = [0.0] * self.axes
 
     @classmethod
     def from_config(cls, cfg: Config, curve: SCurve) -> Planner:
         p, crane = cfg.planner, cfg.crane
         gains = [axis_swing_gain(cfg, name) for name in axis_names(cfg)]
-        return cls(curve, gains, crane.rope_length_m, crane.gravity_m_s2, cfg.daemon.period_s / p.substeps)
+        planner = cls(curve, gains, crane.rope_length_m, crane.gravity_m_s2, cfg.daemon.period_s / p.substeps)
+        planner.correction_filter = p.hoist_correction_filter_s
+        return planner
 
     def _rate(self, theta: float, omega: float, xr_acc: float) -> float:
         # (6): l θ̈ + λ cos θ θ̇ + g sin θ = −cos θ ẍr
         cos_t = math.cos(theta)
         return -(cos_t * (xr_acc + self.swing_gains[0] * omega) + self.gravity * math.sin(theta)) / self.rope_length
+
+    def _restart(self) -> None:
+        super()._restart()
+        self.correction = [0.0] * self.axes            # R of each axis, m
+        self.correction_filtered = [0.0] * self.axes   # R̄: R through a first-order low-pass, m
 
     def _advance(self, t: float, swing_angles: Sequence[float], swing_rates: Sequence[float],
                  velocities: Sequence[float]) -> None:
@@ -174,10 +224,64 @@ class SunFangPlanner(_SwingEliminationPlanner):
             return
         n = max(1, math.ceil(span / self.max_step - 1e-9))
         h = span / n
-        if self.axes == 1:
+        if self.rope is not None:
+            self._advance_hoisting(n, h)
+        elif self.axes == 1:
             self._advance_2d(n, h)
         else:
             self._advance_3d(n, h)
+
+    def _hoisting_rates(self, t: float, state: Sequence[float]) -> tuple[list[float], list[float], list[float]]:
+        """For the state (θ…, θ̇…, ∫λσ…, R…, R̄…) at time t: its time derivative, and each axis's ẋe and ẍe.
+
+        ẋe = λσ − (R − R̄)/τ and ẍe = its derivative, λσ̇ + λ̇σ − (Ṙ − (R − R̄)/τ)/τ: the low-pass R̄ takes R
+        out of the plan smoothly (its own derivative is known, so no derivative of the rope's jerk is needed).
+        """
+        k = self.axes
+        theta, rate = state[:k], state[k:2 * k]
+        big_r, big_rf = state[3 * k:4 * k], state[4 * k:5 * k]
+        length, rope_rate, rope_acc = self.rope.at(t)
+        gains, gain_rates = self._gains(length, rope_rate)
+        sigma, sigma_rate = self._sigma_of(theta, rate)
+        g, tau = self.gravity, self.correction_filter
+        planned = self.reference.sample(t)
+        ve, ae, r_rates, rf_rates = [], [], [], []
+        for i in range(k):
+            lam, lam_rate = gains[i], gain_rates[i]
+            rf_rate = (big_r[i] - big_rf[i]) / tau
+            v = lam * sigma[i] - rf_rate
+            payload_rate = planned[i][1] + v + rope_rate * sigma[i] + length * sigma_rate[i]
+            r_rate = (lam * rope_acc * sigma[i] + lam_rate * payload_rate) / g
+            ve.append(v)
+            ae.append(lam * sigma_rate[i] + lam_rate * sigma[i] - (r_rate - rf_rate) / tau)
+            r_rates.append(r_rate)
+            rf_rates.append(rf_rate)
+        acc = [planned[i][2] + ae[i] for i in range(k)]
+        if k == 1:
+            swing_acc = [-(math.cos(theta[0]) * acc[0] + g * math.sin(theta[0]) + 2.0 * rope_rate * rate[0]) / length]
+        else:
+            swing_acc = list(swing_accelerations_3d(theta[0], rate[0], theta[1], rate[1], acc[0], acc[1], length, g,
+                                                    rope_rate))
+        integral_rates = [gains[i] * sigma[i] for i in range(k)]
+        return [*rate, *swing_acc, *integral_rates, *r_rates, *rf_rates], ve, ae
+
+    def _hoisting_state(self) -> list[float]:
+        return [*self.theta, *self.theta_rate, *self.integral, *self.correction, *self.correction_filtered]
+
+    def _advance_hoisting(self, n: int, h: float) -> None:
+        f = self._hoisting_rates
+        s = self._hoisting_state()
+        t0 = self._t
+        for i in range(n):
+            ta = t0 + i * h
+            k1 = f(ta, s)[0]
+            k2 = f(ta + 0.5 * h, [v + 0.5 * h * d for v, d in zip(s, k1, strict=True)])[0]
+            k3 = f(ta + 0.5 * h, [v + 0.5 * h * d for v, d in zip(s, k2, strict=True)])[0]
+            k4 = f(ta + h, [v + h * d for v, d in zip(s, k3, strict=True)])[0]
+            s = [v + h / 6.0 * (a + 2.0 * b + 2.0 * c + d) for v, a, b, c, d in zip(s, k1, k2, k3, k4, strict=True)]
+        k = self.axes
+        self.theta, self.theta_rate, self.integral = s[:k], s[k:2 * k], s[2 * k:3 * k]
+        self.correction, self.correction_filtered = s[3 * k:4 * k], s[4 * k:]
 
     def _advance_2d(self, n: int, h: float) -> None:
         ref = self.reference
@@ -229,6 +333,13 @@ class SunFangPlanner(_SwingEliminationPlanner):
 
     def _fill(self, t: float) -> None:
         super()._fill(t)
+        if self.rope is not None:
+            _, ve, ae = self._hoisting_rates(t, self._hoisting_state())
+            for i, sp in enumerate(self.setpoints):
+                sp.position += self.integral[i] - self.correction_filtered[i]
+                sp.velocity += ve[i]
+                sp.acceleration += ae[i]
+            return
         sigma, sigma_rate = self._sigma()
         for sp, lam, z, sg, sr in zip(self.setpoints, self.swing_gains, self.integral, sigma, sigma_rate, strict=True):
             sp.position += lam * z
@@ -260,27 +371,35 @@ class MeasuredSwingPlanner(_SwingEliminationPlanner):
     feedforward_by_default = True
 
     def __init__(self, curve: SCurve, swing_gains: Sequence[float], rope_length_m: float, gravity_m_s2: float,
-                 invariant_filter_s: float):
+                 invariant_filter_s: float, correction_filter_s: float = 0.3):
         super().__init__(curve, swing_gains, rope_length_m, gravity_m_s2)
         self.filter_time = invariant_filter_s
-        self.invariant = [0.0] * self.axes
-        self.invariant_filtered = [0.0] * self.axes
-        self._started = False
+        self.correction_filter = correction_filter_s
+        self._restart()
 
     @classmethod
     def from_config(cls, cfg: Config, curve: SCurve) -> Planner:
         p, crane = cfg.planner, cfg.crane
         gains = [axis_swing_gain(cfg, name) for name in axis_names(cfg)]
-        return cls(curve, gains, crane.rope_length_m, crane.gravity_m_s2, p.invariant_filter_s)
+        return cls(curve, gains, crane.rope_length_m, crane.gravity_m_s2, p.invariant_filter_s,
+                   p.hoist_correction_filter_s)
 
     def _restart(self) -> None:
         super()._restart()
         self.invariant = [0.0] * self.axes
         self.invariant_filtered = [0.0] * self.axes
         self._started = False
+        # with a hoist: R (its rate too) and R̄ of each axis, and λ, λ̇, σ, σ̇ at the last tick
+        self.correction = [0.0] * self.axes
+        self.correction_rate = [0.0] * self.axes
+        self.correction_filtered = [0.0] * self.axes
+        self._last = ([0.0] * self.axes, [0.0] * self.axes, [0.0] * self.axes, [0.0] * self.axes)
 
     def _advance(self, t: float, swing_angles: Sequence[float], swing_rates: Sequence[float],
                  velocities: Sequence[float]) -> None:
+        if self.rope is not None:
+            self._advance_hoisting(t, swing_angles, swing_rates, velocities)
+            return
         span = t - self._t
         before, _ = self._sigma()
         self.theta, self.theta_rate = list(swing_angles), list(swing_rates)
@@ -296,8 +415,41 @@ class MeasuredSwingPlanner(_SwingEliminationPlanner):
                 self.invariant_filtered[i] += (self.invariant[i] - self.invariant_filtered[i]) * blend
         self._started = True
 
+    def _advance_hoisting(self, t: float, swing_angles: Sequence[float], swing_rates: Sequence[float],
+                          velocities: Sequence[float]) -> None:
+        """The invariant with a changing rope, split in two: the rope's part R (Ṙ = (λ·l̈·σ + λ̇·ṗ)/g, from the
+        measured σ and ṗ = ẋ + l̇·σ + l·σ̇), returned through its own fast low-pass, and the rest,
+        Π = ∫λσ + λ·ṗ/g − R, constant in the linear model like the fixed-rope invariant and returned as slowly."""
+        span = t - self._t
+        length, rope_rate, rope_acc = self.rope.at(t)
+        gains, gain_rates = self._gains(length, rope_rate)
+        sigma, sigma_rate = self._sigma_of(swing_angles, swing_rates)
+        before_gains, _, before_sigma, _ = self._last
+        self.theta, self.theta_rate = list(swing_angles), list(swing_rates)
+        slow = 1.0 - math.exp(-span / self.filter_time) if span > 0.0 else 0.0
+        fast = 1.0 - math.exp(-span / self.correction_filter) if span > 0.0 else 0.0
+        for i in range(self.axes):
+            payload_rate = velocities[i] + rope_rate * sigma[i] + length * sigma_rate[i]
+            r_rate = (gains[i] * rope_acc * sigma[i] + gain_rates[i] * payload_rate) / self.gravity
+            if span > 0.0 and self._started:
+                self.integral[i] += 0.5 * (before_gains[i] * before_sigma[i] + gains[i] * sigma[i]) * span
+                self.correction[i] += 0.5 * (self.correction_rate[i] + r_rate) * span
+            self.correction_rate[i] = r_rate
+            self.invariant[i] = self.integral[i] + gains[i] * payload_rate / self.gravity - self.correction[i]
+            if not self._started:
+                self.invariant_filtered[i] = self.invariant[i]
+                self.correction_filtered[i] = self.correction[i]
+            else:
+                self.invariant_filtered[i] += (self.invariant[i] - self.invariant_filtered[i]) * slow
+                self.correction_filtered[i] += (self.correction[i] - self.correction_filtered[i]) * fast
+        self._last = (gains, gain_rates, list(sigma), list(sigma_rate))
+        self._started = True
+
     def _fill(self, t: float) -> None:
         super()._fill(t)
+        if self.rope is not None:
+            self._fill_hoisting()
+            return
         sigma, sigma_rate = self._sigma()
         tau = self.filter_time
         for i, sp in enumerate(self.setpoints):
@@ -307,6 +459,17 @@ class MeasuredSwingPlanner(_SwingEliminationPlanner):
             sp.velocity += lam * (sigma[i] - returning)
             # d/dt of the return term, with Π̇ = 0 (the invariant's value in the linear model)
             sp.acceleration += lam * (sigma_rate[i] + returning / tau)
+
+    def _fill_hoisting(self) -> None:
+        gains, gain_rates, sigma, sigma_rate = self._last
+        tau, tau_r = self.filter_time, self.correction_filter
+        for i, sp in enumerate(self.setpoints):
+            returning = (self.invariant[i] - self.invariant_filtered[i]) / tau
+            rope_part = (self.correction[i] - self.correction_filtered[i]) / tau_r
+            sp.position += self.integral[i] - self.invariant_filtered[i] - self.correction_filtered[i]
+            sp.velocity += gains[i] * sigma[i] - returning - rope_part
+            sp.acceleration += (gains[i] * sigma_rate[i] + gain_rates[i] * sigma[i] + returning / tau
+                                + (rope_part - self.correction_rate[i]) / tau_r)
 
 
 class ShaperPlanner(Planner):
@@ -321,19 +484,27 @@ class ShaperPlanner(Planner):
     # (amplitude, delay in half periods π/ω) of each impulse
     shape: ClassVar[tuple[tuple[float, float], ...]] = ()
 
-    def __init__(self, curve: SCurve, rope_length_m: float, gravity_m_s2: float, period_s: float, axes: int = 1):
+    def __init__(self, curve: SCurve, rope_length_m: float, gravity_m_s2: float, period_s: float, axes: int = 1,
+                 longest_rope_m: float | None = None):
         super().__init__(curve, axes)
-        half = math.pi * math.sqrt(rope_length_m / gravity_m_s2)
-        self.impulses = tuple((amplitude, halves * half) for amplitude, halves in self.shape)
+        self.gravity = gravity_m_s2
+        self.impulses = self._impulses(rope_length_m)
         self.period = period_s
-        self._size = math.ceil(self.impulses[-1][1] / period_s) + 3
+        longest = self._impulses(max(rope_length_m, longest_rope_m or rope_length_m))
+        self._size = math.ceil(longest[-1][1] / period_s) + 3
         self._line: list[tuple[tuple[float, float, float], ...]] = []
         self._grid_t = 0.0
         self._grid_k = 0
 
     @classmethod
     def from_config(cls, cfg: Config, curve: SCurve) -> Planner:
-        return cls(curve, cfg.crane.rope_length_m, cfg.crane.gravity_m_s2, cfg.daemon.period_s, len(axis_names(cfg)))
+        return cls(curve, cfg.crane.rope_length_m, cfg.crane.gravity_m_s2, cfg.daemon.period_s, len(axis_names(cfg)),
+                   rope_range(cfg)[1])
+
+    def _impulses(self, rope_length_m: float) -> tuple[tuple[float, float], ...]:
+        """(amplitude, delay s) of each impulse for the pendulum of a rope length (m)."""
+        half = math.pi * math.sqrt(rope_length_m / self.gravity)
+        return tuple((amplitude, halves * half) for amplitude, halves in self.shape)
 
     def _restart(self) -> None:
         initial = self.reference.sample(self._t)
@@ -361,6 +532,9 @@ class ShaperPlanner(Planner):
 
     def _fill(self, t: float) -> None:
         super()._fill(t)
+        if self.rope is not None:
+            # the delays follow the rope: each is the half period of the pendulum as it is now
+            self.impulses = self._impulses(self.rope.at(t)[0])
         delayed = [(amplitude, self._delayed(t - delay)) for amplitude, delay in self.impulses]
         for k, sp in enumerate(self.setpoints):
             x = v = a = 0.0
@@ -489,9 +663,13 @@ PLANNERS: dict[str, type[Planner]] = {cls.kind: cls for cls in (
     Planner, SunFangPlanner, MeasuredSwingPlanner, ZvPlanner, ZvdPlanner, MinimumTimePlanner)}
 
 
-def make_planner(cfg: Config, curve: SCurve | None = None) -> Planner:
+def make_planner(cfg: Config, curve: SCurve | None = None, rope: RopeEstimate | None = None) -> Planner:
     """The configured planner for the configured axes, with the crane as the planner believes it, at rest at
-    0 m; `curve` replaces the configured S-curve (a speed-limited re-plan)."""
+    0 m; `curve` replaces the configured S-curve (a speed-limited re-plan); `rope`: the rope length of a
+    crane with a hoist (None: the rope stays crane.rope_length_m)."""
     planner = PLANNERS[cfg.planner.kind].from_config(cfg, curve or reference_curve(cfg.planner.reference))
+    if rope is not None:
+        planner.rope = rope
+        planner.gain_exponents = tuple(swing_gain_exponent(cfg, name) for name in axis_names(cfg))
     planner.reset(0.0, (0.0,) * planner.axes)
     return planner
