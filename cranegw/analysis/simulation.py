@@ -88,15 +88,16 @@ def trace_metrics(trace: Trace, cfg: Config, targets: tuple[float, ...]) -> Move
 
 def simulate_closed_loop(cfg: Config, targets: tuple[float, ...], duration_s: float,
                          retarget: tuple[float, tuple[float, ...]] | None = None,
-                         hoist: tuple[float, ...] = ()) -> SimulationResult:
+                         hoist: tuple[float, ...] = (), planner_rope: bool = True) -> SimulationResult:
     """PD controllers driving the nonlinear model; sensors quantised as configured for the simulated drive.
-    `retarget`: (time s, new targets) of a retarget mid-move (Remark 2); `hoist`: the move's rope targets (m)."""
+    `retarget`: (time s, new targets) of a retarget mid-move (Remark 2); `hoist`: the move's rope targets (m);
+    `planner_rope` False: the constant-l planner (it believes the start length)."""
     period = cfg.daemon.period_s
     axes = axis_names(cfg)
     model = crane_model(cfg)
     with_rate = swing_has_rate(create(cfg))
     sensors = [Sensors(for_axis(axis_sensors(cfg, axis), i), with_rate) for i, axis in enumerate(axes)]
-    law = ControlLaw(cfg)
+    law = ControlLaw(cfg, planner_rope=planner_rope)
     hoisting = law.rope is not None
     rope_quantum = cfg.sim.sensors.rope_length_resolution_m
     if hoisting:
@@ -200,11 +201,11 @@ def simulate_kinematic(cfg: Config, targets: tuple[float, ...], duration_s: floa
 
 
 def simulate(cfg: Config, targets: float | tuple[float, ...], duration_s: float, kinematic: bool = False,
-             retarget: tuple[float, tuple[float, ...]] | None = None, hoist: tuple[float, ...] = ()
-             ) -> SimulationResult:
+             retarget: tuple[float, tuple[float, ...]] | None = None, hoist: tuple[float, ...] = (),
+             planner_rope: bool = True) -> SimulationResult:
     """Move the configured crane to `targets` (m: a number for one axis, one per axis otherwise); closed loop,
     `retarget` (time s, targets) changes them mid-move; `hoist`: the rope targets of the same move (m: one,
-    or two for lift-travel-lower)."""
+    or two for lift-travel-lower); `planner_rope` False: the constant-l planner."""
     targets = (targets,) if isinstance(targets, (int, float)) else tuple(targets)
     if len(targets) != len(axis_names(cfg)):
         raise ValueError(f"{len(targets)} target(s) for the axes {', '.join(axis_names(cfg))}")
@@ -217,5 +218,5 @@ def simulate(cfg: Config, targets: float | tuple[float, ...], duration_s: float,
     if kinematic:
         if retarget is not None:
             raise ValueError("a retarget mid-move is simulated in closed loop only")
-        return simulate_kinematic(cfg, targets, duration_s, tuple(hoist))
-    return simulate_closed_loop(cfg, targets, duration_s, retarget, tuple(hoist))
+        return simulate_kinematic(cfg, targets, duration_s, tuple(hoist), planner_rope)
+    return simulate_closed_loop(cfg, targets, duration_s, retarget, tuple(hoist), planner_rope)

@@ -23,13 +23,14 @@ class ControlLaw:
     the measured length; the planned rope length (m) in position mode.
 
     `curve` replaces the configured S-curve (a speed-limited re-plan); everything else is the config's.
+    `planner_rope` False keeps the rope from the planner (the constant-l planner of the benchmarks).
     """
 
-    def __init__(self, cfg: Config, curve: SCurve | None = None):
+    def __init__(self, cfg: Config, curve: SCurve | None = None, planner_rope: bool = True):
         self.cfg = cfg
         self.names = axis_names(cfg)
         self.rope: RopeEstimate | None = rope_estimate(cfg)
-        self.planner: Planner = make_planner(cfg, curve, self.rope)
+        self.planner: Planner = make_planner(cfg, curve, self.rope if planner_rope else None)
         self.hoist_command = 0.0 if cfg.hoist.drive == "velocity" else cfg.crane.rope_length_m
         self.rope_length = cfg.crane.rope_length_m    # the hoist encoder's last rope length, m
         self.controllers = tuple(TrackingController(axis_controller(cfg, name), axis_crane(cfg, name),
