@@ -193,8 +193,17 @@ class RerunError(ValueError):
     """The log cannot be re-run exactly (written before the rerunnable format, or messages were lost)."""
 
 
+def require_numbered(files: list[Path]) -> None:
+    """Raise `RerunError` unless the log numbers its messages (the daemon's order, which a rerun needs): checked
+    before the logged config is read, since an old log's config may name files of the install that wrote it."""
+    if next(read_in_sequence(files), None) is None:
+        raise RerunError("no numbered messages: this log was written before cranegw logged its inputs in order "
+                         "(the analysis works; a rerun needs a log of this version)")
+
+
 def rerun(files: list[Path], cfg: Config) -> RerunResult:
     """Feed the logged inputs through a fresh `Gateway` on `cfg` and compare what it sends with the log."""
+    require_numbered(files)
     gw = Gateway(cfg)
     result = RerunResult()
     sent: list[tuple[int, bytes]] = []      # this tick's logged frames, as sent
@@ -243,9 +252,6 @@ def rerun(files: list[Path], cfg: Config) -> RerunResult:
             sent = []
             confirm_sent = True
         gw.drain_events()
-    if expected is None:
-        raise RerunError("no numbered messages: this log was written before cranegw logged its inputs in order "
-                         "(the analysis works; a rerun needs a log of this version)")
     return result
 
 

@@ -242,6 +242,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         raise RuntimeError(f"{', '.join(str(f) for f in files)}: no readable ticks (a file cut short before its "
                            "first chunk, or a window without ticks)")
     if args.rerun:
+        replay.require_numbered(files)
         cfg = load_config(args.config) if args.config else replay.config_of(files)
         result = replay.rerun(files, cfg)
         print(f"rerun: {result.ticks} commands compared, {result.differing} differ, largest difference "
