@@ -6,6 +6,10 @@ through realistic sensors, and each drive has the watchdog of a real servo drive
 `sim.watchdog_periods` (4) periods, or no gateway heartbeat for `sim.gateway_heartbeat_timeout_periods` (1.5)
 of its cycle times, gives zero force and a latched COMMAND_TIMEOUT in its status. The fault clears when the
 gateway sends a valid command with enable = 0 (it acknowledges), so motion never resumes by itself.
+
+A crane with a hoist has a hoist drive too (`SimHoist`): it takes the hoist command (a rope speed or a
+rope length) into the model's `HoistDrive` while enabled, holds the rope (speed 0: its brake) otherwise,
+and reports the rope tension in its status, beside the hoist encoder's rope length.
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ from __future__ import annotations
 from cranegw.config import BRIDGE, TROLLEY, Config, axis_names
 from cranegw.core.physics import CraneModel, CraneModel3D
 from cranegw.core.sensors import Measurement, Sensors
+from cranegw.protocol.base import HOIST
 from cranegw.protocol.dbc.codec import DecodedFrame, FrameCodec, codec_for
 from cranegw.protocol.e2e import AliveCounter, E2EReceiver
 from sim_drive.faults import FrameTargets
@@ -20,11 +25,14 @@ from sim_drive.plant import Plant
 
 # per axis: the roles of its drive's command, status and heartbeat, its encoder and its encoder quantity
 ROLES = {TROLLEY: ("command", "status", "drive_heartbeat", "encoder", "trolley_position_m"),
-         BRIDGE: ("bridge_command", "bridge_status", "bridge_drive_heartbeat", "bridge_encoder", "bridge_position_m")}
+         BRIDGE: ("bridge_command", "bridge_status", "bridge_drive_heartbeat", "bridge_encoder", "bridge_position_m"),
+         HOIST: ("hoist_command", "hoist_status", "hoist_drive_heartbeat", "hoist_encoder", "rope_length_m")}
 
 
 class SimDrive:
     """One simulated servo drive: its command check, state, watchdog, applied force and status frames."""
+
+    setpoint_quantity = "force_n"     # what its command frame carries
 
     def __init__(self, axis: str, cfg: Config, codec: FrameCodec):
         self.axis = axis
@@ -67,7 +75,7 @@ class SimDrive:
             return True
         self.quick_stop = bool(v["quick_stop"])
         self.enabled = bool(v["enable"]) and not self.quick_stop
-        self.commanded_force = float(v["force_n"])
+        self.commanded_force = float(v[self.setpoint_quantity])
         self.state = "QUICK_STOP" if self.quick_stop else ("ENABLED" if self.enabled else "DISABLED")
         self.force = self.commanded_force if self.state == "ENABLED" else 0.0
         return True
@@ -113,6 +121,38 @@ class SimDrive:
             "actual_force_n": self.force}, self._status_counter.next())
 
 
+class SimHoist(SimDrive):
+    """The simulated hoist drive: velocity or position mode into the model's `HoistDrive`, never torque. Its
+    status's `actual_force_n` is the rope tension (N); its `force` the applied setpoint (m/s or m)."""
+
+    setpoint_quantity = "hoist_setpoint"
+
+    def __init__(self, cfg: Config, codec: FrameCodec, plant: Plant):
+        super().__init__(HOIST, cfg, codec)
+        self.plant = plant
+
+    def on_command(self, now: float, decoded: DecodedFrame) -> bool:
+        valid = super().on_command(now, decoded)
+        self._drive_hoist()
+        return valid
+
+    def _trip(self, code: str) -> None:
+        super()._trip(code)
+        self._drive_hoist()
+
+    def _drive_hoist(self) -> None:
+        model = self.plant.model
+        if self.state == "ENABLED":
+            model.hoist.command(model.t, self.force)
+        else:
+            model.hoist.hold(model.rope_length)
+
+    def status_frame(self) -> tuple[int, bytes]:
+        return self.codec.encode(self.status_role, {
+            "drive_state": self._states[self.state], "fault_code": self._faults[self.fault_code],
+            "actual_force_n": self.plant.model.rope_tension()}, self._status_counter.next())
+
+
 class DriveNode:
     """The simulated drives of the crane with their crane. Times are the node's own clock in s (physics time
     in lockstep). The trolley drive's state is also the node's (`state`, `force`, … of one-axis code)."""
@@ -128,13 +168,19 @@ class DriveNode:
         with_rate = self.codec.has_role("swing") and "swing_rate_rad_s" in self.codec.quantities("swing")
         self.plant = Plant(cfg, with_rate)
         self.drives = [SimDrive(axis, cfg, self.codec) for axis in self.axes]
-        self._by_command = {self.codec.arbitration_id(d.command_role): d for d in self.drives}
+        self.hoist = SimHoist(cfg, self.codec, self.plant) if cfg.hoist.drive != "none" else None
+        self._by_command = {self.codec.arbitration_id(d.command_role): d for d in self.drives + self._hoists}
+        self._hoist_counter = AliveCounter()
         self._encoder_counters = [AliveCounter() for _ in self.axes]
         self._swing_counter = AliveCounter()
         self.last_heartbeat_at: float | None = None
         hb = self.codec.period_s("gateway_heartbeat")
         self.heartbeat_timeout = cfg.sim.gateway_heartbeat_timeout_periods * hb if hb else None
         self.gateway_heartbeat_id = self.codec.arbitration_id("gateway_heartbeat")
+
+    @property
+    def _hoists(self) -> list[SimHoist]:
+        return [self.hoist] if self.hoist is not None else []
 
     @property
     def command_ids(self) -> frozenset[int]:
@@ -203,18 +249,18 @@ class DriveNode:
 
     def watchdog(self, now: float) -> None:
         """The drives' watchdogs, checked every period on the node's clock."""
-        for drive in self.drives:
+        for drive in self.drives + self._hoists:
             drive.watchdog(now, self.last_heartbeat_at, self.heartbeat_timeout)
 
     @property
     def watching(self) -> bool:
         """A watchdog is armed: some drive's power stage is on (enabled) or braking (quick stop)."""
-        return any(drive.watching for drive in self.drives)
+        return any(drive.watching for drive in self.drives + self._hoists)
 
     def commands_lost(self) -> None:
         """The shell judged the commands lost on a clock of its own (lockstep: wall time, since the node's clock
         stands still without commands): the watchdogs trip as they do in real time."""
-        for drive in self.drives:
+        for drive in self.drives + self._hoists:
             drive.commands_lost()
 
     def advance(self, duration: float) -> None:
@@ -236,9 +282,12 @@ class DriveNode:
                 frames.append(self.codec.encode(role, {quantity: r.position_m}, counter.next()))
             if self.codec.has_role("swing"):
                 frames.append(self.codec.encode("swing", self._swing_values(readings), self._swing_counter.next()))
+            if self.hoist is not None:
+                frames.append(self.codec.encode("hoist_encoder", {"rope_length_m": self.plant.rope_reading},
+                                                self._hoist_counter.next()))
         for drive in self.drives:
             frames += drive.heartbeat_frames(now)
-        frames += [drive.status_frame() for drive in self.drives]
+        frames += [drive.status_frame() for drive in self.drives + self._hoists]
         return frames
 
     def _swing_values(self, readings: list[Measurement]) -> dict[str, float]:

@@ -3,7 +3,8 @@
 One plant per simulated crane, whatever protocol its nodes speak: `advance(forces, duration)` integrates
 the model (`cranegw.core.physics.crane_model`: the 2-D crane for one axis, the 3-D crane for two) with one
 force per axis held, applying the configured gust on the way, and samples each axis's sensors
-(`cranegw.core.sensors`: quantised, optionally noisy and late); `readings()` is what they report.
+(`cranegw.core.sensors`: quantised, optionally noisy and late); `readings()` is what they report. A crane
+with a hoist also has its hoist encoder: `rope_reading` (m, quantised by sim.sensors.rope_length_resolution_m).
 """
 
 from __future__ import annotations
@@ -20,6 +21,8 @@ class Plant:
         self.model: CraneModel | CraneModel3D = crane_model(cfg)
         self.sensors = [Sensors(for_axis(axis_sensors(cfg, axis), i), with_rate) for i, axis in enumerate(self.axes)]
         self._gust_done = cfg.sim.gust_time_s is None
+        self._rope_quantum = cfg.sim.sensors.rope_length_resolution_m
+        self.rope_reading: float | None = None
         self._sample()
 
     @property
@@ -45,6 +48,8 @@ class Plant:
         t = self.model.t
         for sensor, (position, _, angle, rate) in zip(self.sensors, self.model.axis_states(), strict=True):
             sensor.sample(t, position, angle, rate)
+        if self.model.hoist is not None:
+            self.rope_reading = round(self.model.rope_length / self._rope_quantum) * self._rope_quantum
 
     def readings(self) -> list[Measurement | None]:
         """Each axis's newest delivered sensor reading (None while a late sensor has delivered nothing yet)."""

@@ -96,15 +96,16 @@ def plot_simulation(path: str, trace: Trace, rope_length_m: float, title: str) -
     plot_motion(path, t, column, trace.axes, title, rope, measured="actual", extra=extra)
 
 
-def plot_demo(path: str, records: Sequence[dict], axes: Sequence[str], rope_length_m: float, title: str) -> None:
-    """The gateway's own view of a move: measured and planned positions, measured swing, commanded forces; with
-    a hoist the measured and planned rope length."""
+def plot_demo(path: str, records: Sequence[dict], axes: Sequence[str], rope_length_m: float, title: str,
+              extra: Sequence[tuple[str, Sequence[tuple[str, Sequence[float]]]]] = ()) -> None:
+    """The gateway's own view of a move from its tick records: measured and planned positions, measured swing,
+    commanded forces; with a hoist the measured and planned rope length; `extra` panels after those."""
     t0 = records[0]["time_s"]
 
     def column(key: str) -> list[float]:
         return [r[key] for r in records]
 
     hoisting = "rope_length_m" in records[0]
-    extra = [_rope_panel(column, "hoist encoder")] if hoisting else []
+    panels = [_rope_panel(column, "hoist encoder")] if hoisting else []
     rope = np.asarray(column("rope_length_m")) if hoisting else rope_length_m
-    plot_motion(path, [r["time_s"] - t0 for r in records], column, axes, title, rope, extra=extra)
+    plot_motion(path, [r["time_s"] - t0 for r in records], column, axes, title, rope, extra=[*panels, *extra])

@@ -80,9 +80,11 @@ def load_run(paths: Iterable[str], start_s: float | None = None, end_s: float | 
     return run
 
 
-def find_moves(run: Run, axes: Sequence[str] = ("trolley",)) -> list[tuple[float, float | None, tuple[float, ...]]]:
-    """(start time, end time or None, targets) of each move: from a retarget to the next one. A retarget is one
-    target event per axis at the same time (a log of a one-axis crane, or older, names no axis)."""
+def find_moves(run: Run, axes: Sequence[str] = ("trolley",)
+               ) -> list[tuple[float, float | None, tuple[float, ...], list[float] | None]]:
+    """(start time, end time or None, targets, rope targets or None) of each move: from a retarget to the next
+    one. A retarget is one target event per axis at the same time (a log of a one-axis crane, or older, names no
+    axis), and one of the hoist (axis `hoist`) when the move names rope lengths."""
     starts: list[tuple[float, dict[str, float]]] = []
     for e in run.events:
         if e["kind"] != "target":
@@ -94,7 +96,7 @@ def find_moves(run: Run, axes: Sequence[str] = ("trolley",)) -> list[tuple[float
     moves = []
     for i, (t, targets) in enumerate(starts):
         end = starts[i + 1][0] if i + 1 < len(starts) else None
-        moves.append((t, end, tuple(targets[axis] for axis in axes)))
+        moves.append((t, end, tuple(targets[axis] for axis in axes), targets.get("hoist")))
     return moves
 
 
@@ -116,22 +118,24 @@ def record_metrics(records: list[dict[str, Any]], axes: Sequence[str], targets: 
     time_s = [r["time_s"] - t0 for r in records]
     series = [tuple([r[field_name(axis, key)] for r in records]
                     for key in ("trolley_position_m", "swing_angle_rad", "force_n")) for axis in axes]
+    rope = [r["rope_length_m"] for r in records] if "rope_length_m" in records[0] else None
     if len(axes) == 1:
         (x, th, f), = series
-        return move_metrics(time_s, x, th, f, targets[0], settle)
-    return planar_metrics(time_s, axes, series, targets, settle)
+        return move_metrics(time_s, x, th, f, targets[0], settle, rope)
+    return planar_metrics(time_s, axes, series, targets, settle, rope)
 
 
 def analyse(run: Run, settle: SettleRule, axes: Sequence[str] = ("trolley",)) -> dict[str, Any]:
     """The replay summary (the `--json` object) of a crane of these axes; the settling indices by `settle`."""
     lateness = [r["lateness_s"] for r in run.ticks if r.get("lateness_s") is not None]
     moves = []
-    for start, end, targets in find_moves(run, axes):
+    for start, end, targets, rope_targets in find_moves(run, axes):
         recs = move_records(run, start, end)
         if len(recs) < MIN_MOVE_TICKS:
             continue
         m = record_metrics(recs, axes, targets, settle)
-        moves.append({"start_s": start, "target_m": targets[0] if len(axes) == 1 else list(targets),
+        hoist = {"hoist_m": rope_targets} if rope_targets is not None else {}
+        moves.append({"start_s": start, "target_m": targets[0] if len(axes) == 1 else list(targets), **hoist,
                       "ticks": len(recs), **m.as_dict()})
     # the run's own clock (in lockstep it runs faster than the wall clock of the log times)
     duration = run.ticks[-1]["time_s"] - run.ticks[0]["time_s"] if len(run.ticks) > 1 else 0.0
@@ -308,14 +312,12 @@ def write_csv(run: Run, path: str) -> None:
 
 
 def plot(run: Run, path: str, axes: Sequence[str], rope_length_m: float) -> None:
-    from cranegw.analysis.plotting import plot_motion
+    from cranegw.analysis.plotting import plot_demo
 
     if not run.ticks:
         raise ValueError("the log holds no ticks")
-    t0 = run.ticks[0]["time_s"]
-    plot_motion(path, [r["time_s"] - t0 for r in run.ticks], lambda key: [r[key] for r in run.ticks], axes,
-                f"cranegw replay: {len(run.ticks)} ticks", rope_length_m,
-                extra=[("lateness [ms]", [("tick lateness", [r["lateness_s"] * 1e3 for r in run.ticks])])])
+    plot_demo(path, run.ticks, axes, rope_length_m, f"cranegw replay: {len(run.ticks)} ticks",
+              extra=[("lateness [ms]", [("tick lateness", [r["lateness_s"] * 1e3 for r in run.ticks])])])
 
 
 def print_summary(summary: dict[str, Any], files: list[Path]) -> None:

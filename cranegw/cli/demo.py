@@ -77,10 +77,21 @@ class DemoResult:
     log_paths: list[Path]
 
 
+def move_target(cfg: Config, targets: tuple[float, ...], hoist: tuple[float, ...] = ()) -> Any:
+    """The `move` request's target: a number for one axis, else axis → m; with rope targets (m) a mapping that
+    names them under `hoist`."""
+    if not hoist and len(targets) == 1:
+        return targets[0]
+    named: dict[str, Any] = dict(zip(axis_names(cfg), targets, strict=True))
+    if hoist:
+        named["hoist"] = list(hoist)
+    return named
+
+
 async def run_demo(cfg: Config, targets: float | tuple[float, ...] = 0.6, duration_s: float = 15.0,
-                   realtime: bool = False, log_dir: str | None = None) -> DemoResult:
-    """Enable, move to `targets` (one per axis; a number for one axis), record `duration_s` of the move;
-    Table-I indices from the gateway's samples."""
+                   realtime: bool = False, log_dir: str | None = None, hoist: tuple[float, ...] = ()) -> DemoResult:
+    """Enable, move to `targets` (one per axis; a number for one axis) with the rope to `hoist` (m, one or
+    two; a crane with a hoist), record `duration_s` of the move; Table-I indices from the gateway's samples."""
     targets = (targets,) if isinstance(targets, (int, float)) else tuple(targets)
     cfg = with_overrides(cfg, daemon={"tick_source": "timer" if realtime else "lockstep"})
     # lockstep logs as fast as it ticks: a writer thread would share the GIL with the loop and halve its
@@ -105,8 +116,7 @@ async def run_demo(cfg: Config, targets: float | tuple[float, ...] = 0.6, durati
         _check(daemon.request("enable"))
         while daemon.gateway.state is GatewayState.ENABLING:
             await asyncio.sleep(cfg.daemon.period_s)
-        _check(daemon.request("move", targets[0] if len(targets) == 1 else dict(zip(axis_names(cfg), targets,
-                                                                                        strict=True))))
+        _check(daemon.request("move", move_target(cfg, targets, hoist)))
         move_started.append(daemon.now())
         while daemon.now() - move_started[0] < duration_s:
             if daemon.gateway.state is GatewayState.FAULT:

@@ -179,14 +179,16 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     cfg = _config(args)
     targets = _targets(cfg, args.target)
-    result = asyncio.run(run_demo(cfg, targets, args.duration, realtime=args.realtime, log_dir=args.log_dir))
+    hoist = tuple(args.hoist or ())
+    result = asyncio.run(run_demo(cfg, targets, args.duration, realtime=args.realtime, log_dir=args.log_dir,
+                                  hoist=hoist))
     metrics = result.metrics.as_dict()
     kind = result.daemon.gateway.law.planner.kind
     plot = args.plot or str(result.log_dir / "demo.png")
     plot_demo(plot, result.records, axis_names(cfg), cfg.crane.rope_length_m, f"cranegw demo: {kind} over CAN "
               f"({'real time' if args.realtime else 'lockstep'}), target {_shown(targets)}")
     if args.json:
-        print(json.dumps({"planner": kind, "target_m": _json_target(targets),
+        print(json.dumps({"planner": kind, "target_m": _json_target(targets), **_hoist_json(cfg, args.hoist),
                           **metrics, "log": [str(p) for p in result.log_paths], "plot": plot,
                           "wall_s": result.wall_s, "ticks": result.daemon.stats.ticks}))
     else:
@@ -305,6 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--protocol", choices=PROTOCOLS, help="override protocol (the drive protocol on the bus)")
     demo.add_argument("--target", type=finite_float, nargs="+", metavar="M",
                       help="target position of each axis, m (0.6; on a two-axis crane two values, 0.6 0.4)")
+    demo.add_argument("--hoist", type=finite_float, nargs="+", metavar="L", help=HOIST_HELP)
     demo.add_argument("--duration", type=positive_float, default=15.0, help="time recorded after the move, s (15)")
     demo.add_argument("--realtime", action="store_true", help="timer ticks in real time instead of lockstep")
     demo.add_argument("--json", action="store_true", help="print one JSON object (keys as simulate --json)")

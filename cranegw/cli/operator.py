@@ -156,7 +156,10 @@ def _cmd_move(args: argparse.Namespace) -> int:
             print(f"cranegw: the crane has the axes {', '.join(names)}: give one target each", file=sys.stderr)
             return ExitCode.USAGE
         targets = dict(zip(names, args.target, strict=True))
-        reply = client.request("move", args.target[0] if len(names) == 1 else targets)
+        if args.hoist:
+            reply = client.request("move", {**targets, "hoist": list(args.hoist)})
+        else:
+            reply = client.request("move", args.target[0] if len(names) == 1 else targets)
         code = _report(reply, sys.stdout)
         if code != ExitCode.OK or not args.wait:
             return code
@@ -240,6 +243,9 @@ def add_operator_commands(sub: argparse._SubParsersAction) -> None:
         if command.name == "move":
             parser.add_argument("target", metavar="TARGET_M", type=finite_float, nargs="+",
                                 help="target position of each axis, m (two on a two-axis crane: trolley, bridge)")
+            parser.add_argument("--hoist", type=finite_float, nargs="+", metavar="L",
+                                help="rope target(s) of the same move, m: L, or L1 L2 (lift or lower to L1 at once, "
+                                     "reach L2 as the travel ends); a daemon whose crane has a hoist drive")
             parser.add_argument("--wait", action="store_true",
                                 help="return once settled (exit 0), fault (1), timeout (4)")
             parser.add_argument("--timeout", type=positive_float, default=60.0, metavar="S",

@@ -1,7 +1,8 @@
 """The control socket's wire protocol: one JSON object per line each way.
 
 Request: ``{"command": "move", "target": 0.6}`` (``target`` only with ``move``: a number, or a mapping
-axis → number). Reply: ``{"ok": true, "message": …, …}`` or ``{"ok": false, "error": …}``. Malformed
+axis → number, which on a crane with a hoist may name the rope targets too: ``"hoist": [0.4]`` or
+``[0.4, 0.75]``, m). Reply: ``{"ok": true, "message": …, …}`` or ``{"ok": false, "error": …}``. Malformed
 JSON, a non-object, unknown keys or commands, and a target that is not a finite number (NaN, ±Infinity,
 1e999, strings, booleans, nested values) are refused here, before they reach the gateway.
 """
@@ -53,7 +54,8 @@ def parse_request(line: bytes) -> tuple[str, Any]:
         return command, None
     try:
         if isinstance(target, Mapping):
-            return command, {str(axis): finite_metres(value, f"target of {axis}") for axis, value in target.items()}
+            return command, {str(axis): _rope_lengths(value) if axis == "hoist" else
+                             finite_metres(value, f"target of {axis}") for axis, value in target.items()}
         return command, finite_metres(target)
     except TargetError as exc:
         raise RequestError(str(exc)) from None
@@ -78,3 +80,10 @@ def encode_request(command: str, target: Any = None) -> bytes:
     if target is not None:
         message["target"] = target
     return json.dumps(message).encode() + b"\n"
+
+
+def _rope_lengths(value: Any) -> list[float]:
+    """A move's rope targets: a list of one or two finite numbers of metres."""
+    if not isinstance(value, list) or not 1 <= len(value) <= 2:
+        raise TargetError(f"hoist must be a list of one or two rope lengths in m, got {_short(value)}")
+    return [finite_metres(v, "rope length") for v in value]

@@ -11,7 +11,9 @@ What it is made of:
 - the inputs and their supervision (cranegw.gateway.supervision);
 - the axes (cranegw.gateway.axis), each with its control law, target and settle check;
 - the state machine (cranegw.gateway.state) over all axes, latching FAULT with its reason;
-- the swing-loss mode (cranegw.gateway.swingloss).
+- the swing-loss mode (cranegw.gateway.swingloss);
+- on a crane with a hoist, the rope: its encoder (a `rope` input), the hoist drive's status, the rope
+  targets of a move and the hoist command of every tick (cranegw.gateway.hoist).
 
 Supervision (docs/SAFETY.md has the whole fault table): every input has a freshness deadline; protected
 frames are classified end to end by the protocol and `daemon.e2e_fault_after` bad ones in a row fault;
@@ -24,6 +26,7 @@ FAULT or stops its heartbeat all latch FAULT, and so does whatever the protocol'
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from typing import Any
 
 from cranegw.config import Config, ConfigError, axis_limits, axis_names
@@ -34,6 +37,7 @@ from cranegw.core.scurve import SCurve
 from cranegw.core.sensors import Measurement
 from cranegw.gateway.axis import Axis
 from cranegw.gateway.events import Event, Reply
+from cranegw.gateway.hoist import Hoist
 from cranegw.gateway.record import tick_record
 from cranegw.gateway.state import GatewayState
 from cranegw.gateway.supervision import Input, implausible, late, make_inputs, missing
@@ -43,12 +47,14 @@ from cranegw.protocol.base import (
     DRIVE_STATUS,
     HEARTBEAT,
     POSITION,
+    ROPE,
     SAFE_COMMAND,
     SWING,
     AxisCommand,
     CommandError,
     DriveProtocol,
     Frame,
+    HoistCommand,
     ProtocolFault,
     Received,
     Sample,
@@ -76,8 +82,10 @@ class Gateway:
         self.period = cfg.daemon.period_s
         self.inputs: dict[str, Input] = make_inputs(self.protocol.inputs, cfg)
         by_kind = {kind: [slot for slot in self.inputs.values() if slot.spec.kind == kind]
-                   for kind in (POSITION, SWING, DRIVE_STATUS, HEARTBEAT)}
+                   for kind in (POSITION, SWING, DRIVE_STATUS, HEARTBEAT, ROPE)}
         self._positions, self._swings, self._drive_status = by_kind[POSITION], by_kind[SWING], by_kind[DRIVE_STATUS]
+        # encoders: the axes' positions and the rope length, supervised alike
+        self._encoders = by_kind[POSITION] + by_kind[ROPE]
         # supervised once their first sample is in: the drives' statuses, then the heartbeats
         self._supervised_after_start = by_kind[DRIVE_STATUS] + by_kind[HEARTBEAT]
         swing = inputs_of(self.protocol, SWING)
@@ -89,6 +97,7 @@ class Gateway:
             raise ConfigError([f"axis {name}: the {self.protocol.name} protocol has no position input for it"
                                for name in missing_axes])
         self.axes = tuple(Axis(name, i, cfg, positions[name], swing_input) for i, name in enumerate(self.axis_names))
+        self.hoist = Hoist.of(cfg, self.inputs, self.protocol.name)
         self.law = ControlLaw(cfg)
         self.limits = tuple(axis_limits(cfg, name) for name in self.axis_names)
         self.state = GatewayState.DISABLED
@@ -201,6 +210,17 @@ class Gateway:
         return reply
 
     def _on_move(self, now: float, target: Any) -> Reply:
+        rope_lengths: tuple[float, ...] = ()
+        if isinstance(target, Mapping) and "hoist" in target:
+            if self.hoist is None:
+                return Reply(False, "this crane has no hoist drive (hoist.drive: none): a move cannot name a rope "
+                                    "length")
+            problem, rope_lengths = self.hoist.rope_targets(target["hoist"])
+            if problem:
+                return Reply(False, problem)
+            target = {axis: value for axis, value in target.items() if axis != "hoist"}
+            if len(self.axes) == 1 and set(target) != {"trolley"}:
+                target = target.get("trolley", target)
         try:
             targets = parse_target(target, self.axis_names)
         except TargetError as exc:
@@ -223,22 +243,28 @@ class Gateway:
             if self.state is GatewayState.MOVING:
                 return Reply(False, f"{loss.reason}: let this move end; later moves are speed-limited")
             self._limit_speed(now)
-        self._retarget(now, targets, "target {old} → {new:g} m")
+        self._retarget(now, targets, "target {old} → {new:g} m", rope_lengths)
         self._set_state(now, GatewayState.MOVING)
-        return Reply(True, "moving to " + ", ".join(f"{value:g} m" for value in targets))
+        hoisting = (", rope " + " then ".join(f"{value:g} m" for value in rope_lengths)) if rope_lengths else ""
+        return Reply(True, "moving to " + ", ".join(f"{value:g} m" for value in targets) + hoisting)
 
-    def _retarget(self, now: float, targets: tuple[float, ...], what: str) -> None:
-        """Every axis heads for its target from the last tick on; one target event per axis."""
-        self.law.retarget(targets)
+    def _retarget(self, now: float, targets: tuple[float, ...], what: str,
+                  rope_lengths: tuple[float, ...] = ()) -> None:
+        """Every axis (and with `rope_lengths` the rope) heads for its target from the last tick on; one target
+        event per axis, one for the rope."""
+        self.law.retarget(targets, rope_lengths)
         for axis, value in zip(self.axes, targets, strict=True):
             old = axis.target
             axis.retarget(value)
             self._event(now, "target", what.format(old=old, new=value), {"old": old, "new": value, "axis": axis.name})
+        if rope_lengths:
+            self._event(now, "target", "rope target → " + " then ".join(f"{value:g} m" for value in rope_lengths),
+                        {"new": list(rope_lengths), "axis": "hoist"})
 
     def _on_stop(self, now: float) -> Reply:
         if not self.state.active:
             return Reply(False, f"nothing to stop while {self.state.value}")
-        stops = self.law.planner.stopping_positions()
+        stops = self.law.stopping_targets()
         self._retarget(now, stops, "stop: target {old} → {new:.4f} m")
         self._set_state(now, GatewayState.MOVING)
         return Reply(True, "stopping at " + ", ".join(f"{value:.4f} m" for value in stops))
@@ -315,23 +341,26 @@ class Gateway:
         swing_model = active and self.swing_loss.reason is not None
         measurements = [axis.measurement(self.inputs) for axis in self.axes]
         law = self.law
+        rope_length = self.hoist.rope_length(self.inputs) if self.hoist is not None else None
         if swing_model:
             angles, rates = self.swing_loss.model.step(now, [sp.acceleration for sp in law.planner.setpoints])
             measurements = [Measurement(m.position_m, angle, rate)
                             for m, angle, rate in zip(measurements, angles, rates, strict=True)]
         if active:
-            forces = [c.force for c in law.update(now, measurements)]
+            forces = [c.force for c in law.update(now, measurements, rope_length)]
             if self.state is GatewayState.MOVING:
                 swing = math.hypot(*self._settle_swings(measurements))
                 settled = [axis.settle_reached(now, m.position_m, sp.position, swing, law.velocities[axis.index])
                            for axis, m, sp in zip(self.axes, measurements, law.planner.setpoints, strict=True)]
-                if all(settled):
+                if all(settled) and (self.hoist is None or self.hoist.settled(law, rope_length)):
                     self._set_state(now, GatewayState.HOLDING)
         else:
             self._hold(now, measurements)
             forces = [0.0] * len(self.axes)
         quick_stop = self.state is GatewayState.FAULT
-        frames = self._frames(now, [AxisCommand(force, active or enabling, quick_stop) for force in forces])
+        hoist_command = self.hoist.command(law, active, quick_stop, rope_length) if self.hoist is not None else None
+        frames = self._frames(now, [AxisCommand(force, active or enabling, quick_stop) for force in forces],
+                              hoist_command)
         record = tick_record(self.tick_index, now, self.state.value, law, self.axis_names, measurements, self.targets,
                              [c.force_n for c in self.last_commands], active, self.missed_ticks, swing_model,
                              self.inputs)
@@ -340,15 +369,19 @@ class Gateway:
         self.last_tick = now
         return frames, record
 
-    def _frames(self, now: float, commands: list[AxisCommand]) -> list[Frame]:
+    def _frames(self, now: float, commands: list[AxisCommand], hoist: HoistCommand | None) -> list[Frame]:
         try:
-            frames = self.protocol.frames(now, self.state.value, commands)
+            frames = self.protocol.frames(now, self.state.value, commands, hoist)
         except CommandError as exc:
             self._latch(now, f"command cannot be encoded: {exc}")
             commands = [SAFE_COMMAND for _ in self.axes]
-            frames = self.protocol.frames(now, self.state.value, commands)
+            hoist = self.hoist.safe_command(self._rope_now()) if self.hoist is not None else None
+            frames = self.protocol.frames(now, self.state.value, commands, hoist)
         self.last_commands = commands
         return frames
+
+    def _rope_now(self) -> float | None:
+        return self.hoist.rope_length(self.inputs) if self.hoist is not None else None
 
     def _settle_swings(self, measurements: list[Measurement]) -> list[float]:
         """The swing the settle rule judges, per axis: the measured one (or the model's after a loss), the
@@ -372,7 +405,7 @@ class Gateway:
             self._latch(now, f"control loop stalled: {(now - self.last_tick) * 1000:.1f} ms between ticks "
                              f"(deadline {timeout * 1000:.1f} ms)")
             return
-        for slot in self._positions:
+        for slot in self._encoders:
             if slot.received_at is not None and not slot.fresh:
                 self.protocol.idle(slot.spec.name)
             if slot.overdue(now):
@@ -386,6 +419,10 @@ class Gateway:
             if slot.received_at is not None and slot.overdue(now):
                 self._latch(now, slot.stale_message(now))
                 return
+        if self.hoist is not None and self.state.active:
+            problem = self.hoist.problem(now, self.law, self.inputs)
+            if problem:
+                self._latch(now, problem)
 
     def _swing_lost(self, now: float, why: str) -> None:
         """Continue on the model swing from where the measured one left off."""
@@ -396,8 +433,7 @@ class Gateway:
         if reaction == "stop":
             what = "controlled stop on the model swing, moves refused until reset"
             if self.state is GatewayState.MOVING:
-                self._retarget(now, self.law.planner.stopping_positions(),
-                               "swing sensor lost: target {old} → {new:.4f} m")
+                self._retarget(now, self.law.stopping_targets(), "swing sensor lost: target {old} → {new:.4f} m")
         else:
             what = (f"continuing on the model swing, later moves at most "
                     f"{self.swing_loss.speed_m_s:g} m/s")
@@ -436,8 +472,9 @@ class Gateway:
         self._hold(now, [axis.measurement(self.inputs) for axis in self.axes])
 
     def _hold(self, now: float, measurements: list[Measurement]) -> None:
-        """Restart the control law at rest where the axes are: no target without a position."""
-        self.law.reset(now, [m.position_m for m in measurements], [m.swing_angle_rad for m in measurements])
+        """Restart the control law at rest where the axes (and the rope) are: no target without a position."""
+        self.law.reset(now, [m.position_m for m in measurements], [m.swing_angle_rad for m in measurements],
+                       self._rope_now())
         for axis, m in zip(self.axes, measurements, strict=True):
             axis.target = m.position_m if axis.has_position(self.inputs) else None
             axis.settled = False
@@ -468,7 +505,8 @@ class Gateway:
 
     def ready(self) -> bool:
         """The bus is up and the first valid sensor frames are in (for READY=1)."""
-        return all(slot.received_at is not None for slot in self.inputs.values() if slot.spec.kind in (POSITION, SWING))
+        return all(slot.received_at is not None for slot in self.inputs.values()
+                   if slot.spec.kind in (POSITION, SWING, ROPE))
 
     def lockstep_complete(self) -> bool:
         """A period's frames are in: every encoder, and the drive status (the drive sends it last). A lost
@@ -477,7 +515,7 @@ class Gateway:
         ready = self.protocol.lockstep_ready()
         if ready is not None:
             return ready
-        return all(slot.fresh for slot in self.inputs.values() if slot.spec.kind in (POSITION, DRIVE_STATUS))
+        return all(slot.fresh for slot in self.inputs.values() if slot.spec.kind in (POSITION, DRIVE_STATUS, ROPE))
 
     def status(self, now: float) -> dict[str, Any]:
         out: dict[str, Any] = {"state": self.state.value, "fault": self.fault}
@@ -495,6 +533,8 @@ class Gateway:
                     "force_n": trolley["force_n"]})
         if len(self.axes) > 1:
             out["axes"] = per_axis
+        if self.hoist is not None:
+            out["hoist"] = self.hoist.status(self.law, self.inputs)
         out.update({
             "planner": self.law.planner.kind, "protocol": self.protocol.name,
             "ticks": self.tick_index, "missed_ticks": self.missed_ticks,

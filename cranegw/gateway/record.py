@@ -70,8 +70,22 @@ TICK_SCHEMA: dict[str, Any] = {
         "compute_s": _num(7, "wake-up to command sent, s"),
     },
 }
-TICK_DECIMALS: dict[str, int] = {name: prop.pop(_DECIMALS) for name, prop in TICK_SCHEMA["properties"].items()
-                                 if _DECIMALS in prop}
+# a crane with a hoist: the rope, its plan and the hoist's command and inputs
+HOIST_PROPERTIES: dict[str, Any] = {
+    "rope_length_m": {**_EXACT, "description": "hoist encoder: rope length used, m"},
+    "rope_target_m": {**_EXACT, "description": "the rope length the hoist heads for now, m"},
+    "planned_rope_length_m": _num(7, "planned rope length, m"),
+    "planned_rope_rate_m_s": _num(7, "planned rope speed, m/s (positive: paying out)"),
+    "planner_rope_length_m": _num(7, "the rope length the planner uses (plan + filtered tracking error), m"),
+    "hoist_setpoint": {**_EXACT, "description": "hoist command: rope speed m/s (velocity mode) or length m "
+                                                "(position mode)"},
+    "hoist_enable": {"type": "boolean"},
+    "rope_tension_n": _num(3, "rope tension the hoist drive reports, N (absent: none received yet)"),
+    "hoist_encoder_age_s": {**_EXACT, "description": "age of the hoist encoder sample, s"},
+    "hoist_status_age_s": {**_EXACT, "description": "age of the hoist drive status, s"},
+}
+TICK_DECIMALS: dict[str, int] = {name: prop.pop(_DECIMALS) for name, prop in
+                                 (*TICK_SCHEMA["properties"].items(), *HOIST_PROPERTIES.items()) if _DECIMALS in prop}
 
 
 # the fields of one axis, in the order of the record: the trolley's by these names, the bridge's prefixed
@@ -90,19 +104,24 @@ def _names(key: str, axes: Sequence[str]) -> list[tuple[str, str]]:
     return [(field_name(axis, key), axis) for axis in axes] if key in _PER_AXIS else [(key, "")]
 
 
-def tick_schema(axes: Sequence[str]) -> dict[str, Any]:
-    """The record's schema for a crane of these axes: each axis's fields (the bridge's describing y and θy)."""
+def tick_schema(axes: Sequence[str], hoist: bool = False) -> dict[str, Any]:
+    """The record's schema for a crane of these axes: each axis's fields (the bridge's describing y and θy), and
+    with a hoist the rope's."""
     properties = {}
     for key, prop in TICK_SCHEMA["properties"].items():
         for name, axis in _names(key, axes):
             doc = prop.get("description", "")
             properties[name] = {**prop, "description": f"{axis}: {doc}"} if axis not in ("", "trolley") else prop
+    if hoist:
+        properties.update(HOIST_PROPERTIES)
     return {**TICK_SCHEMA, "properties": properties}
 
 
-def tick_decimals(axes: Sequence[str]) -> dict[str, int]:
-    """`TICK_DECIMALS` for a crane of these axes."""
-    return {name: places for key, places in TICK_DECIMALS.items() for name, _ in _names(key, axes)}
+def tick_decimals(axes: Sequence[str], hoist: bool = False) -> dict[str, int]:
+    """`TICK_DECIMALS` for a crane of these axes, with or without a hoist (the rope's fields have one name
+    whatever the axes)."""
+    return {name: places for key, places in TICK_DECIMALS.items() if hoist or key not in HOIST_PROPERTIES
+            for name, _ in _names(key, axes)}
 
 
 def tick_record(tick: int, now: float, state: str, law: ControlLaw, axes: Sequence[str],
@@ -126,6 +145,15 @@ def tick_record(tick: int, now: float, state: str, law: ControlLaw, axes: Sequen
             rec.update(zip(AXIS_FIELDS, values, strict=True))
         else:
             rec.update((field_name(axis, key), value) for key, value in zip(AXIS_FIELDS, values, strict=True))
+    rope = law.rope
+    if rope is not None:
+        planned_length, planned_rate, _ = rope.plan.sample(now)
+        rec.update({"rope_length_m": law.rope_length, "rope_target_m": rope.plan.targets[-1],
+                    "planned_rope_length_m": planned_length, "planned_rope_rate_m_s": planned_rate,
+                    "planner_rope_length_m": rope.at(now)[0], "hoist_setpoint": law.hoist_command,
+                    "hoist_enable": active})
+        tension = inputs["hoist_status"].values.get("actual_force_n") if "hoist_status" in inputs else None
+        rec["rope_tension_n"] = tension
     rec["enable"] = active
     rec["missed_ticks"] = missed_ticks
     rec["swing_model"] = swing_model

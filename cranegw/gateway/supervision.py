@@ -3,7 +3,8 @@
 Every input has a freshness deadline on the monotonic clock the shell passes in (bus timestamps never
 enter here): its own (a heartbeat's), else `daemon.encoder_timeout_periods` periods. A sample is
 implausible when it lies outside what the crane can physically do: a position outside the travel
-limits or a step faster than the top speed, a swing beyond the physical swing limit.
+limits or a step faster than the top speed, a swing beyond the physical swing limit, a rope length beyond
+the hoist's limits (by more than its following error) or a rope step faster than its top speed.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ import math
 from typing import Any
 
 from cranegw.config import TROLLEY, Config, axis_limits
-from cranegw.protocol.base import HEARTBEAT, POSITION, SWING, InputSpec, Sample
+from cranegw.protocol.base import HEARTBEAT, POSITION, ROPE, SWING, InputSpec, Sample
 
 # a position step may exceed the top speed by this many encoder steps (quantisation, sampling jitter)
 JUMP_ALLOWANCE_STEPS = 3
@@ -71,6 +72,19 @@ def implausible(cfg: Config, slot: Input, sample: Sample) -> str | None:
             if step > allowed:
                 return f"{slot.spec.label} jumped {step * 1000:.2f} mm in {sample.steps} period(s): more than the " \
                        f"physical top speed {limits.max_speed_m_s:g} m/s allows"
+    elif kind == ROPE:
+        h = cfg.hoist
+        length = sample.values["rope_length_m"]
+        margin = h.following_error_m
+        if not h.rope_length_min_m - margin <= length <= h.rope_length_max_m + margin:
+            return f"rope length {length:.4f} m beyond the hoist limits {h.rope_length_min_m:g} … " \
+                   f"{h.rope_length_max_m:g} m"
+        if slot.values and sample.steps is not None:
+            step = abs(length - slot.values["rope_length_m"])
+            allowed = h.max_speed_m_s * sample.steps * cfg.daemon.period_s + JUMP_ALLOWANCE_STEPS * slot.spec.resolution
+            if step > allowed:
+                return f"{slot.spec.label} jumped {step * 1000:.2f} mm in {sample.steps} period(s): more than the " \
+                       f"hoist's top speed {h.max_speed_m_s:g} m/s allows"
     elif kind == SWING:
         limit = math.radians(cfg.limits.swing_max_deg)
         for key, direction in (("swing_angle_rad", ""), ("swing_angle_y_rad", " in y")):

@@ -67,13 +67,13 @@ FOXGLOVE_LOG_SCHEMA: dict[str, Any] = {
 def channels(cfg: Config) -> dict[str, dict[str, Any]]:
     """The daemon's channels for the configured crane (the tick record names every axis's fields) and protocol
     (its frames with its own reading of them, where it gives one)."""
-    return {TICK_TOPIC: tick_schema(axis_names(cfg)), EVENT_TOPIC: EVENT_SCHEMA, LOG_TOPIC: FOXGLOVE_LOG_SCHEMA,
-            FRAMES_TOPIC: frames_schema(describes_frames(cfg))}
+    return {TICK_TOPIC: tick_schema(axis_names(cfg), cfg.hoist.drive != "none"), EVENT_TOPIC: EVENT_SCHEMA,
+            LOG_TOPIC: FOXGLOVE_LOG_SCHEMA, FRAMES_TOPIC: frames_schema(describes_frames(cfg))}
 
 
 def decimals(cfg: Config) -> dict[str, dict[str, int]]:
     """The decimals the log writes of each channel's rounded fields."""
-    return {TICK_TOPIC: tick_decimals(axis_names(cfg))}
+    return {TICK_TOPIC: tick_decimals(axis_names(cfg), cfg.hoist.drive != "none")}
 SINKS = {"thread": ThreadLogSink, "process": ProcessLogSink}
 
 

@@ -12,7 +12,9 @@ Inputs are what the gateway supervises, each with a kind:
 - `drive_status`: a drive's state; `values["condition"]` (one of `DRIVE_CONDITIONS`), `values["fault"]`
   (the drive's fault name, "NONE" without one) and `values["actual_force_n"]` (N); optionally
   `values["detail"]`, the drive's state in the protocol's own words (for messages);
-- `heartbeat`: a node's life sign; `values["condition"]`.
+- `heartbeat`: a node's life sign; `values["condition"]`;
+- `rope`: the hoist encoder of a crane with a hoist; `values["rope_length_m"]` (m). The hoist drive's
+  status is a `drive_status` input of the axis `hoist`, its `actual_force_n` the rope tension (N).
 
 A protocol with states of its own (CANopen: boot over many ticks, the CiA 402 enable handshake, SYNC,
 deadlines of its own) uses the optional parts: `supervise` (what it detects at the start of a tick),
@@ -32,7 +34,8 @@ from typing import Any, ClassVar, NamedTuple
 
 from cranegw.config import Config
 
-POSITION, SWING, DRIVE_STATUS, HEARTBEAT = "position", "swing", "drive_status", "heartbeat"
+POSITION, SWING, DRIVE_STATUS, HEARTBEAT, ROPE = "position", "swing", "drive_status", "heartbeat", "rope"
+HOIST = "hoist"     # the axis name of the hoist drive's inputs
 DRIVE_CONDITIONS = ("DISABLED", "ENABLED", "QUICK_STOP", "FAULT")
 HEARTBEAT_TIMEOUT_PERIODS = 1.5     # a heartbeat is late after this many of its cycle times
 
@@ -52,7 +55,7 @@ class InputSpec:
     """One supervised input of the gateway."""
 
     name: str                     # also the name in the tick record's `<name>_age_s`
-    kind: str                     # POSITION, SWING, DRIVE_STATUS or HEARTBEAT
+    kind: str                     # POSITION, SWING, DRIVE_STATUS, HEARTBEAT or ROPE
     axis: str | None              # the axis it belongs to; None: shared by all axes
     label: str                    # how fault messages name it
     timeout_s: float | None = None    # its own freshness deadline; None: daemon.encoder_timeout_periods
@@ -99,6 +102,15 @@ class AxisCommand:
 
 SAFE_COMMAND = AxisCommand(0.0, False, True)
 
+
+@dataclass(slots=True)
+class HoistCommand:
+    """What the hoist drive is told this tick: a rope speed (m/s, velocity mode) or length (m, position mode)."""
+
+    setpoint: float
+    enable: bool
+    quick_stop: bool
+
 Received = Sample | Rejection | ProtocolFault
 
 
@@ -124,8 +136,10 @@ class DriveProtocol(ABC):
         """A tick passed without a new sample of this input (end-to-end: no new data)."""
 
     @abstractmethod
-    def frames(self, now: float, state: str, commands: Sequence[AxisCommand]) -> list[Frame]:
-        """The frames of one tick for the gateway `state` and one command per axis; raises `CommandError`."""
+    def frames(self, now: float, state: str, commands: Sequence[AxisCommand], hoist: HoistCommand | None = None
+               ) -> list[Frame]:
+        """The frames of one tick for the gateway `state`, one command per axis and the hoist's command (a crane
+        with a hoist); raises `CommandError`."""
 
     @abstractmethod
     def reset(self) -> None:
@@ -192,6 +206,6 @@ def swing_has_rate(protocol: DriveProtocol) -> bool:
     return any("swing_rate_rad_s" in spec.quantities for spec in inputs_of(protocol, SWING))
 
 
-__all__ = ["DRIVE_CONDITIONS", "DRIVE_STATUS", "HEARTBEAT", "HEARTBEAT_TIMEOUT_PERIODS", "POSITION", "SAFE_COMMAND",
-           "SWING", "AxisCommand", "CommandError", "DriveProtocol", "Frame", "InputSpec", "ProtocolFault", "Received",
-           "Rejection", "Sample", "inputs_of", "swing_has_rate"]
+__all__ = ["DRIVE_CONDITIONS", "DRIVE_STATUS", "HEARTBEAT", "HEARTBEAT_TIMEOUT_PERIODS", "HOIST", "POSITION", "ROPE",
+           "SAFE_COMMAND", "SWING", "AxisCommand", "CommandError", "DriveProtocol", "Frame", "HoistCommand",
+           "InputSpec", "ProtocolFault", "Received", "Rejection", "Sample", "inputs_of", "swing_has_rate"]

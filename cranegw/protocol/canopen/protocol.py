@@ -43,6 +43,7 @@ from cranegw.protocol.base import (
     CommandError,
     DriveProtocol,
     Frame,
+    HoistCommand,
     InputSpec,
     ProtocolFault,
     Received,
@@ -507,7 +508,8 @@ class CanopenProtocol(DriveProtocol):
                                   f"0x{drive.statusword or 0:04X})", "cia402_timeout")]
         return []
 
-    def frames(self, now: float, state: str, commands: Sequence[AxisCommand]) -> list[Frame]:
+    def frames(self, now: float, state: str, commands: Sequence[AxisCommand], hoist: HoistCommand | None = None
+               ) -> list[Frame]:
         self._now = now
         out: list[Frame] = []
         for drive, command in zip(self._axis_drives, commands, strict=True):

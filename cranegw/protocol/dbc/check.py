@@ -12,7 +12,7 @@ def mapping_problems(cfg: Config) -> list[str]:
     """Every problem of the DBC, the mapping, and the ranges the configured crane needs, one per line
     (empty when all is well); for `cranegw config check`."""
     problems: list[str] = []
-    layouts = build_layouts(cfg.frames, problems, len(axis_names(cfg)) == 2)
+    layouts = build_layouts(cfg.frames, problems, len(axis_names(cfg)) == 2, cfg.hoist.drive != "none")
     lim = cfg.limits
     needs = [
         ("encoder", "trolley_position_m", lim.travel_min_m, lim.travel_max_m,
@@ -24,6 +24,13 @@ def mapping_problems(cfg: Config) -> list[str]:
         ("swing", "swing_angle_rad", -math.radians(lim.swing_max_deg), math.radians(lim.swing_max_deg),
          "± limits.swing_max_deg"),
     ]
+    if cfg.hoist.drive != "none":
+        h = cfg.hoist
+        needs.append(("hoist_encoder", "rope_length_m", h.rope_length_min_m, h.rope_length_max_m,
+                      "hoist.rope_length_min_m … rope_length_max_m"))
+        setpoint = (-h.max_speed_m_s, h.max_speed_m_s) if h.drive == "velocity" else (h.rope_length_min_m,
+                                                                                     h.rope_length_max_m)
+        needs.append(("hoist_command", "hoist_setpoint", *setpoint, f"the hoist's {h.drive} setpoint range"))
     for role, quantity, lo, hi, what in needs:
         lay = layouts.get(role)
         field = next((f for f in lay.fields if f.quantity == quantity), None) if lay else None

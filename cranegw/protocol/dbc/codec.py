@@ -61,15 +61,16 @@ class DecodedFrame:
 
 class FrameCodec:
     """Encodes crane quantities into frames and decodes received frames, per `FramesConfig`; `two_axes`:
-    the built-in mapping is the two-axis one, and the bridge's roles must be mapped.
+    the built-in mapping is the two-axis one, and the bridge's roles must be mapped; `hoist`: the hoist's
+    roles are built in and must be mapped.
 
     Raises `ConfigError` listing every problem of the DBC and the mapping.
     """
 
-    def __init__(self, frames: FramesConfig | None = None, two_axes: bool = False):
+    def __init__(self, frames: FramesConfig | None = None, two_axes: bool = False, hoist: bool = False):
         frames = frames if frames is not None else FramesConfig()
         problems: list[str] = []
-        self._layouts = build_layouts(frames, problems, two_axes)
+        self._layouts = build_layouts(frames, problems, two_axes, hoist)
         if problems:
             raise ConfigError(problems)
         self.dbc_path = frames.dbc
@@ -209,5 +210,5 @@ class FrameCodec:
 
 
 def codec_for(cfg: Config) -> FrameCodec:
-    """The codec of the configured frames and axes."""
-    return FrameCodec(cfg.frames, two_axes=len(axis_names(cfg)) == 2)
+    """The codec of the configured frames, axes and hoist."""
+    return FrameCodec(cfg.frames, two_axes=len(axis_names(cfg)) == 2, hoist=cfg.hoist.drive != "none")

@@ -18,12 +18,12 @@ from cranegw.protocol.crc import crc8
 from cranegw.protocol.dbc.roles import (
     BOOL,
     BRIDGE_ROLES,
-    DEFAULT_ROLES,
+    HOIST_ROLE_NAMES,
     PROTECTION,
     QUANTITY_KINDS,
     ROLES,
     STANDARD_ID_MASK,
-    TWO_AXIS_ROLES,
+    builtin_roles,
 )
 
 
@@ -201,10 +201,12 @@ def _load_dbc(path: str, problems: list[str]) -> cantools.database.Database | No
     return db
 
 
-def build_layouts(frames: FramesConfig, problems: list[str], two_axes: bool = False) -> dict[str, Layout]:
-    """The layout of every mapped role (`frames.roles`, or the built-in mapping of a one- or two-axis crane)."""
+def build_layouts(frames: FramesConfig, problems: list[str], two_axes: bool = False, hoist: bool = False
+                  ) -> dict[str, Layout]:
+    """The layout of every mapped role (`frames.roles`, or the built-in mapping of a one- or two-axis crane,
+    with or without a hoist)."""
     db = _load_dbc(frames.dbc, problems)
-    roles = frames.roles or (TWO_AXIS_ROLES if two_axes else DEFAULT_ROLES)
+    roles = frames.roles or builtin_roles(two_axes, hoist)
     if db is None:
         return {}
     if not isinstance(roles, Mapping):
@@ -213,9 +215,11 @@ def build_layouts(frames: FramesConfig, problems: list[str], two_axes: bool = Fa
     for role in sorted(set(roles) - set(ROLES), key=str):
         problems.append(f"frames.roles.{role}: unknown role (known: {', '.join(ROLES)})")
     for role, spec in ROLES.items():
-        if (spec.needed or (two_axes and role in BRIDGE_ROLES)) and role not in roles:
-            problems.append(f"frames.roles: role {role} is missing" + (" (a two-axis crane)" if not spec.needed
-                                                                         else ""))
+        required = spec.needed or (two_axes and role in BRIDGE_ROLES) or (hoist and role in HOIST_ROLE_NAMES)
+        if required and role not in roles:
+            why = ("" if spec.needed else " (a crane with a hoist)" if role in HOIST_ROLE_NAMES
+                   else " (a two-axis crane)")
+            problems.append(f"frames.roles: role {role} is missing{why}")
     layouts: dict[str, Layout] = {}
     for role, entry in roles.items():
         if role in ROLES:

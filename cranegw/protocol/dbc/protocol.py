@@ -5,7 +5,9 @@ Inputs (a role that is not mapped is no input):
 - `swing` (role swing): the swing angle, its rate when the mapping has one, and on a two-axis crane θy;
 - `status` (role status): the trolley drive's state, latched fault and applied force; `bridge_status`;
 - `drive_heartbeat`, `bridge_drive_heartbeat`: the drives' heartbeats, due within
-  `daemon.drive_heartbeat_timeout_periods` (1.5) of their DBC cycle time.
+  `daemon.drive_heartbeat_timeout_periods` (1.5) of their DBC cycle time;
+- a crane with a hoist: `hoist_encoder` (the rope length) and `hoist_status` (the hoist drive, axis
+  `hoist`; its `actual_force_n` is the rope tension), and each tick a `hoist_command` frame.
 The protected roles go through an `E2EReceiver` each. Each tick sends each axis's command (role command,
 bridge_command) and, at its DBC cycle time, the gateway heartbeat with the gateway's state; nothing before
 every drive's first status frame is in.
@@ -20,11 +22,14 @@ from cranegw.config import BRIDGE, TROLLEY, Config, axis_names
 from cranegw.protocol.base import (
     DRIVE_STATUS,
     HEARTBEAT,
+    HOIST,
     POSITION,
+    ROPE,
     SWING,
     AxisCommand,
     DriveProtocol,
     Frame,
+    HoistCommand,
     InputSpec,
     ProtocolFault,
     Received,
@@ -44,6 +49,7 @@ _AXIS_INPUTS = {
     BRIDGE: (("bridge_encoder", POSITION, "bridge encoder"), ("bridge_status", DRIVE_STATUS, "bridge drive status"),
              ("bridge_drive_heartbeat", HEARTBEAT, "bridge drive heartbeat")),
 }
+_HOIST_INPUTS = (("hoist_encoder", ROPE, "hoist encoder"), ("hoist_status", DRIVE_STATUS, "hoist drive status"))
 _COMMANDS = {TROLLEY: "command", BRIDGE: "bridge_command"}
 _POSITIONS = {"encoder": "trolley_position_m", "bridge_encoder": "bridge_position_m"}
 
@@ -57,6 +63,9 @@ class DbcProtocol(DriveProtocol):
         self.axes = axis_names(cfg)
         roles = [(role, kind, label, axis) for axis in self.axes for role, kind, label in _AXIS_INPUTS[axis]]
         roles.insert(1, ("swing", SWING, "swing sensor", None))
+        self.hoist = cfg.hoist.drive != "none"
+        if self.hoist:
+            roles += [(role, kind, label, HOIST) for role, kind, label in _HOIST_INPUTS]
         translators = {role: self._translator(role, kind) for role, kind, _, _ in roles if codec.has_role(role)}
         inputs = []
         for role, kind, label, axis in roles:
@@ -68,7 +77,8 @@ class DbcProtocol(DriveProtocol):
                 if period is None:
                     continue        # a heartbeat without a cycle time cannot be supervised
                 timeout = cfg.daemon.drive_heartbeat_timeout_periods * period
-            resolution = codec.resolution(role, _POSITIONS[role]) if kind == POSITION else 0.0
+            resolution = (codec.resolution(role, _POSITIONS[role]) if kind == POSITION
+                          else codec.resolution(role, "rope_length_m") if kind == ROPE else 0.0)
             quantities = tuple(translators[role](dict.fromkeys(codec.quantities(role), 0)))
             inputs.append(InputSpec(role, kind, axis, label, timeout, resolution, quantities))
         self.inputs = tuple(inputs)
@@ -78,7 +88,8 @@ class DbcProtocol(DriveProtocol):
                      if codec.is_protected(spec.name)}
         self._counters: dict[str, int] = {}
         self._commands = [_COMMANDS[axis] for axis in self.axes]
-        self._command_ids = {codec.arbitration_id(role) for role in self._commands}
+        self._command_ids = {codec.arbitration_id(role) for role in self._commands + ["hoist_command"] * self.hoist}
+        self._hoist_counter = AliveCounter()
         self._command_counters = [AliveCounter() for _ in self.axes]
         self._heartbeat_counter = AliveCounter()
         self.heartbeat_period = codec.period_s("gateway_heartbeat") or DEFAULT_HEARTBEAT_PERIOD_S
@@ -95,6 +106,8 @@ class DbcProtocol(DriveProtocol):
         if kind == POSITION:
             key = _POSITIONS[role]
             return lambda v: {"position_m": v[key]}
+        if kind == ROPE:
+            return lambda v: {"rope_length_m": v["rope_length_m"]}
         if kind == SWING:
             return lambda v: v      # the same names: swing_angle_rad, swing_rate_rad_s, swing_angle_y_rad, …
         conditions = {v: k for k, v in self.codec.choices(role, "drive_state").items()}
@@ -143,14 +156,21 @@ class DbcProtocol(DriveProtocol):
     def idle(self, input_name: str) -> None:
         self._e2e[input_name].no_new_data()
 
-    def frames(self, now: float, state: str, commands: Sequence[AxisCommand]) -> list[Frame]:
+    def frames(self, now: float, state: str, commands: Sequence[AxisCommand], hoist: HoistCommand | None = None
+               ) -> list[Frame]:
         if self._status_awaited:
             return []
+        if self.hoist and hoist is None:
+            raise ValueError("a crane with a hoist needs a hoist command every tick")
         frames = []
         for role, counter, command in zip(self._commands, self._command_counters, commands, strict=True):
             values = {"force_n": command.force_n, "enable": command.enable, "quick_stop": command.quick_stop}
             arbitration_id, data = self.codec.encode(role, values, counter.peek())
             frames.append(Frame(arbitration_id, data))
+        if self.hoist:
+            values = {"hoist_setpoint": hoist.setpoint, "enable": hoist.enable, "quick_stop": hoist.quick_stop}
+            frames.append(Frame(*self.codec.encode("hoist_command", values, self._hoist_counter.peek())))
+            self._hoist_counter.next()
         for counter in self._command_counters:
             counter.next()
         if self._next_heartbeat is None or now >= self._next_heartbeat - 1e-9:
@@ -167,7 +187,7 @@ class DbcProtocol(DriveProtocol):
             receiver.reset()
 
     def receive_ids(self) -> list[int]:
-        roles = [spec.name for spec in self.inputs] + ["sync", *self._commands]
+        roles = [spec.name for spec in self.inputs] + ["sync", *self._commands] + ["hoist_command"] * self.hoist
         return [self.codec.arbitration_id(role) for role in roles if self.codec.has_role(role)]
 
     def e2e_counts(self) -> dict[str, dict[str, int]]:

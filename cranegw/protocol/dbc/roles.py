@@ -5,7 +5,9 @@ and the drive compute with, in SI units) to a signal of that message; `DEFAULT_R
 the built-in `cranegw.dbc`. The quantities `counter` (4-bit alive counter) and `crc` (CRC-8 byte) are
 the end-to-end protection. The roles `encoder`, `command`, `status` and `drive_heartbeat` belong to the
 trolley axis; their `bridge_` twins to the bridge of a two-axis crane, whose `swing` frame carries both
-angles (`swing_angle_y_rad`: θy). `TWO_AXIS_ROLES` is the built-in mapping of a two-axis crane.
+angles (`swing_angle_y_rad`: θy). `TWO_AXIS_ROLES` is the built-in mapping of a two-axis crane. A crane
+with a hoist maps `hoist_command` (the rope speed or length), `hoist_encoder` (the rope length) and
+`hoist_status` (the hoist drive's state and its rope tension as `actual_force_n`): `HOIST_ROLES`.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ QUANTITY_KINDS: dict[str, str] = {
     "swing_angle_y_rad": FLOAT, "swing_rate_y_rad_s": FLOAT,
     "force_n": FLOAT, "enable": BOOL, "quick_stop": BOOL,
     "drive_state": INT, "fault_code": INT, "actual_force_n": FLOAT, "gateway_state": INT,
+    "rope_length_m": FLOAT, "hoist_setpoint": FLOAT,
 }
 PROTECTION = ("counter", "crc")
 
@@ -61,8 +64,15 @@ ROLES: dict[str, RoleSpec] = {
                               default_data_id=0xC181, choices=(("drive_state", DRIVE_STATES),
                                                                ("fault_code", DRIVE_FAULTS))),
     "bridge_drive_heartbeat": RoleSpec(("drive_state",), needed=False, choices=(("drive_state", DRIVE_STATES),)),
+    "hoist_command": RoleSpec(("hoist_setpoint", "enable", "quick_stop"), protected=True, needed=False,
+                              default_data_id=0xC012),
+    "hoist_encoder": RoleSpec(("rope_length_m",), protected=True, needed=False, default_data_id=0xC102),
+    "hoist_status": RoleSpec(("drive_state", "fault_code", "actual_force_n"), protected=True, needed=False,
+                             default_data_id=0xC182, choices=(("drive_state", DRIVE_STATES),
+                                                              ("fault_code", DRIVE_FAULTS))),
 }
 BRIDGE_ROLES = ("bridge_command", "bridge_encoder", "bridge_status")   # what a two-axis crane must map
+HOIST_ROLE_NAMES = ("hoist_command", "hoist_encoder", "hoist_status")  # what a crane with a hoist must map
 
 DEFAULT_ROLES: dict[str, dict[str, Any]] = {
     "command": {"message": "DriveCommand", "signals": {
@@ -100,3 +110,20 @@ TWO_AXIS_ROLES: dict[str, dict[str, Any]] = {
     "bridge_drive_heartbeat": {"message": "BridgeDriveHeartbeat", "signals": {
         "drive_state": "BridgeDriveHeartbeatState", "counter": "BridgeDriveHeartbeatCounter"}},
 }
+
+HOIST_ROLES: dict[str, dict[str, Any]] = {
+    "hoist_command": {"message": "HoistCommand", "signals": {
+        "hoist_setpoint": "HoistSetpoint", "enable": "HoistEnable", "quick_stop": "HoistQuickStop",
+        "counter": "HoistCommandCounter", "crc": "HoistCommandCrc"}},
+    "hoist_encoder": {"message": "HoistEncoder", "signals": {
+        "rope_length_m": "RopeLength", "counter": "HoistEncoderCounter", "crc": "HoistEncoderCrc"}},
+    "hoist_status": {"message": "HoistStatus", "signals": {
+        "drive_state": "HoistState", "fault_code": "HoistFaultCode", "actual_force_n": "RopeTension",
+        "counter": "HoistStatusCounter", "crc": "HoistStatusCrc"}},
+}
+
+
+def builtin_roles(two_axes: bool, hoist: bool) -> dict[str, dict[str, Any]]:
+    """The built-in mapping of `cranegw.dbc` for a crane of one or two axes, with or without a hoist."""
+    roles = TWO_AXIS_ROLES if two_axes else DEFAULT_ROLES
+    return {**roles, **HOIST_ROLES} if hoist else roles
