@@ -149,6 +149,8 @@ def simulate_kinematic(cfg: Config, targets: tuple[float, ...], duration_s: floa
     axes = axis_names(cfg)
     plant = cfg.sim.plant(cfg.crane)
     rope = rope_estimate(cfg)
+    if rope is not None:
+        rope.reset(0.0, plant.rope_length_m)     # the rope as it is: the planner's too (measured exactly)
     planner = make_planner(cfg, rope=rope if planner_rope else None)
     planner.retarget(targets)
     if hoist:

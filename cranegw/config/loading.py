@@ -187,9 +187,10 @@ def _gain_checks(cfg: Config, problems: list[str]) -> None:
         low, high = axis_swing_gain(cfg, name, shortest), axis_swing_gain(cfg, name, longest)
         if own or p.swing_damping is None:
             key = "planner.swing_gain" if len(names) == 1 else f"axes.{name}.swing_gain (or planner.swing_gain)"
+            configured = cfg.axes[name].swing_gain if own else p.swing_gain
             at = f" (scheduled ∝ √l: λ = {low:.4f} at the shortest rope {shortest:g} m)" if low != high else ""
             if not low > bound:
-                problems.append(f"{key} = {low:g}{at}: must satisfy {rule} λ > {what} = {bound:.4f} for "
+                problems.append(f"{key} = {configured:g}{at}: must satisfy {rule} λ > {what} = {bound:.4f} for "
                                 f"planner.swing_limit_deg = {limit:g}°")
             if high > _SWING_GAIN_MAX:
                 problems.append(f"{key}: λ = {high:.1f} at the longest rope {longest:g} m exceeds the bound of "
