@@ -195,3 +195,41 @@ def test_the_demo_of_the_issue_settles_within_1_mm_and_its_log_reruns_bit_for_bi
     assert move["hoist_m"] == [0.4] and move["rope_length_min_m"] == pytest.approx(0.4, abs=1e-3)
     assert cli_main(["replay", str(tmp_path), "--plot", str(tmp_path / "replay.png")]) == 0
     assert Path(tmp_path / "replay.png").stat().st_size > 10_000
+
+
+def test_move_with_a_hoist_target_over_the_control_socket_waits_for_rope_and_trolley(tmp_path):
+    from devtools.harness import RunningDaemon
+    from tests.test_cli_client import run_cli
+
+    sock = tmp_path / "cranegw.sock"
+    with RunningDaemon(sock, HOIST, tick_source="lockstep") as d:
+        d.wait_until(lambda: all(slot.received_at is not None for slot in d.daemon.gateway.inputs.values()), 20.0,
+                     "sensor and drive status frames")
+        assert run_cli("enable", "--socket", str(sock))[0] == 0
+        code, out, err = run_cli("move", "0.5", "--hoist", "0.5", "--wait", "--timeout", "60", "--socket", str(sock))
+        assert code == 0, err
+        status = d.call(lambda: d.daemon.request("status"))
+        assert status["state"] == "HOLDING" and status["settled"]
+        assert status["hoist"]["rope_length_m"] == pytest.approx(0.5, abs=1e-3)
+        assert status["trolley_position_m"] == pytest.approx(0.5, abs=1e-3)
+        code, _, err = run_cli("move", "0.5", "--hoist", "2.0", "--socket", str(sock))
+        assert code == 3 and "outside the hoist limits" in err
+
+
+def test_a_lost_swing_sensor_while_hoisting_continues_on_the_model_swing_on_the_moving_rope():
+    cfg = with_overrides(HOIST, planner={"kind": "sun-fang-measured"}, daemon={"swing_loss_reaction": "fallback"})
+    rig = _moving(cfg)
+    rig.run(0.5)
+    rig.inject("stop", role="swing")
+    lost_at = len(rig.records)
+    rig.run(3.0)
+    # the model swing follows the true one on the shortening rope (on the start length it is off by 7 mrad)
+    error = [abs(r["swing_angle_rad"] - angle) for r, (_, _, angle) in zip(rig.records[lost_at + 5:],
+                                                                           rig.drive_trace[lost_at + 5:])]
+    assert max(error) < 1e-3
+    assert rig.run_until(lambda: rig.state is GatewayState.HOLDING, 20.0)
+    assert rig.gw.swing_loss.active and rig.gw.fault is None
+    assert rig.records[-1]["trolley_position_m"] == pytest.approx(0.6, abs=1e-3)
+    assert rig.records[-1]["rope_length_m"] == pytest.approx(0.4, abs=1e-3)
+    true_swing = max(abs(angle) for _, _, angle in rig.drive_trace[-200:])
+    assert true_swing < 0.0087     # 0.5°: the model swing on the moving rope was good enough to damp it

@@ -169,12 +169,8 @@ class _SwingEliminationPlanner(Planner):
         return (sx * cy, ph), (cx * cy * om - sx * sy * pr, pr)
 
     def _sigma(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
-        """(σ, σ̇) of each axis from the swing state: θ, θ̇ with one axis; Remark 3's with two."""
-        if self.axes == 1:
-            return (self.theta[0],), (self.theta_rate[0],)
-        (th, ph), (om, pr) = self.theta, self.theta_rate
-        sx, cx, sy, cy = math.sin(th), math.cos(th), math.sin(ph), math.cos(ph)
-        return (sx * cy, ph), (cx * cy * om - sx * sy * pr, pr)
+        """(σ, σ̇) of each axis from the swing state."""
+        return self._sigma_of(self.theta, self.theta_rate)
 
     def _fill(self, t: float) -> None:
         super()._fill(t)
@@ -192,10 +188,10 @@ class SunFangPlanner(_SwingEliminationPlanner):
     kind = "sun-fang"
 
     def __init__(self, curve: SCurve, swing_gains: Sequence[float], rope_length_m: float, gravity_m_s2: float,
-                 max_step_s: float):
+                 max_step_s: float, correction_filter_s: float = 0.3):
         super().__init__(curve, swing_gains, rope_length_m, gravity_m_s2)
         self.max_step = max_step_s
-        self.correction_filter = 0.3     # τ of R̄, s (planner.hoist_correction_filter_s)
+        self.correction_filter = correction_filter_s     # τ of R̄, s
         self.correction = [0.0] * self.axes
         self.correction_filtered = [0.0] * self.axes
 
@@ -203,9 +199,8 @@ class SunFangPlanner(_SwingEliminationPlanner):
     def from_config(cls, cfg: Config, curve: SCurve) -> Planner:
         p, crane = cfg.planner, cfg.crane
         gains = [axis_swing_gain(cfg, name) for name in axis_names(cfg)]
-        planner = cls(curve, gains, crane.rope_length_m, crane.gravity_m_s2, cfg.daemon.period_s / p.substeps)
-        planner.correction_filter = p.hoist_correction_filter_s
-        return planner
+        return cls(curve, gains, crane.rope_length_m, crane.gravity_m_s2, cfg.daemon.period_s / p.substeps,
+                   p.hoist_correction_filter_s)
 
     def _rate(self, theta: float, omega: float, xr_acc: float) -> float:
         # (6): l θ̈ + λ cos θ θ̇ + g sin θ = −cos θ ẍr

@@ -343,7 +343,8 @@ class Gateway:
         law = self.law
         rope_length = self.hoist.rope_length(self.inputs) if self.hoist is not None else None
         if swing_model:
-            angles, rates = self.swing_loss.model.step(now, [sp.acceleration for sp in law.planner.setpoints])
+            angles, rates = self.swing_loss.model.step(now, [sp.acceleration for sp in law.planner.setpoints],
+                                                       law.rope.at if law.rope is not None else None)
             measurements = [Measurement(m.position_m, angle, rate)
                             for m, angle, rate in zip(measurements, angles, rates, strict=True)]
         if active:

@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from cranegw.config import Config, axis_names
-from cranegw.core.physics import Pendulum, Pendulum3D
+from cranegw.core.physics import Pendulum, Pendulum3D, RopeMotion
 from cranegw.core.scurve import SCurve
 
 SWING_MODEL_STEP_S = 0.001
@@ -37,13 +37,15 @@ class SwingModel:
             p = self.pendulum
             (p.swing_angle_x, p.swing_angle_y), (p.swing_rate_x, p.swing_rate_y) = swing_angles, swing_rates
 
-    def step(self, t: float, accelerations: Sequence[float]) -> tuple[tuple[float, ...], tuple[float, ...]]:
-        """Advance to t (s) with the accelerations (m/s², one per axis) held; (angles rad, rates rad/s)."""
+    def step(self, t: float, accelerations: Sequence[float], rope: RopeMotion | None = None
+             ) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """Advance to t (s) with the accelerations (m/s², one per axis) held, on the rope's motion when a hoist
+        changes it; (angles rad, rates rad/s)."""
         if t > self.t:
             if self.axes == 1:
-                self.pendulum.advance(accelerations[0], t - self.t)
+                self.pendulum.advance(accelerations[0], t - self.t, rope, self.t)
             else:
-                self.pendulum.advance(accelerations[0], accelerations[1], t - self.t)
+                self.pendulum.advance(accelerations[0], accelerations[1], t - self.t, rope, self.t)
             self.t = t
         return self.swing_angles, self.swing_rates
 
