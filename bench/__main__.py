@@ -39,6 +39,7 @@ BENCHES: list[tuple[str, str, list[str]]] = [
                 "real-time section)", []),
     ("replay", "A one-hour lockstep log and `cranegw replay --json` on it (issue 4)", []),
     ("two_axis", "Two axes: every planner over the two-axis crane (issue 14)", []),
+    ("hoist", "Hoisting while travelling: every planner against its constant-l self (issue 15)", []),
     ("canopen", "The CANopen path beside the DBC path: demo indices, lockstep speed, real-time compute (issue 13)",
      []),
 ]
