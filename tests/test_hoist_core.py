@@ -356,10 +356,12 @@ def test_sun_fang_measured_invariant_filter_must_exceed_lambda_over_g_at_the_lon
     # λ ∝ √l: λ(1.5 m) = 8·√2 = 11.31, λ/g = 1.154 s > 0.9 s
     with pytest.raises(ConfigError, match=r"invariant_filter_s = 0.9 s must exceed λ/g = 1.154 s"):
         with_overrides(HOIST, planner={"kind": "sun-fang-measured", "invariant_filter_s": 0.9})
-    # a fixed λ = 8: λ/g = 0.816 s; no hoist: no such check
+    # a fixed λ = 8: λ/g = 0.816 s; without a hoist the bound holds at the one rope length
     with_overrides(HOIST, planner={"kind": "sun-fang-measured", "invariant_filter_s": 0.9,
                                    "swing_gain_schedule": "fixed"})
     with_overrides(PAPER, planner={"kind": "sun-fang-measured", "invariant_filter_s": 0.9})
+    with pytest.raises(ConfigError, match=r"invariant_filter_s = 1.5 s must exceed λ/g = 1.633 s"):
+        with_overrides(PAPER, planner={"kind": "sun-fang-measured", "swing_gain": 16.0})
 
 
 def test_the_gain_check_holds_at_the_shortest_rope_of_a_scheduled_lambda():

@@ -222,14 +222,21 @@ def _hoist_checks(cfg: Config, problems: list[str]) -> None:
     if cfg.planner.kind == "min-time":
         problems.append("planner.kind = 'min-time' plays a trajectory for one constant rope length: a crane with a "
                         "hoist (hoist.drive not none) needs another planner")
-    if cfg.planner.kind == "sun-fang-measured":
-        g = cfg.crane.gravity_m_s2
-        gain = max(axis_swing_gain(cfg, name, longest) for name in axis_names(cfg))
-        tau = cfg.planner.invariant_filter_s
-        if not tau > gain / g:
-            problems.append(f"planner.invariant_filter_s = {tau:g} s must exceed λ/g = {gain / g:.3f} s at the "
-                            f"longest rope {longest:g} m (λ = {gain:.3f}): its return term feeds the trolley speed "
-                            "back with the gain λ/(g·τ), unstable from 1 on (docs/HOISTING.md)")
+
+
+def _return_term_check(cfg: Config, problems: list[str]) -> None:
+    """sun-fang-measured's return term feeds the trolley speed back with the gain λ/(g·τ): τ > λ/g over the
+    rope range."""
+    if cfg.planner.kind != "sun-fang-measured":
+        return
+    longest = rope_range(cfg)[1]
+    g = cfg.crane.gravity_m_s2
+    gain = max(axis_swing_gain(cfg, name, longest) for name in axis_names(cfg))
+    tau = cfg.planner.invariant_filter_s
+    if not tau > gain / g:
+        problems.append(f"planner.invariant_filter_s = {tau:g} s must exceed λ/g = {gain / g:.3f} s at the "
+                        f"longest rope {longest:g} m (λ = {gain:.3f}): its return term feeds the trolley speed "
+                        "back with the gain λ/(g·τ), unstable from 1 on (docs/HOISTING.md)")
 
 
 def _min_time_checks(cfg: Config, problems: list[str]) -> None:
@@ -254,6 +261,7 @@ def _cross_checks(cfg: Config, problems: list[str]) -> None:
                 problems.append(f"daemon.{key} = {exc}")
     _gain_checks(cfg, problems)
     _hoist_checks(cfg, problems)
+    _return_term_check(cfg, problems)
     _min_time_checks(cfg, problems)
     if len(axis_names(cfg)) > 1 and cfg.axes["bridge"].carriage_mass_kg is None:
         problems.append("axes.bridge.carriage_mass_kg: a value is required (the bridge girder's mass)")

@@ -474,6 +474,10 @@ class ShaperPlanner(Planner):
     ZV: A = (½, ½), t = (0, π/ω); ZVD: A = (¼, ½, ¼), t = (0, π/ω, 2π/ω). The reference is kept in a
     preallocated delay line on the control-period grid and read with linear interpolation. Shaping is
     linear, so a planar move stays on its line.
+
+    While a hoist changes the rope, ω(t) changes too, and the impulses sit at equal phase instead of equal
+    time: xr is read at τᵢ(t) with ∫ω ds from τᵢ to t = nᵢ·π (the pendulum's own phase, kept on the same grid).
+    Then dτᵢ/dt = ω(t)/ω(τᵢ), and the velocity and acceleration carry that factor and its rate.
     """
 
     # (amplitude, delay in half periods π/ω) of each impulse
@@ -488,6 +492,8 @@ class ShaperPlanner(Planner):
         longest = self._impulses(max(rope_length_m, longest_rope_m or rope_length_m))
         self._size = math.ceil(longest[-1][1] / period_s) + 3
         self._line: list[tuple[tuple[float, float, float], ...]] = []
+        self._phases: list[tuple[float, float, float]] = []   # with a rope: (∫ω dt, ω, ω̇) on the grid
+        self._back = [0] * len(self.shape)                    # grid steps back to each impulse, last tick
         self._grid_t = 0.0
         self._grid_k = 0
 
@@ -506,6 +512,15 @@ class ShaperPlanner(Planner):
         self._line = [initial] * self._size
         self._grid_t = self._t
         self._grid_k = 0
+        if self.rope is not None:
+            self._phases = [(0.0, *self._omega(self._t))] * self._size
+            self._back = [0] * len(self.shape)
+
+    def _omega(self, t: float) -> tuple[float, float]:
+        """(ω, ω̇) of the pendulum on the rope at time t (rad/s, rad/s²): ω = √(g/l), ω̇ = −ω·l̇/(2l)."""
+        length, rate, _ = self.rope.at(t)
+        omega = math.sqrt(self.gravity / length)
+        return omega, -0.5 * omega * rate / length
 
     def _advance(self, t: float, swing_angles: Sequence[float], swing_rates: Sequence[float],
                  velocities: Sequence[float]) -> None:
@@ -513,6 +528,11 @@ class ShaperPlanner(Planner):
             self._grid_k += 1
             self._grid_t += self.period
             self._line[self._grid_k % self._size] = self.reference.sample(self._grid_t)
+            if self.rope is not None:
+                phase, omega_before, _ = self._phases[(self._grid_k - 1) % self._size]
+                omega, omega_rate = self._omega(self._grid_t)
+                self._phases[self._grid_k % self._size] = (phase + 0.5 * (omega_before + omega) * self.period,
+                                                           omega, omega_rate)
 
     def _delayed(self, t: float) -> tuple[tuple[float, float, float], ...]:
         back = (self._grid_t - t) / self.period
@@ -525,12 +545,45 @@ class ShaperPlanner(Planner):
         return tuple((hi[0] + (lo[0] - hi[0]) * frac, hi[1] + (lo[1] - hi[1]) * frac, hi[2] + (lo[2] - hi[2]) * frac)
                      for hi, lo in zip(his, los, strict=True))
 
+    def _at_phase(self, index: int, halves: float) -> tuple[float, float, float]:
+        """(τ, ω(τ), ω̇(τ)) of the grid time τ whose phase lies `halves`·π before the grid's newest, impulse
+        `index` (searched from where it was at the last tick: the delay changes slowly)."""
+        size, k = self._size, self._grid_k
+        newest = self._phases[k % size][0]
+        wanted = newest - halves * math.pi
+        back = self._back[index]
+        # the phase P(j) of the grid point j steps back falls with j: find P(back) ≤ wanted < P(back − 1)
+        while back > 1 and self._phases[(k - back + 1) % size][0] <= wanted:
+            back -= 1
+        while back < size - 2 and self._phases[(k - back) % size][0] > wanted:
+            back += 1
+        self._back[index] = back
+        hi, lo = self._phases[(k - back + 1) % size], self._phases[(k - back) % size]
+        frac = 0.0 if hi[0] == lo[0] else min(1.0, max(0.0, (hi[0] - wanted) / (hi[0] - lo[0])))
+        return (self._grid_t - (back - 1 + frac) * self.period, hi[1] + (lo[1] - hi[1]) * frac,
+                hi[2] + (lo[2] - hi[2]) * frac)
+
+    def _phase_delayed(self, t: float) -> list[tuple[float, tuple[tuple[float, float, float], ...]]]:
+        """Each impulse's amplitude and the reference read at equal phase, with the chain rule of τ(t)."""
+        omega, omega_rate = self._omega(t)
+        out = []
+        for index, (amplitude, halves) in enumerate(self.shape):
+            if halves == 0.0:
+                out.append((amplitude, self.reference.sample(t)))
+                continue
+            tau, omega_then, omega_rate_then = self._at_phase(index, halves)
+            rate = omega / omega_then                                   # dτ/dt
+            rate_change = (omega_rate - omega_rate_then * rate * rate) / omega_then
+            out.append((amplitude, tuple((x, v * rate, a * rate * rate + v * rate_change)
+                                         for x, v, a in self._delayed(tau))))
+        return out
+
     def _fill(self, t: float) -> None:
         super()._fill(t)
         if self.rope is not None:
-            # the delays follow the rope: each is the half period of the pendulum as it is now
-            self.impulses = self._impulses(self.rope.at(t)[0])
-        delayed = [(amplitude, self._delayed(t - delay)) for amplitude, delay in self.impulses]
+            delayed = self._phase_delayed(t)
+        else:
+            delayed = [(amplitude, self._delayed(t - delay)) for amplitude, delay in self.impulses]
         for k, sp in enumerate(self.setpoints):
             x = v = a = 0.0
             for amplitude, samples in delayed:
