@@ -338,8 +338,12 @@ def test_cranegw_run_as_a_service_notify_watchdog_and_sigterm_mid_move(tmp_path)
     assert any(e["kind"] == "command" and e["data"]["command"] == "stop" and e["data"]["accepted"] for e in events)
     last = ticks[-10:]
     summary = [(t["state"], t["time_s"], t["trolley_position_m"], t["swing_angle_rad"]) for t in last]
-    assert last[-1]["state"] == "DISABLED", summary            # settled (HOLDING), then disabled
-    assert all(t["state"] in ("HOLDING", "DISABLED") for t in last), summary
+    # settled (HOLDING), then disabled: how many ticks each lasts depends on how fast lockstep runs against
+    # the wall clock the stop polls with, so the states are judged from the stop's settling on
+    moved = [i for i, t in enumerate(ticks) if t["state"] == "MOVING"]
+    after = [t["state"] for t in ticks[moved[-1] + 1:]]
+    assert after and after[0] == "HOLDING" and after[-1] == "DISABLED", summary
+    assert set(after) == {"HOLDING", "DISABLED"} and after.index("DISABLED") == after.count("HOLDING"), summary
     first, final = last[0], last[-1]
     speed = abs(final["trolley_position_m"] - first["trolley_position_m"]) / (final["time_s"] - first["time_s"])
     assert speed < 0.005, summary                              # at rest (the gateway's settle speed)
