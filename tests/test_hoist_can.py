@@ -169,12 +169,15 @@ def test_the_control_wire_carries_rope_targets_and_refuses_bad_ones():
             parse_request(json.dumps({"command": "move", "target": {"trolley": 0.6, "hoist": bad}}).encode())
 
 
-def test_the_hoist_roles_are_required_and_canopen_refuses_a_hoist():
+def test_the_hoist_roles_are_required_and_canopen_accepts_a_hoist():
     roles = {k: v for k, v in builtin_roles(False, True).items() if k != "hoist_encoder"}
     with pytest.raises(ConfigError, match=r"role hoist_encoder is missing \(a crane with a hoist\)"):
         FrameCodec(dataclasses.replace(HOIST.frames, roles=roles), hoist=True)
-    with pytest.raises(ValueError, match="the CANopen protocol has no hoist drive yet"):
-        create(with_overrides(HOIST, protocol="canopen"))
+    canopen = with_overrides(HOIST, protocol="canopen")
+    assert create(canopen).config_problems(canopen) == []
+    hoist_inputs = {spec.name: spec.kind for spec in create(canopen).inputs if spec.axis == "hoist"}
+    assert hoist_inputs == {"hoist_encoder": "rope", "hoist_status": "drive_status",
+                            "hoist_drive_heartbeat": "heartbeat"}      # the DBC protocol's names, and a heartbeat
 
 
 def test_the_demo_of_the_issue_settles_within_1_mm_and_its_log_reruns_bit_for_bit(capsys, tmp_path):

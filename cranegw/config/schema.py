@@ -387,6 +387,27 @@ class CanopenBridgeEncoderConfig(CanopenEncoderConfig):
 
 
 @dataclass(frozen=True)
+class CanopenHoistDriveConfig(CanopenDriveConfig):
+    """The hoist's CiA 402 drive (a crane with a hoist, `hoist.drive` velocity or position), as an axis's but in
+    cyclic synchronous velocity (CSV, RPDO1 controlword + target velocity 0x60FF) or position (CSP, target
+    position 0x607A), never torque: its position actual 0x6064 is the rope length, its torque actual 0x6077 the
+    rope tension."""
+
+    node_id: int = _key(6, "CANopen node ID (used on a crane with a hoist, `hoist.drive` velocity or position)", "",
+                        1, 127)
+    eds: str = _key(str(EDS_DIR / "cranegw-hoist-402.eds"), "EDS file of the hoist drive (relative paths: to the "
+                    "config file)")
+    motor: str = _key("linear", "linear: 0x6076 is the rated force on the rope in mN; rotary: the rated torque in "
+                      "mNm, turned into rope force by radius_m (the drum), gear_ratio and efficiency",
+                      choices=MOTOR_KINDS)
+    increments_per_m: float = _key(100000.0, "position actual 0x6064 increments per m of rope (and 0x607A, "
+                                   "0x60FF, 0x606C: increments, increments/s per m, m/s)", "1/m", 0.0, 1e12,
+                                   lo_open=True)
+    max_torque_permille: int | None = _key(None, "max torque 0x6072 written at boot, ‰ of the rated torque (none: "
+                                           "not written, the drive's own)", "‰", 1, 32767)
+
+
+@dataclass(frozen=True)
 class CanopenInclinometerConfig:
     """A CiA 410 swing sensor (a rope-angle sensor at the trolley): TPDO1 slope long16 0x6010 (θ, along the
     trolley's travel x), and on a two-axis crane slope lateral16 0x6020 beside it (θy, along the bridge's y)."""
@@ -420,6 +441,7 @@ class CanopenConfig:
     trolley_encoder: CanopenEncoderConfig = field(default_factory=CanopenEncoderConfig)
     bridge_drive: CanopenBridgeDriveConfig = field(default_factory=CanopenBridgeDriveConfig)
     bridge_encoder: CanopenBridgeEncoderConfig = field(default_factory=CanopenBridgeEncoderConfig)
+    hoist_drive: CanopenHoistDriveConfig = field(default_factory=CanopenHoistDriveConfig)
     swing_sensor: CanopenInclinometerConfig = field(default_factory=CanopenInclinometerConfig)
 
 
@@ -429,7 +451,8 @@ PROTOCOLS = ("dbc", "canopen")
 @dataclass(frozen=True)
 class Config:
     protocol: str = _key("dbc", "drive protocol on the bus: dbc = the frames of `frames.dbc` with E2E protection; "
-                         "canopen = CiA 402 drive (CST), CiA 406 encoder, CiA 410 swing sensor (`canopen.*`)",
+                         "canopen = CiA 402 drives (CST; the hoist's CSV or CSP), CiA 406 encoders, CiA 410 swing "
+                         "sensor (`canopen.*`)",
                          choices=PROTOCOLS)
     crane: CraneConfig = field(default_factory=CraneConfig)
     axes: dict = _key({}, "axis name → what differs for that axis (AxisConfig); empty: one axis, the trolley; with "  # noqa: RUF009 (_key returns a field with a default_factory)

@@ -358,7 +358,8 @@ class Gateway:
             self._hold(now, measurements)
             forces = [0.0] * len(self.axes)
         quick_stop = self.state is GatewayState.FAULT
-        hoist_command = self.hoist.command(law, active, quick_stop, rope_length) if self.hoist is not None else None
+        hoist_command = self.hoist.command(law, active, quick_stop, rope_length, enabling) \
+            if self.hoist is not None else None
         frames = self._frames(now, [AxisCommand(force, active or enabling, quick_stop) for force in forces],
                               hoist_command)
         record = tick_record(self.tick_index, now, self.state.value, law, self.axis_names, measurements, self.targets,

@@ -61,11 +61,14 @@ class Hoist:
             return HoistCommand(0.0, False, quick_stop)
         return HoistCommand(self.cfg.crane.rope_length_m if rope_length is None else rope_length, False, quick_stop)
 
-    def command(self, law: ControlLaw, active: bool, quick_stop: bool, rope_length: float | None) -> HoistCommand:
-        """This tick's hoist command: the law's while the gateway is active, else hold."""
+    def command(self, law: ControlLaw, active: bool, quick_stop: bool, rope_length: float | None,
+                enabling: bool = False) -> HoistCommand:
+        """This tick's hoist command: the law's while the gateway is active, else hold; while it is enabling
+        (a protocol whose drives confirm enabling, CiA 402), hold with the drive told to enable."""
         if active:
             return HoistCommand(law.hoist_command, True, False)
-        return self.safe_command(rope_length, quick_stop)
+        held = self.safe_command(rope_length, quick_stop)
+        return HoistCommand(held.setpoint, True, False) if enabling else held
 
     def settled(self, law: ControlLaw, rope_length: float | None) -> bool:
         """The rope has reached its last target: no second target pending, plan and encoder within the settle

@@ -3,8 +3,9 @@
 1. NMT reset communication, then the boot-up message (the node is pre-operational);
 2. the device type 0x1000 checked against the EDS;
 3. the PDO maps and communication parameters configured (or only checked) and read back;
-4. the node's settings (CiA 402: CST, interpolation period, heartbeat consumer, quick stop and abort
-   connection options, max torque; CiA 410: resolution; every node: its heartbeat time);
+4. the node's settings (CiA 402: its mode of operation, CST for an axis, CSV or CSP for the hoist,
+   interpolation period, heartbeat consumer, quick stop and abort connection options, rated torque, max
+   torque; CiA 410: resolution; every node: its heartbeat time);
 5. NMT start, then every TPDO of the node once (it is operational).
 
 A step is an NMT command (sent, done), a wait (for the boot-up message, for the TPDOs) or one SDO transfer

@@ -49,10 +49,6 @@ def _node_problems(node: NodeSpec) -> list[str]:
 def canopen_problems(cfg: Config) -> list[str]:
     """Every problem of the config for the CANopen protocol, one line each."""
     problems = []
-    if cfg.hoist.drive != "none":
-        problems.append(f"hoist.drive = {cfg.hoist.drive!r} with protocol canopen: the CANopen protocol has no hoist "
-                        "drive yet (a CiA 402 drive in cyclic synchronous velocity or position mode and its rope "
-                        "encoder); hoisting runs over the DBC protocol (docs/HOISTING.md)")
     if cfg.daemon.tick_source == "sync" and cfg.bus.interface != "socketcan":
         problems.append("daemon.tick_source = sync with protocol canopen: the gateway's SYNC then goes out through "
                         "the kernel's broadcast manager and the tick follows it, which needs bus.interface socketcan "

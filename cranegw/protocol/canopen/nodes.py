@@ -4,11 +4,15 @@ The gateway needs, per axis of the crane (`axis_names`: the trolley, and the bri
 a CiA 402 drive and (optionally) a CiA 406 encoder, and one CiA 410 swing sensor for the crane (optional;
 on two axes it reports θy as its lateral slope 0x6020 beside θx, 0x6010). `AXES` names each axis's config
 sections: an axis is a row here plus its `canopen.<axis>_drive` and `canopen.<axis>_encoder` sections
-(the schema's dataclasses), not new code. A drive's mode of operation is a `DriveMode` (today cyclic
-synchronous torque, `CST_MODE`): its 0x6060 value, its bit in 0x6502 and its RPDO1 objects. The inputs of the
-first axis (the trolley) keep the DBC protocol's names (`encoder`, `status`, `swing`), so that tick
-records and tools read the same keys on both protocols; another axis's carry its name as a prefix
-(`bridge_encoder`, `bridge_status`, `bridge_drive_heartbeat`).
+(the schema's dataclasses), not new code. A drive's mode of operation is a `DriveMode`: its 0x6060 value, its
+bit in 0x6502 and its RPDO1 objects. The axes' drives run in cyclic synchronous torque (`CST_MODE`); a crane
+with a hoist (`hoist.drive` velocity or position) has one more CiA 402 drive, `canopen.hoist_drive`, in
+cyclic synchronous velocity or position (`HOIST_MODES`), whose position actual 0x6064 is the rope length
+(the `hoist_encoder` input) and whose torque actual 0x6077 the rope tension. The inputs of the first axis
+(the trolley) keep the DBC protocol's names (`encoder`, `status`, `swing`), so that tick records and tools
+read the same keys on both protocols; another axis's carry its name as a prefix (`bridge_encoder`,
+`bridge_status`, `bridge_drive_heartbeat`), and so do the hoist's (`hoist_encoder`, `hoist_status`,
+`hoist_drive_heartbeat`, the DBC protocol's names of the hoist).
 """
 
 from __future__ import annotations
@@ -22,10 +26,15 @@ from canopen import import_od
 from canopen.objectdictionary import ObjectDictionary, ODArray, ODRecord, ODVariable
 
 from cranegw.config import CanopenConfig, CanopenDriveConfig, CanopenEncoderConfig, Config, axis_names
+from cranegw.protocol.base import HOIST
 from cranegw.protocol.canopen.objects import (
     CONTROLWORD,
+    CSP,
+    CSP_SUPPORTED,
     CST,
     CST_SUPPORTED,
+    CSV,
+    CSV_SUPPORTED,
     ENCODER_POSITION,
     INCLINOMETER_SLOPE,
     INCLINOMETER_SLOPE_LATERAL,
@@ -34,7 +43,9 @@ from cranegw.protocol.canopen.objects import (
     RPDO_COMM,
     RPDO_MAP,
     STATUSWORD,
+    TARGET_POSITION,
     TARGET_TORQUE,
+    TARGET_VELOCITY,
     TORQUE_ACTUAL,
     TPDO_BASES,
     TPDO_COMM,
@@ -46,6 +57,7 @@ from cranegw.protocol.canopen.objects import (
 # axis name → (its drive's config section, its encoder's config section)
 AXES = {"trolley": ("trolley_drive", "trolley_encoder"), "bridge": ("bridge_drive", "bridge_encoder")}
 SWING_SECTION = "swing_sensor"
+HOIST_SECTION = "hoist_drive"
 FIRST_AXIS = "trolley"
 
 
@@ -60,6 +72,9 @@ class DriveMode:
 
 
 CST_MODE = DriveMode("CYCLIC SYNCHRONOUS TORQUE", CST, CST_SUPPORTED, (CONTROLWORD, TARGET_TORQUE))
+CSV_MODE = DriveMode("CYCLIC SYNCHRONOUS VELOCITY", CSV, CSV_SUPPORTED, (CONTROLWORD, TARGET_VELOCITY))
+CSP_MODE = DriveMode("CYCLIC SYNCHRONOUS POSITION", CSP, CSP_SUPPORTED, (CONTROLWORD, TARGET_POSITION))
+HOIST_MODES = {"velocity": CSV_MODE, "position": CSP_MODE}    # hoist.drive → the hoist drive's mode
 
 
 class NodeError(ValueError):
@@ -133,7 +148,8 @@ class NodeSpec:
 
 
 def input_name(axis: str | None, what: str) -> str:
-    """The gateway input of an axis's node: `encoder` on the first axis, `bridge_encoder` on another."""
+    """The gateway input of an axis's node: `encoder` on the first axis, `bridge_encoder` on another (and the
+    hoist's: `hoist_status`)."""
     return what if axis in (None, FIRST_AXIS) else f"{axis}_{what}"
 
 
@@ -170,9 +186,21 @@ def _node(section: str, node_cfg: CanopenDriveConfig | CanopenEncoderConfig, rol
     return NodeSpec(node_id, role, axis, name, section, _od(node_cfg.eds, node_id, label), node_cfg.eds)
 
 
+def _drive(section: str, drive_cfg: CanopenDriveConfig, axis: str, mode: DriveMode) -> NodeSpec:
+    """A CiA 402 drive in `mode`: RPDO1 its mode's objects, TPDO1 statusword + torque actual, TPDO2 position
+    actual + velocity actual."""
+    drive = _node(section, drive_cfg, "drive", axis, f"{axis} drive")
+    drive.mode = mode
+    drive.rpdos = (_pdo(drive, False, 1, mode.rpdo),)
+    drive.tpdos = (_pdo(drive, True, 1, (STATUSWORD, TORQUE_ACTUAL)),
+                   _pdo(drive, True, 2, (POSITION_ACTUAL, VELOCITY_ACTUAL)))
+    drive.inputs = {"status": input_name(axis, "status"), "heartbeat": input_name(axis, "drive_heartbeat")}
+    return drive
+
+
 def crane_nodes(cfg: Config) -> list[NodeSpec]:
-    """Every node of the configured crane, axis by axis (drive, then encoder), the swing sensor last; `NodeError`
-    names the first problem."""
+    """Every node of the configured crane, axis by axis (drive, then encoder), then the hoist drive of a crane
+    with a hoist, the swing sensor last; `NodeError` names the first problem."""
     co: CanopenConfig = cfg.canopen
     nodes: list[NodeSpec] = []
     axes = axis_names(cfg)
@@ -180,12 +208,7 @@ def crane_nodes(cfg: Config) -> list[NodeSpec]:
         drive_section, encoder_section = AXES[axis]
         drive_cfg = getattr(co, drive_section)
         encoder_cfg = getattr(co, encoder_section)
-        drive = _node(drive_section, drive_cfg, "drive", axis, f"{axis} drive")
-        drive.mode = CST_MODE
-        drive.rpdos = (_pdo(drive, False, 1, CST_MODE.rpdo),)
-        drive.tpdos = (_pdo(drive, True, 1, (STATUSWORD, TORQUE_ACTUAL)),
-                       _pdo(drive, True, 2, (POSITION_ACTUAL, VELOCITY_ACTUAL)))
-        drive.inputs = {"status": input_name(axis, "status"), "heartbeat": input_name(axis, "drive_heartbeat")}
+        drive = _drive(drive_section, drive_cfg, axis, CST_MODE)
         nodes.append(drive)
         if encoder_cfg.node_id is None:
             drive.inputs["position"] = input_name(axis, "encoder")
@@ -195,6 +218,10 @@ def crane_nodes(cfg: Config) -> list[NodeSpec]:
             encoder.inputs = {"position": input_name(axis, "encoder"),
                               "heartbeat": input_name(axis, "encoder_heartbeat")}
             nodes.append(encoder)
+    if cfg.hoist.drive != "none":       # its position actual is the rope length: the hoist encoder
+        hoist = _drive(HOIST_SECTION, co.hoist_drive, HOIST, HOIST_MODES[cfg.hoist.drive])
+        hoist.inputs["rope"] = input_name(HOIST, "encoder")
+        nodes.append(hoist)
     swing = co.swing_sensor
     if swing.node_id is not None:
         sensor = _node(SWING_SECTION, swing, "inclinometer", None, "swing sensor")

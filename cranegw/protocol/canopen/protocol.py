@@ -1,10 +1,11 @@
 """The CANopen protocol: the gateway as NMT master, SYNC producer and heartbeat consumer (docs/CANOPEN.md).
 
-Per tick, in this order: the RPDO1 of every started drive (controlword + target torque), boot frames (NMT,
-one SDO request per booting node), the gateway's heartbeat when due, and SYNC last (unless
-`daemon.tick_source: sync`: then the interface's periodic sender sends it, and the tick follows it). The
-nodes answer SYNC with their TPDOs, which the next tick uses; a TPDO that has not arrived by the next
-tick is missing (`canopen.tpdo_missing_fault_after` in a row fault).
+Per tick, in this order: the RPDO1 of every started drive (controlword + target torque; the hoist drive's
+controlword + target velocity or position), boot frames (NMT, one SDO request per booting node), the
+gateway's heartbeat when due, and SYNC last (unless `daemon.tick_source: sync`: then the interface's
+periodic sender sends it, and the tick follows it). The nodes answer SYNC with their TPDOs, which the next
+tick uses; a TPDO that has not arrived by the next tick is missing (`canopen.tpdo_missing_fault_after` in a
+row fault).
 
 Inputs (the first axis keeps the DBC protocol's names; the bridge's of a two-axis crane are prefixed,
 `bridge_encoder`, `bridge_status`, `bridge_drive_heartbeat`, `bridge_encoder_heartbeat`):
@@ -13,11 +14,14 @@ Inputs (the first axis keeps the DBC protocol's names; the bridge's of a two-axi
   gateway differentiates the angles);
 - `status`: the drive's statusword and torque actual (TPDO1): condition, fault, actual force;
 - `drive_heartbeat`, `encoder_heartbeat`, `swing_heartbeat`: each node's heartbeat, due within 1.5 of
-  `canopen.heartbeat_ms`.
+  `canopen.heartbeat_ms`;
+- a crane with a hoist: `hoist_encoder` (the rope length: the hoist drive's position actual 0x6064, m),
+  `hoist_status` (axis `hoist`: its statusword, and its torque actual 0x6077 as the rope tension in
+  `actual_force_n`), `hoist_drive_heartbeat`.
 
 All drives run under the gateway's one state machine: each tick's RPDO of every drive carries the
-controlword towards the same state (ENABLING waits for every drive; a FAULT quick-stops every drive with
-zero torque).
+controlword towards the same state (ENABLING waits for every drive, the hoist's included; a FAULT
+quick-stops every drive with zero torque, and the hoist's with zero speed or its rope length held).
 
 Faults of its own (ProtocolFault, each naming the node): a failed boot (SDO abort, timeout, wrong device
 type, PDO map that does not match), an EMCY, a boot-up message or another NMT state in a heartbeat after
@@ -37,7 +41,9 @@ from cranegw.protocol.base import (
     DRIVE_STATUS,
     HEARTBEAT,
     HEARTBEAT_TIMEOUT_PERIODS,
+    HOIST,
     POSITION,
+    ROPE,
     SWING,
     AxisCommand,
     CommandError,
@@ -54,7 +60,9 @@ from cranegw.protocol.canopen import objects as co
 from cranegw.protocol.canopen.boot import BOOT_UP, NMT, OPERATIONAL, SDO, BootFailure, NodeBoot, Step
 from cranegw.protocol.canopen.check import canopen_problems
 from cranegw.protocol.canopen.nodes import (
+    CSP_MODE,
     CST_MODE,
+    CSV_MODE,
     DriveScaling,
     NodeError,
     NodeSpec,
@@ -66,6 +74,7 @@ from cranegw.protocol.canopen.sdo import SdoFailure, SdoRequest
 
 OE, SOD, QSA, FAULT = "OPERATION ENABLED", "SWITCH ON DISABLED", "QUICK STOP ACTIVE", "FAULT"
 _I16 = 32767
+_I32 = 2**31 - 1
 _EMCY = struct.Struct("<HB")
 
 
@@ -96,8 +105,11 @@ class _Drive:
     def __init__(self, node: _Node, cfg: Config):
         self.node = node
         self.cfg = getattr(cfg.canopen, node.spec.section)
-        self.force_limit_n = axis_controller(cfg, node.spec.axis).force_limit_n
+        self.mode = node.spec.mode
+        # an axis's force limit bounds its torque; the hoist's (velocity, position) has none of the gateway's
+        self.force_limit_n = axis_controller(cfg, node.spec.axis).force_limit_n if self.mode is CST_MODE else None
         self.rpdo: Pdo = node.spec.rpdos[0]
+        self.target = 0                                  # the RPDO's setpoint last sent (counts)
         self.scaling: DriveScaling | None = None        # once 0x6076 is read
         self.limit_permille = 0
         self.max_torque = 0
@@ -118,10 +130,35 @@ class _Drive:
         if not value or value <= 0:
             return f"motor rated torque 0x6076 = {value}: must be positive"
         self.scaling = DriveScaling.of(self.cfg, value)
+        if self.force_limit_n is None:
+            self.max_torque = self.cfg.max_torque_permille or 0
+            return None
         self.max_torque = self.scaling.max_torque_permille(self.cfg, self.force_limit_n)
         force_limit = math.floor(self.scaling.permille(self.force_limit_n) + 1e-9)
         self.limit_permille = min(self.max_torque, force_limit, _I16)
         return None
+
+    def setpoint(self, command: AxisCommand | HoistCommand) -> int:
+        """RPDO1's setpoint this tick: the target torque (‰, CST) or velocity (increments/s, CSV), zero unless
+        enabled in Operation enabled; the target position (increments, CSP) always, the held rope included."""
+        if isinstance(command, AxisCommand):         # an axis's drive, in CST
+            force = command.force_n
+            if not math.isfinite(force):
+                raise CommandError(f"force {force!r} N is not finite")
+            if not (command.enable and self.scaling is not None and self.state == OE):
+                return 0
+            return max(-self.limit_permille, min(self.limit_permille, round(self.scaling.permille(force))))
+        value = command.setpoint
+        unit = "m/s" if self.mode is CSV_MODE else "m"
+        if not math.isfinite(value):
+            raise CommandError(f"hoist setpoint {value!r} {unit} is not finite")
+        if self.mode is CSV_MODE and not (command.enable and self.state == OE):
+            return 0
+        counts = round(value * self.node.per_m)
+        if abs(counts) > _I32:
+            raise CommandError(f"hoist setpoint {value:g} {unit} is {counts} increments: beyond the I32 range of "
+                               f"0x{self.rpdo.entries[1].variable.index:04X}")
+        return counts
 
     def fault_text(self) -> str:
         if self.error_code is not None:
@@ -150,6 +187,7 @@ class CanopenProtocol(DriveProtocol):
         # the drives in the order of the axes, as the gateway's commands come
         self._axis_drives = [next(d for d in self.drives.values() if d.node.spec.axis == axis)
                              for axis in axis_names(cfg)]
+        self._hoist_drive = next((d for d in self.drives.values() if d.node.spec.axis == HOIST), None)
         self.sync_from_tick = cfg.daemon.tick_source != "sync"
         self.sync_id = None if self.sync_from_tick else co.SYNC_ID
         self.heartbeat_id = co.HEARTBEAT_BASE + co_cfg.master_node_id
@@ -183,6 +221,9 @@ class CanopenProtocol(DriveProtocol):
                 if what == "position":
                     label = spec.label if spec.role == "encoder" else f"{spec.label} position actual"
                     specs.append(InputSpec(name, POSITION, spec.axis, label, None, 1.0 / node.per_m, ("position_m",)))
+                elif what == "rope":
+                    specs.append(InputSpec(name, ROPE, HOIST, f"{spec.label} rope length", None,
+                                           1.0 / node.per_m, ("rope_length_m",)))
                 elif what == "swing":
                     quantities = ("swing_angle_rad", "swing_angle_y_rad")[:len(spec.tpdos[0].entries)]
                     specs.append(InputSpec(name, SWING, None, spec.label, None, 0.0, quantities))
@@ -228,10 +269,12 @@ class CanopenProtocol(DriveProtocol):
                 self._write(spec, co.ABORT_CONNECTION_OPTION, 0, drive.cfg.abort_connection_option),
                 self._write(spec, co.QUICK_STOP_OPTION, 0, drive.cfg.quick_stop_option),
             ]
-            if mode is CST_MODE:       # the torque scaling: force ↔ ‰ of the rated torque, clamped at 0x6072
-                steps += [self._read(spec, co.RATED_TORQUE, 0, drive.rated),
-                          Step(SDO, "write 0x6072 (max torque)",
-                               request=lambda: SdoRequest(spec.variable(co.MAX_TORQUE), drive.max_torque))]
+            # the torque scaling: force ↔ ‰ of the rated torque (the hoist's: the rope tension of its torque
+            # actual); an axis's torque clamped at 0x6072, the hoist's only when configured
+            steps.append(self._read(spec, co.RATED_TORQUE, 0, drive.rated))
+            if mode is CST_MODE or drive.cfg.max_torque_permille is not None:
+                steps.append(Step(SDO, "write 0x6072 (max torque)",
+                                  request=lambda: SdoRequest(spec.variable(co.MAX_TORQUE), drive.max_torque)))
             steps.append(self._read(spec, co.MODES_OF_OPERATION_DISPLAY, 0, lambda v: None if v == mode.value else
                                     f"modes of operation display 0x6061 = {v}: the drive did not take "
                                     f"{mode.name.lower()} ({mode.value})"))
@@ -347,6 +390,8 @@ class CanopenProtocol(DriveProtocol):
         drive = self.drives[spec.node_id]
         if pdo.number == 2:
             drive.position_m, drive.velocity_m_s = values[0] / node.per_m, values[1] / node.per_m
+            if "rope" in spec.inputs:
+                return Sample(spec.inputs["rope"], {"rope_length_m": drive.position_m}, None, "ok")
             name = spec.inputs.get("position")
             return None if name is None else Sample(name, {"position_m": drive.position_m}, None, "ok")
         return self._drive_status(now, drive, values[0], values[1])
@@ -446,8 +491,10 @@ class CanopenProtocol(DriveProtocol):
         node.operational = True
         drive = self.drives.get(node.spec.node_id)
         extra = ""
-        if drive is not None and drive.scaling is not None:
+        if drive is not None and drive.scaling is not None and drive.force_limit_n is not None:
             extra = f"; max torque {drive.max_torque} ‰, command limit {drive.limit_permille} ‰"
+        elif drive is not None:
+            extra = f"; {drive.mode.name.lower()}"
         done = "configured" if self.cfg.canopen.pdo_setup == "configure" else "checked"
         self._note(now, f"{node.spec.label}: operational (PDOs {done}{extra})", {"node": node.spec.node_id})
 
@@ -515,6 +562,11 @@ class CanopenProtocol(DriveProtocol):
         for drive, command in zip(self._axis_drives, commands, strict=True):
             if drive.node.started:
                 out.append(self._rpdo(now, drive, command))
+        if self._hoist_drive is not None:
+            if hoist is None:
+                raise ValueError("a crane with a hoist needs a hoist command every tick")
+            if self._hoist_drive.node.started:
+                out.append(self._rpdo(now, self._hoist_drive, hoist))
         for node in self.nodes.values():
             self._boot_frames(now, node, out)
         for drive in self.drives.values():
@@ -555,18 +607,13 @@ class CanopenProtocol(DriveProtocol):
         else:
             out.append(Frame(co.SDO_RX_BASE + node.spec.node_id, payload))
 
-    def _rpdo(self, now: float, drive: _Drive, command: AxisCommand) -> Frame:
-        force = command.force_n
-        if not math.isfinite(force):
-            raise CommandError(f"force {force!r} N is not finite")
-        permille = 0
-        if command.enable and drive.scaling is not None and drive.state == OE:
-            limit = drive.limit_permille
-            permille = max(-limit, min(limit, round(drive.scaling.permille(force))))
+    def _rpdo(self, now: float, drive: _Drive, command: AxisCommand | HoistCommand) -> Frame:
+        target = drive.setpoint(command)
         controlword = self._controlword(now, drive, command)
-        return Frame(drive.rpdo.cob_id, drive.rpdo.layout.pack(controlword, permille))
+        drive.target = target
+        return Frame(drive.rpdo.cob_id, drive.rpdo.layout.pack(controlword, target))
 
-    def _controlword(self, now: float, drive: _Drive, command: AxisCommand) -> int:
+    def _controlword(self, now: float, drive: _Drive, command: AxisCommand | HoistCommand) -> int:
         """The next CiA 402 transition towards what the gateway wants, by python canopen's table; a fault is
         reset only on the operator's request (the rising edge of bit 7)."""
         state = drive.state
@@ -615,8 +662,10 @@ class CanopenProtocol(DriveProtocol):
         return sorted(ids)
 
     def stop(self, now: float) -> list[Frame]:
-        """At shut-down: a disabled drive (disable voltage, zero torque), then every node pre-operational."""
-        out = [Frame(d.rpdo.cob_id, d.rpdo.layout.pack(0, 0)) for d in self.drives.values() if d.node.started]
+        """At shut-down: a disabled drive (disable voltage, zero torque or speed; in CSP the last target position),
+        then every node pre-operational."""
+        out = [Frame(d.rpdo.cob_id, d.rpdo.layout.pack(0, d.target if d.mode is CSP_MODE else 0))
+               for d in self.drives.values() if d.node.started]
         if self.sync_from_tick:
             out.append(Frame(co.SYNC_ID, b""))
         out += [Frame(co.NMT_ID, bytes((co.NMT_COMMANDS["PRE-OPERATIONAL"], node_id))) for node_id in self.nodes]
