@@ -31,8 +31,10 @@ CANopen nodes only (`node` names the node ID; the simulated nodes act on them, s
 
 Common keys: `role` (DBC: encoder, swing, status, drive_heartbeat; CANopen: encoder, swing, status,
 drive_position, drive_heartbeat, encoder_heartbeat, swing_heartbeat; on a two-axis crane the bridge_ twins
-of the axis roles; none: every frame), `at` (node time at which the fault starts; none: at once). Counts
-default to 1, bits to 1. Numbers may be hexadecimal (0x…) for `code`, `index`, `subindex` and `value`.
+of the axis roles; with a hoist, DBC: hoist_encoder, hoist_status; CANopen: hoist_status = the hoist drive's
+TPDO1, hoist_encoder = its TPDO2 (the rope length), hoist_drive_heartbeat; none: every frame), `at` (node
+time at which the fault starts; none: at once). Counts default to 1, bits to 1. Numbers may be hexadecimal
+(0x…) for `code`, `index`, `subindex` and `value`.
 """
 
 from __future__ import annotations
@@ -52,7 +54,8 @@ DBC_ROLES = ("encoder", "swing", "status", "drive_heartbeat", "bridge_encoder", 
              "bridge_drive_heartbeat", "hoist_encoder", "hoist_status")
 CANOPEN_ROLES = ("encoder", "swing", "status", "drive_position", "drive_heartbeat", "encoder_heartbeat",
                  "swing_heartbeat", "bridge_encoder", "bridge_status", "bridge_drive_position",
-                 "bridge_drive_heartbeat", "bridge_encoder_heartbeat")
+                 "bridge_drive_heartbeat", "bridge_encoder_heartbeat", "hoist_status", "hoist_encoder",
+                 "hoist_drive_heartbeat")
 ROLES = tuple(dict.fromkeys(DBC_ROLES + CANOPEN_ROLES))
 CAN_ERR_PROT, CAN_ERR_BUSERROR, CAN_ERR_BUSOFF, CAN_ERR_RESTARTED = 0x008, 0x080, 0x040, 0x100
 STANDARD_IDS = 0x800

@@ -1,6 +1,9 @@
 """The simulated CANopen crane: per axis a CiA 402 drive and a CiA 406 encoder, and a CiA 410 swing sensor, on
 canopen's `LocalNode`, around one crane model (`sim_drive.plant`: the 3-D crane on two axes, whose y the
-bridge drive moves and whose θy the swing sensor reports as its lateral slope 0x6020).
+bridge drive moves and whose θy the swing sensor reports as its lateral slope 0x6020). A crane with a hoist
+has a CiA 402 hoist drive too (`SimHoist402`): in cyclic synchronous velocity or position it drives the
+model's `HoistDrive` while Operation enabled and holds the rope otherwise (its brake); its position actual
+0x6064 is the rope length, its torque actual 0x6077 the rope tension.
 
 Each node has its EDS as object dictionary, canopen's SDO server and NMT slave (boot-up, heartbeat from
 0x1017, NMT commands), canopen's EMCY producer and PDO maps (read from its own object dictionary at NMT
@@ -36,6 +39,7 @@ from canopen.sdo.exceptions import SdoAbortedError
 
 from cranegw.config import Config, axis_names
 from cranegw.core.sensors import Measurement
+from cranegw.protocol.base import HOIST
 from cranegw.protocol.canopen import objects as co
 from cranegw.protocol.canopen.nodes import DriveScaling, NodeSpec, crane_nodes, input_name
 from sim_drive.canopen.cia402 import FAULT, Cia402
@@ -216,6 +220,8 @@ class SimNode:
 class SimDrive402(SimNode):
     """The CiA 402 drive in cyclic synchronous torque, moving the crane model."""
 
+    modes: tuple[int, ...] = (co.CST,)       # the modes of operation 0x6060 it takes
+
     def __init__(self, network: FrameNetwork, spec: NodeSpec, cfg: Config, master_node_id: int):
         super().__init__(network, spec)
         self.cfg = cfg
@@ -253,8 +259,8 @@ class SimDrive402(SimNode):
                 self.error_register = 0
                 self.local.emcy.reset()
         elif index == co.MODES_OF_OPERATION:
-            if value not in (0, co.CST):
-                raise SdoAbortedError(VALUE_RANGE_EXCEEDED)     # the simulated drive has CST only
+            if value not in (0, *self.modes):
+                raise SdoAbortedError(VALUE_RANGE_EXCEEDED)     # a mode the simulated drive does not run
             self.mode = value
         elif index == co.QUICK_STOP_OPTION:
             self.device.quick_stop_option = value
@@ -273,12 +279,16 @@ class SimDrive402(SimNode):
 
     def parameters(self) -> None:
         self.max_torque = self.value(co.MAX_TORQUE)
-        self.target_torque = self.value(co.TARGET_TORQUE)
-        self.torque_offset = self.value(TORQUE_OFFSET)
         rated = self.value(co.RATED_TORQUE)
         self.scaling = DriveScaling.of(self.drive_cfg, rated) if rated > 0 else None
         self.mode = self.value(co.MODES_OF_OPERATION)
         self.device.quick_stop_option = self.value(co.QUICK_STOP_OPTION)
+        self.setpoints()
+
+    def setpoints(self) -> None:
+        """The cyclic setpoints of its modes, from the (restored) object dictionary: target torque and offset."""
+        self.target_torque = self.value(co.TARGET_TORQUE)
+        self.torque_offset = self.value(TORQUE_OFFSET)
 
     def torque_permille(self) -> float:
         if not self.device.torque_on or self.mode != co.CST:
@@ -343,6 +353,69 @@ class SimDrive402(SimNode):
             super().inject(fault)
 
 
+class SimHoist402(SimDrive402):
+    """The hoist's CiA 402 drive on the rope drum: in cyclic synchronous velocity (target velocity 0x60FF,
+    increments/s) or position (target position 0x607A, increments) it drives the model's `HoistDrive` from each
+    SYNC while Operation enabled, and holds the rope (its brake) otherwise. It takes the mode of `hoist.drive`
+    only (the model's). Its position actual 0x6064 is the rope length, its velocity actual 0x606C the rope
+    speed, its torque actual 0x6077 the rope tension in ‰ of the rated force 0x6076 (held by the brake when
+    disabled, so reported then too)."""
+
+    def __init__(self, network: FrameNetwork, spec: NodeSpec, cfg: Config, master_node_id: int, plant: Plant):
+        super().__init__(network, spec, cfg, master_node_id)
+        self.plant = plant
+        self.modes = (co.CSV,) if cfg.hoist.drive == "velocity" else (co.CSP,)
+        self.per_m = self.drive_cfg.increments_per_m
+        self.target_velocity = self.target_position = 0
+        self.driving = False         # the model has the drive's target (else the brake holds)
+        model = plant.model
+        self.live.update({
+            (co.POSITION_ACTUAL, 0): lambda: round(model.rope_length * self.per_m),
+            (co.VELOCITY_ACTUAL, 0): lambda: round(model.rope_rate * self.per_m),
+        })
+
+    def _write(self, index: int, subindex: int, od: Any, data: bytes) -> None:
+        super()._write(index, subindex, od, data)
+        if index == co.TARGET_VELOCITY:
+            self.target_velocity = od.decode_raw(data)
+        elif index == co.TARGET_POSITION:
+            self.target_position = od.decode_raw(data)
+
+    def setpoints(self) -> None:
+        """Target velocity and target position."""
+        self.target_velocity = self.value(co.TARGET_VELOCITY)
+        self.target_position = self.value(co.TARGET_POSITION)
+
+    def torque_permille(self) -> float:
+        if self.scaling is None:
+            return 0.0
+        return max(-32768.0, min(32767.0, self.scaling.permille(self.plant.model.rope_tension())))
+
+    def apply_rpdo(self, now: float) -> bool:
+        """SYNC: the RPDO's controlword and target take effect, and the model gets the target (or holds)."""
+        applied = super().apply_rpdo(now)
+        model = self.plant.model
+        if self.device.torque_on and self.mode in self.modes:
+            target = self.target_velocity if self.mode == co.CSV else self.target_position
+            model.hoist.command(model.t, target / self.per_m)
+            self.driving = True
+        else:
+            self.hold()
+        return applied
+
+    def hold(self) -> None:
+        model = self.plant.model
+        model.hoist.hold(model.rope_length)
+        self.driving = False
+
+    def watchdog(self, now: float) -> None:
+        """The drive's watchdogs, and the brake at once when it left Operation enabled between SYNCs (a trip,
+        its own quick stop on the gateway's heartbeat lost)."""
+        super().watchdog(now)
+        if self.driving and not self.device.torque_on:
+            self.hold()
+
+
 class SimEncoder406(SimNode):
     """The CiA 406 encoder of the axis `axis_index` (the crane's order of axes)."""
 
@@ -402,9 +475,13 @@ class CanopenCrane:
         self.network = FrameNetwork()
         self.nodes: dict[int, SimNode] = {}
         self.drives: dict[str, SimDrive402] = {}      # axis → its drive
+        self.hoist: SimHoist402 | None = None
         for spec in crane_nodes(cfg):
-            if spec.role == "drive":
-                node: SimNode = SimDrive402(self.network, spec, cfg, cfg.canopen.master_node_id)
+            if spec.role == "drive" and spec.axis == HOIST:
+                node: SimNode = SimHoist402(self.network, spec, cfg, cfg.canopen.master_node_id, self.plant)
+                self.hoist = node
+            elif spec.role == "drive":
+                node = SimDrive402(self.network, spec, cfg, cfg.canopen.master_node_id)
                 self.drives[spec.axis] = node
             elif spec.role == "encoder":
                 node = SimEncoder406(self.network, spec, cfg, self.axes.index(spec.axis))
@@ -510,13 +587,15 @@ class CanopenCrane:
     def fault_targets(self) -> FrameTargets:
         """The roles a fault can aim at: the trolley's by the gateway's input names (`status`, `encoder`, …),
         the bridge's prefixed (`bridge_status`, `bridge_drive_position`, …), the drive's TPDO2 as
-        `drive_position`."""
+        `drive_position`; the hoist drive's as `hoist_status`, `hoist_encoder` (its TPDO2, the rope length),
+        `hoist_drive_heartbeat`."""
         roles: dict[str, int] = {}
         for node in self.nodes.values():
             spec = node.spec
             heartbeat = co.HEARTBEAT_BASE + spec.node_id
-            if spec.role == "drive":
-                pairs = (("status", spec.tpdos[0].cob_id), ("drive_position", spec.tpdos[1].cob_id),
+            if spec.role == "drive":     # the hoist's TPDO2 is its rope length: hoist_encoder
+                position = "encoder" if spec.axis == HOIST else "drive_position"
+                pairs = (("status", spec.tpdos[0].cob_id), (position, spec.tpdos[1].cob_id),
                          ("drive_heartbeat", heartbeat))
             elif spec.role == "encoder":
                 pairs = (("encoder", spec.tpdos[0].cob_id), ("encoder_heartbeat", heartbeat))
