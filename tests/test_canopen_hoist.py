@@ -255,6 +255,57 @@ def test_commands_lost_at_the_hoist_drive_trip_its_rpdo_watchdog_and_its_brake_h
     _every_drive_zero_or_held(rig)
 
 
+def test_a_boot_up_message_of_the_hoist_drive_mid_run_faults_and_it_is_booted_again():
+    rig = _moving()
+    rig.inject("reboot", node=6)
+    assert rig.fault_after(0.05) == f"{HOIST_DRIVE}: boot-up message mid-run (NMT state change: the node restarted)"
+    rig.run(0.3)
+    assert rig.state is GatewayState.FAULT and abs(rig.drive.model.rope_rate) < 1e-6
+    assert rig.run_until(lambda: rig.gw.protocol.nodes[6].operational, 1.0)
+    rig.run(0.3)
+    assert rig.request("reset")["ok"] and rig.run_until(lambda: rig.state is GatewayState.DISABLED, 0.5)
+    assert rig.request("enable")["ok"]
+    assert rig.run_until(lambda: rig.state is GatewayState.HOLDING, 0.5), rig.gw.fault
+
+
+def test_an_nmt_state_change_of_the_hoist_drive_faults():
+    # its TPDOs stop at once, its heartbeat comes every 50 ms: let the heartbeat be what tells
+    rig = _moving(with_overrides(VELOCITY, canopen={"tpdo_missing_fault_after": 100},
+                                 daemon={"encoder_timeout_periods": 30}))
+    rig.inject("preop", node=6)
+    assert rig.fault_after(0.1) == f"{HOIST_DRIVE}: NMT state change to PRE-OPERATIONAL (expected OPERATIONAL)"
+
+
+def test_the_gateway_heartbeat_lost_at_the_hoist_drive_quick_stops_it_and_its_brake_holds():
+    rig = _moving()
+    rig.block_heartbeat = True
+    assert "EMCY 0x8130 heartbeat or life-guard error" in rig.fault_after(0.3)
+    rig.run(0.05)
+    assert [struct.unpack_from("<H", d)[0] for d in rig.got(co.EMCY_BASE + 6)] == [0x8130]   # its own EMCY
+    assert rig.drive.hoist.device.state == SOD
+    _every_drive_zero_or_held(rig)
+
+
+def test_another_node_sending_the_hoist_rpdo_is_a_masquerade():
+    rig = _moving()
+    assert rig.gw.on_frame(rig.t, HOIST_RPDO, bytes(6)) == "masquerade"
+    assert rig.gw.fault.startswith(f"masquerade: a frame with the ID 0x206 of the RPDO of {HOIST_DRIVE}")
+    _every_drive_zero_or_held(rig)
+
+
+@pytest.mark.parametrize("fault, keys, expected", [
+    ("device_type", {"node": 6, "value": 0x00080196}, f"{HOIST_DRIVE}: boot refused: wrong device type 0x00080196 "
+                                                      "(profile 406), expected 0x00020192 (profile 402"),
+    ("pdo_map", {"node": 6}, f"{HOIST_DRIVE}: boot refused: TPDO1 (0x186) mapping 0x1A00:00 (number of objects) "
+                             "is 1, expected 2"),
+])
+def test_a_boot_failure_of_the_hoist_drive_refuses_to_start_naming_it(fault, keys, expected):
+    rig = Rig(VELOCITY, faults=((fault, keys),))
+    message = rig.fault_after(1.0)
+    assert message.startswith(expected), message
+    assert bytes((0x01, 6)) not in rig.sent(co.NMT_ID) and not rig.request("enable")["ok"]
+
+
 def test_a_slack_rope_reported_by_the_hoist_drives_torque_actual_faults():
     rig = Rig(with_overrides(VELOCITY, sim={"payload_mass_kg": 0.1})).booted()
     assert rig.gw.inputs["hoist_status"].values["actual_force_n"] == pytest.approx(0.1 * 9.8, abs=0.05)
