@@ -9,6 +9,7 @@ virtual bus and the log (tests/test_hoist_can.py holds the DBC twins of these te
 
 from __future__ import annotations
 
+import asyncio
 import json
 import struct
 from pathlib import Path
@@ -16,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from cranegw.analysis import replay
+from cranegw.cli.demo import run_demo
 from cranegw.cli.main import main as cli_main
 from cranegw.config import Config, config_from_mapping, config_to_mapping, load_config, with_overrides
 from cranegw.gateway import GatewayState
@@ -196,6 +198,14 @@ def test_a_combined_move_lifts_while_travelling_and_settles_trolley_and_rope_wit
     assert max(swing) < 0.0087     # 0.5°
 
 
+def test_lift_travel_lower_reaches_its_second_rope_target_as_the_travel_ends():
+    rig = Rig(VELOCITY).moving({"trolley": 0.6, "hoist": [0.45, 0.75]})
+    assert rig.run_until(lambda: rig.state is GatewayState.HOLDING, 25.0), rig.gw.fault
+    ropes = [r["rope_length_m"] for r in rig.records]
+    assert min(ropes) < 0.46 and ropes[-1] == pytest.approx(0.75, abs=1e-3)
+    assert rig.records[-1]["trolley_position_m"] == pytest.approx(0.6, abs=1e-3)
+
+
 def test_the_hoist_rpdo_is_described_per_object_for_the_log():
     rig = _moving()
     data = rig.sent(HOIST_RPDO)[-1]
@@ -329,3 +339,15 @@ def test_the_canopen_hoist_demo_settles_within_1_mm_and_its_log_reruns_bit_for_b
     assert rerun.ticks > 2000 and rerun.differing == 0, rerun.first_difference
     changed = replay.rerun(files, with_overrides(cfg, hoist={"position_gain_per_s": 11.0}))
     assert changed.differing > 0
+
+
+@pytest.mark.slow
+@MODES
+def test_the_canopen_hoist_demo_reproduces_the_dbc_hoist_demos_indices_within_5_percent(cfg):
+    dbc = with_overrides(cfg, protocol="dbc")
+    ours = asyncio.run(run_demo(cfg, (0.6,), hoist=(0.4,))).metrics.as_dict()
+    theirs = asyncio.run(run_demo(dbc, (0.6,), hoist=(0.4,))).metrics.as_dict()
+    for key in ("xf_m", "theta_max_deg", "ts_s", "force_max_n", "force_sq_integral_n2s"):     # Table I's columns
+        assert ours[key] == pytest.approx(theirs[key], rel=0.05), key
+    assert ours["rope_length_min_m"] == pytest.approx(theirs["rope_length_min_m"], abs=1e-3)
+    assert abs(ours["residual_swing_deg"] - theirs["residual_swing_deg"]) <= 0.02
