@@ -102,6 +102,42 @@ def test_canopens_own_basenode402_enables_the_simulated_drive_in_cst_and_a_targe
             network.disconnect()
 
 
+def test_canopens_own_basenode402_runs_the_simulated_hoist_drive_in_csv_and_a_target_velocity_lifts():
+    # the same standard master on the hoist drive (node 6): cyclic synchronous velocity, 0x60FF in increments/s
+    cfg = with_overrides(CANOPEN, hoist={"drive": "velocity"}, sim={"watchdog_periods": 100.0})
+    channel = f"bn402-hoist-{uuid.uuid4().hex[:8]}"
+    with DriveThread(cfg, channel) as drive:
+        network = canopen.Network()
+        network.connect(interface="virtual", channel=channel, receive_own_messages=False)
+        try:
+            node = BaseNode402(6, cfg.canopen.hoist_drive.eds)
+            network.add_node(node)
+            node.nmt.send_command(0x80)
+            node.setup_402_state_machine()
+            node.nmt.state = "OPERATIONAL"
+            network.sync.start(cfg.daemon.period_s)
+            node.rpdo[1].start(cfg.daemon.period_s)
+            node.op_mode = "CYCLIC SYNCHRONOUS VELOCITY"
+            assert node.op_mode == "CYCLIC SYNCHRONOUS VELOCITY"
+            node.state = "OPERATION ENABLED"
+            assert node.state == "OPERATION ENABLED"
+            model = drive.shell.node.model
+            l0 = model.rope_length
+            node.rpdo[1]["Target velocity"].raw = -5000          # −0.05 m/s at 100000 increments per m: lifting
+            deadline = time.monotonic() + 10.0
+            while l0 - model.rope_length < 0.01 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert l0 - model.rope_length >= 0.01, "the rope did not shorten"
+            assert node.tpdo[2]["Position actual value"].raw < round(l0 * 100000)
+            assert node.tpdo[1]["Torque actual value"].raw > 0   # the rope tension, ‰ of the rated 50 N
+            node.state = "SWITCH ON DISABLED"
+            time.sleep(0.2)
+            assert abs(model.rope_rate) < 1e-3                   # the brake holds
+        finally:
+            network.sync.stop()
+            network.disconnect()
+
+
 def _lockstep(cfg: Config = CANOPEN) -> Config:
     return with_overrides(cfg, daemon={"tick_source": "lockstep"})
 
