@@ -160,6 +160,14 @@ def test_a_configured_hoist_max_torque_is_written_and_a_drive_without_csv_is_ref
     assert bytes((0x01, 6)) not in rig.sent(co.NMT_ID) and not rig.request("enable")["ok"]
 
 
+def test_with_pdo_setup_check_the_hoist_drives_rpdo1_must_already_map_its_modes_setpoint():
+    check = {"canopen": {"pdo_setup": "check"}}
+    assert not Rig(with_overrides(VELOCITY, **check)).booted().gw.fault     # the EDS's map: 0x60FF
+    rig = Rig(with_overrides(POSITION, **check))
+    assert rig.fault_after(1.0).startswith(f"{HOIST_DRIVE}: boot refused: RPDO1 (0x206) mapping 0x1600:02 is "
+                                           "0x60FF0020, expected 0x607A0020")
+
+
 # ---- the move -------------------------------------------------------------------------------------------
 
 def test_enabling_waits_for_the_hoist_drive_and_holds_the_rope_meanwhile():
