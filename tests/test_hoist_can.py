@@ -209,7 +209,7 @@ def test_move_with_a_hoist_target_over_the_control_socket_waits_for_rope_and_tro
         d.wait_until(lambda: all(slot.received_at is not None for slot in d.daemon.gateway.inputs.values()), 20.0,
                      "sensor and drive status frames")
         assert run_cli("enable", "--socket", str(sock))[0] == 0
-        code, out, err = run_cli("move", "0.5", "--hoist", "0.5", "--wait", "--timeout", "60", "--socket", str(sock))
+        code, _, err = run_cli("move", "0.5", "--hoist", "0.5", "--wait", "--timeout", "60", "--socket", str(sock))
         assert code == 0, err
         status = d.call(lambda: d.daemon.request("status"))
         assert status["state"] == "HOLDING" and status["settled"]
@@ -228,7 +228,7 @@ def test_a_lost_swing_sensor_while_hoisting_continues_on_the_model_swing_on_the_
     rig.run(3.0)
     # the model swing follows the true one on the shortening rope (on the start length it is off by 7 mrad)
     error = [abs(r["swing_angle_rad"] - angle) for r, (_, _, angle) in zip(rig.records[lost_at + 5:],
-                                                                           rig.drive_trace[lost_at + 5:])]
+                                                                           rig.drive_trace[lost_at + 5:], strict=True)]
     assert max(error) < 1e-3
     assert rig.run_until(lambda: rig.state is GatewayState.HOLDING, 20.0)
     assert rig.gw.swing_loss.active and rig.gw.fault is None
