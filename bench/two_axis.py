@@ -5,7 +5,8 @@
 Closed loop (a PD controller per axis driving the 3-D crane model through the simulated sensors), 20 s per
 run. Scenarios change the plant only; the planners keep believing the nominal crane:
 - diagonal: the 0.6 m × 0.4 m move;
-- pure x: a 0.6 m move of the trolley alone, beside the same move on the one-axis crane (config/paper.yaml)
+- pure x: a 0.6 m move of the trolley alone, beside the same move on the one-axis crane (config/two-axis.yaml
+  without its bridge: the same crane, gains and control law)
   with its swing frame mapped without the rate: the two-axis SwingAngles frame carries both angles and no
   rates, so the gateway differentiates the angle, and sun-fang-measured feeds that rate back;
 - retarget off the line: the diagonal, retargeted at 3 s to (0.3 m, 0.7 m); its path deviation is measured
@@ -30,13 +31,14 @@ import numpy as np
 
 from bench import command_line
 from cranegw.analysis.simulation import SimulationResult, simulate
-from cranegw.config import Config, load_config, with_overrides
+from cranegw.config import Config, config_from_mapping, config_to_mapping, load_config, with_overrides
 from cranegw.core.metrics import format_value, path_deviation
 from cranegw.protocol.dbc.roles import DEFAULT_ROLES
 
 ROOT = Path(__file__).resolve().parents[1]
 TWO = load_config(ROOT / "config" / "two-axis.yaml")
-ONE = load_config(ROOT / "config" / "paper.yaml")
+ONE = config_from_mapping({k: v for k, v in config_to_mapping(TWO).items() if k != "axes"},
+                          "config/two-axis.yaml without its bridge")
 ONE_WITHOUT_RATE = with_overrides(ONE, frames={"roles": {**DEFAULT_ROLES, "swing": {
     "message": "SwingAngle", "signals": {"swing_angle_rad": "SwingAngle", "counter": "SwingAngleCounter",
                                          "crc": "SwingAngleCrc"}}}})
@@ -109,8 +111,8 @@ def main() -> int:
             print(f"| {scenario} | {planner} | {1000 * m.final_error_m:.3f} | {m.theta_max_deg:.2f} | "
                   f"{format_value(m.ts_s, 2)} | {m.residual_swing_deg:.3f} | {1000 * dev:.2f} ({share:.2f} %) | "
                   f"{1000 * planned:.2f} |")
-    print("\nThe pure-x move against the same move on the one-axis crane (config/paper.yaml, its swing frame "
-          "mapped without the rate, as the two-axis SwingAngles frame has none):\n")
+    print("\nThe pure-x move against the same move on the one-axis crane (config/two-axis.yaml without its bridge, "
+          "its swing frame mapped without the rate, as the two-axis SwingAngles frame has none):\n")
     print("| planner | θmax two-axis / one-axis (°) | ts (s) | Fa,max (N) | largest difference |")
     print("|---|---|---|---|---|")
     worst_match = 0.0
