@@ -44,6 +44,8 @@ BENCHES: list[tuple[str, str, list[str]]] = [
      []),
 ]
 KEPT_SECTION = "Soak"
+# sections written by hand from runs of their own (their commands inside), kept by a full run
+HAND_SECTIONS = ("Side by side with the landed code (issue 15's changes against stop 19)",)
 
 
 def machine() -> str:
@@ -119,13 +121,14 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     soak = kept_section(previous, KEPT_SECTION) or (f"## {KEPT_SECTION}\n\nNot run yet: "
                                                     "`python -m bench.soak --duration 3600`.\n")
+    by_hand = "".join(section + "\n" for title in HAND_SECTIONS if (section := kept_section(previous, title)))
     today = _today()
     DOC.write_text(
         "# Benchmarks\n\n"
         f"Written by `python -m bench` on {today}, in {total:.0f} s (goal, issue 8: the whole run under "
         f"10 minutes → {'met' if total < 600 else 'MISSED'}), on: {header}.\n"
         "Every figure below comes with the command that produced it; goals are stated as met or MISSED.\n\n"
-        + "\n".join(sections) + "\n" + soak, encoding="utf-8")
+        + "\n".join(sections) + "\n" + by_hand + soak, encoding="utf-8")
     print(f"wrote {DOC.relative_to(ROOT)}")
     return 0
 
