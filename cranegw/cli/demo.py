@@ -17,6 +17,7 @@ import can
 
 from cranegw.analysis.replay import record_metrics
 from cranegw.config import Config, axis_names, with_overrides
+from cranegw.control.commands import move_target
 from cranegw.core.metrics import MoveMetrics, PlanarMetrics, SettleRule
 from cranegw.daemon.daemon import GatewayDaemon
 from cranegw.gateway import GatewayState
@@ -77,17 +78,6 @@ class DemoResult:
     log_paths: list[Path]
 
 
-def move_target(cfg: Config, targets: tuple[float, ...], hoist: tuple[float, ...] = ()) -> Any:
-    """The `move` request's target: a number for one axis, else axis → m; with rope targets (m) a mapping that
-    names them under `hoist`."""
-    if not hoist and len(targets) == 1:
-        return targets[0]
-    named: dict[str, Any] = dict(zip(axis_names(cfg), targets, strict=True))
-    if hoist:
-        named["hoist"] = list(hoist)
-    return named
-
-
 async def run_demo(cfg: Config, targets: float | tuple[float, ...] = 0.6, duration_s: float = 15.0,
                    realtime: bool = False, log_dir: str | None = None, hoist: tuple[float, ...] = ()) -> DemoResult:
     """Enable, move to `targets` (one per axis; a number for one axis) with the rope to `hoist` (m, one or
@@ -116,7 +106,7 @@ async def run_demo(cfg: Config, targets: float | tuple[float, ...] = 0.6, durati
         _check(daemon.request("enable"))
         while daemon.gateway.state is GatewayState.ENABLING:
             await asyncio.sleep(cfg.daemon.period_s)
-        _check(daemon.request("move", move_target(cfg, targets, hoist)))
+        _check(daemon.request("move", move_target(axis_names(cfg), targets, hoist)))
         move_started.append(daemon.now())
         while daemon.now() - move_started[0] < duration_s:
             if daemon.gateway.state is GatewayState.FAULT:

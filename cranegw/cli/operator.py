@@ -15,7 +15,7 @@ from typing import Any, TextIO
 
 from cranegw.cli.exitcodes import ExitCode
 from cranegw.control.client import ControlClient, NoDaemon, default_socket
-from cranegw.control.commands import COMMANDS, TargetError, finite_metres
+from cranegw.control.commands import COMMANDS, TargetError, finite_metres, move_target
 
 WAIT_POLL_S = 0.05
 ENABLE_WAIT_S = 10.0      # the drive's own step timeouts (canopen.state_timeout_s, 0.5 s) fault well before
@@ -156,10 +156,7 @@ def _cmd_move(args: argparse.Namespace) -> int:
             print(f"cranegw: the crane has the axes {', '.join(names)}: give one target each", file=sys.stderr)
             return ExitCode.USAGE
         targets = dict(zip(names, args.target, strict=True))
-        if args.hoist:
-            reply = client.request("move", {**targets, "hoist": list(args.hoist)})
-        else:
-            reply = client.request("move", args.target[0] if len(names) == 1 else targets)
+        reply = client.request("move", move_target(names, args.target, args.hoist or ()))
         code = _report(reply, sys.stdout)
         if code != ExitCode.OK or not args.wait:
             return code

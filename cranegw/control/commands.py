@@ -69,3 +69,14 @@ def parse_target(value: Any, axes: Sequence[str]) -> tuple[float, ...]:
         raise TargetError(f"target must name the axes {', '.join(axes)}, e.g. "
                           + "{" + ", ".join(f'"{a}": 0.5' for a in axes) + "}")
     return (finite_metres(value),)
+
+
+def move_target(axes: Sequence[str], targets: Sequence[float], rope_lengths: Sequence[float] = ()) -> Any:
+    """The `move` request's target: a number for a one-axis crane, else axis → m; with rope targets (m) a
+    mapping that names them under `hoist`."""
+    if not rope_lengths and len(axes) == 1:
+        return targets[0]
+    named: dict[str, Any] = dict(zip(axes, targets, strict=True))
+    if rope_lengths:
+        named["hoist"] = list(rope_lengths)
+    return named
