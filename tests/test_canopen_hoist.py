@@ -10,18 +10,14 @@ virtual bus and the log (tests/test_hoist_can.py holds the DBC twins of these te
 from __future__ import annotations
 
 import asyncio
-import json
 import struct
 from pathlib import Path
 
 import pytest
 
-from cranegw.analysis import replay
 from cranegw.cli.demo import run_demo
-from cranegw.cli.main import main as cli_main
 from cranegw.config import Config, config_from_mapping, config_to_mapping, load_config, with_overrides
 from cranegw.gateway import GatewayState
-from cranegw.log.reader import log_files
 from cranegw.protocol.canopen import objects as co
 from cranegw.protocol.canopen.nodes import DriveScaling
 from cranegw.protocol.canopen.protocol import CanopenProtocol
@@ -331,23 +327,7 @@ def test_a_slack_rope_reported_by_the_hoist_drives_torque_actual_faults():
     assert "hoist: slack rope: tension" in rig.fault_after(0.1)
 
 
-# ---- the demo of the issue over the bus, its log --------------------------------------------------------
-
-def test_the_canopen_hoist_demo_settles_within_1_mm_and_its_log_reruns_bit_for_bit(capsys, tmp_path):
-    assert cli_main(["demo", "--protocol", "canopen", "--hoist", "0.4", "--target", "0.6", "--json", "--log-dir",
-                     str(tmp_path)]) == 0
-    out = json.loads(capsys.readouterr().out)
-    assert abs(out["final_error_m"]) <= 1e-3 and out["residual_swing_deg"] < 0.5
-    assert out["rope_length_min_m"] == pytest.approx(0.4, abs=1e-3) and out["rope_length_max_m"] == 0.75
-    assert out["hoist_m"] == [0.4] and out["hoist_drive"] == "velocity"
-    files = log_files([str(tmp_path)])
-    cfg = replay.config_of(files)
-    assert (cfg.protocol, cfg.hoist.drive) == ("canopen", "velocity")
-    rerun = replay.rerun(files, cfg)
-    assert rerun.ticks > 2000 and rerun.differing == 0, rerun.first_difference
-    changed = replay.rerun(files, with_overrides(cfg, hoist={"position_gain_per_s": 11.0}))
-    assert changed.differing > 0
-
+# ---- the demo over the bus beside the DBC path (its log reruns: tests/test_hoist_can.py) ----------------
 
 @pytest.mark.slow
 @MODES

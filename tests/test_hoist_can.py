@@ -180,17 +180,19 @@ def test_the_hoist_roles_are_required_and_canopen_accepts_a_hoist():
                             "hoist_drive_heartbeat": "heartbeat"}      # the DBC protocol's names, and a heartbeat
 
 
-def test_the_demo_of_the_issue_settles_within_1_mm_and_its_log_reruns_bit_for_bit(capsys, tmp_path):
-    assert cli_main(["demo", "--hoist", "0.4", "--target", "0.6", "--json", "--log-dir", str(tmp_path)]) == 0
+@pytest.mark.parametrize("protocol", ["dbc", "canopen"])
+def test_the_demo_of_the_issue_settles_within_1_mm_and_its_log_reruns_bit_for_bit(capsys, tmp_path, protocol):
+    assert cli_main(["demo", "--protocol", protocol, "--hoist", "0.4", "--target", "0.6", "--json", "--log-dir",
+                     str(tmp_path)]) == 0
     out = json.loads(capsys.readouterr().out)
     assert abs(out["final_error_m"]) <= 1e-3 and out["residual_swing_deg"] < 0.5
     assert out["rope_length_min_m"] == pytest.approx(0.4, abs=1e-3) and out["rope_length_max_m"] == 0.75
     assert out["hoist_m"] == [0.4] and out["hoist_drive"] == "velocity"
     files = log_files([str(tmp_path)])
     cfg = replay.config_of(files)
-    assert cfg.hoist.drive == "velocity"
+    assert (cfg.protocol, cfg.hoist.drive) == (protocol, "velocity")
     rerun = replay.rerun(files, cfg)
-    assert rerun.ticks > 2000 and rerun.differing == 0
+    assert rerun.ticks > 2000 and rerun.differing == 0, rerun.first_difference
     changed = replay.rerun(files, with_overrides(cfg, hoist={"position_gain_per_s": 11.0}))
     assert changed.differing > 0
     assert cli_main(["replay", str(tmp_path), "--json"]) == 0
