@@ -29,6 +29,7 @@ from devtools.viewers import channel_schemas, node_check, schema_problems, viola
 ROOT = Path(__file__).resolve().parents[1]
 TWO_AXIS = load_config(ROOT / "config/two-axis.yaml")
 CANOPEN = with_overrides(Config(), protocol="canopen")
+HOIST = load_config(ROOT / "config/hoist.yaml")
 
 
 @pytest.fixture(scope="module")
@@ -50,6 +51,14 @@ def canopen_dir(tmp_path_factory) -> Path:
     """A CANopen demo: boot by SDO, the CiA 402 handshake, every frame with the protocol's reading."""
     log_dir = tmp_path_factory.mktemp("viewer-canopen")
     asyncio.run(run_demo(CANOPEN, 0.6, 6.0, log_dir=str(log_dir)))
+    return log_dir
+
+
+@pytest.fixture(scope="module")
+def hoist_dir(tmp_path_factory) -> Path:
+    """A hoisting demo: the rope's fields in every tick record, the rope target among the events."""
+    log_dir = tmp_path_factory.mktemp("viewer-hoist")
+    asyncio.run(run_demo(HOIST, 0.6, 6.0, log_dir=str(log_dir), hoist=(0.4,)))
     return log_dir
 
 
@@ -104,10 +113,10 @@ def test_the_rule_check_refuses_what_the_viewers_refuse():
     assert problems({"oneOf": [{"title": "A", "const": 0}, {"title": "B", "const": 1}]}) == []
 
 
-@pytest.mark.parametrize("crane", ["one axis", "two axes", "CANopen"])
-def test_every_channel_schema_follows_the_viewers_rules(crane, demo_dir, two_axis_dir, canopen_dir):
+@pytest.mark.parametrize("crane", ["one axis", "two axes", "CANopen", "hoist"])
+def test_every_channel_schema_follows_the_viewers_rules(crane, demo_dir, two_axis_dir, canopen_dir, hoist_dir):
     cfg, log_dir = {"one axis": (Config(), demo_dir), "two axes": (TWO_AXIS, two_axis_dir),
-                    "CANopen": (CANOPEN, canopen_dir)}[crane]
+                    "CANopen": (CANOPEN, canopen_dir), "hoist": (HOIST, hoist_dir)}[crane]
     assert schema_problems(DROPS_SCHEMA) == []
     for topic, schema in channels(cfg).items():
         assert schema_problems(schema) == [], topic
@@ -119,13 +128,18 @@ def test_every_channel_schema_follows_the_viewers_rules(crane, demo_dir, two_axi
     assert in_file[LOG_TOPIC] == FOXGLOVE_LOG_SCHEMA and FOXGLOVE_LOG_SCHEMA["title"] == "foxglove.Log"
 
 
-@pytest.mark.parametrize("which", ["demo", "two-axis demo", "CANopen demo", "faults"])
-def test_every_message_validates_against_its_schema(which, demo_dir, two_axis_dir, canopen_dir, fault_dir):
+@pytest.mark.parametrize("which", ["demo", "two-axis demo", "CANopen demo", "hoisting demo", "faults"])
+def test_every_message_validates_against_its_schema(which, demo_dir, two_axis_dir, canopen_dir, hoist_dir,
+                                                    fault_dir):
     log_dir = {"demo": demo_dir, "two-axis demo": two_axis_dir, "CANopen demo": canopen_dir,
-               "faults": fault_dir}[which]
+               "hoisting demo": hoist_dir, "faults": fault_dir}[which]
     seen, failed, examples = violations(log_dir)
     assert failed == Counter() and examples == []
     assert seen[TICK_TOPIC] > 500 and seen[EVENT_TOPIC] == seen[LOG_TOPIC] > 3
+    if which == "hoisting demo":
+        ticks = [m for _, _, m in read_messages(log_dir, topics=[TICK_TOPIC])]
+        assert all({"rope_length_m", "planned_rope_length_m", "hoist_setpoint"} <= set(m) for m in ticks)
+        assert min(m["rope_length_m"] for m in ticks) < 0.41
     if which == "CANopen demo":
         # the frames carry the protocol's reading: a PDO's objects as a list, one type per field
         decoded = [f["decoded"] for _, _, m in read_messages(log_dir, topics=[FRAMES_TOPIC]) for f in m["frames"]
@@ -157,8 +171,9 @@ def test_events_are_log_lines_with_levels(fault_dir):
 
 # ------------------------------------------------------------------------------------- TypeScript readers
 
-def test_the_mcap_core_indexed_reader_reads_every_message_of_a_demo_log(demo_dir):
-    [path] = log_files(demo_dir)
+@pytest.mark.parametrize("which", ["demo", "hoisting demo"])
+def test_the_mcap_core_indexed_reader_reads_every_message_of_a_demo_log(which, demo_dir, hoist_dir):
+    [path] = log_files({"demo": demo_dir, "hoisting demo": hoist_dir}[which])
     ours = Counter(topic for topic, _, _ in read_raw_messages(path))
     report = node_check(path)
     assert {topic: counts["read"] for topic, counts in report["topics"].items()} == dict(ours)
