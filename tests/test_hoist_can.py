@@ -238,3 +238,12 @@ def test_a_lost_swing_sensor_while_hoisting_continues_on_the_model_swing_on_the_
     assert rig.records[-1]["rope_length_m"] == pytest.approx(0.4, abs=1e-3)
     true_swing = max(abs(angle) for _, _, angle in rig.drive_trace[-200:])
     assert true_swing < 0.0087     # 0.5°: the model swing on the moving rope was good enough to damp it
+
+
+def test_a_hoisting_move_naming_an_axis_the_crane_does_not_have_is_refused():
+    rig = RecordingRig(HOIST)
+    rig.run(0.05)
+    assert rig.request("enable")["ok"]
+    reply = rig.request("move", {"trolley": 0.6, "bridge": 0.3, "hoist": [0.4]})
+    assert not reply["ok"] and "unknown: bridge" in reply["error"]
+    assert rig.state is GatewayState.HOLDING

@@ -219,8 +219,6 @@ class Gateway:
             if problem:
                 return Reply(False, problem)
             target = {axis: value for axis, value in target.items() if axis != "hoist"}
-            if len(self.axes) == 1 and set(target) != {"trolley"}:
-                target = target.get("trolley", target)
         try:
             targets = parse_target(target, self.axis_names)
         except TargetError as exc:
