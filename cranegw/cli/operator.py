@@ -34,6 +34,14 @@ def finite_float(text: str) -> float:
         raise argparse.ArgumentTypeError(f"not a finite number: {text!r}") from None
 
 
+def deflection(text: str) -> float:
+    """argparse type: a fraction −1 … 1 of an axis's rated speed."""
+    value = finite_float(text)
+    if not -1.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"a deflection is a fraction −1 … 1 of the rated speed: {text!r}")
+    return value
+
+
 def positive_float(text: str) -> float:
     value = finite_float(text)
     if value <= 0:
@@ -163,6 +171,41 @@ def _cmd_move(args: argparse.Namespace) -> int:
         return wait_settled(client, targets, args.timeout, sys.stdout)
 
 
+def _jog_target(names: list[str], deflections: list[float]) -> Any:
+    """The jog request's target: a number for a one-axis crane, else axis → fraction (axes not given: 0)."""
+    if len(names) == 1:
+        return deflections[0]
+    return {name: value for name, value in zip(names, deflections, strict=False)}
+
+
+@_with_daemon
+def _cmd_jog(args: argparse.Namespace) -> int:
+    """Drive at the given deflections for as long as this runs (or `--for` seconds), refreshing the command three
+    times per deadman timeout; on the way out a zero deflection starts the anti-sway stop at once (killed, the
+    daemon's deadman does the same once the refreshes stop)."""
+    with _connect(args) as client:
+        names = list(_axes(client.request("status")))
+        if len(args.deflection) > len(names):
+            print(f"cranegw: the crane has the axes {', '.join(names)}: at most one deflection each", file=sys.stderr)
+            return ExitCode.USAGE
+        target = _jog_target(names, args.deflection)
+        reply = client.request("jog", target)
+        code = _report(reply, sys.stdout)
+        if code != ExitCode.OK:
+            return code
+        refresh_s = reply.get("command_timeout_s", 0.3) / 3.0
+        deadline = None if args.seconds is None else time.monotonic() + args.seconds
+        try:
+            while deadline is None or time.monotonic() < deadline:
+                time.sleep(refresh_s if deadline is None else max(0.0, min(refresh_s, deadline - time.monotonic())))
+                reply = client.request("jog", target)
+                if not reply["ok"]:
+                    return _report(reply, sys.stdout)
+        except KeyboardInterrupt:
+            pass
+        return _report(client.request("jog", _jog_target(names, [0.0] * len(names))), sys.stdout)
+
+
 @_with_daemon
 def _cmd_simple(args: argparse.Namespace) -> int:
     with _connect(args) as client:
@@ -248,6 +291,13 @@ def add_operator_commands(sub: argparse._SubParsersAction) -> None:
             parser.add_argument("--timeout", type=positive_float, default=60.0, metavar="S",
                                 help="for --wait, s (60)")
             parser.set_defaults(func=_cmd_move)
+        elif command.name == "jog":
+            parser.add_argument("deflection", metavar="DEFLECTION", type=deflection, nargs="+",
+                                help="speed of each axis as a fraction −1 … 1 of its rated speed (trolley, then "
+                                     "bridge on a two-axis crane; an axis left out stands still)")
+            parser.add_argument("--for", dest="seconds", type=positive_float, metavar="S",
+                                help="release after S seconds (default: until Ctrl-C)")
+            parser.set_defaults(func=_cmd_jog)
         elif command.name == "status":
             parser.add_argument("--json", action="store_true", help="one JSON object (with --watch: one per line)")
             parser.add_argument("--watch", action="store_true", help="refresh a few times a second until Ctrl-C")

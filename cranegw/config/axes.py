@@ -68,7 +68,8 @@ def axis_controller(cfg: Config, name: str) -> ControllerConfig:
 
 def axis_limits(cfg: Config, name: str) -> LimitsConfig:
     changes = _changes(_entry(cfg, name), (("travel_min_m", "travel_min_m"), ("travel_max_m", "travel_max_m"),
-                                           ("max_speed_m_s", "max_speed_m_s")))
+                                           ("max_speed_m_s", "max_speed_m_s"),
+                                           ("rated_speed_m_s", "rated_speed_m_s")))
     return dataclasses.replace(cfg.limits, **changes) if changes else cfg.limits
 
 

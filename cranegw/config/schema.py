@@ -141,6 +141,18 @@ class LimitsConfig:
                                 0.0, 100.0, lo_open=True)
     swing_max_deg: float = _key(30.0, "physical swing limit: a larger measured angle is implausible", "°",
                                 0.0, 89.0, lo_open=True)
+    rated_speed_m_s: float = _key(0.3, "rated travel speed: manual mode's full deflection (±1) asks for this",
+                                  "m/s", 0.0, 100.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class ManualConfig:
+    """Manual mode (OPC 40020 MANUAL): the operator's speed demand, shaped and damped (docs/CONTROL.md)."""
+
+    command_timeout_s: float = _key(0.3, "deadman: a speed command not refreshed within this is void, and the crane "
+                                    "makes a controlled anti-sway stop", "s", 0.01, 10.0)
+    accel_m_s2: float = _key(0.5, "acceleration bound of the manual reference", "m/s²", 0.0, 20.0, lo_open=True)
+    jerk_m_s3: float = _key(2.0, "jerk bound of the manual reference", "m/s³", 0.0, 1000.0, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -268,6 +280,8 @@ class AxisConfig:
     travel_max_m: float | None = _key(None, "upper soft travel limit (default limits.travel_max_m)", "m", -1e4, 1e4)
     max_speed_m_s: float | None = _key(None, "physical top speed (default limits.max_speed_m_s)", "m/s", 0.0, 100.0,
                                        lo_open=True)
+    rated_speed_m_s: float | None = _key(None, "rated speed: manual mode's full deflection (default "
+                                         "limits.rated_speed_m_s)", "m/s", 0.0, 100.0, lo_open=True)
     encoder_resolution_m: float | None = _key(None, "simulated encoder quantum (default "
                                               "sim.sensors.encoder_resolution_m)", "m", 1e-9, 0.01)
     position_noise_m: float | None = _key(None, "simulated encoder noise (default sim.sensors.position_noise_m)", "m",
@@ -461,6 +475,7 @@ class Config:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     limits: LimitsConfig = field(default_factory=LimitsConfig)
     hoist: HoistConfig = field(default_factory=HoistConfig)
+    manual: ManualConfig = field(default_factory=ManualConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     bus: BusConfig = field(default_factory=BusConfig)
     frames: FramesConfig = field(default_factory=FramesConfig)

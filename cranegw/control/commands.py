@@ -24,6 +24,8 @@ class Command:
 
 COMMANDS: dict[str, Command] = {c.name: c for c in (
     Command("move", "move to TARGET_M (m): the trolley, and the bridge on a two-axis crane", takes_target=True),
+    Command("jog", "manual mode: drive each axis at a fraction −1…1 of its rated speed, for as long as the command "
+                   "is refreshed (manual.command_timeout_s)", takes_target=True),
     Command("stop", "controlled anti-sway stop: at rest as soon as the limits allow, no swing left"),
     Command("estop", "zero force and disable at once (latched FAULT; reset clears it)"),
     Command("enable", "enable the drive and hold position"),
@@ -80,3 +82,23 @@ def move_target(axes: Sequence[str], targets: Sequence[float], rope_lengths: Seq
     if rope_lengths:
         named["hoist"] = list(rope_lengths)
     return named
+
+
+def parse_deflections(value: Any, axes: Sequence[str]) -> tuple[float, ...]:
+    """The deflection of every axis (a fraction of its rated speed, not yet range-checked), in the order of
+    `axes`: a number for a one-axis crane, or a mapping that names some axes (the others stand still)."""
+    if isinstance(value, Mapping):
+        unknown = sorted(set(map(str, value)) - set(axes))
+        if unknown:
+            raise TargetError(f"jog names the axes {', '.join(axes)}; unknown: {', '.join(unknown)}")
+        return tuple(_finite(value.get(axis, 0.0), f"deflection of {axis}") for axis in axes)
+    if len(axes) != 1:
+        raise TargetError(f"jog must name the axes {', '.join(axes)}, e.g. "
+                          + "{" + ", ".join(f'"{a}": 0.5' for a in axes) + "}")
+    return (_finite(value, "deflection"),)
+
+
+def _finite(value: Any, what: str) -> float:
+    if not is_real_number(value) or not math.isfinite(float(value)):
+        raise TargetError(f"{what} must be a finite fraction −1 … 1 of the rated speed, got {_short(value)}")
+    return float(value)

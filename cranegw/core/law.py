@@ -9,8 +9,9 @@ from cranegw.config import Config, axis_controller, axis_crane, axis_names
 from cranegw.core.controller import ForceCommand, TrackingController
 from cranegw.core.estimator import RateEstimator, SwingAngleFusion, VelocityObserver
 from cranegw.core.hoist import RopeEstimate, rope_estimate
+from cranegw.core.manual import SpeedProfile, SpeedReference
 from cranegw.core.planner import Planner, make_planner
-from cranegw.core.scurve import SCurve
+from cranegw.core.scurve import PositioningReference, SCurve
 from cranegw.core.sensors import Measurement
 
 
@@ -70,6 +71,33 @@ class ControlLaw:
             if self.rope is None:
                 raise ValueError("this crane has no hoist drive (hoist.drive: none)")
             self.rope.plan.retarget(self.planner.last_time, rope_lengths, self.planner.travel_time_s())
+
+    @property
+    def manual(self) -> SpeedReference | None:
+        """The manual mode's reference when the planner follows the operator's speed, else None."""
+        reference = self.planner.reference
+        return reference if isinstance(reference, SpeedReference) else None
+
+    def follow_speeds(self, profiles: tuple[SpeedProfile, ...]) -> SpeedReference:
+        """From the last tick on, the planner's reference follows speed demands (manual mode) instead of heading
+        for targets: it starts from the reference's position, velocity and acceleration there (bumpless), and
+        the swing-elimination part carries on untouched."""
+        planner = self.planner
+        reference = SpeedReference(planner.reference.curve, profiles, self.cfg.daemon.period_s, planner.last_time,
+                                   planner.reference.sample(planner.last_time))
+        planner.reference = reference
+        return reference
+
+    def head_for_targets(self) -> None:
+        """Back from manual mode: the S-curve reference takes over the motion where the manual one leaves it
+        (position and velocity continuous), braking until a retarget."""
+        manual = self.manual
+        if manual is None:
+            return
+        t = self.planner.last_time
+        sample = manual.sample(t)
+        self.planner.reference = PositioningReference.moving(manual.curve, t, tuple(x for x, _, _ in sample),
+                                                             tuple(v for _, v, _ in sample))
 
     def stopping_targets(self) -> tuple[float, ...]:
         """A controlled stop: the axes' stopping positions; the rope brakes too and stays where it stops."""

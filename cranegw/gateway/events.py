@@ -8,8 +8,9 @@ from typing import Any
 # state: a transition; fault: a latched fault or its reset; command: an operator command (accepted or
 # refused); target: a new target; sensor: the swing sensor lost or back; bus: a receive or send failure;
 # audit: what the control socket refused before it reached the gateway; protocol: what the drive protocol
-# reports of its own (a node booted, a fault reset confirmed)
-EVENT_KINDS = ("state", "fault", "command", "target", "sensor", "bus", "audit", "protocol")
+# reports of its own (a node booted, a fault reset confirmed); mode: the operational mode changed (OPC 40020:
+# MANUAL, SEMIAUTOMATIC), a manual command lapsed (the deadman)
+EVENT_KINDS = ("state", "fault", "command", "target", "sensor", "bus", "audit", "protocol", "mode")
 
 
 @dataclass

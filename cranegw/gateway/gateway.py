@@ -12,6 +12,7 @@ What it is made of:
 - the axes (cranegw.gateway.axis), each with its control law, target and settle check;
 - the state machine (cranegw.gateway.state) over all axes, latching FAULT with its reason;
 - the swing-loss mode (cranegw.gateway.swingloss);
+- manual mode (cranegw.gateway.manual): the operator's speed commands and their deadman;
 - on a crane with a hoist, the rope: its encoder (a `rope` input), the hoist drive's status, the rope
   targets of a move and the hoist command of every tick (cranegw.gateway.hoist).
 
@@ -30,7 +31,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from cranegw.config import Config, ConfigError, axis_limits, axis_names
-from cranegw.control.commands import COMMANDS, TargetError, parse_target
+from cranegw.control.commands import COMMANDS, TargetError, parse_deflections, parse_target
 from cranegw.core.law import ControlLaw
 from cranegw.core.numbers import is_real_number, json_safe
 from cranegw.core.scurve import SCurve
@@ -38,6 +39,7 @@ from cranegw.core.sensors import Measurement
 from cranegw.gateway.axis import Axis
 from cranegw.gateway.events import Event, Reply
 from cranegw.gateway.hoist import Hoist
+from cranegw.gateway.manual import MANUAL, SEMIAUTOMATIC, ManualMode
 from cranegw.gateway.record import tick_record
 from cranegw.gateway.state import GatewayState
 from cranegw.gateway.supervision import Input, implausible, late, make_inputs, missing
@@ -111,6 +113,8 @@ class Gateway:
         self.send_failures = 0
         self.swing_loss = SwingLoss(cfg)
         self.last_commands = [AxisCommand(0.0, False, False) for _ in self.axes]
+        self.manual = ManualMode(cfg, self.axis_names)
+        self._jog_refreshed = False   # the last jog request repeated the command in force: not audited again
 
     @property
     def axis(self) -> Axis:
@@ -121,6 +125,11 @@ class Gateway:
     @property
     def targets(self) -> tuple[float | None, ...]:
         return tuple(axis.target for axis in self.axes)
+
+    @property
+    def mode(self) -> str:
+        """The operational mode (OPC 40020): MANUAL while the planner follows the operator's speed."""
+        return MANUAL if self.law.manual is not None else SEMIAUTOMATIC
 
     @property
     def uses_measured_swing(self) -> bool:
@@ -202,7 +211,7 @@ class Gateway:
             reply = getattr(self, f"_on_{command}")(now, target)
         else:
             reply = getattr(self, f"_on_{command}")(now)
-        if command != "status":
+        if command != "status" and not (command == "jog" and self._jog_refreshed):
             logged = json_safe(target) if target is None or is_real_number(target) or isinstance(target, dict) \
                 else repr(target)
             self._event(now, "command", f"{command} {'accepted' if reply.ok else 'refused'}: {reply.message}",
@@ -229,8 +238,7 @@ class Gateway:
                 return Reply(False, f"{which}target {value:g} m outside the travel limits {lim.travel_min_m:g} … "
                                     f"{lim.travel_max_m:g} m")
         if not self.state.active:
-            hint = ": the drive is being enabled" if self.state is GatewayState.ENABLING else ": enable first"
-            return Reply(False, f"cannot move while {self.state.value}" + (f" ({self.fault})" if self.fault else hint))
+            return Reply(False, self._inactive(f"cannot move while {self.state.value}"))
         problem = self.law.planner.refusal(targets)
         if problem is not None:
             return Reply(False, problem)
@@ -241,6 +249,7 @@ class Gateway:
             if self.state is GatewayState.MOVING:
                 return Reply(False, f"{loss.reason}: let this move end; later moves are speed-limited")
             self._limit_speed(now)
+        self._end_manual(now, "an automatic move")
         self._retarget(now, targets, "target {old} → {new:g} m", rope_lengths)
         self._set_state(now, GatewayState.MOVING)
         hoisting = (", rope " + " then ".join(f"{value:g} m" for value in rope_lengths)) if rope_lengths else ""
@@ -259,9 +268,69 @@ class Gateway:
             self._event(now, "target", "rope target → " + " then ".join(f"{value:g} m" for value in rope_lengths),
                         {"new": list(rope_lengths), "axis": "hoist"})
 
+    def _inactive(self, what: str) -> str:
+        hint = ": the drive is being enabled" if self.state is GatewayState.ENABLING else ": enable first"
+        return what + (f" ({self.fault})" if self.fault else hint)
+
+    def _on_jog(self, now: float, target: Any) -> Reply:
+        self._jog_refreshed = False
+        try:
+            deflections = parse_deflections(target, self.axis_names)
+        except TargetError as exc:
+            return Reply(False, str(exc))
+        if not self.state.active:
+            return Reply(False, self._inactive(f"cannot jog while {self.state.value}"))
+        loss = self.swing_loss
+        if loss.active and loss.reaction == "stop":
+            return Reply(False, f"{loss.reason}: manual driving refused until reset")
+        before = self.manual.deflections(now)
+        problem = self.manual.command(now, deflections, True, "socket")
+        if problem is not None:
+            return Reply(False, problem)
+        law = self.law
+        if law.manual is None:
+            if not any(deflections):
+                return Reply(True, "no deflection: nothing to drive")
+            overridden = self.state is GatewayState.MOVING
+            law.follow_speeds(self.manual.profiles)
+            self._event(now, "mode", f"{SEMIAUTOMATIC} → {MANUAL}" + (
+                        ": operator override, the automatic move ends" if overridden else ""),
+                        {"old": SEMIAUTOMATIC, "new": MANUAL, "override": overridden})
+        self._jog_refreshed = before == deflections
+        if any(deflections):
+            for axis in self.axes:
+                axis.target = None
+                axis.settled = False
+            self._set_state(now, GatewayState.MOVING)
+        return Reply(True, "jog " + ", ".join(f"{name} {value:+.2f}" for name, value
+                                               in zip(self.axis_names, deflections, strict=True)),
+                     {"command_timeout_s": self.manual.timeout})
+
+    def _end_manual(self, now: float, why: str) -> None:
+        """Leave manual mode (the S-curve reference takes the motion over, bumpless)."""
+        if self.law.manual is None:
+            return
+        self.law.head_for_targets()
+        self.manual.release()
+        self._event(now, "mode", f"{MANUAL} → {SEMIAUTOMATIC}: {why}", {"old": MANUAL, "new": SEMIAUTOMATIC})
+
+    def _manual_tick(self, now: float) -> None:
+        """Manual mode's part of a tick: the coming period's reference from the operator's command; once it is
+        at rest, the axes' targets are where it stopped, and the settle rule ends the motion."""
+        lapsed = self.manual.update(now, self.law)
+        if lapsed is not None:
+            self._event(now, "mode", lapsed, {"reason": lapsed, "mode": MANUAL})
+        reference = self.law.manual
+        if self.state is GatewayState.MOVING and reference.at_rest() and self.axes[0].target is None:
+            for axis, value in zip(self.axes, reference.targets, strict=True):
+                axis.retarget(value)
+
     def _on_stop(self, now: float) -> Reply:
         if not self.state.active:
             return Reply(False, f"nothing to stop while {self.state.value}")
+        if self.law.manual is not None:
+            self.manual.release()
+            return Reply(True, "stopping: manual speed demand zero")
         stops = self.law.stopping_targets()
         self._retarget(now, stops, "stop: target {old} → {new:.4f} m")
         self._set_state(now, GatewayState.MOVING)
@@ -347,7 +416,9 @@ class Gateway:
                             for m, angle, rate in zip(measurements, angles, rates, strict=True)]
         if active:
             forces = [c.force for c in law.update(now, measurements, rope_length)]
-            if self.state is GatewayState.MOVING:
+            if law.manual is not None:
+                self._manual_tick(now)
+            if self.state is GatewayState.MOVING and self.axes[0].target is not None:
                 swing = math.hypot(*self._settle_swings(measurements))
                 settled = [axis.settle_reached(now, m.position_m, sp.position, swing, law.velocities[axis.index])
                            for axis, m, sp in zip(self.axes, measurements, law.planner.setpoints, strict=True)]
@@ -364,6 +435,7 @@ class Gateway:
         record = tick_record(self.tick_index, now, self.state.value, law, self.axis_names, measurements, self.targets,
                              [c.force_n for c in self.last_commands], active, self.missed_ticks, swing_model,
                              self.inputs)
+        record.update(self.manual.record(now, self.law))
         for slot in self.inputs.values():
             slot.fresh = False
         self.last_tick = now
@@ -432,7 +504,9 @@ class Gateway:
         reaction = self.swing_loss.reaction
         if reaction == "stop":
             what = "controlled stop on the model swing, moves refused until reset"
-            if self.state is GatewayState.MOVING:
+            if self.law.manual is not None:
+                self.manual.release()
+            elif self.state is GatewayState.MOVING:
                 self._retarget(now, self.law.stopping_targets(), "swing sensor lost: target {old} → {new:.4f} m")
         else:
             what = (f"continuing on the model swing, later moves at most "
@@ -473,6 +547,10 @@ class Gateway:
 
     def _hold(self, now: float, measurements: list[Measurement]) -> None:
         """Restart the control law at rest where the axes (and the rope) are: no target without a position."""
+        if self.law.manual is not None:
+            self.manual.release()
+            self._event(now, "mode", f"{MANUAL} → {SEMIAUTOMATIC}: the control law restarts",
+                        {"old": MANUAL, "new": SEMIAUTOMATIC})
         self.law.reset(now, [m.position_m for m in measurements], [m.swing_angle_rad for m in measurements],
                        self._rope_now())
         for axis, m in zip(self.axes, measurements, strict=True):
@@ -518,7 +596,7 @@ class Gateway:
         return all(slot.fresh for slot in self.inputs.values() if slot.spec.kind in (POSITION, DRIVE_STATUS, ROPE))
 
     def status(self, now: float) -> dict[str, Any]:
-        out: dict[str, Any] = {"state": self.state.value, "fault": self.fault}
+        out: dict[str, Any] = {"state": self.state.value, "mode": self.mode, "fault": self.fault}
         per_axis = {}
         for axis, command in zip(self.axes, self.last_commands, strict=True):
             m = axis.measurement(self.inputs)
@@ -542,4 +620,12 @@ class Gateway:
             "degraded": self.swing_loss.reason, "speed_limit_m_s": self.swing_loss.speed_limit,
             "e2e": self.protocol.e2e_counts(), **self.protocol.status_info(),
         })
+        if self.law.manual is not None:
+            valid = self.manual.deflections(now)
+            last = self.manual.last
+            out["manual"] = {"deflections": dict(zip(self.axis_names, valid or (0.0,) * len(self.axes), strict=True)),
+                             "speed_demands_m_s": dict(zip(self.axis_names, self.law.manual.speed_demands,
+                                                           strict=True)),
+                             "source": last.source if last is not None else None,
+                             "command_age_s": now - last.received_at if last is not None else None}
         return out

@@ -59,6 +59,13 @@ TICK_SCHEMA: dict[str, Any] = {
         "feedforward_n": _num(4, "(M + m)·ẍc when enabled, N"),
         "saturated": {"type": "boolean"},
         "swing_model": {"type": "boolean", "description": "swing sensor lost: the swing input is the model's"},
+        "mode": {"type": "string", "enum": ["MANUAL", "SEMIAUTOMATIC"],
+                 "description": "operational mode (OPC 40020): MANUAL while the operator's speed is followed"},
+        "deflection": {**_EXACT, "description": "manual: the operator's deflection in force, a fraction −1 … 1 of "
+                                                "the rated speed (0: none or lapsed)"},
+        "speed_demand_m_s": {**_EXACT, "description": "manual: the speed the reference heads for, within the soft "
+                                                      "limits, m/s"},
+        "manual_enable": {"type": "boolean", "description": "manual: a speed command is in force (fresh, enabled)"},
         "enable": {"type": "boolean"},
         "missed_ticks": {"type": "integer"},
         "encoder_age_s": {**_EXACT, "description": "age of the encoder sample, s (absent: none received yet)"},
@@ -96,7 +103,7 @@ AXIS_FIELDS = ("trolley_position_m", "trolley_velocity_m_s", "swing_angle_rad", 
                "d_term_n", "friction_term_n", "feedforward_n", "saturated", "force_n")
 
 
-_PER_AXIS = (*AXIS_FIELDS, "encoder_age_s", "status_age_s")
+_PER_AXIS = (*AXIS_FIELDS, "encoder_age_s", "status_age_s", "deflection", "speed_demand_m_s")
 
 
 def _names(key: str, axes: Sequence[str]) -> list[tuple[str, str]]:

@@ -1,0 +1,179 @@
+"""The positioning reference of manual mode: the operator's speed, through a jerk- and acceleration-limited
+profile, within the soft travel limits.
+
+`SpeedReference` stands where the automatic mode's `PositioningReference` stands (the planner's
+`reference`): it gives (xr, ẋr, ẍr) of every axis at any time since its last tick, and the planner adds its
+swing-elimination part to it as it does to the S-curve, ẍc = ẍr + λθ̇ (docs/CONTROL.md, "Manual mode").
+Each tick `follow(t, speeds)` takes the speed demand of every axis (m/s) and fixes the jerk of the coming
+period: the jerk is constant over a period, so xr is a cubic in t there and the planner's RK4 reads ẍr
+exactly at any sub-step.
+
+The jerk is chosen so that after the period the velocity reached by ramping the acceleration down to zero
+at the jerk bound J (one period later) equals the demand: with a₁ the acceleration after the period,
+
+    v + h·(a + a₁)/2 + h·a₁ + a₁·|a₁|/(2J) = v_d,
+
+a quadratic in a₁, clamped to |a₁| ≤ A and |a₁ − a| ≤ J·h. Far from the demand this is the time-optimal
+ramp (jerk J up to A, hold, jerk J down on the switching curve v_d − v = a²/(2J)); near it a₁ ≈ (v_d − v)/h
+− a/2, which settles without chatter or overshoot.
+
+Soft travel limits: before fixing the jerk, the reference looks one period ahead; if the jerk-limited stop
+from there (`stopping_distance`) would end beyond a limit, it brakes now instead (the demand towards that
+limit becomes zero) and keeps braking until it stands or the operator drives away from the limit. It never
+plans past a limit; a demand away from it is always followed.
+
+Times in s, positions in m; no clock, no I/O.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from cranegw.core.scurve import SCurve
+
+# the stop is planned this far inside a soft limit (an encoder count), so that neither rounding nor the swing
+# elimination's return to the reference puts the plan past it
+LIMIT_MARGIN_M = 1e-5
+# below this speed (m/s), and an acceleration that would change it by less in a period, a stopping axis is at rest
+REST_M_S = 1e-9
+
+
+@dataclass(frozen=True)
+class SpeedProfile:
+    """The limits of one axis's manual motion: rated speed (the demand ±1), acceleration and jerk bounds, and
+    the soft travel limits."""
+
+    rated_speed_m_s: float
+    acceleration_m_s2: float
+    jerk_m_s3: float
+    travel_min_m: float
+    travel_max_m: float
+
+
+def _advance(x: float, v: float, a: float, j: float, s: float) -> tuple[float, float, float]:
+    """(x, ẋ, ẍ) after s seconds of constant jerk j."""
+    return x + s * (v + s * (a / 2.0 + s * j / 6.0)), v + s * (a + s * j / 2.0), a + s * j
+
+
+def stopping_distance(velocity: float, acceleration: float, acceleration_bound: float, jerk_bound: float) -> float:
+    """How far ahead (m, in the direction of `velocity`, ≥ 0) the time-optimal stop from (ẋ, ẍ) to rest
+    reaches, with |ẍ| ≤ A and |x⃛| ≤ J: jerk −J to the peak deceleration −aₚ, hold it, jerk +J back to zero.
+    Braking so hard already that the speed would reverse before the deceleration is gone, it is the point
+    where the speed passes zero (the furthest ahead, which is what a soft limit needs)."""
+    if velocity < 0.0 or (velocity == 0.0 and acceleration <= 0.0):
+        return 0.0
+    v, a, peak, jerk = velocity, acceleration, acceleration_bound, jerk_bound
+    hold = (v + a * a / (2.0 * jerk) - peak * peak / jerk) / peak
+    if hold < 0.0:
+        hold, peak = 0.0, math.sqrt(jerk * v + a * a / 2.0)
+    if peak < -a:
+        # braking harder than needed already: ease off at once, at rest before the deceleration is gone
+        root = (-a - math.sqrt(max(0.0, a * a - 2.0 * jerk * v))) / jerk
+        return _advance(0.0, v, a, jerk, root)[0]
+    x, v, a = _advance(0.0, v, a, -jerk, (a + peak) / jerk)
+    x, v, a = _advance(x, v, a, 0.0, hold)
+    return max(0.0, _advance(x, v, a, jerk, peak / jerk)[0])
+
+
+def _stop_offset(v: float, a: float, p: SpeedProfile) -> float:
+    """Where the time-optimal stop from (ẋ, ẍ) ends, relative to here (m, signed)."""
+    direction = 1.0 if v > 0.0 or (v == 0.0 and a > 0.0) else -1.0
+    return direction * stopping_distance(abs(v), direction * a, p.acceleration_m_s2, p.jerk_m_s3)
+
+
+def _next_acceleration(v: float, a: float, demand: float, p: SpeedProfile, h: float) -> float:
+    """a₁ of the module's quadratic, within the bounds."""
+    rest = demand - v - h * a / 2.0
+    root = math.sqrt(h * h + 2.0 * abs(rest) / p.jerk_m_s3)
+    wanted = math.copysign(p.jerk_m_s3 * (root - h), rest)
+    step = p.jerk_m_s3 * h
+    return max(-p.acceleration_m_s2, a - step, min(p.acceleration_m_s2, a + step, wanted))
+
+
+class SpeedReference:
+    """Manual mode's positioning reference of every axis: a cubic per period, following the speed demands
+    (`follow`), within each axis's `SpeedProfile`.
+
+    It has what the planners read of a reference: `sample(t)`, `accelerations(t)`, `targets` (where each axis
+    would come to rest if the demand went to zero now) and `curve` (the automatic mode's S-curve, for the
+    planner's own re-plans)."""
+
+    __slots__ = ("_braking", "_jerk", "_profiles", "_start", "_state", "curve", "period", "speed_demands")
+
+    def __init__(self, curve: SCurve, profiles: Sequence[SpeedProfile], period_s: float, t: float,
+                 states: Sequence[tuple[float, float, float]]):
+        """At time t with each axis at (xr, ẋr, ẍr) of `states`: the motion the previous reference had, so the
+        hand-over is bumpless in position, velocity and acceleration."""
+        if len(profiles) != len(states):
+            raise ValueError(f"{len(states)} axis states for {len(profiles)} profiles")
+        self.curve = curve
+        self.period = period_s
+        self._profiles = tuple(profiles)
+        self._start = t
+        self._state = tuple(states)
+        self._jerk = (0.0,) * len(states)
+        self._braking = [0] * len(states)   # per axis: +1 (−1) while braking for the upper (lower) soft limit
+        self.speed_demands = (0.0,) * len(states)    # m/s, after the soft limits, of the last `follow`
+
+    @property
+    def targets(self) -> tuple[float, ...]:
+        return self.stopping_positions(self._start)
+
+    def sample(self, t: float) -> tuple[tuple[float, float, float], ...]:
+        """(xr, ẋr, ẍr) of each axis at time t ≥ the last tick: the period's jerk, then constant acceleration (a
+        tick that comes late)."""
+        s = t - self._start
+        inside = min(s, self.period)
+        out = []
+        for (x, v, a), j in zip(self._state, self._jerk, strict=True):
+            x, v, a = _advance(x, v, a, j, inside)
+            out.append(_advance(x, v, a, 0.0, s - inside) if s > inside else (x, v, a))
+        return tuple(out)
+
+    def accelerations(self, t: float) -> tuple[float, ...]:
+        return tuple(a for _, _, a in self.sample(t))
+
+    def at_rest(self) -> bool:
+        """Every axis stands still and nothing asks it to move."""
+        return all(v == 0.0 and a == 0.0 and j == 0.0 for (_, v, a), j in zip(self._state, self._jerk, strict=True))
+
+    def stopping_positions(self, t: float) -> tuple[float, ...]:
+        """Where each axis comes to rest if its demand goes to zero at time t."""
+        return tuple(x + _stop_offset(v, a, p) for (x, v, a), p in zip(self.sample(t), self._profiles, strict=True))
+
+    def follow(self, t: float, speeds: Sequence[float]) -> None:
+        """From time t (the tick just planned) on, head for the speed demands (m/s, one per axis, clamped to
+        the rated speeds) within the soft limits."""
+        if len(speeds) != len(self._profiles):
+            raise ValueError(f"{len(speeds)} speed demands for {len(self._profiles)} axes")
+        states = self.sample(t)
+        jerks, demands, rested = [], [], []
+        h = self.period
+        for i, ((x, v, a), p, wanted) in enumerate(zip(states, self._profiles, speeds, strict=True)):
+            demand = max(-p.rated_speed_m_s, min(p.rated_speed_m_s, wanted))
+            a1 = _next_acceleration(v, a, demand, p, h)
+            braking = self._braking[i]
+            if braking and (braking * v <= 0.0 or braking * demand < 0.0):
+                braking = 0       # stopped at the limit, or the operator drives away from it
+            braking = braking or self._past_limit(x, v, a, a1, p)
+            if braking:
+                demand = min(demand, 0.0) if braking > 0 else max(demand, 0.0)
+                a1 = _next_acceleration(v, a, demand, p, h)
+            self._braking[i] = braking
+            if demand == 0.0 and abs(v) < REST_M_S and abs(a) < REST_M_S / h:
+                v = a = a1 = 0.0      # at rest: the deadbeat tail ends here instead of in denormals
+            demands.append(demand)
+            jerks.append((a1 - a) / h)
+            rested.append((x, v, a))
+        self._start, self._state, self._jerk = t, tuple(rested), tuple(jerks)
+        self.speed_demands = tuple(demands)
+
+    def _past_limit(self, x: float, v: float, a: float, a1: float, p: SpeedProfile) -> int:
+        """+1 (−1) when, after a period heading for a₁, the stop would end beyond the upper (lower) soft limit;
+        0 when it stays within them."""
+        x1, v1, _ = _advance(x, v, a, (a1 - a) / self.period, self.period)
+        # the tracker's one-period lag behind the time-optimal stop
+        end = x1 + _stop_offset(v1, a1, p) + v1 * self.period
+        return 1 if end > p.travel_max_m - LIMIT_MARGIN_M else -1 if end < p.travel_min_m + LIMIT_MARGIN_M else 0

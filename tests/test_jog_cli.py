@@ -1,0 +1,75 @@
+"""`cranegw jog` as the installed entry point against a running daemon (issue 24): it moves the crane while it
+refreshes, and the crane stops when the refreshes stop (released, or the jog process killed)."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from cranegw.cli.exitcodes import ExitCode
+from cranegw.config import Config, with_overrides
+from devtools.harness import RunningDaemon
+
+CRANEGW = str(Path(sys.executable).parent / "cranegw")
+# lockstep paced to real time at most: the deadman counts the daemon's time, the refreshes come in real time
+# (a loaded machine only slows the crane's clock, which makes the refreshes come sooner in its time)
+CFG = with_overrides(Config(), manual={"command_timeout_s": 0.5})
+
+
+@pytest.fixture
+def daemon(tmp_path: Path) -> Iterator[RunningDaemon]:
+    with RunningDaemon(tmp_path / "cranegw.sock", CFG, tick_source="lockstep", lockstep_speed=1.0) as d:
+        d.enable()
+        yield d
+
+
+def _gateway(d: RunningDaemon, what: str):
+    return d.call(lambda: getattr(d.daemon.gateway, what))
+
+
+def _position(d: RunningDaemon) -> float:
+    return d.call(lambda: d.daemon.gateway.inputs["encoder"].values["position_m"])
+
+
+@pytest.mark.slow
+def test_jog_for_moves_the_crane_and_it_stops_quiet_when_released(daemon):
+    start = _position(daemon)
+    result = subprocess.run([CRANEGW, "jog", "1.0", "--for", "2", "--socket", str(daemon.socket_path)],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == ExitCode.OK, result.stderr
+    assert "jog trolley +1.00" in result.stdout
+    daemon.wait_until(lambda: daemon.daemon.gateway.state.value == "HOLDING", 30.0, "the crane stops and settles")
+    assert _position(daemon) - start > 0.1
+    assert _gateway(daemon, "mode") == "MANUAL"
+
+
+@pytest.mark.slow
+def test_killed_jog_the_deadman_stops_the_crane(daemon):
+    jog = subprocess.Popen([CRANEGW, "jog", "0.8", "--socket", str(daemon.socket_path)],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        daemon.wait_until(lambda: daemon.daemon.gateway.law.planner.setpoints[0].reference_velocity > 0.2, 30.0,
+                          "the crane runs at the jog's speed")
+    finally:
+        jog.send_signal(signal.SIGKILL)
+        jog.wait(10)
+    daemon.wait_until(lambda: daemon.daemon.gateway.state.value == "HOLDING", 30.0, "the deadman's controlled stop")
+    lapses = [e for e in list(daemon.events) if e.kind == "mode" and e.message.startswith("deadman")]
+    assert lapses and "not refreshed" in lapses[-1].message
+    here = _position(daemon)
+    time.sleep(0.5)
+    assert _position(daemon) == pytest.approx(here, abs=1e-3)
+
+
+@pytest.mark.parametrize("argv, code", [(["1.5"], ExitCode.USAGE), (["0.5", "0.5"], ExitCode.USAGE)])
+def test_bad_jogs_exit_with_usage(daemon, argv, code):
+    result = subprocess.run([CRANEGW, "jog", *argv, "--socket", str(daemon.socket_path)], capture_output=True,
+                            text=True, timeout=60)
+    assert result.returncode == code, result.stderr
+    assert _gateway(daemon, "mode") == "SEMIAUTOMATIC"
