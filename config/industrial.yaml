@@ -51,6 +51,10 @@ limits:
   travel_min_m: -0.5           # m: a margin below the start at 0 m (the lab has −0.1 m)
   travel_max_m: 25.0
   max_speed_m_s: 2.0           # an encoder step implying more is implausible
+  rated_speed_m_s: 1.0         # manual mode's full deflection: 60 m/min on either axis
+manual:                        # the manual reference: 0.3 m/s² as the S-curve's ka, reached in 1 s
+  accel_m_s2: 0.3
+  jerk_m_s3: 0.3
 hoist:
   drive: velocity              # the gateway closes the rope-length loop and commands the rope speed
   rope_length_min_m: 2.0       # m, the upper hoist limit

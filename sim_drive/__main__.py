@@ -10,6 +10,7 @@ import sys
 from collections.abc import Sequence
 
 from cranegw.config import PROTOCOLS, ConfigError, load_config, with_overrides
+from cranegw.config.profile import load_profile
 from cranegw.io.bus import BusError, open_bus, parse_bus_spec
 from cranegw.io.logfmt import setup_logging
 from sim_drive.faults import KINDS, parse_fault
@@ -39,6 +40,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--fault-seed", type=int, default=1, help="seed of the fault generator (bit flips, flood)")
     parser.add_argument("--control", metavar="PATH",
                         help="Unix socket for runtime fault control, JSON lines (see sim_drive/shell.py)")
+    parser.add_argument("--master-switch", metavar="PROFILE.yaml",
+                        help="also be the operator's master switch, playing this profile's deflections and enable "
+                             "bit over time (dbc protocol; config/manual-release.yaml is a sample)")
     parser.add_argument("-v", "--verbose", action="store_true")
     args = parser.parse_args(argv)
     setup_logging(args.verbose)
@@ -52,8 +56,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             cfg = with_overrides(cfg, bus={"interface": interface, "channel": channel})
         if args.lockstep:
             cfg = with_overrides(cfg, sim={"lockstep": True})
+        profile = load_profile(args.master_switch) if args.master_switch else None
         shell = DriveShell(cfg, None, lockstep=cfg.sim.lockstep, faults=faults, fault_seed=args.fault_seed,
-                           control=args.control)
+                           control=args.control, master_switch=profile)
         shell.bus = open_bus(cfg.bus)
     except (ConfigError, ValueError, BusError) as exc:
         print(f"sim-drive: {exc}", file=sys.stderr)

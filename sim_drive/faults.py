@@ -51,7 +51,7 @@ FRAME_KINDS = ("drop", "stop", "freeze", "delay", "flip", "repeat", "masquerade"
 NODE_KINDS = ("emcy", "reboot", "preop", "sdo_abort", "device_type", "pdo_map")
 KINDS = FRAME_KINDS + NODE_KINDS
 DBC_ROLES = ("encoder", "swing", "status", "drive_heartbeat", "bridge_encoder", "bridge_status",
-             "bridge_drive_heartbeat", "hoist_encoder", "hoist_status")
+             "bridge_drive_heartbeat", "hoist_encoder", "hoist_status", "master_switch")
 CANOPEN_ROLES = ("encoder", "swing", "status", "drive_position", "drive_heartbeat", "encoder_heartbeat",
                  "swing_heartbeat", "bridge_encoder", "bridge_status", "bridge_drive_position",
                  "bridge_drive_heartbeat", "bridge_encoder_heartbeat", "hoist_status", "hoist_encoder",

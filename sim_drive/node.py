@@ -7,6 +7,10 @@ through realistic sensors, and each drive has the watchdog of a real servo drive
 of its cycle times, gives zero force and a latched COMMAND_TIMEOUT in its status. The fault clears when the
 gateway sends a valid command with enable = 0 (it acknowledges), so motion never resumes by itself.
 
+With a master-switch profile (`sim-drive --master-switch`) the node is also the operator's master switch
+(`SimMasterSwitch`): it plays the profile's deflections and enable bit in the `master_switch` frame at its
+DBC cycle time, on the crane's own clock from its start.
+
 A crane with a hoist has a hoist drive too (`SimHoist`): it takes the hoist command (a rope speed or a
 rope length) into the model's `HoistDrive` while enabled, holds the rope (speed 0: its brake) otherwise,
 and reports the rope tension in its status, beside the hoist encoder's rope length.
@@ -15,6 +19,7 @@ and reports the rope tension in its status, beside the hoist encoder's rope leng
 from __future__ import annotations
 
 from cranegw.config import BRIDGE, TROLLEY, Config, axis_names
+from cranegw.config.profile import MasterSwitchProfile
 from cranegw.core.physics import CraneModel, CraneModel3D
 from cranegw.core.sensors import Measurement, Sensors
 from cranegw.protocol.base import HOIST
@@ -153,13 +158,39 @@ class SimHoist(SimDrive):
             "actual_force_n": self.plant.model.rope_tension()}, self._status_counter.next())
 
 
+class SimMasterSwitch:
+    """The operator's master switch playing a `MasterSwitchProfile` (times: the crane's clock, s)."""
+
+    def __init__(self, codec: FrameCodec, profile: MasterSwitchProfile, axes: tuple[str, ...]):
+        if not codec.has_role("master_switch"):
+            raise ValueError("a simulated master switch needs the master_switch role in the frame mapping")
+        named = sorted(profile.axes_named() - set(axes))
+        if named:
+            raise ValueError(f"{profile.source}: the crane has no axis {', '.join(named)} "
+                             f"(its axes: {', '.join(axes)})")
+        self.codec = codec
+        self.profile = profile
+        self.axes = axes
+        self.period = codec.period_s("master_switch") or 0.02
+        self._next: float | None = None
+        self._counter = AliveCounter()
+
+    def frames(self, now: float) -> list[tuple[int, bytes]]:
+        if self._next is not None and now < self._next - 1e-9:
+            return []
+        self._next = now + self.period if self._next is None else max(self._next + self.period, now)
+        deflections, enable = self.profile.at(now, self.axes)
+        values = {f"{axis}_deflection": value for axis, value in zip(self.axes, deflections, strict=True)}
+        return [self.codec.encode("master_switch", {**values, "enable": enable}, self._counter.next())]
+
+
 class DriveNode:
     """The simulated drives of the crane with their crane. Times are the node's own clock in s (physics time
     in lockstep). The trolley drive's state is also the node's (`state`, `force`, … of one-axis code)."""
 
     answers_at_once = False       # it sends once per period, whatever it received
 
-    def __init__(self, cfg: Config, codec: FrameCodec | None = None):
+    def __init__(self, cfg: Config, codec: FrameCodec | None = None, master_switch: MasterSwitchProfile | None = None):
         self.cfg = cfg
         self.codec = codec or codec_for(cfg)
         self.axes = axis_names(cfg)
@@ -177,6 +208,7 @@ class DriveNode:
         hb = self.codec.period_s("gateway_heartbeat")
         self.heartbeat_timeout = cfg.sim.gateway_heartbeat_timeout_periods * hb if hb else None
         self.gateway_heartbeat_id = self.codec.arbitration_id("gateway_heartbeat")
+        self.master_switch = SimMasterSwitch(self.codec, master_switch, self.axes) if master_switch else None
 
     @property
     def _hoists(self) -> list[SimHoist]:
@@ -287,6 +319,8 @@ class DriveNode:
                                                 self._hoist_counter.next()))
         for drive in self.drives:
             frames += drive.heartbeat_frames(now)
+        if self.master_switch is not None:
+            frames += self.master_switch.frames(self.t)
         frames += [drive.status_frame() for drive in self.drives + self._hoists]
         return frames
 

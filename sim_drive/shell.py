@@ -22,6 +22,7 @@ from typing import Any
 import can
 
 from cranegw.config import Config
+from cranegw.config.profile import MasterSwitchProfile
 from cranegw.io.bus import BusPort
 from cranegw.io.ticker import PeriodicTicker
 from sim_drive.canopen.crane import CanopenCrane
@@ -33,9 +34,14 @@ CONTROL_LINE_MAX = 4096
 log = logging.getLogger("sim-drive")
 
 
-def simulated_drive(cfg: Config) -> DriveNode | CanopenCrane:
-    """The simulated drive (and its sensors) of the configured protocol."""
-    return CanopenCrane(cfg) if cfg.protocol == "canopen" else DriveNode(cfg)
+def simulated_drive(cfg: Config, master_switch: MasterSwitchProfile | None = None) -> DriveNode | CanopenCrane:
+    """The simulated drive (and its sensors) of the configured protocol; with a profile, the operator's master
+    switch too (on DBC: the CANopen master switch, a CiA 401 node, is not simulated)."""
+    if cfg.protocol == "canopen":
+        if master_switch is not None:
+            raise ValueError("a simulated master switch runs on the dbc protocol only (no CiA 401 node yet)")
+        return CanopenCrane(cfg)
+    return DriveNode(cfg, master_switch=master_switch)
 
 
 class DriveShell:
@@ -46,11 +52,11 @@ class DriveShell:
     """
 
     def __init__(self, cfg: Config, bus: can.BusABC, lockstep: bool, faults: Iterable[Fault] = (),
-                 fault_seed: int = 1, control: str | None = None):
+                 fault_seed: int = 1, control: str | None = None, master_switch: MasterSwitchProfile | None = None):
         self.cfg = cfg
         self.bus = bus
         self.lockstep = lockstep
-        self.node = simulated_drive(cfg)
+        self.node = simulated_drive(cfg, master_switch)
         self.faults = FaultInjector(self.node.fault_targets(), fault_seed)
         for fault in faults:
             self.faults.add(fault, 0.0)

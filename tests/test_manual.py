@@ -10,12 +10,11 @@ import pytest
 
 from cranegw.config import Config, load_config, with_overrides
 from cranegw.core.law import ControlLaw
-from cranegw.core.manual import SpeedProfile, SpeedReference, stopping_distance
+from cranegw.core.manual import SpeedProfile, SpeedReference, speed_profiles, stopping_distance
 from cranegw.core.physics import CraneModel
 from cranegw.core.scurve import SCurve
 from cranegw.core.sensors import Measurement
 from cranegw.gateway import GatewayState
-from cranegw.gateway.manual import profiles
 from cranegw.gateway.record import tick_schema
 from devtools.harness import RecordingRig
 
@@ -78,7 +77,7 @@ def test_the_stopping_distance_is_the_time_optimal_stops():
 
 @pytest.mark.parametrize("demand", [1.0, -1.0, 0.37, -0.05])
 def test_soft_limits_brake_before_the_end_and_never_plan_past_it(demand):
-    p = SpeedProfile(1.0, 0.3, 0.6, -2.0, 3.0)
+    p = SpeedProfile(1.0, 0.3, 0.6, -2.0, 3.0, 1e-5)
     ref, run = _drive(p, lambda t: [demand], 40.0)
     x = [s[0][0] for _, s in run]
     assert max(x) <= 3.0 and min(x) >= -2.0
@@ -118,7 +117,7 @@ def _release(cfg: Config, seconds_on: float, planner: str = "sun-fang") -> tuple
     cfg = with_overrides(cfg, planner={"kind": planner})
     law = ControlLaw(cfg)
     law.reset(0.0, [0.0])
-    law.follow_speeds(profiles(cfg, ("trolley",)))
+    law.follow_speeds(speed_profiles(cfg))
     model = CraneModel(cfg.sim.plant(cfg.crane), cfg.sim.model_step_s)
     trace, stopped = [], None
     for k in range(round((seconds_on + 10.0) / H)):
@@ -149,8 +148,10 @@ def test_the_swing_elimination_stops_the_lab_crane_quiet_after_the_operator_lets
 def test_with_the_swing_elimination_the_plan_stays_inside_the_soft_limit():
     cfg = with_overrides(Config(), limits={"travel_max_m": 1.0})
     trace, _ = _release(cfg, 30.0)
-    assert max(xc for _, _, _, xc, _ in trace) <= 1.0
-    assert trace[-1][3] == pytest.approx(1.0, abs=2e-3)
+    margin = cfg.manual.limit_margin_m
+    assert max(xc for _, _, _, xc, _ in trace) <= 1.0 - margin + 1e-5
+    assert max(x for _, x, _, _, _ in trace) <= 1.0
+    assert trace[-1][3] == pytest.approx(1.0 - margin, abs=1e-3)
 
 
 # ---- the gateway's MANUAL room ------------------------------------------------------------------------------------

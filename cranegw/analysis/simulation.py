@@ -9,8 +9,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cranegw.config import Config, axis_crane, axis_names, axis_sensors, carriage_mass_kg, field_name
+from cranegw.config.profile import MasterSwitchProfile
 from cranegw.core.hoist import rope_estimate, rope_target_problem
 from cranegw.core.law import ControlLaw
+from cranegw.core.manual import speed_demands, speed_profiles
 from cranegw.core.metrics import MoveMetrics, PlanarMetrics, SettleRule, move_metrics, planar_metrics
 from cranegw.core.physics import KinematicPendulum, KinematicPendulum3D, crane_model
 from cranegw.core.planner import make_planner
@@ -88,10 +90,13 @@ def trace_metrics(trace: Trace, cfg: Config, targets: tuple[float, ...]) -> Move
 
 def simulate_closed_loop(cfg: Config, targets: tuple[float, ...], duration_s: float,
                          retarget: tuple[float, tuple[float, ...]] | None = None,
-                         hoist: tuple[float, ...] = (), planner_rope: bool = True) -> SimulationResult:
+                         hoist: tuple[float, ...] = (), planner_rope: bool = True,
+                         manual: MasterSwitchProfile | None = None) -> SimulationResult:
     """PD controllers driving the nonlinear model; sensors quantised as configured for the simulated drive.
     `retarget`: (time s, new targets) of a retarget mid-move (Remark 2); `hoist`: the move's rope targets (m);
-    `planner_rope` False: the constant-l planner (it believes the start length)."""
+    `planner_rope` False: the constant-l planner (it believes the start length); `manual`: manual mode driven
+    by a master-switch profile instead of a move to `targets` (the metrics' targets are then where the
+    axes end)."""
     period = cfg.daemon.period_s
     axes = axis_names(cfg)
     model = crane_model(cfg)
@@ -106,7 +111,11 @@ def simulate_closed_loop(cfg: Config, targets: tuple[float, ...], duration_s: fl
     gust_t = cfg.sim.gust_time_s
     gust = (cfg.sim.gust_impulse_n_s, cfg.sim.gust_impulse_y_n_s)
     n = round(duration_s / period)
-    law.retarget(targets, hoist)
+    if manual is None:
+        law.retarget(targets, hoist)
+    else:
+        profiles = speed_profiles(cfg)
+        law.follow_speeds(profiles)
     for k in range(n + 1):
         t = k * period
         if retarget is not None and k == round(retarget[0] / period):
@@ -117,6 +126,9 @@ def simulate_closed_loop(cfg: Config, targets: tuple[float, ...], duration_s: fl
             sensor.sample(t, position, angle, rate)
         measured_rope = round(model.rope_length / rope_quantum) * rope_quantum if hoisting else None
         commands = law.update(t, [sensor.read(t) or Measurement(0.0, 0.0, None) for sensor in sensors], measured_rope)
+        if manual is not None:
+            deflections, enable = manual.at(t, axes)
+            law.manual.follow(t, speed_demands(profiles, deflections if enable else None))
         trace.append(t, [(position, sp.position, sp.reference_position, angle, sp.swing_angle, c.force, c.saturated)
                          for (position, _, angle, _), sp, c in zip(states, law.planner.setpoints, commands,
                                                                    strict=True)],
@@ -132,6 +144,8 @@ def simulate_closed_loop(cfg: Config, targets: tuple[float, ...], duration_s: fl
             model.apply(forces, t + period - gust_t)
         else:
             model.apply(forces, period)
+    if manual is not None:
+        targets = tuple(trace.columns[field_name(axis, "reference_position_m")][-1] for axis in axes)
     return SimulationResult(trace, trace_metrics(trace, cfg, targets), targets, law.planner.kind, kinematic=False)
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import math
 import uuid
 from collections.abc import Callable
 from pathlib import Path
@@ -16,9 +17,10 @@ from typing import Any
 import can
 
 from cranegw.analysis.replay import record_metrics
-from cranegw.config import Config, axis_names, with_overrides
+from cranegw.config import Config, axis_limits, axis_names, field_name, with_overrides
+from cranegw.config.profile import MasterSwitchProfile
 from cranegw.control.commands import move_target
-from cranegw.core.metrics import MoveMetrics, PlanarMetrics, SettleRule
+from cranegw.core.metrics import MoveMetrics, PlanarMetrics, ReleaseMetrics, SettleRule, release_metrics
 from cranegw.daemon.daemon import GatewayDaemon
 from cranegw.gateway import GatewayState
 from cranegw.log.daemonlog import DaemonLog
@@ -34,13 +36,14 @@ class LocalCrane:
     virtual bus (the drive in lockstep when the daemon's tick source is), with an MCAP log in `log_dir`."""
 
     def __init__(self, cfg: Config, *, log_dir: str | Path | None = None, writer: str = "thread",
-                 gateway_bus: Callable[[str], can.BusABC] = _virtual, fault_seed: int = 1):
+                 gateway_bus: Callable[[str], can.BusABC] = _virtual, fault_seed: int = 1,
+                 master_switch: MasterSwitchProfile | None = None):
         self.channel = f"cranegw-{uuid.uuid4().hex[:8]}"
         # the bus it really runs on, in the config: the log names this interface and its metadata says so
         cfg = self.cfg = with_overrides(cfg, bus={"interface": "virtual", "channel": self.channel})
         self.daemon = GatewayDaemon(cfg, gateway_bus(self.channel))
         self.drive = DriveShell(cfg, _virtual(self.channel), lockstep=cfg.daemon.tick_source == "lockstep",
-                                fault_seed=fault_seed)
+                                fault_seed=fault_seed, master_switch=master_switch)
         self.log = DaemonLog(cfg, str(log_dir), writer) if log_dir is not None else None
         if self.log is not None:
             self.log.attach(self.daemon)
@@ -120,6 +123,53 @@ async def run_demo(cfg: Config, targets: float | tuple[float, ...] = 0.6, durati
     metrics = record_metrics(records, axis_names(cfg), targets, SettleRule.from_config(cfg.planner))
     paths = crane.log.sink.paths if crane.log is not None else []
     return DemoResult(metrics, records, daemon, wall, Path(log_dir) if log_dir else None, paths)
+
+
+@dataclasses.dataclass
+class ManualDemoResult:
+    release: ReleaseMetrics
+    records: list[dict[str, Any]]
+    daemon: GatewayDaemon
+    wall_s: float
+    log_paths: list[Path]
+
+
+async def run_manual_demo(cfg: Config, profile: MasterSwitchProfile, log_dir: str | None = None) -> ManualDemoResult:
+    """Enable, then let the simulated master switch play `profile` in lockstep until its end; the release
+    figures (`release_metrics`) from the gateway's samples after the operator last let go, with the sway band
+    l·sin(planner.settle_swing_deg)."""
+    cfg = with_overrides(cfg, daemon={"tick_source": "lockstep"})
+    crane = LocalCrane(cfg, log_dir=log_dir, writer="process", master_switch=profile)
+    daemon = crane.daemon
+    records: list[dict[str, Any]] = []
+    daemon.on_tick.append(records.append)
+    loop = asyncio.get_running_loop()
+    started = loop.time()
+    async with crane:
+        while not daemon.gateway.ready() or daemon.gateway.protocol.not_ready():
+            if crane.finished() or daemon.gateway.state is GatewayState.FAULT:
+                raise RuntimeError(f"demo: the gateway did not come up: {daemon.gateway.fault}")
+            await asyncio.sleep(cfg.daemon.period_s)
+        _check(daemon.request("enable"))
+        while crane.drive.node.t < profile.end_s:
+            if daemon.gateway.state is GatewayState.FAULT:
+                raise RuntimeError(f"demo faulted: {daemon.gateway.fault}")
+            await asyncio.sleep(0.01)
+    wall = loop.time() - started
+    names = axis_names(cfg)
+    deflected = [r["time_s"] for r in records if any(r.get(field_name(a, "deflection")) for a in names)]
+    if not deflected:
+        raise RuntimeError(f"demo: {profile.source} never drove the crane (no enabled deflection reached it)")
+    release = deflected[-1] + cfg.daemon.period_s
+    rope = cfg.sim.plant(cfg.crane).rope_length_m
+    band = rope * math.sin(math.radians(cfg.planner.settle_swing_deg))
+    limits = [(axis_limits(cfg, a).travel_min_m, axis_limits(cfg, a).travel_max_m) for a in names]
+    metrics = release_metrics([r["time_s"] for r in records],
+                              [[r[field_name(a, "trolley_position_m")] for r in records] for a in names],
+                              [[r[field_name(a, "swing_angle_rad")] for r in records] for a in names], rope, release,
+                              band, cfg.planner.settle_tolerance_m, limits)
+    paths = crane.log.sink.paths if crane.log is not None else []
+    return ManualDemoResult(metrics, records, daemon, wall, paths)
 
 
 def _check(reply: dict[str, Any]) -> None:

@@ -178,6 +178,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from cranegw.cli.demo import run_demo
 
     cfg = _config(args)
+    if args.manual:
+        return _manual_demo(cfg, args)
     targets = _targets(cfg, args.target)
     hoist = tuple(args.hoist or ())
     result = asyncio.run(run_demo(cfg, targets, args.duration, realtime=args.realtime, log_dir=args.log_dir,
@@ -198,6 +200,32 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         print_metrics(metrics)
         print(f"  MCAP log: {', '.join(str(p) for p in result.log_paths)}")
         print(f"  plot:     {plot}")
+    return ExitCode.OK
+
+
+def _manual_demo(cfg: Config, args: argparse.Namespace) -> int:
+    import asyncio
+    import dataclasses
+
+    from cranegw.cli.demo import run_manual_demo
+    from cranegw.config.profile import load_profile
+
+    if args.target or args.hoist or args.realtime:
+        raise ValueError("demo --manual plays a master-switch profile in lockstep: no --target, --hoist, --realtime")
+    profile = load_profile(args.manual)
+    result = asyncio.run(run_manual_demo(cfg, profile, log_dir=args.log_dir))
+    release = dataclasses.asdict(result.release)
+    kind = result.daemon.gateway.law.planner.kind
+    if args.json:
+        print(json.dumps({"planner": kind, "protocol": cfg.protocol, "mode": "MANUAL", "profile": str(args.manual),
+                          "release": release, "log": [str(p) for p in result.log_paths], "wall_s": result.wall_s,
+                          "ticks": result.daemon.stats.ticks}))
+    else:
+        print(f"demo --manual: {kind} over a virtual CAN bus, the simulated master switch playing {args.manual}, "
+              f"lockstep: {profile.end_s:g} s in {result.wall_s:.2f} s wall; the release figures:")
+        for key, value in release.items():
+            print(f"  {key:24s} {value:.4f}")
+        print(f"  MCAP log: {', '.join(str(p) for p in result.log_paths)}")
     return ExitCode.OK
 
 
@@ -313,6 +341,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--json", action="store_true", help="print one JSON object (keys as simulate --json)")
     demo.add_argument("--plot", metavar="OUT.png", help="plot file (default: demo.png in the log directory)")
     demo.add_argument("--log-dir", metavar="DIR", default="./cranegw-logs", help="MCAP log directory (./cranegw-logs)")
+    demo.add_argument("--manual", metavar="PROFILE.yaml",
+                      help="manual mode instead of a move: the simulated master switch plays this profile "
+                           "(config/manual-release.yaml), and the release figures are reported")
     demo.set_defaults(func=_cmd_demo)
 
     rep = sub.add_parser("replay", help="analyse, re-send or re-run MCAP logs (a rotated set reads as one run)")

@@ -31,25 +31,43 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+from cranegw.config import Config, axis_limits, axis_names
 from cranegw.core.scurve import SCurve
 
-# the stop is planned this far inside a soft limit (an encoder count), so that neither rounding nor the swing
-# elimination's return to the reference puts the plan past it
-LIMIT_MARGIN_M = 1e-5
 # below this speed (m/s), and an acceleration that would change it by less in a period, a stopping axis is at rest
 REST_M_S = 1e-9
 
 
 @dataclass(frozen=True)
 class SpeedProfile:
-    """The limits of one axis's manual motion: rated speed (the demand ±1), acceleration and jerk bounds, and
-    the soft travel limits."""
+    """The limits of one axis's manual motion: rated speed (the demand ±1), acceleration and jerk bounds, the
+    soft travel limits, and how far inside them the reference stops (room for the trolley's following error
+    and the swing elimination's return to the reference)."""
 
     rated_speed_m_s: float
     acceleration_m_s2: float
     jerk_m_s3: float
     travel_min_m: float
     travel_max_m: float
+    limit_margin_m: float = 0.0
+
+
+def speed_profiles(cfg: Config) -> tuple[SpeedProfile, ...]:
+    """Each axis's manual-mode limits: its rated speed and soft travel limits, the `manual` section's bounds."""
+    out = []
+    for name in axis_names(cfg):
+        lim = axis_limits(cfg, name)
+        out.append(SpeedProfile(lim.rated_speed_m_s, cfg.manual.accel_m_s2, cfg.manual.jerk_m_s3, lim.travel_min_m,
+                                lim.travel_max_m, cfg.manual.limit_margin_m))
+    return tuple(out)
+
+
+def speed_demands(profiles: Sequence[SpeedProfile], deflections: Sequence[float] | None) -> list[float]:
+    """The speed (m/s) each axis is asked for by deflections −1…1 of its rated speed; None (no valid command):
+    zero, the controlled stop."""
+    if deflections is None:
+        return [0.0] * len(profiles)
+    return [value * p.rated_speed_m_s for value, p in zip(deflections, profiles, strict=True)]
 
 
 def _advance(x: float, v: float, a: float, j: float, s: float) -> tuple[float, float, float]:
@@ -176,4 +194,5 @@ class SpeedReference:
         x1, v1, _ = _advance(x, v, a, (a1 - a) / self.period, self.period)
         # the tracker's one-period lag behind the time-optimal stop
         end = x1 + _stop_offset(v1, a1, p) + v1 * self.period
-        return 1 if end > p.travel_max_m - LIMIT_MARGIN_M else -1 if end < p.travel_min_m + LIMIT_MARGIN_M else 0
+        margin = p.limit_margin_m
+        return 1 if end > p.travel_max_m - margin else -1 if end < p.travel_min_m + margin else 0

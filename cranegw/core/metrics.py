@@ -268,3 +268,60 @@ def standstill_force(time_s: Sequence[float], force_n: Sequence[float], settle_t
     span = t[-1] - t[0] - settle_time_s
     return StandstillForce(float(np.sum(np.abs(np.diff(window)))) * STANDSTILL_NORM_S / span,
                            force_reversals(window.tolist()))
+
+
+@dataclass(frozen=True)
+class ReleaseMetrics:
+    """The release test of manual mode: the operator lets go at full speed (`release_s`); the trolley stops;
+    the load's sway s = l·sin θ (magnitude over the axes) must stay within a band after the stop.
+
+    `stop_s`: when every axis has arrived (first within `position_tolerance_m` of where it ends);
+    `in_band_s`: from that stop until |s| stays within `band_m` (0: already within at the stop);
+    `release_to_band_s`: from the release to the same moment; `sway_after_stop_m`: the largest |s| after the
+    stop, and `swing_after_stop_deg` that as an angle; `limit_overshoot_m`: how far any axis went past a soft
+    travel limit (0: never); `stopping_distance_m`: how far the trolley travelled from the release on (the
+    distance over the axes)."""
+
+    release_s: float
+    stop_s: float
+    stop_after_release_s: float
+    stopping_distance_m: float
+    in_band_s: float
+    release_to_band_s: float
+    sway_after_stop_m: float
+    swing_after_stop_deg: float
+    band_m: float
+    limit_overshoot_m: float
+
+
+def release_metrics(time_s: Sequence[float], positions_m: Sequence[Sequence[float]],
+                    swing_angles_rad: Sequence[Sequence[float]], rope_length_m: float, release_s: float,
+                    band_m: float, position_tolerance_m: float,
+                    travel_limits_m: Sequence[tuple[float, float]]) -> ReleaseMetrics:
+    """`ReleaseMetrics` of sampled signals: per axis its positions and its swing angles (in its direction)."""
+    t = np.asarray(time_s, dtype=float)
+    after = t >= release_s
+    if not after.any():
+        raise ValueError(f"no samples after the release at {release_s:g} s")
+    stop = release_s
+    released = int(np.argmax(after))
+    distance = math.hypot(*(float(np.asarray(x, dtype=float)[-1] - np.asarray(x, dtype=float)[released])
+                            for x in positions_m))
+    for x in positions_m:
+        x = np.asarray(x, dtype=float)
+        arrived = np.nonzero(after & (np.abs(x - x[-1]) <= position_tolerance_m))[0]
+        stop = max(stop, float(t[arrived[0]]) if arrived.size else float(t[-1]))
+    magnitude = np.hypot(*(np.asarray(th, dtype=float) for th in swing_angles_rad)) \
+        if len(swing_angles_rad) > 1 else np.abs(np.asarray(swing_angles_rad[0], dtype=float))
+    sway = rope_length_m * np.sin(magnitude)
+    outside = np.nonzero((t >= release_s) & (sway > band_m))[0]
+    band_at = float(t[min(outside[-1] + 1, t.size - 1)]) if outside.size else release_s
+    after_stop = t >= stop
+    overshoot = 0.0
+    for x, (low, high) in zip(positions_m, travel_limits_m, strict=True):
+        x = np.asarray(x, dtype=float)
+        overshoot = max(overshoot, float(np.max(x - high)), float(np.max(low - x)))
+    largest = float(np.max(sway[after_stop]))
+    return ReleaseMetrics(release_s, stop, stop - release_s, distance, max(0.0, band_at - stop), band_at - release_s,
+                          largest, math.degrees(math.asin(min(1.0, largest / rope_length_m))), band_m,
+                          max(0.0, overshoot))

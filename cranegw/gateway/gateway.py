@@ -48,6 +48,7 @@ from cranegw.protocol import create
 from cranegw.protocol.base import (
     DRIVE_STATUS,
     HEARTBEAT,
+    MASTER_SWITCH,
     POSITION,
     ROPE,
     SAFE_COMMAND,
@@ -159,7 +160,12 @@ class Gateway:
                 self._latch(now, reason)
                 return "implausible"
         slot.values, slot.received_at, slot.fresh = result.values, now, True
-        if kind == DRIVE_STATUS:
+        if kind == MASTER_SWITCH:
+            values = result.values
+            if self.state.active:
+                self._operator_command(now, tuple(values.get(f"{axis}_deflection", 0.0) for axis in self.axis_names),
+                                       bool(values["enable"]), "master switch")
+        elif kind == DRIVE_STATUS:
             condition = result.values["condition"]
             if condition == "FAULT" and self.state is not GatewayState.FAULT:
                 drive = slot.spec.label.removesuffix(" status")
@@ -280,24 +286,31 @@ class Gateway:
             return Reply(False, str(exc))
         if not self.state.active:
             return Reply(False, self._inactive(f"cannot jog while {self.state.value}"))
+        before = self.manual.deflections(now)
+        reply = self._operator_command(now, deflections, True, "socket")
+        self._jog_refreshed = reply.ok and before == deflections
+        return reply
+
+    def _operator_command(self, now: float, deflections: tuple[float, ...], enable: bool, source: str) -> Reply:
+        """A speed command from `source` (the socket's jog, the bus's master switch) while enabled: a deflection
+        hands the crane to the operator (MANUAL), bumpless, ending an automatic move."""
         loss = self.swing_loss
         if loss.active and loss.reaction == "stop":
             return Reply(False, f"{loss.reason}: manual driving refused until reset")
-        before = self.manual.deflections(now)
-        problem = self.manual.command(now, deflections, True, "socket")
+        problem = self.manual.command(now, deflections, enable, source)
         if problem is not None:
             return Reply(False, problem)
         law = self.law
+        moving = enable and any(deflections)
         if law.manual is None:
-            if not any(deflections):
+            if not moving:
                 return Reply(True, "no deflection: nothing to drive")
             overridden = self.state is GatewayState.MOVING
             law.follow_speeds(self.manual.profiles)
             self._event(now, "mode", f"{SEMIAUTOMATIC} → {MANUAL}" + (
                         ": operator override, the automatic move ends" if overridden else ""),
-                        {"old": SEMIAUTOMATIC, "new": MANUAL, "override": overridden})
-        self._jog_refreshed = before == deflections
-        if any(deflections):
+                        {"old": SEMIAUTOMATIC, "new": MANUAL, "override": overridden, "source": source})
+        if moving and (self.state is not GatewayState.MOVING or self.axes[0].target is not None):
             for axis in self.axes:
                 axis.target = None
                 axis.settled = False

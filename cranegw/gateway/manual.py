@@ -18,9 +18,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from cranegw.config import Config, axis_limits, field_name
+from cranegw.config import Config, field_name
 from cranegw.core.law import ControlLaw
-from cranegw.core.manual import SpeedProfile
+from cranegw.core.manual import speed_demands, speed_profiles
 
 # OPC 40020 (Cranes and Hoists) operational modes the gateway runs in
 MANUAL = "MANUAL"
@@ -39,22 +39,12 @@ class OperatorCommand:
     received_at: float
 
 
-def profiles(cfg: Config, axes: Sequence[str]) -> tuple[SpeedProfile, ...]:
-    """Each axis's manual-mode limits: its rated speed and travel limits, the manual section's bounds."""
-    out = []
-    for name in axes:
-        lim = axis_limits(cfg, name)
-        out.append(SpeedProfile(lim.rated_speed_m_s, cfg.manual.accel_m_s2, cfg.manual.jerk_m_s3, lim.travel_min_m,
-                                lim.travel_max_m))
-    return tuple(out)
-
-
 class ManualMode:
     """The operator's speed commands and their deadman, for the axes `axes`."""
 
     def __init__(self, cfg: Config, axes: Sequence[str]):
         self.axes = tuple(axes)
-        self.profiles = profiles(cfg, axes)
+        self.profiles = speed_profiles(cfg)
         self.timeout = cfg.manual.command_timeout_s
         self.last: OperatorCommand | None = None
         self._moving = False         # at the last tick a valid command asked to move: for the deadman's event
@@ -88,9 +78,7 @@ class ManualMode:
         the speed demands. Returns the deadman's message on the tick a moving command lapses, else None."""
         reference = law.manual
         valid = self.deflections(now)
-        speeds = [0.0] * len(self.axes) if valid is None else \
-            [value * p.rated_speed_m_s for value, p in zip(valid, self.profiles, strict=True)]
-        reference.follow(now, speeds)
+        reference.follow(now, speed_demands(self.profiles, valid))
         lapsed = None
         if self._moving and valid is None and self.last is not None:
             last = self.last

@@ -71,6 +71,8 @@ TICK_SCHEMA: dict[str, Any] = {
         "encoder_age_s": {**_EXACT, "description": "age of the encoder sample, s (absent: none received yet)"},
         "swing_age_s": {**_EXACT, "description": "age of the swing sample, s (absent: none received yet)"},
         "status_age_s": {**_EXACT, "description": "age of the drive status, s (absent: none received yet)"},
+        "master_switch_age_s": {**_EXACT, "description": "age of the master switch's frame, s (absent: none "
+                                                         "received yet)"},
         "deadline_ns": {"type": "integer", "description": "tick deadline, monotonic ns"},
         "wake_ns": {"type": "integer", "description": "wake-up, monotonic ns"},
         "lateness_s": _num(7, "wake-up − deadline, s"),

@@ -13,7 +13,7 @@ import math
 from typing import Any
 
 from cranegw.config import TROLLEY, Config, axis_limits
-from cranegw.protocol.base import HEARTBEAT, POSITION, ROPE, SWING, InputSpec, Sample
+from cranegw.protocol.base import HEARTBEAT, MASTER_SWITCH, POSITION, ROPE, SWING, InputSpec, Sample
 
 # a position step may exceed the top speed by this many encoder steps (quantisation, sampling jitter)
 JUMP_ALLOWANCE_STEPS = 3
@@ -92,11 +92,16 @@ def implausible(cfg: Config, slot: Input, sample: Sample) -> str | None:
             if th is not None and abs(th) > limit:
                 return f"swing angle{direction} {math.degrees(th):.2f}° beyond the physical limit " \
                        f"{cfg.limits.swing_max_deg:g}°"
+    elif kind == MASTER_SWITCH:
+        for key, value in sample.values.items():
+            if key.endswith("_deflection") and not -1.0 <= value <= 1.0:
+                return f"{slot.spec.label}: {key.removesuffix('_deflection')} deflection {value:g} beyond −1 … 1"
     return None
 
 
 def missing(inputs: dict[str, Input], now: float) -> str:
-    """The inputs an enable needs that are not fresh, or "" (a heartbeat is not needed to enable)."""
+    """The inputs an enable needs that are not fresh, or "" (neither a heartbeat nor the master switch is needed
+    to enable)."""
     stale = [f"{name} (age {slot.age(now) * 1000:.0f} ms)" if slot.received_at is not None else f"{name} (none yet)"
-             for name, slot in inputs.items() if slot.spec.kind != HEARTBEAT and slot.overdue(now)]
+             for name, slot in inputs.items() if slot.spec.kind not in (HEARTBEAT, MASTER_SWITCH) and slot.overdue(now)]
     return ("no fresh " + ", ".join(stale)) if stale else ""

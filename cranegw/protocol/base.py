@@ -36,6 +36,9 @@ from cranegw.config import Config
 
 POSITION, SWING, DRIVE_STATUS, HEARTBEAT, ROPE = "position", "swing", "drive_status", "heartbeat", "rope"
 HOIST = "hoist"     # the axis name of the hoist drive's inputs
+# the operator's master switch: a deflection −1 … 1 per axis (`<axis>_deflection`) and its `enable` bit; its
+# freshness is manual mode's deadman (manual.command_timeout_s), not a fault
+MASTER_SWITCH = "master_switch"
 DRIVE_CONDITIONS = ("DISABLED", "ENABLED", "QUICK_STOP", "FAULT")
 HEARTBEAT_TIMEOUT_PERIODS = 1.5     # a heartbeat is late after this many of its cycle times
 
@@ -55,7 +58,7 @@ class InputSpec:
     """One supervised input of the gateway."""
 
     name: str                     # also the name in the tick record's `<name>_age_s`
-    kind: str                     # POSITION, SWING, DRIVE_STATUS, HEARTBEAT or ROPE
+    kind: str                     # POSITION, SWING, DRIVE_STATUS, HEARTBEAT, ROPE or MASTER_SWITCH
     axis: str | None              # the axis it belongs to; None: shared by all axes
     label: str                    # how fault messages name it
     timeout_s: float | None = None    # its own freshness deadline; None: daemon.encoder_timeout_periods
@@ -206,6 +209,7 @@ def swing_has_rate(protocol: DriveProtocol) -> bool:
     return any("swing_rate_rad_s" in spec.quantities for spec in inputs_of(protocol, SWING))
 
 
-__all__ = ["DRIVE_CONDITIONS", "DRIVE_STATUS", "HEARTBEAT", "HEARTBEAT_TIMEOUT_PERIODS", "HOIST", "POSITION", "ROPE",
+__all__ = ["DRIVE_CONDITIONS", "DRIVE_STATUS", "HEARTBEAT", "HEARTBEAT_TIMEOUT_PERIODS", "HOIST", "MASTER_SWITCH",
+           "POSITION", "ROPE",
            "SAFE_COMMAND", "SWING", "AxisCommand", "CommandError", "DriveProtocol", "Frame", "HoistCommand",
            "InputSpec", "ProtocolFault", "Received", "Rejection", "Sample", "inputs_of", "swing_has_rate"]

@@ -7,7 +7,8 @@ Inputs (a role that is not mapped is no input):
 - `drive_heartbeat`, `bridge_drive_heartbeat`: the drives' heartbeats, due within
   `daemon.drive_heartbeat_timeout_periods` (1.5) of their DBC cycle time;
 - a crane with a hoist: `hoist_encoder` (the rope length) and `hoist_status` (the hoist drive, axis
-  `hoist`; its `actual_force_n` is the rope tension), and each tick a `hoist_command` frame.
+  `hoist`; its `actual_force_n` is the rope tension), and each tick a `hoist_command` frame;
+- `master_switch` (role master_switch): the operator's deflections and enable bit (manual mode).
 The protected roles go through an `E2EReceiver` each. Each tick sends each axis's command (role command,
 bridge_command) and, at its DBC cycle time, the gateway heartbeat with the gateway's state; nothing before
 every drive's first status frame is in.
@@ -23,6 +24,7 @@ from cranegw.protocol.base import (
     DRIVE_STATUS,
     HEARTBEAT,
     HOIST,
+    MASTER_SWITCH,
     POSITION,
     ROPE,
     SWING,
@@ -66,6 +68,7 @@ class DbcProtocol(DriveProtocol):
         self.hoist = cfg.hoist.drive != "none"
         if self.hoist:
             roles += [(role, kind, label, HOIST) for role, kind, label in _HOIST_INPUTS]
+        roles.append(("master_switch", MASTER_SWITCH, "master switch", None))
         translators = {role: self._translator(role, kind) for role, kind, _, _ in roles if codec.has_role(role)}
         inputs = []
         for role, kind, label, axis in roles:
@@ -108,8 +111,8 @@ class DbcProtocol(DriveProtocol):
             return lambda v: {"position_m": v[key]}
         if kind == ROPE:
             return lambda v: {"rope_length_m": v["rope_length_m"]}
-        if kind == SWING:
-            return lambda v: v      # the same names: swing_angle_rad, swing_rate_rad_s, swing_angle_y_rad, …
+        if kind in (SWING, MASTER_SWITCH):
+            return lambda v: v      # the same names: swing_angle_rad, …; trolley_deflection, …, enable
         conditions = {v: k for k, v in self.codec.choices(role, "drive_state").items()}
         if kind == HEARTBEAT:
             return lambda v: {"condition": conditions.get(v["drive_state"], str(v["drive_state"]))}

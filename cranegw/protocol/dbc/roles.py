@@ -7,7 +7,9 @@ the end-to-end protection. The roles `encoder`, `command`, `status` and `drive_h
 trolley axis; their `bridge_` twins to the bridge of a two-axis crane, whose `swing` frame carries both
 angles (`swing_angle_y_rad`: θy). `TWO_AXIS_ROLES` is the built-in mapping of a two-axis crane. A crane
 with a hoist maps `hoist_command` (the rope speed or length), `hoist_encoder` (the rope length) and
-`hoist_status` (the hoist drive's state and its rope tension as `actual_force_n`): `HOIST_ROLES`.
+`hoist_status` (the hoist drive's state and its rope tension as `actual_force_n`): `HOIST_ROLES`. The
+operator's master switch, `master_switch`, carries a deflection −1 … 1 per axis (`trolley_deflection`,
+`bridge_deflection`) and its enable bit; the built-in mapping has it on every crane.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ QUANTITY_KINDS: dict[str, str] = {
     "swing_angle_y_rad": FLOAT, "swing_rate_y_rad_s": FLOAT,
     "force_n": FLOAT, "enable": BOOL, "quick_stop": BOOL,
     "drive_state": INT, "fault_code": INT, "actual_force_n": FLOAT, "gateway_state": INT,
-    "rope_length_m": FLOAT, "hoist_setpoint": FLOAT,
+    "rope_length_m": FLOAT, "hoist_setpoint": FLOAT, "trolley_deflection": FLOAT, "bridge_deflection": FLOAT,
 }
 PROTECTION = ("counter", "crc")
 
@@ -70,6 +72,8 @@ ROLES: dict[str, RoleSpec] = {
     "hoist_status": RoleSpec(("drive_state", "fault_code", "actual_force_n"), protected=True, needed=False,
                              default_data_id=0xC182, choices=(("drive_state", DRIVE_STATES),
                                                               ("fault_code", DRIVE_FAULTS))),
+    "master_switch": RoleSpec(("trolley_deflection", "enable"), ("bridge_deflection",), protected=True,
+                              needed=False, default_data_id=0xC200),
 }
 BRIDGE_ROLES = ("bridge_command", "bridge_encoder", "bridge_status")   # what a two-axis crane must map
 HOIST_ROLE_NAMES = ("hoist_command", "hoist_encoder", "hoist_status")  # what a crane with a hoist must map
@@ -123,7 +127,17 @@ HOIST_ROLES: dict[str, dict[str, Any]] = {
 }
 
 
+def master_switch_role(two_axes: bool) -> dict[str, Any]:
+    """The built-in `MasterSwitch` mapping: the trolley's deflection, and the bridge's on a two-axis crane."""
+    signals = {"trolley_deflection": "TrolleyDeflection", "enable": "MasterSwitchEnable",
+               "counter": "MasterSwitchCounter", "crc": "MasterSwitchCrc"}
+    if two_axes:
+        signals["bridge_deflection"] = "BridgeDeflection"
+    return {"message": "MasterSwitch", "signals": signals}
+
+
 def builtin_roles(two_axes: bool, hoist: bool) -> dict[str, dict[str, Any]]:
-    """The built-in mapping of `cranegw.dbc` for a crane of one or two axes, with or without a hoist."""
-    roles = TWO_AXIS_ROLES if two_axes else DEFAULT_ROLES
+    """The built-in mapping of `cranegw.dbc` for a crane of one or two axes, with or without a hoist, with the
+    operator's master switch."""
+    roles = {**(TWO_AXIS_ROLES if two_axes else DEFAULT_ROLES), "master_switch": master_switch_role(two_axes)}
     return {**roles, **HOIST_ROLES} if hoist else roles
