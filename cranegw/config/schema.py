@@ -104,6 +104,17 @@ class PlannerConfig:
                                      1e-6, 1.0)
     settle_swing_deg: float = _key(0.5, "… and |θ| is within this", "°", 0.0, 10.0)
     min_time: MinTimeConfig = field(default_factory=MinTimeConfig)
+    start_swing_limit_deg: float | None = _key(
+        None, "an automatic move is refused to start while the measured swing exceeds this (none: no check)", "°",
+        0.0, 45.0, lo_open=True)
+    start_with_swing: bool = _key(
+        False, "sun-fang-measured only: start a move whatever the swing (the planner damps the measured swing); "
+        "start_swing_limit_deg is then not checked")
+    growing_swing_periods: int | None = _key(
+        None, "the swing's deviation from the plan growing for this many pendulum periods in a row → controlled stop "
+        "and an event (none: no monitor)", "", 1, 100)
+    growing_swing_floor_deg: float = _key(0.5, "… counted only once the deviation's peak in a period exceeds this",
+                                          "°", 0.0, 45.0)
 
 
 @dataclass(frozen=True)

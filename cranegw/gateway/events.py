@@ -9,8 +9,9 @@ from typing import Any
 # refused); target: a new target; sensor: the swing sensor lost or back; bus: a receive or send failure;
 # audit: what the control socket refused before it reached the gateway; protocol: what the drive protocol
 # reports of its own (a node booted, a fault reset confirmed); mode: the operational mode changed (OPC 40020:
-# MANUAL, SEMIAUTOMATIC), a manual command lapsed (the deadman)
-EVENT_KINDS = ("state", "fault", "command", "target", "sensor", "bus", "audit", "protocol", "mode")
+# MANUAL, SEMIAUTOMATIC), a manual command lapsed (the deadman); sway: the sway supervision stopped the crane (a
+# growing oscillation)
+EVENT_KINDS = ("state", "fault", "command", "target", "sensor", "bus", "audit", "protocol", "mode", "sway")
 
 
 @dataclass
@@ -29,7 +30,7 @@ def event_level(event: Event) -> str:
     data = event.data
     if event.kind == "fault":
         return "INFO" if "cleared" in data else "ERROR"
-    if event.kind in ("bus", "audit"):
+    if event.kind in ("bus", "audit", "sway"):
         return "WARNING"
     if event.kind == "sensor":
         return "INFO" if data.get("swing_source") == "measured" else "WARNING"

@@ -44,6 +44,7 @@ from cranegw.gateway.record import tick_record
 from cranegw.gateway.state import GatewayState
 from cranegw.gateway.supervision import Input, implausible, late, make_inputs, missing
 from cranegw.gateway.swingloss import SwingLoss
+from cranegw.gateway.swingmonitor import GrowingSwing, start_refusal
 from cranegw.protocol import create
 from cranegw.protocol.base import (
     DRIVE_STATUS,
@@ -115,6 +116,7 @@ class Gateway:
         self.swing_loss = SwingLoss(cfg)
         self.last_commands = [AxisCommand(0.0, False, False) for _ in self.axes]
         self.manual = ManualMode(cfg, self.axis_names)
+        self.growing_swing = GrowingSwing(cfg)
         self._jog_refreshed = False   # the last jog request repeated the command in force: not audited again
 
     @property
@@ -246,6 +248,8 @@ class Gateway:
         if not self.state.active:
             return Reply(False, self._inactive(f"cannot move while {self.state.value}"))
         problem = self.law.planner.refusal(targets)
+        if problem is None and self.state is GatewayState.HOLDING:
+            problem = start_refusal(self.cfg, self._measured_swing(), self.uses_measured_swing)
         if problem is not None:
             return Reply(False, problem)
         loss = self.swing_loss
@@ -341,13 +345,36 @@ class Gateway:
     def _on_stop(self, now: float) -> Reply:
         if not self.state.active:
             return Reply(False, f"nothing to stop while {self.state.value}")
+        return Reply(True, self._controlled_stop(now, "stop"))
+
+    def _controlled_stop(self, now: float, why: str) -> str:
+        """The anti-sway stop: in manual mode the speed demand goes to zero, else the axes head for their stopping
+        positions; what it does, for the reply."""
         if self.law.manual is not None:
             self.manual.release()
-            return Reply(True, "stopping: manual speed demand zero")
+            return "stopping: manual speed demand zero"
         stops = self.law.stopping_targets()
-        self._retarget(now, stops, "stop: target {old} → {new:.4f} m")
+        self._retarget(now, stops, why + ": target {old} → {new:.4f} m")
         self._set_state(now, GatewayState.MOVING)
-        return Reply(True, "stopping at " + ", ".join(f"{value:.4f} m" for value in stops))
+        return "stopping at " + ", ".join(f"{value:.4f} m" for value in stops)
+
+    def _measured_swing(self) -> float | None:
+        """The measured swing magnitude (rad), None without a swing sensor or its samples."""
+        swing = self.axes[0].swing_input
+        if swing is None or self.inputs[swing].received_at is None or self.swing_loss.active:
+            return None
+        return math.hypot(*(axis.measurement(self.inputs).swing_angle_rad for axis in self.axes))
+
+    def _watch_swing(self, now: float, measurements: list[Measurement]) -> None:
+        """The growing-oscillation monitor on the measured swing against the plan's, while moving."""
+        if self._measured_swing() is None:
+            return
+        rope = self.law.rope.at(now)[0] if self.law.rope is not None else self.cfg.crane.rope_length_m
+        reason = self.growing_swing.update(now, [m.swing_angle_rad for m in measurements],
+                                           [sp.swing_angle for sp in self.law.planner.setpoints], rope)
+        if reason is not None:
+            what = self._controlled_stop(now, "growing oscillation")
+            self._event(now, "sway", f"{reason}: controlled stop ({what})", {"reason": reason})
 
     def _on_estop(self, now: float) -> Reply:
         self._latch(now, "emergency stop requested by the operator")
@@ -431,6 +458,8 @@ class Gateway:
             forces = [c.force for c in law.update(now, measurements, rope_length)]
             if law.manual is not None:
                 self._manual_tick(now)
+            if self.growing_swing.enabled and self.state is GatewayState.MOVING:
+                self._watch_swing(now, measurements)
             if self.state is GatewayState.MOVING and self.axes[0].target is not None:
                 swing = math.hypot(*self._settle_swings(measurements))
                 settled = [axis.settle_reached(now, m.position_m, sp.position, swing, law.velocities[axis.index])
@@ -574,6 +603,7 @@ class Gateway:
         if state is self.state:
             return
         old, self.state = self.state, state
+        self.growing_swing.reset()
         for axis in self.axes:
             axis.restart_settle()
         self._event(now, "state", f"{old.value} → {state.value}", {"old": old.value, "new": state.value, **data})
