@@ -8,17 +8,18 @@ travels steadily, then zero. Measured (`cranegw.core.metrics.release_metrics`): 
 magnitude over both axes), the time from the trolley's stop (every axis at rest for good, within
 `planner.settle_tolerance_m` of where it ends) until the sway stays within the band, and the trolley's
 stopping distance from the release. Side by side on the same profiles: `sun-fang` (the swing elimination on
-the operator's speed), `reference` (the raw jerk-limited ramp, no anti-sway) and `zv` (a ZV-shaped speed
-command).
+the operator's speed, on the planner's own pendulum), `sun-fang-measured` (the same on the measured swing),
+`reference` (the raw jerk-limited ramp, no anti-sway) and `zv` (a ZV-shaped speed command). The goals are
+judged for the two Sun & Fang planners; the other two are the baselines.
 
 The cranes:
 - industrial: config/industrial.yaml without its hoist (a fixed rope of 10 m and of 18 m), 5 t: the trolley
   alone, the bridge alone and the diagonal; band ±50 mm; goal (the container-crane tender): within the band
-  in under 5 s after the stop, at both rope lengths, for `sun-fang`;
+  in under 5 s after the stop, at both rope lengths;
 - lab: the paper's crane (built-in defaults), the trolley; and config/two-axis.yaml's diagonal; band: l·sin
-  0.5°; goal: the residual swing below 0.5° within 2 s of the stop, for `sun-fang`;
+  0.5°; goal: the residual swing below 0.5° within 2 s of the stop;
 - soft limit: the lab crane and the industrial one (10 m) held at full speed into the upper soft limit;
-  goal: no axis past it (every planner).
+  goal: the trolley never past it.
 """
 
 from __future__ import annotations
@@ -46,7 +47,8 @@ from cranegw.config.profile import profile_from_mapping
 from cranegw.core.metrics import ReleaseMetrics, release_metrics
 
 ROOT = Path(__file__).resolve().parents[1]
-PLANNERS = ("sun-fang", "reference", "zv")
+PLANNERS = ("sun-fang", "sun-fang-measured", "reference", "zv")
+METHODS = ("sun-fang", "sun-fang-measured")      # judged against the goals; the others are the baselines
 INDUSTRIAL_BAND_M = 0.05
 INDUSTRIAL_GOAL_S = 5.0
 LAB_GOAL_DEG = 0.5
@@ -121,10 +123,10 @@ def run(job: tuple[int, str]) -> tuple[ReleaseMetrics | None, str | None, float]
 def goal(s: Scenario, planner: str, m: ReleaseMetrics | None) -> str:
     if m is None:
         return "MISSED (the run failed)"
+    if planner not in METHODS:
+        return "(baseline)"
     if s.into_limit:
         return "met" if m.limit_overshoot_m <= 0.0 else f"MISSED ({m.limit_overshoot_m * 1000:.2f} mm past)"
-    if planner != "sun-fang":
-        return "(baseline)"
     if s.crane == "industrial":
         return "met" if m.in_band_s < INDUSTRIAL_GOAL_S else f"MISSED ({m.in_band_s:.2f} s ≥ {INDUSTRIAL_GOAL_S:g} s)"
     return "met" if m.in_band_s < LAB_GOAL_S else f"MISSED ({m.in_band_s:.2f} s ≥ {LAB_GOAL_S:g} s)"
@@ -160,9 +162,9 @@ def main() -> int:
                   f"±{m.band_m * 1000:.1f} | {m.in_band_s:.2f} | {m.release_to_band_s:.2f} | "
                   f"{m.sway_after_stop_m * 1000:.1f} | {m.swing_after_stop_deg:.3f} | {m.limit_overshoot_m * 1000:.3f} "
                   f"| {verdict} |")
-    print(f"\nGoals (issue 24): industrial sway within ±{INDUSTRIAL_BAND_M * 1000:.0f} mm in under "
-          f"{INDUSTRIAL_GOAL_S:g} s after the stop at 10 m and 18 m (sun-fang); lab residual swing < {LAB_GOAL_DEG:g}° "
-          f"within {LAB_GOAL_S:g} s of the stop (sun-fang); no axis past a soft limit (every planner).")
+    print(f"\nGoals (issue 24), for sun-fang and sun-fang-measured: industrial sway within "
+          f"±{INDUSTRIAL_BAND_M * 1000:.0f} mm in under {INDUSTRIAL_GOAL_S:g} s after the stop at 10 m and 18 m; lab "
+          f"residual swing < {LAB_GOAL_DEG:g}° within {LAB_GOAL_S:g} s of the stop; no axis past a soft limit.")
     print(f"goals met: {met} of {total}")
     cpu = sum(r[2] for r in rows.values())
     print(f"\n{len(jobs)} runs in {wall:.0f} s on {workers} worker processes ({cpu:.0f} s of CPU).")

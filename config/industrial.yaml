@@ -55,6 +55,9 @@ limits:
 manual:                        # the manual reference: 0.3 m/s² as the S-curve's ka, reached in 1 s
   accel_m_s2: 0.3
   jerk_m_s3: 0.3
+  # it stops 0.1 m inside a soft limit: the 7 t trolley's following error under this slow PD, and with
+  # sun-fang-measured the plan's λ·θ around a parked reference while the load still sways (docs/CONTROL.md)
+  limit_margin_m: 0.1
 hoist:
   drive: velocity              # the gateway closes the rope-length loop and commands the rope speed
   rope_length_min_m: 2.0       # m, the upper hoist limit

@@ -30,8 +30,9 @@ SAMPLES = {
     "gateway_heartbeat": {"gateway_state": 2},
     "drive_heartbeat": {"drive_state": 1},
     "sync": {},
+    "master_switch": {"trolley_deflection": -0.5, "enable": True},
 }
-PROTECTED = ("command", "encoder", "swing", "status")
+PROTECTED = ("command", "encoder", "swing", "status", "master_switch")
 
 
 @pytest.fixture(scope="module")
@@ -72,9 +73,10 @@ def test_dbc_is_classical_can_11_bit_500_kbit_with_the_command_first():
 def test_default_identifiers_and_periods(codec):
     ids = {role: codec.arbitration_id(role) for role in codec.roles}
     assert ids == {"command": 0x010, "sync": 0x080, "encoder": 0x100, "swing": 0x110, "status": 0x180,
-                   "gateway_heartbeat": 0x701, "drive_heartbeat": 0x702}
+                   "gateway_heartbeat": 0x701, "drive_heartbeat": 0x702, "master_switch": 0x140}
     assert codec.period_s("command") == pytest.approx(0.005)
     assert codec.period_s("gateway_heartbeat") == pytest.approx(0.05)
+    assert codec.period_s("master_switch") == pytest.approx(0.02)
     assert all(codec.is_protected(r) for r in PROTECTED)
     assert not codec.is_protected("gateway_heartbeat") and codec.has_counter("gateway_heartbeat")
 

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from cranegw.config import ConfigError, load_config
+from cranegw.config import Config, ConfigError, load_config, with_overrides
 from cranegw.config.profile import load_profile, profile_from_mapping
 from cranegw.gateway import GatewayState
 from cranegw.protocol.dbc.codec import codec_for
@@ -24,7 +24,7 @@ SAMPLE = ROOT / "config" / "manual-release.yaml"
 
 
 def _rig(steps: list[dict], end_s: float = 30.0, cfg=None) -> RecordingRig:
-    rig = RecordingRig(cfg)
+    rig = RecordingRig(with_overrides(cfg or Config(), manual={"master_switch": True}))
     profile = profile_from_mapping({"end_s": end_s, "steps": steps})
     rig.drive.master_switch = SimMasterSwitch(rig.drive.codec, profile, rig.drive.axes)
     rig.run(0.05)
@@ -72,9 +72,10 @@ def test_enable_needs_no_master_switch_and_an_idle_one_leaves_automatic_moves_al
     assert rig.run_until(lambda: rig.state is GatewayState.HOLDING, 20.0)
     assert rig.gw.mode == "SEMIAUTOMATIC"
     assert rig.records[-1]["trolley_position_m"] == pytest.approx(0.3, abs=1.5e-3)
-    plain = RecordingRig()
+    plain = RecordingRig(with_overrides(Config(), manual={"master_switch": True}))
     plain.run(0.05)
     assert plain.request("enable")["ok"]       # no master switch on the bus at all
+    assert "master_switch" not in RecordingRig().gw.inputs     # not configured: no input
 
 
 def test_the_two_axis_master_switch_carries_the_bridge():

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from cranegw.config import Config, with_overrides
+from cranegw.config import Config, ConfigError, with_overrides
 from cranegw.gateway import GatewayState
 from cranegw.gateway.swingmonitor import GrowingSwing
 from devtools.harness import RecordingRig
@@ -36,9 +36,10 @@ def test_a_move_is_refused_while_the_load_swings_beyond_the_start_limit_and_acce
 
 def test_a_planner_that_damps_the_measured_swing_may_be_configured_to_start_anyway():
     assert not _enabled(SWINGING, "sun-fang-measured").request("move", 0.6)["ok"]
-    anyway = with_overrides(SWINGING, planner={"start_with_swing": True})
+    anyway = with_overrides(SWINGING, planner={"start_with_swing": True, "kind": "sun-fang-measured"})
     assert _enabled(anyway, "sun-fang-measured").request("move", 0.6)["ok"]
-    assert not _enabled(anyway, "sun-fang").request("move", 0.6)["ok"]   # its swing is the model's: no
+    with pytest.raises(ConfigError, match="only sun-fang-measured damps the measured swing"):
+        with_overrides(anyway, planner={"kind": "sun-fang"})        # its swing is the model's: no
 
 
 def test_the_monitor_counts_growing_peaks_per_period_above_its_floor():
@@ -81,6 +82,6 @@ def test_without_a_configured_monitor_nothing_watches():
 
 @pytest.mark.parametrize("periods", [0, 101])
 def test_the_monitor_periods_are_bounded(periods):
-    from cranegw.config import ConfigError, config_from_mapping
+    from cranegw.config import config_from_mapping
     with pytest.raises(ConfigError):
         config_from_mapping({"planner": {"growing_swing_periods": periods}})

@@ -160,6 +160,8 @@ class LimitsConfig:
 class ManualConfig:
     """Manual mode (OPC 40020 MANUAL): the operator's speed demand, shaped and damped (docs/CONTROL.md)."""
 
+    master_switch: bool = _key(False, "the operator's master switch is on the bus (dbc: the MasterSwitch frame) and "
+                               "drives the crane in manual mode")
     command_timeout_s: float = _key(0.3, "deadman: a speed command not refreshed within this is void, and the crane "
                                     "makes a controlled anti-sway stop", "s", 0.01, 10.0)
     accel_m_s2: float = _key(0.5, "acceleration bound of the manual reference", "m/s²", 0.0, 20.0, lo_open=True)

@@ -31,7 +31,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from cranegw.config import Config, axis_limits, axis_names
+from cranegw.config import Config, axis_limits, axis_names, axis_swing_gain
 from cranegw.core.scurve import SCurve
 
 # below this speed (m/s), and an acceleration that would change it by less in a period, a stopping axis is at rest
@@ -50,6 +50,7 @@ class SpeedProfile:
     travel_min_m: float
     travel_max_m: float
     limit_margin_m: float = 0.0
+    plan_overshoot_s: float = 0.0     # the plan's overshoot past the reference's stop per m/s of speed before it
 
 
 def speed_profiles(cfg: Config) -> tuple[SpeedProfile, ...]:
@@ -58,8 +59,24 @@ def speed_profiles(cfg: Config) -> tuple[SpeedProfile, ...]:
     for name in axis_names(cfg):
         lim = axis_limits(cfg, name)
         out.append(SpeedProfile(lim.rated_speed_m_s, cfg.manual.accel_m_s2, cfg.manual.jerk_m_s3, lim.travel_min_m,
-                                lim.travel_max_m, cfg.manual.limit_margin_m))
+                                lim.travel_max_m, cfg.manual.limit_margin_m, plan_overshoot_s(cfg, name)))
     return tuple(out)
+
+
+def plan_overshoot_s(cfg: Config, axis: str) -> float:
+    """How far (m per m/s) the swing elimination's plan runs past where the reference stops.
+
+    Linearised, z = ∫σ obeys l·z̈ + λ·ż + g·z = −ẋr (docs/CONTROL.md, "Manual mode"): at a steady speed v the plan
+    lags the reference by λ·v/g, and when the reference stops that lag closes as the step response of a
+    second-order loop with ζ = λ/(2·√(g·l)). Overdamped (ζ ≥ 1) it closes from behind; underdamped it overshoots
+    by the fraction e^(−πζ/√(1−ζ²)) of the lag. Zero for the planners without a swing-elimination part."""
+    if cfg.planner.kind not in ("sun-fang", "sun-fang-measured"):
+        return 0.0
+    gain, g = axis_swing_gain(cfg, axis), cfg.crane.gravity_m_s2
+    zeta = gain / (2.0 * math.sqrt(g * cfg.crane.rope_length_m))
+    if zeta >= 1.0:
+        return 0.0
+    return gain / g * math.exp(-math.pi * zeta / math.sqrt(1.0 - zeta * zeta))
 
 
 def speed_demands(profiles: Sequence[SpeedProfile], deflections: Sequence[float] | None) -> list[float]:
@@ -192,7 +209,7 @@ class SpeedReference:
         """+1 (−1) when, after a period heading for a₁, the stop would end beyond the upper (lower) soft limit;
         0 when it stays within them."""
         x1, v1, _ = _advance(x, v, a, (a1 - a) / self.period, self.period)
-        # the tracker's one-period lag behind the time-optimal stop
-        end = x1 + _stop_offset(v1, a1, p) + v1 * self.period
+        # the tracker's one-period lag behind the time-optimal stop, and the plan's overshoot past it
+        end = x1 + _stop_offset(v1, a1, p) + v1 * (self.period + p.plan_overshoot_s)
         margin = p.limit_margin_m
         return 1 if end > p.travel_max_m - margin else -1 if end < p.travel_min_m + margin else 0

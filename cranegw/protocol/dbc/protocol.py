@@ -68,7 +68,8 @@ class DbcProtocol(DriveProtocol):
         self.hoist = cfg.hoist.drive != "none"
         if self.hoist:
             roles += [(role, kind, label, HOIST) for role, kind, label in _HOIST_INPUTS]
-        roles.append(("master_switch", MASTER_SWITCH, "master switch", None))
+        if cfg.manual.master_switch:
+            roles.append(("master_switch", MASTER_SWITCH, "master switch", None))
         translators = {role: self._translator(role, kind) for role, kind, _, _ in roles if codec.has_role(role)}
         inputs = []
         for role, kind, label, axis in roles:
