@@ -42,6 +42,7 @@ BENCHES: list[tuple[str, str, list[str]]] = [
     ("hoist", "Hoisting while travelling: every planner against its constant-l self (issue 15)", []),
     ("canopen", "The CANopen path beside the DBC path: demo indices, lockstep speed, real-time compute (issue 13)",
      []),
+    ("manual", "Manual mode: the release test, full speed then the operator lets go (issue 24)", []),
 ]
 KEPT_SECTION = "Soak"
 # sections written by hand from runs of their own (their commands inside), kept by a full run

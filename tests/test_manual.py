@@ -263,3 +263,15 @@ def test_two_axes_jog_each_axis_and_the_record_names_them():
     status = rig.request("status")
     assert status["mode"] == "MANUAL" and set(status["manual"]["deflections"]) == {"trolley", "bridge"}
 
+
+
+def test_the_metrics_show_the_mode_and_the_deflections_in_force():
+    from cranegw.daemon.metrics import _ReadAtScrape
+
+    rig = _enabled(TWO)
+    _jog(rig, {"trolley": -0.25, "bridge": 0.5}, 0.5)
+    families = {f.name: f for f in _ReadAtScrape(rig.gw, "crane", None).collect()}
+    modes = {s.labels["mode"]: s.value for s in families["cranegw_mode"].samples}
+    assert modes == {"MANUAL": 1.0, "SEMIAUTOMATIC": 0.0}
+    deflections = {s.labels["axis"]: s.value for s in families["cranegw_deflection"].samples}
+    assert deflections == {"trolley": -0.25, "bridge": 0.5}

@@ -23,6 +23,7 @@ from prometheus_client.registry import Collector
 
 from cranegw.config import Config, listen_address
 from cranegw.gateway import Event, Gateway, GatewayState
+from cranegw.gateway.manual import MODES
 from cranegw.log.sinks import LogSink
 from cranegw.protocol.e2e import E2EStatus
 
@@ -108,7 +109,8 @@ class PlantMetrics:
 
 
 class _ReadAtScrape(Collector):
-    """What is read when scraped: the state, the E2E results, the log's drops and bytes."""
+    """What is read when scraped: the state, the operational mode and the deflections in force, the E2E results,
+    the log's drops and bytes."""
 
     def __init__(self, gateway: Gateway, instance: str, log_sink: LogSink | None):
         self._gateway, self._instance, self._sink = gateway, instance, log_sink
@@ -120,6 +122,7 @@ class _ReadAtScrape(Collector):
         for s in GatewayState:
             state.add_metric([self._instance, s.value], 1.0 if s is current else 0.0)
         yield state
+        yield from self._manual()
         e2e = CounterMetricFamily("cranegw_e2e_status", "end-to-end check results, per protected input and status",
                                   labels=["instance", "input", "status"])
         for name, counts in self._gateway.protocol.e2e_counts().items():
@@ -140,3 +143,18 @@ class _ReadAtScrape(Collector):
                 total += path.stat().st_size
         size.add_metric([self._instance], total)
         yield size
+
+    def _manual(self) -> Iterator[Any]:
+        gateway = self._gateway
+        mode = GaugeMetricFamily("cranegw_mode", "operational mode, OPC 40020 (1: the current one)",
+                                 labels=["instance", "mode"])
+        for name in MODES:
+            mode.add_metric([self._instance, name], 1.0 if name == gateway.mode else 0.0)
+        yield mode
+        deflection = GaugeMetricFamily("cranegw_deflection", "manual mode: the operator's deflection in force, a "
+                                       "fraction −1 … 1 of the rated speed (0: none)", labels=["instance", "axis"])
+        valid = gateway.manual.deflections(gateway.last_tick or 0.0) if gateway.law.manual is not None else None
+        for i, axis in enumerate(gateway.axis_names):
+            deflection.add_metric([self._instance, axis], valid[i] if valid is not None else 0.0)
+        yield deflection
+
