@@ -73,3 +73,29 @@ def test_bad_jogs_exit_with_usage(daemon, argv, code):
                             text=True, timeout=60)
     assert result.returncode == code, result.stderr
     assert _gateway(daemon, "mode") == "SEMIAUTOMATIC"
+
+
+def test_bypass_needs_a_reason_or_off_and_the_wire_takes_one_line_of_text(tmp_path):
+    from cranegw.control.wire import RequestError, parse_request
+
+    result = subprocess.run([CRANEGW, "bypass", "--socket", str(tmp_path / "none.sock")], capture_output=True,
+                            text=True, timeout=60)
+    assert result.returncode == ExitCode.USAGE and "needs a REASON, or --off" in result.stderr
+    assert parse_request(b'{"command": "bypass", "target": "swing sensor failed"}') == ("bypass",
+                                                                                        "swing sensor failed")
+    assert parse_request(b'{"command": "bypass", "target": null}') == ("bypass", None)
+    for bad in (b'{"command": "bypass", "target": 3}', b'{"command": "bypass", "target": "  "}'):
+        with pytest.raises(RequestError, match="needs its reason"):
+            parse_request(bad)
+    assert parse_request(b'{"command": "jog", "target": {"trolley": 0.5}}') == ("jog", {"trolley": 0.5})
+
+
+@pytest.mark.slow
+def test_bypass_over_the_socket_switches_the_mode(daemon):
+    sock = str(daemon.socket_path)
+    on = subprocess.run([CRANEGW, "bypass", "swing", "sensor", "failed", "--socket", sock], capture_output=True,
+                        text=True, timeout=60)
+    assert on.returncode == ExitCode.OK, on.stderr
+    assert _gateway(daemon, "mode") == "BYPASS_ON" and _gateway(daemon, "bypass") == "swing sensor failed"
+    off = subprocess.run([CRANEGW, "bypass", "--off", "--socket", sock], capture_output=True, text=True, timeout=60)
+    assert off.returncode == ExitCode.OK and _gateway(daemon, "mode") == "SEMIAUTOMATIC"

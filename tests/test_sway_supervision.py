@@ -85,3 +85,48 @@ def test_the_monitor_periods_are_bounded(periods):
     from cranegw.config import config_from_mapping
     with pytest.raises(ConfigError):
         config_from_mapping({"planner": {"growing_swing_periods": periods}})
+
+
+# ---- the anti-sway bypass (BYPASS_ON) ---------------------------------------------------------------------
+
+def test_the_bypass_is_selected_with_its_reason_speed_limited_and_logged():
+    cfg = with_overrides(Config(), planner={"kind": "sun-fang-measured"})
+    rig = _enabled(cfg)
+    refused = rig.request("bypass", "")
+    assert not refused["ok"] and "needs its reason" in refused["error"]
+    assert rig.request("bypass", "swing sensor failed")["ok"]
+    assert rig.gw.mode == "BYPASS_ON" and rig.gw.law.planner.kind == "reference"
+    events = [e for e in rig.events if e.kind == "mode"]
+    assert events[-1].data["reason"] == "swing sensor failed" and events[-1].data["new"] == "BYPASS_ON"
+    for _ in range(30):                                   # manual driving at a quarter of the rated speed
+        assert rig.request("jog", 1.0)["ok"]
+        rig.run(0.1)
+    fraction = cfg.manual.bypass_speed_fraction
+    assert rig.records[-1]["reference_velocity_m_s"] == pytest.approx(fraction * cfg.limits.rated_speed_m_s)
+    assert rig.records[-1]["mode"] == "BYPASS_ON" and rig.request("status")["bypass"] == "swing sensor failed"
+    assert not rig.request("bypass", None)["ok"]          # not while moving
+
+    def plan_at_rest() -> bool:
+        return rig.records[-1]["planned_velocity_m_s"] == 0.0 and rig.records[-1]["planned_acceleration_m_s2"] == 0.0
+
+    assert rig.run_until(plan_at_rest, 20.0)              # the load swings on: nothing damps it
+    assert abs(math.degrees(rig.records[-1]["swing_angle_rad"])) > 0.5 or rig.state is GatewayState.HOLDING
+    start = len(rig.records)
+    assert rig.request("move", 0.1)["ok"] and rig.gw.mode == "BYPASS_ON"
+    rig.step()
+    assert rig.run_until(plan_at_rest, 30.0)
+    top = max(abs(r["reference_velocity_m_s"]) for r in rig.records[start:])
+    assert 0.0 < top <= fraction * cfg.limits.rated_speed_m_s + 1e-9
+    assert rig.request("bypass", None)["ok"]
+    assert rig.gw.mode == "SEMIAUTOMATIC" and rig.gw.law.planner.kind == "sun-fang-measured"
+
+
+def test_manual_driving_after_the_swing_sensor_failed_needs_the_bypass():
+    cfg = with_overrides(Config(), planner={"kind": "sun-fang-measured"})
+    rig = _enabled(cfg)
+    rig.inject("stop", role="swing")
+    rig.run(0.2)
+    assert rig.gw.swing_loss.active
+    assert "bypass the anti-sway" in rig.request("jog", 0.5)["error"]
+    assert rig.request("bypass", "swing sensor failed")["ok"]
+    assert rig.request("jog", 0.5)["ok"] and rig.state is GatewayState.MOVING

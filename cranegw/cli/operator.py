@@ -207,6 +207,15 @@ def _cmd_jog(args: argparse.Namespace) -> int:
 
 
 @_with_daemon
+def _cmd_bypass(args: argparse.Namespace) -> int:
+    if bool(args.reason) == args.off:
+        print("cranegw: bypass needs a REASON, or --off", file=sys.stderr)
+        return ExitCode.USAGE
+    with _connect(args) as client:
+        return _report(client.request("bypass", None if args.off else " ".join(args.reason)), sys.stdout)
+
+
+@_with_daemon
 def _cmd_simple(args: argparse.Namespace) -> int:
     with _connect(args) as client:
         reply = client.request(args.command)
@@ -298,6 +307,11 @@ def add_operator_commands(sub: argparse._SubParsersAction) -> None:
             parser.add_argument("--for", dest="seconds", type=positive_float, metavar="S",
                                 help="release after S seconds (default: until Ctrl-C)")
             parser.set_defaults(func=_cmd_jog)
+        elif command.name == "bypass":
+            parser.add_argument("reason", metavar="REASON", nargs="*",
+                                help="why the anti-sway is bypassed (logged), e.g. swing sensor failed")
+            parser.add_argument("--off", action="store_true", help="the anti-sway back on")
+            parser.set_defaults(func=_cmd_bypass)
         elif command.name == "status":
             parser.add_argument("--json", action="store_true", help="one JSON object (with --watch: one per line)")
             parser.add_argument("--watch", action="store_true", help="refresh a few times a second until Ctrl-C")

@@ -166,6 +166,9 @@ class ManualConfig:
                                     "makes a controlled anti-sway stop", "s", 0.01, 10.0)
     accel_m_s2: float = _key(0.5, "acceleration bound of the manual reference", "m/s²", 0.0, 20.0, lo_open=True)
     jerk_m_s3: float = _key(2.0, "jerk bound of the manual reference", "m/s³", 0.0, 1000.0, lo_open=True)
+    bypass_speed_fraction: float = _key(0.25, "while the anti-sway is bypassed (BYPASS_ON): manual speeds and "
+                                        "automatic moves at most this fraction of the rated speed", "", 0.0, 1.0,
+                                        lo_open=True)
     limit_margin_m: float = _key(0.002, "the manual reference stops this far inside a soft travel limit: room for the "
                                  "trolley's following error", "m", 0.0, 10.0)
 

@@ -27,6 +27,8 @@ COMMANDS: dict[str, Command] = {c.name: c for c in (
     Command("jog", "manual mode: drive each axis at a fraction −1…1 of its rated speed, for as long as the command "
                    "is refreshed (manual.command_timeout_s)", takes_target=True),
     Command("stop", "controlled anti-sway stop: at rest as soon as the limits allow, no swing left"),
+    Command("bypass", "bypass the anti-sway (OPC 40020 BYPASS_ON) with a REASON, speed-limited; without one: back on",
+            takes_target=True),
     Command("estop", "zero force and disable at once (latched FAULT; reset clears it)"),
     Command("enable", "enable the drive and hold position"),
     Command("disable", "disable the drive (not while moving)"),
@@ -82,6 +84,19 @@ def move_target(axes: Sequence[str], targets: Sequence[float], rope_lengths: Seq
     if rope_lengths:
         named["hoist"] = list(rope_lengths)
     return named
+
+
+REASON_MAX = 200   # characters of a bypass reason
+
+
+def parse_reason(value: Any) -> str | None:
+    """A bypass request's target: a reason (a non-empty line of text) switches the bypass on, None off."""
+    if value is None:
+        return None
+    if not isinstance(value, str) or not value.strip() or len(value) > REASON_MAX or "\n" in value:
+        raise TargetError(f"a bypass needs its reason: one line of text, at most {REASON_MAX} characters, got "
+                          f"{_short(value)}")
+    return value.strip()
 
 
 def parse_deflections(value: Any, axes: Sequence[str]) -> tuple[float, ...]:

@@ -4,7 +4,8 @@ Request: ``{"command": "move", "target": 0.6}`` (``target`` only with ``move``: 
 axis → number, which on a crane with a hoist may name the rope targets too: ``"hoist": [0.4]`` or
 ``[0.4, 0.75]``, m). Reply: ``{"ok": true, "message": …, …}`` or ``{"ok": false, "error": …}``. Malformed
 JSON, a non-object, unknown keys or commands, and a target that is not a finite number (NaN, ±Infinity,
-1e999, strings, booleans, nested values) are refused here, before they reach the gateway.
+1e999, strings, booleans, nested values) are refused here, before they reach the gateway. ``bypass`` takes
+its reason, a line of text (or null: the bypass off).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import json
 from collections.abc import Mapping
 from typing import Any
 
-from cranegw.control.commands import COMMANDS, TargetError, finite_metres
+from cranegw.control.commands import COMMANDS, TargetError, finite_metres, parse_reason
 from cranegw.core.numbers import json_safe
 
 
@@ -53,6 +54,8 @@ def parse_request(line: bytes) -> tuple[str, Any]:
             raise RequestError(f"{command} takes no target")
         return command, None
     try:
+        if command == "bypass":
+            return command, parse_reason(target)
         if isinstance(target, Mapping):
             return command, {str(axis): _rope_lengths(value) if axis == "hoist" else
                              finite_metres(value, f"target of {axis}") for axis, value in target.items()}

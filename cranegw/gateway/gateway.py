@@ -30,16 +30,16 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from cranegw.config import Config, ConfigError, axis_limits, axis_names
-from cranegw.control.commands import COMMANDS, TargetError, parse_deflections, parse_target
+from cranegw.config import Config, ConfigError, axis_limits, axis_names, with_overrides
+from cranegw.control.commands import COMMANDS, TargetError, parse_deflections, parse_reason, parse_target
 from cranegw.core.law import ControlLaw
 from cranegw.core.numbers import is_real_number, json_safe
-from cranegw.core.scurve import SCurve
+from cranegw.core.scurve import SCurve, reference_curve
 from cranegw.core.sensors import Measurement
 from cranegw.gateway.axis import Axis
 from cranegw.gateway.events import Event, Reply
 from cranegw.gateway.hoist import Hoist
-from cranegw.gateway.manual import MANUAL, SEMIAUTOMATIC, ManualMode
+from cranegw.gateway.manual import BYPASS_ON, MANUAL, SEMIAUTOMATIC, ManualMode
 from cranegw.gateway.record import tick_record
 from cranegw.gateway.state import GatewayState
 from cranegw.gateway.supervision import Input, implausible, late, make_inputs, missing
@@ -117,6 +117,7 @@ class Gateway:
         self.last_commands = [AxisCommand(0.0, False, False) for _ in self.axes]
         self.manual = ManualMode(cfg, self.axis_names)
         self.growing_swing = GrowingSwing(cfg)
+        self.bypass: str | None = None    # why the anti-sway is bypassed (BYPASS_ON), None: it is not
         self._jog_refreshed = False   # the last jog request repeated the command in force: not audited again
 
     @property
@@ -131,7 +132,10 @@ class Gateway:
 
     @property
     def mode(self) -> str:
-        """The operational mode (OPC 40020): MANUAL while the planner follows the operator's speed."""
+        """The operational mode (OPC 40020): BYPASS_ON while the anti-sway is bypassed, else MANUAL while the
+        planner follows the operator's speed."""
+        if self.bypass is not None:
+            return BYPASS_ON
         return MANUAL if self.law.manual is not None else SEMIAUTOMATIC
 
     @property
@@ -253,7 +257,7 @@ class Gateway:
         if problem is not None:
             return Reply(False, problem)
         loss = self.swing_loss
-        if loss.active and loss.speed_limit is None:
+        if loss.active and loss.speed_limit is None and self.bypass is None:
             if loss.reaction == "stop":
                 return Reply(False, f"{loss.reason}: moves refused until reset")
             if self.state is GatewayState.MOVING:
@@ -299,8 +303,8 @@ class Gateway:
         """A speed command from `source` (the socket's jog, the bus's master switch) while enabled: a deflection
         hands the crane to the operator (MANUAL), bumpless, ending an automatic move."""
         loss = self.swing_loss
-        if loss.active and loss.reaction == "stop":
-            return Reply(False, f"{loss.reason}: manual driving refused until reset")
+        if loss.active and loss.reaction == "stop" and self.bypass is None:
+            return Reply(False, f"{loss.reason}: manual driving refused until reset (or bypass the anti-sway)")
         problem = self.manual.command(now, deflections, enable, source)
         if problem is not None:
             return Reply(False, problem)
@@ -322,6 +326,52 @@ class Gateway:
         return Reply(True, "jog " + ", ".join(f"{name} {value:+.2f}" for name, value
                                                in zip(self.axis_names, deflections, strict=True)),
                      {"command_timeout_s": self.manual.timeout})
+
+    def _on_bypass(self, now: float, target: Any) -> Reply:
+        try:
+            reason = parse_reason(target)
+        except TargetError as exc:
+            return Reply(False, str(exc))
+        if self.state is GatewayState.MOVING and not self._plan_at_rest():
+            return Reply(False, "moving: stop first, then switch the bypass")
+        old = self.mode
+        if reason is None:
+            if self.bypass is None:
+                return Reply(True, "the anti-sway is not bypassed")
+            cleared, self.bypass = self.bypass, None
+            self.manual.limit(None)
+            self._rebuild_law(now, None)
+            self._event(now, "mode", f"{old} → {self.mode}: the anti-sway back on (bypassed for: {cleared})",
+                        {"old": old, "new": self.mode, "cleared": cleared})
+            return Reply(True, "anti-sway on")
+        self.bypass = reason
+        fraction = self.cfg.manual.bypass_speed_fraction
+        self.manual.limit(fraction)
+        self._rebuild_law(now, None)
+        kv = self.law.planner.reference.curve.velocity_bound_m_s
+        self._event(now, "mode", f"{old} → {BYPASS_ON}: {reason}; speeds at most {fraction:g} of rated, moves at "
+                                 f"most {kv:g} m/s", {"old": old, "new": BYPASS_ON, "reason": reason,
+                                                      "speed_fraction": fraction, "speed_limit_m_s": kv})
+        return Reply(True, f"anti-sway bypassed ({reason}): speed-limited to {fraction:g} of rated")
+
+    def _plan_at_rest(self) -> bool:
+        """Every axis's plan stands still (the load may still swing)."""
+        return all(sp.velocity == 0.0 and sp.acceleration == 0.0 for sp in self.law.planner.setpoints)
+
+    def _law_config(self) -> Config:
+        """The control law's config: the configured one, or with the anti-sway bypassed the bare reference."""
+        if self.bypass is None:
+            return self.cfg
+        return with_overrides(self.cfg, planner={"kind": "reference", "start_with_swing": False})
+
+    def _bypass_curve(self, curve: SCurve | None) -> SCurve | None:
+        """With the bypass on, the S-curve's velocity bound at most the bypass's share of the slowest rated
+        speed (the same ka and ε)."""
+        if self.bypass is None:
+            return curve
+        base = curve or reference_curve(self.cfg.planner.reference)
+        rated = min(lim.rated_speed_m_s for lim in self.limits) * self.cfg.manual.bypass_speed_fraction
+        return SCurve.from_bounds(min(rated, base.velocity_bound_m_s), base.acceleration_bound_m_s2, base.epsilon)
 
     def _end_manual(self, now: float, why: str) -> None:
         """Leave manual mode (the S-curve reference takes the motion over, bumpless)."""
@@ -477,7 +527,7 @@ class Gateway:
         record = tick_record(self.tick_index, now, self.state.value, law, self.axis_names, measurements, self.targets,
                              [c.force_n for c in self.last_commands], active, self.missed_ticks, swing_model,
                              self.inputs)
-        record.update(self.manual.record(now, self.law))
+        record.update(self.manual.record(now, self.law, self.mode))
         for slot in self.inputs.values():
             slot.fresh = False
         self.last_tick = now
@@ -576,7 +626,7 @@ class Gateway:
     def _rebuild_law(self, now: float, curve: SCurve | None) -> None:
         """A fresh control law with another S-curve (None: the configured one), at rest where the axes are
         (only ever while holding or disabled)."""
-        self.law = ControlLaw(self.cfg, curve)
+        self.law = ControlLaw(self._law_config(), self._bypass_curve(curve))
         measurements = [axis.measurement(self.inputs) for axis in self.axes]
         if self.swing_loss.active:
             measurements = [Measurement(m.position_m, angle, None)
@@ -639,7 +689,8 @@ class Gateway:
         return all(slot.fresh for slot in self.inputs.values() if slot.spec.kind in (POSITION, DRIVE_STATUS, ROPE))
 
     def status(self, now: float) -> dict[str, Any]:
-        out: dict[str, Any] = {"state": self.state.value, "mode": self.mode, "fault": self.fault}
+        out: dict[str, Any] = {"state": self.state.value, "mode": self.mode, "bypass": self.bypass,
+                               "fault": self.fault}
         per_axis = {}
         for axis, command in zip(self.axes, self.last_commands, strict=True):
             m = axis.measurement(self.inputs)

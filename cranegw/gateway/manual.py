@@ -14,6 +14,7 @@ bounds and the swing-elimination part takes out the swing that braking excites (
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -25,7 +26,8 @@ from cranegw.core.manual import speed_demands, speed_profiles
 # OPC 40020 (Cranes and Hoists) operational modes the gateway runs in
 MANUAL = "MANUAL"
 SEMIAUTOMATIC = "SEMIAUTOMATIC"   # the operator names a target, the crane moves there by itself
-MODES = (MANUAL, SEMIAUTOMATIC)
+BYPASS_ON = "BYPASS_ON"           # the anti-sway assist bypassed (after a fault of its sensor), speed-limited
+MODES = (MANUAL, SEMIAUTOMATIC, BYPASS_ON)
 
 
 @dataclass(frozen=True)
@@ -44,7 +46,8 @@ class ManualMode:
 
     def __init__(self, cfg: Config, axes: Sequence[str]):
         self.axes = tuple(axes)
-        self.profiles = speed_profiles(cfg)
+        self.configured = speed_profiles(cfg)
+        self.profiles = self.configured
         self.timeout = cfg.manual.command_timeout_s
         self.last: OperatorCommand | None = None
         self._moving = False         # at the last tick a valid command asked to move: for the deadman's event
@@ -88,16 +91,21 @@ class ManualMode:
         self._moving = valid is not None and any(valid)
         return lapsed
 
+    def limit(self, fraction: float | None) -> None:
+        """Rated speeds at `fraction` of the configured ones (the bypass), or as configured (None)."""
+        self.profiles = self.configured if fraction is None else tuple(
+            dataclasses.replace(p, rated_speed_m_s=p.rated_speed_m_s * fraction) for p in self.configured)
+
     def release(self) -> None:
         """The operator lets go (a stop request, the end of manual mode): no command in force any more."""
         self.last = None
         self._moving = False
 
-    def record(self, now: float, law: ControlLaw) -> dict[str, Any]:
+    def record(self, now: float, law: ControlLaw, mode: str) -> dict[str, Any]:
         """The tick record's manual fields: the mode, each axis's deflection in force and the speed demanded of
         the reference (after the soft limits)."""
         reference = law.manual
-        rec: dict[str, Any] = {"mode": MANUAL if reference is not None else SEMIAUTOMATIC}
+        rec: dict[str, Any] = {"mode": mode}
         if reference is None:
             return rec
         valid = self.deflections(now)

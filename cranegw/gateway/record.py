@@ -59,8 +59,9 @@ TICK_SCHEMA: dict[str, Any] = {
         "feedforward_n": _num(4, "(M + m)·ẍc when enabled, N"),
         "saturated": {"type": "boolean"},
         "swing_model": {"type": "boolean", "description": "swing sensor lost: the swing input is the model's"},
-        "mode": {"type": "string", "enum": ["MANUAL", "SEMIAUTOMATIC"],
-                 "description": "operational mode (OPC 40020): MANUAL while the operator's speed is followed"},
+        "mode": {"type": "string", "enum": ["MANUAL", "SEMIAUTOMATIC", "BYPASS_ON"],
+                 "description": "operational mode (OPC 40020): MANUAL while the operator's speed is followed, "
+                                "BYPASS_ON while the anti-sway is bypassed"},
         "deflection": {**_EXACT, "description": "manual: the operator's deflection in force, a fraction −1 … 1 of "
                                                 "the rated speed (0: none or lapsed)"},
         "speed_demand_m_s": {**_EXACT, "description": "manual: the speed the reference heads for, within the soft "
