@@ -99,3 +99,49 @@ def test_bypass_over_the_socket_switches_the_mode(daemon):
     assert _gateway(daemon, "mode") == "BYPASS_ON" and _gateway(daemon, "bypass") == "swing sensor failed"
     off = subprocess.run([CRANEGW, "bypass", "--off", "--socket", sock], capture_output=True, text=True, timeout=60)
     assert off.returncode == ExitCode.OK and _gateway(daemon, "mode") == "SEMIAUTOMATIC"
+
+
+def test_keys_a_held_arrow_drives_until_its_repeats_stop_space_stops_q_quits():
+    from cranegw.cli.keys import KeyJog, split_keys
+
+    assert split_keys(b"\x1b[C\x1b[Cq \x1b[5~") == [b"\x1b[C", b"\x1b[C", b"q", b" ", b"\x1b[5~"]
+    jog = KeyJog(("trolley", "bridge"), 0.5, release_s=0.7)
+    jog.press(b"\x1b[C", 0.0)
+    jog.press(b"\x1b[B", 0.1)
+    assert jog.deflections(0.5) == (0.5, -0.5)
+    jog.press(b"\x1b[C", 0.6)                       # the trolley's key repeats, the bridge's does not
+    assert jog.deflections(1.0) == (0.5, 0.0)
+    assert jog.deflections(1.31) == (0.0, 0.0)      # released: no repeat for 0.7 s
+    jog.press(b"\x1b[D", 2.0)
+    jog.press(b" ", 2.1)
+    assert jog.deflections(2.1) == (0.0, 0.0) and jog.note == "stop"
+    jog.press(b"\x1b[6~", 2.2)
+    assert "hoist" in jog.note
+    one = KeyJog(("trolley",), 0.5)
+    one.press(b"\x1b[A", 0.0)
+    assert one.deflections(0.1) == (0.0,) and "no bridge" in one.note
+    one.press(b"q", 0.2)
+    assert one.quit
+
+
+@pytest.mark.slow
+def test_jog_keys_in_a_terminal_moves_the_crane_while_the_arrow_repeats(daemon):
+    import os
+    import pty
+
+    pid, fd = pty.fork()
+    if pid == 0:
+        os.execv(CRANEGW, [CRANEGW, "jog", "--keys", "--speed", "1", "--socket", str(daemon.socket_path)])
+    try:
+        time.sleep(2.0)
+        for _ in range(30):                                   # a held key: repeats every 50 ms
+            os.write(fd, b"\x1b[C")
+            time.sleep(0.05)
+        moving = daemon.call(lambda: daemon.daemon.gateway.law.planner.setpoints[0].reference_velocity)
+        daemon.wait_until(lambda: daemon.daemon.gateway.state.value == "HOLDING", 30.0, "released: it stops")
+        os.write(fd, b"q")
+        _, status = os.waitpid(pid, 0)
+    finally:
+        os.close(fd)
+    assert moving > 0.1 and os.waitstatus_to_exitcode(status) == ExitCode.OK
+    assert _gateway(daemon, "mode") == "MANUAL"

@@ -7,6 +7,7 @@ The socket is `--socket PATH`, else `$CRANEGW_SOCKET`, else daemon.socket's defa
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
@@ -178,13 +179,40 @@ def _jog_target(names: list[str], deflections: list[float]) -> Any:
     return {name: value for name, value in zip(names, deflections, strict=False)}
 
 
+def _jog_keys(client: ControlClient, names: list[str], speed: float) -> int:
+    from cranegw.cli.keys import run_keys
+
+    failures: list[str] = []
+
+    def send(deflections: tuple[float, ...]) -> None:
+        reply = client.request("jog", _jog_target(names, list(deflections)))
+        if not reply["ok"]:
+            failures.append(reply.get("error", ""))
+
+    first = client.request("jog", _jog_target(names, [0.0] * len(names)))
+    if not first["ok"]:
+        return _report(first, sys.stdout)
+    with contextlib.suppress(KeyboardInterrupt):
+        run_keys(names, speed, first.get("command_timeout_s", 0.3) / 3.0, send)
+    code = _report(client.request("jog", _jog_target(names, [0.0] * len(names))), sys.stdout)
+    if failures:
+        print(f"cranegw: refused: {failures[-1]}", file=sys.stderr)
+        return ExitCode.REFUSED
+    return code
+
+
 @_with_daemon
 def _cmd_jog(args: argparse.Namespace) -> int:
     """Drive at the given deflections for as long as this runs (or `--for` seconds), refreshing the command three
     times per deadman timeout; on the way out a zero deflection starts the anti-sway stop at once (killed, the
     daemon's deadman does the same once the refreshes stop)."""
+    if bool(args.deflection) == args.keys:
+        print("cranegw: jog takes the deflections, or --keys", file=sys.stderr)
+        return ExitCode.USAGE
     with _connect(args) as client:
         names = list(_axes(client.request("status")))
+        if args.keys:
+            return _jog_keys(client, names, args.speed)
         if len(args.deflection) > len(names):
             print(f"cranegw: the crane has the axes {', '.join(names)}: at most one deflection each", file=sys.stderr)
             return ExitCode.USAGE
@@ -301,11 +329,16 @@ def add_operator_commands(sub: argparse._SubParsersAction) -> None:
                                 help="for --wait, s (60)")
             parser.set_defaults(func=_cmd_move)
         elif command.name == "jog":
-            parser.add_argument("deflection", metavar="DEFLECTION", type=deflection, nargs="+",
+            parser.add_argument("deflection", metavar="DEFLECTION", type=deflection, nargs="*",
                                 help="speed of each axis as a fraction −1 … 1 of its rated speed (trolley, then "
                                      "bridge on a two-axis crane; an axis left out stands still)")
             parser.add_argument("--for", dest="seconds", type=positive_float, metavar="S",
                                 help="release after S seconds (default: until Ctrl-C)")
+            parser.add_argument("--keys", action="store_true",
+                                help="an interactive terminal: arrow keys drive while held (→ ← trolley, ↑ ↓ "
+                                     "bridge), space stops, q quits")
+            parser.add_argument("--speed", type=deflection, default=0.5, metavar="F",
+                                help="--keys: the deflection a held key gives (0.5)")
             parser.set_defaults(func=_cmd_jog)
         elif command.name == "bypass":
             parser.add_argument("reason", metavar="REASON", nargs="*",
