@@ -4,6 +4,10 @@ A rotated set (or a log directory) reads as one run. The analysis is plain code 
 messages; re-sending (`--play`) is a thin loop around the frames. Re-running (`--rerun`) feeds a fresh
 `Gateway` the logged inputs (received frames, operator commands, bus failures, ticks) at their times and
 in their order, and compares every command it sends with the logged one.
+
+A damaged log is read chunk by intact chunk (`cranegw.log.integrity`), and every result says what was
+lost (`loss_report`). A rerun compares up to the first lost chunk only: the gateway's state after a gap
+depends on the frames and commands in it, so no command after it can be reproduced.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ from cranegw.log.canframes import (
 )
 from cranegw.log.daemonlog import EVENT_TOPIC, LOG_TOPIC, TICK_TOPIC
 from cranegw.log.encoding import decode_message
+from cranegw.log.integrity import Damage, LogHealth
 from cranegw.log.metadata import config_from_metadata
 from cranegw.log.reader import log_files, read_in_sequence, read_messages, read_metadata, read_raw_messages
 
@@ -48,7 +53,10 @@ class Run:
     ticks: list[dict[str, Any]] = field(default_factory=list)
     events: list[dict[str, Any]] = field(default_factory=list)
     frames: int = 0
+    first_ns: int | None = None
     last_ns: int | None = None
+    health: LogHealth = field(default_factory=LogHealth)   # what reading found damaged or missing
+    windowed: bool = False                                  # read with --start/--end
 
 
 def load_run(paths: Iterable[str], start_s: float | None = None, end_s: float | None = None) -> Run:
@@ -64,11 +72,13 @@ def load_run(paths: Iterable[str], start_s: float | None = None, end_s: float | 
         base = first[1]
         start_ns = None if start_s is None else base + round(start_s * 1e9)
         end_ns = None if end_s is None else base + round(end_s * 1e9)
-    run = Run()
+    run = Run(windowed=start_ns is not None or end_ns is not None)
     # frames are counted, not decoded: they are most of the bytes
     counts = {FRAMES_TOPIC: 0}
     for topic, log_time, data in read_raw_messages(files, start_ns=start_ns, end_ns=end_ns, counts=counts,
-                                                   count_marker=FRAME_MARK):
+                                                   count_marker=FRAME_MARK, health=run.health):
+        if run.first_ns is None:
+            run.first_ns = log_time
         run.last_ns = log_time
         if topic == TICK_TOPIC:
             run.ticks.append(decode_message(data))
@@ -135,8 +145,10 @@ def analyse(run: Run, settle: SettleRule, axes: Sequence[str] = ("trolley",)) ->
             continue
         m = record_metrics(recs, axes, targets, settle)
         hoist = {"hoist_m": rope_targets} if rope_targets is not None else {}
+        # ticks lost in a damaged log: the indices integrate and look for the settling over the gap
+        lost = recs[-1]["tick"] - recs[0]["tick"] + 1 - len(recs)
         moves.append({"start_s": start, "target_m": targets[0] if len(axes) == 1 else list(targets), **hoist,
-                      "ticks": len(recs), **m.as_dict()})
+                      "ticks": len(recs), **({"ticks_lost": lost} if lost else {}), **m.as_dict()})
     # the run's own clock (in lockstep it runs faster than the wall clock of the log times)
     duration = run.ticks[-1]["time_s"] - run.ticks[0]["time_s"] if len(run.ticks) > 1 else 0.0
     return {
@@ -158,31 +170,107 @@ def _ms(value: float) -> float | None:
 
 
 def config_of(paths: Iterable[str]) -> Config:
-    """The config the logged run used, from the metadata of its first file."""
+    """The config the logged run used, from the metadata of its first file (of the next, if that one's is
+    damaged: every file of a run carries it)."""
     files = log_files(list(paths))
-    try:
-        mapping = config_from_metadata(read_metadata(files[0]))
-    except (KeyError, ValueError) as exc:
-        raise ValueError(f"{files[0]}: not a cranegw log (no readable cranegw.config metadata: {exc})") from None
-    return config_from_mapping(mapping, f"{files[0]} (metadata)")
+    problem = None
+    for path in files:
+        try:
+            mapping = config_from_metadata(read_metadata(path))
+        except (KeyError, ValueError) as exc:
+            problem = problem or exc
+            continue
+        return config_from_mapping(mapping, f"{path} (metadata)")
+    raise ValueError(f"{files[0]}: not a cranegw log (no readable cranegw.config metadata: {problem})")
 
 
 def select_run(files: list[Path]) -> tuple[list[Path], str | None]:
     """The files of one run: a log directory collects many runs (each demo adds one). Files of the same
-    run share their `run_start_ns`; the latest run is taken, and a note says so when there were more."""
+    run share their `run_start_ns`; the latest run is taken, and a note says so when there were more. A
+    damaged file whose run metadata is unreadable goes with the file written before it (after it, if first)."""
     runs: dict[str, list[Path]] = {}
+    starts: list[str | None] = []
+    notes = []
     for path in files:
+        health = LogHealth()
         try:
-            start = read_metadata(path)["cranegw.log"]["run_start_ns"]
+            start = read_metadata(path, health)["cranegw.log"]["run_start_ns"]
         except (KeyError, ValueError, OSError) as exc:
-            raise ValueError(f"{path}: not a readable cranegw log ({exc})") from None
+            if not health.damaged:
+                raise ValueError(f"{path}: not a readable cranegw log ({exc})") from None
+            start = None
+            notes.append(f"{path.name}: its run metadata is damaged; taken as part of the run of the file "
+                         "written next to it")
+        starts.append(start)
+    known = [start for start in starts if start is not None]
+    if not known:
+        return files, "; ".join(notes)
+    for index, path in enumerate(files):
+        start = starts[index] or next((s for s in reversed(starts[:index]) if s is not None), None) or known[0]
         runs.setdefault(start, []).append(path)
     latest = max(runs, key=int)
-    note = None
     if len(runs) > 1:
-        note = (f"{len(runs)} runs in these files; replaying the latest ({len(runs[latest])} file(s) from "
-                f"{runs[latest][0].name}); name a run's files to replay another")
-    return runs[latest], note
+        notes.append(f"{len(runs)} runs in these files; replaying the latest ({len(runs[latest])} file(s) from "
+                     f"{runs[latest][0].name}); name a run's files to replay another")
+    return runs[latest], "; ".join(notes) or None
+
+
+def loss_report(run: Run) -> dict[str, Any]:
+    """What reading the log found lost or damaged (`complete`: nothing), and the ticks read against the
+    number the files' summaries count (None where a file has no intact summary, or under --start/--end)."""
+    health = run.health
+    logged = None if run.windowed else health.expected(TICK_TOPIC)
+    return {"complete": not health.damaged, "ticks_read": len(run.ticks), "ticks_logged": logged,
+            "windowed": run.windowed, **health.as_dict()}
+
+
+def loss_lines(run: Run) -> list[str]:
+    """The loss report in words: one line for the count, one for each file without its summary, one a damage."""
+    report = loss_report(run)
+    if report["complete"]:
+        return []
+    logged = report["ticks_logged"]
+    count = (f" of {logged} the files' summaries count ({logged - report['ticks_read']} lost)" if logged is not None
+             else " (how many the log held is unknown: " + ("read with --start/--end)" if report["windowed"] else
+                                                             "a file has no intact summary)"))
+    return [f"DAMAGED LOG: {report['ticks_read']} ticks read{count}", *health_lines(run.health, run.first_ns)]
+
+
+def health_lines(health: LogHealth, base_ns: int | None = None) -> list[str]:
+    """A line for each file without an intact summary and for each damage; times from `base_ns` (default: the
+    earliest time a damage names)."""
+    if base_ns is None:
+        base_ns = min((d.start_ns for d in health.damage if d.start_ns is not None), default=0)
+    lines = []
+    for file in health.files.values():
+        if file.summary != "intact":
+            lines.append(f"  {Path(file.file).name}: summary {file.summary}"
+                         + (" (the file is cut short)" if file.summary == "missing" else ""))
+        lines += [f"  {_damage_line(damage, base_ns)}" for damage in file.damage]
+    return lines
+
+
+def rerun_gap_lines(result: RerunResult, loss: dict[str, Any]) -> list[str]:
+    """What a rerun of a damaged log did not compare."""
+    if result.gap is None:
+        return []
+    gap = result.gap
+    logged = loss["ticks_logged"]
+    lost = f"{logged - loss['ticks_read']} ticks lost in the damage" if logged is not None else \
+        "the ticks lost in the damage (how many is unknown: a file has no intact summary)"
+    return [f"NOT COMPARED: everything from the first lost chunk on ({gap.file} byte {gap.offset}): "
+            f"{result.ticks_after_gap} ticks read after it and {lost}, with the commands among them; the gateway's "
+            "state after lost frames and commands cannot be reproduced, so no command after a gap can be compared"]
+
+
+def _damage_line(damage: Damage, base_ns: int | None) -> str:
+    def at(ns: int | None) -> str:
+        return "?" if ns is None else f"{(ns - (base_ns or 0)) / 1e9:.3f} s"
+
+    until = "the end" if damage.end_ns is None else at(damage.end_ns)
+    span = f", messages lost from {at(damage.start_ns)} to {until}" if damage.lost else ", no message lost"
+    resumed = "" if damage.resumed_at is None else f", read on from byte {damage.resumed_at}"
+    return f"{damage.file} byte {damage.offset}: {damage.what}{span}{resumed}"
 
 
 @dataclass
@@ -191,6 +279,8 @@ class RerunResult:
     differing: int = 0             # ticks whose force or frames differ from the log
     worst_force_n: float = 0.0     # the largest |ΔF| of those
     first_difference: str | None = None
+    gap: Damage | None = None      # the first lost chunk: nothing from it on was compared
+    ticks_after_gap: int = 0       # ticks read after it, not compared
 
 
 class RerunError(ValueError):
@@ -206,7 +296,8 @@ def require_numbered(files: list[Path]) -> None:
 
 
 def rerun(files: list[Path], cfg: Config) -> RerunResult:
-    """Feed the logged inputs through a fresh `Gateway` on `cfg` and compare what it sends with the log."""
+    """Feed the logged inputs through a fresh `Gateway` on `cfg` and compare what it sends with the log, up
+    to the first lost chunk of a damaged log (`gap`; the ticks read after it are counted, not compared)."""
     require_numbered(files)
     gw = Gateway(cfg)
     result = RerunResult()
@@ -214,8 +305,14 @@ def rerun(files: list[Path], cfg: Config) -> RerunResult:
     confirm_sent = False                    # the last tick's first frame went out (no send failure logged)
     expected: int | None = None
     missed = 0
+    health = LogHealth()
     for sequence, publish_ns, topic, data in read_in_sequence(files, (TICK_TOPIC, EVENT_TOPIC, LOG_TOPIC,
-                                                                      FRAMES_TOPIC)):
+                                                                      FRAMES_TOPIC), health):
+        if result.gap is None and any(file.damage for file in health.files.values()):
+            result.gap = next((damage for damage in health.damage if damage.lost), None)
+        if result.gap is not None:
+            result.ticks_after_gap += topic == TICK_TOPIC
+            continue
         if expected is not None and sequence != expected:
             raise RerunError(f"messages {expected} … {sequence - 1} are missing from the log (the writer "
                              "dropped them): a rerun cannot be exact")
@@ -275,15 +372,16 @@ def _compare(result: RerunResult, logged: dict[str, Any], record: dict[str, Any]
 
 
 def play(paths: Iterable[str], bus: can.BusABC, speed: float = 1.0, loop: bool = False,
-         start_s: float | None = None, end_s: float | None = None) -> int:
-    """Re-send the logged frames with their original timing (like canplayer); returns frames sent."""
+         start_s: float | None = None, end_s: float | None = None, health: LogHealth | None = None) -> int:
+    """Re-send the logged frames with their original timing (like canplayer); returns frames sent. Damaged
+    chunks are skipped (reported into `health`)."""
     if not speed > 0:
         raise ValueError(f"--speed must be positive, got {speed}")
     files = log_files(list(paths))
     sent = 0
     while True:
         t_log0 = t_wall0 = None
-        for frame in logged_frames(files):
+        for frame in logged_frames(files, health=health):
             log_time = frame_stamp_ns(frame)
             if t_log0 is None:
                 t_log0, t_wall0 = log_time, time.perf_counter()
@@ -331,7 +429,8 @@ def print_summary(summary: dict[str, Any], files: list[Path]) -> None:
         print(f"fault at {f['time_s']:.3f} s: {f['reason']}")
     for i, m in enumerate(summary["moves"], 1):
         target = m["target_m"] if isinstance(m["target_m"], list) else [m["target_m"]]
-        print(f"move {i} to {', '.join(f'{x:g}' for x in target)} m: " + ", ".join(
+        lost = f" (over {m['ticks_lost']} lost ticks: not to be trusted)" if m.get("ticks_lost") else ""
+        print(f"move {i} to {', '.join(f'{x:g}' for x in target)} m{lost}: " + ", ".join(
             f"{k} {'—' if m[k] is None else f'{m[k]:.4g}'}"
             for k in ("final_error_m", "theta_max_deg", "ts_s", "force_max_n", "force_sq_integral_n2s",
                       "residual_swing_deg")))

@@ -12,6 +12,7 @@ class ExitCode(enum.IntEnum):
     REFUSED = 3
     TIMEOUT = 4
     NO_DAEMON = 5
+    DAMAGED_LOG = 6
 
     @property
     def meaning(self) -> str:
@@ -25,6 +26,8 @@ MEANINGS = {
     ExitCode.REFUSED: "the daemon refused the command (the reply says why; nothing moved)",
     ExitCode.TIMEOUT: "`--wait` ran out of time",
     ExitCode.NO_DAEMON: "no daemon answers on the control socket",
+    ExitCode.DAMAGED_LOG: "`replay`: the log is damaged or cut short; every intact chunk was read and the report says "
+                          "what was lost (`--allow-damaged`: exit as for an intact log)",
 }
 
 

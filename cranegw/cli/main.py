@@ -201,10 +201,25 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return ExitCode.OK
 
 
+def _damage_exit(args: argparse.Namespace, health: Any, done: int = ExitCode.OK) -> int:
+    """`done`, or DAMAGED_LOG for a damaged log unless --allow-damaged (the report is printed already)."""
+    if not health.damaged or args.allow_damaged:
+        return done
+    print(f"cranegw replay: the log is damaged (exit {ExitCode.DAMAGED_LOG.value}; --allow-damaged accepts what "
+          "could be read)", file=sys.stderr)
+    return ExitCode.DAMAGED_LOG
+
+
+def _print_lines(lines: list[str], out: Any = None) -> None:
+    for line in lines:
+        print(line, file=out or sys.stdout)
+
+
 def _cmd_replay(args: argparse.Namespace) -> int:
     from cranegw.analysis import replay
     from cranegw.core.metrics import SettleRule
     from cranegw.log.canframes import export_candump
+    from cranegw.log.integrity import LogHealth
     from cranegw.log.reader import log_files
 
     for name in args.files:
@@ -221,7 +236,10 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         out_dir = Path(args.recover)
         out_dir.mkdir(parents=True, exist_ok=True)
         for path in files:
-            print(f"{path.name}: {recover(path, out_dir / path.name)} messages → {out_dir / path.name}")
+            health = LogHealth()
+            print(f"{path.name}: {recover(path, out_dir / path.name, health)} messages → {out_dir / path.name}")
+            for damage in health.damage:
+                print(f"  not copied: byte {damage.offset}: {damage.what}")
         return ExitCode.OK
     files, note = replay.select_run(files)
     if note:
@@ -230,38 +248,58 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         from cranegw.io.bus import parse_bus_spec
 
         interface, channel = parse_bus_spec(args.play)
+        health = LogHealth()
         with can.Bus(interface=interface, channel=channel) as bus:
-            sent = replay.play(files, bus, args.speed, args.loop, args.start, args.end)
+            sent = replay.play(files, bus, args.speed, args.loop, args.start, args.end, health)
         print(f"sent {sent} frames to {args.play}")
-        return ExitCode.OK
+        _print_lines(replay.health_lines(health))
+        return _damage_exit(args, health)
     if args.export_candump:
+        health = LogHealth()
         with open(args.export_candump, "w", encoding="utf-8") as out:
-            n = export_candump(files, out)
+            n = export_candump(files, out, health=health)
         print(f"wrote {n} frames to {args.export_candump}")
-        return ExitCode.OK
+        _print_lines(replay.health_lines(health))
+        return _damage_exit(args, health)
     run = replay.load_run(files, args.start, args.end)
+    loss = replay.loss_report(run)
     if not run.ticks:
+        _print_lines(replay.loss_lines(run), sys.stderr)
+        if run.health.damaged and not args.allow_damaged:
+            print("cranegw replay: no readable ticks in a damaged log", file=sys.stderr)
+            return ExitCode.DAMAGED_LOG
         raise RuntimeError(f"{', '.join(str(f) for f in files)}: no readable ticks (a file cut short before its "
-                           "first chunk, or a window without ticks)")
+                           "first chunk, a damaged log, or a window without ticks)")
     if args.rerun:
         replay.require_numbered(files)
         cfg = load_config(args.config) if args.config else replay.config_of(files)
         result = replay.rerun(files, cfg)
-        print(f"rerun: {result.ticks} commands compared, {result.differing} differ, largest difference "
-              f"{result.worst_force_n:.6g} N" + (f"; first: {result.first_difference}" if result.first_difference
-                                                  else ""))
-        return ExitCode.OK if result.differing == 0 and result.ticks > 0 else ExitCode.FAILED
-    cfg = replay.config_of(files)
+        print(f"rerun: {result.ticks} commands compared{' (up to the first lost chunk)' if result.gap else ''}, "
+              f"{result.differing} differ, largest difference {result.worst_force_n:.6g} N"
+              + (f"; first: {result.first_difference}" if result.first_difference else ""))
+        _print_lines(replay.rerun_gap_lines(result, loss) + replay.loss_lines(run))
+        if result.differing:
+            return ExitCode.FAILED
+        return _damage_exit(args, run.health, ExitCode.OK if result.ticks > 0 else ExitCode.FAILED)
+    try:
+        cfg = replay.config_of(files)
+    except ValueError:
+        if not run.health.damaged:
+            raise
+        cfg = Config()
+        print("cranegw replay: the logged config is unreadable (damaged): the moves are analysed with the built-in "
+              "default's settle rule and axes", file=sys.stderr)
     summary = replay.analyse(run, SettleRule.from_config(cfg.planner), axis_names(cfg))
     if args.csv:
         replay.write_csv(run, args.csv)
     if args.plot:
         replay.plot(run, args.plot, axis_names(cfg), cfg.crane.rope_length_m)
     if args.json:
-        print(replay.summary_json(summary))
+        print(replay.summary_json({**summary, "loss": loss}))
     else:
         replay.print_summary(summary, files)
-    return ExitCode.OK
+        _print_lines(replay.loss_lines(run))
+    return _damage_exit(args, run.health)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -330,6 +368,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "every command agrees bit for bit")
     rep.add_argument("--config", help="--rerun with this config instead of the one logged in the file")
     rep.add_argument("--export-candump", metavar="OUT.log", help="write can-utils candump -l format")
+    rep.add_argument("--allow-damaged", action="store_true",
+                     help="exit as for an intact log when the log is damaged (what was lost is reported all the same)")
     rep.add_argument("--recover", metavar="OUT_DIR",
                      help="rewrite each file (one cut short by a crash too) finished and indexed into OUT_DIR, "
                           "for the viewers")

@@ -21,9 +21,10 @@ import can
 from can.io.generic import MessageReader, SizedMessageWriter
 
 from cranegw.log.encoding import encode_message
+from cranegw.log.integrity import LogHealth
 from cranegw.log.mcapfile import CHUNK_BYTES, McapFile
 from cranegw.log.metadata import software_versions
-from cranegw.log.reader import PathsOrDir, read_messages
+from cranegw.log.reader import PathsOrDir, read_messages, warn_damage
 
 FRAMES_TOPIC = "/can/frames"
 FRAME_MARK = b'"direction":'  # once in every frame's JSON (a key, never inside a string value): counts frames
@@ -171,10 +172,11 @@ def can_message(frame: dict) -> can.Message:
 
 
 def logged_frames(paths_or_dir: PathsOrDir, start_ns: int | None = None,
-                  end_ns: int | None = None) -> Iterator[dict]:
-    """The frames of a log, message after message (log-time order), each message's in the order logged."""
+                  end_ns: int | None = None, health: LogHealth | None = None) -> Iterator[dict]:
+    """The frames of a log, message after message (log-time order), each message's in the order logged; a
+    damaged chunk's are skipped (reported into `health`, or logged as warnings)."""
     for _, log_time, message in read_messages(paths_or_dir, topics=[FRAMES_TOPIC], start_ns=start_ns,
-                                              end_ns=end_ns):
+                                              end_ns=end_ns, health=health):
         for _, frame in frames_of(message, log_time):
             yield frame
 
@@ -198,7 +200,7 @@ def candump_line(frame: dict, default_channel: str = "can0") -> str:
 
 
 def export_candump(paths_or_dir: PathsOrDir, out: TextIO, start_ns: int | None = None,
-                   end_ns: int | None = None) -> int:
+                   end_ns: int | None = None, health: LogHealth | None = None) -> int:
     """Write the logged frames as `candump -l` lines to `out`, in bus-time order; returns the number written.
 
     A frame that arrived while a tick computed is logged after that tick's sent frames, though stamped
@@ -206,7 +208,7 @@ def export_candump(paths_or_dir: PathsOrDir, out: TextIO, start_ns: int | None =
     """
     held: list[tuple[int, int, dict]] = []
     count = 0
-    for order, frame in enumerate(logged_frames(paths_or_dir, start_ns, end_ns)):
+    for order, frame in enumerate(logged_frames(paths_or_dir, start_ns, end_ns, health)):
         stamp = frame_stamp_ns(frame)
         heapq.heappush(held, (stamp, order, frame))
         while held[0][0] < stamp - EXPORT_REORDER_NS:
@@ -219,14 +221,18 @@ def export_candump(paths_or_dir: PathsOrDir, out: TextIO, start_ns: int | None =
 
 
 class McapCanReader(MessageReader):
-    """`can.LogReader("x.mcap")`: the frames channel of a cranegw MCAP file (or log directory)."""
+    """`can.LogReader("x.mcap")`: the frames channel of a cranegw MCAP file (or log directory). A damaged chunk's
+    frames are skipped, every intact chunk's read; what was lost is logged as a warning and is `health`."""
 
     def __init__(self, file: str | os.PathLike, **kwargs: Any) -> None:
         self._paths = file
+        self.health = LogHealth()
 
     def __iter__(self) -> Iterator[can.Message]:
-        for frame in logged_frames(self._paths):
+        self.health = LogHealth()
+        for frame in logged_frames(self._paths, health=self.health):
             yield can_message(frame)
+        warn_damage(self.health)
 
     def stop(self) -> None:
         """Nothing to release: files are opened per iteration."""

@@ -9,7 +9,9 @@ indexed reader (`@mcap/core`'s `McapIndexedReader`, Foxglove, Lichtblick) seeks 
 whole. Crash safety does not depend on the summary: each chunk and its message indexes are on disk when
 `flush_chunk` returns, so a file cut short (SIGKILL, power loss) loses only the chunk being filled; it has
 no summary, so indexed readers refuse it until `cranegw replay --recover` (or `mcap recover`) rewrites it.
-`indexed=False` leaves out message and chunk indexes (a file a viewer must read whole).
+`indexed=False` leaves out message and chunk indexes (a file a viewer must read whole). The data end
+carries the CRC of the data section and the footer that of the summary, so that a byte damaged anywhere in a
+finished file is found (`cranegw.log.integrity`).
 """
 
 from __future__ import annotations
@@ -68,6 +70,7 @@ class McapFile:
         self._pending_bytes = self._chunk_messages = 0
         self._chunk_start = self._chunk_end = 0
         self._offset = 0
+        self._data_crc = 0                 # of every byte before the data end, for `DataEnd`
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []
         self._chunk_indexes: list[ChunkIndex] = []
@@ -93,6 +96,7 @@ class McapFile:
     def _write(self, data: bytes) -> None:
         self._out.write(data)
         self._offset += len(data)
+        self._data_crc = zlib.crc32(data, self._data_crc)
 
     def _write_record(self, record: Any) -> None:
         builder = RecordBuilder()
@@ -193,7 +197,7 @@ class McapFile:
     def finish(self) -> None:
         """Write the last chunk, the summary (schemas, channels, statistics, indexes) and the footer."""
         self.flush_chunk()
-        self._write_record(DataEnd(data_section_crc=0))
+        self._write_record(DataEnd(data_section_crc=self._data_crc))
         summary_start = self._offset
         builder = RecordBuilder()
         offsets: list[SummaryOffset] = []

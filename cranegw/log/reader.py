@@ -1,36 +1,33 @@
-"""Reading the daemon's logs: a rotated set (or a directory) as one run, a file cut short read to its damage.
+"""Reading the daemon's logs: a rotated set (or a directory) as one run, every intact chunk of a damaged file.
 
 `read_messages` yields in log-time order; `read_in_sequence` in the order the daemon logged (its
-sequence numbers), which is what a rerun needs. A file cut short by SIGKILL is read up to the damage
-(its last, unfinished chunk is lost).
+sequence numbers), which is what a rerun needs. A damaged chunk is skipped and reading goes on at the next
+intact one (`cranegw.log.integrity`); what was lost goes into a `LogHealth` the caller passes. A file cut
+short by SIGKILL loses its last, unfinished chunk.
 """
 
 from __future__ import annotations
 
 import heapq
+import logging
 import os
-import struct
-import zlib
 from collections.abc import Iterable, Iterator
 from io import BytesIO
 from pathlib import Path
 from typing import Any
 
-import zstandard
 from mcap.data_stream import ReadDataStream
-from mcap.exceptions import McapError
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Header, Metadata, Schema
+from mcap.records import Channel, Chunk, Metadata
 from mcap.records import Message as McapMessage
 
 from cranegw.log import rotation
 from cranegw.log.encoding import decode_message
-from cranegw.log.mcapfile import MCAP_MAGIC, MSG_FIELDS, MSG_FIXED, RECORD_HEADER
+from cranegw.log.integrity import LogFile, LogHealth, chunk_records
+from cranegw.log.mcapfile import MSG_FIELDS, MSG_FIXED, RECORD_HEADER
 
 PathsOrDir = str | os.PathLike | Iterable[str | os.PathLike]
-
-# What a file cut short (SIGKILL, full disk) raises when read past its end.
-_DAMAGE = (McapError, zstandard.ZstdError, struct.error, ValueError, EOFError, UnicodeDecodeError)
+logger = logging.getLogger(__name__)
 
 
 def log_files(paths_or_dir: PathsOrDir) -> list[Path]:
@@ -45,71 +42,18 @@ def log_files(paths_or_dir: PathsOrDir) -> list[Path]:
     return files
 
 
-# the records of the data section a reader of ours needs; the rest (message indexes above all: 16 bytes per
-# message, which mcap's StreamReader would parse into tuples) are skipped unread
-_PARSED = {Opcode.HEADER: Header.read, Opcode.SCHEMA: Schema.read, Opcode.CHANNEL: Channel.read,
-           Opcode.METADATA: Metadata.read, Opcode.CHUNK: Chunk.read}
-_RECORD_LIMIT = 1 << 30
-
-
-def _records(path: Path) -> Iterator[Any]:
-    """The records of a file's data section (header, schemas, channels, metadata, chunks, messages), up to its
-    end or to the first damage (a file cut short)."""
-    with open(path, "rb") as stream:
-        if stream.read(len(MCAP_MAGIC)) != MCAP_MAGIC:
-            return
-        while True:
-            head = stream.read(RECORD_HEADER.size)
-            if len(head) < RECORD_HEADER.size:
-                return
-            opcode, length = RECORD_HEADER.unpack(head)
-            if opcode == Opcode.DATA_END or length > _RECORD_LIMIT:
-                return
-            if opcode not in _PARSED and opcode != Opcode.MESSAGE:
-                stream.seek(length, os.SEEK_CUR)
-                continue
-            body = stream.read(length)
-            if len(body) < length:
-                return
-            try:
-                data = ReadDataStream(BytesIO(body))
-                yield McapMessage.read(data, length) if opcode == Opcode.MESSAGE else _PARSED[opcode](data)
-            except _DAMAGE:
-                return
-
-
-def _chunk_body(chunk: Chunk) -> bytes | None:
-    """The uncompressed records of a chunk, or None if the chunk is damaged."""
-    try:
-        if chunk.compression == "zstd":
-            body = zstandard.ZstdDecompressor().decompress(chunk.data, max_output_size=chunk.uncompressed_size)
-        elif chunk.compression == "":
-            body = chunk.data
-        else:
-            raise McapError(f"unsupported chunk compression {chunk.compression!r}")
-    except zstandard.ZstdError:
-        return None
-    if len(body) != chunk.uncompressed_size or (chunk.uncompressed_crc and zlib.crc32(body) != chunk.uncompressed_crc):
-        return None
-    return body
-
-
-def _chunk_records(body: bytes) -> Iterator[tuple[int, int, int]]:
-    """(opcode, start, end) of each record in a chunk's body, up to the first one cut short."""
-    pos, size = 0, len(body)
-    while pos + 9 <= size:
-        opcode, length = RECORD_HEADER.unpack_from(body, pos)
-        begin, pos = pos + 9, pos + 9 + length
-        if pos > size:
-            return
-        yield opcode, begin, pos
+def _records(path: Path, health: LogHealth | None = None) -> Iterator[Any]:
+    """The records of a file's data section (header, schemas, channels, metadata, chunks), damage skipped."""
+    for _offset, record in LogFile(path, health).records():
+        yield record
 
 
 def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | None, end_ns: int | None,
-                   counts: dict[str, int] | None = None, count_marker: bytes | None = None
-                   ) -> Iterator[tuple[int, int, str, bytes]]:
+                   counts: dict[str, int] | None = None, count_marker: bytes | None = None,
+                   health: LogHealth | None = None) -> Iterator[tuple[int, int, str, bytes]]:
     """(log time, order, topic, data) of one file in log-time order; topics in `counts` are counted there
-    (the occurrences of `count_marker` in each message, or one per message).
+    (the occurrences of `count_marker` in each message, or one per message). Damaged chunks are skipped
+    (reported into `health`).
 
     Messages are held back until a chunk starting later is read, so the order is exact as long as no
     message is older than the start of a chunk written before it (the writer closes chunks in time).
@@ -125,7 +69,8 @@ def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | No
         if topics is None or record.topic in topics:
             wanted[record.id] = record.topic
 
-    for record in _records(path):
+    log = LogFile(path, health)
+    for offset, record in log.records():
         if isinstance(record, Channel):
             channel(record)
         elif isinstance(record, Chunk):
@@ -133,10 +78,10 @@ def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | No
                 yield heapq.heappop(pending)
             if record.message_start_time >= hi or record.message_end_time < lo:
                 continue
-            body = _chunk_body(record)
+            body = log.body(offset, record)
             if body is None:
-                break
-            # the records walked inline, not by `_chunk_records`: a generator step per record costs a tenth
+                continue
+            # the records walked inline, not by `chunk_records`: a generator step per record costs a tenth
             # of replaying an hour
             pos, size = 0, len(body)
             while pos + 9 <= size:
@@ -172,67 +117,87 @@ def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | No
 
 def read_raw_messages(paths_or_dir: PathsOrDir, topics: Iterable[str] | None = None,
                       start_ns: int | None = None, end_ns: int | None = None,
-                      counts: dict[str, int] | None = None, count_marker: bytes | None = None
-                      ) -> Iterator[tuple[str, int, bytes]]:
+                      counts: dict[str, int] | None = None, count_marker: bytes | None = None,
+                      health: LogHealth | None = None) -> Iterator[tuple[str, int, bytes]]:
     """(topic, log_time_ns, JSON bytes) of a rotated set as one run, in log-time order; [start_ns, end_ns).
 
     Messages of the topics that are keys of `counts` are only counted into it (nothing decoded nor
     ordered: counting the frames of an hour costs a fraction of yielding them): each adds the number of
-    times `count_marker` occurs in it (e.g. a key every item of a batch has), or 1 without one.
+    times `count_marker` occurs in it (e.g. a key every item of a batch has), or 1 without one. A damaged
+    chunk is skipped and every intact one read; what was lost goes into `health`, or is logged as a warning.
     """
     wanted = frozenset(topics) if topics is not None else None
+    report = LogHealth() if health is None else health
     iterators = [
         ((log_time, index, order, topic, data) for log_time, order, topic, data
-         in _file_messages(path, wanted, start_ns, end_ns, counts, count_marker))
+         in _file_messages(path, wanted, start_ns, end_ns, counts, count_marker, report))
         for index, path in enumerate(log_files(paths_or_dir))
     ]
     for log_time, _index, _order, topic, data in heapq.merge(*iterators):
         yield topic, log_time, data
+    if health is None:
+        warn_damage(report)
+
+
+def warn_damage(health: LogHealth) -> None:
+    """A damage report for a caller that asked for none (python-can's LogReader, a script): a warning each."""
+    for damage in health.damage:
+        logger.warning("%s: byte %d: %s", damage.file, damage.offset, damage.what)
 
 
 def read_messages(paths_or_dir: PathsOrDir, topics: Iterable[str] | None = None,
-                  start_ns: int | None = None, end_ns: int | None = None) -> Iterator[tuple[str, int, dict]]:
+                  start_ns: int | None = None, end_ns: int | None = None,
+                  health: LogHealth | None = None) -> Iterator[tuple[str, int, dict]]:
     """(topic, log_time_ns, message) of a rotated set (or a directory) as one run, in log-time order.
 
-    Only messages with start_ns ≤ log_time < end_ns are read. A file cut short by SIGKILL is read up to
-    the damage (its last, unfinished chunk is lost).
+    Only messages with start_ns ≤ log_time < end_ns are read. A damaged chunk is skipped, every intact one
+    read (what was lost goes into `health`); a file cut short by SIGKILL loses its last, unfinished chunk.
     """
-    for topic, log_time, data in read_raw_messages(paths_or_dir, topics, start_ns, end_ns):
+    for topic, log_time, data in read_raw_messages(paths_or_dir, topics, start_ns, end_ns, health=health):
         yield topic, log_time, decode_message(data)
 
 
-def read_metadata(path: str | os.PathLike) -> dict[str, dict[str, str]]:
-    """The metadata records of one file (name → key/value), e.g. `cranegw.config` and `cranegw.version`."""
-    return {r.name: dict(r.metadata) for r in _records(Path(path)) if isinstance(r, Metadata)}
+def read_metadata(path: str | os.PathLike, health: LogHealth | None = None) -> dict[str, dict[str, str]]:
+    """The metadata records of one file (name → key/value), e.g. `cranegw.config` and `cranegw.version`;
+    read up to its first chunk (they are written before it)."""
+    metadata = {}
+    for record in _records(Path(path), health):
+        if isinstance(record, Chunk):
+            break
+        if isinstance(record, Metadata):
+            metadata[record.name] = dict(record.metadata)
+    return metadata
 
 
 class LogOrderError(ValueError):
     """The messages of a log are not in the order of their sequence numbers (not a cranegw daemon log)."""
 
 
-def read_in_sequence(paths_or_dir: PathsOrDir, topics: Iterable[str] | None = None
-                     ) -> Iterator[tuple[int, int, str, bytes]]:
+def read_in_sequence(paths_or_dir: PathsOrDir, topics: Iterable[str] | None = None,
+                     health: LogHealth | None = None) -> Iterator[tuple[int, int, str, bytes]]:
     """(sequence, publish time ns, topic, JSON bytes) of a rotated set in the order the daemon logged them.
 
     The daemon's sinks number every message; a chunk holds a run of consecutive numbers, grouped by
     channel, so each chunk is put back in order on its own. Messages without a number (0: a drop report)
-    are skipped. Raises `LogOrderError` if a chunk reaches back before the one written before it.
+    are skipped. Raises `LogOrderError` if a chunk reaches back before the one written before it. A damaged
+    chunk is skipped (reported into `health` before the next message is yielded).
     """
     wanted = frozenset(topics) if topics is not None else None
     last = 0
     for path in log_files(paths_or_dir):
         channels: dict[int, str] = {}
-        for record in _records(path):
+        log = LogFile(path, health)
+        for offset, record in log.records():
             if isinstance(record, Channel):
                 channels[record.id] = record.topic
                 continue
             if not isinstance(record, Chunk):
                 continue
-            body = _chunk_body(record)
+            body = log.body(offset, record)
             if body is None:
-                break
+                continue
             messages = []
-            for opcode, begin, pos in _chunk_records(body):
+            for opcode, begin, pos in chunk_records(body):
                 if opcode == Opcode.MESSAGE:
                     channel_id, sequence, _log_time, publish = MSG_FIELDS.unpack_from(body, begin)
                     topic = channels.get(channel_id)

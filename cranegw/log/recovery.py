@@ -16,15 +16,17 @@ from pathlib import Path
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, Header, Metadata, Schema
 
+from cranegw.log.integrity import LogFile, LogHealth, chunk_records
 from cranegw.log.mcapfile import MSG_FIELDS, MSG_FIXED, McapFile
-from cranegw.log.reader import _chunk_body, _chunk_records, _records
 
 
-def recover(source: str | os.PathLike, target: str | os.PathLike) -> int:
+def recover(source: str | os.PathLike, target: str | os.PathLike, health: LogHealth | None = None) -> int:
     """Write the readable part of `source` to `target` (a new file) as a finished, indexed MCAP file; returns
-    the number of messages copied. `source` may be finished already: the copy then holds all of it."""
-    records = _records(Path(source))
-    header = next(records, None)
+    the number of messages copied. `source` may be finished already: the copy then holds all of it. What was
+    not copied (a damaged chunk, the cut) goes into `health`: the copy itself is whole and no longer shows it."""
+    log = LogFile(Path(source), health)
+    records = log.records()
+    header = next((record for _offset, record in records), None)
     if not isinstance(header, Header):
         raise ValueError(f"{source}: not an MCAP file (no header)")
     schemas: dict[int, dict] = {}
@@ -33,7 +35,7 @@ def recover(source: str | os.PathLike, target: str | os.PathLike) -> int:
     with open(target, "xb") as out:
         mcap = McapFile(out)
         mcap.start(header.library)
-        for record in records:
+        for offset, record in records:
             if isinstance(record, Metadata):
                 mcap.add_metadata(record.name, dict(record.metadata))
             elif isinstance(record, Schema):
@@ -41,10 +43,10 @@ def recover(source: str | os.PathLike, target: str | os.PathLike) -> int:
             elif isinstance(record, Channel) and record.id not in channels:
                 channels[record.id] = mcap.add_channel(record.topic, schemas[record.schema_id])
             elif isinstance(record, Chunk):
-                body = _chunk_body(record)
+                body = log.body(offset, record)
                 if body is None:
-                    break
-                for opcode, begin, end in _chunk_records(body):
+                    continue
+                for opcode, begin, end in chunk_records(body):
                     if opcode == Opcode.MESSAGE:
                         channel_id, sequence, log_time, publish = MSG_FIELDS.unpack_from(body, begin)
                         mcap.add_message(channels[channel_id], log_time, body[begin + MSG_FIXED:end], publish,
