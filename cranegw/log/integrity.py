@@ -274,6 +274,12 @@ class LogFile:
         finished = False
         while pos + RECORD_HEADER.size <= limit:
             opcode, length = RECORD_HEADER.unpack_from(data, pos)
+            index = summary.chunks.get(pos) if summary else None
+            if index is not None and (opcode, length) != (Opcode.CHUNK, index.chunk_length - RECORD_HEADER.size):
+                # a chunk whose opcode or length is damaged: its index says where it ends
+                self._damage(pos, f"{self._chunk_name(pos)}: its record header is damaged (read by its chunk index)",
+                             resumed_at=pos + RECORD_HEADER.size, lost=False)
+                opcode, length = Opcode.CHUNK, index.chunk_length - RECORD_HEADER.size
             end = pos + RECORD_HEADER.size + length
             visited.add(pos)
             problem_here = None
