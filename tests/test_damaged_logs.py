@@ -152,9 +152,12 @@ def test_the_flip_of_the_finding_a_third_into_the_file(layout, tmp_path, capsys)
     assert "DAMAGED LOG" in capsys.readouterr().out
 
 
-def test_rerun_compares_up_to_the_first_lost_chunk_and_says_what_it_did_not(layout, tmp_path, capsys):
+# where in the second chunk: its compressed messages, or its header's compression name (the record does not parse)
+@pytest.mark.parametrize("where", ["messages", "header"])
+def test_rerun_compares_up_to_the_first_lost_chunk_and_says_what_it_did_not(layout, tmp_path, capsys, where):
     second = layout.chunks[1]
-    path = layout.flipped((second[0] + second[1]) // 2, tmp_path / "second.mcap")
+    offset = (second[0] + second[1]) // 2 if where == "messages" else second[0] + 9 + 28
+    path = layout.flipped(offset, tmp_path / "second.mcap")
     result = replay.rerun([path], replay.config_of([path]))
     assert result.gap is not None and result.gap.offset == second[0]
     assert result.ticks == len(layout.chunks[0][4]) and result.differing == 0

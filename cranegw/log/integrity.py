@@ -297,6 +297,13 @@ class LogFile:
                     record = _parse(data, pos + RECORD_HEADER.size, end, _PARSED[opcode], length)
                 except PARSE_ERRORS:
                     problem_here = f"a {Opcode(opcode).name.lower()} record that does not parse"
+            if problem_here is not None and index is not None:
+                # an indexed chunk that cannot be read: its messages are lost here, not found missing at the end
+                self._read_chunks.add(pos)
+                self._damage(pos, f"{self._chunk_name(pos)}: {problem_here}", resumed_at=pos + index.chunk_length,
+                             start_ns=index.message_start_time, end_ns=index.message_end_time)
+                previous, pos = pos, pos + index.chunk_length
+                continue
             if problem_here is not None:
                 target = self._resume(data, pos, previous, limit, resume, visited, problem_here, end > limit)
                 if target is None:
