@@ -16,8 +16,8 @@ import can
 import pytest
 from mcap.data_stream import ReadDataStream
 from mcap.reader import make_reader
-from mcap.records import Chunk
-from mcap.stream_reader import breakup_chunk
+from mcap.records import Chunk, DataEnd, Metadata
+from mcap.stream_reader import CRCValidationError, StreamReader, breakup_chunk
 
 from cranegw.analysis import replay
 from cranegw.cli.demo import run_demo
@@ -28,7 +28,6 @@ from cranegw.log.daemonlog import TICK_TOPIC
 from cranegw.log.mcapfile import McapFile
 from cranegw.log.reader import log_files
 
-ROOT = Path(__file__).resolve().parents[1]
 CRANEGW = Path(sys.executable).parent / "cranegw"
 SWEEP_OFFSETS = 60
 CHUNK_MESSAGES = 250
@@ -268,3 +267,13 @@ def test_the_installed_entry_point_reports_damage_with_its_exit_code(layout, tmp
                          text=True, timeout=120)
     assert run.returncode == ExitCode.OK, run.stdout + run.stderr
     assert "DAMAGED LOG" in run.stdout and "Traceback" not in run.stderr
+
+
+def test_the_data_section_crc_is_the_one_mcaps_own_reader_checks(layout, tmp_path):
+    records = list(StreamReader(str(layout.path), validate_crcs=True).records)
+    [end] = [r for r in records if isinstance(r, DataEnd)]
+    assert end.data_section_crc != 0
+    config = next(m for m in records if isinstance(m, Metadata) and m.name == "cranegw.config")
+    offset = layout.data.index(next(iter(config.metadata.values())).encode())   # in the config's text
+    with pytest.raises(CRCValidationError):
+        list(StreamReader(str(layout.flipped(offset, tmp_path / "config.mcap")), validate_crcs=True).records)

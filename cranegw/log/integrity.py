@@ -40,6 +40,7 @@ _PARSED = {Opcode.HEADER: Header.read, Opcode.SCHEMA: Schema.read, Opcode.CHANNE
 _SKIPPED = frozenset({Opcode.MESSAGE_INDEX, Opcode.ATTACHMENT})
 _PRIVATE = 0x80                          # opcodes from here on are a writer's own records
 _MAX_CHUNK_BYTES = 1 << 30
+_IN_CHUNK = frozenset({Opcode.MESSAGE, Opcode.CHANNEL, Opcode.SCHEMA})
 _CHUNK_FIXED = 8 + 8 + 8 + 4 + 4 + 8     # a chunk's fields around an empty compression name and no records
 _START_TIME = struct.Struct("<Q")        # a chunk's first field
 
@@ -88,7 +89,7 @@ class LogHealth:
 
     @property
     def damaged(self) -> bool:
-        return any(d for d in self.damage) or any(f.summary != "intact" for f in self.files.values())
+        return bool(self.damage) or any(f.summary != "intact" for f in self.files.values())
 
     @property
     def messages_lost(self) -> bool:
@@ -137,7 +138,16 @@ def chunk_body(chunk: Chunk) -> bytes | None:
         return None
     if len(body) != chunk.uncompressed_size or (chunk.uncompressed_crc and zlib.crc32(body) != chunk.uncompressed_crc):
         return None
+    if not chunk.uncompressed_crc and not _frames_exactly(body):
+        return None
     return body
+
+
+def _frames_exactly(body: bytes) -> bool:
+    """Whether a chunk's body is whole records a chunk holds, to its last byte (the check of a chunk without a
+    CRC)."""
+    records = list(chunk_records(body))
+    return all(opcode in _IN_CHUNK for opcode, _, _ in records) and (records[-1][2] if records else 0) == len(body)
 
 
 def chunk_records(body: bytes) -> Iterator[tuple[int, int, int]]:
@@ -194,6 +204,11 @@ def _read_summary(data: Any, size: int) -> tuple[_Summary | None, str | None]:
                 summary.metadata[index.offset] = index
     except PARSE_ERRORS:
         return None, "a summary record does not parse"
+    data_end = start - _DATA_END_SIZE
+    if any(not len(MCAP_MAGIC) <= i.chunk_start_offset < i.chunk_start_offset + i.chunk_length <= data_end
+           or i.chunk_length <= RECORD_HEADER.size + _CHUNK_FIXED for i in summary.chunks.values()) or any(
+            not len(MCAP_MAGIC) <= i.offset < i.offset + i.length <= data_end for i in summary.metadata.values()):
+        return None, "an index of the summary points outside the data section"
     return summary, None
 
 
@@ -206,6 +221,7 @@ class LogFile:
         self.health = health.file(path) if health is not None else FileHealth(str(path))
         self._summary: _Summary | None = None
         self._read_chunks: set[int] = set()
+        self._unchecked_chunks: list[int] = []    # chunks without a CRC (their framing checked only)
         self._last_end_ns: int | None = None      # log time of the end of the last intact chunk
         self._open_gap: Damage | None = None      # a loss whose end is the start of the next intact chunk
 
@@ -252,7 +268,7 @@ class LogFile:
                 if not MCAP_MAGIC.startswith(stream.read(len(MCAP_MAGIC))[:size]):
                     raise NotMcapError(f"{self.path}: not an MCAP file")
                 self.health.summary = "missing"
-                self._damage(0, f"{size} bytes: not even an MCAP header (cut short at its start)", start_ns=None)
+                self._damage(0, f"{size} bytes: not even an MCAP header (cut short at its start)")
                 return
             with mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ) as data:
                 yield from self._walk(data, size)
@@ -315,6 +331,8 @@ class LogFile:
                 if record is not None:
                     if isinstance(record, Chunk):
                         self._read_chunks.add(pos)
+                        if not record.uncompressed_crc:
+                            self._unchecked_chunks.append(pos)
                     yield pos, record
             previous, pos = pos, end
         self._after_walk(size, pos, finished, problem)
@@ -344,8 +362,9 @@ class LogFile:
                     index.message_start_time, index.message_end_time, index.uncompressed_size,
                     index.compressed_size, index.compression, index.chunk_length):
                 self._damage(pos, f"{self._chunk_name(pos)}: its header differs from its chunk index (the index's "
-                                  "times are used)", resumed_at=end, lost=False)
+                                  "times, compression and size are used)", resumed_at=end, lost=False)
                 record.message_start_time, record.message_end_time = index.message_start_time, index.message_end_time
+                record.compression, record.uncompressed_size = index.compression, index.uncompressed_size
         return record
 
     def _resume(self, data: Any, pos: int, previous: int, limit: int, resume: list[int], visited: set[int],
@@ -383,23 +402,27 @@ class LogFile:
             actual = zlib.crc32(view[:pos])
         if actual != expected and not self.health.damage and not self._check_message_indexes(data):
             last = max((m.offset + m.length for m in self._summary.metadata.values()), default=pos)
+            unchecked = ", ".join(self._chunk_name(offset) for offset in self._unchecked_chunks)
             self._damage(len(MCAP_MAGIC), "the data section's CRC does not match, while every chunk, channel and "
                          f"index checks: the header or a metadata record (bytes {len(MCAP_MAGIC)}–{last}, the run's "
-                         "config among them) is damaged, which have no copy to check against", resumed_at=end,
+                         "config among them) is damaged, which have no copy to check against"
+                         + (f", or {unchecked}, whose CRC field is 0" if unchecked else ""), resumed_at=end,
                          lost=False)
 
     def _check_message_indexes(self, data: Any) -> bool:
         """Whether a message index differs from its chunk's messages (each recorded as damage)."""
         found = False
         for offset, index in sorted(self._summary.chunks.items()) if self._summary else ():
-            chunk = _parse(data, offset + RECORD_HEADER.size, offset + index.chunk_length, Chunk.read)
-            body = chunk_body(chunk)
+            try:
+                body = chunk_body(_parse(data, offset + RECORD_HEADER.size, offset + index.chunk_length, Chunk.read))
+            except PARSE_ERRORS:
+                body = None
             if body is None:
                 continue
             messages = message_index_of(body)
             for channel_id, at in index.message_index_offsets.items():
-                opcode, length = RECORD_HEADER.unpack_from(data, at)
                 try:
+                    opcode, length = RECORD_HEADER.unpack_from(data, at)
                     record = _parse(data, at + RECORD_HEADER.size, at + RECORD_HEADER.size + length, MessageIndex.read)
                     intact = opcode == Opcode.MESSAGE_INDEX and sorted(record.records) == messages.get(channel_id)
                 except PARSE_ERRORS:
