@@ -105,10 +105,11 @@ def sweep_offsets(layout: Layout) -> list[int]:
     return sorted(set(evenly + chunks + ends))
 
 
-def _replay_json(path: Path, capsys, *extra: str) -> tuple[int, dict]:
+def _replay_json(path: Path, capsys, *extra: str) -> tuple[int, dict, str]:
+    """The exit code, the JSON summary ({} if none) and stderr of `cranegw replay PATH --json`."""
     code = cli_main(["replay", str(path), "--json", *extra])
-    out = capsys.readouterr().out
-    return code, json.loads(out) if out.strip() else {}
+    captured = capsys.readouterr()
+    return code, json.loads(captured.out) if captured.out.strip() else {}, captured.err
 
 
 def test_a_byte_flipped_anywhere_is_reported_and_every_intact_chunk_is_read(layout, tmp_path, capsys):
@@ -117,11 +118,12 @@ def test_a_byte_flipped_anywhere_is_reported_and_every_intact_chunk_is_read(layo
     hit = set()
     for offset in offsets:
         path = layout.flipped(offset, tmp_path / "flipped.mcap")
-        code, summary = _replay_json(path, capsys)
+        code, summary, err = _replay_json(path, capsys)
         chunk = layout.chunk_at(offset)
         intact = layout.ticks - (layout.chunks[chunk][4] if chunk is not None else set())
         where = f"byte {offset} (chunk {chunk})"
         assert code == ExitCode.DAMAGED_LOG, where
+        assert "(exit 6" in err or "no readable ticks in a damaged log" in err, where
         if not summary:                      # a log without a single readable tick: said so on stderr
             assert not intact, where
             continue
@@ -178,7 +180,7 @@ def test_a_file_cut_short_is_named_so_and_read_to_its_last_whole_chunk(layout, t
     cut_in = layout.chunks[-1]
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(layout.data[:(cut_in[0] + cut_in[1]) // 2])
-    code, summary = _replay_json(cut, capsys)
+    code, summary, _ = _replay_json(cut, capsys)
     assert code == ExitCode.DAMAGED_LOG
     assert summary["ticks"] == len(layout.ticks - cut_in[4])
     [file] = summary["loss"]["files"]
@@ -197,7 +199,7 @@ def test_a_file_cut_short_is_scanned_past_a_damaged_chunk(layout, tmp_path, caps
     data[first[0] + 3] ^= 0x40                      # the first chunk's length: nothing says where the next starts
     cut = tmp_path / "cut-damaged.mcap"
     cut.write_bytes(bytes(data))
-    code, summary = _replay_json(cut, capsys)
+    code, summary, _ = _replay_json(cut, capsys)
     assert code == ExitCode.DAMAGED_LOG
     assert summary["ticks"] == len(layout.ticks - first[4] - last[4])
     damage = summary["loss"]["files"][0]["damage"]
@@ -222,7 +224,7 @@ def test_a_rotated_set_names_the_damaged_file(layout, tmp_path, capsys):
         index = min(make_reader(stream).get_summary().chunk_indexes, key=lambda i: i.chunk_start_offset)
     data[index.chunk_start_offset + index.chunk_length // 2] ^= 0x10
     second.write_bytes(bytes(data))
-    code, summary = _replay_json(tmp_path / "set", capsys)
+    code, summary, _ = _replay_json(tmp_path / "set", capsys)
     assert code == ExitCode.DAMAGED_LOG and 0 < summary["ticks"] < len(layout.ticks)
     damaged = [f for f in summary["loss"]["files"] if f["damage"]]
     assert [Path(f["file"]).name for f in damaged] == [second.name]
@@ -245,8 +247,8 @@ def test_python_can_log_reader_skips_the_damaged_chunk_and_warns(layout, tmp_pat
 
 
 def test_an_intact_log_reports_complete(layout, capsys):
-    code, summary = _replay_json(layout.path, capsys)
-    assert code == ExitCode.OK
+    code, summary, err = _replay_json(layout.path, capsys)
+    assert code == ExitCode.OK and err == ""
     assert summary["loss"] == {"complete": True, "ticks_read": len(layout.ticks), "ticks_logged": len(layout.ticks),
                                "windowed": False, "damaged": False,
                                "files": [{"file": str(layout.path), "summary": "intact", "damage": []}]}
@@ -277,3 +279,16 @@ def test_the_data_section_crc_is_the_one_mcaps_own_reader_checks(layout, tmp_pat
     offset = layout.data.index(next(iter(config.metadata.values())).encode())   # in the config's text
     with pytest.raises(CRCValidationError):
         list(StreamReader(str(layout.flipped(offset, tmp_path / "config.mcap")), validate_crcs=True).records)
+
+
+def test_a_damaged_config_record_is_named_and_a_rerun_needs_config(layout, tmp_path, capsys):
+    with open(layout.path, "rb") as stream:
+        [index] = [m for m in make_reader(stream).get_summary().metadata_indexes if m.name == "cranegw.config"]
+    path = layout.flipped(index.offset + 9 + 2, tmp_path / "config.mcap")      # its name's length: it cannot parse
+    code, summary, err = _replay_json(path, capsys)
+    assert code == ExitCode.DAMAGED_LOG and summary["ticks"] == len(layout.ticks)
+    [damage] = summary["loss"]["files"][0]["damage"]
+    assert damage["offset"] == index.offset and not damage["messages_lost"]
+    assert "default's settle rule" in err
+    assert cli_main(["replay", str(path), "--rerun"]) == ExitCode.DAMAGED_LOG
+    assert "rerun with --config" in capsys.readouterr().err

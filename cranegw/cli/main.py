@@ -8,7 +8,7 @@ import signal
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 
@@ -26,6 +26,9 @@ from cranegw.config import (
     load_config,
     with_overrides,
 )
+
+if TYPE_CHECKING:
+    from cranegw.log.integrity import LogHealth
 
 INDEX_MEANING = {
     "xf_m": "final trolley position, m", "final_error_m": "xf − target, m",
@@ -201,7 +204,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return ExitCode.OK
 
 
-def _damage_exit(args: argparse.Namespace, health: Any, done: int = ExitCode.OK) -> int:
+def _damage_exit(args: argparse.Namespace, health: LogHealth, done: int = ExitCode.OK) -> int:
     """`done`, or DAMAGED_LOG for a damaged log unless --allow-damaged (the report is printed already)."""
     if not health.damaged or args.allow_damaged:
         return done
@@ -272,7 +275,14 @@ def _cmd_replay(args: argparse.Namespace) -> int:
                            "first chunk, a damaged log, or a window without ticks)")
     if args.rerun:
         replay.require_numbered(files)
-        cfg = load_config(args.config) if args.config else replay.config_of(files)
+        try:
+            cfg = load_config(args.config) if args.config else replay.config_of(files)
+        except ValueError:
+            if args.config or not run.health.damaged:
+                raise
+            _print_lines(replay.loss_lines(run))
+            print("cranegw replay: the logged config is unreadable (damaged): rerun with --config", file=sys.stderr)
+            return ExitCode.DAMAGED_LOG
         result = replay.rerun(files, cfg)
         print(f"rerun: {result.ticks} commands compared{' (up to the first lost chunk)' if result.gap else ''}, "
               f"{result.differing} differ, largest difference {result.worst_force_n:.6g} N"

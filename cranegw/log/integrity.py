@@ -401,7 +401,8 @@ class LogFile:
         with memoryview(data) as view:
             actual = zlib.crc32(view[:pos])
         if actual != expected and not self.health.damage and not self._check_message_indexes(data):
-            last = max((m.offset + m.length for m in self._summary.metadata.values()), default=pos)
+            last = max((m.offset + m.length for m in self._summary.metadata.values()), default=pos) if self._summary \
+                else pos
             unchecked = ", ".join(self._chunk_name(offset) for offset in self._unchecked_chunks)
             self._damage(len(MCAP_MAGIC), "the data section's CRC does not match, while every chunk, channel and "
                          f"index checks: the header or a metadata record (bytes {len(MCAP_MAGIC)}–{last}, the run's "
