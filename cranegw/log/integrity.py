@@ -10,6 +10,7 @@ Every damaged stretch becomes a `Damage`: its byte offset, what it was, the log-
 
 from __future__ import annotations
 
+import bisect
 import mmap
 import os
 import struct
@@ -90,10 +91,6 @@ class LogHealth:
     @property
     def damaged(self) -> bool:
         return bool(self.damage) or any(f.summary != "intact" for f in self.files.values())
-
-    @property
-    def messages_lost(self) -> bool:
-        return any(d.lost for d in self.damage)
 
     def expected(self, topic: str) -> int | None:
         """Messages of `topic` by the summaries, or None if a file has no intact summary."""
@@ -304,6 +301,8 @@ class LogFile:
                 problem_here = f"no record starts here (opcode 0x{opcode:02x})"
             elif end > limit:
                 problem_here = f"a record (opcode 0x{opcode:02x}) of {length} bytes runs past the data section"
+            elif (over := _known_within(resume, pos, end)) is not None and over not in visited:
+                problem_here = f"a record (opcode 0x{opcode:02x}) of {length} bytes runs over the record at byte {over}"
             elif opcode == Opcode.DATA_END:
                 self._check_data_crc(data, pos, end)
                 finished = True
@@ -466,6 +465,12 @@ class LogFile:
 
 class NotMcapError(ValueError):
     """The file is not an MCAP file at all (no magic at either end, no header)."""
+
+
+def _known_within(known: list[int], start: int, end: int) -> int | None:
+    """The first of the sorted offsets `known` after `start` and before `end`, or None."""
+    k = bisect.bisect_right(known, start)
+    return known[k] if k < len(known) and known[k] < end else None
 
 
 def _scan_for_chunk(data: Any, start: int, limit: int) -> int | None:
