@@ -315,7 +315,8 @@ def rerun(files: list[Path], cfg: Config) -> RerunResult:
             continue
         if expected is not None and sequence != expected:
             raise RerunError(f"messages {expected} … {sequence - 1} are missing from the log (the writer "
-                             "dropped them): a rerun cannot be exact")
+                             "dropped them, or the file is a `--recover` copy of a damaged one): a rerun cannot be "
+                             "exact")
         expected = sequence + 1
         if topic == LOG_TOPIC:
             continue  # the events again, as log lines

@@ -243,6 +243,8 @@ def _cmd_replay(args: argparse.Namespace) -> int:
             print(f"{path.name}: {recover(path, out_dir / path.name, health)} messages → {out_dir / path.name}")
             for damage in health.damage:
                 print(f"  not copied: byte {damage.offset}: {damage.what}")
+            if health.damaged:
+                print("  (the copy is a whole file: replaying it no longer reports this loss)")
         return ExitCode.OK
     files, note = replay.select_run(files)
     if note:
