@@ -142,7 +142,7 @@ def main() -> int:
     wall = time.perf_counter() - started
     print("Closed loop, manual mode: full deflection from 1 s, released after the time held; industrial: "
           "config/industrial.yaml, hoist fixed; lab: the paper's crane, config/two-axis.yaml's diagonal. "
-          "Sway s = l·sin θ (magnitude); stop: every axis at rest for good.\n")
+          "Sway s = l·sin θ (magnitude); stop: every axis first within planner.settle_tolerance_m of where it ends.\n")
     print("| scenario | planner | stop after release (s) | stopping distance from release (m) | sway band (mm) | "
           "stop → in band (s) | release → in band (s) | largest sway after stop (mm) | swing after stop (°) | "
           "past a soft limit (mm) | goal |")

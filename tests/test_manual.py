@@ -272,6 +272,6 @@ def test_the_metrics_show_the_mode_and_the_deflections_in_force():
     _jog(rig, {"trolley": -0.25, "bridge": 0.5}, 0.5)
     families = {f.name: f for f in _ReadAtScrape(rig.gw, "crane", None).collect()}
     modes = {s.labels["mode"]: s.value for s in families["cranegw_mode"].samples}
-    assert modes == {"MANUAL": 1.0, "SEMIAUTOMATIC": 0.0}
+    assert modes == {"MANUAL": 1.0, "SEMIAUTOMATIC": 0.0, "BYPASS_ON": 0.0}
     deflections = {s.labels["axis"]: s.value for s in families["cranegw_deflection"].samples}
     assert deflections == {"trolley": -0.25, "bridge": 0.5}
