@@ -164,7 +164,8 @@ class SimMasterSwitch:
     def __init__(self, codec: FrameCodec, profile: MasterSwitchProfile, axes: tuple[str, ...]):
         if not codec.has_role("master_switch"):
             raise ValueError("a simulated master switch needs the master_switch role in the frame mapping")
-        named = sorted(profile.axes_named() - set(axes))
+        carried = set(axes) | ({"hoist"} if "hoist_deflection" in codec.quantities("master_switch") else set())
+        named = sorted(profile.axes_named() - carried)
         if named:
             raise ValueError(f"{profile.source}: the crane has no axis {', '.join(named)} "
                              f"(its axes: {', '.join(axes)})")
@@ -179,8 +180,9 @@ class SimMasterSwitch:
         if self._next is not None and now < self._next - 1e-9:
             return []
         self._next = now + self.period if self._next is None else max(self._next + self.period, now)
-        deflections, enable = self.profile.at(now, self.axes)
-        values = {f"{axis}_deflection": value for axis, value in zip(self.axes, deflections, strict=True)}
+        carried = self.axes + (("hoist",) if "hoist_deflection" in self.codec.quantities("master_switch") else ())
+        deflections, enable = self.profile.at(now, carried)
+        values = {f"{axis}_deflection": value for axis, value in zip(carried, deflections, strict=True)}
         return [self.codec.encode("master_switch", {**values, "enable": enable}, self._counter.next())]
 
 

@@ -275,3 +275,29 @@ def test_the_metrics_show_the_mode_and_the_deflections_in_force():
     assert modes == {"MANUAL": 1.0, "SEMIAUTOMATIC": 0.0, "BYPASS_ON": 0.0}
     deflections = {s.labels["axis"]: s.value for s in families["cranegw_deflection"].samples}
     assert deflections == {"trolley": -0.25, "bridge": 0.5}
+
+
+HOIST = load_config(ROOT / "config/hoist.yaml")
+
+
+def test_the_hoist_follows_its_deflection_and_stops_at_its_limit_and_when_released():
+    rig = _enabled(HOIST)
+    start = rig.records[-1]["rope_length_m"]
+    _jog(rig, {"trolley": 0.5, "hoist": -1.0}, 2.0)
+    last = rig.records[-1]
+    assert last["hoist_deflection"] == -1.0 and last["mode"] == "MANUAL"
+    assert last["planned_rope_rate_m_s"] == pytest.approx(-HOIST.hoist.rated_speed_m_s)
+    assert last["rope_length_m"] < start - 0.2
+    _jog(rig, {"hoist": -1.0}, 4.0)                      # on up to the upper hoist limit: it stops there
+    shortest = min(r["planned_rope_length_m"] for r in rig.records)
+    assert shortest >= HOIST.hoist.rope_length_min_m
+    assert rig.records[-1]["planned_rope_length_m"] == pytest.approx(HOIST.hoist.rope_length_min_m, abs=1e-3)
+    assert rig.run_until(lambda: rig.state is GatewayState.HOLDING, 15.0), rig.gw.fault
+    assert rig.records[-1]["hoist_deflection"] == 0.0 and rig.gw.fault is None
+    assert rig.request("status")["manual"]["hoist_deflection"] == 0.0
+
+
+def test_a_hoist_deflection_on_a_crane_without_a_hoist_is_refused():
+    rig = _enabled()
+    reply = rig.request("jog", {"trolley": 0.2, "hoist": 0.5})
+    assert not reply["ok"] and "no hoist drive" in reply["error"]

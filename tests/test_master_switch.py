@@ -86,11 +86,24 @@ def test_the_two_axis_master_switch_carries_the_bridge():
     assert rig.records[-1]["bridge_reference_velocity_m_s"] == pytest.approx(cfg.limits.rated_speed_m_s)
 
 
+def test_the_master_switch_of_a_crane_with_a_hoist_carries_the_hoist():
+    cfg = load_config(ROOT / "config" / "hoist.yaml")
+    rig = _rig([{"t_s": 0.0, "enable": True, "hoist": 0.5}], cfg=cfg)
+    rig.run(2.0)
+    last = rig.records[-1]
+    assert last["hoist_deflection"] == 0.5
+    assert last["planned_rope_rate_m_s"] == pytest.approx(0.5 * cfg.hoist.rated_speed_m_s)
+    assert last["rope_length_m"] > cfg.crane.rope_length_m + 0.05
+    with pytest.raises(ValueError, match="no axis hoist"):
+        SimMasterSwitch(codec_for(load_config(None)), profile_from_mapping(
+            {"end_s": 1, "steps": [{"t_s": 0.0, "hoist": 0.5}]}), ("trolley",))
+
+
 @pytest.mark.parametrize("data, why", [
     ({"steps": [{"t_s": 0.0}]}, "end_s must be"),
     ({"end_s": 5, "steps": [{"t_s": 1.0}, {"t_s": 0.5}]}, "not after the step before"),
     ({"end_s": 5, "steps": [{"t_s": 0.0, "trolley": 1.5}]}, "fraction −1 … 1"),
-    ({"end_s": 5, "steps": [{"t_s": 0.0, "hoist": 0.5}]}, "unknown key 'hoist'"),
+    ({"end_s": 5, "steps": [{"t_s": 0.0, "winch": 0.5}]}, "unknown key 'winch'"),
     ({"end_s": 5, "steps": [{"t_s": 0.0, "enable": "yes"}]}, "enable must be true or false"),
 ])
 def test_bad_profiles_are_refused_naming_the_problem(data, why):

@@ -172,11 +172,15 @@ def _cmd_move(args: argparse.Namespace) -> int:
         return wait_settled(client, targets, args.timeout, sys.stdout)
 
 
-def _jog_target(names: list[str], deflections: list[float]) -> Any:
-    """The jog request's target: a number for a one-axis crane, else axis → fraction (axes not given: 0)."""
-    if len(names) == 1:
-        return deflections[0]
-    return {name: value for name, value in zip(names, deflections, strict=False)}
+def _jog_target(names: list[str], deflections: list[float], hoist: float | None = None) -> Any:
+    """The jog request's target: a number for a one-axis crane, else axis → fraction (axes not given: 0); with
+    a hoist deflection a mapping that names it."""
+    if len(names) == 1 and hoist is None:
+        return deflections[0] if deflections else 0.0
+    named: dict[str, float] = {name: value for name, value in zip(names, deflections, strict=False)}
+    if hoist is not None:
+        named["hoist"] = hoist
+    return named
 
 
 def _jog_keys(client: ControlClient, names: list[str], speed: float) -> int:
@@ -206,8 +210,8 @@ def _cmd_jog(args: argparse.Namespace) -> int:
     """Drive at the given deflections for as long as this runs (or `--for` seconds), refreshing the command three
     times per deadman timeout; on the way out a zero deflection starts the anti-sway stop at once (killed, the
     daemon's deadman does the same once the refreshes stop)."""
-    if bool(args.deflection) == args.keys:
-        print("cranegw: jog takes the deflections, or --keys", file=sys.stderr)
+    if bool(args.deflection or args.hoist is not None) == args.keys:
+        print("cranegw: jog takes the deflections (and --hoist), or --keys", file=sys.stderr)
         return ExitCode.USAGE
     with _connect(args) as client:
         names = list(_axes(client.request("status")))
@@ -216,7 +220,7 @@ def _cmd_jog(args: argparse.Namespace) -> int:
         if len(args.deflection) > len(names):
             print(f"cranegw: the crane has the axes {', '.join(names)}: at most one deflection each", file=sys.stderr)
             return ExitCode.USAGE
-        target = _jog_target(names, args.deflection)
+        target = _jog_target(names, args.deflection, args.hoist)
         reply = client.request("jog", target)
         code = _report(reply, sys.stdout)
         if code != ExitCode.OK:
@@ -231,7 +235,8 @@ def _cmd_jog(args: argparse.Namespace) -> int:
                     return _report(reply, sys.stdout)
         except KeyboardInterrupt:
             pass
-        return _report(client.request("jog", _jog_target(names, [0.0] * len(names))), sys.stdout)
+        zero = _jog_target(names, [0.0] * len(names), None if args.hoist is None else 0.0)
+        return _report(client.request("jog", zero), sys.stdout)
 
 
 @_with_daemon
@@ -334,6 +339,9 @@ def add_operator_commands(sub: argparse._SubParsersAction) -> None:
                                      "bridge on a two-axis crane; an axis left out stands still)")
             parser.add_argument("--for", dest="seconds", type=positive_float, metavar="S",
                                 help="release after S seconds (default: until Ctrl-C)")
+            parser.add_argument("--hoist", type=deflection, metavar="H",
+                                help="the hoist's deflection, a fraction −1 … 1 of hoist.rated_speed_m_s (positive "
+                                     "pays out: lowers); a daemon whose crane has a hoist drive")
             parser.add_argument("--keys", action="store_true",
                                 help="an interactive terminal: arrow keys drive while held (→ ← trolley, ↑ ↓ "
                                      "bridge), space stops, q quits")

@@ -9,8 +9,9 @@ The file is YAML:
       - {t_s: 1.0, enable: true, trolley: 1.0}
       - {t_s: 6.0, enable: true, trolley: 0.0}
 
-A deflection is a fraction −1 … 1 of the axis's rated speed (`limits.rated_speed_m_s`); an axis a step does
-not name stands still (0); `enable` is the master switch's enable (deadman) bit, false unless given.
+A deflection is a fraction −1 … 1 of the axis's rated speed (`limits.rated_speed_m_s`; `hoist`: of
+`hoist.rated_speed_m_s`, positive paying out); an axis a step does not name stands still (0); `enable` is the
+master switch's enable (deadman) bit, false unless given.
 """
 
 from __future__ import annotations
@@ -100,8 +101,8 @@ def profile_from_mapping(data: Any, source: str = "<profile>") -> MasterSwitchPr
         for key, value in item.items():
             if key in ("t_s", "enable"):
                 continue
-            if key not in AXES:
-                problems.append(f"{where}: unknown key {key!r} (known: t_s, enable, {', '.join(AXES)})")
+            if key not in (*AXES, "hoist"):
+                problems.append(f"{where}: unknown key {key!r} (known: t_s, enable, {', '.join(AXES)}, hoist)")
             elif not _number(value) or not -1.0 <= value <= 1.0:
                 problems.append(f"{where}: the deflection of {key} must be a fraction −1 … 1, got {value!r}")
             else:

@@ -257,6 +257,8 @@ class HoistConfig:
     accel_m_s2: float = _key(0.4, "rope-acceleration bound ka of the hoist's S-curve (47)", "m/s²", 0.0, 10.0,
                              lo_open=True)
     epsilon: float = _key(3.5, "time shift ε of the hoist's S-curve", "", 0.5, 50.0)
+    rated_speed_m_s: float = _key(0.2, "rated rope speed: manual mode's full hoist deflection (±1) asks for this "
+                                  "(positive: paying out, the rope gets longer)", "m/s", 0.0, 10.0, lo_open=True)
     max_speed_m_s: float = _key(0.5, "physical top rope speed: a hoist-encoder step implying more is implausible",
                                 "m/s", 0.0, 100.0, lo_open=True)
     position_gain_per_s: float = _key(10.0, "rope-length loop gain: commanded speed = planned speed + this · "

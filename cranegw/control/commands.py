@@ -99,18 +99,20 @@ def parse_reason(value: Any) -> str | None:
     return value.strip()
 
 
-def parse_deflections(value: Any, axes: Sequence[str]) -> tuple[float, ...]:
+def parse_deflections(value: Any, axes: Sequence[str]) -> tuple[tuple[float, ...], float]:
     """The deflection of every axis (a fraction of its rated speed, not yet range-checked), in the order of
-    `axes`: a number for a one-axis crane, or a mapping that names some axes (the others stand still)."""
+    `axes`, and the hoist's: a number for a one-axis crane, or a mapping that names some axes and `hoist` (the
+    others stand still)."""
     if isinstance(value, Mapping):
-        unknown = sorted(set(map(str, value)) - set(axes))
+        unknown = sorted(set(map(str, value)) - {*axes, "hoist"})
         if unknown:
-            raise TargetError(f"jog names the axes {', '.join(axes)}; unknown: {', '.join(unknown)}")
-        return tuple(_finite(value.get(axis, 0.0), f"deflection of {axis}") for axis in axes)
+            raise TargetError(f"jog names the axes {', '.join(axes)} and hoist; unknown: {', '.join(unknown)}")
+        return (tuple(_finite(value.get(axis, 0.0), f"deflection of {axis}") for axis in axes),
+                _finite(value.get("hoist", 0.0), "deflection of hoist"))
     if len(axes) != 1:
         raise TargetError(f"jog must name the axes {', '.join(axes)}, e.g. "
                           + "{" + ", ".join(f'"{a}": 0.5' for a in axes) + "}")
-    return (_finite(value, "deflection"),)
+    return (_finite(value, "deflection"),), 0.0
 
 
 def _finite(value: Any, what: str) -> float:

@@ -56,6 +56,8 @@ def parse_request(line: bytes) -> tuple[str, Any]:
     try:
         if command == "bypass":
             return command, parse_reason(target)
+        if command == "jog" and isinstance(target, Mapping):
+            return command, {str(axis): finite_metres(value, f"deflection of {axis}") for axis, value in target.items()}
         if isinstance(target, Mapping):
             return command, {str(axis): _rope_lengths(value) if axis == "hoist" else
                              finite_metres(value, f"target of {axis}") for axis, value in target.items()}

@@ -9,7 +9,7 @@ from cranegw.config import Config, axis_controller, axis_crane, axis_names
 from cranegw.core.controller import ForceCommand, TrackingController
 from cranegw.core.estimator import RateEstimator, SwingAngleFusion, VelocityObserver
 from cranegw.core.hoist import RopeEstimate, rope_estimate
-from cranegw.core.manual import SpeedProfile, SpeedReference
+from cranegw.core.manual import SpeedProfile, SpeedReference, rope_speed_profile
 from cranegw.core.planner import Planner, make_planner
 from cranegw.core.scurve import PositioningReference, SCurve
 from cranegw.core.sensors import Measurement
@@ -78,26 +78,39 @@ class ControlLaw:
         reference = self.planner.reference
         return reference if isinstance(reference, SpeedReference) else None
 
+    @property
+    def manual_rope(self) -> SpeedReference | None:
+        """With a hoist in manual mode: the rope's speed-following plan, else None."""
+        reference = self.rope.plan.reference if self.rope is not None else None
+        return reference if isinstance(reference, SpeedReference) else None
+
     def follow_speeds(self, profiles: tuple[SpeedProfile, ...]) -> SpeedReference:
         """From the last tick on, the planner's reference follows speed demands (manual mode) instead of heading
         for targets: it starts from the reference's position, velocity and acceleration there (bumpless), and
-        the swing-elimination part carries on untouched."""
+        the swing-elimination part carries on untouched. With a hoist the rope's plan follows a rope speed
+        likewise (`rope_speed_profile`), the planners reading it as before."""
         planner = self.planner
-        reference = SpeedReference(planner.reference.curve, profiles, self.cfg.daemon.period_s, planner.last_time,
-                                   planner.reference.sample(planner.last_time))
+        t, period = planner.last_time, self.cfg.daemon.period_s
+        reference = SpeedReference(planner.reference.curve, profiles, period, t, planner.reference.sample(t))
         planner.reference = reference
+        if self.rope is not None:
+            plan = self.rope.plan
+            plan.pending = None
+            plan.reference = SpeedReference(plan.curve, (rope_speed_profile(self.cfg),), period, t,
+                                            plan.reference.sample(t))
         return reference
 
     def head_for_targets(self) -> None:
         """Back from manual mode: the S-curve reference takes over the motion where the manual one leaves it
-        (position and velocity continuous), braking until a retarget."""
+        (position and velocity continuous), braking until a retarget; the rope's likewise."""
         manual = self.manual
         if manual is None:
             return
         t = self.planner.last_time
-        sample = manual.sample(t)
-        self.planner.reference = PositioningReference.moving(manual.curve, t, tuple(x for x, _, _ in sample),
-                                                             tuple(v for _, v, _ in sample))
+        self.planner.reference = _taken_over(manual, t)
+        rope = self.manual_rope
+        if rope is not None:
+            self.rope.plan.reference = _taken_over(rope, t)
 
     def stopping_targets(self) -> tuple[float, ...]:
         """A controlled stop: the axes' stopping positions; the rope brakes too and stays where it stops."""
@@ -134,3 +147,10 @@ class ControlLaw:
         setpoints = self.planner.step(t, self.swing_angles, self.swing_rates, self.velocities)
         return tuple(controller.update(sp, m.position_m, v) for controller, sp, m, v
                      in zip(self.controllers, setpoints, measurements, self.velocities, strict=True))
+
+
+def _taken_over(manual: SpeedReference, t: float) -> PositioningReference:
+    """An S-curve reference carrying on from a manual one's position and velocity at time t."""
+    sample = manual.sample(t)
+    return PositioningReference.moving(manual.curve, t, tuple(x for x, _, _ in sample), tuple(v for _, v, _ in sample))
+

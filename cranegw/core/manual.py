@@ -79,6 +79,14 @@ def plan_overshoot_s(cfg: Config, axis: str) -> float:
     return gain / g * math.exp(-math.pi * zeta / math.sqrt(1.0 - zeta * zeta))
 
 
+def rope_speed_profile(cfg: Config) -> SpeedProfile:
+    """The hoist's manual-mode limits: its rated speed and acceleration bound, the manual jerk bound, and the
+    hoist limits (the shortest and longest rope) as its soft limits."""
+    h = cfg.hoist
+    return SpeedProfile(h.rated_speed_m_s, h.accel_m_s2, cfg.manual.jerk_m_s3, h.rope_length_min_m,
+                        h.rope_length_max_m)
+
+
 def speed_demands(profiles: Sequence[SpeedProfile], deflections: Sequence[float] | None) -> list[float]:
     """The speed (m/s) each axis is asked for by deflections −1…1 of its rated speed; None (no valid command):
     zero, the controlled stop."""

@@ -170,7 +170,7 @@ class Gateway:
             values = result.values
             if self.state.active:
                 self._operator_command(now, tuple(values.get(f"{axis}_deflection", 0.0) for axis in self.axis_names),
-                                       bool(values["enable"]), "master switch")
+                                       bool(values["enable"]), "master switch", values.get("hoist_deflection", 0.0))
         elif kind == DRIVE_STATUS:
             condition = result.values["condition"]
             if condition == "FAULT" and self.state is not GatewayState.FAULT:
@@ -289,27 +289,28 @@ class Gateway:
     def _on_jog(self, now: float, target: Any) -> Reply:
         self._jog_refreshed = False
         try:
-            deflections = parse_deflections(target, self.axis_names)
+            deflections, hoist = parse_deflections(target, self.axis_names)
         except TargetError as exc:
             return Reply(False, str(exc))
         if not self.state.active:
             return Reply(False, self._inactive(f"cannot jog while {self.state.value}"))
-        before = self.manual.deflections(now)
-        reply = self._operator_command(now, deflections, True, "socket")
-        self._jog_refreshed = reply.ok and before == deflections
+        before = (self.manual.deflections(now), self.manual.hoist_deflection(now))
+        reply = self._operator_command(now, deflections, True, "socket", hoist)
+        self._jog_refreshed = reply.ok and before == (deflections, hoist)
         return reply
 
-    def _operator_command(self, now: float, deflections: tuple[float, ...], enable: bool, source: str) -> Reply:
+    def _operator_command(self, now: float, deflections: tuple[float, ...], enable: bool, source: str,
+                          hoist: float = 0.0) -> Reply:
         """A speed command from `source` (the socket's jog, the bus's master switch) while enabled: a deflection
         hands the crane to the operator (MANUAL), bumpless, ending an automatic move."""
         loss = self.swing_loss
         if loss.active and loss.reaction == "stop" and self.bypass is None:
             return Reply(False, f"{loss.reason}: manual driving refused until reset (or bypass the anti-sway)")
-        problem = self.manual.command(now, deflections, enable, source)
+        problem = self.manual.command(now, deflections, enable, source, hoist)
         if problem is not None:
             return Reply(False, problem)
         law = self.law
-        moving = enable and any(deflections)
+        moving = enable and (any(deflections) or bool(hoist))
         if law.manual is None:
             if not moving:
                 return Reply(True, "no deflection: nothing to drive")
@@ -323,8 +324,9 @@ class Gateway:
                 axis.target = None
                 axis.settled = False
             self._set_state(now, GatewayState.MOVING)
+        hoisting = f", hoist {hoist:+.2f}" if hoist else ""
         return Reply(True, "jog " + ", ".join(f"{name} {value:+.2f}" for name, value
-                                               in zip(self.axis_names, deflections, strict=True)),
+                                               in zip(self.axis_names, deflections, strict=True)) + hoisting,
                      {"command_timeout_s": self.manual.timeout})
 
     def _on_bypass(self, now: float, target: Any) -> Reply:
@@ -387,8 +389,9 @@ class Gateway:
         lapsed = self.manual.update(now, self.law)
         if lapsed is not None:
             self._event(now, "mode", lapsed, {"reason": lapsed, "mode": MANUAL})
-        reference = self.law.manual
-        if self.state is GatewayState.MOVING and reference.at_rest() and self.axes[0].target is None:
+        reference, rope = self.law.manual, self.law.manual_rope
+        if self.state is GatewayState.MOVING and reference.at_rest() and (rope is None or rope.at_rest()) \
+                and self.axes[0].target is None:
             for axis, value in zip(self.axes, reference.targets, strict=True):
                 axis.retarget(value)
 
@@ -720,6 +723,7 @@ class Gateway:
             out["manual"] = {"deflections": dict(zip(self.axis_names, valid or (0.0,) * len(self.axes), strict=True)),
                              "speed_demands_m_s": dict(zip(self.axis_names, self.law.manual.speed_demands,
                                                            strict=True)),
+                             "hoist_deflection": self.manual.hoist_deflection(now) if self.hoist is not None else None,
                              "source": last.source if last is not None else None,
                              "command_age_s": now - last.received_at if last is not None else None}
         return out

@@ -21,7 +21,7 @@ from typing import Any
 
 from cranegw.config import Config, field_name
 from cranegw.core.law import ControlLaw
-from cranegw.core.manual import speed_demands, speed_profiles
+from cranegw.core.manual import rope_speed_profile, speed_demands, speed_profiles
 
 # OPC 40020 (Cranes and Hoists) operational modes the gateway runs in
 MANUAL = "MANUAL"
@@ -32,13 +32,14 @@ MODES = (MANUAL, SEMIAUTOMATIC, BYPASS_ON)
 
 @dataclass(frozen=True)
 class OperatorCommand:
-    """One speed command: a deflection per axis (−1…1 of its rated speed), the enable bit, its source and
-    the time it came (s)."""
+    """One speed command: a deflection per axis (−1…1 of its rated speed) and the hoist's (of its rated rope
+    speed, positive paying out), the enable bit, its source and the time it came (s)."""
 
     deflections: tuple[float, ...]
     enable: bool
     source: str
     received_at: float
+    hoist: float = 0.0
 
 
 class ManualMode:
@@ -49,19 +50,20 @@ class ManualMode:
         self.configured = speed_profiles(cfg)
         self.profiles = self.configured
         self.timeout = cfg.manual.command_timeout_s
+        self.hoisting = cfg.hoist.drive != "none"
+        self.rope = rope_speed_profile(cfg)
         self.last: OperatorCommand | None = None
         self._moving = False         # at the last tick a valid command asked to move: for the deadman's event
 
-    @staticmethod
-    def engaged(law: ControlLaw) -> bool:
-        return law.manual is not None
-
-    def command(self, now: float, deflections: tuple[float, ...], enable: bool, source: str) -> str | None:
+    def command(self, now: float, deflections: tuple[float, ...], enable: bool, source: str, hoist: float = 0.0
+                ) -> str | None:
         """Take a speed command; returns why it is refused, or None."""
-        for name, value in zip(self.axes, deflections, strict=True):
+        for name, value in (*zip(self.axes, deflections, strict=True), ("hoist", hoist)):
             if not -1.0 <= value <= 1.0:
                 return f"deflection of {name} {value:g} outside −1 … 1 (a fraction of its rated speed)"
-        self.last = OperatorCommand(deflections, enable, source, now)
+        if hoist and not self.hoisting:
+            return "this crane has no hoist drive (hoist.drive: none): no hoist deflection"
+        self.last = OperatorCommand(deflections, enable, source, now, hoist)
         return None
 
     def deflections(self, now: float) -> tuple[float, ...] | None:
@@ -71,10 +73,9 @@ class ManualMode:
             return None
         return last.deflections
 
-    def deflecting(self, now: float) -> bool:
-        """A valid command asks some axis to move."""
-        valid = self.deflections(now)
-        return valid is not None and any(valid)
+    def hoist_deflection(self, now: float) -> float:
+        """The hoist's deflection in force at `now` (0 without a valid command)."""
+        return self.last.hoist if self.deflections(now) is not None else 0.0
 
     def update(self, now: float, law: ControlLaw) -> str | None:
         """After the control law's update of the tick at `now`: fix the manual reference's coming period from
@@ -82,13 +83,17 @@ class ManualMode:
         reference = law.manual
         valid = self.deflections(now)
         reference.follow(now, speed_demands(self.profiles, valid))
+        rope = law.manual_rope
+        hoist = self.hoist_deflection(now)
+        if rope is not None:
+            rope.follow(now, [hoist * self.rope.rated_speed_m_s])
         lapsed = None
         if self._moving and valid is None and self.last is not None:
             last = self.last
             why = "its enable bit is off" if not last.enable else \
                 f"not refreshed for {now - last.received_at:.3f} s (manual.command_timeout_s = {self.timeout:g})"
             lapsed = f"deadman: the {last.source} speed command {why}: controlled anti-sway stop"
-        self._moving = valid is not None and any(valid)
+        self._moving = valid is not None and (any(valid) or bool(hoist))
         return lapsed
 
     def limit(self, fraction: float | None) -> None:
@@ -112,5 +117,9 @@ class ManualMode:
         for i, name in enumerate(self.axes):
             rec[field_name(name, "deflection")] = valid[i] if valid is not None else 0.0
             rec[field_name(name, "speed_demand_m_s")] = reference.speed_demands[i]
+        rope = law.manual_rope
+        if rope is not None:
+            rec["hoist_deflection"] = self.hoist_deflection(now)
+            rec["hoist_speed_demand_m_s"] = rope.speed_demands[0]
         rec["manual_enable"] = valid is not None
         return rec

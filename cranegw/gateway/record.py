@@ -67,6 +67,10 @@ TICK_SCHEMA: dict[str, Any] = {
         "speed_demand_m_s": {**_EXACT, "description": "manual: the speed the reference heads for, within the soft "
                                                       "limits, m/s"},
         "manual_enable": {"type": "boolean", "description": "manual: a speed command is in force (fresh, enabled)"},
+        "hoist_deflection": {**_EXACT, "description": "manual, a crane with a hoist: the hoist's deflection in "
+                                                      "force, a fraction −1 … 1 of its rated rope speed"},
+        "hoist_speed_demand_m_s": {**_EXACT, "description": "manual, a crane with a hoist: the rope speed the rope's "
+                                                            "plan heads for, within the hoist limits, m/s"},
         "enable": {"type": "boolean"},
         "missed_ticks": {"type": "integer"},
         "encoder_age_s": {**_EXACT, "description": "age of the encoder sample, s (absent: none received yet)"},

@@ -27,6 +27,7 @@ QUANTITY_KINDS: dict[str, str] = {
     "force_n": FLOAT, "enable": BOOL, "quick_stop": BOOL,
     "drive_state": INT, "fault_code": INT, "actual_force_n": FLOAT, "gateway_state": INT,
     "rope_length_m": FLOAT, "hoist_setpoint": FLOAT, "trolley_deflection": FLOAT, "bridge_deflection": FLOAT,
+    "hoist_deflection": FLOAT,
 }
 PROTECTION = ("counter", "crc")
 
@@ -72,8 +73,8 @@ ROLES: dict[str, RoleSpec] = {
     "hoist_status": RoleSpec(("drive_state", "fault_code", "actual_force_n"), protected=True, needed=False,
                              default_data_id=0xC182, choices=(("drive_state", DRIVE_STATES),
                                                               ("fault_code", DRIVE_FAULTS))),
-    "master_switch": RoleSpec(("trolley_deflection", "enable"), ("bridge_deflection",), protected=True,
-                              needed=False, default_data_id=0xC200),
+    "master_switch": RoleSpec(("trolley_deflection", "enable"), ("bridge_deflection", "hoist_deflection"),
+                              protected=True, needed=False, default_data_id=0xC200),
 }
 BRIDGE_ROLES = ("bridge_command", "bridge_encoder", "bridge_status")   # what a two-axis crane must map
 HOIST_ROLE_NAMES = ("hoist_command", "hoist_encoder", "hoist_status")  # what a crane with a hoist must map
@@ -127,17 +128,20 @@ HOIST_ROLES: dict[str, dict[str, Any]] = {
 }
 
 
-def master_switch_role(two_axes: bool) -> dict[str, Any]:
-    """The built-in `MasterSwitch` mapping: the trolley's deflection, and the bridge's on a two-axis crane."""
+def master_switch_role(two_axes: bool, hoist: bool) -> dict[str, Any]:
+    """The built-in `MasterSwitch` mapping: the trolley's deflection, the bridge's on a two-axis crane, the
+    hoist's on a crane with a hoist."""
     signals = {"trolley_deflection": "TrolleyDeflection", "enable": "MasterSwitchEnable",
                "counter": "MasterSwitchCounter", "crc": "MasterSwitchCrc"}
     if two_axes:
         signals["bridge_deflection"] = "BridgeDeflection"
+    if hoist:
+        signals["hoist_deflection"] = "HoistDeflection"
     return {"message": "MasterSwitch", "signals": signals}
 
 
 def builtin_roles(two_axes: bool, hoist: bool) -> dict[str, dict[str, Any]]:
     """The built-in mapping of `cranegw.dbc` for a crane of one or two axes, with or without a hoist, with the
     operator's master switch."""
-    roles = {**(TWO_AXIS_ROLES if two_axes else DEFAULT_ROLES), "master_switch": master_switch_role(two_axes)}
+    roles = {**(TWO_AXIS_ROLES if two_axes else DEFAULT_ROLES), "master_switch": master_switch_role(two_axes, hoist)}
     return {**roles, **HOIST_ROLES} if hoist else roles
