@@ -167,7 +167,7 @@ def test_the_daemon_boots_enables_moves_and_a_rerun_of_its_log_is_bit_exact(tmp_
     assert {"NMT", "SYNC", "SDO request", "SDO response", "heartbeat", "EMCY", "TPDO1", "TPDO2", "RPDO1"} <= services
     tpdo = next(d for d in decoded if d["service"] == "TPDO1" and d["node"] == 2)
     assert [(o["object"], o["name"]) for o in tpdo["objects"]] == [("6004:00", "Position value")]
-    summary = replay.analyse(replay.load_run(files), replay.SettleRule.from_config(CANOPEN.planner))
+    summary = replay.analyse(replay.load_run(files), replay.SettleRule.from_config(CANOPEN))
     assert any("EMCY 0x7300" in f["reason"] for f in summary["faults"])
 
 

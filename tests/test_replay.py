@@ -158,7 +158,7 @@ def test_kill_9_mid_move_then_replay_reads_everything_before(tmp_path):
     assert len(run.ticks) > 300
     ticks = [r["tick"] for r in run.ticks]
     assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))   # no gap before the cut
-    summary = replay.analyse(run, SettleRule.from_config(Config().planner))
+    summary = replay.analyse(run, SettleRule.from_config(Config()))
     assert [c["new"] for c in summary["target_changes"]][-1] == 0.6
     assert dataclasses.is_dataclass(replay.config_of([str(log_dir)]))
 

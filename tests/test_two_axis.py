@@ -244,7 +244,7 @@ def test_the_two_axis_demo_settles_both_axes_within_1_mm_and_reruns_bit_for_bit(
     files = log_files([str(tmp_path)])
     rerun = replay.rerun(files, replay.config_of(files))
     assert rerun.ticks > 2000 and rerun.differing == 0
-    summary = replay.analyse(replay.load_run(files), replay.SettleRule.from_config(TWO.planner),
+    summary = replay.analyse(replay.load_run(files), replay.SettleRule.from_config(TWO),
                              ("trolley", "bridge"))
     (move,) = summary["moves"]
     assert move["target_m"] == [0.6, 0.4] and "path_deviation_max_m" in move and set(move["axes"]) == {

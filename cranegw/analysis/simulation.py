@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from cranegw.config import Config, axis_crane, axis_names, axis_sensors, carriage_mass_kg, field_name
+from cranegw.control.commands import MoveRefused, travel_problem
 from cranegw.core.hoist import rope_estimate, rope_target_problem
 from cranegw.core.law import ControlLaw
 from cranegw.core.metrics import MoveMetrics, PlanarMetrics, SettleRule, move_metrics, planar_metrics
@@ -75,7 +76,7 @@ class SimulationResult:
 def trace_metrics(trace: Trace, cfg: Config, targets: tuple[float, ...]) -> MoveMetrics | PlanarMetrics:
     """The Table-I indices of the trace: `move_metrics` for one axis, `planar_metrics` for two; with a hoist,
     the rope's range too."""
-    rule = SettleRule.from_config(cfg.planner)
+    rule = SettleRule.from_config(cfg)
     t = trace.array("time_s")
     series = [tuple(trace.array(field_name(axis, c)) for c in ("trolley_position_m", "swing_angle_rad", "force_n"))
               for axis in trace.axes]
@@ -207,16 +208,17 @@ def simulate(cfg: Config, targets: float | tuple[float, ...], duration_s: float,
              planner_rope: bool = True) -> SimulationResult:
     """Move the configured crane to `targets` (m: a number for one axis, one per axis otherwise); closed loop,
     `retarget` (time s, targets) changes them mid-move; `hoist`: the rope targets of the same move (m: one,
-    or two for lift-travel-lower); `planner_rope` False: the constant-l planner."""
+    or two for lift-travel-lower); `planner_rope` False: the constant-l planner. A move the gateway would
+    refuse (outside the travel or hoist limits) raises `MoveRefused`."""
     targets = (targets,) if isinstance(targets, (int, float)) else tuple(targets)
     if len(targets) != len(axis_names(cfg)):
         raise ValueError(f"{len(targets)} target(s) for the axes {', '.join(axis_names(cfg))}")
     if not (all(math.isfinite(x) for x in targets) and math.isfinite(duration_s)) or duration_s <= 0:
         raise ValueError(f"targets and duration must be finite, duration positive: {targets!r}, {duration_s!r}")
-    if hoist:
-        problem = rope_target_problem(cfg, hoist)
-        if problem:
-            raise ValueError(problem)
+    # refused as the gateway refuses the move
+    problem = travel_problem(cfg, targets) or (rope_target_problem(cfg, hoist) if hoist else None)
+    if problem:
+        raise MoveRefused(problem)
     if kinematic:
         if retarget is not None:
             raise ValueError("a retarget mid-move is simulated in closed loop only")

@@ -17,7 +17,7 @@ import can
 
 from cranegw.analysis.replay import record_metrics
 from cranegw.config import Config, axis_names, with_overrides
-from cranegw.control.commands import move_target
+from cranegw.control.commands import MoveRefused, move_target
 from cranegw.core.metrics import MoveMetrics, PlanarMetrics, SettleRule
 from cranegw.daemon.daemon import GatewayDaemon
 from cranegw.gateway import GatewayState
@@ -106,7 +106,9 @@ async def run_demo(cfg: Config, targets: float | tuple[float, ...] = 0.6, durati
         _check(daemon.request("enable"))
         while daemon.gateway.state is GatewayState.ENABLING:
             await asyncio.sleep(cfg.daemon.period_s)
-        _check(daemon.request("move", move_target(axis_names(cfg), targets, hoist)))
+        reply = daemon.request("move", move_target(axis_names(cfg), targets, hoist))
+        if not reply.get("ok"):
+            raise MoveRefused(f"demo: the gateway refused the move: {reply.get('error')}")
         move_started.append(daemon.now())
         while daemon.now() - move_started[0] < duration_s:
             if daemon.gateway.state is GatewayState.FAULT:
@@ -117,7 +119,7 @@ async def run_demo(cfg: Config, targets: float | tuple[float, ...] = 0.6, durati
     # the loop above notices the end some ticks late (it polls the wall clock): the indices cover the duration
     # asked for, whatever the polling, so that lockstep demos repeat to the digit
     records = [r for r in records if r["time_s"] - t0 < duration_s - 1e-9]
-    metrics = record_metrics(records, axis_names(cfg), targets, SettleRule.from_config(cfg.planner))
+    metrics = record_metrics(records, axis_names(cfg), targets, SettleRule.from_config(cfg))
     paths = crane.log.sink.paths if crane.log is not None else []
     return DemoResult(metrics, records, daemon, wall, Path(log_dir) if log_dir else None, paths)
 

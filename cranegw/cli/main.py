@@ -26,6 +26,7 @@ from cranegw.config import (
     load_config,
     with_overrides,
 )
+from cranegw.control.commands import MoveRefused
 
 INDEX_MEANING = {
     "xf_m": "final trolley position, m", "final_error_m": "xf − target, m",
@@ -33,6 +34,7 @@ INDEX_MEANING = {
     "tst_s": "trolley within tolerance of xf for good from, s", "ts_s": "settling time max(tsp, tst), s",
     "force_max_n": "largest drive force, N", "force_sq_integral_n2s": "∫Fa² dt, N²·s",
     "residual_swing_deg": "largest swing in the last 3 s, °",
+    "settled": "reached the target and settled within the record (ts given)",
     "variation_n_per_6s": "Fa total variation from ts to the end, N per 6 s",
     "reversals": "Fa reversals beyond ±0.05 N from ts to the end",
 }
@@ -60,6 +62,8 @@ def print_metrics(metrics: dict, indent: str = "  ", meaning: dict[str, str] | N
             continue
         if value is None:
             shown = "— (never settled)"
+        elif isinstance(value, bool):
+            shown = "yes" if value else "no"
         elif isinstance(value, list):
             shown = ", ".join(f"{v:.6g}" for v in value)
         else:
@@ -122,6 +126,15 @@ def _with_standstill(metrics: dict, trace: Any, standstill_force: Any) -> dict:
     return metrics
 
 
+def _settled_code(metrics: dict, targets: tuple[float, ...], duration_s: float) -> int:
+    """OK, or TIMEOUT (as `move --wait`) with the reason when the move did not settle within its record."""
+    if metrics["settled"]:
+        return ExitCode.OK
+    print(f"cranegw: the move to {_shown(targets)} did not settle within {duration_s:g} s (final error "
+          f"{metrics['final_error_m']:+.4g} m, residual swing {metrics['residual_swing_deg']:.3g}°)", file=sys.stderr)
+    return ExitCode.TIMEOUT
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     from cranegw.analysis.plotting import plot_simulation
     from cranegw.analysis.simulation import simulate
@@ -148,7 +161,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         for what, path in (("plot", args.plot), ("CSV", args.csv)):
             if path:
                 print(f"  {what}: {path}")
-    return ExitCode.OK
+    return _settled_code(metrics, targets, args.duration)
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -198,7 +211,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         print_metrics(metrics)
         print(f"  MCAP log: {', '.join(str(p) for p in result.log_paths)}")
         print(f"  plot:     {plot}")
-    return ExitCode.OK
+    return _settled_code(metrics, targets, args.duration)
 
 
 def _cmd_replay(args: argparse.Namespace) -> int:
@@ -252,7 +265,7 @@ def _cmd_replay(args: argparse.Namespace) -> int:
                                                   else ""))
         return ExitCode.OK if result.differing == 0 and result.ticks > 0 else ExitCode.FAILED
     cfg = replay.config_of(files)
-    summary = replay.analyse(run, SettleRule.from_config(cfg.planner), axis_names(cfg))
+    summary = replay.analyse(run, SettleRule.from_config(cfg), axis_names(cfg))
     if args.csv:
         replay.write_csv(run, args.csv)
     if args.plot:
@@ -344,6 +357,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
+    except MoveRefused as exc:    # as the daemon refuses it: `move` exits with the same code
+        print(f"cranegw: refused: {exc}", file=sys.stderr)
+        return ExitCode.REFUSED
     except (ConfigError, ValueError) as exc:
         print(f"cranegw: {exc}", file=sys.stderr)
         return ExitCode.USAGE

@@ -2,7 +2,8 @@
 
 A target is in metres. It names the axis or axes it is for: a bare number on a one-axis crane, or a
 mapping axis → number (`{"trolley": 0.6}`). Anything that is not a finite number is refused here,
-before it reaches the gateway; the gateway then checks it against the travel limits.
+before it reaches the gateway; the gateway then checks it against the travel limits (`travel_problem`, which
+`cranegw simulate` applies too).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from cranegw.config import Config, axis_limits, axis_names
 from cranegw.core.numbers import is_real_number
 
 
@@ -35,6 +37,10 @@ COMMANDS: dict[str, Command] = {c.name: c for c in (
 
 class TargetError(ValueError):
     """A target that is not a finite number of metres for each axis."""
+
+
+class MoveRefused(ValueError):
+    """A move refused as the gateway refuses it (the message says why; nothing moved)."""
 
 
 def _short(value: Any, limit: int = 60) -> str:
@@ -69,6 +75,18 @@ def parse_target(value: Any, axes: Sequence[str]) -> tuple[float, ...]:
         raise TargetError(f"target must name the axes {', '.join(axes)}, e.g. "
                           + "{" + ", ".join(f'"{a}": 0.5' for a in axes) + "}")
     return (finite_metres(value),)
+
+
+def travel_problem(cfg: Config, targets: Sequence[float]) -> str | None:
+    """Why the axes cannot head for `targets` (m, in the order of `axis_names`): a target outside its axis's
+    soft travel limits; None when they can."""
+    names = axis_names(cfg)
+    for axis, value in zip(names, targets, strict=True):
+        lim = axis_limits(cfg, axis)
+        if not lim.travel_min_m <= value <= lim.travel_max_m:
+            which = "" if len(names) == 1 else f"{axis} "
+            return f"{which}target {value:g} m outside the travel limits {lim.travel_min_m:g} … {lim.travel_max_m:g} m"
+    return None
 
 
 def move_target(axes: Sequence[str], targets: Sequence[float], rope_lengths: Sequence[float] = ()) -> Any:

@@ -10,6 +10,14 @@ Definitions (Sun & Fang 2013, Table I and its text):
 - tsp: the moment after which |θ(t)| is within the swing band for good (0 if it never leaves it).
 - tst: the moment after which the trolley stays within the position band of xf for good.
 - ts = max(tsp, tst).
+"For good" is all a record can show, so an index is only given when the record proves it (else None):
+- the band holds from that moment to the last sample, and the record goes on for at least the rule's
+  `proof_s` after it: half a swing period π·√(l/g) at the longest rope of the crane (and at least the
+  hold time). A free swing whose amplitude exceeds the band leaves the band within any half period (its
+  peaks are half a period apart), so a record cut short, or one ending as the swing passes through zero,
+  gives no tsp;
+- for tst, the move reached its target: |xf − target| within the position band.
+`settled` is whether ts is given: the move reached its target and settled within its record.
 - Fa,max: max |Fa|; ∫Fa² dt over the record (trapezoidal; the paper integrates 0–15 s).
 - residual swing: max |θ| over the last 3 s of the record.
 Times are measured from the start of the record (the move's start).
@@ -27,7 +35,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from cranegw.config import PlannerConfig
+from cranegw.config import Config, rope_range
 
 RESIDUAL_WINDOW_S = 3.0
 STANDSTILL_NORM_S = 6.0
@@ -41,16 +49,23 @@ REVERSAL_BAND_N = 0.05
 @dataclass(frozen=True)
 class SettleRule:
     """A move is settled once trolley and plan are within `position_tolerance_m` of the target, the swing
-    within `swing_deg` and the trolley slower than `speed_m_s`, all held for `hold_s`."""
+    within `swing_deg` and the trolley slower than `speed_m_s`, all held for `hold_s` (live). A record proves
+    a settling time when it goes on for `proof_s` after it (the module's docstring)."""
 
     position_tolerance_m: float
     swing_deg: float
     speed_m_s: float = 0.005
     hold_s: float = 0.3
+    proof_s: float = dataclasses.field(kw_only=True)
 
     @classmethod
-    def from_config(cls, planner: PlannerConfig) -> SettleRule:
-        return cls(planner.settle_tolerance_m, planner.settle_swing_deg)
+    def from_config(cls, cfg: Config) -> SettleRule:
+        """The config's bands; `proof_s` half the swing period at the longest rope: the hoist's range, the
+        configured rope or the simulated plant's."""
+        longest = max(rope_range(cfg)[1], cfg.sim.plant(cfg.crane).rope_length_m)
+        planner, hold = cfg.planner, cls.hold_s
+        return cls(planner.settle_tolerance_m, planner.settle_swing_deg,
+                   proof_s=max(hold, math.pi * math.sqrt(longest / cfg.crane.gravity_m_s2)))
 
     def holds(self, position_m: float, planned_m: float, target_m: float, swing_angle_rad: float,
               velocity_m_s: float) -> bool:
@@ -91,10 +106,11 @@ class MoveMetrics:
     force_max_n: float
     force_sq_integral_n2s: float
     residual_swing_deg: float
+    settled: bool                             # ts is given: reached the target and settled within the record
     rope_length_min_m: float | None = None    # a crane with a hoist: the rope's range over the move
     rope_length_max_m: float | None = None
 
-    def as_dict(self) -> dict[str, float | None]:
+    def as_dict(self) -> dict[str, float | bool | None]:
         out = asdict(self)
         if self.rope_length_min_m is None:
             del out["rope_length_min_m"], out["rope_length_max_m"]
@@ -111,14 +127,14 @@ def rope_extent(rope_length_m: Sequence[float] | None) -> dict[str, float]:
     return {"rope_length_min_m": float(np.min(rope)), "rope_length_max_m": float(np.max(rope))}
 
 
-def _settle_time(t: np.ndarray, inside: np.ndarray) -> float | None:
-    """The first time after which `inside` holds to the end; None if the last sample is outside."""
+def _settle_time(t: np.ndarray, inside: np.ndarray, proof_s: float) -> float | None:
+    """The first time (s from the record's start) after which `inside` holds to the end, if the record goes on
+    for `proof_s` after it; None otherwise."""
     if not inside[-1]:
         return None
     outside = np.flatnonzero(~inside)
-    if outside.size == 0:
-        return 0.0
-    return float(t[outside[-1] + 1] - t[0])
+    since = 0.0 if outside.size == 0 else float(t[outside[-1] + 1] - t[0])
+    return since if t[-1] - t[0] - since >= proof_s - 1e-9 else None
 
 
 def move_metrics(time_s: Sequence[float], trolley_position_m: Sequence[float], swing_angle_rad: Sequence[float],
@@ -137,8 +153,9 @@ def move_metrics(time_s: Sequence[float], trolley_position_m: Sequence[float], s
     if np.any(np.diff(t) <= 0):
         raise ValueError("metrics need strictly ascending time")
     xf = float(x[-1])
-    tsp = _settle_time(t, np.abs(th) <= settle.swing_deg)
-    tst = _settle_time(t, np.abs(x - xf) <= settle.position_tolerance_m)
+    tol = settle.position_tolerance_m
+    tsp = _settle_time(t, np.abs(th) <= settle.swing_deg, settle.proof_s)
+    tst = _settle_time(t, np.abs(x - xf) <= tol, settle.proof_s) if abs(xf - target_m) <= tol else None
     ts = None if tsp is None or tst is None else max(tsp, tst)
     tail = t >= t[-1] - RESIDUAL_WINDOW_S
     return MoveMetrics(
@@ -151,6 +168,7 @@ def move_metrics(time_s: Sequence[float], trolley_position_m: Sequence[float], s
         force_max_n=float(np.max(np.abs(f))),
         force_sq_integral_n2s=float(np.sum(0.5 * (f[1:] ** 2 + f[:-1] ** 2) * np.diff(t))),
         residual_swing_deg=float(np.max(np.abs(th[tail]))),
+        settled=ts is not None,
         **rope_extent(rope_length_m),
     )
 
@@ -171,7 +189,7 @@ class PlanarMetrics:
     distance to the target, `theta_max_deg` and `residual_swing_deg` the swing magnitude √(θx² + θy²), `ts_s`
     the moment the magnitude and every axis have settled; `force_max_n` is the largest of any axis,
     `force_sq_integral_n2s` their sum; `path_deviation_max_m` the largest distance from the straight line
-    start → target. `axes` holds each axis's own indices."""
+    start → target; `settled` whether ts is given. `axes` holds each axis's own indices."""
 
     xf_m: tuple[float, ...]
     final_error_m: float
@@ -182,6 +200,7 @@ class PlanarMetrics:
     force_max_n: float
     force_sq_integral_n2s: float
     residual_swing_deg: float
+    settled: bool
     path_deviation_max_m: float
     axes: dict[str, MoveMetrics]
     rope_length_min_m: float | None = None
@@ -209,12 +228,13 @@ def planar_metrics(time_s: Sequence[float], axes: Sequence[str],
     xf = tuple(m.xf_m for m in per_axis.values())
     tst = [m.tst_s for m in per_axis.values()]
     tst_all = None if any(v is None for v in tst) else max(tst)
+    ts = None if whole.tsp_s is None or tst_all is None else max(whole.tsp_s, tst_all)
     return PlanarMetrics(
         xf_m=xf, final_error_m=math.dist(xf, targets), theta_max_deg=whole.theta_max_deg, tsp_s=whole.tsp_s,
-        tst_s=tst_all, ts_s=None if whole.tsp_s is None or tst_all is None else max(whole.tsp_s, tst_all),
+        tst_s=tst_all, ts_s=ts,
         force_max_n=max(m.force_max_n for m in per_axis.values()),
         force_sq_integral_n2s=sum(m.force_sq_integral_n2s for m in per_axis.values()),
-        residual_swing_deg=whole.residual_swing_deg,
+        residual_swing_deg=whole.residual_swing_deg, settled=ts is not None,
         path_deviation_max_m=path_deviation([x for x, _, _ in series], [x[0] for x, _, _ in series], targets),
         axes=per_axis, **rope_extent(rope_length_m))
 

@@ -27,7 +27,7 @@ class Axis:
         self._angle_key, self._rate_key = SWING_KEYS[name]
         self.target: float | None = None
         self.settled = False         # the last move ended by the settle rule, and no move began since
-        self._settle = SettleTimer(SettleRule.from_config(cfg.planner))
+        self._settle = SettleTimer(SettleRule.from_config(cfg))
 
     def measurement(self, inputs: dict[str, Input]) -> Measurement:
         """The newest samples: position (m), swing angle in this axis's direction (rad, 0 without a swing

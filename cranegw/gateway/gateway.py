@@ -29,8 +29,8 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from cranegw.config import Config, ConfigError, axis_limits, axis_names
-from cranegw.control.commands import COMMANDS, TargetError, parse_target
+from cranegw.config import Config, ConfigError, axis_names
+from cranegw.control.commands import COMMANDS, TargetError, parse_target, travel_problem
 from cranegw.core.law import ControlLaw
 from cranegw.core.numbers import is_real_number, json_safe
 from cranegw.core.scurve import SCurve
@@ -99,7 +99,6 @@ class Gateway:
         self.axes = tuple(Axis(name, i, cfg, positions[name], swing_input) for i, name in enumerate(self.axis_names))
         self.hoist = Hoist.of(cfg, self.inputs, self.protocol.name)
         self.law = ControlLaw(cfg)
-        self.limits = tuple(axis_limits(cfg, name) for name in self.axis_names)
         self.state = GatewayState.DISABLED
         self.fault: str | None = None
         self.events: list[Event] = []
@@ -223,11 +222,9 @@ class Gateway:
             targets = parse_target(target, self.axis_names)
         except TargetError as exc:
             return Reply(False, str(exc))
-        for axis, value, lim in zip(self.axes, targets, self.limits, strict=True):
-            if not lim.travel_min_m <= value <= lim.travel_max_m:
-                which = "" if len(self.axes) == 1 else f"{axis.name} "
-                return Reply(False, f"{which}target {value:g} m outside the travel limits {lim.travel_min_m:g} … "
-                                    f"{lim.travel_max_m:g} m")
+        problem = travel_problem(self.cfg, targets)
+        if problem is not None:
+            return Reply(False, problem)
         if not self.state.active:
             hint = ": the drive is being enabled" if self.state is GatewayState.ENABLING else ": enable first"
             return Reply(False, f"cannot move while {self.state.value}" + (f" ({self.fault})" if self.fault else hint))
