@@ -398,7 +398,7 @@ def test_simulate_hoist_on_the_command_line(capsys):
     assert out["rope_length_max_m"] == pytest.approx(0.75, abs=1e-9)
     assert abs(out["final_error_m"]) < 1e-3
 
-    assert cli_main(["simulate", "--hoist", "0.2", "--target", "0.6", "--json"]) == 2
+    assert cli_main(["simulate", "--hoist", "0.2", "--target", "0.6", "--json"]) == 3     # refused, as by `move`
     captured = capsys.readouterr()
     assert "outside the hoist limits" in captured.err and captured.out == ""
 

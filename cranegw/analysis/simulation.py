@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -73,6 +74,12 @@ class SimulationResult:
     kinematic: bool
 
 
+def _require_finite(t: float, what: str, values: Sequence[float]) -> None:
+    """Stop a run whose control law has diverged, before the crane model is fed a non-finite value."""
+    if not all(math.isfinite(v) for v in values):
+        raise RuntimeError(f"the control law diverged at t = {t:.3f} s: {what} {', '.join(map(repr, values))}")
+
+
 def trace_metrics(trace: Trace, cfg: Config, targets: tuple[float, ...]) -> MoveMetrics | PlanarMetrics:
     """The Table-I indices of the trace: `move_metrics` for one axis, `planar_metrics` for two; with a hoist,
     the rope's range too."""
@@ -127,6 +134,7 @@ def simulate_closed_loop(cfg: Config, targets: tuple[float, ...], duration_s: fl
         if hoisting:
             model.hoist.command(t, law.hoist_command)
         forces = tuple(c.force for c in commands)
+        _require_finite(t, f"the {law.planner.kind} planner and the PD gave the force(s)", forces)
         if gust_t is not None and t <= gust_t < t + period:
             model.apply(forces, gust_t - t) if gust_t > t else None
             model.impulse(*gust)
@@ -174,6 +182,7 @@ def simulate_kinematic(cfg: Config, targets: tuple[float, ...], duration_s: floa
             if rope is not None:
                 rope.plan.update(t)
             (sp,) = planner.step(t, (pendulum.swing_angle,), (pendulum.swing_rate,), (velocity,))
+            _require_finite(t, f"the {planner.kind} planner gave the acceleration", (sp.acceleration,))
             velocity = sp.velocity
             force = pendulum.implied_force(sp.velocity, sp.acceleration, motion(t) if motion else None)
             trace.append(t, [(sp.position, sp.position, sp.reference_position, pendulum.swing_angle, sp.swing_angle,
@@ -193,6 +202,7 @@ def simulate_kinematic(cfg: Config, targets: tuple[float, ...], duration_s: floa
                 rope.plan.update(t)
             angles = (pendulum3.swing_angle_x, pendulum3.swing_angle_y)
             sps = planner.step(t, angles, (pendulum3.swing_rate_x, pendulum3.swing_rate_y), velocities)
+            _require_finite(t, f"the {planner.kind} planner gave the accelerations", [sp.acceleration for sp in sps])
             velocities = tuple(sp.velocity for sp in sps)
             forces = pendulum3.implied_forces(velocities, tuple(sp.acceleration for sp in sps),
                                               motion(t) if motion else None)

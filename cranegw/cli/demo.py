@@ -64,6 +64,12 @@ class LocalCrane:
         """The daemon or the drive has ended (a failure: leaving the block raises it)."""
         return any(task.done() for task in self._tasks)
 
+    def ended_because(self) -> BaseException:
+        """Why the daemon or the drive ended: its exception (a simulated crane that diverged, say)."""
+        failures = [task.exception() for task in self._tasks if task.done() and not task.cancelled()]
+        return next((exc for exc in failures if exc is not None),
+                    RuntimeError("demo: the daemon or the simulated drive ended early"))
+
     def request(self, command: str, target: Any = None) -> dict[str, Any]:
         return self.daemon.request(command, target)
 
@@ -100,17 +106,23 @@ async def run_demo(cfg: Config, targets: float | tuple[float, ...] = 0.6, durati
     started = loop.time()
     async with crane:
         while not daemon.gateway.ready() or daemon.gateway.protocol.not_ready():
-            if crane.finished() or daemon.gateway.state is GatewayState.FAULT:
+            if crane.finished():
+                raise crane.ended_because()
+            if daemon.gateway.state is GatewayState.FAULT:
                 raise RuntimeError(f"demo: the gateway did not come up: {daemon.gateway.fault}")
             await asyncio.sleep(cfg.daemon.period_s)
         _check(daemon.request("enable"))
         while daemon.gateway.state is GatewayState.ENABLING:
+            if crane.finished():
+                raise crane.ended_because()
             await asyncio.sleep(cfg.daemon.period_s)
         reply = daemon.request("move", move_target(axis_names(cfg), targets, hoist))
         if not reply.get("ok"):
             raise MoveRefused(f"demo: the gateway refused the move: {reply.get('error')}")
         move_started.append(daemon.now())
         while daemon.now() - move_started[0] < duration_s:
+            if crane.finished():      # before the gateway's fault: a drive that stopped sending is its cause
+                raise crane.ended_because()
             if daemon.gateway.state is GatewayState.FAULT:
                 raise RuntimeError(f"demo faulted: {daemon.gateway.fault}")
             await asyncio.sleep(0.05 if realtime else 0.01)

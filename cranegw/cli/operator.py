@@ -211,22 +211,29 @@ def _cmd_status(args: argparse.Namespace) -> int:
 
 
 def _cmd_config_check(args: argparse.Namespace) -> int:
+    """Problems (exit 2) and warnings (printed; exit 0 if there are no problems)."""
     from cranegw.config import ConfigError, load_config
+    from cranegw.control.server import resolve_group
+    from cranegw.core.physics import model_range_problems
     from cranegw.core.planner import make_planner
     from cranegw.protocol import protocol_class
 
+    warnings: list[str] = []
     try:
         cfg = load_config(args.file)
     except ConfigError as exc:
         problems = exc.problems
     else:
         problems = [f"{args.file}: {p}" for p in protocol_class(cfg.protocol).config_problems(cfg)]
-        try:
-            make_planner(cfg)  # a min-time jerk profile that does not end at rest at its move
-        except ValueError as exc:
-            problems.append(f"{args.file}: {exc}")
-    for problem in problems:
-        print(problem)
+        for check in (lambda: make_planner(cfg),     # a min-time jerk profile that does not end at rest at its move
+                      lambda: resolve_group(cfg.daemon.socket_group)):   # as `run` resolves it
+            try:
+                check()
+            except ValueError as exc:
+                problems.append(f"{args.file}: {exc}")
+        warnings = [f"{args.file}: warning: {w}" for w in model_range_problems(cfg)]
+    for line in problems + warnings:
+        print(line)
     return ExitCode.USAGE if problems else ExitCode.OK
 
 

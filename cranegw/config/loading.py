@@ -33,6 +33,28 @@ _Loader.add_implicit_resolver(
     list("-+0123456789."))
 
 
+def _duplicate_keys(node: yaml.Node | None, path: str = "") -> list[str]:
+    """Every key given twice in one mapping, with both lines (YAML leaves a duplicate to the loader, and
+    PyYAML keeps the last one silently). `<<` merges are overrides by design and not counted."""
+    problems: list[str] = []
+    if isinstance(node, yaml.MappingNode):
+        seen: dict[str, int] = {}
+        for key, value in node.value:
+            name = key.value if isinstance(key, yaml.ScalarNode) and key.tag != "tag:yaml.org,2002:merge" else None
+            where = f"{path}.{name}" if path else name
+            if name is not None:
+                line = key.start_mark.line + 1
+                if name in seen:
+                    problems.append(f"key '{where}' given twice, at line {seen[name]} and line {line}")
+                else:
+                    seen[name] = line
+            problems += _duplicate_keys(value, where if name is not None else path)
+    elif isinstance(node, yaml.SequenceNode):
+        for i, item in enumerate(node.value):
+            problems += _duplicate_keys(item, f"{path}[{i}]")
+    return problems
+
+
 class ConfigError(ValueError):
     """A configuration is invalid; `problems` lists every problem found, one line each."""
 
@@ -307,10 +329,17 @@ def load_config(path: str | Path | None) -> Config:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError([f"{p}: cannot read: {exc.strerror or exc}"]) from None
+    loader = _Loader(text)       # a SafeLoader subclass: no arbitrary objects
     try:
-        data = yaml.load(text, Loader=_Loader)  # a SafeLoader subclass: no arbitrary objects
+        node = loader.get_single_node()
+        problems = [f"{p}: {problem}" for problem in _duplicate_keys(node)]
+        if problems:
+            raise ConfigError(problems)
+        data = loader.construct_document(node) if node is not None else None
     except yaml.YAMLError as exc:
         raise ConfigError([f"{p}: not valid YAML: {exc}"]) from None
+    finally:
+        loader.dispose()
     planner = data.get("planner") if isinstance(data, Mapping) else None
     if isinstance(planner, Mapping) and planner.get("swing_gain") is not None \
             and planner.get("swing_damping") is not None:

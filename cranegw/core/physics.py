@@ -14,6 +14,13 @@ hold follows from the second equation (`rope_tension`).
 The gateway uses the pendulum (a stand-in for a lost swing sensor) and the friction model (the
 controller's feed-forward); the simulated drive and `cranegw simulate` use the whole crane. All of it is
 integrated by RK4 at a fixed step (1 ms or finer), with the input held between control periods.
+
+The model's range: its fastest motion is the payload swinging against a free carriage, at
+ω = √((1 + m/M)·g/l) (the trolley's mass M, the payload's m). The step h resolves it while ω·h ≤ 1, a third
+of RK4's stability bound 2√2 on the imaginary axis: beyond, the integration damps and shifts that swing, far
+beyond (ω·h > 2√2) the state diverges. With the paper's 0.75 m rope and h = 1 ms that is m/M ≤ 7.7·10⁴;
+the paper's crane has m/M = 0.146, `config/industrial.yaml` 2.5. `model_range_problems` checks a config
+(`cranegw config check` warns), and a state that is no longer finite raises `ModelDiverged`, naming it.
 """
 
 from __future__ import annotations
@@ -21,7 +28,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
-from cranegw.config import Config, CraneConfig, axis_crane, axis_names, carriage_mass_kg
+from cranegw.config import Config, CraneConfig, axis_crane, axis_names, carriage_mass_kg, rope_range
 
 
 def girder_friction(trolley_velocity: float, crane: CraneConfig) -> float:
@@ -36,6 +43,36 @@ def _substeps(duration: float, max_step: float) -> tuple[int, float]:
 
 
 RopeMotion = Callable[[float], tuple[float, float, float]]   # t (s) → (l m, l̇ m/s, l̈ m/s²)
+
+STEP_RESOLUTION = 1.0     # ω·h at most (the module's docstring)
+
+
+class ModelDiverged(RuntimeError):
+    """The crane model's state is no longer finite."""
+
+
+def mass_ratio_limit(rope_length_m: float, gravity_m_s2: float, step_s: float) -> float:
+    """The largest payload/trolley mass ratio m/M whose coupled swing √((1 + m/M)·g/l) the step h (s) resolves
+    on a rope of l (m)."""
+    return rope_length_m / gravity_m_s2 * (STEP_RESOLUTION / step_s) ** 2 - 1.0
+
+
+def model_range_problems(cfg: Config) -> list[str]:
+    """Why the simulated crane (`sim.*` over `crane.*`) is outside the model's range: per axis, a mass ratio
+    whose coupled swing at the shortest rope the model step `sim.model_step_s` does not resolve."""
+    plant = cfg.sim.plant(cfg.crane)
+    shortest = min(rope_range(cfg)[0], plant.rope_length_m)
+    limit = mass_ratio_limit(shortest, plant.gravity_m_s2, cfg.sim.model_step_s)
+    problems = []
+    for name in axis_names(cfg):
+        carriage = axis_crane(cfg, name, plant).trolley_mass_kg
+        ratio = plant.payload_mass_kg / carriage
+        if ratio > limit:
+            problems.append(f"payload/{'trolley' if name == 'trolley' else 'carriage'} mass ratio m/M = "
+                            f"{plant.payload_mass_kg:g} kg / {carriage:g} kg = {ratio:.3g} is outside the crane "
+                            f"model's range, m/M ≤ {limit:.3g} at the rope {shortest:g} m and sim.model_step_s = "
+                            f"{cfg.sim.model_step_s:g} s (docs/CONTROL.md)")
+    return problems
 
 
 class HoistDrive:
@@ -178,17 +215,30 @@ class KinematicPendulum(Pendulum):
         return (p.trolley_mass_kg + m) * trolley_acceleration + swing_term + girder_friction(trolley_velocity, p)
 
 
+def _diverged(t: float, out_of_range: str | None) -> ModelDiverged:
+    cause = out_of_range or "the config is within the model's range; the forces or the gains drove it there"
+    return ModelDiverged(f"the simulated crane diverged at t = {t:.3f} s (the crane model's state is no longer "
+                         f"finite): {cause}")
+
+
+def _check_finite(t: float, state: tuple[float, ...], out_of_range: str | None) -> None:
+    if not all(math.isfinite(value) for value in state):
+        raise _diverged(t, out_of_range)
+
+
 class CraneModel:
     """The crane (1)–(3) under a drive force, with the rope length that an optional hoist drive changes.
 
     State: trolley_position (m), trolley_velocity (m/s), swing_angle (rad), swing_rate (rad/s),
-    rope_length (m), rope_rate (m/s); time t (s). Without a hoist the rope stays at the plant's length."""
+    rope_length (m), rope_rate (m/s); time t (s). Without a hoist the rope stays at the plant's length.
+    `out_of_range`: why the config is outside the model's range, for the message of `ModelDiverged`."""
 
     def __init__(self, plant: CraneConfig, step_s: float = 0.001, swing_angle: float = 0.0,
-                 friction: bool = True, hoist: HoistDrive | None = None):
+                 friction: bool = True, hoist: HoistDrive | None = None, out_of_range: str | None = None):
         if not 0.0 < step_s <= 0.001:
             raise ValueError(f"model step must be in (0, 1 ms], got {step_s} s")
         self.plant = plant
+        self.out_of_range = out_of_range
         self.step_s = step_s
         self.friction = friction
         self.hoist = hoist
@@ -226,24 +276,28 @@ class CraneModel:
         x, v, th, om = self.trolley_position, self.trolley_velocity, self.swing_angle, self.swing_rate
         rl, rv = self.rope_length, self.rope_rate
         acc, racc = self.accelerations, self._rope_acceleration
-        for _ in range(n):
-            r1 = racc(rl, rv)
-            a1, b1 = acc(v, th, om, force, rl, rv, r1)
-            l2, w2 = rl + 0.5 * h * rv, rv + 0.5 * h * r1
-            r2 = racc(l2, w2)
-            a2, b2 = acc(v + 0.5 * h * a1, th + 0.5 * h * om, om + 0.5 * h * b1, force, l2, w2, r2)
-            l3, w3 = rl + 0.5 * h * w2, rv + 0.5 * h * r2
-            r3 = racc(l3, w3)
-            a3, b3 = acc(v + 0.5 * h * a2, th + 0.5 * h * (om + 0.5 * h * b1), om + 0.5 * h * b2, force, l3, w3, r3)
-            l4, w4 = rl + h * w3, rv + h * r3
-            r4 = racc(l4, w4)
-            a4, b4 = acc(v + h * a3, th + h * (om + 0.5 * h * b2), om + h * b3, force, l4, w4, r4)
-            x += h / 6.0 * (v + 2.0 * (v + 0.5 * h * a1) + 2.0 * (v + 0.5 * h * a2) + (v + h * a3))
-            th += h / 6.0 * (om + 2.0 * (om + 0.5 * h * b1) + 2.0 * (om + 0.5 * h * b2) + (om + h * b3))
-            v += h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-            om += h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-            rl += h / 6.0 * (rv + 2.0 * w2 + 2.0 * w3 + w4)
-            rv += h / 6.0 * (r1 + 2.0 * r2 + 2.0 * r3 + r4)
+        try:
+            for _ in range(n):
+                r1 = racc(rl, rv)
+                a1, b1 = acc(v, th, om, force, rl, rv, r1)
+                l2, w2 = rl + 0.5 * h * rv, rv + 0.5 * h * r1
+                r2 = racc(l2, w2)
+                a2, b2 = acc(v + 0.5 * h * a1, th + 0.5 * h * om, om + 0.5 * h * b1, force, l2, w2, r2)
+                l3, w3 = rl + 0.5 * h * w2, rv + 0.5 * h * r2
+                r3 = racc(l3, w3)
+                a3, b3 = acc(v + 0.5 * h * a2, th + 0.5 * h * (om + 0.5 * h * b1), om + 0.5 * h * b2, force, l3, w3, r3)
+                l4, w4 = rl + h * w3, rv + h * r3
+                r4 = racc(l4, w4)
+                a4, b4 = acc(v + h * a3, th + h * (om + 0.5 * h * b2), om + h * b3, force, l4, w4, r4)
+                x += h / 6.0 * (v + 2.0 * (v + 0.5 * h * a1) + 2.0 * (v + 0.5 * h * a2) + (v + h * a3))
+                th += h / 6.0 * (om + 2.0 * (om + 0.5 * h * b1) + 2.0 * (om + 0.5 * h * b2) + (om + h * b3))
+                v += h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+                om += h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+                rl += h / 6.0 * (rv + 2.0 * w2 + 2.0 * w3 + w4)
+                rv += h / 6.0 * (r1 + 2.0 * r2 + 2.0 * r3 + r4)
+        except (ValueError, OverflowError):      # the sine of an infinite angle: already diverged
+            raise _diverged(self.t + duration, self.out_of_range) from None
+        _check_finite(self.t + duration, (x, v, th, om, rl, rv), self.out_of_range)
         self.trolley_position, self.trolley_velocity, self.swing_angle, self.swing_rate = x, v, th, om
         self.rope_length, self.rope_rate = rl, rv
         self.rope_acceleration = racc(rl, rv)
@@ -406,15 +460,16 @@ class CraneModel3D:
 
     which at θy = 0 is the 2-D crane (1)–(3). `x_friction` and `y_friction` carry each axis's friction. With a
     hoist the rope length l(t) is a state too: K becomes K − l̈ (the rope tension is T = m·(K − l̈ − a·u)), and
-    the swing kinematics gain their 2·l̇ terms (`swing_accelerations_3d`).
+    the swing kinematics gain their 2·l̇ terms (`swing_accelerations_3d`). `out_of_range` as `CraneModel`'s.
     """
 
     def __init__(self, plant: CraneConfig, bridge_mass_kg: float, x_friction: CraneConfig, y_friction: CraneConfig,
                  step_s: float = 0.001, swing_angle_x: float = 0.0, swing_angle_y: float = 0.0,
-                 hoist: HoistDrive | None = None):
+                 hoist: HoistDrive | None = None, out_of_range: str | None = None):
         if not 0.0 < step_s <= 0.001:
             raise ValueError(f"model step must be in (0, 1 ms], got {step_s} s")
         self.plant = plant
+        self.out_of_range = out_of_range
         self.bridge_mass = bridge_mass_kg
         self.friction = (x_friction, y_friction)
         self.step_s = step_s
@@ -468,13 +523,17 @@ class CraneModel3D:
                     s[9], ra)
 
         state: tuple[float, ...] = (x, y, th, ph, vx, vy, om, pr, rl, rv)
-        for _ in range(n):
-            k1 = derivative(state)
-            k2 = derivative([v + 0.5 * h * d for v, d in zip(state, k1, strict=True)])
-            k3 = derivative([v + 0.5 * h * d for v, d in zip(state, k2, strict=True)])
-            k4 = derivative([v + h * d for v, d in zip(state, k3, strict=True)])
-            state = tuple(v + h / 6.0 * (a + 2.0 * b + 2.0 * c + d)
-                          for v, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True))
+        try:
+            for _ in range(n):
+                k1 = derivative(state)
+                k2 = derivative([v + 0.5 * h * d for v, d in zip(state, k1, strict=True)])
+                k3 = derivative([v + 0.5 * h * d for v, d in zip(state, k2, strict=True)])
+                k4 = derivative([v + h * d for v, d in zip(state, k3, strict=True)])
+                state = tuple(v + h / 6.0 * (a + 2.0 * b + 2.0 * c + d)
+                              for v, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True))
+        except (ValueError, OverflowError):      # the sine of an infinite angle: already diverged
+            raise _diverged(self.t + duration, self.out_of_range) from None
+        _check_finite(self.t + duration, state, self.out_of_range)
         x, y, th, ph, vx, vy, om, pr, rl, rv = state
         self.positions, self.velocities = [x, y], [vx, vy]
         self.swing_angles, self.swing_rates = [th, ph], [om, pr]
@@ -554,8 +613,11 @@ def crane_model(cfg: Config) -> CraneModel | CraneModel3D:
     """The simulated plant of the configured crane: the 2-D crane for one axis, the 3-D crane for two."""
     plant = cfg.sim.plant(cfg.crane)
     swing_x = math.radians(cfg.sim.initial_swing_deg)
+    out_of_range = "; ".join(model_range_problems(cfg)) or None
     if len(axis_names(cfg)) == 1:
-        return CraneModel(axis_crane(cfg, "trolley", plant), cfg.sim.model_step_s, swing_x, hoist=hoist_drive(cfg))
+        return CraneModel(axis_crane(cfg, "trolley", plant), cfg.sim.model_step_s, swing_x, hoist=hoist_drive(cfg),
+                          out_of_range=out_of_range)
     trolley = axis_crane(cfg, "trolley", plant)
     return CraneModel3D(trolley, carriage_mass_kg(cfg, "bridge"), trolley, axis_crane(cfg, "bridge", plant),
-                        cfg.sim.model_step_s, swing_x, math.radians(cfg.sim.initial_swing_y_deg), hoist_drive(cfg))
+                        cfg.sim.model_step_s, swing_x, math.radians(cfg.sim.initial_swing_y_deg), hoist_drive(cfg),
+                        out_of_range)

@@ -2,9 +2,9 @@
 
 Every input has a freshness deadline on the monotonic clock the shell passes in (bus timestamps never
 enter here): its own (a heartbeat's), else `daemon.encoder_timeout_periods` periods. A sample is
-implausible when it lies outside what the crane can physically do: a position outside the travel
-limits or a step faster than the top speed, a swing beyond the physical swing limit, a rope length beyond
-the hoist's limits (by more than its following error) or a rope step faster than its top speed.
+implausible when it is not a finite number or lies outside what the crane can physically do: a position
+outside the travel limits or a step faster than the top speed, a swing beyond the physical swing limit, a rope
+length beyond the hoist's limits (by more than its following error) or a rope step faster than its top speed.
 """
 
 from __future__ import annotations
@@ -57,6 +57,10 @@ def make_inputs(specs: tuple[InputSpec, ...], cfg: Config) -> dict[str, Input]:
 
 def implausible(cfg: Config, slot: Input, sample: Sample) -> str | None:
     """Why a sample cannot be true of the crane, or None (positions against their own axis's limits)."""
+    for key, value in sample.values.items():
+        # a float signal of a DBC or an EDS can carry NaN or infinity, which no comparison below would catch
+        if isinstance(value, float) and not math.isfinite(value):
+            return f"{slot.spec.label}: {key} = {value!r} is not a number the sensor can read (a non-finite value)"
     kind = slot.spec.kind
     if kind == POSITION:
         axis = slot.spec.axis or TROLLEY
