@@ -6,8 +6,8 @@ Closed loop (a PD controller per axis driving the crane model with a hoist drive
 the simulated sensors). Each planner runs twice on the same move: hoist-aware (it is given the rope l(t),
 with l̇ and l̈) and constant-l (it believes the start length throughout: `simulate(..., planner_rope=False)`).
 The cranes:
-- lab: config/hoist.yaml, the paper's crane and law with a 0.3–1.5 m rope; with two axes the bridge of
-  config/two-axis.yaml; 20 s per run;
+- lab: config/hoist.yaml, the paper's crane and gains with the built-in law and a 0.3–1.5 m rope; with two
+  axes the bridge of config/two-axis.yaml; 20 s per run;
 - industrial: config/industrial.yaml, 5 t on a 2–20 m rope, a 20 m travel; with one axis the trolley
   alone (its bridge entry dropped); 60 s per run.
 The start length is crane.rope_length_m (and sim.rope_length_m) of each scenario. Residual swing: the

@@ -1,6 +1,7 @@
-# The paper's laboratory crane with a hoist (issue 15): config/paper.yaml's crane, gains and control law (Sun &
-# Fang 2013, eq. (46) and Section 4), and a hoist drive in velocity mode that changes the rope between 0.3 and
-# 1.5 m, about 0.4 to 2 times the paper's 0.75 m. The rope starts at the paper's 0.75 m; a move can lift or
+# The paper's laboratory crane with a hoist (issue 15): config/paper.yaml's crane and gains (Sun & Fang 2013,
+# eq. (46) and Section 4) with the built-in control law, which does not chatter at standstill (docs/CONTROL.md;
+# not a Table-I reproduction: that is paper.yaml), and a hoist drive in velocity mode that changes the rope
+# between 0.3 and 1.5 m, about 0.4 to 2 times the paper's 0.75 m. The rope starts at the paper's 0.75 m; a move can lift or
 # lower it while the trolley travels (`cranegw simulate --config config/hoist.yaml --hoist 0.4`). The hoisting
 # benchmark (`python -m bench.hoist`) starts its moves at other lengths within the range. The model, the
 # planners' correction and the keys: docs/HOISTING.md. Keys, units and bounds: README.md, "Configuration
@@ -21,7 +22,6 @@ planner:
   # be λ = 8 at the start length instead).
   swing_damping: 1.4754
   swing_limit_deg: 10.0        # gain check (14) at the shortest rope: λ = 5.06 > 1/cos(10°) = 1.0154
-  swing_angle_filter_s: 0.0    # sun-fang-measured: the measured swing angle as it is (paper.yaml)
   # sun-fang-measured's return of its invariant must be slower than λ/g = 1.15 s at the longest rope (λ = 11.31)
   # to be stable (docs/HOISTING.md); the default 1.5 s is.
   invariant_filter_s: 1.5
@@ -30,11 +30,9 @@ planner:
     k1_per_s: 1.2
     k2_per_m: 0.48
     epsilon: 3.5
-controller:
-  kp_n_m: 250.0
+controller:                    # the paper's PD; friction feed-forward and velocity estimate: the defaults
+  kp_n_m: 250.0                #   (on the planned velocity, by the observer: no force chatter at standstill)
   kd_n_s_m: 30.0
-  friction_compensation: measured   # fr0·tanh(ẋ/ξ) − kr·|ẋ|·ẋ on the measured ẋ, as in the paper
-  velocity_estimator: difference    # ẋ: backward difference through a 10 ms low-pass
   acceleration_feedforward: auto
 hoist:
   drive: velocity              # the gateway closes the rope-length loop and commands the rope speed
