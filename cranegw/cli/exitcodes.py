@@ -21,9 +21,11 @@ class ExitCode(enum.IntEnum):
 MEANINGS = {
     ExitCode.OK: "done (for `move --wait`, `simulate`, `demo`: settled; for `replay --rerun`: every command agrees "
                  "bit for bit)",
-    ExitCode.FAILED: "ran but did not succeed: the crane faulted, a move was superseded, or a rerun differs",
+    ExitCode.FAILED: "ran but did not succeed: the crane faulted, a move was superseded, a rerun differs, or the "
+                     "simulated crane diverged",
     ExitCode.USAGE: "bad arguments or an invalid config (the message names the key, the value and the bound)",
-    ExitCode.REFUSED: "the daemon refused the command (the reply says why; nothing moved)",
+    ExitCode.REFUSED: "the daemon refused the command, or `simulate`/`demo` the move as the daemon does (the reply "
+                      "says why; nothing moved)",
     ExitCode.TIMEOUT: "`--wait` ran out of time; `simulate`, `demo`: the move did not settle within `--duration`",
     ExitCode.NO_DAEMON: "no daemon answers on the control socket",
 }
