@@ -16,6 +16,7 @@ import pytest
 
 from cranegw.analysis import replay
 from cranegw.cli.demo import run_demo
+from cranegw.cli.exitcodes import ExitCode
 from cranegw.cli.main import main as cli_main
 from cranegw.config import Config, with_overrides
 from cranegw.core.metrics import SettleRule
@@ -65,7 +66,9 @@ def test_rerun_is_bit_exact_on_an_unchanged_build_and_not_with_another_gain(demo
 
 @pytest.mark.parametrize("planner", ["zv", "sun-fang-measured"])
 def test_a_planner_chosen_on_the_command_line_is_logged_and_reruns_bit_for_bit(planner, tmp_path, capsys):
-    assert cli_main(["demo", "--planner", planner, "--duration", "3", "--log-dir", str(tmp_path), "--json"]) == 0
+    # 3 s of the move: not settled yet, which the demo's exit code says (4, as `move --wait` out of time)
+    code = cli_main(["demo", "--planner", planner, "--duration", "3", "--log-dir", str(tmp_path), "--json"])
+    assert code == ExitCode.TIMEOUT
     assert json.loads(capsys.readouterr().out)["planner"] == planner
     assert replay.config_of(log_files([str(tmp_path)])).planner.kind == planner
     assert cli_main(["replay", str(tmp_path), "--rerun"]) == 0
