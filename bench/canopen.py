@@ -51,15 +51,26 @@ def _config(protocol: str) -> Config:
     return with_overrides(Config(), protocol=protocol)
 
 
-def _compare(rows: list[tuple[str, float, float, bool]], what: str) -> list[str]:
+def _ratio(a: float | None, b: float | None) -> float:
+    """b / a; of a ts, NaN when neither move settled (nothing to compare), infinite when one did not."""
+    if a is None or b is None:
+        return float("nan") if a is b else float("inf")
+    return b / a if a else float("nan")
+
+
+def _shown(value: float | None) -> str:
+    return "— (never settled)" if value is None else f"{value:.6g}"
+
+
+def _compare(rows: list[tuple[str, float | None, float | None, bool]], what: str) -> list[str]:
     """A table of (index, DBC, CANopen, compared) and the 5 % goal over the compared ones."""
     lines = ["| index | DBC | CANopen | CANopen / DBC | compared |", "|---|---|---|---|---|"]
     worst = 0.0
     for key, a, b, compared in rows:
-        ratio = b / a if a else float("nan")
-        if compared:
+        ratio = _ratio(a, b)
+        if compared and not (a is None and b is None):
             worst = max(worst, abs(ratio - 1.0))
-        lines.append(f"| {key} | {a:.6g} | {b:.6g} | {ratio:.4f} | {'yes' if compared else ''} |")
+        lines.append(f"| {key} | {_shown(a)} | {_shown(b)} | {ratio:.4f} | {'yes' if compared else ''} |")
     lines.append("")
     lines.append(f"- {what} within 5 % of the DBC demo's: largest difference {100 * worst:.2f} % → "
                  f"{'met' if worst <= 0.05 else 'MISSED'}")

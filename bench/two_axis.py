@@ -58,6 +58,13 @@ SCENARIOS: dict[str, tuple[dict, tuple[float, float], tuple | None]] = {
 }
 
 
+def _relative_difference(two: float | None, one: float | None) -> float:
+    """|two − one| / |one| (0 when one is 0); for a ts, 0 when neither settled and infinite when one did not."""
+    if two is None or one is None:
+        return 0.0 if two is one else math.inf
+    return abs(two - one) / abs(one) if one else 0.0
+
+
 def _planned(cfg: Config, planner: str, overrides: dict) -> Config:
     return with_overrides(with_overrides(cfg, **overrides) if overrides else cfg, planner={"kind": planner})
 
@@ -119,8 +126,8 @@ def main() -> int:
     for planner in PLANNERS:
         one = simulate(_planned(ONE_WITHOUT_RATE, planner, {}), 0.6, DURATION_S).metrics
         two = pure_x[planner].axes["trolley"]
-        diffs = [abs(getattr(two, k) - getattr(one, k)) / abs(getattr(one, k))
-                 for k in ("theta_max_deg", "ts_s", "force_max_n") if getattr(one, k)]
+        diffs = [_relative_difference(getattr(two, k), getattr(one, k))
+                 for k in ("theta_max_deg", "ts_s", "force_max_n")]
         worst_match = max(worst_match, max(diffs))
         print(f"| {planner} | {two.theta_max_deg:.3f} / {one.theta_max_deg:.3f} | {format_value(two.ts_s, 2)} / "
               f"{format_value(one.ts_s, 2)} | {two.force_max_n:.2f} / {one.force_max_n:.2f} | "

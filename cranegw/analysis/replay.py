@@ -332,7 +332,7 @@ def print_summary(summary: dict[str, Any], files: list[Path]) -> None:
     for i, m in enumerate(summary["moves"], 1):
         target = m["target_m"] if isinstance(m["target_m"], list) else [m["target_m"]]
         print(f"move {i} to {', '.join(f'{x:g}' for x in target)} m: " + ", ".join(
-            f"{k} {'—' if m[k] is None else f'{m[k]:.4g}'}"
+            f"{k} {'— (never settled)' if m[k] is None else f'{m[k]:.4g}'}"
             for k in ("final_error_m", "theta_max_deg", "ts_s", "force_max_n", "force_sq_integral_n2s",
                       "residual_swing_deg")))
 
