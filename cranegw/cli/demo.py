@@ -118,7 +118,7 @@ async def run_demo(cfg: Config, targets: float | tuple[float, ...] = 0.6, durati
             await asyncio.sleep(cfg.daemon.period_s)
         reply = daemon.request("move", move_target(axis_names(cfg), targets, hoist))
         if not reply.get("ok"):
-            raise MoveRefused(f"demo: the gateway refused the move: {reply.get('error')}")
+            raise MoveRefused(str(reply.get("error")))
         move_started.append(daemon.now())
         while daemon.now() - move_started[0] < duration_s:
             if crane.finished():      # before the gateway's fault: a drive that stopped sending is its cause
