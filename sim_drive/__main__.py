@@ -10,8 +10,10 @@ import sys
 from collections.abc import Sequence
 
 from cranegw.config import PROTOCOLS, ConfigError, load_config, with_overrides
+from cranegw.core.physics import ModelDiverged, model_range_problems
 from cranegw.io.bus import BusError, open_bus, parse_bus_spec
 from cranegw.io.logfmt import setup_logging
+from cranegw.protocol.base import CommandError
 from sim_drive.faults import KINDS, parse_fault
 from sim_drive.shell import DriveShell
 
@@ -60,7 +62,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     log.info("simulated %s drive on %s:%s (%s)", cfg.protocol, cfg.bus.interface, cfg.bus.channel,
              "lockstep" if cfg.sim.lockstep else "real time")
-    asyncio.run(_serve(shell))
+    try:
+        asyncio.run(_serve(shell))
+    except (ModelDiverged, CommandError) as exc:
+        # a reading beyond its frame's range, on the way to diverging: the model's range is the likely cause
+        cause = "" if isinstance(exc, ModelDiverged) else "".join(f"; {p}" for p in model_range_problems(cfg))
+        print(f"sim-drive: {exc}{cause}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -131,6 +131,18 @@ def test_demo_reports_the_simulated_crane_diverging_not_the_encoder(tmp_path, ca
     assert "encoder" not in err
 
 
+def test_sim_drive_stops_with_the_divergence_not_a_traceback(tmp_path):
+    """The stand-alone simulated drive, swinging 2° from the start: it diverges without a command (in real time
+    its swing rate may first leave its frame's range: that too is reported with the model's range)."""
+    config = tmp_path / "heavy.yaml"
+    config.write_text(HEAVY + "sim:\n  initial_swing_deg: 2.0\n")
+    done = subprocess.run([str(Path(sys.executable).with_name("sim-drive")), "--config", str(config), "--bus",
+                           "virtual:i22-figures"], capture_output=True, text=True, timeout=120, check=False)
+    assert done.returncode == 1
+    assert "sim-drive: " in done.stderr and "mass ratio m/M = 1e+06 kg / 0.02 kg" in done.stderr
+    assert "Traceback" not in done.stderr
+
+
 def test_the_models_range_is_where_its_step_resolves_the_coupled_swing():
     cfg = Config()
     limit = mass_ratio_limit(0.75, cfg.crane.gravity_m_s2, cfg.sim.model_step_s)
