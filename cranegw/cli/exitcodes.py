@@ -12,6 +12,7 @@ class ExitCode(enum.IntEnum):
     REFUSED = 3
     TIMEOUT = 4
     NO_DAEMON = 5
+    DAMAGED_LOG = 6
 
     @property
     def meaning(self) -> str:
@@ -28,6 +29,8 @@ MEANINGS = {
                       "says why; nothing moved)",
     ExitCode.TIMEOUT: "`--wait` ran out of time; `simulate`, `demo`: the move did not settle within `--duration`",
     ExitCode.NO_DAEMON: "no daemon answers on the control socket",
+    ExitCode.DAMAGED_LOG: "`replay`: the log is damaged or cut short; every intact chunk was read and the report says "
+                          "what was lost (`--allow-damaged`: exit as for an intact log)",
 }
 
 
