@@ -31,7 +31,14 @@ from collections.abc import Mapping
 from typing import Any
 
 from cranegw.config import Config, ConfigError, axis_limits, axis_names, with_overrides
-from cranegw.control.commands import COMMANDS, TargetError, parse_deflections, parse_reason, parse_target
+from cranegw.control.commands import (
+    COMMANDS,
+    TargetError,
+    parse_deflections,
+    parse_reason,
+    parse_target,
+    travel_problem,
+)
 from cranegw.core.law import ControlLaw
 from cranegw.core.numbers import is_real_number, json_safe
 from cranegw.core.scurve import SCurve, reference_curve
@@ -103,7 +110,6 @@ class Gateway:
         self.axes = tuple(Axis(name, i, cfg, positions[name], swing_input) for i, name in enumerate(self.axis_names))
         self.hoist = Hoist.of(cfg, self.inputs, self.protocol.name)
         self.law = ControlLaw(cfg)
-        self.limits = tuple(axis_limits(cfg, name) for name in self.axis_names)
         self.state = GatewayState.DISABLED
         self.fault: str | None = None
         self.events: list[Event] = []
@@ -244,11 +250,9 @@ class Gateway:
             targets = parse_target(target, self.axis_names)
         except TargetError as exc:
             return Reply(False, str(exc))
-        for axis, value, lim in zip(self.axes, targets, self.limits, strict=True):
-            if not lim.travel_min_m <= value <= lim.travel_max_m:
-                which = "" if len(self.axes) == 1 else f"{axis.name} "
-                return Reply(False, f"{which}target {value:g} m outside the travel limits {lim.travel_min_m:g} … "
-                                    f"{lim.travel_max_m:g} m")
+        problem = travel_problem(self.cfg, targets)
+        if problem is not None:
+            return Reply(False, problem)
         if not self.state.active:
             return Reply(False, self._inactive(f"cannot move while {self.state.value}"))
         problem = self.law.planner.refusal(targets)
@@ -372,7 +376,8 @@ class Gateway:
         if self.bypass is None:
             return curve
         base = curve or reference_curve(self.cfg.planner.reference)
-        rated = min(lim.rated_speed_m_s for lim in self.limits) * self.cfg.manual.bypass_speed_fraction
+        rated = min(axis_limits(self.cfg, name).rated_speed_m_s for name in self.axis_names) \
+            * self.cfg.manual.bypass_speed_fraction
         return SCurve.from_bounds(min(rated, base.velocity_bound_m_s), base.acceleration_bound_m_s2, base.epsilon)
 
     def _end_manual(self, now: float, why: str) -> None:
