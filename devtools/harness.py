@@ -63,6 +63,9 @@ class CoreRig:
         self.on_frame: list[Callable[[float, can.Message, str], None]] = []
         # "the log writer is behind": whoever steps the rig faster than real time waits while one is true
         self.backpressure: list[Callable[[], bool]] = []
+        self.status_sections: dict[str, Callable[[], dict[str, Any]]] = {}
+        self.shell_events: list[Event] = []
+        self.shell_event = self.shell_events.append
         self._heartbeat_id = self.drive.gateway_heartbeat_id
 
     @property
@@ -109,7 +112,9 @@ class CoreRig:
                 hook(now, msg, direction)
 
     def _flush_events(self) -> None:
-        for event in self.gw.drain_events():
+        events = [*self.gw.drain_events(), *self.shell_events]
+        self.shell_events.clear()
+        for event in events:
             for hook in self.on_event:
                 hook(event)
 

@@ -70,6 +70,9 @@ class GatewayDaemon:
         self.on_frame: list[Callable[[float, can.Message, str], None]] = []
         # lockstep only: a simulation waits for these (e.g. a log writer's backlog) instead of dropping
         self.backpressure: list[Callable[[], bool]] = []
+        # the shells' own parts of the status reply (the log's health), and their events (`shell_event`)
+        self.status_sections: dict[str, Callable[[], dict[str, Any]]] = {}
+        self._shell_events: list[Event] = []
         self.port: BusPort | None = None
         self._stopping = asyncio.Event()
         self._ready_sent = False
@@ -89,8 +92,14 @@ class GatewayDaemon:
         reply = self.gateway.request(self.now(), command, target).as_dict()
         if command == "status":
             reply["tick_stats"] = self.stats.summary()
+            for name, section in self.status_sections.items():
+                reply[name] = section()
         self._flush_events()
         return reply
+
+    def shell_event(self, event: Event) -> None:
+        """An event of the daemon's shell (the log stopped or resumed): to the hooks with the gateway's."""
+        self._shell_events.append(event)
 
     def stop(self) -> None:
         self._stopping.set()
@@ -215,7 +224,10 @@ class GatewayDaemon:
 
     def _flush_events(self) -> None:
         changed = False
-        for event in self.gateway.drain_events():
+        events = self.gateway.drain_events()
+        if self._shell_events:
+            events, self._shell_events = [*events, *self._shell_events], []
+        for event in events:
             log.log(logging.getLevelName(event_level(event)), "%s: %s", event.kind, event.message)
             changed = changed or event.kind in STATUS_EVENTS
             for hook in self.on_event:

@@ -3,8 +3,8 @@
 Counted from the daemon's hooks (in the control loop, a few counter increments per tick): ticks, their
 lateness (a histogram) and missed ticks, frames received, sent and rejected (by reason), faults (by
 reason). Read when scraped (in the exposition's thread): the state, the end-to-end check results per
-input and status, the log's drops and bytes. Every metric is `cranegw_…` with an `instance` label, the
-crane's name (`daemon.instance`). Off unless `daemon.metrics` (or `cranegw run --metrics`) names an
+input and status, the log's drops and bytes, whether it is written, its outages and what they lost.
+Every metric is `cranegw_…` with an `instance` label, the crane's name (`daemon.instance`). Off unless `daemon.metrics` (or `cranegw run --metrics`) names an
 address; loopback by default.
 """
 
@@ -23,6 +23,7 @@ from prometheus_client.registry import Collector
 
 from cranegw.config import Config, listen_address
 from cranegw.gateway import Event, Gateway, GatewayState
+from cranegw.log.outage import CAUSES
 from cranegw.log.sinks import LogSink
 from cranegw.protocol.e2e import E2EStatus
 
@@ -132,6 +133,20 @@ class _ReadAtScrape(Collector):
                                       labels=["instance"])
         dropped.add_metric([self._instance], self._sink.dropped)
         yield dropped
+        health = self._sink.health()
+        writing = GaugeMetricFamily("cranegw_log_writing", "1 while the log is written, 0 while logging is stopped "
+                                    "(a full disk, its directory removed, the writer died)", labels=["instance"])
+        writing.add_metric([self._instance], 1.0 if health["writing"] else 0.0)
+        yield writing
+        lost = CounterMetricFamily("cranegw_log_lost", "log messages lost while logging was stopped",
+                                   labels=["instance"])
+        lost.add_metric([self._instance], health["lost_total"])
+        yield lost
+        outages = CounterMetricFamily("cranegw_log_outages", "times logging stopped, by cause",
+                                      labels=["instance", "cause"])
+        for cause in CAUSES:
+            outages.add_metric([self._instance, cause], health["outages_by_cause"].get(cause, 0))
+        yield outages
         size = GaugeMetricFamily("cranegw_log_bytes", "bytes of the log files this run has written (on disk now)",
                                  labels=["instance"])
         total = 0

@@ -8,8 +8,9 @@ from typing import Any
 # state: a transition; fault: a latched fault or its reset; command: an operator command (accepted or
 # refused); target: a new target; sensor: the swing sensor lost or back; bus: a receive or send failure;
 # audit: what the control socket refused before it reached the gateway; protocol: what the drive protocol
-# reports of its own (a node booted, a fault reset confirmed)
-EVENT_KINDS = ("state", "fault", "command", "target", "sensor", "bus", "audit", "protocol")
+# reports of its own (a node booted, a fault reset confirmed); log: the MCAP log stopped or resumed (the
+# daemon's, never the gateway's: logging is not a safety function)
+EVENT_KINDS = ("state", "fault", "command", "target", "sensor", "bus", "audit", "protocol", "log")
 
 
 @dataclass
@@ -24,7 +25,8 @@ class Event:
 
 def event_level(event: Event) -> str:
     """How serious an event is, as a log level: ERROR for a latched fault, WARNING for what degrades or was
-    refused (a bus failure, a swing sensor lost, a refused command, an audit), INFO for the rest."""
+    refused (a bus failure, a swing sensor lost, a refused command, an audit, the log stopped or messages
+    lost), INFO for the rest."""
     data = event.data
     if event.kind == "fault":
         return "INFO" if "cleared" in data else "ERROR"
@@ -34,6 +36,8 @@ def event_level(event: Event) -> str:
         return "INFO" if data.get("swing_source") == "measured" else "WARNING"
     if event.kind == "command" and data.get("accepted") is False:
         return "WARNING"
+    if event.kind == "log":
+        return "INFO" if data.get("writing") and not data.get("lost") else "WARNING"
     return "INFO"
 
 

@@ -13,7 +13,9 @@ viewer's timeline shows the crane's seconds, not the few wall seconds a lockstep
 
 from __future__ import annotations
 
+import logging
 import time
+from collections.abc import Callable
 from typing import Any
 
 import can
@@ -76,6 +78,8 @@ def decimals(cfg: Config) -> dict[str, dict[str, int]]:
     return {TICK_TOPIC: tick_decimals(axis_names(cfg), cfg.hoist.drive != "none")}
 SINKS = {"thread": ThreadLogSink, "process": ProcessLogSink}
 
+log = logging.getLogger("cranegw")
+
 
 def event_message(event: Event) -> dict[str, Any]:
     """The event-channel message of a gateway event."""
@@ -105,13 +109,15 @@ class DaemonLog:
             raise ValueError(f"writer must be one of {', '.join(SINKS)}, not {writer!r}")
         sink = SINKS[writer](log_dir, channels(cfg), run_metadata(cfg), decimals=decimals(cfg), **sink_options)
         self._setup(sink, cfg)
+        self.watch = LogWatch(sink)
 
     @classmethod
     def over(cls, sink: LogSink, cfg: Config) -> DaemonLog:
         """The same hooks over another sink (bench.logging records the messages in memory)."""
-        log = cls.__new__(cls)
-        log._setup(sink, cfg)
-        return log
+        daemon_log = cls.__new__(cls)
+        daemon_log._setup(sink, cfg)
+        daemon_log.watch = None
+        return daemon_log
 
     def _setup(self, sink: LogSink, cfg: Config) -> None:
         self.sink = sink
@@ -126,6 +132,8 @@ class DaemonLog:
         daemon.on_event.append(self.event)
         daemon.on_frame.append(self.frame)
         daemon.backpressure.append(self.backlogged)
+        if self.watch is not None:
+            self.watch.attach(daemon)
 
     def backlogged(self) -> bool:
         """About a second of logging at 5 ms is queued: a lockstep simulation waits for the writer."""
@@ -167,3 +175,48 @@ class DaemonLog:
     def close(self) -> None:
         self._flush_frames()
         self.sink.close()
+        if self.watch is not None:
+            self.watch.closed()
+
+
+class LogWatch:
+    """Tells the daemon when its log stops being written and when it resumes (a `log` event each time), and
+    gives the log's part of the status (`status --json`'s `log`). Watched every tick: a few attribute reads
+    while nothing changes."""
+
+    def __init__(self, sink: ThreadLogSink | ProcessLogSink):
+        self.sink = sink
+        self._version = 0
+        self._report: Callable[[Event], None] | None = None
+
+    def attach(self, daemon: Any) -> None:
+        daemon.on_tick.append(self.tick)
+        daemon.status_sections["log"] = self.status
+        self._report = daemon.shell_event
+
+    def status(self) -> dict[str, Any]:
+        return {**self.sink.health(), "dropped": self.sink.dropped}
+
+    def tick(self, record: dict[str, Any]) -> None:
+        version = self.sink.watch()
+        if version != self._version:
+            self._version = version
+            self._report(self.event(record["time_s"]))
+
+    def event(self, at: float) -> Event:
+        """The `log` event of the log's health now: stopped (why, what is lost so far) or resumed (after how
+        long, in which file, what was lost)."""
+        health = self.sink.health()
+        if not health["writing"]:
+            return Event(at, "log", f"logging stopped: {health['reason']}; messages are dropped and counted until "
+                         "it resumes", {"writing": False, "cause": health["cause"], "reason": health["reason"],
+                                        "lost": health["lost"], "file": health["file"]})
+        last = health["last_outage"]
+        return Event(at, "log", f"logging resumed in {last['resumed_in']} after {last['duration_s']:.1f} s: "
+                     f"{last['lost']} messages lost ({last['reason']})", {"writing": True, **last})
+
+    def closed(self) -> None:
+        health = self.sink.health()
+        if not health["writing"]:
+            log.warning("the MCAP log was stopped at the end (%s): %d messages lost", health["reason"],
+                        health["lost"])
