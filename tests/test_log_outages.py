@@ -55,10 +55,9 @@ def small_disk(tmp_path):
 def fill(disk: Path) -> Path:
     """Fill the file system of `disk` to the last block."""
     filler = disk / "filler"
-    with open(filler, "wb") as f, contextlib.suppress(OSError):
+    with open(filler, "wb", buffering=0) as f, contextlib.suppress(OSError):
         while True:
             f.write(b"\0" * 4096)
-            f.flush()
     return filler
 
 
