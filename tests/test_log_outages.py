@@ -20,6 +20,8 @@ from pathlib import Path
 import pytest
 from prometheus_client import generate_latest
 
+from cranegw.cli.operator import format_status
+from cranegw.daemon import sdnotify
 from cranegw.daemon.metrics import PlantMetrics
 from cranegw.gateway import GatewayState
 from cranegw.io.hub import running_hub
@@ -71,8 +73,11 @@ async def until(condition, wall_s: float = 20.0) -> bool:
 async def outage_during_a_move(log_dir: Path, fail, repair, writer: str = "thread", target: float = 0.6):
     """A lockstep crane logging to `log_dir` moves to `target`; `fail()` once it moves, `repair()` once the
     status says logging stopped. Returns (pair, the status while stopped, the status at the end, the
-    metrics exposition while stopped)."""
+    metrics exposition while stopped); `pair.service_lines` are the lines `systemctl status` showed."""
+    service_lines: list[str] = []
     async with contextlib.AsyncExitStack() as stack:
+        patch = stack.enter_context(pytest.MonkeyPatch.context())
+        patch.setattr(sdnotify, "status", service_lines.append)
         pair = await stack.enter_async_context(running())
         daemon_log = DaemonLog(pair.daemon.cfg, str(log_dir), writer, **RETRY)
         daemon_log.attach(pair.daemon)
@@ -82,17 +87,19 @@ async def outage_during_a_move(log_dir: Path, fail, repair, writer: str = "threa
         started = time.monotonic()
         pair.daemon.backpressure.append(lambda: pair.daemon.now() > 2.0 * (time.monotonic() - started))
         await pair.start_move(target, moving_s=0.3)
-        await asyncio.sleep(1.2)
+        # a chunk on disk before the failure: the file it cuts short has something to recover
+        assert await until(lambda: any(True for _ in read_messages(log_files(log_dir)[-1:])))
         fail()
         log_status = lambda: pair.daemon.request("status")["log"]  # noqa: E731
         assert await until(lambda: not log_status()["writing"]), log_status()
-        stopped = log_status()
+        stopped = pair.daemon.request("status")
         scraped = generate_latest(metrics.registry).decode()
         repair()
         assert await until(lambda: log_status()["writing"]), log_status()
         assert await until(lambda: pair.gw.state is GatewayState.HOLDING and pair.gw.tick_index > 0)
         await pair.run_for(0.5)
         end = pair.daemon.request("status")
+    pair.service_lines = service_lines
     return pair, stopped, end, scraped
 
 
@@ -108,9 +115,15 @@ def assert_control_went_on(pair, target: float = 0.6) -> None:
     assert pair.records[-1]["missed_ticks"] == 0
 
 
-def assert_outage_reported(pair, stopped: dict, end: dict, cause: str) -> dict:
-    log = end["log"]
-    assert stopped["cause"] == cause and stopped["reason"]
+def assert_outage_reported(pair, stopped_status: dict, end: dict, cause: str) -> dict:
+    log, stopped = end["log"], stopped_status["log"]
+    assert stopped["cause"] == cause and stopped["reason"] and stopped["lost"] >= 0
+    assert "log        STOPPED" in format_status(stopped_status)
+    assert f"({log['outages']} outages, {log['lost_total']} messages lost in all)" in format_status(end)
+    # systemctl status said so while it lasted, and no more once logging resumed
+    said = [line for line in pair.service_lines if "logging stopped: " in line]
+    assert said and said[0].endswith(f"logging stopped: {stopped['reason']}"), pair.service_lines
+    assert "logging stopped" not in pair.service_lines[-1]
     assert log["writing"] and log["outages"] == 1 and log["outages_by_cause"] == {cause: 1}
     last = log["last_outage"]
     assert last["cause"] == cause and last["lost"] > 0 and log["lost_total"] == last["lost"]
@@ -141,14 +154,16 @@ def assert_files_valid(log_dir: Path, tmp_path: Path, resumed_in: str, lost: int
 # --------------------------------------------------------------------------------------------- full disk
 
 @pytest.mark.slow
-def test_a_full_disk_stops_logging_never_the_crane_and_logging_resumes_when_space_is_freed(small_disk, tmp_path):
+@pytest.mark.parametrize("writer", ["thread", "process"])
+def test_a_full_disk_stops_logging_never_the_crane_and_logging_resumes_when_space_is_freed(small_disk, tmp_path,
+                                                                                           writer):
     log_dir = small_disk / "logs"
     fillers = []
     pair, stopped, end, scraped = asyncio.run(outage_during_a_move(
-        log_dir, lambda: fillers.append(fill(small_disk)), lambda: fillers[0].unlink()))
+        log_dir, lambda: fillers.append(fill(small_disk)), lambda: fillers[0].unlink(), writer))
     assert_control_went_on(pair)
     last = assert_outage_reported(pair, stopped, end, "disk_full")
-    assert "No space left on device" in last["reason"]
+    assert last["reason"].startswith("No space left on device")
     assert 'cranegw_log_writing{instance="test"} 0.0' in scraped
     assert 'cranegw_log_outages_total{cause="disk_full",instance="test"} 1.0' in scraped
     assert_files_valid(log_dir, tmp_path, last["resumed_in"], last["lost"])
@@ -255,7 +270,7 @@ def test_a_dying_writer_thread_is_replaced(tmp_path, monkeypatch):
     pair, stopped, end, _ = asyncio.run(outage_during_a_move(log_dir, lambda: dying.append(1), lambda: None))
     assert_control_went_on(pair)
     last = assert_outage_reported(pair, stopped, end, "writer_died")
-    assert "the writer thread died: RuntimeError: injected writer thread death" == last["reason"]
+    assert last["reason"] == "the writer thread died: RuntimeError: injected writer thread death"
     assert_files_valid(log_dir, tmp_path, last["resumed_in"], last["lost"])
 
 
@@ -315,7 +330,7 @@ def test_cranegw_run_keeps_moving_when_its_log_directory_is_removed(tmp_path):
     assert log["outages_by_cause"] == {"file_removed": 1} and last["lost"] > 0
     assert "logging stopped" in daemon_err and "logging resumed" in daemon_err
     files = log_files(log_dir)
-    assert [p.name for p in files][0] == last["resumed_in"]
+    assert files[0].name == last["resumed_in"]
     assert all(p.read_bytes().endswith(MCAP_MAGIC) for p in files)       # finished at SIGTERM
     replay = _cli("replay", str(log_dir), "--json")
     assert replay.returncode == 0, replay.stderr

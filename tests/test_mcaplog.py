@@ -443,8 +443,10 @@ def test_a_dead_process_writer_is_not_backlogged_for_ever(tmp_path):
         os.kill(logger._process.pid, signal.SIGKILL)
     logger._process.wait(10)
     assert not logger.backlogged()
-    with pytest.raises(RuntimeError, match="writer process failed"):
-        logger.close()
+    logger.close()          # a dead writer is an outage, not an exception: the health says so
+    health = logger.health()
+    assert not health["writing"] and health["cause"] == "writer_died" and "SIGKILL" in health["reason"]
+    assert health["lost"] > 0
 
 
 def test_damaged_tail_is_tolerated_at_every_cut(tmp_path):

@@ -112,11 +112,25 @@ def format_status(status: dict[str, Any]) -> str:
         f"{_fmt(ticks.get('lateness_max_ms'), '.3f', ' ms')} over the run",
         f"frames     rejected {status.get('frames_rejected', '—')}",
     ]
+    if "log" in status:
+        lines.append(f"log        {_log_line(status['log'])}")
     for node_id, node in (status.get("canopen") or {}).items():
         drive = f", {node['cia402']}" if node.get("cia402") else ""
         boot = "" if node.get("boot") == "done" else f", boot {node.get('boot')}"
         lines.append(f"node {node_id:>3}   {node.get('name')}: {node.get('nmt') or '—'}{drive}{boot}")
     return "\n".join(lines)
+
+
+def _log_line(log: dict[str, Any]) -> str:
+    """The MCAP log: the file being written, or why logging stopped and what it lost; past outages."""
+    if log["writing"]:
+        line = f"writing {log.get('file') or '—'}"
+    else:
+        line = (f"STOPPED {log['stopped_s']:.1f} s ago: {log['reason']}; {log['lost']} messages lost so far, "
+                f"next retry in {log['next_retry_s']:.1f} s")
+    if log.get("outages"):
+        line += f" ({log['outages']} outages, {log['lost_total']} messages lost in all)"
+    return line
 
 
 def _report(reply: dict[str, Any], out: TextIO) -> int:

@@ -30,7 +30,7 @@ from cranegw.protocol.base import POSITION, SWING, Frame
 log = logging.getLogger("cranegw")
 
 # the events after which the line `systemctl status` shows has changed
-STATUS_EVENTS = frozenset({"state", "fault", "target", "sensor"})
+STATUS_EVENTS = frozenset({"state", "fault", "target", "sensor", "log"})
 
 
 def service_status(gateway: Gateway) -> str:
@@ -233,13 +233,21 @@ class GatewayDaemon:
             for hook in self.on_event:
                 hook(event)
         if changed and self._ready_sent:
-            sdnotify.status(service_status(self.gateway))
+            sdnotify.status(self._status_line())
+
+    def _status_line(self) -> str:
+        """`service_status`, and while the log is not written, that logging stopped and why."""
+        line = service_status(self.gateway)
+        log_section = self.status_sections.get("log")
+        if log_section is not None and not (health := log_section())["writing"]:
+            line += f"; logging stopped: {health['reason']}"
+        return line
 
     def _service_notify(self) -> None:
         if not self._ready_sent and self.gateway.ready():
             self._ready_sent = True
             sdnotify.ready()
-            sdnotify.status(service_status(self.gateway))
+            sdnotify.status(self._status_line())
         if self._watchdog_interval:
             wall = time.monotonic()
             if wall - self._last_watchdog >= self._watchdog_interval / 2:

@@ -4,8 +4,8 @@ Counted from the daemon's hooks (in the control loop, a few counter increments p
 lateness (a histogram) and missed ticks, frames received, sent and rejected (by reason), faults (by
 reason). Read when scraped (in the exposition's thread): the state, the end-to-end check results per
 input and status, the log's drops and bytes, whether it is written, its outages and what they lost.
-Every metric is `cranegw_…` with an `instance` label, the crane's name (`daemon.instance`). Off unless `daemon.metrics` (or `cranegw run --metrics`) names an
-address; loopback by default.
+Every metric is `cranegw_…` with an `instance` label, the crane's name (`daemon.instance`). Off unless
+`daemon.metrics` (or `cranegw run --metrics`) names an address; loopback by default.
 """
 
 from __future__ import annotations
