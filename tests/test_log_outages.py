@@ -28,6 +28,7 @@ from cranegw.io.hub import running_hub
 from cranegw.log.daemonlog import EVENT_TOPIC, TICK_TOPIC, DaemonLog
 from cranegw.log.files import RotatingMcapWriter
 from cranegw.log.mcapfile import McapFile
+from cranegw.log.outage import LogHealth
 from cranegw.log.reader import log_files, read_messages
 from cranegw.log.recovery import recover
 from devtools.harness import running
@@ -149,6 +150,30 @@ def assert_files_valid(log_dir: Path, tmp_path: Path, resumed_in: str, lost: int
     assert resumed[0]["data"]["lost"] == lost
     ticks = [m for topic, _, m in read_messages([newest], topics=[TICK_TOPIC])]
     assert ticks and ticks[-1]["state"] == "HOLDING"
+    # the set, the file cut short in it, reads as one run
+    replay = subprocess.run([CRANEGW, "replay", str(log_dir), "--json"], capture_output=True, text=True, timeout=120)
+    assert replay.returncode == 0, replay.stderr
+    assert json.loads(replay.stdout)["ticks"] >= len(ticks)
+
+
+def test_the_retry_waits_twice_as_long_each_time_up_to_its_bound():
+    health = LogHealth(retry_first_s=0.5, retry_max_s=8.0)
+    health.stopped(100.0, "disk_full", "No space left on device", lost=3)
+    waits, now = [], 100.0
+    for _ in range(7):
+        waits.append(round(health.next_retry_at - now, 6))
+        now = health.next_retry_at
+        assert health.retry_due(now) and not health.retry_due(now - 1e-6)
+        health.retry_failed(now, "No space left on device")
+        health.lose()
+    assert waits == [0.5, 1.0, 2.0, 4.0, 8.0, 8.0, 8.0]
+    status = health.as_dict(now)
+    assert status["lost"] == 3 + 7 and status["retries"] == 7 and status["next_retry_s"] == 8.0
+    health.resumed(now + 1.0, "cranegw-x-0002.mcap")
+    assert health.last_outage == {"cause": "disk_full", "reason": "No space left on device",
+                                  "duration_s": round(now + 1.0 - 100.0, 3), "lost": 10,
+                                  "resumed_in": "cranegw-x-0002.mcap"}
+    assert health.as_dict(now + 1.0)["writing"] and health.lost_total == 10 and health.outages == 1
 
 
 # --------------------------------------------------------------------------------------------- full disk

@@ -120,7 +120,10 @@ async def serve(cfg: Config) -> int:
         for server in servers:
             server.close()
         if mcap is not None:
-            mcap.close()
+            try:
+                mcap.close()
+            except RuntimeError as exc:  # a writer hung on its disk: the crane has stopped all the same
+                log.error("MCAP log: %s", exc)
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.remove_signal_handler(sig)
     if stopping:

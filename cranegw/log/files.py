@@ -127,7 +127,7 @@ class RotatingMcapWriter:
         if rotation.should_rotate(self._file.bytes_written, self._opened_ns, self._clock_ns(),
                                      self._max_file_bytes, self._max_file_age_s):
             self._close_file()
-            self._open()
+            self.reopen()
 
     def close(self) -> None:
         """Finish the current file (summary and footer)."""

@@ -193,19 +193,20 @@ class ThreadLogSink:
                     self.writer.tend()
             self._write_batch()
             self._log_drops()
-        except BaseException as exc:  # not a file's failure (the writer takes those): close() reports it
+        except BaseException as exc:  # not a file's failure (the writer takes those): watch() reports it
             self.error = exc
         finally:
             self.writer.close()
 
     def close(self, timeout_s: float = 30.0) -> None:
-        """Write what is queued, finish the file (summary, index) and stop; re-raises a failure of the
-        thread itself and says so when the writer could not finish in time (never a silently unfinished
-        file). A file that could not be written is no failure here: `health()` tells."""
+        """Write what is queued, finish the file (summary, index) and stop; says so when the writer could
+        not finish in time (never a silently unfinished file). A file that could not be written, or a writer
+        thread that died, is no failure here: `health()` tells."""
         self._stop.set()
         self._thread.join(timeout_s)
-        if self.error is not None:
-            raise RuntimeError("MCAP log writer failed") from self.error
+        if self.error is not None:  # died after the last watch(): an outage like any other
+            self.writer.crashed(f"the writer thread died: {describe(self.error)}")
+            self.error = None
         if self._thread.is_alive():
             raise RuntimeError(f"MCAP log writer did not finish within {timeout_s:g} s "
                                f"({len(self._queue)} messages still queued); {self.writer.file} is unfinished")
@@ -403,12 +404,13 @@ class ProcessLogSink:
             health.resumed(now, self._file)
             self._version += 1
         elif not report["writing"] and health.writing:
-            health.stopped(now, report["cause"], report["reason"], lost)
+            health.stopped(now - report["stopped_s"], report["cause"], report["reason"], lost)
             self._version += 1
         else:
             health.lose(lost)
-            if not health.writing:
-                health.reason = report["reason"]
+        if not report["writing"]:  # the writer's own outage and retries
+            health.cause, health.reason, health.retries = report["cause"], report["reason"], report["retries"]
+            health.next_retry_at = now + report["next_retry_s"]
 
     def _writer_died(self) -> None:
         self._read_reports()
@@ -428,11 +430,9 @@ class ProcessLogSink:
         if health.writing:
             health.stopped(now, outage.WRITER_DIED, reason, lost)
             self._version += 1
-        elif health.cause == outage.WRITER_DIED:  # the new writer died too: a retry that failed
-            health.lose(lost)
-            health.retry_failed(now, reason)
-        else:  # a writer in an outage of its own, dead now as well: the same outage
+        else:  # a new writer that died too, or one in an outage of its own: the same outage, a later retry
             health.stopped(now, outage.WRITER_DIED, reason, lost)
+            health.retry_failed(now, reason)
 
     def health(self) -> dict[str, Any]:
         """Whether the log is being written and its outages (`LogHealth.as_dict`), and the file."""
@@ -551,11 +551,14 @@ def _writer_process() -> None:
     def report(writer: ResilientWriter | None, failure: BaseException | None = None) -> None:
         if writer is None:
             state = {"writing": False, "cause": outage.cause_of(failure), "reason": outage.describe(failure),
-                     "lost_total": 0, "settled": 0, "file": ""}
+                     "lost_total": 0, "settled": 0, "file": "", "stopped_s": 0.0, "retries": 0, "next_retry_s": 0.0}
         else:
             health = writer.health
+            now = time.monotonic()
             state = {"writing": health.writing, "cause": health.cause, "reason": health.reason,
-                     "lost_total": health.lost_total, "settled": writer.settled, "file": writer.file}
+                     "lost_total": health.lost_total, "settled": writer.settled, "file": writer.file,
+                     "stopped_s": now - health.stopped_at, "retries": health.retries,
+                     "next_retry_s": max(0.0, health.next_retry_at - now)}
         with contextlib.suppress(BlockingIOError, BrokenPipeError):  # a report is superseded by the next
             os.write(report_fd, _frame_record(state))
 
