@@ -31,7 +31,8 @@ from cranegw.log.mcapfile import McapFile
 from cranegw.log.outage import LogHealth
 from cranegw.log.reader import log_files, read_messages
 from cranegw.log.recovery import recover
-from devtools.harness import running
+from cranegw.log.sinks import ProcessLogSink, ThreadLogSink
+from devtools.harness import RecordingRig, running
 
 VENV_BIN = Path(sys.executable).parent
 CRANEGW = str(VENV_BIN / "cranegw")
@@ -279,8 +280,6 @@ def test_a_raising_file_writer_stops_logging_until_a_new_file_is_written(tmp_pat
 
 
 def test_a_dying_writer_thread_is_replaced(tmp_path, monkeypatch):
-    from cranegw.log.sinks import ThreadLogSink
-
     dying = []
     real_batch = ThreadLogSink._write_batch
 
@@ -359,3 +358,105 @@ def test_cranegw_run_keeps_moving_when_its_log_directory_is_removed(tmp_path):
     assert all(p.read_bytes().endswith(MCAP_MAGIC) for p in files)       # finished at SIGTERM
     replay = _cli("replay", str(log_dir), "--json")
     assert replay.returncode == 0, replay.stderr
+
+
+def test_a_log_still_stopped_at_the_end_closes_without_an_error_and_says_what_it_lost(tmp_path, monkeypatch,
+                                                                                     caplog):
+    # on the frame-by-frame rig: the disk never frees, the crane settles, the log closes quietly but honestly
+    def write(self, data):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    rig = RecordingRig()
+    daemon_log = DaemonLog(rig.cfg, str(tmp_path / "logs"), "thread", flush_interval_s=0.05, **RETRY)
+    daemon_log.attach(rig)
+    rig.start_move(0.6)
+    deadline = time.monotonic() + 20
+    while not any(True for _ in read_messages(log_files(tmp_path / "logs"))):     # a chunk on disk
+        assert time.monotonic() < deadline
+        rig.step(2)
+        time.sleep(0.01)
+    monkeypatch.setattr(McapFile, "_write", write)
+    deadline = time.monotonic() + 20
+    while not any(e.kind == "log" for e in rig.events):
+        assert time.monotonic() < deadline
+        rig.step(20)
+        time.sleep(0.01)
+    assert rig.run_until(lambda: rig.state is GatewayState.HOLDING, 20.0), rig.gw.fault
+    assert rig.faults_logged() == []
+    (stopped,) = [e for e in rig.events if e.kind == "log"]
+    assert stopped.data["cause"] == "disk_full" and "dropped and counted" in stopped.message
+    daemon_log.close()                          # no exception: logging is not a safety function
+    health = daemon_log.sink.health()
+    assert not health["writing"] and health["lost"] > 0 and health["retries"] >= 1
+    assert f"{health['lost']} messages lost" in caplog.text
+    # the retries that could not write left no file behind: the one file cut short, recoverable
+    monkeypatch.undo()
+    (cut,) = log_files(tmp_path / "logs")
+    assert recover(cut, tmp_path / "recovered.mcap") > 0
+
+
+# ---------------------------------------------------------------------------- the count of what was lost
+
+SCHEMA = {"title": "t", "type": "object", "properties": {"tick": {"type": "integer"}}}
+
+
+def logged_ticks(log_dir: Path) -> list[int]:
+    return [m["tick"] for topic, _, m in read_messages(log_files(log_dir)) if topic == "/tick"]
+
+
+def wait_for(condition, wall_s: float = 20.0) -> None:
+    deadline = time.monotonic() + wall_s
+    while not condition():
+        assert time.monotonic() < deadline
+        time.sleep(0.01)
+
+
+def test_every_message_is_in_a_file_or_counted_lost_thread_writer(tmp_path, monkeypatch):
+    sink = ThreadLogSink(tmp_path, {"/tick": SCHEMA}, flush_interval_s=0.05, **RETRY)
+    for k in range(50):
+        sink.log("/tick", k, {"tick": k})
+    wait_for(lambda: len(logged_ticks(tmp_path)) == 50)
+    full = [1]
+    real_write = McapFile._write
+    monkeypatch.setattr(McapFile, "_write", lambda self, data: (_ for _ in ()).throw(
+        OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))) if full else real_write(self, data))
+    for k in range(50, 500):
+        sink.log("/tick", k, {"tick": k})
+        time.sleep(0.001)
+    wait_for(lambda: not sink.health()["writing"])
+    full.clear()
+    wait_for(lambda: sink.watch() and sink.health()["writing"])
+    for k in range(500, 600):
+        sink.log("/tick", k, {"tick": k})
+    sink.close()
+    health = sink.health()
+    ticks = logged_ticks(tmp_path)
+    assert ticks[:50] == list(range(50)) and ticks[-100:] == list(range(500, 600))
+    assert len(ticks) + health["lost_total"] == 600 and sink.dropped == 0
+    assert health["last_outage"]["lost"] == health["lost_total"] > 0
+
+
+def test_every_message_is_in_a_file_or_counted_lost_process_writer(tmp_path):
+    sink = ProcessLogSink(tmp_path, {"/tick": SCHEMA}, flush_interval_s=0.05, **RETRY)
+    sent = 0
+
+    def send(n: int) -> None:
+        nonlocal sent
+        for _ in range(n):
+            sink.log("/tick", sent, {"tick": sent})
+            sent += 1
+            sink.watch()
+            time.sleep(0.001)
+
+    send(300)
+    pid = sink.writer_pid
+    os.kill(pid, signal.SIGKILL)
+    send(200)                                  # into a pipe nobody reads, then refused: all counted lost
+    wait_for(lambda: (sink.watch(), sink.health()["writing"])[1] and sink.writer_pid not in (None, pid))
+    send(100)
+    sink.close()
+    health = sink.health()
+    ticks = logged_ticks(tmp_path)
+    assert ticks[-100:] == list(range(500, 600))
+    assert len(ticks) + health["lost_total"] == 600 and sink.dropped == 0
+    assert health["outages_by_cause"] == {"writer_died": 1} and "SIGKILL" in health["last_outage"]["reason"]

@@ -182,7 +182,8 @@ class RotatingMcapWriter:
     def discard(self, previous: Path | None = None, sequence: int = 0) -> None:
         """Remove the file just opened, none of it written (`sync` failed); `previous` is the current again."""
         self.abandon(finish=False)
-        self.paths.remove(self.path)
+        if self.path in self.paths:
+            self.paths.remove(self.path)
         with contextlib.suppress(OSError):
             self.path.unlink()
         self.path, self._sequence = previous, sequence

@@ -253,7 +253,6 @@ class ProcessLogSink:
         self._sequence = 0
         self._last_log_ns = 0
         self._next_drop_report = 0.0
-        self.error: BaseException | None = None
         # every writer process writes the same run: one run start, the files one chain
         writer_options.setdefault("run_start_ns", time.time_ns())
         self._config = [str(self.log_dir), channels, metadata, flush_interval_s, writer_nice,
