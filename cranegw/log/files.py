@@ -235,13 +235,14 @@ class ResilientWriter:
             self._failed(exc)
 
     def flush(self) -> None:
-        """Close the chunk, rotate when due, and check that the file is still there; while stopped, `tend()`."""
+        """Check that the file is still there, close the chunk, rotate when due; while stopped, `tend()`."""
         if not self.health.writing:
             self.tend()
             return
         try:
-            self.writer.flush()
-            gone = self.writer.file_gone()
+            gone = self.writer.file_gone()  # before a rotation could start a file in a directory made anew
+            if gone is None:
+                self.writer.flush()
         except Exception as exc:
             self._failed(exc)
             return
