@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 from prometheus_client import generate_latest
 
+from cranegw.cli.exitcodes import ExitCode
 from cranegw.cli.operator import format_status
 from cranegw.daemon import sdnotify
 from cranegw.daemon.metrics import PlantMetrics
@@ -28,7 +29,7 @@ from cranegw.io.hub import running_hub
 from cranegw.log.daemonlog import EVENT_TOPIC, TICK_TOPIC, DaemonLog
 from cranegw.log.files import RotatingMcapWriter
 from cranegw.log.mcapfile import McapFile
-from cranegw.log.outage import LogHealth
+from cranegw.log.outage import WriterHealth
 from cranegw.log.reader import log_files, read_messages
 from cranegw.log.recovery import recover
 from cranegw.log.sinks import ProcessLogSink, ThreadLogSink
@@ -151,14 +152,22 @@ def assert_files_valid(log_dir: Path, tmp_path: Path, resumed_in: str, lost: int
     assert resumed[0]["data"]["lost"] == lost
     ticks = [m for topic, _, m in read_messages([newest], topics=[TICK_TOPIC])]
     assert ticks and ticks[-1]["state"] == "HOLDING"
-    # the set, the file cut short in it, reads as one run
-    replay = subprocess.run([CRANEGW, "replay", str(log_dir), "--json"], capture_output=True, text=True, timeout=120)
+    # the set reads as one run; a file cut short in it is reported as such (exit 6), and read up to its cut
+    cut = [p.name for p in files if not p.read_bytes().endswith(MCAP_MAGIC)]
+    replay = subprocess.run([CRANEGW, "replay", str(log_dir), "--json", "--allow-damaged"], capture_output=True,
+                            text=True, timeout=120)
     assert replay.returncode == 0, replay.stderr
-    assert json.loads(replay.stdout)["ticks"] >= len(ticks)
+    report = json.loads(replay.stdout)
+    assert report["ticks"] >= len(ticks)
+    assert sorted(Path(f["file"]).name for f in report["loss"]["files"] if f["summary"] == "missing") == cut
+    if cut:
+        strict = subprocess.run([CRANEGW, "replay", str(log_dir), "--json"], capture_output=True, text=True,
+                                timeout=120)
+        assert strict.returncode == ExitCode.DAMAGED_LOG, strict.stderr
 
 
 def test_the_retry_waits_twice_as_long_each_time_up_to_its_bound():
-    health = LogHealth(retry_first_s=0.5, retry_max_s=8.0)
+    health = WriterHealth(retry_first_s=0.5, retry_max_s=8.0)
     health.stopped(100.0, "disk_full", "No space left on device", lost=3)
     waits, now = [], 100.0
     for _ in range(7):

@@ -204,7 +204,7 @@ class ResilientWriter:
                  retry_max_s: float = outage.RETRY_MAX_S, monotonic: Callable[[], float] = time.monotonic,
                  **writer_options: Any):
         self.writer = RotatingMcapWriter(log_dir, channels, metadata, **writer_options)
-        self.health = outage.LogHealth(retry_first_s, retry_max_s)
+        self.health = outage.WriterHealth(retry_first_s, retry_max_s)
         self._monotonic = monotonic
         self.version = 0
         self._received = 0

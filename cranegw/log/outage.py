@@ -42,7 +42,7 @@ def describe(exc: BaseException) -> str:
 
 
 @dataclass
-class LogHealth:
+class WriterHealth:
     """Whether the log is being written, and its outages: the current one, the last one ended, the totals.
 
     `lost` counts the messages of the current outage: those the writer had not yet put in a closed chunk

@@ -71,7 +71,7 @@ class LogSink(Protocol):
         """Changes whenever logging stops or resumes; called every tick, from the control loop."""
 
     def health(self) -> dict[str, Any]:
-        """Whether the log is being written, and its outages (`cranegw.log.outage.LogHealth.as_dict`)."""
+        """Whether the log is being written, and its outages (`cranegw.log.outage.WriterHealth.as_dict`)."""
 
     @property
     def paths(self) -> list[Path]:
@@ -148,7 +148,7 @@ class ThreadLogSink:
         return self.writer.version
 
     def health(self) -> dict[str, Any]:
-        """Whether the log is being written and its outages (`LogHealth.as_dict`), and the file."""
+        """Whether the log is being written and its outages (`WriterHealth.as_dict`), and the file."""
         return {**self.writer.health.as_dict(time.monotonic()), "file": self.writer.file}
 
     @property
@@ -258,7 +258,7 @@ class ProcessLogSink:
         self._config = [str(self.log_dir), channels, metadata, flush_interval_s, writer_nice,
                         {**writer_options, "retry_first_s": retry_first_s, "retry_max_s": retry_max_s}]
         self._pipe_bytes_wanted = pipe_bytes
-        self._health = outage.LogHealth(retry_first_s, retry_max_s)
+        self._health = outage.WriterHealth(retry_first_s, retry_max_s)
         self._version = 0
         self._file = ""
         self._next_watch = 0.0
@@ -434,7 +434,7 @@ class ProcessLogSink:
             health.retry_failed(now, reason)
 
     def health(self) -> dict[str, Any]:
-        """Whether the log is being written and its outages (`LogHealth.as_dict`), and the file."""
+        """Whether the log is being written and its outages (`WriterHealth.as_dict`), and the file."""
         return {**self._health.as_dict(time.monotonic()), "file": self._file}
 
     @property
