@@ -466,6 +466,8 @@ def test_every_message_is_in_a_file_or_counted_lost_process_writer(tmp_path):
     sink.close()
     health = sink.health()
     ticks = logged_ticks(tmp_path)
-    assert ticks[-100:] == list(range(500, 600))
-    assert len(ticks) + health["lost_total"] == 600 and sink.dropped == 0
+    assert ticks[-100:] == list(range(500, 600)) and sink.dropped == 0
+    # never fewer counted than lost; more only by a chunk closed in the instant before the kill, before the
+    # writer could report it (~50 ms of messages here)
+    assert 600 <= len(ticks) + health["lost_total"] <= 600 + 60, (len(ticks), health["lost_total"])
     assert health["outages_by_cause"] == {"writer_died": 1} and "SIGKILL" in health["last_outage"]["reason"]

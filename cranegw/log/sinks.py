@@ -594,7 +594,9 @@ def _writer_process() -> None:
             elif not writer.health.writing:
                 writer.tend()
             state = (writer.version, writer.settled)
-            if state[0] != reported[0] or (state != reported and now >= next_report):
+            # what a closed chunk settled at once (the parent counts the rest lost if this process dies); the
+            # messages counted lost while stopped at most every _REPORT_INTERVAL_S
+            if state != reported and (state[0] != reported[0] or writer.health.writing or now >= next_report):
                 report(writer)
                 reported, next_report = state, now + _REPORT_INTERVAL_S
             elif state == reported:
