@@ -179,11 +179,17 @@ def test_a_pdo_mapping_that_does_not_match_refuses_to_start_in_check_mode_too():
            "0x60040020" in rig.fault_after()
 
 
-def test_a_silent_node_fails_the_boot_after_the_boot_timeout():
-    cfg = with_overrides(CANOPEN, canopen={"boot_timeout_s": 0.1})
+def test_a_silent_node_is_reset_again_then_awaited_without_a_fault_and_enable_says_why():
+    cfg = with_overrides(CANOPEN, canopen={"boot_timeout_s": 0.1, "boot_retries": 1})
     rig = Rig(cfg, faults=(("stop", {"role": "swing_heartbeat"}),))   # its boot-up is on the heartbeat ID
-    message = rig.fault_after(1.0)
-    assert message.startswith("node 3 (swing sensor): boot refused: no answer within 100 ms to the boot-up message")
+    rig.run(0.5)
+    assert rig.state is GatewayState.DISABLED and rig.gw.fault is None
+    assert rig.sent(co.NMT_ID).count(bytes((0x82, 3))) == 2           # reset communication, once more
+    notes = [e.message for e in rig.events if e.kind == "protocol" and "node 3" in e.message]
+    assert any("no boot-up within 100 ms: NMT reset communication again (try 2 of 2)" in n for n in notes), notes
+    reply = rig.request("enable")
+    assert not reply["ok"] and "node 3 (swing sensor) is booting (not booted: no boot-up within 100 ms after 2 " \
+        "NMT reset communication; waiting for its boot-up message)" in reply["error"], reply
 
 
 # ---- the CiA 402 state machine -------------------------------------------------------------------------

@@ -258,11 +258,14 @@ def test_a_boot_failure_of_a_bridge_node_refuses_to_start_naming_it(fault, keys,
     assert [struct.unpack("<Hh", d)[1] for d in rig.sent(TROLLEY_RPDO)] == [0] * len(rig.sent(TROLLEY_RPDO))
 
 
-def test_a_silent_bridge_encoder_fails_the_boot_after_the_boot_timeout():
-    rig = _rig(with_overrides(TWO, canopen={"boot_timeout_s": 0.1}), faults=(("stop", {"role": "bridge_encoder_"
-                                                                                                "heartbeat"}),))
-    assert rig.fault_after(1.0).startswith(f"{BRIDGE_ENCODER}: boot refused: no answer within 100 ms to the boot-up "
-                                           "message")
+def test_a_silent_bridge_encoder_is_awaited_after_its_retries_and_enable_names_it():
+    rig = _rig(with_overrides(TWO, canopen={"bridge_encoder.boot_timeout_s": 0.1, "bridge_encoder.boot_retries": 0}),
+               faults=(("stop", {"role": "bridge_encoder_heartbeat"}),))
+    rig.run(0.5)
+    assert rig.state is GatewayState.DISABLED and rig.gw.fault is None
+    reply = rig.request("enable")
+    assert not reply["ok"] and f"{BRIDGE_ENCODER} is booting (not booted: no boot-up within 100 ms after 1 NMT " \
+        "reset communication" in reply["error"], reply
 
 
 def test_a_bridge_drive_fault_reports_its_603f_and_reset_sends_the_edge_to_it():

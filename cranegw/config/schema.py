@@ -357,6 +357,19 @@ class CanopenDriveConfig:
     abort_connection_option: int = _key(3, "abort connection option code 0x6007 written at boot: the drive's "
                                         "reaction to the gateway's heartbeat lost (0 none, 1 fault, 2 disable "
                                         "voltage, 3 quick stop)", "", 0, 3)
+    pdo_setup: str | None = _key(None, "this node's PDO set-up at boot (configure or check; none: "
+                                 "canopen.pdo_setup); a mapping its EDS declares read-only is read and used either way",
+                                 choices=PDO_SETUPS)
+    boot_timeout_s: float | None = _key(None, "this node's boot-up wait after NMT reset communication (none: "
+                                        "canopen.boot_timeout_s)", "s", 0.01, 600.0)
+    boot_retries: int | None = _key(None, "NMT reset communication sent again this often when no boot-up comes (none: "
+                                    "canopen.boot_retries)", "", 0, 100)
+    position_offset_m: float = _key(0.0, "axis position where position actual 0x6064 reads 0 (the drive's homing "
+                                    "reference): position = offset + counts / increments_per_m", "m", -1e4, 1e4)
+    mode_timeout_s: float = _key(0.5, "the modes of operation display 0x6061 is read again until it shows the mode "
+                                 "written to 0x6060, for this long", "s", 0.0, 10.0)
+    fault_reset_hold_s: float = _key(0.0, "fault reset: bit 7 of the controlword held high at least this long (drives "
+                                     "that need the edge held; 0: until the statusword leaves Fault)", "s", 0.0, 5.0)
 
 
 @dataclass(frozen=True)
@@ -369,6 +382,16 @@ class CanopenEncoderConfig:
                     "config file)")
     increments_per_m: float = _key(100000.0, "position value 0x6004 increments per m of the axis's travel", "1/m",
                                    0.0, 1e12, lo_open=True)
+    pdo_setup: str | None = _key(None, "this node's PDO set-up at boot (configure or check; none: "
+                                 "canopen.pdo_setup); a mapping its EDS declares read-only is read and used either way",
+                                 choices=PDO_SETUPS)
+    boot_timeout_s: float | None = _key(None, "this node's boot-up wait after NMT reset communication (none: "
+                                        "canopen.boot_timeout_s)", "s", 0.01, 600.0)
+    boot_retries: int | None = _key(None, "NMT reset communication sent again this often when no boot-up comes (none: "
+                                    "canopen.boot_retries)", "", 0, 100)
+    position_offset_m: float = _key(0.0, "axis position where the position value 0x6004 reads 0 (as a CiA 406 preset "
+                                    "would set it): position = offset + counts / increments_per_m; 0x6004 is read at "
+                                    "its EDS width and unwrapped across 0", "m", -1e4, 1e4)
 
 
 @dataclass(frozen=True)
@@ -417,6 +440,13 @@ class CanopenInclinometerConfig:
                     "paths: to the config file)")
     resolution_mdeg: int = _key(10, "resolution 0x6000 written at boot, in 0.001° (10: the slope 0x6010 counts "
                                 "0.01°, and so does 0x6020)", "m°", 1, 1000)
+    pdo_setup: str | None = _key(None, "this node's PDO set-up at boot (configure or check; none: "
+                                 "canopen.pdo_setup); a mapping its EDS declares read-only is read and used either way",
+                                 choices=PDO_SETUPS)
+    boot_timeout_s: float | None = _key(None, "this node's boot-up wait after NMT reset communication (none: "
+                                        "canopen.boot_timeout_s)", "s", 0.01, 600.0)
+    boot_retries: int | None = _key(None, "NMT reset communication sent again this often when no boot-up comes (none: "
+                                    "canopen.boot_retries)", "", 0, 100)
 
 
 @dataclass(frozen=True)
@@ -431,8 +461,11 @@ class CanopenConfig:
                           "read them back; check = only read and compare (a drive configured by its own tool)",
                           choices=PDO_SETUPS)
     sdo_timeout_s: float = _key(0.1, "an SDO answer later than this at boot faults", "s", 0.001, 10.0)
-    boot_timeout_s: float = _key(2.0, "boot-up after NMT reset communication, and the first PDOs after NMT start, "
-                                 "later than this fault", "s", 0.01, 60.0)
+    boot_timeout_s: float = _key(10.0, "boot-up after NMT reset communication later than this: NMT reset communication "
+                                 "again (boot_retries), then the node waits for its boot-up, not booted (no fault); "
+                                 "the first PDOs after NMT start later than this fault", "s", 0.01, 600.0)
+    boot_retries: int = _key(2, "NMT reset communication sent again this often to a node whose boot-up does not come",
+                             "", 0, 100)
     state_timeout_s: float = _key(0.5, "a CiA 402 step (shutdown, switch on, enable operation, fault reset) not "
                                   "confirmed by the statusword within this faults", "s", 0.001, 10.0)
     tpdo_missing_fault_after: int = _key(1, "SYNCs in a row after which a TPDO did not arrive before the next tick "

@@ -10,8 +10,11 @@
 
 A step is an NMT command (sent, done), a wait (for the boot-up message, for the TPDOs) or one SDO transfer
 (`SdoRequest`); a step that fails, or is not answered in time, fails the boot with a message that names
-the node, the object and what was wrong. Nothing here sends or waits: the protocol sends `frame()` from its
-tick and feeds the answers back.
+the node, the object and what was wrong. Two waits are not failures: a boot-up that does not come is asked
+for again (NMT reset communication, `retries` times), then awaited without a deadline (the node is missing,
+not refused: it is booted when its boot-up arrives); a read with `poll_s` (0x6061, which a drive may confirm
+late) is sent again until its check passes or `poll_s` has passed. Nothing here sends or waits: the protocol
+sends `frame()` from its tick and feeds the answers back.
 """
 
 from __future__ import annotations
@@ -35,19 +38,24 @@ class Step:
     nmt_command: int = 0
     request: Callable[[], SdoRequest] | None = None    # built when the step runs (values known by then)
     check: Callable[[int | None], str | None] | None = None   # the answer → a problem, or None
+    poll_s: float = 0.0                                # read again while the check fails, for this long
 
 
 class NodeBoot:
     """The steps of one node and where it is."""
 
-    def __init__(self, steps: list[Step], sdo_timeout_s: float, wait_timeout_s: float):
+    def __init__(self, steps: list[Step], sdo_timeout_s: float, wait_timeout_s: float, retries: int = 0):
         self.steps = steps
         self.sdo_timeout_s = sdo_timeout_s
         self.wait_timeout_s = wait_timeout_s
+        self.retries = retries
+        self.tries = 1                              # NMT resets sent for the boot-up awaited
         self.position = 0
         self.started_at: float | None = None       # when the current step began (request sent, wait begun)
+        self.polled_since: float | None = None     # the first request of a polled read
         self.sdo: SdoRequest | None = None          # the request in flight
         self.failure: str | None = None
+        self.missing: str | None = None            # no boot-up after every retry: why it waits without a deadline
 
     @property
     def step(self) -> Step | None:
@@ -60,7 +68,7 @@ class NodeBoot:
     @property
     def waiting(self) -> bool:
         """A reply is due: a lockstep tick waits for it."""
-        return self.failure is None and self.started_at is not None and self.step is not None
+        return self.failure is None and self.missing is None and self.started_at is not None and self.step is not None
 
     def describe(self) -> str:
         if self.failure is not None:
@@ -68,6 +76,8 @@ class NodeBoot:
         step = self.step
         if step is None:
             return "done"
+        if self.missing is not None:
+            return f"not booted: {self.missing}"
         what = self.sdo.describe() if self.sdo is not None else step.what
         return f"step {self.position + 1}/{len(self.steps)}: {what}"
 
@@ -85,7 +95,7 @@ class NodeBoot:
             return SDO, self.sdo.frame()
         return None                                  # a wait: begun now
 
-    def answer(self, data: bytes) -> None:
+    def answer(self, data: bytes, now: float) -> None:
         """The node's SDO reply to the request in flight; raises `BootFailure`."""
         if self.sdo is None:
             return
@@ -95,9 +105,16 @@ class NodeBoot:
         except SdoFailure as exc:
             self._fail(f"{exc} on {request.describe()}")
         problem = step.check(value) if step.check is not None else None
+        self.sdo = None
+        if problem is not None and step.poll_s > 0:
+            if self.polled_since is None:
+                self.polled_since = self.started_at if self.started_at is not None else now
+            if now - self.polled_since < step.poll_s - 1e-9:
+                self.started_at = None               # the same read again next tick
+                return
+            problem += f" (read for {step.poll_s * 1000:.0f} ms)"
         if problem is not None:
             self._fail(problem)
-        self.sdo = None
         self._advance()
 
     def reached(self, kind: str) -> bool:
@@ -108,19 +125,34 @@ class NodeBoot:
         self._advance()
         return True
 
-    def overdue(self, now: float) -> None:
-        """Raises `BootFailure` when the current step has waited past its deadline."""
+    def overdue(self, now: float) -> str | None:
+        """Raises `BootFailure` when the current step has waited past its deadline; a boot-up not come is no
+        failure: the NMT reset goes out again (or the node is missing), and what happened is returned."""
         step = self.step
-        if self.failure is not None or step is None or self.started_at is None:
-            return
+        if self.failure is not None or step is None or self.started_at is None or self.missing is not None:
+            return None
         limit = self.sdo_timeout_s if step.kind == SDO else self.wait_timeout_s
-        if now - self.started_at > limit + 1e-9:
-            what = self.sdo.describe() if self.sdo is not None else step.what
-            self._fail(f"no answer within {limit * 1000:.0f} ms to {what}")
+        if now - self.started_at <= limit + 1e-9:
+            return None
+        what = self.sdo.describe() if self.sdo is not None else step.what
+        if step.kind == BOOT_UP and self.position > 0 and self.steps[self.position - 1].kind == NMT:
+            if self.tries <= self.retries:
+                self.tries += 1
+                self.position -= 1                   # NMT reset communication again
+                self.started_at = None
+                return f"no boot-up within {limit * 1000:.0f} ms: NMT reset communication again (try {self.tries} " \
+                       f"of {self.retries + 1})"
+            self.missing = f"no boot-up within {limit * 1000:.0f} ms after {self.tries} NMT reset communication; " \
+                           "waiting for its boot-up message"
+            return self.missing
+        self._fail(f"no answer within {limit * 1000:.0f} ms to {what}")
+        return None
 
     def _advance(self) -> None:
         self.position += 1
         self.started_at = None
+        self.polled_since = None
+        self.missing = None
 
     def _fail(self, why: str) -> None:
         self.failure = why

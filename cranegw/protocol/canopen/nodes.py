@@ -25,7 +25,14 @@ from pathlib import Path
 from canopen import import_od
 from canopen.objectdictionary import ObjectDictionary, ODArray, ODRecord, ODVariable
 
-from cranegw.config import CanopenConfig, CanopenDriveConfig, CanopenEncoderConfig, Config, axis_names
+from cranegw.config import (
+    CanopenConfig,
+    CanopenDriveConfig,
+    CanopenEncoderConfig,
+    CanopenInclinometerConfig,
+    Config,
+    axis_names,
+)
 from cranegw.protocol.base import HOIST
 from cranegw.protocol.canopen.objects import (
     CONTROLWORD,
@@ -95,13 +102,20 @@ class PdoEntry:
 
 @dataclass(frozen=True)
 class Pdo:
-    """One PDO as the gateway sets it up: transmission type 1 (every SYNC)."""
+    """One PDO as the gateway sets it up: transmission type 1 (every SYNC). `entries` is its whole map; on a
+    map the EDS declares read-only (`fixed`) the device's own, which may carry more objects than the gateway
+    reads (`position` finds those it does)."""
 
     transmit: bool                 # a TPDO (the node sends it), else an RPDO
     number: int                    # 1 … 4
     cob_id: int
     entries: tuple[PdoEntry, ...]
     layout: struct.Struct          # the entries, little-endian, one after the other
+    fixed: bool = False            # the device's map, read-only: read and compared, never written
+
+    def position(self, index: int) -> int:
+        """Where the object `index` is among the PDO's values."""
+        return next(k for k, entry in enumerate(self.entries) if entry.variable.index == index)
 
     @property
     def comm_index(self) -> int:
@@ -131,6 +145,21 @@ class NodeSpec:
     tpdos: tuple[Pdo, ...] = ()
     rpdos: tuple[Pdo, ...] = ()
     inputs: dict[str, str] = field(default_factory=dict)   # what its frames feed: "status" → input name, …
+    pdo_setup: str = "configure"   # configure or check (canopen.<section>.pdo_setup, else canopen.pdo_setup)
+
+    def unused_pdos(self) -> tuple[int, ...]:
+        """The communication indices (0x1400…, 0x1800…) of the PDOs its EDS has and the gateway does not use:
+        disabled at boot (bit 31 of their COB-ID)."""
+        used = {pdo.comm_index for pdo in (*self.tpdos, *self.rpdos)}
+        out = []
+        for base in (RPDO_COMM, TPDO_COMM):
+            for index in range(base, base + 4):
+                if index in used or index not in self.od:
+                    continue
+                obj = self.od[index]
+                if isinstance(obj, (ODRecord, ODArray)) and 1 in obj and obj[1].access_type in ("rw", "wo"):
+                    out.append(index)
+        return tuple(out)
 
     @property
     def label(self) -> str:
@@ -163,8 +192,40 @@ def _od(eds: str, node_id: int, label: str) -> ObjectDictionary:
         raise NodeError(f"{label}: EDS {eds} cannot be read: {exc}") from None
 
 
+def _fixed_map(node: NodeSpec, map_index: int) -> tuple[int, ...] | None:
+    """The mapping entries of a map the EDS declares read-only (its sub-index 0 not writable), else None."""
+    obj = node.od.get(map_index)
+    if not isinstance(obj, (ODRecord, ODArray)) or 0 not in obj or obj[0].access_type not in ("ro", "const"):
+        return None
+    count = obj[0].default or 0
+    entries = []
+    for k in range(1, count + 1):
+        if k not in obj or obj[k].default is None:
+            raise NodeError(f"{node.label}: {node.eds}: read-only mapping 0x{map_index:04X} has {count} objects but "
+                            f"no default value for 0x{map_index:04X}:{k:02X}")
+        entries.append(obj[k].default)
+    return tuple(entries)
+
+
 def _pdo(node: NodeSpec, transmit: bool, number: int, objects: tuple[int, ...]) -> Pdo:
-    entries = tuple(PdoEntry(node.variable(index)) for index in objects)
+    map_index = (TPDO_MAP if transmit else RPDO_MAP) + number - 1
+    fixed = _fixed_map(node, map_index)
+    name = f"{'T' if transmit else 'R'}PDO{number}"
+    if fixed is None:
+        entries = tuple(PdoEntry(node.variable(index)) for index in objects)
+    else:
+        entries = tuple(PdoEntry(node.variable(m >> 16, m >> 8 & 0xFF)) for m in fixed)
+        for entry, mapping in zip(entries, fixed, strict=True):
+            if entry.mapping != mapping:
+                raise NodeError(f"{node.label}: {node.eds}: {name}'s read-only mapping entry 0x{mapping:08X} does not "
+                                f"match {entry.describe()} of {len(entry.variable)} bits")
+        have = [entry.variable.index for entry in entries]
+        lacking = [f"0x{index:04X}" for index in objects if index not in have]
+        if lacking or (not transmit and tuple(have) != objects):
+            wanted = ", ".join(f"0x{index:04X}" for index in objects)
+            raise NodeError(f"{node.label}: {node.eds}: {name}'s mapping is read-only (0x{map_index:04X}) and "
+                            f"maps {', '.join(f'0x{m:08X}' for m in fixed) or 'nothing'}: the gateway needs {wanted}"
+                            + (" there" if transmit else ", exactly, in this order"))
     formats = []
     for entry in entries:
         fmt = ODVariable.STRUCT_TYPES.get(entry.variable.data_type)
@@ -176,20 +237,21 @@ def _pdo(node: NodeSpec, transmit: bool, number: int, objects: tuple[int, ...]) 
     if layout.size > 8:
         raise NodeError(f"{node.label}: PDO {number} would hold {layout.size} bytes (8 at most)")
     base = (TPDO_BASES if transmit else RPDO_BASES)[number - 1]
-    return Pdo(transmit, number, base + node.node_id, entries, layout)
+    return Pdo(transmit, number, base + node.node_id, entries, layout, fixed is not None)
 
 
-def _node(section: str, node_cfg: CanopenDriveConfig | CanopenEncoderConfig, role: str, axis: str | None,
-          name: str) -> NodeSpec:
+def _node(section: str, node_cfg: CanopenDriveConfig | CanopenEncoderConfig | CanopenInclinometerConfig, role: str,
+          axis: str | None, name: str, pdo_setup: str) -> NodeSpec:
     node_id = node_cfg.node_id
     label = f"node {node_id} ({name}, canopen.{section})"
-    return NodeSpec(node_id, role, axis, name, section, _od(node_cfg.eds, node_id, label), node_cfg.eds)
+    return NodeSpec(node_id, role, axis, name, section, _od(node_cfg.eds, node_id, label), node_cfg.eds,
+                    pdo_setup=node_cfg.pdo_setup or pdo_setup)
 
 
-def _drive(section: str, drive_cfg: CanopenDriveConfig, axis: str, mode: DriveMode) -> NodeSpec:
+def _drive(section: str, drive_cfg: CanopenDriveConfig, axis: str, mode: DriveMode, pdo_setup: str) -> NodeSpec:
     """A CiA 402 drive in `mode`: RPDO1 its mode's objects, TPDO1 statusword + torque actual, TPDO2 position
     actual + velocity actual."""
-    drive = _node(section, drive_cfg, "drive", axis, f"{axis} drive")
+    drive = _node(section, drive_cfg, "drive", axis, f"{axis} drive", pdo_setup)
     drive.mode = mode
     drive.rpdos = (_pdo(drive, False, 1, mode.rpdo),)
     drive.tpdos = (_pdo(drive, True, 1, (STATUSWORD, TORQUE_ACTUAL)),
@@ -208,23 +270,23 @@ def crane_nodes(cfg: Config) -> list[NodeSpec]:
         drive_section, encoder_section = AXES[axis]
         drive_cfg = getattr(co, drive_section)
         encoder_cfg = getattr(co, encoder_section)
-        drive = _drive(drive_section, drive_cfg, axis, CST_MODE)
+        drive = _drive(drive_section, drive_cfg, axis, CST_MODE, co.pdo_setup)
         nodes.append(drive)
         if encoder_cfg.node_id is None:
             drive.inputs["position"] = input_name(axis, "encoder")
         else:
-            encoder = _node(encoder_section, encoder_cfg, "encoder", axis, f"{axis} encoder")
+            encoder = _node(encoder_section, encoder_cfg, "encoder", axis, f"{axis} encoder", co.pdo_setup)
             encoder.tpdos = (_pdo(encoder, True, 1, (ENCODER_POSITION,)),)
             encoder.inputs = {"position": input_name(axis, "encoder"),
                               "heartbeat": input_name(axis, "encoder_heartbeat")}
             nodes.append(encoder)
     if cfg.hoist.drive != "none":       # its position actual is the rope length: the hoist encoder
-        hoist = _drive(HOIST_SECTION, co.hoist_drive, HOIST, HOIST_MODES[cfg.hoist.drive])
+        hoist = _drive(HOIST_SECTION, co.hoist_drive, HOIST, HOIST_MODES[cfg.hoist.drive], co.pdo_setup)
         hoist.inputs["rope"] = input_name(HOIST, "encoder")
         nodes.append(hoist)
     swing = co.swing_sensor
     if swing.node_id is not None:
-        sensor = _node(SWING_SECTION, swing, "inclinometer", None, "swing sensor")
+        sensor = _node(SWING_SECTION, swing, "inclinometer", None, "swing sensor", co.pdo_setup)
         slopes = (INCLINOMETER_SLOPE, INCLINOMETER_SLOPE_LATERAL) if len(axes) > 1 else (INCLINOMETER_SLOPE,)
         sensor.tpdos = (_pdo(sensor, True, 1, slopes),)
         sensor.inputs = {"swing": "swing", "heartbeat": "swing_heartbeat"}
@@ -234,6 +296,31 @@ def crane_nodes(cfg: Config) -> list[NodeSpec]:
         if ids.count(node.node_id) > 1:
             raise NodeError(f"{node.label}: node ID {node.node_id} is used twice (canopen.master_node_id included)")
     return nodes
+
+
+class PositionCounter:
+    """A position object of its EDS width (0x6004 U32 or I32, 0x6064 I32) followed across its wrap: an unsigned
+    value in the upper half of its range is below zero (an encoder a few counts short of its zero), and each
+    change is taken the short way round, so that a trolley parked at the rail's end reads a few counts below
+    zero, not 2³² counts away."""
+
+    def __init__(self, bits: int, signed: bool):
+        self.span = 1 << bits
+        self.signed = signed
+        self.last: int | None = None
+        self.count = 0
+
+    def reset(self) -> None:
+        self.last = None
+
+    def update(self, raw: int) -> int:
+        if self.last is None:
+            count = raw - self.span if not self.signed and raw >= self.span // 2 else raw
+        else:
+            delta = (raw - self.last) % self.span
+            count = self.count + (delta - self.span if delta >= self.span // 2 else delta)
+        self.last, self.count = raw, count
+        return count
 
 
 def interpolation_period(period_s: float) -> tuple[int, int]:

@@ -19,6 +19,7 @@ TPDO_BASES = (0x180, 0x280, 0x380, 0x480)
 RPDO_BASES = (0x200, 0x300, 0x400, 0x500)
 TPDO_COMM, TPDO_MAP, RPDO_COMM, RPDO_MAP = 0x1800, 0x1A00, 0x1400, 0x1600
 PDO_INVALID = 0x80000000          # bit 31 of a PDO COB-ID: the PDO does not exist
+PDO_NO_RTR = 0x40000000           # bit 30: no remote request allowed (kept as the device has it)
 SYNCHRONOUS = 1                    # transmission type: every SYNC
 
 NMT_START = NMT_COMMANDS["OPERATIONAL"]

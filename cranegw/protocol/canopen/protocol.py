@@ -67,9 +67,11 @@ from cranegw.protocol.canopen.nodes import (
     NodeError,
     NodeSpec,
     Pdo,
+    PositionCounter,
     crane_nodes,
     interpolation_period,
 )
+from cranegw.protocol.canopen.objects import ENCODER_POSITION, POSITION_ACTUAL
 from cranegw.protocol.canopen.sdo import SdoFailure, SdoRequest
 
 OE, SOD, QSA, FAULT = "OPERATION ENABLED", "SWITCH ON DISABLED", "QUICK STOP ACTIVE", "FAULT"
@@ -86,6 +88,15 @@ class _Node:
         section = getattr(cfg.canopen, spec.section)
         self.per_m = getattr(section, "increments_per_m", 1.0)     # position increments per m (drive, encoder)
         self.step_deg = getattr(section, "resolution_mdeg", 1) / 1000.0   # slope count, ° (inclinometer)
+        self.offset_m = getattr(section, "position_offset_m", 0.0)        # the axis position at 0 counts
+        self.boot_timeout_s = section.boot_timeout_s if section.boot_timeout_s is not None else \
+            cfg.canopen.boot_timeout_s
+        self.boot_retries = section.boot_retries if section.boot_retries is not None else cfg.canopen.boot_retries
+        # the position object (encoder 0x6004, drive 0x6064) at its EDS width, followed across its wrap
+        position = spec.variable(ENCODER_POSITION if spec.role == "encoder" else POSITION_ACTUAL) \
+            if spec.role in ("encoder", "drive") else None
+        self.position = PositionCounter(len(position) if position is not None else 32,
+                                        position is not None and position.data_type in (0x02, 0x03, 0x04, 0x15))
         self.boot: NodeBoot | None = None
         self.started = False         # NMT start sent: its RPDOs go out
         self.operational = False     # started and every TPDO seen: supervised
@@ -200,6 +211,7 @@ class CanopenProtocol(DriveProtocol):
         self._now = 0.0
         self.inputs = self._input_specs()
         self._swing_keys = next((i.quantities for i in self.inputs if i.kind == SWING), ())
+        self._slopes = (co.INCLINOMETER_SLOPE, co.INCLINOMETER_SLOPE_LATERAL)[:len(self._swing_keys)]
         self._tpdo = {pdo.cob_id: (self.nodes[spec.node_id], pdo) for spec in self.specs for pdo in spec.tpdos}
         self._pdo_names = pdo_describers(self.specs)
         self._masquerade = {pdo.cob_id: f"the RPDO of {spec.label}" for spec in self.specs for pdo in spec.rpdos}
@@ -225,7 +237,7 @@ class CanopenProtocol(DriveProtocol):
                     specs.append(InputSpec(name, ROPE, HOIST, f"{spec.label} rope length", None,
                                            1.0 / node.per_m, ("rope_length_m",)))
                 elif what == "swing":
-                    quantities = ("swing_angle_rad", "swing_angle_y_rad")[:len(spec.tpdos[0].entries)]
+                    quantities = ("swing_angle_rad", "swing_angle_y_rad")[:len(axis_names(self.cfg))]
                     specs.append(InputSpec(name, SWING, None, spec.label, None, 0.0, quantities))
                 elif what == "status":
                     specs.append(InputSpec(name, DRIVE_STATUS, spec.axis, f"{spec.label} status", None, 0.0,
@@ -256,8 +268,11 @@ class CanopenProtocol(DriveProtocol):
             bit = mode.supported_bit.bit_length() - 1
             steps.append(self._read(spec, co.SUPPORTED_DRIVE_MODES, 0, lambda v: None if (v or 0) & mode.supported_bit
                                     else f"0x6502 = 0x{v or 0:08X}: {mode.name.lower()} (bit {bit}) not supported"))
+        configure = spec.pdo_setup == "configure"
+        if configure:
+            steps += self._unused_pdo_steps(spec)
         for pdo in (*spec.rpdos, *spec.tpdos):
-            steps += self._pdo_steps(spec, pdo, co_cfg.pdo_setup == "configure")
+            steps += self._pdo_steps(spec, pdo, configure)
         if drive is not None:
             value, index = interpolation_period(self.period)
             consumer = co_cfg.master_node_id << 16 | round(HEARTBEAT_TIMEOUT_PERIODS * co_cfg.heartbeat_ms)
@@ -275,9 +290,11 @@ class CanopenProtocol(DriveProtocol):
             if mode is CST_MODE or drive.cfg.max_torque_permille is not None:
                 steps.append(Step(SDO, "write 0x6072 (max torque)",
                                   request=lambda: SdoRequest(spec.variable(co.MAX_TORQUE), drive.max_torque)))
-            steps.append(self._read(spec, co.MODES_OF_OPERATION_DISPLAY, 0, lambda v: None if v == mode.value else
-                                    f"modes of operation display 0x6061 = {v}: the drive did not take "
-                                    f"{mode.name.lower()} ({mode.value})"))
+            display = self._read(spec, co.MODES_OF_OPERATION_DISPLAY, 0, lambda v: None if v == mode.value else
+                                 f"modes of operation display 0x6061 = {v}: the drive did not take "
+                                 f"{mode.name.lower()} ({mode.value})")
+            display.poll_s = drive.cfg.mode_timeout_s
+            steps.append(display)
         if spec.role == "inclinometer":
             steps.append(self._write(spec, co.INCLINOMETER_RESOLUTION, 0, co_cfg.swing_sensor.resolution_mdeg))
         steps += [self._write(spec, co.PRODUCER_HEARTBEAT, 0, co_cfg.heartbeat_ms),
@@ -297,24 +314,42 @@ class CanopenProtocol(DriveProtocol):
                     request=lambda: SdoRequest(variable, value))
 
     def _pdo_steps(self, spec: NodeSpec, pdo: Pdo, configure: bool) -> list[Step]:
+        """Configure (or only check) one PDO. Its COB-ID keeps the device's bit 30 (RTR not allowed, which many
+        devices hold at 1) and is compared without it; a read-only map (`pdo.fixed`) is read, never written."""
         comm, mapping = pdo.comm_index, pdo.map_index
         entries = [entry.mapping for entry in pdo.entries]
         steps = []
         if configure:
-            steps += [self._write(spec, comm, 1, pdo.cob_id | co.PDO_INVALID),
-                      self._write(spec, comm, 2, co.SYNCHRONOUS),
-                      self._write(spec, mapping, 0, 0)]
-            steps += [self._write(spec, mapping, k, entry) for k, entry in enumerate(entries, 1)]
-            steps += [self._write(spec, mapping, 0, len(entries)), self._write(spec, comm, 1, pdo.cob_id)]
+            kept = {"bits": 0}
 
-        def expect(what: str, wanted: int, show: Any = hex) -> Any:
+            def keep(value: int | None) -> None:
+                kept["bits"] = (value or 0) & co.PDO_NO_RTR
+
+            def cob_id(extra: int) -> Step:
+                variable = spec.variable(comm, 1)
+                return Step(SDO, f"write 0x{comm:04X}:01 (COB-ID)",
+                            request=lambda: SdoRequest(variable, pdo.cob_id | kept["bits"] | extra))
+
+            steps += [self._read(spec, comm, 1, keep), cob_id(co.PDO_INVALID),
+                      self._write(spec, comm, 2, co.SYNCHRONOUS)]
+            if not pdo.fixed:
+                steps.append(self._write(spec, mapping, 0, 0))
+                steps += [self._write(spec, mapping, k, entry) for k, entry in enumerate(entries, 1)]
+                steps.append(self._write(spec, mapping, 0, len(entries)))
+            steps.append(cob_id(0))
+
+        def expect(what: str, wanted: int, show: Any = hex, mask: int = 0xFFFFFFFF) -> Any:
             def check(value: int | None) -> str | None:
-                if value == wanted:
+                if (value or 0) & mask == wanted & mask:
                     return None
                 return f"{pdo.name} {what} is {show(value or 0)}, expected {show(wanted)}"
             return check
 
-        steps += [self._read(spec, comm, 1, expect(f"COB-ID 0x{comm:04X}:01", pdo.cob_id)),
+        def cob(value: int) -> str:
+            return f"0x{value:X}" + (" (bit 30, RTR not allowed, is not compared)" if value & co.PDO_NO_RTR else "")
+
+        steps += [self._read(spec, comm, 1, expect(f"COB-ID 0x{comm:04X}:01", pdo.cob_id, cob,
+                                                   ~co.PDO_NO_RTR & 0xFFFFFFFF)),
                   self._read(spec, comm, 2, expect(f"transmission type 0x{comm:04X}:02", co.SYNCHRONOUS, str)),
                   self._read(spec, mapping, 0, expect(f"mapping 0x{mapping:04X}:00 (number of objects)", len(entries),
                                                       str))]
@@ -323,9 +358,27 @@ class CanopenProtocol(DriveProtocol):
                                                              lambda v: f"0x{v:08X}")))
         return steps
 
+    def _unused_pdo_steps(self, spec: NodeSpec) -> list[Step]:
+        """Every PDO of the EDS the gateway does not use is disabled (bit 31 of its COB-ID, the rest kept): no
+        default TPDO the node would send, no RPDO it would take."""
+        steps = []
+        for comm in spec.unused_pdos():
+            read = {"value": 0}
+
+            def keep(value: int | None, read: dict = read) -> None:
+                read["value"] = value or 0
+
+            variable = spec.variable(comm, 1)
+            steps += [self._read(spec, comm, 1, keep),
+                      Step(SDO, f"write 0x{comm:04X}:01 (COB-ID, disabled)",
+                           request=lambda variable=variable, read=read: SdoRequest(variable,
+                                                                                   read["value"] | co.PDO_INVALID))]
+        return steps
+
     def _begin_boot(self, node: _Node, reset: bool) -> None:
         co_cfg = self.cfg.canopen
-        node.boot = NodeBoot(self._steps(node, reset), co_cfg.sdo_timeout_s, co_cfg.boot_timeout_s)
+        node.boot = NodeBoot(self._steps(node, reset), co_cfg.sdo_timeout_s, node.boot_timeout_s, node.boot_retries)
+        node.position.reset()
         node.started = node.operational = node.checking = False
         node.seen.clear()
         node.waived.clear()
@@ -383,18 +436,23 @@ class CanopenProtocol(DriveProtocol):
         spec = node.spec
         role = spec.role
         if role == "encoder":
-            return Sample(spec.inputs["position"], {"position_m": values[0] / node.per_m}, None, "ok")
+            position = node.offset_m + node.position.update(values[pdo.position(ENCODER_POSITION)]) / node.per_m
+            return Sample(spec.inputs["position"], {"position_m": position}, None, "ok")
         if role == "inclinometer":      # 0x6010 θ, and on two axes 0x6020 θy
-            return Sample("swing", dict(zip(self._swing_keys, (math.radians(v * node.step_deg) for v in values),
-                                            strict=True)), None, "ok")
+            slopes = (values[pdo.position(index)] for index in self._slopes)
+            return Sample("swing", dict(zip(self._swing_keys, (math.radians(v * node.step_deg) for v in slopes),
+                                            strict=False)), None, "ok")
         drive = self.drives[spec.node_id]
         if pdo.number == 2:
-            drive.position_m, drive.velocity_m_s = values[0] / node.per_m, values[1] / node.per_m
+            counts = node.position.update(values[pdo.position(POSITION_ACTUAL)])
+            drive.position_m = node.offset_m + counts / node.per_m
+            drive.velocity_m_s = values[pdo.position(co.VELOCITY_ACTUAL)] / node.per_m
             if "rope" in spec.inputs:
                 return Sample(spec.inputs["rope"], {"rope_length_m": drive.position_m}, None, "ok")
             name = spec.inputs.get("position")
             return None if name is None else Sample(name, {"position_m": drive.position_m}, None, "ok")
-        return self._drive_status(now, drive, values[0], values[1])
+        return self._drive_status(now, drive, values[pdo.position(co.STATUSWORD)],
+                                  values[pdo.position(co.TORQUE_ACTUAL)])
 
     def _drive_status(self, now: float, drive: _Drive, statusword: int, torque: int) -> Sample:
         state = co.drive_state(statusword)
@@ -476,7 +534,7 @@ class CanopenProtocol(DriveProtocol):
         if boot is None or boot.sdo is None:
             return None
         try:
-            boot.answer(data)
+            boot.answer(data, now)
         except BootFailure as exc:
             return self._boot_failed(now, node, str(exc))
         return None
@@ -495,7 +553,7 @@ class CanopenProtocol(DriveProtocol):
             extra = f"; max torque {drive.max_torque} ‰, command limit {drive.limit_permille} ‰"
         elif drive is not None:
             extra = f"; {drive.mode.name.lower()}"
-        done = "configured" if self.cfg.canopen.pdo_setup == "configure" else "checked"
+        done = "configured" if node.spec.pdo_setup == "configure" else "checked"
         self._note(now, f"{node.spec.label}: operational (PDOs {done}{extra})", {"node": node.spec.node_id})
 
     # ---- the tick -----------------------------------------------------------------------------------
@@ -505,9 +563,12 @@ class CanopenProtocol(DriveProtocol):
         for node in self.nodes.values():
             if node.boot is not None and not node.boot.done:
                 try:
-                    node.boot.overdue(now)
+                    waited = node.boot.overdue(now)
                 except BootFailure as exc:
                     found.append(self._boot_failed(now, node, str(exc)))
+                    continue
+                if waited is not None:
+                    self._note(now, f"{node.spec.label}: {waited}", {"node": node.spec.node_id, "boot": "wait"})
         if self.sync_from_tick:
             found += self._check_tpdos()
         for drive in self.drives.values():

@@ -27,6 +27,7 @@ from canopen.sdo.constants import (
 from cranegw.protocol.canopen.objects import abort_text
 
 _ABORT = struct.Struct("<BHBL")
+_SIGNED = (0x02, 0x03, 0x04, 0x15)        # INTEGER8, 16, 32, 64
 
 
 class SdoFailure(Exception):
@@ -58,7 +59,12 @@ class SdoRequest:
 
     def describe(self) -> str:
         what = f"0x{self.index:04X}:{self.subindex:02X} ({self.variable.name})"
-        return f"write {what} = {self.value}" if self.writing else f"read {what}"
+        if not self.writing:
+            return f"read {what}"
+        # PDO COB-IDs and mapping entries are bit fields: shown in hex, as the EDS and the manuals write them
+        shown = f"0x{self.value:08X}" if 0x1400 <= self.index < 0x1C00 and self.subindex > 0 and self.value > 255 \
+            else str(self.value)
+        return f"write {what} = {shown}"
 
     def frame(self) -> bytes:
         """The 8-byte request."""
@@ -93,6 +99,14 @@ class SdoRequest:
                              "are not used for the objects the gateway reads)")
         size = 4 - (command >> 2 & 0x3) if command & SIZE_SPECIFIED else 4
         expected = len(self.variable) // 8
-        if command & SIZE_SPECIFIED and size != expected:
+        if size < expected:
             raise SdoFailure(f"SDO reply of {size} bytes, the EDS says {expected}")
-        return self.variable.decode_raw(bytes(data[4:4 + expected]))
+        value = self.variable.decode_raw(bytes(data[4:4 + expected]))
+        # CiA 301 lets a server pad an expedited upload to 4 bytes (or not indicate its size): the bytes beyond
+        # the object's width must then be padding, zero or the sign's extension, or the value does not fit
+        padding = bytes(data[4 + expected:4 + size])
+        fill = b"\xff" if self.variable.data_type in _SIGNED and value < 0 else b"\x00"
+        if padding.strip(fill):
+            raise SdoFailure(f"SDO reply of {size} bytes 0x{bytes(data[4:4 + size])[::-1].hex().upper()}: beyond the "
+                             f"{expected} bytes of the EDS's data type (not padding)")
+        return value
