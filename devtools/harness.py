@@ -51,7 +51,7 @@ class CoreRig:
         if planner is not None:
             self.cfg = with_overrides(self.cfg, planner={"kind": planner})
         self.gw = Gateway(self.cfg)
-        self.drive = simulated_drive(self.cfg)
+        self.drive = self.simulated()
         self.faults = FaultInjector(self.drive.fault_targets())
         self.period = self.cfg.daemon.period_s
         self.t0 = t0                 # the gateway's monotonic clock starts anywhere
@@ -64,6 +64,10 @@ class CoreRig:
         # "the log writer is behind": whoever steps the rig faster than real time waits while one is true
         self.backpressure: list[Callable[[], bool]] = []
         self._heartbeat_id = self.drive.gateway_heartbeat_id
+
+    def simulated(self) -> Any:
+        """The drive side: the project's simulated drive of the config."""
+        return simulated_drive(self.cfg)
 
     @property
     def t(self) -> float:

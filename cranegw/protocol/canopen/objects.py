@@ -41,6 +41,7 @@ CSV_SUPPORTED = OperationMode.SUPPORTED["CYCLIC SYNCHRONOUS VELOCITY"]
 CSP = OperationMode.CYCLIC_SYNCHRONOUS_POSITION
 CSP_SUPPORTED = OperationMode.SUPPORTED["CYCLIC SYNCHRONOUS POSITION"]
 FAULT_RESET = 0x0080              # controlword bit 7: its rising edge resets a fault
+SW_WARNING, SW_REMOTE = 0x0080, 0x0200   # statusword bit 7 (warning), bit 9 (remote: the bus has control)
 
 # CiA 406 and CiA 410
 ENCODER_POSITION = 0x6004

@@ -130,6 +130,8 @@ class _Drive:
         self.step: tuple[str, int, float] | None = None  # (state, controlword, since) while a transition is due
         self.reset_since: float | None = None            # the operator's fault reset, until confirmed
         self.reset_low_sent = True                       # bit 7 was low in the last controlword: an edge is next
+        self.reset_high_at: float | None = None          # when bit 7 went high (held fault_reset_hold_s at least)
+        self.warnings = 0                                # statusword bit 7 (warning) rising edges seen
         self.error_code: int | None = None               # 0x603F, read when the drive reports FAULT
         self.error_sdo: SdoRequest | None = None
         self.error_sdo_at = 0.0
@@ -460,10 +462,17 @@ class CanopenProtocol(DriveProtocol):
             drive.error_code = None
             drive.error_sdo = SdoRequest(drive.node.spec.variable(co.ERROR_CODE))   # 0x603F, sent next tick
             drive.error_sdo_at = -1.0
+        label = drive.node.spec.label
         if state != FAULT and drive.reset_since is not None:
             drive.reset_since = None
-            self._note(now, f"{drive.node.spec.label}: fault reset confirmed ({state})",
-                       {"node": drive.node.spec.node_id})
+            drive.error_code = drive.node.last_emcy = None       # the fault is gone: so are its codes
+            self._note(now, f"{label}: fault reset confirmed ({state})", {"node": drive.node.spec.node_id})
+        warning = bool(statusword & co.SW_WARNING)
+        if warning != bool((drive.statusword or 0) & co.SW_WARNING):
+            drive.warnings += warning
+            self._note(now, f"{label}: " + (f"warning (statusword 0x{statusword:04X} bit 7; 0x603F names it on "
+                                             "most drives)" if warning else "warning gone (statusword bit 7)"),
+                       {"node": drive.node.spec.node_id, "warning": warning})
         drive.statusword, drive.state = statusword, state
         drive.force_n = drive.scaling.force_n(torque) if drive.scaling is not None else 0.0
         condition = co.CONDITIONS.get(state, "DISABLED")
@@ -597,6 +606,11 @@ class CanopenProtocol(DriveProtocol):
 
     def _check_drive(self, now: float, drive: _Drive) -> list[ProtocolFault]:
         label = drive.node.spec.label
+        if drive.statusword is not None and not drive.statusword & co.SW_REMOTE and (drive.step is not None
+                                                                                    or drive.state == OE):
+            drive.step = None
+            return [ProtocolFault(f"{label}: drive in local control (statusword 0x{drive.statusword:04X}: bit 9, "
+                                  "remote, is 0): it does not take the gateway's controlword", "cia402_local")]
         if drive.error_sdo is not None and drive.error_sdo_at >= 0 and now - drive.error_sdo_at > \
                 self.cfg.canopen.sdo_timeout_s + 1e-9:
             drive.error_sdo = None
@@ -682,10 +696,16 @@ class CanopenProtocol(DriveProtocol):
             if drive.reset_since is None or not drive.reset_low_sent:
                 controlword = 0
                 drive.reset_low_sent = True
+                drive.reset_high_at = None
             else:
                 controlword = co.FAULT_RESET
+                if drive.reset_high_at is None:
+                    drive.reset_high_at = now
             drive.step = None
+        elif drive.reset_high_at is not None and now - drive.reset_high_at < drive.cfg.fault_reset_hold_s - 1e-9:
+            controlword = co.FAULT_RESET                 # the drive needs the edge held: bit 7 stays high
         else:
+            drive.reset_high_at = None
             if command.quick_stop:
                 want = QSA if state in (OE, QSA) else SOD
             elif command.enable:
@@ -742,6 +762,11 @@ class CanopenProtocol(DriveProtocol):
                 return f"{node.spec.label}: boot refused: {boot.failure}"
             if boot is not None:
                 return f"{node.spec.label} is booting ({boot.describe()})"
+        for drive in self.drives.values():
+            word = drive.statusword
+            if word is not None and not word & co.SW_REMOTE:
+                return f"{drive.node.spec.label}: drive in local control (statusword 0x{word:04X}: bit 9, remote, " \
+                       "is 0): switch it to remote (bus) control at the drive"
         return ""
 
     def lockstep_ready(self) -> bool:
@@ -774,11 +799,13 @@ class CanopenProtocol(DriveProtocol):
             if drive is not None:
                 info.update(cia402=drive.state, statusword=drive.statusword, controlword=drive.controlword,
                             position_actual_m=drive.position_m, velocity_actual_m_s=drive.velocity_m_s,
-                            error_code=drive.error_code)
+                            error_code=drive.error_code, warnings=drive.warnings,
+                            warning=bool((drive.statusword or 0) & co.SW_WARNING))
             if node.last_emcy is not None:
                 info["last_emcy"] = f"0x{node.last_emcy[0]:04X} {co.error_text(node.last_emcy[0])}"
             nodes[str(node.spec.node_id)] = info
-        return {"canopen": nodes}
+        pending = [d.node.spec.label for d in self.drives.values() if d.reset_since is not None]
+        return {"canopen": nodes, "fault_reset_pending": pending}
 
     def describe(self, arbitration_id: int, data: bytes) -> dict[str, Any] | None:
         return describe_frame(self, arbitration_id, data)
