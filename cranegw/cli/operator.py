@@ -170,7 +170,29 @@ def _cmd_simple(args: argparse.Namespace) -> int:
         code = _report(reply, sys.stdout)
         if args.command == "enable" and code == ExitCode.OK:
             return wait_enabled(client, sys.stdout)
+        if args.command == "reset" and code == ExitCode.OK:
+            return wait_reset(client, sys.stdout)
         return code
+
+
+def wait_reset(client: ControlClient, out: TextIO) -> int:
+    """While a drive has a fault reset to confirm (CiA 402: its statusword leaving Fault), wait, so that `reset`
+    answers once the drive has confirmed, or says that it did not."""
+    deadline = time.monotonic() + ENABLE_WAIT_S
+    pending: list = []
+    while (status := client.request("status")).get("fault_reset_pending") and status.get("state") != "FAULT" and \
+            time.monotonic() < deadline:
+        pending = status["fault_reset_pending"]
+        time.sleep(WAIT_POLL_S)
+    if status.get("state") == "FAULT":
+        print(f"cranegw: the fault reset was not confirmed: {status.get('fault')}", file=sys.stderr)
+        return ExitCode.FAILED
+    if status.get("fault_reset_pending"):
+        print(f"cranegw: no confirmation of the fault reset within {ENABLE_WAIT_S:g} s", file=sys.stderr)
+        return ExitCode.TIMEOUT
+    if pending:
+        print(f"fault reset confirmed by {', '.join(pending)}", file=out)
+    return ExitCode.OK
 
 
 def wait_enabled(client: ControlClient, out: TextIO) -> int:

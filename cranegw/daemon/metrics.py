@@ -63,6 +63,8 @@ class PlantMetrics:
         self._rejected = counter("cranegw_frames_rejected", "received frames refused, by reason (E2E result, "
                                  "implausible, error frame, another node's command)", "reason")
         self._faults = counter("cranegw_faults", "faults latched, by reason", "reason")
+        self._warnings = counter("cranegw_drive_warnings", "drive warnings raised (CiA 402 statusword bit 7), by node",
+                                 "node")
         self._missed_seen = 0
         self.registry.register(_ReadAtScrape(gateway, instance, log_sink))
         self._server: Any = None
@@ -83,6 +85,8 @@ class PlantMetrics:
     def event(self, event: Event) -> None:
         if event.kind == "fault" and "cleared" not in event.data:
             self._faults.labels(instance=self.instance, reason=event.data.get("reason", event.message)).inc()
+        elif event.kind == "protocol" and event.data.get("warning") is True:
+            self._warnings.labels(instance=self.instance, node=str(event.data.get("node"))).inc()
 
     def frame(self, at: float, msg: can.Message, direction: str) -> None:
         if direction == "tx":

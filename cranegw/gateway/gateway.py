@@ -316,6 +316,10 @@ class Gateway:
         self.send_failures_in_row = 0
         self._event(now, "fault", f"fault cleared by reset: {cleared}", {"cleared": cleared})
         self._set_state(now, GatewayState.DISABLED)
+        pending = self.protocol.resets_pending()
+        if pending:
+            return Reply(True, f"fault reset sent to {', '.join(pending)} (cleared once confirmed: {cleared}); "
+                               "DISABLED")
         return Reply(True, f"cleared: {cleared}; DISABLED")
 
     def _on_status(self, now: float) -> Reply:

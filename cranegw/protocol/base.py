@@ -174,6 +174,10 @@ class DriveProtocol(ABC):
         """Why the drives cannot be enabled now ("" when they can), e.g. a boot still running."""
         return ""
 
+    def resets_pending(self) -> list[str]:
+        """The drives whose fault reset (after the operator's `reset`) they have not confirmed yet."""
+        return []
+
     def lockstep_ready(self) -> bool | None:
         """Lockstep: whether the frames the next tick waits for are in; None: the gateway decides from its
         inputs (every position and drive status fresh)."""

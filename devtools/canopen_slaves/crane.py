@@ -44,7 +44,7 @@ VARIANTS: dict[str, Variant] = {
     "rtr_refused": Variant(encoder=Quirks(rtr="refused"), sensor=InclinometerQuirks(rtr="refused")),
     # finding 2: an inclinometer with a fixed two-axis map, and pdo_setup per node
     "fixed_map": Variant(sensor=InclinometerQuirks(fixed_map=True)),
-    "fixed_map_checked": Variant(sensor=InclinometerQuirks(fixed_map=True),
+    "fixed_map_checked": Variant(sensor=InclinometerQuirks(fixed_map=True, synchronous=True),
                                  config={"pdo_setup": "check", "trolley_drive.pdo_setup": "configure",
                                          "trolley_encoder.pdo_setup": "configure"}),
     # finding 3: every expedited upload answered with 4 bytes
@@ -58,7 +58,9 @@ VARIANTS: dict[str, Variant] = {
     "slow_boot": Variant(drive=DriveQuirks(boot_delay_s=3.0)),
     # finding 6: a drive that takes 50 ms to switch modes
     "slow_mode": Variant(drive=DriveQuirks(mode_delay_s=0.05)),
-    # finding 8: a drive that needs bit 7 held for 30 ms to reset a fault
+    # finding 8: a drive in local control until switched to remote; a drive that needs bit 7 held for 30 ms
+    # to reset a fault
+    "local_control": Variant(drive=DriveQuirks(local=True)),
     "reset_held": Variant(drive=DriveQuirks(reset_hold_s=0.03), config={"trolley_drive.fault_reset_hold_s": 0.04}),
 }
 
@@ -147,6 +149,11 @@ class SlaveRig(CanopenRecordingRig):
         self.variant = VARIANTS[variant] if isinstance(variant, str) else variant
         self.prepare = prepare
         super().__init__(slave_config(directory, self.variant, base))
+        self.applied_n: list[float] = []           # the force the drive put on the trolley, per period
+
+    def _period(self) -> None:
+        super()._period()
+        self.applied_n.append(self.drive.force)
 
     def simulated(self) -> SlaveCrane:
         crane = SlaveCrane(self.cfg, self.variant)

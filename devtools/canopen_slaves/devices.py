@@ -154,6 +154,11 @@ class Drive402(Slave):
         self.emcy(code, 0x01)
         self._status()
 
+    def set_local(self, local: bool) -> None:
+        """The drive's local/remote switch (statusword bit 9)."""
+        self.q.local = local
+        self._status()
+
     def set_warning(self, on: bool) -> None:
         self.warning = on
         self._status()
@@ -227,6 +232,7 @@ class Encoder406(Slave):
 @dataclass
 class InclinometerQuirks(Quirks):
     fixed_map: bool = False            # TPDO1 fixed to slope long16 + slope lateral16, read-only
+    synchronous: bool = False          # TPDO1 set to every SYNC (type 1) with the vendor's tool beforehand
 
 
 class Inclinometer410(Slave):
@@ -249,10 +255,11 @@ class Inclinometer410(Slave):
         od.var(0x6011, "Slope long16 operating parameter", UNSIGNED8, "rw", 0)
         od.var(0x6020, "Slope lateral16", INTEGER16, "ro", mappable=True)
         od.var(0x6021, "Slope lateral16 operating parameter", UNSIGNED8, "rw", 0)
+        kind = 1 if self.quirks.synchronous else 254
         if self.quirks.fixed_map:
-            self.pdo(True, 1, ((0x6010, 0, 16), (0x6020, 0, 16)), 0x180, 254, 10, fixed=True)
+            self.pdo(True, 1, ((0x6010, 0, 16), (0x6020, 0, 16)), 0x180, kind, 10, fixed=True)
         else:
-            self.pdo(True, 1, ((0x6010, 0, 16),), 0x180, 254, 10)
+            self.pdo(True, 1, ((0x6010, 0, 16),), 0x180, kind, 10)
 
     def check_write(self, index: int, subindex: int, value: int) -> None:
         if index == 0x6000 and value not in (1, 10, 100, 1000):

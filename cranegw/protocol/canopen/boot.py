@@ -27,6 +27,12 @@ from cranegw.protocol.canopen.sdo import SdoFailure, SdoRequest
 NMT, BOOT_UP, SDO, OPERATIONAL = "nmt", "boot-up", "sdo", "operational"
 
 
+def _shown(request: SdoRequest, value: int | None) -> str:
+    if value is None:
+        return "none"
+    return f"0x{value:X}" if request.index in (0x1000, 0x6502) or 0x1400 <= request.index < 0x1C00 else str(value)
+
+
 class BootFailure(Exception):
     """The node cannot be brought up as configured; the message says why."""
 
@@ -44,8 +50,10 @@ class Step:
 class NodeBoot:
     """The steps of one node and where it is."""
 
-    def __init__(self, steps: list[Step], sdo_timeout_s: float, wait_timeout_s: float, retries: int = 0):
+    def __init__(self, steps: list[Step], sdo_timeout_s: float, wait_timeout_s: float, retries: int = 0,
+                 on_step: Callable[[str], None] | None = None):
         self.steps = steps
+        self.on_step = on_step                     # told of every step done, for the log
         self.sdo_timeout_s = sdo_timeout_s
         self.wait_timeout_s = wait_timeout_s
         self.retries = retries
@@ -56,6 +64,7 @@ class NodeBoot:
         self.sdo: SdoRequest | None = None          # the request in flight
         self.failure: str | None = None
         self.missing: str | None = None            # no boot-up after every retry: why it waits without a deadline
+        self._done: str | None = None              # what the current step did (an SDO transfer and its value)
 
     @property
     def step(self) -> Step | None:
@@ -106,6 +115,7 @@ class NodeBoot:
             self._fail(f"{exc} on {request.describe()}")
         problem = step.check(value) if step.check is not None else None
         self.sdo = None
+        self._done = request.describe() + ("" if request.writing else f": {_shown(request, value)}")
         if problem is not None and step.poll_s > 0:
             if self.polled_since is None:
                 self.polled_since = self.started_at if self.started_at is not None else now
@@ -149,6 +159,9 @@ class NodeBoot:
         return None
 
     def _advance(self) -> None:
+        if self.on_step is not None and self.step is not None:
+            self.on_step(f"step {self.position + 1}/{len(self.steps)} done: {self._done or self.step.what}")
+        self._done = None
         self.position += 1
         self.started_at = None
         self.polled_since = None

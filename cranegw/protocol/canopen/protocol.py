@@ -379,7 +379,10 @@ class CanopenProtocol(DriveProtocol):
 
     def _begin_boot(self, node: _Node, reset: bool) -> None:
         co_cfg = self.cfg.canopen
-        node.boot = NodeBoot(self._steps(node, reset), co_cfg.sdo_timeout_s, node.boot_timeout_s, node.boot_retries)
+        label, node_id = node.spec.label, node.spec.node_id
+        node.boot = NodeBoot(self._steps(node, reset), co_cfg.sdo_timeout_s, node.boot_timeout_s, node.boot_retries,
+                             lambda text: self._note(self._now, f"{label}: boot {text}", {"node": node_id,
+                                                                                          "boot": "step"}))
         node.position.reset()
         node.started = node.operational = node.checking = False
         node.seen.clear()
@@ -568,6 +571,7 @@ class CanopenProtocol(DriveProtocol):
     # ---- the tick -----------------------------------------------------------------------------------
 
     def supervise(self, now: float) -> list[ProtocolFault | Rejection]:
+        self._now = now
         found, self._pending = self._pending, []
         for node in self.nodes.values():
             if node.boot is not None and not node.boot.done:
@@ -804,8 +808,10 @@ class CanopenProtocol(DriveProtocol):
             if node.last_emcy is not None:
                 info["last_emcy"] = f"0x{node.last_emcy[0]:04X} {co.error_text(node.last_emcy[0])}"
             nodes[str(node.spec.node_id)] = info
-        pending = [d.node.spec.label for d in self.drives.values() if d.reset_since is not None]
-        return {"canopen": nodes, "fault_reset_pending": pending}
+        return {"canopen": nodes, "fault_reset_pending": self.resets_pending()}
+
+    def resets_pending(self) -> list[str]:
+        return [d.node.spec.label for d in self.drives.values() if d.reset_since is not None]
 
     def describe(self, arbitration_id: int, data: bytes) -> dict[str, Any] | None:
         return describe_frame(self, arbitration_id, data)
