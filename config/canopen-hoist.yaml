@@ -32,7 +32,8 @@ canopen:
   heartbeat_ms: 50           # every node's 0x1017; a heartbeat missing for 75 ms faults
   pdo_setup: configure       # or check: the maps were set with the drives' own tools
   sdo_timeout_s: 0.1
-  boot_timeout_s: 2.0
+  boot_timeout_s: 10.0
+  boot_retries: 2
   state_timeout_s: 0.5
   tpdo_missing_fault_after: 1
   trolley_drive:
