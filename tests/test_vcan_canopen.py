@@ -167,3 +167,50 @@ def test_the_kernel_broadcast_manager_sends_sync_at_the_period_and_the_tick_foll
     intervals = [b - a for a, b in itertools.pairwise(stamps)]
     assert statistics.median(intervals) == pytest.approx(PERIOD_S, rel=0.1)
     assert last - first > 0.5 * 5.0 / PERIOD_S          # the gateway ticks on the SYNCs (a slow VM misses some)
+
+
+def test_the_independent_slaves_boot_enable_and_move_over_vcan(tmp_path):
+    """`devtools.canopen_slaves` (written from the profiles, not from sim_drive) in its "market" variant: TPDO
+    COB-IDs with bit 30 held and a write without it refused, SDO answers padded to 4 bytes, a drive slow to
+    take its mode, a fixed two-axis inclinometer map, a U32 encoder 8 µm short of its zero."""
+    base = tmp_path / "base.yaml"
+    # the slaves' clocks are the SYNCs counted (lockstep): a heartbeat time that is a whole number of periods
+    base.write_text(VM_CONFIG + "canopen:\n  heartbeat_ms: 60\n")
+    out, sock, log_dir = tmp_path / "slaves", tmp_path / "gw.sock", tmp_path / "logs"
+    out.mkdir()
+    dump = Candump()
+    slaves = subprocess.Popen([sys.executable, "-m", "devtools.canopen_slaves", "--bus", BUS, "--variant", "market",
+                               "--write-config", str(out), "--config", str(base)], cwd=ROOT, stderr=subprocess.PIPE,
+                              text=True)
+    deadline = time.monotonic() + START_TIMEOUT_S
+    while not (out / "crane.yaml").exists() and time.monotonic() < deadline and slaves.poll() is None:
+        time.sleep(0.2)
+    daemon = subprocess.Popen([sys.executable, "-m", "cranegw", "run", "--bus", BUS, "--tick-source", "lockstep",
+                               "--config", str(out / "crane.yaml"), "--socket", str(sock), "--log-dir", str(log_dir)],
+                              cwd=ROOT, stderr=subprocess.PIPE, text=True)
+    try:
+        while (enable := _cli(sock, "enable")).returncode != 0 and time.monotonic() < deadline:
+            time.sleep(0.5)
+        assert enable.returncode == 0, enable.stdout + enable.stderr
+        status = json.loads(_cli(sock, "status", "--json").stdout)
+        assert abs(status["trolley_position_m"] + 8e-6) < 2e-6          # below the encoder's zero, not 4294 m
+        move = _cli(sock, "move", "0.3", "--wait", "--timeout", str(MOVE_TIMEOUT_S), timeout=MOVE_TIMEOUT_S + 30)
+        assert move.returncode == 0, move.stdout + move.stderr
+        status = json.loads(_cli(sock, "status", "--json").stdout)
+        assert status["state"] == "HOLDING" and set(status["canopen"]) == {"10", "11", "12"}
+        assert abs(status["trolley_position_m"] - 0.3) < 1e-3
+        daemon.send_signal(signal.SIGTERM)
+        assert daemon.wait(120) == 0
+    finally:
+        _finish(("daemon", daemon), ("slaves", slaves))
+        dump.stop()
+    seen = {(ident, data) for _, ident, data in dump.frames()}
+    for node in ("A", "B", "C"):
+        assert ("000", f"820{node}") in seen and ("000", f"010{node}") in seen
+        assert (f"70{node}", "00") in seen and (f"70{node}", "05") in seen
+    ids = {ident for ident, _ in seen}
+    assert {"18A", "28A", "18B", "18C", "20A"} <= ids
+    assert not ids & {"38A", "48A", "28B"}                 # the unused default TPDOs, disabled at boot
+    replay = subprocess.run([sys.executable, "-m", "cranegw", "replay", str(log_dir), "--rerun"], cwd=ROOT,
+                            capture_output=True, text=True, timeout=300)
+    assert replay.returncode == 0, replay.stdout + replay.stderr

@@ -61,6 +61,10 @@ VARIANTS: dict[str, Variant] = {
     # finding 8: a drive in local control until switched to remote; a drive that needs bit 7 held for 30 ms
     # to reset a fault
     "local_control": Variant(drive=DriveQuirks(local=True)),
+    # several at once, as a set bought from three vendors would be (the vcan test's set)
+    "market": Variant(drive=DriveQuirks(rtr="held", sdo_pad=True, mode_delay_s=0.05, reset_hold_s=0.03),
+                      encoder=Quirks(rtr="refused"), sensor=InclinometerQuirks(fixed_map=True, sdo_pad=True),
+                      start_m=-8e-6, config={"trolley_drive.fault_reset_hold_s": 0.04}),
     "reset_held": Variant(drive=DriveQuirks(reset_hold_s=0.03), config={"trolley_drive.fault_reset_hold_s": 0.04}),
 }
 
@@ -125,12 +129,13 @@ def write_eds(directory: Path, crane: SlaveCrane) -> dict[str, Path]:
     return out
 
 
-def slave_config(directory: Path, variant: Variant, base: Config | None = None) -> Config:
-    """The gateway's config for these slaves (what an integrator writes from their EDS files and manuals)."""
+def slave_keys(directory: Path, variant: Variant, base: Config | None = None) -> dict[str, Any]:
+    """The `canopen.*` keys an integrator writes for these slaves, from their EDS files (written to `directory`)
+    and their manuals."""
     crane = SlaveCrane(base or Config(), variant)
     eds = write_eds(directory, crane)
     drive = crane.drive
-    keys = {"trolley_drive.node_id": DRIVE, "trolley_drive.eds": str(eds["trolley_drive"]),
+    return {"trolley_drive.node_id": DRIVE, "trolley_drive.eds": str(eds["trolley_drive"]),
             "trolley_drive.motor": "rotary", "trolley_drive.radius_m": drive.radius_m,
             "trolley_drive.gear_ratio": drive.gear_ratio, "trolley_drive.efficiency": drive.efficiency,
             "trolley_drive.increments_per_m": drive.increments_per_m,
@@ -138,7 +143,23 @@ def slave_config(directory: Path, variant: Variant, base: Config | None = None) 
             "trolley_encoder.increments_per_m": crane.encoder.increments_per_m,
             "swing_sensor.node_id": SENSOR, "swing_sensor.eds": str(eds["swing_sensor"]),
             "master_node_id": MASTER, **variant.config}
-    return with_overrides(base or Config(), protocol="canopen", canopen=keys)
+
+
+def slave_config(directory: Path, variant: Variant, base: Config | None = None) -> Config:
+    """The gateway's config for these slaves."""
+    return with_overrides(base or Config(), protocol="canopen", canopen=slave_keys(directory, variant, base))
+
+
+def nested(keys: dict[str, Any]) -> dict[str, Any]:
+    """Dotted keys (`trolley_drive.node_id`) as the nested sections of a YAML config."""
+    out: dict[str, Any] = {}
+    for key, value in keys.items():
+        *sections, name = key.split(".")
+        node = out
+        for section in sections:
+            node = node.setdefault(section, {})
+        node[name] = value
+    return out
 
 
 class SlaveRig(CanopenRecordingRig):
