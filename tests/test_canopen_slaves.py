@@ -9,9 +9,15 @@ from __future__ import annotations
 
 import math
 import struct
+import threading
+import time
+import uuid
 from pathlib import Path
 
+import can
+import canopen
 import pytest
+from canopen.profiles.p402 import BaseNode402
 
 from cranegw.config import Config, with_overrides
 from cranegw.gateway import GatewayState
@@ -19,8 +25,18 @@ from cranegw.protocol.canopen import objects as co
 from cranegw.protocol.canopen.nodes import NodeError, PositionCounter, crane_nodes
 from cranegw.protocol.canopen.protocol import CanopenProtocol
 from cranegw.protocol.canopen.sdo import SdoFailure, SdoRequest
-from devtools.canopen_slaves.crane import DRIVE, ENCODER, SENSOR, VARIANTS, SlaveRig, Variant, slave_config
+from devtools.canopen_slaves.crane import (
+    DRIVE,
+    ENCODER,
+    SENSOR,
+    VARIANTS,
+    SlaveCrane,
+    SlaveRig,
+    Variant,
+    slave_config,
+)
 from devtools.canopen_slaves.devices import DriveQuirks
+from devtools.canopen_slaves.shell import serve
 
 INVALID, NO_RTR = 0x80000000, 0x40000000
 
@@ -303,3 +319,59 @@ def test_fault_reset_hold_keeps_bit_7_high_for_a_drive_that_needs_it(tmp_path):
     first = high.index(0x80)
     assert all(high[first:first + 8])                      # 40 ms at 5 ms
     assert rig.gw.status(rig.t)["state"] == "DISABLED" and rig.gw.fault is None
+
+
+# ---- python canopen's own master against the independent drive ---------------------------------------------
+
+def test_canopens_own_basenode402_maps_enables_and_moves_the_independent_drive_in_cst(tmp_path):
+    # the slaves' PDO rules and state machine checked by another master than ours: python canopen sets up
+    # the maps by SDO the CiA 301 way, its BaseNode402 enables the drive, SYNC and RPDO1 from its own tasks
+    cfg = slave_config(tmp_path / "eds", VARIANTS["plain"])
+    crane = SlaveCrane(cfg, VARIANTS["plain"])
+    channel = f"slaves-{uuid.uuid4().hex[:8]}"
+    stop = threading.Event()
+    with can.Bus(interface="virtual", channel=channel, receive_own_messages=False) as bus:
+        thread = threading.Thread(target=serve, args=(crane, bus, cfg.daemon.period_s, stop.is_set), daemon=True)
+        thread.start()
+        network = canopen.Network()
+        network.connect(interface="virtual", channel=channel, receive_own_messages=False)
+        try:
+            node = BaseNode402(DRIVE, cfg.canopen.trolley_drive.eds)
+            network.add_node(node)
+            node.nmt.send_command(0x80)
+            node.tpdo.read()
+            node.rpdo.read()
+            for pdo, objects in ((node.rpdo[1], (0x6040, 0x6071)), (node.tpdo[1], (0x6041, 0x6077))):
+                pdo.clear()
+                for index in objects:
+                    pdo.add_variable(index)
+                pdo.trans_type = 1
+                pdo.enabled = True
+            for k in (2, 3, 4):                              # the defaults not used, as an integrator disables them
+                node.rpdo[k].enabled = node.tpdo[k].enabled = False
+            node.rpdo.save()
+            node.tpdo.save()
+            assert crane.drive.od.get(0x1600, 2) == 0x60710010 and crane.drive.od.get(0x1A00, 0) == 2
+            node.setup_402_state_machine()
+            node.nmt.state = "OPERATIONAL"
+            network.sync.start(cfg.daemon.period_s)
+            node.rpdo[1].start(cfg.daemon.period_s)
+            node.state = "OPERATION ENABLED"
+            assert node.state == "OPERATION ENABLED"
+            node.op_mode = "CYCLIC SYNCHRONOUS TORQUE"
+            assert node.op_mode == "CYCLIC SYNCHRONOUS TORQUE"
+            x0 = crane.model.trolley_position
+            node.rpdo[1]["Target torque"].raw = 60          # 60 ‰ of 1 Nm through 10:1 at 90 % on 5 cm: 10.8 N
+            deadline = time.monotonic() + 10.0
+            while crane.model.trolley_position - x0 < 0.01 and time.monotonic() < deadline:
+                time.sleep(0.05)
+            assert crane.model.trolley_position - x0 >= 0.01, "the trolley did not move"
+            assert node.tpdo[1]["Torque actual value"].raw == 60
+            node.rpdo[1]["Target torque"].raw = 0
+            node.state = "SWITCH ON DISABLED"
+            assert crane.drive.force() == 0.0
+        finally:
+            network.sync.stop()
+            network.disconnect()
+            stop.set()
+            thread.join(5)

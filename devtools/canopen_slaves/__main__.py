@@ -19,6 +19,7 @@ import yaml
 
 from cranegw.config import Config, load_config
 from devtools.canopen_slaves.crane import VARIANTS, SlaveCrane, nested, slave_keys
+from devtools.canopen_slaves.shell import serve
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -42,19 +43,8 @@ def main(argv: list[str] | None = None) -> int:
     stopping = []
     signal.signal(signal.SIGTERM, lambda *_: stopping.append(True))
     with can.Bus(interface=interface, channel=channel, receive_own_messages=False) as bus:
-        def send(frames: list[tuple[int, bytes]]) -> None:
-            for arbitration_id, data in frames:
-                bus.send(can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False))
-
-        send(crane.output_frames(crane.t))                         # powered on: the boot-ups
         print(f"canopen_slaves: {args.variant} on {args.bus}, nodes 10 11 12", file=sys.stderr, flush=True)
-        while not stopping:
-            msg = bus.recv(timeout=0.2)
-            if msg is None or msg.is_error_frame or msg.is_extended_id:
-                continue
-            if crane.on_frame(crane.t, msg.arbitration_id, bytes(msg.data)):
-                crane.advance(cfg.daemon.period_s)
-            send(crane.output_frames(crane.t))
+        serve(crane, bus, cfg.daemon.period_s, lambda: bool(stopping))
     return 0
 
 

@@ -10,7 +10,7 @@ SYNC steps the process, the physics advance one period), so `SlaveRig` is that r
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -76,9 +76,10 @@ class SlaveCrane:
         self.period = cfg.daemon.period_s
         self.model = CraneModel(cfg.sim.plant(cfg.crane))
         self.model.trolley_position = variant.start_m
-        self.drive = Drive402(DRIVE, variant.drive)
-        self.encoder = Encoder406(ENCODER, variant.encoder, variant.encoder_signed, variant.encoder_zero_at_m)
-        self.sensor = Inclinometer410(SENSOR, variant.sensor)
+        # each crane its own copy of the quirks: a test switches some of them (local control) on its devices
+        self.drive = Drive402(DRIVE, replace(variant.drive))
+        self.encoder = Encoder406(ENCODER, replace(variant.encoder), variant.encoder_signed, variant.encoder_zero_at_m)
+        self.sensor = Inclinometer410(SENSOR, replace(variant.sensor))
         self.nodes: list[Slave] = [self.drive, self.encoder, self.sensor]
         self.t = 0.0
         self.force = 0.0
