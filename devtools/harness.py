@@ -341,6 +341,7 @@ class RunningDaemon:
         self.events: list[Event] = []
         self.audits: list[Event] = []
         self.daemon: Any = None
+        self.drive: Any = None                      # the simulated drive's shell (its `control` injects faults)
         self.server: ControlServer | None = None
         self.loop: asyncio.AbstractEventLoop | None = None
         self._started = threading.Event()
@@ -373,6 +374,7 @@ class RunningDaemon:
     async def _serve(self) -> None:
         crane = LocalCrane(self.cfg)
         self.daemon = crane.daemon
+        self.drive = crane.drive
         self.daemon.on_tick.append(self.ticks.append)
         self.daemon.on_event.append(self.events.append)
         if self.tick_source == "lockstep":

@@ -271,6 +271,30 @@ def test_cranegw_enable_returns_once_the_drive_confirmed_so_that_a_move_can_foll
         assert states[:3] == ["ENABLING", "HOLDING", "MOVING"]
 
 
+def test_cranegw_enable_while_the_nodes_boot_waits_and_says_why(tmp_path, capsys):
+    sock = tmp_path / "gw.sock"
+    with RunningDaemon(sock, CANOPEN, tick_source="lockstep") as daemon:
+        assert cranegw_main(["enable", "--socket", str(sock)]) == ExitCode.OK
+        assert daemon.state() == "HOLDING"
+        err = capsys.readouterr().err
+        assert "cranegw: waiting: cannot enable: node 1 (trolley drive) is booting (step " in err, err
+
+
+def test_cranegw_reset_returns_once_the_drive_confirmed_the_fault_reset(tmp_path, capsys):
+    sock = tmp_path / "gw.sock"
+    with RunningDaemon(sock, CANOPEN, tick_source="lockstep") as daemon:
+        assert cranegw_main(["enable", "--socket", str(sock)]) == ExitCode.OK
+        assert daemon.call(lambda: daemon.drive.control('{"fault": "emcy", "node": 1, "code": 8976}'))["ok"]
+        daemon.wait_until(lambda: daemon.daemon.gateway.state.value == "FAULT", 10.0, "the drive fault")
+        daemon.wait_until(lambda: daemon.daemon.gateway.protocol.drives[1].state == "FAULT", 10.0, "its statusword")
+        capsys.readouterr()
+        assert cranegw_main(["reset", "--socket", str(sock)]) == ExitCode.OK
+        out = capsys.readouterr().out
+        assert "fault reset sent to node 1 (trolley drive)" in out and \
+            "fault reset confirmed by node 1 (trolley drive)" in out, out
+        assert daemon.daemon.gateway.protocol.drives[1].state != "FAULT"
+
+
 # ---- the fault suite on the CANopen path, through the bus --------------------------------------------------
 
 async def _moving(p) -> None:

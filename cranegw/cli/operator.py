@@ -18,6 +18,8 @@ from cranegw.control.client import ControlClient, NoDaemon, default_socket
 from cranegw.control.commands import COMMANDS, TargetError, finite_metres, move_target
 
 WAIT_POLL_S = 0.05
+BOOT_WAIT_S = 60.0        # a node's boot: its boot-up may take seconds (canopen.<node>.boot_timeout_s)
+BOOT_POLL_S = 0.5
 ENABLE_WAIT_S = 10.0      # the drive's own step timeouts (canopen.state_timeout_s, 0.5 s) fault well before
 WATCH_REFRESH_S = 0.25
 
@@ -167,22 +169,36 @@ def _cmd_move(args: argparse.Namespace) -> int:
 def _cmd_simple(args: argparse.Namespace) -> int:
     with _connect(args) as client:
         reply = client.request(args.command)
+        if args.command == "enable":
+            reply = wait_booted(client, reply)
         code = _report(reply, sys.stdout)
         if args.command == "enable" and code == ExitCode.OK:
             return wait_enabled(client, sys.stdout)
-        if args.command == "reset" and code == ExitCode.OK:
-            return wait_reset(client, sys.stdout)
+        if args.command == "reset" and code == ExitCode.OK and reply.get("fault_reset_pending"):
+            return wait_reset(client, reply["fault_reset_pending"], sys.stdout)
         return code
 
 
-def wait_reset(client: ControlClient, out: TextIO) -> int:
-    """While a drive has a fault reset to confirm (CiA 402: its statusword leaving Fault), wait, so that `reset`
-    answers once the drive has confirmed, or says that it did not."""
+def wait_booted(client: ControlClient, reply: dict[str, Any]) -> dict[str, Any]:
+    """While enabling is refused only because a node is still booting, say why and ask again (up to
+    BOOT_WAIT_S): a slow or late node is booted when its boot-up comes."""
+    deadline = time.monotonic() + BOOT_WAIT_S
+    said = None
+    while not reply["ok"] and reply.get("booting") and time.monotonic() < deadline:
+        if reply.get("error") != said:
+            said = reply.get("error")
+            print(f"cranegw: waiting: {said}", file=sys.stderr)
+        time.sleep(BOOT_POLL_S)
+        reply = client.request("enable")
+    return reply
+
+
+def wait_reset(client: ControlClient, pending: list[str], out: TextIO) -> int:
+    """While the drives a fault reset went to have not confirmed it (CiA 402: the statusword leaving Fault),
+    wait, so that `reset` answers once they have, or says that they did not."""
     deadline = time.monotonic() + ENABLE_WAIT_S
-    pending: list = []
     while (status := client.request("status")).get("fault_reset_pending") and status.get("state") != "FAULT" and \
             time.monotonic() < deadline:
-        pending = status["fault_reset_pending"]
         time.sleep(WAIT_POLL_S)
     if status.get("state") == "FAULT":
         print(f"cranegw: the fault reset was not confirmed: {status.get('fault')}", file=sys.stderr)
@@ -190,8 +206,7 @@ def wait_reset(client: ControlClient, out: TextIO) -> int:
     if status.get("fault_reset_pending"):
         print(f"cranegw: no confirmation of the fault reset within {ENABLE_WAIT_S:g} s", file=sys.stderr)
         return ExitCode.TIMEOUT
-    if pending:
-        print(f"fault reset confirmed by {', '.join(pending)}", file=out)
+    print(f"fault reset confirmed by {', '.join(pending)}", file=out)
     return ExitCode.OK
 
 

@@ -280,7 +280,7 @@ class Gateway:
             return Reply(True, f"already {self.state.value}")
         gaps = self.protocol.not_ready() or missing(self.inputs, now)
         if gaps:
-            return Reply(False, f"cannot enable: {gaps}")
+            return Reply(False, f"cannot enable: {gaps}", {"booting": True} if self.protocol.booting() else {})
         self._hold_here(self._law_time(now))
         if self.protocol.enable_handshake:
             self._set_state(now, GatewayState.ENABLING)
@@ -319,7 +319,7 @@ class Gateway:
         pending = self.protocol.resets_pending()
         if pending:
             return Reply(True, f"fault reset sent to {', '.join(pending)} (cleared once confirmed: {cleared}); "
-                               "DISABLED")
+                               "DISABLED", {"fault_reset_pending": pending})
         return Reply(True, f"cleared: {cleared}; DISABLED")
 
     def _on_status(self, now: float) -> Reply:

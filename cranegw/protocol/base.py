@@ -174,6 +174,10 @@ class DriveProtocol(ABC):
         """Why the drives cannot be enabled now ("" when they can), e.g. a boot still running."""
         return ""
 
+    def booting(self) -> bool:
+        """A node is still being brought up (`not_ready` says which and how far): enabling can wait for it."""
+        return False
+
     def resets_pending(self) -> list[str]:
         """The drives whose fault reset (after the operator's `reset`) they have not confirmed yet."""
         return []

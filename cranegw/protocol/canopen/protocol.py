@@ -773,6 +773,9 @@ class CanopenProtocol(DriveProtocol):
                        "is 0): switch it to remote (bus) control at the drive"
         return ""
 
+    def booting(self) -> bool:
+        return any(node.boot is not None and node.boot.failure is None for node in self.nodes.values())
+
     def lockstep_ready(self) -> bool:
         for node in self.nodes.values():
             boot = node.boot
