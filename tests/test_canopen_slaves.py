@@ -7,8 +7,12 @@ here, and the master boots, enables and moves on every variant.
 
 from __future__ import annotations
 
+import json
 import math
+import signal
 import struct
+import subprocess
+import sys
 import threading
 import time
 import uuid
@@ -21,6 +25,7 @@ from canopen.profiles.p402 import BaseNode402
 
 from cranegw.config import Config, with_overrides
 from cranegw.gateway import GatewayState
+from cranegw.io.hub import running_hub
 from cranegw.protocol.canopen import objects as co
 from cranegw.protocol.canopen.nodes import NodeError, PositionCounter, crane_nodes
 from cranegw.protocol.canopen.protocol import CanopenProtocol
@@ -38,6 +43,7 @@ from devtools.canopen_slaves.crane import (
 from devtools.canopen_slaves.devices import DriveQuirks
 from devtools.canopen_slaves.shell import serve
 
+ROOT = Path(__file__).resolve().parents[1]
 INVALID, NO_RTR = 0x80000000, 0x40000000
 
 
@@ -375,3 +381,57 @@ def test_canopens_own_basenode402_maps_enables_and_moves_the_independent_drive_i
             network.disconnect()
             stop.set()
             thread.join(5)
+
+
+# ---- the installed daemon against the slaves, as processes ----------------------------------------------------
+
+@pytest.mark.slow
+def test_cranegw_run_boots_enables_and_moves_the_market_slaves_over_the_hub(tmp_path):
+    """`cranegw run` (the installed entry point) and `python -m devtools.canopen_slaves` as processes on a
+    cranegw-hub, lockstep on the gateway's SYNC; the log reruns bit for bit."""
+    bin_dir = Path(sys.executable).parent
+    base, out, sock, logs = tmp_path / "base.yaml", tmp_path / "slaves", tmp_path / "gw.sock", tmp_path / "logs"
+    # the slaves' clocks are the SYNCs counted: a heartbeat time that is a whole number of periods
+    base.write_text("daemon:\n  period_s: 0.01\ncanopen:\n  heartbeat_ms: 50\n")
+    out.mkdir()
+
+    def cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+        return subprocess.run([str(bin_dir / "cranegw"), *args, "--socket", str(sock)], capture_output=True,
+                              text=True, timeout=timeout)
+
+    with running_hub() as channel:
+        bus = f"remote:{channel}"
+        slaves = subprocess.Popen([sys.executable, "-m", "devtools.canopen_slaves", "--bus", bus, "--variant",
+                                   "market", "--write-config", str(out), "--config", str(base)], cwd=ROOT,
+                                  stderr=subprocess.PIPE, text=True)
+        daemon = None
+        try:
+            deadline = time.monotonic() + 60
+            while not (out / "crane.yaml").exists():
+                assert time.monotonic() < deadline and slaves.poll() is None, slaves.stderr.read()
+                time.sleep(0.1)
+            daemon = subprocess.Popen([str(bin_dir / "cranegw"), "run", "--bus", bus, "--tick-source", "lockstep",
+                                       "--config", str(out / "crane.yaml"), "--socket", str(sock), "--log-dir",
+                                       str(logs)], stderr=subprocess.PIPE, text=True)
+            while not sock.exists():
+                assert time.monotonic() < deadline and daemon.poll() is None, daemon.stderr.read()
+                time.sleep(0.1)
+            enable = cli("enable", timeout=90)
+            assert enable.returncode == 0, enable.stdout + enable.stderr
+            status = json.loads(cli("status", "--json").stdout)
+            assert status["trolley_position_m"] == pytest.approx(-8e-6, abs=2e-6)
+            move = cli("move", "0.3", "--wait", "--timeout", "120", timeout=150)
+            assert move.returncode == 0, move.stdout + move.stderr
+            status = json.loads(cli("status", "--json").stdout)
+            assert status["state"] == "HOLDING" and set(status["canopen"]) == {"10", "11", "12"}
+            assert status["trolley_position_m"] == pytest.approx(0.3, abs=1e-3)
+            daemon.send_signal(signal.SIGTERM)
+            assert daemon.wait(60) == 0
+        finally:
+            for proc in (daemon, slaves):
+                if proc is not None and proc.poll() is None:
+                    proc.terminate()
+                    proc.wait(30)
+    rerun = subprocess.run([str(bin_dir / "cranegw"), "replay", str(logs), "--rerun"], capture_output=True, text=True,
+                           timeout=300)
+    assert rerun.returncode == 0 and "0 differ" in rerun.stdout, rerun.stdout + rerun.stderr
