@@ -24,6 +24,7 @@ import pytest
 from canopen.profiles.p402 import BaseNode402
 
 from cranegw.config import Config, with_overrides
+from cranegw.daemon.metrics import PlantMetrics
 from cranegw.gateway import GatewayState
 from cranegw.io.hub import running_hub
 from cranegw.protocol.canopen import objects as co
@@ -273,7 +274,10 @@ def test_a_drive_in_local_control_is_not_enabled_and_going_local_faults(tmp_path
 
 
 def test_a_drive_warning_is_logged_and_counted_without_a_fault(tmp_path):
-    rig = _rig(tmp_path).enabled()
+    rig = _rig(tmp_path)
+    metrics = PlantMetrics(rig.gw, "crane7")
+    metrics.attach(rig)
+    rig.enabled()
     rig.drive.drive.set_warning(True)
     rig.step(3)
     rig.drive.drive.set_warning(False)
@@ -282,6 +286,7 @@ def test_a_drive_warning_is_logged_and_counted_without_a_fault(tmp_path):
     assert [e.data["warning"] for e in events] == [True, False]
     assert events[0].message.startswith("node 10 (trolley drive): warning (statusword 0x02B7 bit 7")
     assert rig.gw.status(rig.t)["canopen"][str(DRIVE)]["warnings"] == 1
+    assert metrics.registry.get_sample_value("cranegw_drive_warnings_total", {"instance": "crane7", "node": "10"}) == 1
     assert rig.state is GatewayState.HOLDING
 
 

@@ -312,8 +312,7 @@ class CanopenProtocol(DriveProtocol):
     @staticmethod
     def _write(spec: NodeSpec, index: int, subindex: int, value: int) -> Step:
         variable = spec.variable(index, subindex)
-        return Step(SDO, f"write 0x{index:04X}:{subindex:02X} = {value}",
-                    request=lambda: SdoRequest(variable, value))
+        return Step(SDO, SdoRequest(variable, value).describe(), request=lambda: SdoRequest(variable, value))
 
     def _pdo_steps(self, spec: NodeSpec, pdo: Pdo, configure: bool) -> list[Step]:
         """Configure (or only check) one PDO. Its COB-ID keeps the device's bit 30 (RTR not allowed, which many
