@@ -157,7 +157,7 @@ class NodeSpec:
                 if index in used or index not in self.od:
                     continue
                 obj = self.od[index]
-                if isinstance(obj, (ODRecord, ODArray)) and 1 in obj and obj[1].access_type in ("rw", "wo"):
+                if isinstance(obj, (ODRecord, ODArray)) and 1 in obj and "w" in obj[1].access_type:
                     out.append(index)
         return tuple(out)
 

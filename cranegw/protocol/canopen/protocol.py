@@ -25,8 +25,10 @@ quick-stops every drive with zero torque, and the hoist's with zero speed or its
 
 Faults of its own (ProtocolFault, each naming the node): a failed boot (SDO abort, timeout, wrong device
 type, PDO map that does not match), an EMCY, a boot-up message or another NMT state in a heartbeat after
-the node was started, a TPDO missing after SYNC, a CiA 402 step not confirmed by the statusword in time,
-a foreign frame with one of the gateway's own identifiers.
+the node was started, a TPDO missing after SYNC, a CiA 402 step not confirmed by the statusword in time, a
+drive in local control (statusword bit 9 clear) while enabling or enabled, a foreign frame with one of the
+gateway's own identifiers. Not faults: a node whose boot-up does not come (reset again, then awaited:
+`enable` says why), a drive's warning (statusword bit 7: a protocol event).
 """
 
 from __future__ import annotations
@@ -71,7 +73,6 @@ from cranegw.protocol.canopen.nodes import (
     crane_nodes,
     interpolation_period,
 )
-from cranegw.protocol.canopen.objects import ENCODER_POSITION, POSITION_ACTUAL
 from cranegw.protocol.canopen.sdo import SdoFailure, SdoRequest
 
 OE, SOD, QSA, FAULT = "OPERATION ENABLED", "SWITCH ON DISABLED", "QUICK STOP ACTIVE", "FAULT"
@@ -93,7 +94,7 @@ class _Node:
             cfg.canopen.boot_timeout_s
         self.boot_retries = section.boot_retries if section.boot_retries is not None else cfg.canopen.boot_retries
         # the position object (encoder 0x6004, drive 0x6064) at its EDS width, followed across its wrap
-        position = spec.variable(ENCODER_POSITION if spec.role == "encoder" else POSITION_ACTUAL) \
+        position = spec.variable(co.ENCODER_POSITION if spec.role == "encoder" else co.POSITION_ACTUAL) \
             if spec.role in ("encoder", "drive") else None
         self.position = PositionCounter(len(position) if position is not None else 32,
                                         position is not None and position.data_type in (0x02, 0x03, 0x04, 0x15))
@@ -440,15 +441,15 @@ class CanopenProtocol(DriveProtocol):
         spec = node.spec
         role = spec.role
         if role == "encoder":
-            position = node.offset_m + node.position.update(values[pdo.position(ENCODER_POSITION)]) / node.per_m
+            position = node.offset_m + node.position.update(values[pdo.position(co.ENCODER_POSITION)]) / node.per_m
             return Sample(spec.inputs["position"], {"position_m": position}, None, "ok")
         if role == "inclinometer":      # 0x6010 θ, and on two axes 0x6020 θy
             slopes = (values[pdo.position(index)] for index in self._slopes)
             return Sample("swing", dict(zip(self._swing_keys, (math.radians(v * node.step_deg) for v in slopes),
-                                            strict=False)), None, "ok")
+                                            strict=True)), None, "ok")
         drive = self.drives[spec.node_id]
         if pdo.number == 2:
-            counts = node.position.update(values[pdo.position(POSITION_ACTUAL)])
+            counts = node.position.update(values[pdo.position(co.POSITION_ACTUAL)])
             drive.position_m = node.offset_m + counts / node.per_m
             drive.velocity_m_s = values[pdo.position(co.VELOCITY_ACTUAL)] / node.per_m
             if "rope" in spec.inputs:
