@@ -39,13 +39,6 @@ class Entry:
     def decode(self, data: bytes) -> int:
         return struct.unpack(FORMATS[self.data_type], data)[0]
 
-    def fits(self, value: int) -> bool:
-        try:
-            struct.pack(FORMATS[self.data_type], value)
-        except struct.error:
-            return False
-        return True
-
 
 @dataclass
 class Dictionary:
