@@ -192,11 +192,11 @@ def test_the_independent_slaves_boot_enable_and_move_over_vcan(tmp_path):
         while (enable := _cli(sock, "enable")).returncode != 0 and time.monotonic() < deadline:
             time.sleep(0.5)
         assert enable.returncode == 0, enable.stdout + enable.stderr
-        status = json.loads(_cli(sock, "status", "--json").stdout)
+        status = json.loads(_cli(sock, "status", "--json", timeout=START_TIMEOUT_S).stdout)
         assert abs(status["trolley_position_m"] + 8e-6) < 2e-6          # below the encoder's zero, not 4294 m
         move = _cli(sock, "move", "0.3", "--wait", "--timeout", str(MOVE_TIMEOUT_S), timeout=MOVE_TIMEOUT_S + 30)
         assert move.returncode == 0, move.stdout + move.stderr
-        status = json.loads(_cli(sock, "status", "--json").stdout)
+        status = json.loads(_cli(sock, "status", "--json", timeout=START_TIMEOUT_S).stdout)
         assert status["state"] == "HOLDING" and set(status["canopen"]) == {"10", "11", "12"}
         assert abs(status["trolley_position_m"] - 0.3) < 1e-3
         daemon.send_signal(signal.SIGTERM)
