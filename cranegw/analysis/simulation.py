@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from cranegw.config import Config, axis_crane, axis_names, axis_sensors, carriage_mass_kg, field_name
+from cranegw.control.commands import MoveRefused, travel_problem
 from cranegw.core.hoist import rope_estimate, rope_target_problem
 from cranegw.core.law import ControlLaw
 from cranegw.core.metrics import MoveMetrics, PlanarMetrics, SettleRule, move_metrics, planar_metrics
@@ -72,10 +74,16 @@ class SimulationResult:
     kinematic: bool
 
 
+def _require_finite(t: float, what: str, values: Sequence[float]) -> None:
+    """Stop a run whose control law has diverged, before the crane model is fed a non-finite value."""
+    if not all(math.isfinite(v) for v in values):
+        raise RuntimeError(f"the control law diverged at t = {t:.3f} s: {what} {', '.join(map(repr, values))}")
+
+
 def trace_metrics(trace: Trace, cfg: Config, targets: tuple[float, ...]) -> MoveMetrics | PlanarMetrics:
     """The Table-I indices of the trace: `move_metrics` for one axis, `planar_metrics` for two; with a hoist,
     the rope's range too."""
-    rule = SettleRule.from_config(cfg.planner)
+    rule = SettleRule.from_config(cfg)
     t = trace.array("time_s")
     series = [tuple(trace.array(field_name(axis, c)) for c in ("trolley_position_m", "swing_angle_rad", "force_n"))
               for axis in trace.axes]
@@ -126,6 +134,7 @@ def simulate_closed_loop(cfg: Config, targets: tuple[float, ...], duration_s: fl
         if hoisting:
             model.hoist.command(t, law.hoist_command)
         forces = tuple(c.force for c in commands)
+        _require_finite(t, f"the {law.planner.kind} planner and the PD gave the force(s)", forces)
         if gust_t is not None and t <= gust_t < t + period:
             model.apply(forces, gust_t - t) if gust_t > t else None
             model.impulse(*gust)
@@ -173,6 +182,7 @@ def simulate_kinematic(cfg: Config, targets: tuple[float, ...], duration_s: floa
             if rope is not None:
                 rope.plan.update(t)
             (sp,) = planner.step(t, (pendulum.swing_angle,), (pendulum.swing_rate,), (velocity,))
+            _require_finite(t, f"the {planner.kind} planner gave the acceleration", (sp.acceleration,))
             velocity = sp.velocity
             force = pendulum.implied_force(sp.velocity, sp.acceleration, motion(t) if motion else None)
             trace.append(t, [(sp.position, sp.position, sp.reference_position, pendulum.swing_angle, sp.swing_angle,
@@ -192,6 +202,7 @@ def simulate_kinematic(cfg: Config, targets: tuple[float, ...], duration_s: floa
                 rope.plan.update(t)
             angles = (pendulum3.swing_angle_x, pendulum3.swing_angle_y)
             sps = planner.step(t, angles, (pendulum3.swing_rate_x, pendulum3.swing_rate_y), velocities)
+            _require_finite(t, f"the {planner.kind} planner gave the accelerations", [sp.acceleration for sp in sps])
             velocities = tuple(sp.velocity for sp in sps)
             forces = pendulum3.implied_forces(velocities, tuple(sp.acceleration for sp in sps),
                                               motion(t) if motion else None)
@@ -207,16 +218,17 @@ def simulate(cfg: Config, targets: float | tuple[float, ...], duration_s: float,
              planner_rope: bool = True) -> SimulationResult:
     """Move the configured crane to `targets` (m: a number for one axis, one per axis otherwise); closed loop,
     `retarget` (time s, targets) changes them mid-move; `hoist`: the rope targets of the same move (m: one,
-    or two for lift-travel-lower); `planner_rope` False: the constant-l planner."""
+    or two for lift-travel-lower); `planner_rope` False: the constant-l planner. A move the gateway would
+    refuse (outside the travel or hoist limits) raises `MoveRefused`."""
     targets = (targets,) if isinstance(targets, (int, float)) else tuple(targets)
     if len(targets) != len(axis_names(cfg)):
         raise ValueError(f"{len(targets)} target(s) for the axes {', '.join(axis_names(cfg))}")
     if not (all(math.isfinite(x) for x in targets) and math.isfinite(duration_s)) or duration_s <= 0:
         raise ValueError(f"targets and duration must be finite, duration positive: {targets!r}, {duration_s!r}")
-    if hoist:
-        problem = rope_target_problem(cfg, hoist)
-        if problem:
-            raise ValueError(problem)
+    # refused as the gateway refuses the move
+    problem = travel_problem(cfg, targets) or (rope_target_problem(cfg, hoist) if hoist else None)
+    if problem:
+        raise MoveRefused(problem)
     if kinematic:
         if retarget is not None:
             raise ValueError("a retarget mid-move is simulated in closed loop only")

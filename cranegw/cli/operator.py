@@ -114,11 +114,25 @@ def format_status(status: dict[str, Any]) -> str:
         f"{_fmt(ticks.get('lateness_max_ms'), '.3f', ' ms')} over the run",
         f"frames     rejected {status.get('frames_rejected', '—')}",
     ]
+    if "log" in status:
+        lines.append(f"log        {_log_line(status['log'])}")
     for node_id, node in (status.get("canopen") or {}).items():
         drive = f", {node['cia402']}" if node.get("cia402") else ""
         boot = "" if node.get("boot") == "done" else f", boot {node.get('boot')}"
         lines.append(f"node {node_id:>3}   {node.get('name')}: {node.get('nmt') or '—'}{drive}{boot}")
     return "\n".join(lines)
+
+
+def _log_line(log: dict[str, Any]) -> str:
+    """The MCAP log: the file being written, or why logging stopped and what it lost; past outages."""
+    if log["writing"]:
+        line = f"writing {log.get('file') or '—'}"
+    else:
+        line = (f"STOPPED {log['stopped_s']:.1f} s ago: {log['reason']}; {log['lost']} messages lost so far, "
+                f"next retry in {log['next_retry_s']:.1f} s")
+    if log.get("outages"):
+        line += f" ({log['outages']} outages, {log['lost_total']} messages lost in all)"
+    return line
 
 
 def _report(reply: dict[str, Any], out: TextIO) -> int:
@@ -248,22 +262,29 @@ def _cmd_status(args: argparse.Namespace) -> int:
 
 
 def _cmd_config_check(args: argparse.Namespace) -> int:
+    """Problems (exit 2) and warnings (printed; exit 0 if there are no problems)."""
     from cranegw.config import ConfigError, load_config
+    from cranegw.control.server import resolve_group
+    from cranegw.core.physics import model_range_problems
     from cranegw.core.planner import make_planner
     from cranegw.protocol import protocol_class
 
+    warnings: list[str] = []
     try:
         cfg = load_config(args.file)
     except ConfigError as exc:
         problems = exc.problems
     else:
         problems = [f"{args.file}: {p}" for p in protocol_class(cfg.protocol).config_problems(cfg)]
-        try:
-            make_planner(cfg)  # a min-time jerk profile that does not end at rest at its move
-        except ValueError as exc:
-            problems.append(f"{args.file}: {exc}")
-    for problem in problems:
-        print(problem)
+        for check in (lambda: make_planner(cfg),     # a min-time jerk profile that does not end at rest at its move
+                      lambda: resolve_group(cfg.daemon.socket_group)):   # as `run` resolves it
+            try:
+                check()
+            except ValueError as exc:
+                problems.append(f"{args.file}: {exc}")
+        warnings = [f"{args.file}: warning: {w}" for w in model_range_problems(cfg)]
+    for line in problems + warnings:
+        print(line)
     return ExitCode.USAGE if problems else ExitCode.OK
 
 

@@ -30,7 +30,7 @@ from cranegw.protocol.base import POSITION, SWING, Frame
 log = logging.getLogger("cranegw")
 
 # the events after which the line `systemctl status` shows has changed
-STATUS_EVENTS = frozenset({"state", "fault", "target", "sensor"})
+STATUS_EVENTS = frozenset({"state", "fault", "target", "sensor", "log"})
 
 
 def service_status(gateway: Gateway) -> str:
@@ -70,6 +70,9 @@ class GatewayDaemon:
         self.on_frame: list[Callable[[float, can.Message, str], None]] = []
         # lockstep only: a simulation waits for these (e.g. a log writer's backlog) instead of dropping
         self.backpressure: list[Callable[[], bool]] = []
+        # the shells' own parts of the status reply (the log's health), and their events (`shell_event`)
+        self.status_sections: dict[str, Callable[[], dict[str, Any]]] = {}
+        self._shell_events: list[Event] = []
         self.port: BusPort | None = None
         self._stopping = asyncio.Event()
         self._ready_sent = False
@@ -89,8 +92,14 @@ class GatewayDaemon:
         reply = self.gateway.request(self.now(), command, target).as_dict()
         if command == "status":
             reply["tick_stats"] = self.stats.summary()
+            for name, section in self.status_sections.items():
+                reply[name] = section()
         self._flush_events()
         return reply
+
+    def shell_event(self, event: Event) -> None:
+        """An event of the daemon's shell (the log stopped or resumed): to the hooks with the gateway's."""
+        self._shell_events.append(event)
 
     def stop(self) -> None:
         self._stopping.set()
@@ -215,19 +224,30 @@ class GatewayDaemon:
 
     def _flush_events(self) -> None:
         changed = False
-        for event in self.gateway.drain_events():
+        events = self.gateway.drain_events()
+        if self._shell_events:
+            events, self._shell_events = [*events, *self._shell_events], []
+        for event in events:
             log.log(logging.getLevelName(event_level(event)), "%s: %s", event.kind, event.message)
             changed = changed or event.kind in STATUS_EVENTS
             for hook in self.on_event:
                 hook(event)
         if changed and self._ready_sent:
-            sdnotify.status(service_status(self.gateway))
+            sdnotify.status(self._status_line())
+
+    def _status_line(self) -> str:
+        """`service_status`, and while the log is not written, that logging stopped and why."""
+        line = service_status(self.gateway)
+        log_section = self.status_sections.get("log")
+        if log_section is not None and not (health := log_section())["writing"]:
+            line += f"; logging stopped: {health['reason']}"
+        return line
 
     def _service_notify(self) -> None:
         if not self._ready_sent and self.gateway.ready():
             self._ready_sent = True
             sdnotify.ready()
-            sdnotify.status(service_status(self.gateway))
+            sdnotify.status(self._status_line())
         if self._watchdog_interval:
             wall = time.monotonic()
             if wall - self._last_watchdog >= self._watchdog_interval / 2:
