@@ -273,7 +273,8 @@ def test_cranegw_enable_returns_once_the_drive_confirmed_so_that_a_move_can_foll
 
 def test_cranegw_enable_while_the_nodes_boot_waits_and_says_why(tmp_path, capsys):
     sock = tmp_path / "gw.sock"
-    with RunningDaemon(sock, CANOPEN, tick_source="lockstep") as daemon:
+    # lockstep at a fifth of real time: the boot (0.28 s) lasts long enough for enable to find it running
+    with RunningDaemon(sock, CANOPEN, tick_source="lockstep", lockstep_speed=0.2) as daemon:
         assert cranegw_main(["enable", "--socket", str(sock)]) == ExitCode.OK
         assert daemon.state() == "HOLDING"
         err = capsys.readouterr().err
