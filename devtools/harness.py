@@ -51,7 +51,7 @@ class CoreRig:
         if planner is not None:
             self.cfg = with_overrides(self.cfg, planner={"kind": planner})
         self.gw = Gateway(self.cfg)
-        self.drive = simulated_drive(self.cfg)
+        self.drive = self.simulated()
         self.faults = FaultInjector(self.drive.fault_targets())
         self.period = self.cfg.daemon.period_s
         self.t0 = t0                 # the gateway's monotonic clock starts anywhere
@@ -67,6 +67,10 @@ class CoreRig:
         self.shell_events: list[Event] = []
         self.shell_event = self.shell_events.append
         self._heartbeat_id = self.drive.gateway_heartbeat_id
+
+    def simulated(self) -> Any:
+        """The drive side: the project's simulated drive of the config."""
+        return simulated_drive(self.cfg)
 
     @property
     def t(self) -> float:
@@ -342,6 +346,7 @@ class RunningDaemon:
         self.events: list[Event] = []
         self.audits: list[Event] = []
         self.daemon: Any = None
+        self.drive: Any = None                      # the simulated drive's shell (its `control` injects faults)
         self.server: ControlServer | None = None
         self.loop: asyncio.AbstractEventLoop | None = None
         self._started = threading.Event()
@@ -374,6 +379,7 @@ class RunningDaemon:
     async def _serve(self) -> None:
         crane = LocalCrane(self.cfg)
         self.daemon = crane.daemon
+        self.drive = crane.drive
         self.daemon.on_tick.append(self.ticks.append)
         self.daemon.on_event.append(self.events.append)
         if self.tick_source == "lockstep":

@@ -447,7 +447,7 @@ class Gateway:
             return Reply(True, f"already {self.state.value}")
         gaps = self.protocol.not_ready() or missing(self.inputs, now)
         if gaps:
-            return Reply(False, f"cannot enable: {gaps}")
+            return Reply(False, f"cannot enable: {gaps}", {"booting": True} if self.protocol.booting() else {})
         self._hold_here(self._law_time(now))
         if self.protocol.enable_handshake:
             self._set_state(now, GatewayState.ENABLING)
@@ -483,6 +483,10 @@ class Gateway:
         self.send_failures_in_row = 0
         self._event(now, "fault", f"fault cleared by reset: {cleared}", {"cleared": cleared})
         self._set_state(now, GatewayState.DISABLED)
+        pending = self.protocol.resets_pending()
+        if pending:
+            return Reply(True, f"fault reset sent to {', '.join(pending)} (cleared once confirmed: {cleared}); "
+                               "DISABLED", {"fault_reset_pending": pending})
         return Reply(True, f"cleared: {cleared}; DISABLED")
 
     def _on_status(self, now: float) -> Reply:
