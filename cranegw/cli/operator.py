@@ -7,6 +7,7 @@ The socket is `--socket PATH`, else `$CRANEGW_SOCKET`, else daemon.socket's defa
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
@@ -34,6 +35,14 @@ def finite_float(text: str) -> float:
         return finite_metres(value)
     except TargetError:
         raise argparse.ArgumentTypeError(f"not a finite number: {text!r}") from None
+
+
+def deflection(text: str) -> float:
+    """argparse type: a fraction −1 … 1 of an axis's rated speed."""
+    value = finite_float(text)
+    if not -1.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"a deflection is a fraction −1 … 1 of the rated speed: {text!r}")
+    return value
 
 
 def positive_float(text: str) -> float:
@@ -179,6 +188,82 @@ def _cmd_move(args: argparse.Namespace) -> int:
         return wait_settled(client, targets, args.timeout, sys.stdout)
 
 
+def _jog_target(names: list[str], deflections: list[float], hoist: float | None = None) -> Any:
+    """The jog request's target: a number for a one-axis crane, else axis → fraction (axes not given: 0); with
+    a hoist deflection a mapping that names it."""
+    if len(names) == 1 and hoist is None:
+        return deflections[0] if deflections else 0.0
+    named: dict[str, float] = {name: value for name, value in zip(names, deflections, strict=False)}
+    if hoist is not None:
+        named["hoist"] = hoist
+    return named
+
+
+def _jog_keys(client: ControlClient, names: list[str], speed: float) -> int:
+    from cranegw.cli.keys import run_keys
+
+    failures: list[str] = []
+
+    def send(deflections: tuple[float, ...]) -> None:
+        reply = client.request("jog", _jog_target(names, list(deflections)))
+        if not reply["ok"]:
+            failures.append(reply.get("error", ""))
+
+    first = client.request("jog", _jog_target(names, [0.0] * len(names)))
+    if not first["ok"]:
+        return _report(first, sys.stdout)
+    with contextlib.suppress(KeyboardInterrupt):
+        run_keys(names, speed, first.get("command_timeout_s", 0.3) / 3.0, send)
+    code = _report(client.request("jog", _jog_target(names, [0.0] * len(names))), sys.stdout)
+    if failures:
+        print(f"cranegw: refused: {failures[-1]}", file=sys.stderr)
+        return ExitCode.REFUSED
+    return code
+
+
+@_with_daemon
+def _cmd_jog(args: argparse.Namespace) -> int:
+    """Drive at the given deflections for as long as this runs (or `--for` seconds), refreshing the command three
+    times per deadman timeout; on the way out a zero deflection starts the anti-sway stop at once (killed, the
+    daemon's deadman does the same once the refreshes stop)."""
+    if bool(args.deflection or args.hoist is not None) == args.keys:
+        print("cranegw: jog takes the deflections (and --hoist), or --keys", file=sys.stderr)
+        return ExitCode.USAGE
+    with _connect(args) as client:
+        names = list(_axes(client.request("status")))
+        if args.keys:
+            return _jog_keys(client, names, args.speed)
+        if len(args.deflection) > len(names):
+            print(f"cranegw: the crane has the axes {', '.join(names)}: at most one deflection each", file=sys.stderr)
+            return ExitCode.USAGE
+        target = _jog_target(names, args.deflection, args.hoist)
+        reply = client.request("jog", target)
+        code = _report(reply, sys.stdout)
+        if code != ExitCode.OK:
+            return code
+        refresh_s = reply.get("command_timeout_s", 0.3) / 3.0
+        deadline = None if args.seconds is None else time.monotonic() + args.seconds
+        try:
+            while deadline is None or time.monotonic() < deadline:
+                time.sleep(refresh_s if deadline is None else max(0.0, min(refresh_s, deadline - time.monotonic())))
+                reply = client.request("jog", target)
+                if not reply["ok"]:
+                    return _report(reply, sys.stdout)
+        except KeyboardInterrupt:
+            pass
+        zero = _jog_target(names, [0.0] * len(names), None if args.hoist is None else 0.0)
+        return _report(client.request("jog", zero), sys.stdout)
+
+
+@_with_daemon
+def _cmd_bypass(args: argparse.Namespace) -> int:
+    if bool(args.reason) == args.off:
+        print("cranegw: bypass needs a REASON, or --off", file=sys.stderr)
+        return ExitCode.USAGE
+    with _connect(args) as client:
+        return _report(client.request("bypass", None if args.off else " ".join(args.reason)), sys.stdout)
+
+
 @_with_daemon
 def _cmd_simple(args: argparse.Namespace) -> int:
     with _connect(args) as client:
@@ -306,6 +391,26 @@ def add_operator_commands(sub: argparse._SubParsersAction) -> None:
             parser.add_argument("--timeout", type=positive_float, default=60.0, metavar="S",
                                 help="for --wait, s (60)")
             parser.set_defaults(func=_cmd_move)
+        elif command.name == "jog":
+            parser.add_argument("deflection", metavar="DEFLECTION", type=deflection, nargs="*",
+                                help="speed of each axis as a fraction −1 … 1 of its rated speed (trolley, then "
+                                     "bridge on a two-axis crane; an axis left out stands still)")
+            parser.add_argument("--for", dest="seconds", type=positive_float, metavar="S",
+                                help="release after S seconds (default: until Ctrl-C)")
+            parser.add_argument("--hoist", type=deflection, metavar="H",
+                                help="the hoist's deflection, a fraction −1 … 1 of hoist.rated_speed_m_s (positive "
+                                     "pays out: lowers); a daemon whose crane has a hoist drive")
+            parser.add_argument("--keys", action="store_true",
+                                help="an interactive terminal: arrow keys drive while held (→ ← trolley, ↑ ↓ "
+                                     "bridge), space stops, q quits")
+            parser.add_argument("--speed", type=deflection, default=0.5, metavar="F",
+                                help="--keys: the deflection a held key gives (0.5)")
+            parser.set_defaults(func=_cmd_jog)
+        elif command.name == "bypass":
+            parser.add_argument("reason", metavar="REASON", nargs="*",
+                                help="why the anti-sway is bypassed (logged), e.g. swing sensor failed")
+            parser.add_argument("--off", action="store_true", help="the anti-sway back on")
+            parser.set_defaults(func=_cmd_bypass)
         elif command.name == "status":
             parser.add_argument("--json", action="store_true", help="one JSON object (with --watch: one per line)")
             parser.add_argument("--watch", action="store_true", help="refresh a few times a second until Ctrl-C")

@@ -104,6 +104,17 @@ class PlannerConfig:
                                      1e-6, 1.0)
     settle_swing_deg: float = _key(0.5, "… and |θ| is within this", "°", 0.0, 10.0)
     min_time: MinTimeConfig = field(default_factory=MinTimeConfig)
+    start_swing_limit_deg: float | None = _key(
+        None, "an automatic move is refused to start while the measured swing exceeds this (none: no check)", "°",
+        0.0, 45.0, lo_open=True)
+    start_with_swing: bool = _key(
+        False, "sun-fang-measured only: start a move whatever the swing (the planner damps the measured swing); "
+        "start_swing_limit_deg is then not checked")
+    growing_swing_periods: int | None = _key(
+        None, "the swing's deviation from the plan growing for this many pendulum periods in a row → controlled stop "
+        "and an event (none: no monitor)", "", 1, 100)
+    growing_swing_floor_deg: float = _key(0.5, "… counted only once the deviation's peak in a period exceeds this",
+                                          "°", 0.0, 45.0)
 
 
 @dataclass(frozen=True)
@@ -141,6 +152,25 @@ class LimitsConfig:
                                 0.0, 100.0, lo_open=True)
     swing_max_deg: float = _key(30.0, "physical swing limit: a larger measured angle is implausible", "°",
                                 0.0, 89.0, lo_open=True)
+    rated_speed_m_s: float = _key(0.3, "rated travel speed: manual mode's full deflection (±1) asks for this",
+                                  "m/s", 0.0, 100.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class ManualConfig:
+    """Manual mode (OPC 40020 MANUAL): the operator's speed demand, shaped and damped (docs/CONTROL.md)."""
+
+    master_switch: bool = _key(False, "the operator's master switch is on the bus (dbc: the MasterSwitch frame) and "
+                               "drives the crane in manual mode")
+    command_timeout_s: float = _key(0.3, "deadman: a speed command not refreshed within this is void, and the crane "
+                                    "makes a controlled anti-sway stop", "s", 0.01, 10.0)
+    accel_m_s2: float = _key(0.5, "acceleration bound of the manual reference", "m/s²", 0.0, 20.0, lo_open=True)
+    jerk_m_s3: float = _key(2.0, "jerk bound of the manual reference", "m/s³", 0.0, 1000.0, lo_open=True)
+    bypass_speed_fraction: float = _key(0.25, "while the anti-sway is bypassed (BYPASS_ON): manual speeds and "
+                                        "automatic moves at most this fraction of the rated speed", "", 0.0, 1.0,
+                                        lo_open=True)
+    limit_margin_m: float = _key(0.002, "the manual reference stops this far inside a soft travel limit: room for the "
+                                 "trolley's following error", "m", 0.0, 10.0)
 
 
 @dataclass(frozen=True)
@@ -227,6 +257,8 @@ class HoistConfig:
     accel_m_s2: float = _key(0.4, "rope-acceleration bound ka of the hoist's S-curve (47)", "m/s²", 0.0, 10.0,
                              lo_open=True)
     epsilon: float = _key(3.5, "time shift ε of the hoist's S-curve", "", 0.5, 50.0)
+    rated_speed_m_s: float = _key(0.2, "rated rope speed: manual mode's full hoist deflection (±1) asks for this "
+                                  "(positive: paying out, the rope gets longer)", "m/s", 0.0, 10.0, lo_open=True)
     max_speed_m_s: float = _key(0.5, "physical top rope speed: a hoist-encoder step implying more is implausible",
                                 "m/s", 0.0, 100.0, lo_open=True)
     position_gain_per_s: float = _key(10.0, "rope-length loop gain: commanded speed = planned speed + this · "
@@ -268,6 +300,8 @@ class AxisConfig:
     travel_max_m: float | None = _key(None, "upper soft travel limit (default limits.travel_max_m)", "m", -1e4, 1e4)
     max_speed_m_s: float | None = _key(None, "physical top speed (default limits.max_speed_m_s)", "m/s", 0.0, 100.0,
                                        lo_open=True)
+    rated_speed_m_s: float | None = _key(None, "rated speed: manual mode's full deflection (default "
+                                         "limits.rated_speed_m_s)", "m/s", 0.0, 100.0, lo_open=True)
     encoder_resolution_m: float | None = _key(None, "simulated encoder quantum (default "
                                               "sim.sensors.encoder_resolution_m)", "m", 1e-9, 0.01)
     position_noise_m: float | None = _key(None, "simulated encoder noise (default sim.sensors.position_noise_m)", "m",
@@ -494,6 +528,7 @@ class Config:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     limits: LimitsConfig = field(default_factory=LimitsConfig)
     hoist: HoistConfig = field(default_factory=HoistConfig)
+    manual: ManualConfig = field(default_factory=ManualConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     bus: BusConfig = field(default_factory=BusConfig)
     frames: FramesConfig = field(default_factory=FramesConfig)
