@@ -158,6 +158,13 @@ class SimHoist(SimDrive):
             "actual_force_n": self.plant.model.rope_tension()}, self._status_counter.next())
 
 
+def check_profile_levers(profile: MasterSwitchProfile, carried: set[str], axes: tuple[str, ...]) -> None:
+    """ValueError when the profile deflects a lever the master switch does not have."""
+    named = sorted(profile.axes_named() - carried)
+    if named:
+        raise ValueError(f"{profile.source}: the crane has no axis {', '.join(named)} (its axes: {', '.join(axes)})")
+
+
 class SimMasterSwitch:
     """The operator's master switch playing a `MasterSwitchProfile` (times: the crane's clock, s)."""
 
@@ -165,10 +172,7 @@ class SimMasterSwitch:
         if not codec.has_role("master_switch"):
             raise ValueError("a simulated master switch needs the master_switch role in the frame mapping")
         carried = set(axes) | ({"hoist"} if "hoist_deflection" in codec.quantities("master_switch") else set())
-        named = sorted(profile.axes_named() - carried)
-        if named:
-            raise ValueError(f"{profile.source}: the crane has no axis {', '.join(named)} "
-                             f"(its axes: {', '.join(axes)})")
+        check_profile_levers(profile, carried, axes)
         self.codec = codec
         self.profile = profile
         self.axes = axes

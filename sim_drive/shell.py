@@ -21,7 +21,7 @@ from typing import Any
 
 import can
 
-from cranegw.config import Config
+from cranegw.config import Config, with_overrides
 from cranegw.config.profile import MasterSwitchProfile
 from cranegw.io.bus import BusPort
 from cranegw.io.ticker import PeriodicTicker
@@ -36,11 +36,11 @@ log = logging.getLogger("sim-drive")
 
 def simulated_drive(cfg: Config, master_switch: MasterSwitchProfile | None = None) -> DriveNode | CanopenCrane:
     """The simulated drive (and its sensors) of the configured protocol; with a profile, the operator's master
-    switch too (on DBC: the CANopen master switch, a CiA 401 node, is not simulated)."""
+    switch too (DBC: the MasterSwitch frame; CANopen: a CiA 401 node, `canopen.master_switch`)."""
     if cfg.protocol == "canopen":
         if master_switch is not None:
-            raise ValueError("a simulated master switch runs on the dbc protocol only (no CiA 401 node yet)")
-        return CanopenCrane(cfg)
+            cfg = with_overrides(cfg, manual={"master_switch": True})
+        return CanopenCrane(cfg, master_switch)
     return DriveNode(cfg, master_switch=master_switch)
 
 

@@ -133,11 +133,8 @@ def test_demo_manual_reports_the_release_figures_of_the_sample_profile(tmp_path)
     assert Path(out["log"][0]).exists()
 
 
-def test_demo_manual_refuses_canopen_and_a_bad_profile(tmp_path):
+def test_demo_manual_refuses_a_bad_profile(tmp_path):
     bad = tmp_path / "bad.yaml"
     bad.write_text("end_s: -1\nsteps: []\n")
     result = subprocess.run([CRANEGW, "demo", "--manual", str(bad)], capture_output=True, text=True, timeout=120)
     assert result.returncode == 2 and "end_s must be" in result.stderr
-    result = subprocess.run([CRANEGW, "demo", "--manual", str(SAMPLE), "--protocol", "canopen",
-                             "--log-dir", str(tmp_path)], capture_output=True, text=True, timeout=120)
-    assert result.returncode == 2 and "dbc protocol only" in result.stderr

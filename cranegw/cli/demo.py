@@ -152,9 +152,6 @@ async def run_manual_demo(cfg: Config, profile: MasterSwitchProfile, log_dir: st
     """Enable, then let the simulated master switch play `profile` in lockstep until its end; the release
     figures (`release_metrics`) from the gateway's samples after the operator last let go, with the sway band
     l·sin(planner.settle_swing_deg)."""
-    if cfg.protocol != "dbc":
-        raise ValueError("demo --manual: the simulated master switch runs on the dbc protocol only (no CiA 401 "
-                         "node yet)")
     cfg = with_overrides(cfg, daemon={"tick_source": "lockstep"}, manual={"master_switch": True})
     crane = LocalCrane(cfg, log_dir=log_dir, writer="process", master_switch=profile)
     daemon = crane.daemon

@@ -298,9 +298,6 @@ def _cross_checks(cfg: Config, problems: list[str]) -> None:
                             f"{lim.travel_max_m:g}")
         if not lim.travel_min_m <= 0.0 <= lim.travel_max_m:
             problems.append(f"{where}: the start position 0 m must lie within travel_min_m … travel_max_m")
-    if cfg.manual.master_switch and cfg.protocol != "dbc":
-        problems.append(f"manual.master_switch: the {cfg.protocol} protocol has no master switch (the DBC "
-                        "MasterSwitch frame only; a CiA 401 node is not supported yet)")
     if cfg.planner.start_with_swing and cfg.planner.kind != "sun-fang-measured":
         problems.append(f"planner.start_with_swing: only sun-fang-measured damps the measured swing, not "
                         f"{cfg.planner.kind}")

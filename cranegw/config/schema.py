@@ -160,7 +160,8 @@ class LimitsConfig:
 class ManualConfig:
     """Manual mode (OPC 40020 MANUAL): the operator's speed demand, shaped and damped (docs/CONTROL.md)."""
 
-    master_switch: bool = _key(False, "the operator's master switch is on the bus (dbc: the MasterSwitch frame) and "
+    master_switch: bool = _key(False, "the operator's master switch is on the bus (dbc: the MasterSwitch frame; "
+                               "canopen: a CiA 401 node, canopen.master_switch) and "
                                "drives the crane in manual mode")
     command_timeout_s: float = _key(0.3, "deadman: a speed command not refreshed within this is void, and the crane "
                                     "makes a controlled anti-sway stop", "s", 0.01, 10.0)
@@ -484,6 +485,53 @@ class CanopenInclinometerConfig:
 
 
 @dataclass(frozen=True)
+class CanopenLeverConfig:
+    """One lever of the CiA 401 master switch: an analog input 0x6401 (integer16) read as a deflection."""
+
+    subindex: int = _key(1, "its analog input's subindex of 0x6401 (read analog input 16-bit)", "", 1, 254)
+    full_scale_counts: int = _key(32767, "the analog input's counts at full deflection: counts / this is the "
+                                  "deflection −1 … 1 (beyond it reads ±1, the lever's end stop)", "", 1, 32767)
+    deadband: float = _key(0.02, "deflections smaller than this read 0, larger ones are rescaled so that full "
+                           "deflection stays 1 (a lever at rest reads a few counts off zero)", "", 0.0, 0.5)
+
+
+@dataclass(frozen=True)
+class CanopenBridgeLeverConfig(CanopenLeverConfig):
+    subindex: int = _key(2, "its analog input's subindex of 0x6401 (used on a two-axis crane)", "", 1, 254)
+
+
+@dataclass(frozen=True)
+class CanopenHoistLeverConfig(CanopenLeverConfig):
+    subindex: int = _key(3, "its analog input's subindex of 0x6401 (used on a crane with a hoist; positive pays "
+                         "out)", "", 1, 254)
+
+
+@dataclass(frozen=True)
+class CanopenMasterSwitchConfig:
+    """The operator's master switch as a CiA 401 generic I/O node (manual.master_switch): one TPDO, synchronous,
+    with a 0x6401 analog input per lever and the 0x6000 digital inputs that carry the enable (deadman) bit."""
+
+    node_id: int = _key(10, "CANopen node ID (used with manual.master_switch)", "", 1, 127)
+    eds: str = _key(str(EDS_DIR / "cranegw-master-switch-401.eds"), "EDS file of the master switch (relative "
+                    "paths: to the config file)")
+    tpdo: int = _key(1, "the TPDO that carries the levers and the enable bit; its COB-ID is the CiA 301 default of "
+                     "that TPDO (0x180, 0x280, 0x380, 0x480 + node ID)", "", 1, 4)
+    enable_subindex: int = _key(1, "the subindex of 0x6000 (read digital input 8-bit) holding the enable bit", "",
+                                1, 254)
+    enable_bit: int = _key(0, "the enable (deadman) bit in that byte of digital inputs", "", 0, 7)
+    trolley: CanopenLeverConfig = field(default_factory=CanopenLeverConfig)
+    bridge: CanopenBridgeLeverConfig = field(default_factory=CanopenBridgeLeverConfig)
+    hoist: CanopenHoistLeverConfig = field(default_factory=CanopenHoistLeverConfig)
+    pdo_setup: str | None = _key(None, "this node's PDO set-up at boot (configure or check; none: "
+                                 "canopen.pdo_setup); a mapping its EDS declares read-only is read and used either way",
+                                 choices=PDO_SETUPS)
+    boot_timeout_s: float | None = _key(None, "this node's boot-up wait after NMT reset communication (none: "
+                                        "canopen.boot_timeout_s)", "s", 0.01, 600.0)
+    boot_retries: int | None = _key(None, "NMT reset communication sent again this often when no boot-up comes (none: "
+                                    "canopen.boot_retries)", "", 0, 100)
+
+
+@dataclass(frozen=True)
 class CanopenConfig:
     """The CANopen network: the gateway is its NMT master, SYNC producer and heartbeat consumer."""
 
@@ -510,6 +558,7 @@ class CanopenConfig:
     bridge_encoder: CanopenBridgeEncoderConfig = field(default_factory=CanopenBridgeEncoderConfig)
     hoist_drive: CanopenHoistDriveConfig = field(default_factory=CanopenHoistDriveConfig)
     swing_sensor: CanopenInclinometerConfig = field(default_factory=CanopenInclinometerConfig)
+    master_switch: CanopenMasterSwitchConfig = field(default_factory=CanopenMasterSwitchConfig)
 
 
 PROTOCOLS = ("dbc", "canopen")

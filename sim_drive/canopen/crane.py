@@ -17,6 +17,11 @@ Its watchdogs, as a real drive is configured: no RPDO for `sim.watchdog_periods`
 is enabled → FAULT with EMCY 0x8250 (RPDO timeout); the gateway's heartbeat (consumer 0x1016) lost → EMCY
 0x8130, and the abort connection option 0x6007 (1 fault, 2 disable voltage, 3 quick stop).
 
+A crane with `manual.master_switch` has the operator's master switch as a CiA 401 generic I/O node
+(`SimMasterSwitch401`): at each SYNC it samples a `MasterSwitchProfile` (`sim-drive --master-switch`) on the
+crane's clock, each lever's deflection as its analog input 0x6401 (counts of full scale) and the enable bit in
+its digital inputs 0x6000, where `canopen.master_switch` puts them; without a profile it rests (no enable).
+
 The simulated 410 node stands for a rope-angle sensor at the trolley: an accelerometer-only inclinometer
 on the hook would read about zero swing (the specific force on a pendulum lies along the rope).
 
@@ -38,13 +43,15 @@ from canopen.pdo.base import PdoMap
 from canopen.sdo.exceptions import SdoAbortedError
 
 from cranegw.config import Config, axis_names
+from cranegw.config.profile import MasterSwitchProfile
 from cranegw.core.sensors import Measurement
 from cranegw.protocol.base import HOIST
 from cranegw.protocol.canopen import objects as co
-from cranegw.protocol.canopen.nodes import DriveScaling, NodeSpec, crane_nodes, input_name
+from cranegw.protocol.canopen.nodes import DriveScaling, NodeSpec, crane_nodes, input_name, master_switch_levers
 from sim_drive.canopen.cia402 import FAULT, Cia402
 from sim_drive.canopen.network import FrameNetwork
 from sim_drive.faults import NODE_KINDS, Fault, FrameTargets
+from sim_drive.node import check_profile_levers
 from sim_drive.plant import Plant
 
 COMMUNICATION_OBJECTS = range(0x1000, 0x2000)
@@ -461,13 +468,42 @@ class SimInclinometer410(SimNode):
                 self.angles_rad[i] = reading.swing_angle_rad
 
 
+class SimMasterSwitch401(SimNode):
+    """The master switch, a CiA 401 node: its levers' analog inputs 0x6401 and enable bit in 0x6000 play the
+    profile at the crane's time of each SYNC."""
+
+    def __init__(self, network: FrameNetwork, spec: NodeSpec, cfg: Config, plant: Plant,
+                 profile: MasterSwitchProfile | None):
+        super().__init__(network, spec)
+        ms = cfg.canopen.master_switch
+        self.levers = master_switch_levers(cfg)
+        if profile is not None:
+            check_profile_levers(profile, set(self.levers), axis_names(cfg))
+        self.plant = plant
+        self.profile = profile
+        self.counts = dict.fromkeys(self.levers, 0)
+        self.enable = False
+        for lever in self.levers:
+            self.live[(co.ANALOG_INPUT_16, getattr(ms, lever).subindex)] = \
+                lambda lever=lever: self.counts[lever]
+        self.live[(co.DIGITAL_INPUT_8, ms.enable_subindex)] = lambda: int(self.enable) << ms.enable_bit
+        self.full_scale = {lever: getattr(ms, lever).full_scale_counts for lever in self.levers}
+
+    def sample(self, readings: list[Measurement | None]) -> None:
+        if self.profile is None:
+            return
+        deflections, self.enable = self.profile.at(self.plant.t, self.levers)
+        for lever, deflection in zip(self.levers, deflections, strict=True):
+            self.counts[lever] = round(deflection * self.full_scale[lever])
+
+
 class CanopenCrane:
     """The crane's CANopen nodes on one `FrameNetwork`, stepped by SYNC in lockstep. The trolley drive's state
     is also the crane's (`drive`, `state`, `force`, … of one-axis code)."""
 
     answers_at_once = True        # in real time, SYNC and SDO requests are answered when they arrive
 
-    def __init__(self, cfg: Config):
+    def __init__(self, cfg: Config, master_switch: MasterSwitchProfile | None = None):
         self.cfg = cfg
         self.period = cfg.daemon.period_s
         self.axes = axis_names(cfg)
@@ -485,6 +521,8 @@ class CanopenCrane:
                 self.drives[spec.axis] = node
             elif spec.role == "encoder":
                 node = SimEncoder406(self.network, spec, cfg, self.axes.index(spec.axis))
+            elif spec.role == "master_switch":
+                node = SimMasterSwitch401(self.network, spec, cfg, self.plant, master_switch)
             else:
                 node = SimInclinometer410(self.network, spec)
             self.nodes[spec.node_id] = node
@@ -599,6 +637,8 @@ class CanopenCrane:
                          ("drive_heartbeat", heartbeat))
             elif spec.role == "encoder":
                 pairs = (("encoder", spec.tpdos[0].cob_id), ("encoder_heartbeat", heartbeat))
+            elif spec.role == "master_switch":
+                pairs = (("master_switch", spec.tpdos[0].cob_id), ("master_switch_heartbeat", heartbeat))
             else:
                 pairs = (("swing", spec.tpdos[0].cob_id), ("swing_heartbeat", heartbeat))
             roles.update((input_name(spec.axis, role), cob_id) for role, cob_id in pairs)

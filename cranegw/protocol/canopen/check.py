@@ -16,6 +16,7 @@ REQUIRED = {
               (co.INTERPOLATION_PERIOD, 1), (co.INTERPOLATION_PERIOD, 2), (co.SUPPORTED_DRIVE_MODES, 0)),
     "encoder": ((co.DEVICE_TYPE, 0), (co.PRODUCER_HEARTBEAT, 0)),
     "inclinometer": ((co.DEVICE_TYPE, 0), (co.PRODUCER_HEARTBEAT, 0), (co.INCLINOMETER_RESOLUTION, 0)),
+    "master_switch": ((co.DEVICE_TYPE, 0), (co.PRODUCER_HEARTBEAT, 0)),
 }
 
 

@@ -30,11 +30,14 @@ from cranegw.config import (
     CanopenDriveConfig,
     CanopenEncoderConfig,
     CanopenInclinometerConfig,
+    CanopenLeverConfig,
+    CanopenMasterSwitchConfig,
     Config,
     axis_names,
 )
 from cranegw.protocol.base import HOIST
 from cranegw.protocol.canopen.objects import (
+    ANALOG_INPUT_16,
     CONTROLWORD,
     CSP,
     CSP_SUPPORTED,
@@ -42,6 +45,7 @@ from cranegw.protocol.canopen.objects import (
     CST_SUPPORTED,
     CSV,
     CSV_SUPPORTED,
+    DIGITAL_INPUT_8,
     ENCODER_POSITION,
     INCLINOMETER_SLOPE,
     INCLINOMETER_SLOPE_LATERAL,
@@ -64,6 +68,7 @@ from cranegw.protocol.canopen.objects import (
 # axis name → (its drive's config section, its encoder's config section)
 AXES = {"trolley": ("trolley_drive", "trolley_encoder"), "bridge": ("bridge_drive", "bridge_encoder")}
 SWING_SECTION = "swing_sensor"
+MASTER_SWITCH_SECTION = "master_switch"
 HOIST_SECTION = "hoist_drive"
 FIRST_AXIS = "trolley"
 
@@ -113,9 +118,10 @@ class Pdo:
     layout: struct.Struct          # the entries, little-endian, one after the other
     fixed: bool = False            # the device's map, read-only: read and compared, never written
 
-    def position(self, index: int) -> int:
-        """Where the object `index` is among the PDO's values."""
-        return next(k for k, entry in enumerate(self.entries) if entry.variable.index == index)
+    def position(self, index: int, subindex: int | None = None) -> int:
+        """Where the object `index` (its `subindex`, when given) is among the PDO's values."""
+        return next(k for k, entry in enumerate(self.entries) if entry.variable.index == index
+                    and (subindex is None or entry.variable.subindex == subindex))
 
     @property
     def comm_index(self) -> int:
@@ -207,22 +213,28 @@ def _fixed_map(node: NodeSpec, map_index: int) -> tuple[int, ...] | None:
     return tuple(entries)
 
 
-def _pdo(node: NodeSpec, transmit: bool, number: int, objects: tuple[int, ...]) -> Pdo:
+def _object_name(key: tuple[int, int]) -> str:
+    return f"0x{key[0]:04X}" + (f":{key[1]:02X}" if key[1] else "")
+
+
+def _pdo(node: NodeSpec, transmit: bool, number: int, objects: tuple[int | tuple[int, int], ...]) -> Pdo:
+    """`objects`: an index (its subindex 0) or (index, subindex) each, in the PDO's order."""
     map_index = (TPDO_MAP if transmit else RPDO_MAP) + number - 1
     fixed = _fixed_map(node, map_index)
     name = f"{'T' if transmit else 'R'}PDO{number}"
+    keys = tuple((o, 0) if isinstance(o, int) else o for o in objects)
     if fixed is None:
-        entries = tuple(PdoEntry(node.variable(index)) for index in objects)
+        entries = tuple(PdoEntry(node.variable(*key)) for key in keys)
     else:
         entries = tuple(PdoEntry(node.variable(m >> 16, m >> 8 & 0xFF)) for m in fixed)
         for entry, mapping in zip(entries, fixed, strict=True):
             if entry.mapping != mapping:
                 raise NodeError(f"{node.label}: {node.eds}: {name}'s read-only mapping entry 0x{mapping:08X} does not "
                                 f"match {entry.describe()} of {len(entry.variable)} bits")
-        have = [entry.variable.index for entry in entries]
-        lacking = [f"0x{index:04X}" for index in objects if index not in have]
-        if lacking or (not transmit and tuple(have) != objects):
-            wanted = ", ".join(f"0x{index:04X}" for index in objects)
+        have = [(entry.variable.index, entry.variable.subindex) for entry in entries]
+        lacking = [key for key in keys if key not in have]
+        if lacking or (not transmit and tuple(have) != keys):
+            wanted = ", ".join(_object_name(key) for key in keys)
             raise NodeError(f"{node.label}: {node.eds}: {name}'s mapping is read-only (0x{map_index:04X}) and "
                             f"maps {', '.join(f'0x{m:08X}' for m in fixed) or 'nothing'}: the gateway needs {wanted}"
                             + (" there" if transmit else ", exactly, in this order"))
@@ -240,8 +252,8 @@ def _pdo(node: NodeSpec, transmit: bool, number: int, objects: tuple[int, ...]) 
     return Pdo(transmit, number, base + node.node_id, entries, layout, fixed is not None)
 
 
-def _node(section: str, node_cfg: CanopenDriveConfig | CanopenEncoderConfig | CanopenInclinometerConfig, role: str,
-          axis: str | None, name: str, pdo_setup: str) -> NodeSpec:
+def _node(section: str, node_cfg: CanopenDriveConfig | CanopenEncoderConfig | CanopenInclinometerConfig
+          | CanopenMasterSwitchConfig, role: str, axis: str | None, name: str, pdo_setup: str) -> NodeSpec:
     node_id = node_cfg.node_id
     label = f"node {node_id} ({name}, canopen.{section})"
     return NodeSpec(node_id, role, axis, name, section, _od(node_cfg.eds, node_id, label), node_cfg.eds,
@@ -291,11 +303,48 @@ def crane_nodes(cfg: Config) -> list[NodeSpec]:
         sensor.tpdos = (_pdo(sensor, True, 1, slopes),)
         sensor.inputs = {"swing": "swing", "heartbeat": "swing_heartbeat"}
         nodes.append(sensor)
+    if cfg.manual.master_switch:
+        nodes.append(master_switch_node(cfg))
     ids = [node.node_id for node in nodes] + [co.master_node_id]
     for node in nodes:
         if ids.count(node.node_id) > 1:
             raise NodeError(f"{node.label}: node ID {node.node_id} is used twice (canopen.master_node_id included)")
     return nodes
+
+
+def master_switch_levers(cfg: Config) -> tuple[str, ...]:
+    """The levers of the master switch: one per axis, and the hoist's on a crane with a hoist."""
+    return axis_names(cfg) + ((HOIST,) if cfg.hoist.drive != "none" else ())
+
+
+def master_switch_node(cfg: Config) -> NodeSpec:
+    """The CiA 401 master switch: its TPDO maps each lever's analog input 0x6401:<subindex> and the digital
+    inputs 0x6000:<enable_subindex> that carry the enable bit."""
+    co: CanopenConfig = cfg.canopen
+    ms = co.master_switch
+    node = _node(MASTER_SWITCH_SECTION, ms, "master_switch", None, "master switch", co.pdo_setup)
+    subindices: dict[str, int] = {}
+    for lever in master_switch_levers(cfg):
+        subindex = getattr(ms, lever).subindex
+        twin = next((other for other, sub in subindices.items() if sub == subindex), None)
+        if twin is not None:
+            raise NodeError(f"{node.label}: canopen.master_switch.{lever}.subindex = {subindex} is also "
+                            f"{twin}'s: each lever needs its own analog input")
+        subindices[lever] = subindex
+    objects = tuple((ANALOG_INPUT_16, sub) for sub in subindices.values()) + ((DIGITAL_INPUT_8, ms.enable_subindex),)
+    node.tpdos = (_pdo(node, True, ms.tpdo, objects),)
+    node.inputs = {"master_switch": "master_switch"}
+    return node
+
+
+def lever_deflection(counts: int, lever: CanopenLeverConfig) -> float:
+    """A lever's analog input (counts) as its deflection −1 … 1: beyond full scale ±1, inside the deadband 0,
+    in between rescaled so that the deadband's edge is 0 and full scale 1."""
+    fraction = max(-1.0, min(1.0, counts / lever.full_scale_counts))
+    size = abs(fraction) - lever.deadband
+    if size <= 0.0:
+        return 0.0
+    return math.copysign(size / (1.0 - lever.deadband), fraction)
 
 
 class PositionCounter:

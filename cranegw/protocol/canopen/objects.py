@@ -47,7 +47,10 @@ SW_WARNING, SW_REMOTE = 0x0080, 0x0200   # statusword bit 7 (warning), bit 9 (re
 ENCODER_POSITION = 0x6004
 INCLINOMETER_RESOLUTION, INCLINOMETER_SLOPE, INCLINOMETER_SLOPE_LATERAL = 0x6000, 0x6010, 0x6020
 
-PROFILES = {"drive": 402, "encoder": 406, "inclinometer": 410}
+# CiA 401 (the master switch): read digital input 8-bit, read analog input 16-bit
+DIGITAL_INPUT_8, ANALOG_INPUT_16 = 0x6000, 0x6401
+
+PROFILES = {"drive": 402, "encoder": 406, "inclinometer": 410, "master_switch": 401}
 
 # EMCY error codes (CiA 301 and CiA 402) the gateway names; others by their class
 ERROR_TEXTS = {

@@ -44,6 +44,7 @@ from cranegw.protocol.base import (
     HEARTBEAT,
     HEARTBEAT_TIMEOUT_PERIODS,
     HOIST,
+    MASTER_SWITCH,
     POSITION,
     ROPE,
     SWING,
@@ -72,6 +73,8 @@ from cranegw.protocol.canopen.nodes import (
     PositionCounter,
     crane_nodes,
     interpolation_period,
+    lever_deflection,
+    master_switch_levers,
 )
 from cranegw.protocol.canopen.sdo import SdoFailure, SdoRequest
 
@@ -109,6 +112,8 @@ class _Node:
         self.missing_in_row = dict.fromkeys(self.tpdo_ids, 0)
         self.waived: set[int] = set()                   # missing at the last check: lockstep does not wait
         self.last_emcy: tuple[int, int] | None = None
+        self.heartbeat_at: float | None = None          # the master switch's: its heartbeat, supervised here
+        self.heartbeat_lost = False
 
 
 class _Drive:
@@ -212,6 +217,8 @@ class CanopenProtocol(DriveProtocol):
         self._pending: list[ProtocolFault | Rejection] = []
         self._notes: list[tuple[float, str, dict[str, Any]]] = []
         self._now = 0.0
+        self._levers = master_switch_levers(cfg)
+        self._heartbeat_timeout = HEARTBEAT_TIMEOUT_PERIODS * self.heartbeat_period
         self.inputs = self._input_specs()
         self._swing_keys = next((i.quantities for i in self.inputs if i.kind == SWING), ())
         self._slopes = (co.INCLINOMETER_SLOPE, co.INCLINOMETER_SLOPE_LATERAL)[:len(self._swing_keys)]
@@ -242,6 +249,9 @@ class CanopenProtocol(DriveProtocol):
                 elif what == "swing":
                     quantities = ("swing_angle_rad", "swing_angle_y_rad")[:len(axis_names(self.cfg))]
                     specs.append(InputSpec(name, SWING, None, spec.label, None, 0.0, quantities))
+                elif what == "master_switch":     # its freshness: manual mode's deadman, as on DBC
+                    quantities = (*(f"{lever}_deflection" for lever in self._levers), "enable")
+                    specs.append(InputSpec(name, MASTER_SWITCH, None, spec.label, None, 0.0, quantities))
                 elif what == "status":
                     specs.append(InputSpec(name, DRIVE_STATUS, spec.axis, f"{spec.label} status", None, 0.0,
                                            ("condition", "fault", "actual_force_n", "detail")))
@@ -388,6 +398,7 @@ class CanopenProtocol(DriveProtocol):
         node.seen.clear()
         node.waived.clear()
         node.missing_in_row = dict.fromkeys(node.tpdo_ids, 0)
+        node.heartbeat_at, node.heartbeat_lost = None, False
         drive = self.drives.get(node.spec.node_id)
         if drive is not None:
             drive.statusword, drive.state, drive.step, drive.error_code = None, "UNKNOWN", None, None
@@ -443,6 +454,8 @@ class CanopenProtocol(DriveProtocol):
         if role == "encoder":
             position = node.offset_m + node.position.update(values[pdo.position(co.ENCODER_POSITION)]) / node.per_m
             return Sample(spec.inputs["position"], {"position_m": position}, None, "ok")
+        if role == "master_switch":
+            return self._master_switch(now, node, pdo, values)
         if role == "inclinometer":      # 0x6010 θ, and on two axes 0x6020 θy
             slopes = (values[pdo.position(index)] for index in self._slopes)
             return Sample("swing", dict(zip(self._swing_keys, (math.radians(v * node.step_deg) for v in slopes),
@@ -458,6 +471,33 @@ class CanopenProtocol(DriveProtocol):
             return None if name is None else Sample(name, {"position_m": drive.position_m}, None, "ok")
         return self._drive_status(now, drive, values[pdo.position(co.STATUSWORD)],
                                   values[pdo.position(co.TORQUE_ACTUAL)])
+
+    def _master_switch(self, now: float, node: _Node, pdo: Pdo, values: tuple[int, ...]) -> Sample:
+        """The levers' 0x6401 counts as deflections and the enable bit of 0x6000; with its heartbeat lost, a
+        released master switch (no enable, no deflection): manual mode stops the crane under control."""
+        ms = self.cfg.canopen.master_switch
+        if self._master_switch_silent(now, node):
+            return Sample("master_switch", {**{f"{lever}_deflection": 0.0 for lever in self._levers},
+                                            "enable": False}, None, "heartbeat_lost")
+        deflections = {f"{lever}_deflection": lever_deflection(
+            values[pdo.position(co.ANALOG_INPUT_16, getattr(ms, lever).subindex)], getattr(ms, lever))
+            for lever in self._levers}
+        inputs = values[pdo.position(co.DIGITAL_INPUT_8, ms.enable_subindex)]
+        return Sample("master_switch", {**deflections, "enable": bool(inputs >> ms.enable_bit & 1)}, None, "ok")
+
+    def _master_switch_silent(self, now: float, node: _Node) -> bool:
+        """Its heartbeat late (1.5 of canopen.heartbeat_ms since the last, or since it became operational); the
+        loss and the return are noted once each."""
+        if node.heartbeat_at is None:
+            return False
+        lost = now - node.heartbeat_at > self._heartbeat_timeout + 1e-9
+        if lost != node.heartbeat_lost:
+            node.heartbeat_lost = lost
+            self._note(now, f"{node.spec.label}: " + (
+                f"heartbeat lost ({(now - node.heartbeat_at) * 1000:.0f} ms, deadline "
+                f"{self._heartbeat_timeout * 1000:.0f} ms): its levers are void" if lost else "heartbeat back"),
+                {"node": node.spec.node_id, "heartbeat_lost": lost})
+        return lost
 
     def _drive_status(self, now: float, drive: _Drive, statusword: int, torque: int) -> Sample:
         state = co.drive_state(statusword)
@@ -517,6 +557,10 @@ class CanopenProtocol(DriveProtocol):
             self._begin_boot(node, reset=True)
             return ProtocolFault(f"{spec.label}: NMT state change to {co.nmt_state_name(state)} (expected "
                                  "OPERATIONAL)", "nmt_state")
+        if spec.role == "master_switch":
+            node.heartbeat_at = now
+            self._master_switch_silent(now, node)
+            return None
         return Sample(spec.inputs["heartbeat"], {"condition": co.nmt_state_name(state)}, None, "ok")
 
     def _on_emcy(self, node: _Node, data: bytes) -> Received | None:
@@ -559,6 +603,8 @@ class CanopenProtocol(DriveProtocol):
 
     def _booted(self, now: float, node: _Node) -> None:
         node.operational = True
+        if node.spec.role == "master_switch" and node.heartbeat_at is None:
+            node.heartbeat_at = now        # its heartbeat is due from here on
         drive = self.drives.get(node.spec.node_id)
         extra = ""
         if drive is not None and drive.scaling is not None and drive.force_limit_n is not None:
@@ -582,6 +628,8 @@ class CanopenProtocol(DriveProtocol):
                     continue
                 if waited is not None:
                     self._note(now, f"{node.spec.label}: {waited}", {"node": node.spec.node_id, "boot": "wait"})
+            elif node.operational and node.spec.role == "master_switch":
+                self._master_switch_silent(now, node)
         if self.sync_from_tick:
             found += self._check_tpdos()
         for drive in self.drives.values():
@@ -601,7 +649,8 @@ class CanopenProtocol(DriveProtocol):
                 node.waived.add(cob_id)
                 node.missing_in_row[cob_id] += 1
                 missing = node.missing_in_row[cob_id]
-                if missing >= self._missing_limit:
+                # the master switch's TPDO missing is its deadman's business (manual.command_timeout_s)
+                if missing >= self._missing_limit and node.spec.role != "master_switch":
                     pdo = self._tpdo[cob_id][1]
                     found.append(ProtocolFault(
                         f"{node.spec.label}: {pdo.name} missing after SYNC ({missing} in a row; "
