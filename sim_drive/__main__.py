@@ -44,8 +44,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                         help="Unix socket for runtime fault control, JSON lines (see sim_drive/shell.py)")
     parser.add_argument("--master-switch", metavar="PROFILE.yaml",
                         help="also be the operator's master switch, playing this profile's deflections and enable "
-                             "bit over time (dbc: the MasterSwitch frame; canopen: a CiA 401 node, canopen.master_switch; "
-                             "config/manual-release.yaml is a sample)")
+                             "bit over time (dbc: the MasterSwitch frame; canopen: a CiA 401 node, "
+                             "canopen.master_switch; config/manual-release.yaml is a sample)")
     parser.add_argument("-v", "--verbose", action="store_true")
     args = parser.parse_args(argv)
     setup_logging(args.verbose)

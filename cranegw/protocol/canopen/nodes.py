@@ -331,7 +331,7 @@ def master_switch_node(cfg: Config) -> NodeSpec:
             raise NodeError(f"{node.label}: canopen.master_switch.{lever}.subindex = {subindex} is also "
                             f"{twin}'s: each lever needs its own analog input")
         subindices[lever] = subindex
-    objects = tuple((ANALOG_INPUT_16, sub) for sub in subindices.values()) + ((DIGITAL_INPUT_8, ms.enable_subindex),)
+    objects = (*((ANALOG_INPUT_16, sub) for sub in subindices.values()), (DIGITAL_INPUT_8, ms.enable_subindex))
     node.tpdos = (_pdo(node, True, ms.tpdo, objects),)
     node.inputs = {"master_switch": "master_switch"}
     return node
