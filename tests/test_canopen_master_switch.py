@@ -174,3 +174,26 @@ def test_demo_manual_over_canopen_reports_the_release_figures_of_the_dbc_run(tmp
     rerun = subprocess.run([CRANEGW, "replay", "--rerun", *runs["canopen"]["log"]], capture_output=True, text=True,
                            timeout=600)
     assert rerun.returncode == 0 and " 0 differ" in rerun.stdout, rerun.stdout + rerun.stderr
+
+
+@pytest.mark.parametrize("config, lever, key", [("canopen-two-axis.yaml", "bridge", "bridge_deflection"),
+                                                ("canopen-hoist.yaml", "hoist", "hoist_deflection")])
+def test_the_bridge_and_the_hoist_have_levers_of_their_own(config, lever, key):
+    shipped = with_overrides(load_config(ROOT / "config" / config), daemon={"tick_source": "timer"})
+    rig = _rig([{"t_s": 0.0, "enable": True, lever: 0.51}], cfg=_cfg(shipped))
+    rig.run(1.5)
+    last = rig.records[-1]
+    assert last[key] == pytest.approx(0.5, abs=1e-4) and last["deflection"] == 0.0
+    if lever == "hoist":
+        assert last["planned_rope_rate_m_s"] == pytest.approx(0.5 * rig.cfg.hoist.rated_speed_m_s, rel=1e-3)
+    else:
+        assert last["bridge_reference_velocity_m_s"] == pytest.approx(0.5 * rig.cfg.limits.rated_speed_m_s, rel=1e-3)
+
+
+def test_sim_drive_as_installed_refuses_a_profile_the_canopen_master_switch_cannot_play(tmp_path):
+    bridge = tmp_path / "bridge.yaml"
+    bridge.write_text("end_s: 1\nsteps:\n  - {t_s: 0.0, enable: true, bridge: 0.5}\n")
+    sim_drive = str(Path(sys.executable).parent / "sim-drive")
+    result = subprocess.run([sim_drive, "--protocol", "canopen", "--master-switch", str(bridge), "--bus",
+                             "virtual:coms"], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 2 and "the crane has no axis bridge" in result.stderr, result.stderr
