@@ -91,6 +91,7 @@ def test_the_master_switch_boots_as_a_401_node_and_drives_the_crane_its_enable_b
     assert _deadman(rig) == ["deadman: the master switch speed command its enable bit is off: controlled "
                              "anti-sway stop"]
     assert abs(math.degrees(rig.records[-1]["swing_angle_rad"])) < 0.5 and rig.gw.fault is None
+    assert not [e.message for e in rig.events if "heartbeat lost" in e.message]
 
 
 def test_a_deflection_without_the_enable_bit_moves_nothing():

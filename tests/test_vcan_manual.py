@@ -48,7 +48,8 @@ def test_the_master_switch_on_vcan_drives_the_crane_and_its_release_stops_it(tmp
 
 
 @pytest.mark.slow
-def test_the_master_switch_across_processes_over_the_hub(tmp_path):
+@pytest.mark.parametrize("protocol", ["dbc", "canopen"])
+def test_the_master_switch_across_processes_over_the_hub(tmp_path, protocol):
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         port = probe.getsockname()[1]
@@ -56,15 +57,16 @@ def test_the_master_switch_across_processes_over_the_hub(tmp_path):
                            stderr=subprocess.PIPE, text=True)
     try:
         time.sleep(2.0)
-        _drive_by_the_master_switch(f"remote:ws://127.0.0.1:{port}/", tmp_path)
+        _drive_by_the_master_switch(f"remote:ws://127.0.0.1:{port}/", tmp_path, protocol)
     finally:
         hub.terminate()
         hub.communicate(timeout=30)
 
 
-def _drive_by_the_master_switch(bus: str, tmp_path: Path) -> None:
+def _drive_by_the_master_switch(bus: str, tmp_path: Path, protocol: str = "dbc") -> None:
+    """On CANopen the master switch is the simulated CiA 401 node (docs/CANOPEN.md)."""
     sock, config, profile = tmp_path / "gw.sock", tmp_path / "crane.yaml", tmp_path / "profile.yaml"
-    config.write_text(VM_CONFIG)
+    config.write_text(f"protocol: {protocol}\n{VM_CONFIG}")
     profile.write_text(PROFILE)
     drive = subprocess.Popen([sys.executable, "-m", "sim_drive", "--bus", bus, "--lockstep", "--config", str(config),
                               "--master-switch", str(profile)], cwd=ROOT, stderr=subprocess.PIPE, text=True)
