@@ -10,12 +10,14 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from cranegw.analysis import replay
 from cranegw.analysis.simulation import simulate
 from cranegw.cli.exitcodes import ExitCode
 from cranegw.cli.main import main as cli_main
 from cranegw.config import Config, ConfigError, load_config, with_overrides
+from cranegw.config.profile import load_profile
 from cranegw.control.commands import MoveRefused, travel_problem
 from cranegw.core.law import ControlLaw
 from cranegw.core.metrics import SettleRule
@@ -226,9 +228,21 @@ def test_duplicate_keys_are_refused_naming_both_lines(tmp_path):
     assert load_config(config).planner.kind == "sun-fang"
 
 
+def _shipped_crane_configs() -> list[Path]:
+    """config/*.yaml but the master-switch profiles (each of which must load as one)."""
+    configs = []
+    for path in sorted((ROOT / "config").glob("*.yaml")):
+        if "steps" in yaml.safe_load(path.read_text()):
+            load_profile(path)
+        else:
+            configs.append(path)
+    assert len(configs) >= 10
+    return configs
+
+
 def test_every_shipped_config_but_the_papers_uses_the_chatter_free_law():
     default = Config().controller
-    for path in sorted((ROOT / "config").glob("*.yaml")):
+    for path in _shipped_crane_configs():
         cfg = load_config(path)
         c = cfg.controller
         law = (c.friction_compensation, c.velocity_estimator, cfg.planner.swing_angle_filter_s)
@@ -241,6 +255,6 @@ def test_every_shipped_config_but_the_papers_uses_the_chatter_free_law():
 
 @pytest.mark.slow
 def test_every_shipped_config_checks_clean():
-    for path in sorted((ROOT / "config").glob("*.yaml")):
+    for path in _shipped_crane_configs():
         done = _cranegw("config", "check", str(path))
         assert done.returncode == ExitCode.OK and done.stdout == "", (path.name, done.stdout)
