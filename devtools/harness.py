@@ -7,7 +7,8 @@ and the daemon with its control socket in a background thread.
   what its hooks saw, for asyncio tests.
 - `RunningDaemon`: a `LocalCrane` with its control socket in a background thread, for tests that talk to it
   as operators do.
-- `StallProbe`: proof, from the same run, that the machine stalled (a real-time test may retry only then).
+- `StallProbe`, `proving_stall`, `retry_on_proven_stall`: proof, from the same run, that the machine stalled
+  for longer than a real-time test's deadline while it ran (the test may retry only then).
 
 About `CoreRig`:
 
@@ -31,6 +32,7 @@ import sys
 import threading
 import time
 from collections.abc import AsyncIterator, Callable
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -412,76 +414,109 @@ class RunningDaemon:
         return self.call(lambda: self.daemon.gateway.state.value)
 
 
-# A 1 ms sleep that takes this long proves the machine stalled (the drive watchdog trips at 20 ms).
-STALL_PROOF_S = 0.015
+# The probe reports every 1 ms sleep that took longer than this: below the shortest deadline of any test
+# that retries (docs/SAFETY.md), so that the deadline, not the probe, decides.
+STALL_REPORTED_S = 0.005
 _PROBE = """
 import os, sys, time
 os.sched_setaffinity(0, {int(sys.argv[1])})
 print("ready", flush=True)
+last = time.monotonic()
 while True:
-    t = time.monotonic()
     time.sleep(0.001)
-    gap = time.monotonic() - t
-    if gap > float(sys.argv[2]):
-        print(t, gap, flush=True)
+    now = time.monotonic()
+    if now - last > float(sys.argv[2]):
+        print(last, now, flush=True)
+    last = now
 """
+
+
+@dataclass(frozen=True)
+class Stall:
+    """The probe pinned to `cpu` did not run from `start_s` to `end_s` (CLOCK_MONOTONIC, s): a 1 ms sleep
+    that took that long."""
+
+    cpu: int
+    start_s: float
+    end_s: float
+
+    @property
+    def length_s(self) -> float:
+        return self.end_s - self.start_s
+
+    def describe(self, attempt_started_s: float) -> str:
+        return (f"{self.length_s * 1000:.0f} ms on CPU {self.cpu}, {self.start_s - attempt_started_s:.3f} s into "
+                f"the attempt (monotonic {self.start_s:.3f}–{self.end_s:.3f} s)")
+
+
+def proving_stall(stalls: list[Stall], started_s: float, ended_s: float, deadline_s: float) -> Stall | None:
+    """The longest stall that overlapped the attempt [`started_s`, `ended_s`] and lasted longer than
+    `deadline_s` (the attempt's shortest deadline: a shorter stall cannot have failed it), or None."""
+    proofs = [s for s in stalls if s.start_s <= ended_s and s.end_s >= started_s and s.length_s > deadline_s]
+    return max(proofs, key=lambda s: s.length_s, default=None)
 
 
 class StallProbe:
     """`with StallProbe() as probe:` runs one process per CPU, pinned to it, that sleeps 1 ms at a time and
-    reports every sleep that took longer than `STALL_PROOF_S` / 3 (CLOCK_MONOTONIC is the same in every
-    process). `stall_between(t0, t1)` is the longest one that overlapped [t0, t1] (s, 0.0 if none): a
-    real-time test whose precondition failed retries only when it is at least `STALL_PROOF_S`, else the
-    failure is the code's."""
+    reports every gap between its wake-ups longer than `STALL_REPORTED_S` (CLOCK_MONOTONIC is the same in
+    every process): `stalls()` lists them."""
 
     def __init__(self) -> None:
         self._procs: list[subprocess.Popen] = []
-        self._gaps: list[tuple[float, float]] = []
+        self._stalls: list[Stall] = []
         self._threads: list[threading.Thread] = []
 
     def __enter__(self) -> StallProbe:
         for cpu in sorted(os.sched_getaffinity(0)):
-            proc = subprocess.Popen([sys.executable, "-c", _PROBE, str(cpu), str(STALL_PROOF_S / 3)],
+            proc = subprocess.Popen([sys.executable, "-c", _PROBE, str(cpu), str(STALL_REPORTED_S)],
                                     stdout=subprocess.PIPE, text=True)
             assert proc.stdout.readline().strip() == "ready"
-            thread = threading.Thread(target=self._read, args=(proc,), daemon=True)
+            thread = threading.Thread(target=self._read, args=(proc, cpu), daemon=True)
             thread.start()
             self._procs.append(proc)
             self._threads.append(thread)
         return self
 
-    def _read(self, proc: subprocess.Popen) -> None:
+    def _read(self, proc: subprocess.Popen, cpu: int) -> None:
         for line in proc.stdout:
-            start, gap = map(float, line.split())
-            self._gaps.append((start, gap))
+            start, end = map(float, line.split())
+            self._stalls.append(Stall(cpu, start, end))
 
     def __exit__(self, *exc: object) -> None:
         for proc in self._procs:
             proc.kill()
             proc.wait(10)
 
-    def stall_between(self, t0: float, t1: float) -> float:
+    def stalls(self) -> list[Stall]:
         time.sleep(0.05)    # let the probes report a stall that is just ending
-        return max((gap for start, gap in list(self._gaps) if start <= t1 and start + gap >= t0), default=0.0)
+        return list(self._stalls)
 
 
-def retry_on_proven_stall(attempt: Callable[[], Any], what: str, tries: int = 3) -> Any:
-    """`attempt()`'s result, or None when its precondition failed; a failed precondition is retried only when
-    a `StallProbe` proves that the machine stalled during that attempt, else it fails the test. After `tries`
-    proven stalls, skips with the figures (the machine cannot run the test, and the run shows it)."""
+def retry_on_proven_stall(attempt: Callable[[], Any], what: str, deadline_s: float, tries: int = 3) -> Any:
+    """`attempt()`'s result, or None when its precondition failed. A failed precondition is retried only when
+    a `StallProbe` proves that the machine stalled during that attempt for longer than `deadline_s`, the
+    attempt's shortest deadline (a shorter stall cannot have failed it); else it fails the test. Each retry
+    names its stall; after `tries` proven stalls, skips naming them (the machine cannot run the test, and the
+    run shows it)."""
     import pytest
 
-    stalls = []
+    proofs = []
     with StallProbe() as probe:
-        for _ in range(tries):
+        for n in range(1, tries + 1):
             started = time.monotonic()
             result = attempt()
             if result is not None:
                 return result
-            stall = probe.stall_between(started, time.monotonic())
-            if stall < STALL_PROOF_S:
-                pytest.fail(f"{what} failed although the machine did not stall (longest 1 ms sleep on any CPU: "
-                            f"{stall * 1000:.1f} ms): the code's failure, not the machine's")
-            stalls.append(stall)
-    pytest.skip(f"{what}: the machine stalled in every attempt (" + ", ".join(f"{s * 1000:.0f} ms" for s in stalls)
-                + f" against the proof threshold {STALL_PROOF_S * 1000:.0f} ms)")
+            ended = time.monotonic()
+            stalls = probe.stalls()
+            proof = proving_stall(stalls, started, ended, deadline_s)
+            if proof is None:
+                longest = proving_stall(stalls, started, ended, 0.0)
+                pytest.fail(f"{what} failed although the machine did not stall for longer than the attempt's "
+                            f"deadline {deadline_s * 1000:.0f} ms (longest 1 ms sleep on any CPU in its "
+                            f"{ended - started:.1f} s: {longest.describe(started) if longest else 'none'}): "
+                            "the code's failure, not the machine's")
+            proofs.append(f"attempt {n}: {proof.describe(started)}")
+            print(f"{what}: retrying after a stall longer than the deadline {deadline_s * 1000:.0f} ms: {proofs[-1]}")
+    pytest.skip(f"{what}: the machine stalled for longer than the deadline {deadline_s * 1000:.0f} ms in every "
+                "attempt (" + "; ".join(proofs) + ")")

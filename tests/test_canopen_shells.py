@@ -28,6 +28,7 @@ from cranegw.gateway import GatewayState
 from cranegw.io.hub import running_hub
 from cranegw.log.canframes import FRAMES_TOPIC
 from cranegw.log.reader import log_files, read_messages
+from cranegw.protocol.base import HEARTBEAT_TIMEOUT_PERIODS
 from cranegw.protocol.canopen.nodes import crane_nodes
 from cranegw.protocol.canopen.objects import RATED_TORQUE
 from devtools.harness import RunningDaemon, retry_on_proven_stall, running
@@ -249,7 +250,9 @@ def test_real_time_across_processes_over_the_hub(tmp_path):
                     proc.terminate()
                     proc.wait(30)
 
-    result = retry_on_proven_stall(attempt, "a real-time CANopen move over the hub")
+    # the shortest deadline: a heartbeat missing for 1.5 × 50 ms (TPDOs, encoder and drive watchdog: 100 ms)
+    deadline_s = HEARTBEAT_TIMEOUT_PERIODS * Config().canopen.heartbeat_ms / 1000
+    result = retry_on_proven_stall(attempt, "a real-time CANopen move over the hub", deadline_s)
     assert result["move"].returncode == 0, result["move"].stderr
     status = result["status"]
     assert status["protocol"] == "canopen" and status["state"] == "HOLDING"

@@ -53,10 +53,10 @@ def remote_hub():
 # Every frame takes a hop through the Python hub process; on a shared 2-core machine (CI, or other work
 # running beside it) that hop stalls past a 5 ms period's deadlines (encoder 15 ms, drive watchdog 20 ms)
 # now and then. Those deadlines are tested in the fault suite; this test is about the move across
-# processes, so it runs at a 10 ms period with 500 ms encoder and drive-watchdog deadlines and
-# heartbeats every 400 ms (stalls of ~95 ms were seen here even under SCHED_FIFO: the machine's vCPUs
-# get descheduled).
-SHARED_MACHINE_CONFIG = ("daemon:\n  period_s: 0.01\n  encoder_timeout_periods: 50.0\n"
+# processes, so it runs at a 10 ms period with 500 ms encoder and drive-watchdog deadlines, heartbeats
+# every 400 ms and 15 ticks without an E2E frame (150 ms, the shortest deadline) before a fault (stalls of
+# ~95 ms were seen here even under SCHED_FIFO: the machine's vCPUs get descheduled).
+SHARED_MACHINE_CONFIG = ("daemon:\n  period_s: 0.01\n  encoder_timeout_periods: 50.0\n  e2e_fault_after: 15\n"
                          "sim:\n  watchdog_periods: 50.0\nframes:\n  dbc: slow-heartbeat.dbc\n")
 
 
@@ -86,7 +86,10 @@ def test_separate_processes_over_a_remote_hub_in_real_time(remote_hub, tmp_path)
         assert drive.returncode == 0, err
         return records if records and records[-1]["state"] == "HOLDING" else None
 
-    records = retry_on_proven_stall(attempt, "the real-time move over the hub")
+    cfg = load_config(config)
+    deadline_s = min(cfg.daemon.e2e_fault_after, cfg.daemon.encoder_timeout_periods,
+                     cfg.sim.watchdog_periods) * cfg.daemon.period_s       # heartbeats: 600 ms
+    records = retry_on_proven_stall(attempt, "the real-time move over the hub", deadline_s)
     final = records[-1]
     assert abs(final["trolley_position_m"] - 0.6) < 1e-3
     assert max(abs(r["swing_angle_rad"]) for r in records) < 0.0349  # 2°

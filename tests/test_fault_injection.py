@@ -4,7 +4,8 @@ Each test states the pass criterion of issue 6 it checks. Lockstep where the cri
 (deterministic); the real-time ones keep their margins for a noisy shared 2-core machine: the gateway's
 freshness deadline is relaxed to 10 periods there unless the deadline itself is under test, and a run
 whose precondition failed (the drive tripped before the fault was injected) is retried only when a
-`StallProbe` proves, in the same run, that the machine stalled: else the test fails.
+`StallProbe` proves, in the same run, that the machine stalled for longer than the test's shortest
+deadline while it ran: else the test fails.
 """
 
 from __future__ import annotations
@@ -43,6 +44,9 @@ ROOT = Path(__file__).resolve().parents[1]
 PERIOD = 0.005
 WATCHDOG_PERIODS = Config().sim.watchdog_periods
 RELAXED = {"encoder_timeout_periods": 10.0}
+# the shortest deadline of the real-time tests that retry: 3 ticks without an E2E-protected sensor frame
+# (the drive watchdog: 20 ms, the relaxed encoder deadline: 50 ms)
+STALL_DEADLINE_S = Config().daemon.e2e_fault_after * PERIOD
 # a lockstep tick whose sensor frame was dropped on purpose waits this long (wall) before ticking without it
 SHORT_LOCKSTEP_WAIT = {"lockstep_wait_s": 0.05}
 
@@ -336,7 +340,8 @@ def test_the_event_loop_blocked_30_ms_trips_the_drive_watchdog_and_the_daemon_en
             finally:
                 daemon.stop()
                 await task
-    pair, drive, blocked_at = retry_on_proven_stall(lambda: _run(attempt()), "enabling and moving before the block")
+    pair, drive, blocked_at = retry_on_proven_stall(lambda: _run(attempt()), "enabling and moving before the block",
+                                                     STALL_DEADLINE_S)
     _watchdog_held(drive.trace, blocked_at)
     assert any(state == "FAULT" for now, _, _, state in drive.trace if now > blocked_at)
     assert pair.gw.state is GatewayState.FAULT
@@ -398,7 +403,8 @@ def _move(proc: subprocess.Popen, sock: str, drive: _DriveThread) -> tuple[subpr
 @pytest.mark.slow
 def test_daemon_sigkilled_mid_move_the_drive_zeroes_force_within_4_periods(hub, tmp_path):
     with _DriveThread(Config(), can.Bus(interface="remote", channel=hub.partition(":")[2])) as drive:
-        proc, _ = retry_on_proven_stall(lambda: _moving_gateway(hub, tmp_path, drive), "moving before the kill")
+        proc, _ = retry_on_proven_stall(lambda: _moving_gateway(hub, tmp_path, drive), "moving before the kill",
+                                         STALL_DEADLINE_S)
         killed_at = time.monotonic()
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(10)
@@ -446,7 +452,8 @@ def test_daemon_sigstopped_50_ms_then_continued_no_motion_until_reset(hub, tmp_p
 
     with _DriveThread(Config(), can.Bus(interface="remote", channel=hub.partition(":")[2])) as drive:
         stopped_at, moved = retry_on_proven_stall(lambda: stop_continue_reset(drive),
-                                                  "moving before the stop, DISABLED after the reset")
+                                                  "moving before the stop, DISABLED after the reset",
+                                                  STALL_DEADLINE_S)
     _watchdog_held(drive.trace, stopped_at)
     settled = [force for now, force, _, _ in drive.trace if stopped_at + 0.1 < now]
     assert settled and all(force == 0.0 for force in settled)
