@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import gc
 import io
 import json
 import math
@@ -36,7 +37,7 @@ from cranegw.log.canframes import (
 )
 from cranegw.log.encoding import encode_message, rounding_plan
 from cranegw.log.files import RotatingMcapWriter
-from cranegw.log.mcapfile import MCAP_MAGIC
+from cranegw.log.mcapfile import MCAP_MAGIC, McapFile
 from cranegw.log.metadata import config_from_metadata, run_metadata
 from cranegw.log.reader import log_files, read_messages, read_metadata
 from cranegw.log.sinks import DROPS_TOPIC, ProcessLogSink, ThreadLogSink
@@ -218,6 +219,35 @@ def test_files_are_read_the_same_by_the_mcap_library(tmp_path, indexed):
         assert (len(reader.get_summary().chunk_indexes) == 5) is indexed
         theirs = [(c.topic, m.log_time, json.dumps(json.loads(m.data))) for _, c, m in reader.iter_messages()]
     assert sorted(ours) == sorted(theirs) and len(ours) == 100
+
+
+def test_an_open_file_keeps_about_100_bytes_and_no_python_object_per_chunk_for_its_summary():
+    """A file open for an hour in real time closes ~3600 chunks: their chunk indexes wait for the summary
+    as the records they will be, and the pending message index holds no object per message."""
+    out = io.BytesIO()
+    file = McapFile(out)
+    file.start("test")
+    channel = file.add_channel("/tick", TICK_SCHEMA)
+
+    def chunks(n: int, first: int) -> None:
+        for k in range(first, first + n):
+            for m in range(20):
+                file.add_message(channel, T0 + 1000 * k + m, json.dumps(tick(k)).encode(), group=m % 3)
+            file.flush_chunk()
+
+    chunks(10, 0)
+    gc.collect()
+    blocks, summary = sys.getallocatedblocks(), file.summary_bytes
+    chunks(300, 10)
+    gc.collect()
+    assert sys.getallocatedblocks() - blocks < 30               # not one per chunk
+    assert (file.summary_bytes - summary) / 300 < 128
+    file.finish()
+    reader = make_reader(io.BytesIO(out.getvalue()))
+    indexes = reader.get_summary().chunk_indexes
+    assert len(indexes) == 310 and [c.message_start_time for c in indexes] == [T0 + 1000 * k for k in range(310)]
+    assert [m.log_time for _, _, m in reader.iter_messages()] == [T0 + 1000 * k + m for k in range(310)
+                                                                   for m in range(20)]
 
 
 def test_time_window_and_topics(tmp_path):

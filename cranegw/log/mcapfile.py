@@ -18,6 +18,7 @@ import collections
 import json
 import struct
 import zlib
+from array import array
 from typing import IO, Any
 
 import zstandard
@@ -64,13 +65,15 @@ class McapFile:
         self._compressor = zstandard.ZstdCompressor(level=zstd_level)
         self._indexed = indexed
         self._pending: dict[tuple[int, int], bytearray] = {}  # (channel id, group) → message records
-        self._pending_index: dict[tuple[int, int], list[tuple[int, int]]] = {}  # → (log time, offset)
+        # → log time, offset, log time, offset, …: no Python object per message (a chunk has thousands)
+        self._pending_index: dict[tuple[int, int], array] = {}
         self._pending_bytes = self._chunk_messages = 0
         self._chunk_start = self._chunk_end = 0
         self._offset = 0
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []
-        self._chunk_indexes: list[ChunkIndex] = []
+        # the summary's chunk indexes, as the records they will be (~110 bytes a chunk, not a ~1 kB object)
+        self._chunk_index_records = bytearray()
         self._metadata_indexes: list[MetadataIndex] = []
         self._counts: dict[int, int] = collections.defaultdict(int)
         self._start_time = self._end_time = 0
@@ -132,9 +135,9 @@ class McapFile:
         buffer = self._pending.get(key)
         if buffer is None:
             buffer = self._pending[key] = bytearray()
-            self._pending_index[key] = []
+            self._pending_index[key] = array("q")
         if self._indexed:
-            self._pending_index[key].append((log_time_ns, len(buffer)))
+            self._pending_index[key].extend((log_time_ns, len(buffer)))
         publish = log_time_ns if publish_time_ns is None else publish_time_ns
         buffer += MSG_HEADER.pack(Opcode.MESSAGE, MSG_FIXED + len(data), channel_id, sequence, log_time_ns, publish)
         buffer += data
@@ -156,7 +159,9 @@ class McapFile:
         size = 0
         for key in sorted(self._pending):
             if self._indexed:
-                message_index[key[0]] += [(t, size + offset) for t, offset in self._pending_index[key]]
+                times_offsets = self._pending_index[key]
+                message_index[key[0]] += zip(times_offsets[0::2], (size + o for o in times_offsets[1::2]),
+                                             strict=True)
             parts.append(self._pending[key])
             size += len(self._pending[key])
         raw = b"".join(parts)
@@ -183,12 +188,23 @@ class McapFile:
             offsets[channel_id] = self._offset
             records.sort()
             self._write_record(MessageIndex(channel_id=channel_id, records=records))
-        self._chunk_indexes.append(ChunkIndex(
-            message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
-            chunk_length=len(chunk_record), message_index_offsets=offsets,
-            message_index_length=self._offset - index_start, compression="zstd",
-            compressed_size=len(compressed), uncompressed_size=len(raw)))
+        builder = RecordBuilder()
+        ChunkIndex(message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
+                   chunk_length=len(chunk_record), message_index_offsets=offsets,
+                   message_index_length=self._offset - index_start, compression="zstd",
+                   compressed_size=len(compressed), uncompressed_size=len(raw)).write(builder)
+        self._chunk_index_records += builder.end()
         self._out.flush()
+
+    @property
+    def chunk_count(self) -> int:
+        """Chunks written so far (each has a chunk index in the summary, held until `finish`)."""
+        return self._chunk_count
+
+    @property
+    def summary_bytes(self) -> int:
+        """Bytes of chunk indexes the summary holds so far: what the open file keeps in memory per chunk."""
+        return len(self._chunk_index_records)
 
     def finish(self) -> None:
         """Write the last chunk, the summary (schemas, channels, statistics, indexes) and the footer."""
@@ -198,12 +214,15 @@ class McapFile:
         builder = RecordBuilder()
         offsets: list[SummaryOffset] = []
 
-        def group(opcode: int, records: list) -> None:
+        def group(opcode: int, records: list | bytes) -> None:
             if not records:
                 return
             begin = builder.count
-            for record in records:
-                record.write(builder)
+            if isinstance(records, (bytes, bytearray)):
+                builder.write(records)
+            else:
+                for record in records:
+                    record.write(builder)
             offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + begin,
                                          group_length=builder.count - begin))
 
@@ -215,7 +234,7 @@ class McapFile:
             metadata_count=len(self._metadata_indexes), chunk_count=self._chunk_count,
             message_start_time=self._start_time, message_end_time=self._end_time,
             channel_message_counts=dict(self._counts))])
-        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
+        group(Opcode.CHUNK_INDEX, self._chunk_index_records)
         group(Opcode.METADATA_INDEX, self._metadata_indexes)
         summary_offset_start = summary_start + builder.count
         for offset in offsets:
