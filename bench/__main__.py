@@ -4,8 +4,10 @@
 
 Each benchmark runs as its own process (so one's threads and garbage do not disturb the next), prints
 its figures, goals and the exact command; the document is those outputs under a header naming the
-machine and the date. The one-hour soak (`python -m bench.soak --duration 3600`) is not part of this
-run (it takes an hour); its latest figures are kept in their own section. `--only NAME ... --update`
+machine and the date. The soaks are not part of this run (they take an hour, or eight: `python -m
+bench.soak --duration 3600`, and the memory bound `--duration 28800 --window 3600`); their latest figures,
+the RSS growth against its goal (< 5 MB) among them, are kept in their sections ("Soak", "Memory"), as
+hand-written sections are. `--only NAME ... --update`
 rewrites only those sections of the document and keeps the others (and the header) as they were.
 Needs the `bench` extra (`pip install -e '.[bench]'`: scipy, for the minimum-time bound).
 """
@@ -45,7 +47,7 @@ BENCHES: list[tuple[str, str, list[str]]] = [
 ]
 KEPT_SECTION = "Soak"
 # sections written by hand from runs of their own (their commands inside), kept by a full run
-HAND_SECTIONS = ("Side by side with the landed code (issue 15's changes against stop 19)",)
+HAND_SECTIONS = ("Side by side with the landed code (issue 15's changes against stop 19)", "Memory")
 
 
 def machine() -> str:

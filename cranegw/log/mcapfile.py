@@ -15,6 +15,7 @@ no summary, so indexed readers refuse it until `cranegw replay --recover` (or `m
 from __future__ import annotations
 
 import collections
+import ctypes
 import json
 import struct
 import zlib
@@ -46,10 +47,30 @@ DEFAULT_ZSTD_LEVEL = 9
 CHUNK_BYTES = 1_000_000
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
+# glibc's mallopt(M_MMAP_THRESHOLD): blocks of this size and more are mapped and, when freed, unmapped
+M_MMAP_THRESHOLD = -3
+LARGE_BLOCK_BYTES = 256 * 1024
+
 MSG_HEADER = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
 RECORD_HEADER = struct.Struct("<BQ")
 MSG_FIELDS = struct.Struct("<HIQQ")
 MSG_FIXED = MSG_FIELDS.size
+
+
+def map_large_blocks() -> bool:
+    """Have glibc map every block of `LARGE_BLOCK_BYTES` or more on its own (False: not glibc).
+
+    zstd's workspace (~16 MB at level 9 for a 1 MB chunk, resized as the chunks' sizes vary) and the 1 MB
+    chunk buffers come and go. By default glibc raises its mapping threshold to the largest block freed,
+    so from the first such block on they are carved out of the heap, where the holes they leave stay
+    resident: the RSS crept up by ~7 MB an hour (docs/BENCHMARKS.md, "Memory"). A fixed threshold keeps
+    them mapped, and their pages go back to the system when freed.
+    """
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except AttributeError:
+        return False
+    return mallopt(M_MMAP_THRESHOLD, LARGE_BLOCK_BYTES) == 1
 
 
 class McapFile:
@@ -61,6 +82,7 @@ class McapFile:
     """
 
     def __init__(self, out: IO[bytes], *, zstd_level: int = DEFAULT_ZSTD_LEVEL, indexed: bool = True):
+        map_large_blocks()
         self._out = out
         self._compressor = zstandard.ZstdCompressor(level=zstd_level)
         self._indexed = indexed
