@@ -497,7 +497,11 @@ def retry_on_proven_stall(attempt: Callable[[], Any], what: str, deadline_s: flo
     a `StallProbe` proves that the machine stalled during that attempt for longer than `deadline_s`, the
     attempt's shortest deadline (a shorter stall cannot have failed it); else it fails the test. Each retry
     names its stall; after `tries` proven stalls, skips naming them (the machine cannot run the test, and the
-    run shows it)."""
+    run shows it).
+
+    `deadline_s` is the shortest stall that can trip one of the attempt's supervisions: a timeout minus the
+    cycle of what it supervises (a heartbeat due every 50 ms and late after 75 ms trips on a 25 ms stall),
+    or the whole timeout where every tick counts (three ticks without an E2E frame: 3 periods)."""
     import pytest
 
     proofs = []

@@ -250,8 +250,9 @@ def test_real_time_across_processes_over_the_hub(tmp_path):
                     proc.terminate()
                     proc.wait(30)
 
-    # the shortest deadline: a heartbeat missing for 1.5 × 50 ms (TPDOs, encoder and drive watchdog: 100 ms)
-    deadline_s = HEARTBEAT_TIMEOUT_PERIODS * Config().canopen.heartbeat_ms / 1000
+    # the shortest stall that can fault it: a heartbeat due every 50 ms is late after 1.5 × 50 ms, so a stall
+    # of the 0.5 × 50 ms in between can trip it (TPDOs, encoder and drive watchdog: 100 ms at 5 ms periods)
+    deadline_s = (HEARTBEAT_TIMEOUT_PERIODS - 1) * Config().canopen.heartbeat_ms / 1000
     result = retry_on_proven_stall(attempt, "a real-time CANopen move over the hub", deadline_s)
     assert result["move"].returncode == 0, result["move"].stderr
     status = result["status"]

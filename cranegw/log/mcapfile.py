@@ -60,7 +60,7 @@ MSG_FIXED = MSG_FIELDS.size
 def map_large_blocks() -> bool:
     """Have glibc map every block of `LARGE_BLOCK_BYTES` or more on its own (False: not glibc).
 
-    zstd's workspace (~16 MB at level 9 for a 1 MB chunk, resized as the chunks' sizes vary) and the 1 MB
+    zstd's workspace (~12 MB at level 9 for a 1 MB chunk, resized as the chunks' sizes vary) and the 1 MB
     chunk buffers come and go. By default glibc raises its mapping threshold to the largest block freed,
     so from the first such block on they are carved out of the heap, where the holes they leave stay
     resident: the RSS crept up by ~7 MB an hour (docs/BENCHMARKS.md, "Memory"). A fixed threshold keeps
@@ -94,7 +94,7 @@ class McapFile:
         self._offset = 0
         self._schemas: list[Schema] = []
         self._channels: list[Channel] = []
-        # the summary's chunk indexes, as the records they will be (~110 bytes a chunk, not a ~1 kB object)
+        # the summary's chunk indexes, as the records they will be (~140 bytes a chunk, not ~940 in 17 objects)
         self._chunk_index_records = bytearray()
         self._metadata_indexes: list[MetadataIndex] = []
         self._counts: dict[int, int] = collections.defaultdict(int)
