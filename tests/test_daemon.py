@@ -88,7 +88,7 @@ def test_separate_processes_over_a_remote_hub_in_real_time(remote_hub, tmp_path)
 
     cfg = load_config(config)
     deadline_s = min(cfg.daemon.e2e_fault_after, cfg.daemon.encoder_timeout_periods,
-                     cfg.sim.watchdog_periods) * cfg.daemon.period_s       # heartbeats: 600 ms
+                     cfg.sim.watchdog_periods) * cfg.daemon.period_s  # heartbeats due every 400 ms: 200 ms
     records = retry_on_proven_stall(attempt, "the real-time move over the hub", deadline_s)
     final = records[-1]
     assert abs(final["trolley_position_m"] - 0.6) < 1e-3

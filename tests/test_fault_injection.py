@@ -44,8 +44,9 @@ ROOT = Path(__file__).resolve().parents[1]
 PERIOD = 0.005
 WATCHDOG_PERIODS = Config().sim.watchdog_periods
 RELAXED = {"encoder_timeout_periods": 10.0}
-# the shortest deadline of the real-time tests that retry: 3 ticks without an E2E-protected sensor frame
-# (the drive watchdog: 20 ms, the relaxed encoder deadline: 50 ms)
+# the shortest stall that can fault the real-time tests that retry: 3 ticks without an E2E-protected sensor
+# frame (the drive watchdog: 4 periods without a command, 20 ms; heartbeats due every 50 ms, late after 75 ms:
+# 25 ms; the relaxed encoder deadline: 50 ms)
 STALL_DEADLINE_S = Config().daemon.e2e_fault_after * PERIOD
 # a lockstep tick whose sensor frame was dropped on purpose waits this long (wall) before ticking without it
 SHORT_LOCKSTEP_WAIT = {"lockstep_wait_s": 0.05}
