@@ -10,15 +10,15 @@ after the move settled); every second or two one single-frame fault the gateway 
 - no leak: the Python objects alive (pymalloc's allocated blocks: every object of up to 512 bytes, and the
   head of every larger one) grow by less than `LEAK_BOUND_BLOCKS` from the first window after the warm-up
   (30 s of crane time; a window is a minute) to the last, the lowest sample of each (the log writer's queue
-  breathes by tens of thousands, so the fewest at any tick). The bound is a tenth of what one object kept
-  per tick would add between the windows of the shortest run (150 s, 30 000 ticks); the open MCAP file's
-  summary adds no object per chunk, and the soak keeps its samples in arrays (docs/BENCHMARKS.md,
-  "Memory");
+  breathes by tens of thousands, so the fewest at any tick). The bound is a third of what one object kept
+  per tick would add between the windows of the shortest run (150 s, 30 000 ticks), and 2.5 times the
+  spread of the minutes' troughs over an hour (4 100 blocks); the open MCAP file's summary adds no object
+  per chunk, and the soak keeps its samples in arrays (docs/BENCHMARKS.md, "Memory");
 - every tick is in the MCAP log: the tick numbers read back are 1 … ticks run, none missing.
 
 Reported besides: the gc-tracked objects by type that grew between the end of the first window and the end,
 and with `--trace` the live allocations by traceback through cranegw/ and sim_drive/ (tracemalloc from the
-warm-up on; it slows the run ~4×). The process's RSS is a goal, reported as met or MISSED, not a pass
+warm-up on; it slows the run ten-fold and more). The process's RSS is a goal, reported as met or MISSED, not a pass
 criterion: it also holds what the C allocator keeps (glibc's arenas, zstd's buffers), which settles over
 minutes on a loaded machine. Goal: less than 5 MB from the first window to the last (lowest sample of
 each); `--window 3600` compares the first hour after the warm-up with the last.
@@ -66,7 +66,7 @@ FAULT_EVERY_S = (0.5, 2.5)
 SENSOR_ROLES = ("encoder", "swing", "status")   # heartbeats are not per-tick: one lost is a timeout by design
 SETTLE_ERROR_M = 1e-3
 RSS_GROWTH_MB = 5.0
-LEAK_BOUND_BLOCKS = 3_000
+LEAK_BOUND_BLOCKS = 10_000
 TRACE_FRAMES = 6          # enough to reach our own frame from inside json, zstd or mcap
 TOP_DIFFS = 8
 OUR_CODE = ("*/cranegw/*", "*/sim_drive/*")
@@ -327,8 +327,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--window", type=float, default=WINDOW_S,
                         help=f"crane time of the first and the last window compared, s ({WINDOW_S:g})")
     parser.add_argument("--trace", action="store_true",
-                        help="trace the allocations from the warm-up on (tracemalloc, ~4× slower) and report where "
-                             "they grew")
+                        help="trace the allocations from the warm-up on (tracemalloc, ten times slower) and "
+                             "report where they grew")
     parser.add_argument("--log-dir", help="MCAP log directory (default: a temporary one, removed afterwards)")
     args = parser.parse_args(argv)
     if args.window < 5 * SAMPLE_EVERY_S or args.duration < WARMUP_S + 2 * args.window:
