@@ -322,7 +322,8 @@ def failures(result: dict[str, Any], duration_s: float) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.soak", description=__doc__.splitlines()[0])
-    parser.add_argument("--duration", type=float, default=300.0, help="crane time to run, s (300; 3600 benchmark)")
+    parser.add_argument("--duration", type=float, default=300.0,
+                        help="crane time to run, s (300: CI; 3600: the hour; 28800 with --window 3600: the bound)")
     parser.add_argument("--seed", type=int, default=1, help="random schedule and faults (1)")
     parser.add_argument("--window", type=float, default=WINDOW_S,
                         help=f"crane time of the first and the last window compared, s ({WINDOW_S:g})")
