@@ -53,7 +53,7 @@ class CoreRig:
         if planner is not None:
             self.cfg = with_overrides(self.cfg, planner={"kind": planner})
         self.gw = Gateway(self.cfg)
-        self.drive = simulated_drive(self.cfg)
+        self.drive = self.simulated()
         self.faults = FaultInjector(self.drive.fault_targets())
         self.period = self.cfg.daemon.period_s
         self.t0 = t0                 # the gateway's monotonic clock starts anywhere
@@ -65,7 +65,14 @@ class CoreRig:
         self.on_frame: list[Callable[[float, can.Message, str], None]] = []
         # "the log writer is behind": whoever steps the rig faster than real time waits while one is true
         self.backpressure: list[Callable[[], bool]] = []
+        self.status_sections: dict[str, Callable[[], dict[str, Any]]] = {}
+        self.shell_events: list[Event] = []
+        self.shell_event = self.shell_events.append
         self._heartbeat_id = self.drive.gateway_heartbeat_id
+
+    def simulated(self) -> Any:
+        """The drive side: the project's simulated drive of the config."""
+        return simulated_drive(self.cfg)
 
     @property
     def t(self) -> float:
@@ -111,7 +118,9 @@ class CoreRig:
                 hook(now, msg, direction)
 
     def _flush_events(self) -> None:
-        for event in self.gw.drain_events():
+        events = [*self.gw.drain_events(), *self.shell_events]
+        self.shell_events.clear()
+        for event in events:
             for hook in self.on_event:
                 hook(event)
 
@@ -339,6 +348,7 @@ class RunningDaemon:
         self.events: list[Event] = []
         self.audits: list[Event] = []
         self.daemon: Any = None
+        self.drive: Any = None                      # the simulated drive's shell (its `control` injects faults)
         self.server: ControlServer | None = None
         self.loop: asyncio.AbstractEventLoop | None = None
         self._started = threading.Event()
@@ -371,6 +381,7 @@ class RunningDaemon:
     async def _serve(self) -> None:
         crane = LocalCrane(self.cfg)
         self.daemon = crane.daemon
+        self.drive = crane.drive
         self.daemon.on_tick.append(self.ticks.append)
         self.daemon.on_event.append(self.events.append)
         if self.tick_source == "lockstep":

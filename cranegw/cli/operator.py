@@ -18,6 +18,8 @@ from cranegw.control.client import ControlClient, NoDaemon, default_socket
 from cranegw.control.commands import COMMANDS, TargetError, finite_metres, move_target
 
 WAIT_POLL_S = 0.05
+BOOT_WAIT_S = 60.0        # a node's boot: its boot-up may take seconds (canopen.<node>.boot_timeout_s)
+BOOT_POLL_S = 0.5
 ENABLE_WAIT_S = 10.0      # the drive's own step timeouts (canopen.state_timeout_s, 0.5 s) fault well before
 WATCH_REFRESH_S = 0.25
 
@@ -112,11 +114,25 @@ def format_status(status: dict[str, Any]) -> str:
         f"{_fmt(ticks.get('lateness_max_ms'), '.3f', ' ms')} over the run",
         f"frames     rejected {status.get('frames_rejected', '—')}",
     ]
+    if "log" in status:
+        lines.append(f"log        {_log_line(status['log'])}")
     for node_id, node in (status.get("canopen") or {}).items():
         drive = f", {node['cia402']}" if node.get("cia402") else ""
         boot = "" if node.get("boot") == "done" else f", boot {node.get('boot')}"
         lines.append(f"node {node_id:>3}   {node.get('name')}: {node.get('nmt') or '—'}{drive}{boot}")
     return "\n".join(lines)
+
+
+def _log_line(log: dict[str, Any]) -> str:
+    """The MCAP log: the file being written, or why logging stopped and what it lost; past outages."""
+    if log["writing"]:
+        line = f"writing {log.get('file') or '—'}"
+    else:
+        line = (f"STOPPED {log['stopped_s']:.1f} s ago: {log['reason']}; {log['lost']} messages lost so far, "
+                f"next retry in {log['next_retry_s']:.1f} s")
+    if log.get("outages"):
+        line += f" ({log['outages']} outages, {log['lost_total']} messages lost in all)"
+    return line
 
 
 def _report(reply: dict[str, Any], out: TextIO) -> int:
@@ -167,10 +183,45 @@ def _cmd_move(args: argparse.Namespace) -> int:
 def _cmd_simple(args: argparse.Namespace) -> int:
     with _connect(args) as client:
         reply = client.request(args.command)
+        if args.command == "enable":
+            reply = wait_booted(client, reply)
         code = _report(reply, sys.stdout)
         if args.command == "enable" and code == ExitCode.OK:
             return wait_enabled(client, sys.stdout)
+        if args.command == "reset" and code == ExitCode.OK and reply.get("fault_reset_pending"):
+            return wait_reset(client, reply["fault_reset_pending"], sys.stdout)
         return code
+
+
+def wait_booted(client: ControlClient, reply: dict[str, Any]) -> dict[str, Any]:
+    """While enabling is refused only because a node is still booting, say why and ask again (up to
+    BOOT_WAIT_S): a slow or late node is booted when its boot-up comes."""
+    deadline = time.monotonic() + BOOT_WAIT_S
+    said = None
+    while not reply["ok"] and reply.get("booting") and time.monotonic() < deadline:
+        if reply.get("error") != said:
+            said = reply.get("error")
+            print(f"cranegw: waiting: {said}", file=sys.stderr)
+        time.sleep(BOOT_POLL_S)
+        reply = client.request("enable")
+    return reply
+
+
+def wait_reset(client: ControlClient, pending: list[str], out: TextIO) -> int:
+    """While the drives a fault reset went to have not confirmed it (CiA 402: the statusword leaving Fault),
+    wait, so that `reset` answers once they have, or says that they did not."""
+    deadline = time.monotonic() + ENABLE_WAIT_S
+    while (status := client.request("status")).get("fault_reset_pending") and status.get("state") != "FAULT" and \
+            time.monotonic() < deadline:
+        time.sleep(WAIT_POLL_S)
+    if status.get("state") == "FAULT":
+        print(f"cranegw: the fault reset was not confirmed: {status.get('fault')}", file=sys.stderr)
+        return ExitCode.FAILED
+    if status.get("fault_reset_pending"):
+        print(f"cranegw: no confirmation of the fault reset within {ENABLE_WAIT_S:g} s", file=sys.stderr)
+        return ExitCode.TIMEOUT
+    print(f"fault reset confirmed by {', '.join(pending)}", file=out)
+    return ExitCode.OK
 
 
 def wait_enabled(client: ControlClient, out: TextIO) -> int:
@@ -211,22 +262,29 @@ def _cmd_status(args: argparse.Namespace) -> int:
 
 
 def _cmd_config_check(args: argparse.Namespace) -> int:
+    """Problems (exit 2) and warnings (printed; exit 0 if there are no problems)."""
     from cranegw.config import ConfigError, load_config
+    from cranegw.control.server import resolve_group
+    from cranegw.core.physics import model_range_problems
     from cranegw.core.planner import make_planner
     from cranegw.protocol import protocol_class
 
+    warnings: list[str] = []
     try:
         cfg = load_config(args.file)
     except ConfigError as exc:
         problems = exc.problems
     else:
         problems = [f"{args.file}: {p}" for p in protocol_class(cfg.protocol).config_problems(cfg)]
-        try:
-            make_planner(cfg)  # a min-time jerk profile that does not end at rest at its move
-        except ValueError as exc:
-            problems.append(f"{args.file}: {exc}")
-    for problem in problems:
-        print(problem)
+        for check in (lambda: make_planner(cfg),     # a min-time jerk profile that does not end at rest at its move
+                      lambda: resolve_group(cfg.daemon.socket_group)):   # as `run` resolves it
+            try:
+                check()
+            except ValueError as exc:
+                problems.append(f"{args.file}: {exc}")
+        warnings = [f"{args.file}: warning: {w}" for w in model_range_problems(cfg)]
+    for line in problems + warnings:
+        print(line)
     return ExitCode.USAGE if problems else ExitCode.OK
 
 

@@ -3,9 +3,9 @@
 Counted from the daemon's hooks (in the control loop, a few counter increments per tick): ticks, their
 lateness (a histogram) and missed ticks, frames received, sent and rejected (by reason), faults (by
 reason). Read when scraped (in the exposition's thread): the state, the end-to-end check results per
-input and status, the log's drops and bytes. Every metric is `cranegw_…` with an `instance` label, the
-crane's name (`daemon.instance`). Off unless `daemon.metrics` (or `cranegw run --metrics`) names an
-address; loopback by default.
+input and status, the log's drops and bytes, whether it is written, its outages and what they lost.
+Every metric is `cranegw_…` with an `instance` label, the crane's name (`daemon.instance`). Off unless
+`daemon.metrics` (or `cranegw run --metrics`) names an address; loopback by default.
 """
 
 from __future__ import annotations
@@ -23,6 +23,7 @@ from prometheus_client.registry import Collector
 
 from cranegw.config import Config, listen_address
 from cranegw.gateway import Event, Gateway, GatewayState
+from cranegw.log.outage import CAUSES
 from cranegw.log.sinks import LogSink
 from cranegw.protocol.e2e import E2EStatus
 
@@ -63,6 +64,8 @@ class PlantMetrics:
         self._rejected = counter("cranegw_frames_rejected", "received frames refused, by reason (E2E result, "
                                  "implausible, error frame, another node's command)", "reason")
         self._faults = counter("cranegw_faults", "faults latched, by reason", "reason")
+        self._warnings = counter("cranegw_drive_warnings", "drive warnings raised (CiA 402 statusword bit 7), by node",
+                                 "node")
         self._missed_seen = 0
         self.registry.register(_ReadAtScrape(gateway, instance, log_sink))
         self._server: Any = None
@@ -83,6 +86,8 @@ class PlantMetrics:
     def event(self, event: Event) -> None:
         if event.kind == "fault" and "cleared" not in event.data:
             self._faults.labels(instance=self.instance, reason=event.data.get("reason", event.message)).inc()
+        elif event.kind == "protocol" and event.data.get("warning") is True:
+            self._warnings.labels(instance=self.instance, node=str(event.data.get("node"))).inc()
 
     def frame(self, at: float, msg: can.Message, direction: str) -> None:
         if direction == "tx":
@@ -132,6 +137,20 @@ class _ReadAtScrape(Collector):
                                       labels=["instance"])
         dropped.add_metric([self._instance], self._sink.dropped)
         yield dropped
+        health = self._sink.health()
+        writing = GaugeMetricFamily("cranegw_log_writing", "1 while the log is written, 0 while logging is stopped "
+                                    "(a full disk, its directory removed, the writer died)", labels=["instance"])
+        writing.add_metric([self._instance], 1.0 if health["writing"] else 0.0)
+        yield writing
+        lost = CounterMetricFamily("cranegw_log_lost", "log messages lost while logging was stopped",
+                                   labels=["instance"])
+        lost.add_metric([self._instance], health["lost_total"])
+        yield lost
+        outages = CounterMetricFamily("cranegw_log_outages", "times logging stopped, by cause",
+                                      labels=["instance", "cause"])
+        for cause in CAUSES:
+            outages.add_metric([self._instance, cause], health["outages_by_cause"].get(cause, 0))
+        yield outages
         size = GaugeMetricFamily("cranegw_log_bytes", "bytes of the log files this run has written (on disk now)",
                                  labels=["instance"])
         total = 0
