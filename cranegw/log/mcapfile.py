@@ -223,11 +223,6 @@ class McapFile:
         self._out.flush()
 
     @property
-    def chunk_count(self) -> int:
-        """Chunks written so far (each has a chunk index in the summary, held until `finish`)."""
-        return self._chunk_count
-
-    @property
     def summary_bytes(self) -> int:
         """Bytes of chunk indexes the summary holds so far: what the open file keeps in memory per chunk."""
         return len(self._chunk_index_records)
