@@ -9,8 +9,10 @@ from typing import Any
 # refused); target: a new target; sensor: the swing sensor lost or back; bus: a receive or send failure;
 # audit: what the control socket refused before it reached the gateway; protocol: what the drive protocol
 # reports of its own (a node booted, a fault reset confirmed); log: the MCAP log stopped or resumed (the
-# daemon's, never the gateway's: logging is not a safety function)
-EVENT_KINDS = ("state", "fault", "command", "target", "sensor", "bus", "audit", "protocol", "log")
+# daemon's, never the gateway's: logging is not a safety function); mode: the operational mode changed (OPC
+# 40020: MANUAL, SEMIAUTOMATIC, BYPASS_ON), a manual command lapsed (the deadman); sway: the sway supervision
+# stopped the crane (a growing oscillation)
+EVENT_KINDS = ("state", "fault", "command", "target", "sensor", "bus", "audit", "protocol", "log", "mode", "sway")
 
 
 @dataclass
@@ -30,7 +32,7 @@ def event_level(event: Event) -> str:
     data = event.data
     if event.kind == "fault":
         return "INFO" if "cleared" in data else "ERROR"
-    if event.kind in ("bus", "audit"):
+    if event.kind in ("bus", "audit", "sway"):
         return "WARNING"
     if event.kind == "sensor":
         return "INFO" if data.get("swing_source") == "measured" else "WARNING"

@@ -12,6 +12,7 @@ What it is made of:
 - the axes (cranegw.gateway.axis), each with its control law, target and settle check;
 - the state machine (cranegw.gateway.state) over all axes, latching FAULT with its reason;
 - the swing-loss mode (cranegw.gateway.swingloss);
+- manual mode (cranegw.gateway.manual): the operator's speed commands and their deadman;
 - on a crane with a hoist, the rope: its encoder (a `rope` input), the hoist drive's status, the rope
   targets of a move and the hoist command of every tick (cranegw.gateway.hoist).
 
@@ -29,23 +30,33 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from cranegw.config import Config, ConfigError, axis_names
-from cranegw.control.commands import COMMANDS, TargetError, parse_target, travel_problem
+from cranegw.config import Config, ConfigError, axis_limits, axis_names, with_overrides
+from cranegw.control.commands import (
+    COMMANDS,
+    TargetError,
+    parse_deflections,
+    parse_reason,
+    parse_target,
+    travel_problem,
+)
 from cranegw.core.law import ControlLaw
 from cranegw.core.numbers import is_real_number, json_safe
-from cranegw.core.scurve import SCurve
+from cranegw.core.scurve import SCurve, reference_curve
 from cranegw.core.sensors import Measurement
 from cranegw.gateway.axis import Axis
 from cranegw.gateway.events import Event, Reply
 from cranegw.gateway.hoist import Hoist
+from cranegw.gateway.manual import BYPASS_ON, MANUAL, SEMIAUTOMATIC, ManualMode
 from cranegw.gateway.record import tick_record
 from cranegw.gateway.state import GatewayState
 from cranegw.gateway.supervision import Input, implausible, late, make_inputs, missing
 from cranegw.gateway.swingloss import SwingLoss
+from cranegw.gateway.swingmonitor import GrowingSwing, start_refusal
 from cranegw.protocol import create
 from cranegw.protocol.base import (
     DRIVE_STATUS,
     HEARTBEAT,
+    MASTER_SWITCH,
     POSITION,
     ROPE,
     SAFE_COMMAND,
@@ -110,6 +121,10 @@ class Gateway:
         self.send_failures = 0
         self.swing_loss = SwingLoss(cfg)
         self.last_commands = [AxisCommand(0.0, False, False) for _ in self.axes]
+        self.manual = ManualMode(cfg, self.axis_names)
+        self.growing_swing = GrowingSwing(cfg)
+        self.bypass: str | None = None    # why the anti-sway is bypassed (BYPASS_ON), None: it is not
+        self._jog_refreshed = False   # the last jog request repeated the command in force: not audited again
 
     @property
     def axis(self) -> Axis:
@@ -120,6 +135,14 @@ class Gateway:
     @property
     def targets(self) -> tuple[float | None, ...]:
         return tuple(axis.target for axis in self.axes)
+
+    @property
+    def mode(self) -> str:
+        """The operational mode (OPC 40020): BYPASS_ON while the anti-sway is bypassed, else MANUAL while the
+        planner follows the operator's speed."""
+        if self.bypass is not None:
+            return BYPASS_ON
+        return MANUAL if self.law.manual is not None else SEMIAUTOMATIC
 
     @property
     def uses_measured_swing(self) -> bool:
@@ -149,7 +172,12 @@ class Gateway:
                 self._latch(now, reason)
                 return "implausible"
         slot.values, slot.received_at, slot.fresh = result.values, now, True
-        if kind == DRIVE_STATUS:
+        if kind == MASTER_SWITCH:
+            values = result.values
+            if self.state.active:
+                self._operator_command(now, tuple(values.get(f"{axis}_deflection", 0.0) for axis in self.axis_names),
+                                       bool(values["enable"]), "master switch", values.get("hoist_deflection", 0.0))
+        elif kind == DRIVE_STATUS:
             condition = result.values["condition"]
             if condition == "FAULT" and self.state is not GatewayState.FAULT:
                 drive = slot.spec.label.removesuffix(" status")
@@ -201,7 +229,7 @@ class Gateway:
             reply = getattr(self, f"_on_{command}")(now, target)
         else:
             reply = getattr(self, f"_on_{command}")(now)
-        if command != "status":
+        if command != "status" and not (command == "jog" and self._jog_refreshed):
             logged = json_safe(target) if target is None or is_real_number(target) or isinstance(target, dict) \
                 else repr(target)
             self._event(now, "command", f"{command} {'accepted' if reply.ok else 'refused'}: {reply.message}",
@@ -226,18 +254,20 @@ class Gateway:
         if problem is not None:
             return Reply(False, problem)
         if not self.state.active:
-            hint = ": the drive is being enabled" if self.state is GatewayState.ENABLING else ": enable first"
-            return Reply(False, f"cannot move while {self.state.value}" + (f" ({self.fault})" if self.fault else hint))
+            return Reply(False, self._inactive(f"cannot move while {self.state.value}"))
         problem = self.law.planner.refusal(targets)
+        if problem is None and self.state is GatewayState.HOLDING:
+            problem = start_refusal(self.cfg, self._measured_swing(), self.uses_measured_swing)
         if problem is not None:
             return Reply(False, problem)
         loss = self.swing_loss
-        if loss.active and loss.speed_limit is None:
+        if loss.active and loss.speed_limit is None and self.bypass is None:
             if loss.reaction == "stop":
                 return Reply(False, f"{loss.reason}: moves refused until reset")
             if self.state is GatewayState.MOVING:
                 return Reply(False, f"{loss.reason}: let this move end; later moves are speed-limited")
             self._limit_speed(now)
+        self._end_manual(now, "an automatic move")
         self._retarget(now, targets, "target {old} → {new:g} m", rope_lengths)
         self._set_state(now, GatewayState.MOVING)
         hoisting = (", rope " + " then ".join(f"{value:g} m" for value in rope_lengths)) if rope_lengths else ""
@@ -256,13 +286,153 @@ class Gateway:
             self._event(now, "target", "rope target → " + " then ".join(f"{value:g} m" for value in rope_lengths),
                         {"new": list(rope_lengths), "axis": "hoist"})
 
+    def _inactive(self, what: str) -> str:
+        hint = ": the drive is being enabled" if self.state is GatewayState.ENABLING else ": enable first"
+        return what + (f" ({self.fault})" if self.fault else hint)
+
+    def _on_jog(self, now: float, target: Any) -> Reply:
+        self._jog_refreshed = False
+        try:
+            deflections, hoist = parse_deflections(target, self.axis_names)
+        except TargetError as exc:
+            return Reply(False, str(exc))
+        if not self.state.active:
+            return Reply(False, self._inactive(f"cannot jog while {self.state.value}"))
+        before = (self.manual.deflections(now), self.manual.hoist_deflection(now))
+        reply = self._operator_command(now, deflections, True, "socket", hoist)
+        self._jog_refreshed = reply.ok and before == (deflections, hoist)
+        return reply
+
+    def _operator_command(self, now: float, deflections: tuple[float, ...], enable: bool, source: str,
+                          hoist: float = 0.0) -> Reply:
+        """A speed command from `source` (the socket's jog, the bus's master switch) while enabled: a deflection
+        hands the crane to the operator (MANUAL), bumpless, ending an automatic move."""
+        loss = self.swing_loss
+        if loss.active and loss.reaction == "stop" and self.bypass is None:
+            return Reply(False, f"{loss.reason}: manual driving refused until reset (or bypass the anti-sway)")
+        problem = self.manual.command(now, deflections, enable, source, hoist)
+        if problem is not None:
+            return Reply(False, problem)
+        law = self.law
+        moving = enable and (any(deflections) or bool(hoist))
+        if law.manual is None:
+            if not moving:
+                return Reply(True, "no deflection: nothing to drive")
+            overridden = self.state is GatewayState.MOVING
+            law.follow_speeds(self.manual.profiles)
+            self._event(now, "mode", f"{SEMIAUTOMATIC} → {MANUAL}" + (
+                        ": operator override, the automatic move ends" if overridden else ""),
+                        {"old": SEMIAUTOMATIC, "new": MANUAL, "override": overridden, "source": source})
+        if moving and (self.state is not GatewayState.MOVING or self.axes[0].target is not None):
+            for axis in self.axes:
+                axis.target = None
+                axis.settled = False
+            self._set_state(now, GatewayState.MOVING)
+        hoisting = f", hoist {hoist:+.2f}" if hoist else ""
+        return Reply(True, "jog " + ", ".join(f"{name} {value:+.2f}" for name, value
+                                               in zip(self.axis_names, deflections, strict=True)) + hoisting,
+                     {"command_timeout_s": self.manual.timeout})
+
+    def _on_bypass(self, now: float, target: Any) -> Reply:
+        try:
+            reason = parse_reason(target)
+        except TargetError as exc:
+            return Reply(False, str(exc))
+        if self.state is GatewayState.MOVING and not self._plan_at_rest():
+            return Reply(False, "moving: stop first, then switch the bypass")
+        old = self.mode
+        if reason is None:
+            if self.bypass is None:
+                return Reply(True, "the anti-sway is not bypassed")
+            cleared, self.bypass = self.bypass, None
+            self.manual.limit(None)
+            self._rebuild_law(now, None)
+            self._event(now, "mode", f"{old} → {self.mode}: the anti-sway back on (bypassed for: {cleared})",
+                        {"old": old, "new": self.mode, "cleared": cleared})
+            return Reply(True, "anti-sway on")
+        self.bypass = reason
+        fraction = self.cfg.manual.bypass_speed_fraction
+        self.manual.limit(fraction)
+        self._rebuild_law(now, None)
+        kv = self.law.planner.reference.curve.velocity_bound_m_s
+        self._event(now, "mode", f"{old} → {BYPASS_ON}: {reason}; speeds at most {fraction:g} of rated, moves at "
+                                 f"most {kv:g} m/s", {"old": old, "new": BYPASS_ON, "reason": reason,
+                                                      "speed_fraction": fraction, "speed_limit_m_s": kv})
+        return Reply(True, f"anti-sway bypassed ({reason}): speed-limited to {fraction:g} of rated")
+
+    def _plan_at_rest(self) -> bool:
+        """Every axis's plan stands still (the load may still swing)."""
+        return all(sp.velocity == 0.0 and sp.acceleration == 0.0 for sp in self.law.planner.setpoints)
+
+    def _law_config(self) -> Config:
+        """The control law's config: the configured one, or with the anti-sway bypassed the bare reference."""
+        if self.bypass is None:
+            return self.cfg
+        return with_overrides(self.cfg, planner={"kind": "reference", "start_with_swing": False})
+
+    def _bypass_curve(self, curve: SCurve | None) -> SCurve | None:
+        """With the bypass on, the S-curve's velocity bound at most the bypass's share of the slowest rated
+        speed (the same ka and ε)."""
+        if self.bypass is None:
+            return curve
+        base = curve or reference_curve(self.cfg.planner.reference)
+        rated = min(axis_limits(self.cfg, name).rated_speed_m_s for name in self.axis_names) \
+            * self.cfg.manual.bypass_speed_fraction
+        return SCurve.from_bounds(min(rated, base.velocity_bound_m_s), base.acceleration_bound_m_s2, base.epsilon)
+
+    def _end_manual(self, now: float, why: str) -> None:
+        """Leave manual mode (the S-curve reference takes the motion over, bumpless)."""
+        if self.law.manual is None:
+            return
+        self.law.head_for_targets()
+        self.manual.release()
+        self._event(now, "mode", f"{MANUAL} → {SEMIAUTOMATIC}: {why}", {"old": MANUAL, "new": SEMIAUTOMATIC})
+
+    def _manual_tick(self, now: float) -> None:
+        """Manual mode's part of a tick: the coming period's reference from the operator's command; once it is
+        at rest, the axes' targets are where it stopped, and the settle rule ends the motion."""
+        lapsed = self.manual.update(now, self.law)
+        if lapsed is not None:
+            self._event(now, "mode", lapsed, {"reason": lapsed, "mode": MANUAL})
+        reference, rope = self.law.manual, self.law.manual_rope
+        if self.state is GatewayState.MOVING and reference.at_rest() and (rope is None or rope.at_rest()) \
+                and self.axes[0].target is None:
+            for axis, value in zip(self.axes, reference.targets, strict=True):
+                axis.retarget(value)
+
     def _on_stop(self, now: float) -> Reply:
         if not self.state.active:
             return Reply(False, f"nothing to stop while {self.state.value}")
+        return Reply(True, self._controlled_stop(now, "stop"))
+
+    def _controlled_stop(self, now: float, why: str) -> str:
+        """The anti-sway stop: in manual mode the speed demand goes to zero, else the axes head for their stopping
+        positions; what it does, for the reply."""
+        if self.law.manual is not None:
+            self.manual.release()
+            return "stopping: manual speed demand zero"
         stops = self.law.stopping_targets()
-        self._retarget(now, stops, "stop: target {old} → {new:.4f} m")
+        self._retarget(now, stops, why + ": target {old} → {new:.4f} m")
         self._set_state(now, GatewayState.MOVING)
-        return Reply(True, "stopping at " + ", ".join(f"{value:.4f} m" for value in stops))
+        return "stopping at " + ", ".join(f"{value:.4f} m" for value in stops)
+
+    def _measured_swing(self) -> float | None:
+        """The measured swing magnitude (rad), None without a swing sensor or its samples."""
+        swing = self.axes[0].swing_input
+        if swing is None or self.inputs[swing].received_at is None or self.swing_loss.active:
+            return None
+        return math.hypot(*(axis.measurement(self.inputs).swing_angle_rad for axis in self.axes))
+
+    def _watch_swing(self, now: float, measurements: list[Measurement]) -> None:
+        """The growing-oscillation monitor on the measured swing against the plan's, while moving."""
+        if self._measured_swing() is None:
+            return
+        rope = self.law.rope.at(now)[0] if self.law.rope is not None else self.cfg.crane.rope_length_m
+        reason = self.growing_swing.update(now, [m.swing_angle_rad for m in measurements],
+                                           [sp.swing_angle for sp in self.law.planner.setpoints], rope)
+        if reason is not None:
+            what = self._controlled_stop(now, "growing oscillation")
+            self._event(now, "sway", f"{reason}: controlled stop ({what})", {"reason": reason})
 
     def _on_estop(self, now: float) -> Reply:
         self._latch(now, "emergency stop requested by the operator")
@@ -348,7 +518,11 @@ class Gateway:
                             for m, angle, rate in zip(measurements, angles, rates, strict=True)]
         if active:
             forces = [c.force for c in law.update(now, measurements, rope_length)]
-            if self.state is GatewayState.MOVING:
+            if law.manual is not None:
+                self._manual_tick(now)
+            if self.growing_swing.enabled and self.state is GatewayState.MOVING:
+                self._watch_swing(now, measurements)
+            if self.state is GatewayState.MOVING and self.axes[0].target is not None:
                 swing = math.hypot(*self._settle_swings(measurements))
                 settled = [axis.settle_reached(now, m.position_m, sp.position, swing, law.velocities[axis.index])
                            for axis, m, sp in zip(self.axes, measurements, law.planner.setpoints, strict=True)]
@@ -365,6 +539,7 @@ class Gateway:
         record = tick_record(self.tick_index, now, self.state.value, law, self.axis_names, measurements, self.targets,
                              [c.force_n for c in self.last_commands], active, self.missed_ticks, swing_model,
                              self.inputs)
+        record.update(self.manual.record(now, self.law, self.mode))
         for slot in self.inputs.values():
             slot.fresh = False
         self.last_tick = now
@@ -433,7 +608,9 @@ class Gateway:
         reaction = self.swing_loss.reaction
         if reaction == "stop":
             what = "controlled stop on the model swing, moves refused until reset"
-            if self.state is GatewayState.MOVING:
+            if self.law.manual is not None:
+                self.manual.release()
+            elif self.state is GatewayState.MOVING:
                 self._retarget(now, self.law.stopping_targets(), "swing sensor lost: target {old} → {new:.4f} m")
         else:
             what = (f"continuing on the model swing, later moves at most "
@@ -461,7 +638,7 @@ class Gateway:
     def _rebuild_law(self, now: float, curve: SCurve | None) -> None:
         """A fresh control law with another S-curve (None: the configured one), at rest where the axes are
         (only ever while holding or disabled)."""
-        self.law = ControlLaw(self.cfg, curve)
+        self.law = ControlLaw(self._law_config(), self._bypass_curve(curve))
         measurements = [axis.measurement(self.inputs) for axis in self.axes]
         if self.swing_loss.active:
             measurements = [Measurement(m.position_m, angle, None)
@@ -474,6 +651,10 @@ class Gateway:
 
     def _hold(self, now: float, measurements: list[Measurement]) -> None:
         """Restart the control law at rest where the axes (and the rope) are: no target without a position."""
+        if self.law.manual is not None:
+            self.manual.release()
+            self._event(now, "mode", f"{MANUAL} → {SEMIAUTOMATIC}: the control law restarts",
+                        {"old": MANUAL, "new": SEMIAUTOMATIC})
         self.law.reset(now, [m.position_m for m in measurements], [m.swing_angle_rad for m in measurements],
                        self._rope_now())
         for axis, m in zip(self.axes, measurements, strict=True):
@@ -484,6 +665,7 @@ class Gateway:
         if state is self.state:
             return
         old, self.state = self.state, state
+        self.growing_swing.reset()
         for axis in self.axes:
             axis.restart_settle()
         self._event(now, "state", f"{old.value} → {state.value}", {"old": old.value, "new": state.value, **data})
@@ -519,7 +701,8 @@ class Gateway:
         return all(slot.fresh for slot in self.inputs.values() if slot.spec.kind in (POSITION, DRIVE_STATUS, ROPE))
 
     def status(self, now: float) -> dict[str, Any]:
-        out: dict[str, Any] = {"state": self.state.value, "fault": self.fault}
+        out: dict[str, Any] = {"state": self.state.value, "mode": self.mode, "bypass": self.bypass,
+                               "fault": self.fault}
         per_axis = {}
         for axis, command in zip(self.axes, self.last_commands, strict=True):
             m = axis.measurement(self.inputs)
@@ -543,4 +726,13 @@ class Gateway:
             "degraded": self.swing_loss.reason, "speed_limit_m_s": self.swing_loss.speed_limit,
             "e2e": self.protocol.e2e_counts(), **self.protocol.status_info(),
         })
+        if self.law.manual is not None:
+            valid = self.manual.deflections(now)
+            last = self.manual.last
+            out["manual"] = {"deflections": dict(zip(self.axis_names, valid or (0.0,) * len(self.axes), strict=True)),
+                             "speed_demands_m_s": dict(zip(self.axis_names, self.law.manual.speed_demands,
+                                                           strict=True)),
+                             "hoist_deflection": self.manual.hoist_deflection(now) if self.hoist is not None else None,
+                             "source": last.source if last is not None else None,
+                             "command_age_s": now - last.received_at if last is not None else None}
         return out

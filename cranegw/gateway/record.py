@@ -59,11 +59,25 @@ TICK_SCHEMA: dict[str, Any] = {
         "feedforward_n": _num(4, "(M + m)·ẍc when enabled, N"),
         "saturated": {"type": "boolean"},
         "swing_model": {"type": "boolean", "description": "swing sensor lost: the swing input is the model's"},
+        "mode": {"type": "string", "enum": ["MANUAL", "SEMIAUTOMATIC", "BYPASS_ON"],
+                 "description": "operational mode (OPC 40020): MANUAL while the operator's speed is followed, "
+                                "BYPASS_ON while the anti-sway is bypassed"},
+        "deflection": {**_EXACT, "description": "manual: the operator's deflection in force, a fraction −1 … 1 of "
+                                                "the rated speed (0: none or lapsed)"},
+        "speed_demand_m_s": {**_EXACT, "description": "manual: the speed the reference heads for, within the soft "
+                                                      "limits, m/s"},
+        "manual_enable": {"type": "boolean", "description": "manual: a speed command is in force (fresh, enabled)"},
+        "hoist_deflection": {**_EXACT, "description": "manual, a crane with a hoist: the hoist's deflection in "
+                                                      "force, a fraction −1 … 1 of its rated rope speed"},
+        "hoist_speed_demand_m_s": {**_EXACT, "description": "manual, a crane with a hoist: the rope speed the rope's "
+                                                            "plan heads for, within the hoist limits, m/s"},
         "enable": {"type": "boolean"},
         "missed_ticks": {"type": "integer"},
         "encoder_age_s": {**_EXACT, "description": "age of the encoder sample, s (absent: none received yet)"},
         "swing_age_s": {**_EXACT, "description": "age of the swing sample, s (absent: none received yet)"},
         "status_age_s": {**_EXACT, "description": "age of the drive status, s (absent: none received yet)"},
+        "master_switch_age_s": {**_EXACT, "description": "age of the master switch's frame, s (absent: none "
+                                                         "received yet)"},
         "deadline_ns": {"type": "integer", "description": "tick deadline, monotonic ns"},
         "wake_ns": {"type": "integer", "description": "wake-up, monotonic ns"},
         "lateness_s": _num(7, "wake-up − deadline, s"),
@@ -96,7 +110,7 @@ AXIS_FIELDS = ("trolley_position_m", "trolley_velocity_m_s", "swing_angle_rad", 
                "d_term_n", "friction_term_n", "feedforward_n", "saturated", "force_n")
 
 
-_PER_AXIS = (*AXIS_FIELDS, "encoder_age_s", "status_age_s")
+_PER_AXIS = (*AXIS_FIELDS, "encoder_age_s", "status_age_s", "deflection", "speed_demand_m_s")
 
 
 def _names(key: str, axes: Sequence[str]) -> list[tuple[str, str]]:
