@@ -12,6 +12,7 @@ class ExitCode(enum.IntEnum):
     REFUSED = 3
     TIMEOUT = 4
     NO_DAEMON = 5
+    UNAVAILABLE = 6
 
     @property
     def meaning(self) -> str:
@@ -25,6 +26,8 @@ MEANINGS = {
     ExitCode.REFUSED: "the daemon refused the command (the reply says why; nothing moved)",
     ExitCode.TIMEOUT: "`--wait` ran out of time",
     ExitCode.NO_DAEMON: "no daemon answers on the control socket",
+    ExitCode.UNAVAILABLE: "`run` could not take what it serves on at start: the bus, the control socket, or the "
+                          "metrics or live-view address (in use, or not this host's); the message names it",
 }
 
 

@@ -154,7 +154,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     import asyncio
 
-    from cranegw.daemon.service import serve
+    from cranegw.daemon.service import StartError, serve
     from cranegw.io.bus import parse_bus_spec
     from cranegw.io.logfmt import setup_logging
 
@@ -168,7 +168,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
                                             ("metrics", args.metrics)) if value is not None}
     if daemon:
         cfg = with_overrides(cfg, daemon=daemon)
-    return asyncio.run(serve(cfg))
+    try:
+        return asyncio.run(serve(cfg))
+    except StartError:      # logged by the daemon
+        return ExitCode.UNAVAILABLE
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -355,11 +358,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         return ExitCode.FAILED
 
 
-def entry() -> int:
+# the commands that serve clients: a peer that hangs up must cost its connection, never the process
+SERVING_COMMANDS = frozenset({"run", "demo"})
+
+
+def entry(argv: Sequence[str] | None = None) -> int:
     """The `cranegw` command: `main` as a process of its own."""
-    # `cranegw status | head` ends quietly, like any CLI tool (only here: a library caller keeps its own)
-    signal.signal(signal.SIGPIPE, signal.SIG_DFL)
-    return main()
+    args = sys.argv[1:] if argv is None else list(argv)
+    if not SERVING_COMMANDS.intersection(args[:1]):
+        # `cranegw status | head` ends quietly, like any CLI tool (only here: a library caller keeps its own)
+        signal.signal(signal.SIGPIPE, signal.SIG_DFL)
+    return main(args)
 
 
 if __name__ == "__main__":

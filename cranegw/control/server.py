@@ -6,7 +6,11 @@ Protection, so that no peer can move the crane uninvited or stall the control ti
   SO_PEERCRED: root, the daemon's own uid, or a member of the configured group (supplementary groups
   from /proc/<pid>/status, else the group database);
 - a request line is at most `MAX_REQUEST_BYTES`: a longer one is answered with an error and the
-  connection closed (the stream buffer stays bounded, the rest is never read);
+  connection closed (the stream buffer stays bounded, the rest is never read); an empty line is answered
+  with an error too;
+- replies are never awaited: a peer that does not read them is dropped once more than
+  `MAX_BACKLOG_BYTES` of them wait in the daemon (beyond the kernel's socket buffer), and a peer that hung
+  up costs only its connection;
 - at most `MAX_CONNECTIONS` connections; each serves at most `RATE_PER_S` requests per second (burst
   `RATE_BURST`), the rest get a "busy" error without being parsed, and of those at most
   `COMMAND_RATE_PER_S` commands other than status (each is an audited gateway event); a status reply is
@@ -16,9 +20,11 @@ Protection, so that no peer can move the crane uninvited or stall the control ti
 - malformed requests are refused before they reach the gateway (`cranegw.control.wire`).
 
 The gateway audits the commands it receives (its "command" events); this module audits what never gets
-that far (kind "audit": refused peer, too many connections, oversized, malformed, rate-limited). Malformed
-and rate-limited requests of one connection are audited as the first one, then at most one event a second
-with the count and the latest example, so that a flood of garbage cannot flood the log.
+that far (kind "audit", its `reason`: peer refused, too many connections, oversized, malformed (an empty line
+too), rate-limited, backlog (a peer that does not read), vanished (a peer that hung up before its reply),
+silent (a connection closed without a request)). Malformed and rate-limited requests of one connection are
+audited as the first one, then at most one event a second with the count and the latest example, so that a
+flood of garbage cannot flood the log; so are silent connections and too many connections, server-wide.
 """
 
 from __future__ import annotations
@@ -42,6 +48,7 @@ from cranegw.control.wire import RequestError, encode_reply, error_reply, parse_
 log = logging.getLogger("cranegw")
 
 MAX_REQUEST_BYTES = 4096
+MAX_BACKLOG_BYTES = 64 * 1024   # unread replies held in the daemon per connection, beyond the socket buffer
 MAX_CONNECTIONS = 16
 RATE_PER_S = 200.0
 RATE_BURST = 20.0
@@ -150,6 +157,10 @@ class PeerPolicy:
         return f"permission denied: {who} is not in group {_group_name(self.group_id)}"
 
 
+def _who(peer: Peer | None) -> str:
+    return "(unknown)" if peer is None else f"uid {peer.uid} (pid {peer.pid})"
+
+
 def _group_name(gid: int) -> str:
     try:
         return grp.getgrgid(gid).gr_name
@@ -208,6 +219,7 @@ class ControlServer:
         self.refused = 0
         self._server: asyncio.AbstractServer | None = None
         self._full = AuditThrottle()
+        self._silent = AuditThrottle()
         self._busy_reply = error_reply(f"busy: more than {rate_per_s:g} requests/s")
         self._status_cache: tuple[tuple[int, int], bytes] | None = None
         self._changes = 0       # served commands other than status: a status cached before is stale
@@ -225,6 +237,8 @@ class ControlServer:
             os.chown(self.path, -1, self.group_id)
 
     async def close(self) -> None:
+        if self._silent.pending:
+            self._audit_silent(self._silent.flush(self.clock()))
         if self._server is not None:
             self._server.close()
             for task in list(self.connections):
@@ -240,8 +254,12 @@ class ControlServer:
         if self.audit is not None:
             self.audit(message, data)
 
+    def _audit_silent(self, count: int) -> None:
+        self._audit(f"{count} connection(s) closed without a request", reason="silent", count=count)
+
     async def _on_connect(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         task = asyncio.current_task()
+        peer = None
         try:
             peer = peer_credentials(writer.get_extra_info("socket"))
             refusal = self.policy.refusal(peer)
@@ -260,7 +278,10 @@ class ControlServer:
                 return
             self.connections.add(task)
             await self._serve(reader, writer, peer)
-        except (ConnectionError, asyncio.CancelledError):
+        except ConnectionError as exc:
+            self._audit(f"peer {_who(peer)} hung up: {exc.strerror or exc!r}", reason="vanished",
+                        **({} if peer is None else {"pid": peer.pid, "uid": peer.uid}))
+        except asyncio.CancelledError:
             pass
         finally:
             self.connections.discard(task)
@@ -271,6 +292,7 @@ class ControlServer:
         refusals = _Refusals(self, {"pid": peer.pid, "uid": peer.uid})
         limit = RateLimit(self.rate_per_s, self.burst, self.clock())
         commands = RateLimit(self.command_rate_per_s, self.command_burst, self.clock())
+        requests = 0
         try:
             while True:
                 try:
@@ -285,17 +307,30 @@ class ControlServer:
                 except TimeoutError:
                     return
                 if not line:
+                    silent = self._silent.hit(self.clock()) if requests == 0 else 0
+                    if silent:
+                        self._audit_silent(silent)
                     return
+                requests += 1
                 if not line.endswith(b"\n"):
                     line += b"\n"       # the last request before the peer shut its side down
                 if not line.strip():
-                    continue
-                if limit.allow(self.clock()):
+                    refusals.add("malformed", "request refused: an empty line", request="")
+                    writer.write(error_reply("an empty line is not a request"))
+                elif limit.allow(self.clock()):
                     writer.write(self._handle(line, refusals, commands))
                 else:
                     refusals.add("rate", f"busy: more than {self.rate_per_s:g} requests/s")
                     writer.write(self._busy_reply)
-                await writer.drain()        # a peer that does not read its replies is not read either
+                if writer.transport.is_closing():   # the write found the peer gone
+                    raise ConnectionResetError("the peer closed before its reply")
+                backlog = writer.transport.get_write_buffer_size()
+                if backlog > MAX_BACKLOG_BYTES:
+                    self.refused += 1
+                    self._audit(f"peer {_who(peer)} does not read its replies ({backlog} bytes waiting): dropped",
+                                reason="backlog", bytes=backlog, **refusals.who)
+                    writer.transport.abort()
+                    return
                 await asyncio.sleep(0)      # one request per loop iteration: the tick comes first
         finally:
             refusals.flush()

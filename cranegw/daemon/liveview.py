@@ -5,19 +5,77 @@ events, `foxglove.Log` lines, the frames in their batches), the same schemas and
 MCAP log. A message is encoded only while a client subscribes to its channel; sending is the SDK's
 (its own threads, a bounded backlog per client that drops the oldest): the tick never waits for a
 client. Off unless `daemon.foxglove` (or `cranegw run --foxglove`) names an address; loopback by default.
+
+Each client's backlog is `MESSAGE_BACKLOG` messages. What clients do is audited (`audit(message, data)`,
+called from the SDK's threads): a subscription, its end (a client that leaves or hangs up), and what the
+SDK reports of a client that does not read (its outbox full) or vanished (a failed send or receive), each
+kind at most once per `AUDIT_SUMMARY_S` with a count; the SDK's own lines about clients go no further.
 """
 
 from __future__ import annotations
 
 import logging
+import threading
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from cranegw.config import Config, listen_address
+from cranegw.control.server import AUDIT_SUMMARY_S, AuditThrottle
 from cranegw.log.daemonlog import DaemonLog, channels, decimals
 from cranegw.log.encoding import encode_message, rounding_plan
 
 log = logging.getLogger("cranegw")
+
+MESSAGE_BACKLOG = 1024
+SDK_CLIENT_LOGGER = "foxglove.websocket.connected_client"
+# what the SDK's lines about one client say, by the words they contain
+SDK_CLIENT_LINES = (("outbox", "backlog", "does not read: its outbox is full, the oldest messages dropped"),
+                    ("Error sending", "vanished", "a send failed"),
+                    ("Error receiving", "vanished", "a receive failed"),
+                    ("Connection closed", "closed", "a client closed its connection"))
+
+Audit = Callable[[str, dict[str, Any]], None]
+
+
+class _ClientAudit(logging.Handler):
+    """The live view's audit trail: the listener of the SDK's server, and the handler of its client lines."""
+
+    def __init__(self, audit: Audit | None):
+        super().__init__(logging.INFO)
+        self.audit = audit
+        self._lock = threading.Lock()
+        self._throttles: dict[str, AuditThrottle] = {}
+
+    def report(self, reason: str, message: str, **data: Any) -> None:
+        with self._lock:
+            count = self._throttles.setdefault(reason, AuditThrottle(AUDIT_SUMMARY_S)).hit(time.monotonic())
+        if count:
+            text = f"live view: {message}" + (f" ({count} such)" if count > 1 else "")
+            log.warning("%s", text)
+            if self.audit is not None:
+                self.audit(text, {"server": "liveview", "reason": reason, "count": count, **data})
+
+    def flush_all(self) -> None:
+        for reason, throttle in self._throttles.items():
+            if throttle.pending and self.audit is not None:
+                count = throttle.flush(time.monotonic())
+                self.audit(f"live view: {count} more: {reason}", {"server": "liveview", "reason": reason,
+                                                                  "count": count})
+
+    def on_subscribe(self, client: Any, channel: Any) -> None:
+        self.report("subscribe", f"client {client.id} subscribed to {channel.topic}", client=client.id)
+
+    def on_unsubscribe(self, client: Any, channel: Any) -> None:
+        self.report("unsubscribe", f"client {client.id} left {channel.topic}", client=client.id)
+
+    def emit(self, record: logging.LogRecord) -> None:
+        text = record.getMessage()
+        for words, reason, meaning in SDK_CLIENT_LINES:
+            if words in text:
+                self.report(reason, f"{meaning} ({text[:200]})")
+                return
 
 
 class LiveView:
@@ -26,7 +84,7 @@ class LiveView:
 
     dropped = 0
 
-    def __init__(self, address: str, cfg: Config, name: str = "cranegw"):
+    def __init__(self, address: str, cfg: Config, name: str = "cranegw", audit: Audit | None = None):
         import foxglove  # only when asked for: the SDK starts its own runtime
 
         host, port = listen_address(address)
@@ -36,7 +94,13 @@ class LiveView:
                           for topic, schema in channels(cfg).items()}
         places = decimals(cfg)
         self._plans = {topic: rounding_plan(places.get(topic, {}), schema) for topic, schema in channels(cfg).items()}
-        self._server = foxglove.start_server(name=name, host=host, port=port, context=self._context)
+        self._clients = _ClientAudit(audit)
+        sdk = logging.getLogger(SDK_CLIENT_LOGGER)
+        sdk.addHandler(self._clients)
+        sdk.propagate = False
+        sdk.setLevel(logging.INFO)
+        self._server = foxglove.start_server(name=name, host=host, port=port, context=self._context,
+                                             server_listener=self._clients, message_backlog_size=MESSAGE_BACKLOG)
         self.host, self.port = host, self._server.port
         log.info("live view: Foxglove WebSocket ws://%s:%d", host if ":" not in host else f"[{host}]", self.port)
 
@@ -60,3 +124,5 @@ class LiveView:
 
     def close(self) -> None:
         self._server.stop()
+        logging.getLogger(SDK_CLIENT_LOGGER).removeHandler(self._clients)
+        self._clients.flush_all()

@@ -6,22 +6,34 @@ reason). Read when scraped (in the exposition's thread): the state, the end-to-e
 input and status, the log's drops and bytes. Every metric is `cranegw_…` with an `instance` label, the
 crane's name (`daemon.instance`). Off unless `daemon.metrics` (or `cranegw run --metrics`) names an
 address; loopback by default.
+
+The exposition serves each scraper in a thread of its own, at most `MAX_SCRAPERS` at once (more are closed
+at once), each for at most `SCRAPE_TIMEOUT_S` per read or write: a scraper that hangs up, stalls or sends
+garbage costs its connection, never the daemon, and is audited (`audit(message, data)`, called from those
+threads) at most once per `AUDIT_SUMMARY_S` per kind, with a count.
 """
 
 from __future__ import annotations
 
 import contextlib
+import http.server
 import logging
-from collections.abc import Iterator
+import socket
+import socketserver
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import can
-from prometheus_client import CollectorRegistry, Counter, Histogram, start_http_server
+from prometheus_client import CollectorRegistry, Counter, Histogram, MetricsHandler
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
 from prometheus_client.registry import Collector
 
 from cranegw.config import Config, listen_address
+from cranegw.control.server import AUDIT_SUMMARY_S, AuditThrottle
 from cranegw.gateway import Event, Gateway, GatewayState
 from cranegw.log.sinks import LogSink
 from cranegw.protocol.e2e import E2EStatus
@@ -32,6 +44,10 @@ log = logging.getLogger("cranegw")
 # and the accepting end-to-end results are not rejections; every other classification names its reason
 ACCEPTED = frozenset({None, E2EStatus.INITIAL.value, E2EStatus.OK.value, E2EStatus.SOME_LOST.value})
 LATENESS_BUCKETS_S = (5e-5, 1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3, 1e-2, 2e-2, 5e-2, 0.1)
+MAX_SCRAPERS = 8
+SCRAPE_TIMEOUT_S = 5.0
+
+Audit = Callable[[str, dict[str, Any]], None]
 
 
 def instance_name(cfg: Config) -> str:
@@ -93,10 +109,12 @@ class PlantMetrics:
         if status not in ACCEPTED:
             self._rejected.labels(instance=self.instance, reason=status).inc()
 
-    def serve(self, address: str) -> tuple[str, int]:
-        """Start the exposition on [HOST:]PORT (a thread of prometheus-client's); the address it listens on."""
+    def serve(self, address: str, audit: Audit | None = None) -> tuple[str, int]:
+        """Start the exposition on [HOST:]PORT (a thread of its own); the address it listens on. OSError when
+        the address is taken or not this host's."""
         host, port = listen_address(address)
-        self._server, _ = start_http_server(port, host, registry=self.registry)
+        self._server = _Exposition(host, port, MetricsHandler.factory(self.registry), audit)
+        threading.Thread(target=self._server.serve_forever, name="cranegw-metrics", daemon=True).start()
         port = self._server.server_address[1]
         log.info("metrics: http://%s:%d/metrics", host if ":" not in host else f"[{host}]", port)
         return host, port
@@ -105,6 +123,78 @@ class PlantMetrics:
         if self._server is not None:
             self._server.shutdown()
             self._server.server_close()
+
+
+class _Exposition(socketserver.ThreadingMixIn, http.server.HTTPServer):
+    """The HTTP server of the metrics: bounded in scrapers and in time, every misbehaving one audited."""
+
+    daemon_threads = True
+
+    def __init__(self, host: str, port: int, handler: type[MetricsHandler], audit: Audit | None):
+        self.address_family = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0][0]
+        self.audit = audit
+        self._lock = threading.Lock()
+        self._active = 0
+        self._throttles: dict[str, AuditThrottle] = {}
+        handler = type("Scrape", (_Scrape, handler), {})
+        super().__init__((host, port), handler)
+
+    def process_request(self, request: Any, client_address: Any) -> None:
+        with self._lock:
+            full = self._active >= MAX_SCRAPERS
+            self._active += not full
+        if full:
+            self.report("connections", f"more than {MAX_SCRAPERS} scrapers at once: closed", client_address)
+            self.shutdown_request(request)
+            return
+        super().process_request(request, client_address)
+
+    def process_request_thread(self, request: Any, client_address: Any) -> None:
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            with self._lock:
+                self._active -= 1
+
+    def handle_error(self, request: Any, client_address: Any) -> None:
+        exc = sys.exc_info()[1]
+        reason = "vanished" if isinstance(exc, ConnectionError) else "error"
+        self.report(reason, f"{type(exc).__name__}: {exc}", client_address)
+
+    def report(self, reason: str, message: str, client_address: Any) -> None:
+        """Audit one misbehaving scraper: the first of a kind at once, then a count at most every
+        `AUDIT_SUMMARY_S`."""
+        with self._lock:
+            count = self._throttles.setdefault(reason, AuditThrottle(AUDIT_SUMMARY_S)).hit(time.monotonic())
+        if count:
+            peer = f"{client_address[0]}:{client_address[1]}" if isinstance(client_address, tuple) else "?"
+            text = f"metrics: scraper {peer}: {message}" + (f" ({count} such)" if count > 1 else "")
+            log.warning("%s", text)
+            if self.audit is not None:
+                self.audit(text, {"server": "metrics", "reason": reason, "count": count, "peer": peer})
+
+    def server_close(self) -> None:
+        super().server_close()
+        for reason, throttle in self._throttles.items():
+            if throttle.pending and self.audit is not None:
+                count = throttle.flush(time.monotonic())
+                self.audit(f"metrics: {count} more scraper(s): {reason}",
+                           {"server": "metrics", "reason": reason, "count": count})
+
+
+class _Scrape(MetricsHandler):
+    """One scraper's connection: one request, each read or write within `SCRAPE_TIMEOUT_S`."""
+
+    timeout = SCRAPE_TIMEOUT_S
+    server: _Exposition
+
+    def handle(self) -> None:
+        super().handle()
+        if not getattr(self, "raw_requestline", b"x"):
+            self.server.report("silent", "closed without a request", self.client_address)
+
+    def log_error(self, format: str, *args: Any) -> None:  # a timeout, a malformed request (answered 4xx)
+        self.server.report("request", format % args, self.client_address)
 
 
 class _ReadAtScrape(Collector):

@@ -7,6 +7,7 @@ import contextlib
 import logging
 import os
 import signal
+import threading
 
 from cranegw.config import Config
 from cranegw.control.server import ControlServer
@@ -20,6 +21,10 @@ from cranegw.log.daemonlog import DaemonLog
 from cranegw.protocol import create
 
 log = logging.getLogger("cranegw")
+
+
+class StartError(Exception):
+    """`run` could not take what it serves on (the bus, the control socket, a listen address); logged."""
 
 
 def _realtime(cfg: Config) -> None:
@@ -42,7 +47,8 @@ def _realtime(cfg: Config) -> None:
 
 
 async def serve(cfg: Config) -> int:
-    """Run the daemon on `cfg` until SIGTERM or SIGINT (a controlled stop); the exit code."""
+    """Run the daemon on `cfg` until SIGTERM or SIGINT (a controlled stop); the exit code. StartError when
+    what it serves on cannot be had."""
     # kernel filters on socketcan; elsewhere python-can filters in software, which also drops error frames
     # (bus-off would go unseen), and the gateway ignores foreign IDs itself anyway
     filters = id_filters(create(cfg).receive_ids()) if cfg.bus.interface == "socketcan" else None
@@ -50,7 +56,7 @@ async def serve(cfg: Config) -> int:
         bus = open_bus(cfg.bus, filters)
     except BusError as exc:
         log.error("%s", exc)
-        return 1
+        raise StartError(str(exc)) from None
     log.info("bus %s:%s open (%s protocol)", cfg.bus.interface, cfg.bus.channel, cfg.protocol)
     daemon = GatewayDaemon(cfg, bus)
     directory = cfg.daemon.log_dir
@@ -61,32 +67,41 @@ async def serve(cfg: Config) -> int:
         log.warning("MCAP logging is off (empty log directory)")
     servers: list[LiveView | PlantMetrics] = []
     logs = [mcap] if mcap is not None else []
+    loop = asyncio.get_running_loop()
+
+    def audit(message: str, data: dict) -> None:
+        """A client's misdeed into the logs (from the loop, or from a server's thread through the loop)."""
+        if threading.get_ident() != loop_thread:
+            loop.call_soon_threadsafe(audit, message, data)
+            return
+        for daemon_log in logs:
+            daemon_log.event(Event(daemon.now(), "audit", message, data))
+
+    loop_thread = threading.get_ident()
+    starting = ""
     try:
         if cfg.daemon.foxglove:
-            live = LiveView(cfg.daemon.foxglove, cfg, f"cranegw {instance_name(cfg)}")
+            starting = f"live view {cfg.daemon.foxglove}"
+            live = LiveView(cfg.daemon.foxglove, cfg, f"cranegw {instance_name(cfg)}", audit)
             servers.append(live)
             logs.append(live.hooks(cfg))
             logs[-1].attach(daemon)
         if cfg.daemon.metrics:
+            starting = f"metrics {cfg.daemon.metrics}"
             metrics = PlantMetrics(daemon.gateway, instance_name(cfg), mcap.sink if mcap is not None else None)
             servers.append(metrics)
             metrics.attach(daemon)
-            metrics.serve(cfg.daemon.metrics)
+            metrics.serve(cfg.daemon.metrics, audit)
     except (RuntimeError, OSError) as exc:  # the address is taken or not ours
-        log.error("live view / metrics: %s", exc)
+        log.error("%s: %s", starting, exc)
         for server in servers:
             server.close()
         if mcap is not None:
             mcap.close()
         bus.shutdown()
-        return 1
+        raise StartError(f"{starting}: {exc}") from None
     control = None
     if cfg.daemon.socket:
-
-        def audit(message: str, data: dict) -> None:
-            for daemon_log in logs:
-                daemon_log.event(Event(daemon.now(), "audit", message, data))
-
         control = ControlServer(cfg.daemon.socket, daemon, cfg.daemon.socket_group, audit=audit)
         try:
             await control.start()
@@ -97,9 +112,8 @@ async def serve(cfg: Config) -> int:
             if mcap is not None:
                 mcap.close()
             bus.shutdown()
-            return 1
+            raise StartError(f"control socket {cfg.daemon.socket}: {exc}") from None
         log.info("control socket %s", cfg.daemon.socket)
-    loop = asyncio.get_running_loop()
     stopping: list[asyncio.Task] = []
 
     def on_signal(signame: str) -> None:
@@ -119,6 +133,7 @@ async def serve(cfg: Config) -> int:
             await control.close()
         for server in servers:
             server.close()
+        await asyncio.sleep(0)      # the audits the servers' threads handed to the loop, into the log
         if mcap is not None:
             mcap.close()
         for sig in (signal.SIGTERM, signal.SIGINT):
