@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import errno
 import logging
 import os
 import signal
@@ -93,6 +94,9 @@ async def serve(cfg: Config) -> int:
             metrics.attach(daemon)
             metrics.serve(cfg.daemon.metrics, audit)
     except (RuntimeError, OSError) as exc:  # the address is taken or not ours
+        if isinstance(exc, OSError) and exc.errno == errno.EAFNOSUPPORT:
+            exc = OSError(f"{exc.strerror}: IP is not allowed here (under systemd: RestrictAddressFamilies; install "
+                          "cranegw@.service.d/network.conf, docs/SERVICE.md §13)")
         log.error("%s: %s", starting, exc)
         for server in servers:
             server.close()
