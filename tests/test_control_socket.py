@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import collections
 import contextlib
 import json
 import os
@@ -10,6 +11,7 @@ import random
 import shutil
 import socket
 import stat
+import struct
 import subprocess
 import sys
 import textwrap
@@ -21,6 +23,7 @@ import pytest
 
 from cranegw.config import Config, with_overrides
 from cranegw.control.server import (
+    MAX_BACKLOG_BYTES,
     MAX_REQUEST_BYTES,
     AuditThrottle,
     ControlServer,
@@ -492,3 +495,47 @@ def test_a_1000_per_s_flood_does_not_delay_the_tick(sock_path, capsys):
     assert f["p50"] < 1e-3          # the typical tick stays on time
     late = sum(x > cfg.daemon.period_s for x in loaded) / len(loaded)
     assert late < 0.1, f"{late:.1%} of the ticks under the flood were more than a period late"
+
+
+# ---- peers that misbehave ---------------------------------------------------------------------------------
+
+def test_an_empty_line_is_answered_not_ignored(sock_path):
+    with RunningDaemon(sock_path) as d:
+        conn = Conn(sock_path)
+        reply = conn.ask(b"\n")
+        assert reply["ok"] is False and "empty" in reply["error"]
+        assert conn.ask({"command": "status"})["ok"] is True
+        d.wait_until(lambda: [a.data["reason"] for a in d.audits] == ["malformed"], 5.0, "the empty line audited")
+
+
+def test_a_peer_that_never_reads_is_dropped_after_a_bounded_backlog(sock_path):
+    with RunningDaemon(sock_path, **UNLIMITED) as d:
+        conn = Conn(sock_path, timeout_s=20)
+        sent = 0
+        with pytest.raises((BrokenPipeError, ConnectionResetError)):
+            while sent < 50_000_000:
+                conn.sock.sendall(b'{"command": "status"}\n' * 64)
+                sent += 22 * 64
+        d.wait_until(lambda: any(a.data["reason"] == "backlog" for a in d.audits), 5.0, "the drop audited")
+        backlog = next(a for a in d.audits if a.data["reason"] == "backlog")
+        assert MAX_BACKLOG_BYTES < backlog.data["bytes"] < 2 * MAX_BACKLOG_BYTES
+        assert Conn(sock_path).ask({"command": "status"})["ok"] is True      # the daemon serves on
+
+
+def test_peers_that_hang_up_or_say_nothing_are_audited_with_a_count(sock_path):
+    with RunningDaemon(sock_path) as d:
+        for _ in range(3):
+            Conn(sock_path).close()
+        for _ in range(5):
+            conn = Conn(sock_path)
+            conn.send(b'{"command": "status"}\n')
+            conn.sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+            conn.close()
+        assert Conn(sock_path).ask({"command": "status"})["ok"] is True
+    counts = collections.Counter()
+    for a in d.audits:
+        counts[a.data["reason"]] += a.data["count"]
+    assert counts["silent"] == 3
+    assert 1 <= counts["vanished"] <= 5         # a reset before the request was read ends it silently
+    assert counts["vanished"] + counts["silent"] >= 3 + 1
+    assert len(d.audits) <= 4                   # the first of each kind, then one summary each at close

@@ -218,8 +218,8 @@ class ControlServer:
         self.served = 0
         self.refused = 0
         self._server: asyncio.AbstractServer | None = None
-        self._full = AuditThrottle()
-        self._silent = AuditThrottle()
+        self._repeats: dict[str, AuditThrottle] = {}           # server-wide, by reason
+        self._latest: dict[str, tuple[str, dict[str, Any]]] = {}
         self._busy_reply = error_reply(f"busy: more than {rate_per_s:g} requests/s")
         self._status_cache: tuple[tuple[int, int], bytes] | None = None
         self._changes = 0       # served commands other than status: a status cached before is stale
@@ -237,8 +237,9 @@ class ControlServer:
             os.chown(self.path, -1, self.group_id)
 
     async def close(self) -> None:
-        if self._silent.pending:
-            self._audit_silent(self._silent.flush(self.clock()))
+        for reason, throttle in self._repeats.items():
+            if throttle.pending:
+                self._report_repeat(reason, throttle.flush(self.clock()))
         if self._server is not None:
             self._server.close()
             for task in list(self.connections):
@@ -254,8 +255,18 @@ class ControlServer:
         if self.audit is not None:
             self.audit(message, data)
 
-    def _audit_silent(self, count: int) -> None:
-        self._audit(f"{count} connection(s) closed without a request", reason="silent", count=count)
+    def _audit_repeat(self, reason: str, message: str, **data: Any) -> None:
+        """A connection's end that can come in floods (too many, silent, vanished): the first at once, then a
+        count with the latest at most every `AUDIT_SUMMARY_S`, and at close."""
+        self._latest[reason] = (message, data)
+        count = self._repeats.setdefault(reason, AuditThrottle()).hit(self.clock())
+        if count:
+            self._report_repeat(reason, count)
+
+    def _report_repeat(self, reason: str, count: int) -> None:
+        message, data = self._latest[reason]
+        self._audit(message if count == 1 else f"{count} connections, the latest: {message}", reason=reason,
+                    count=count, **data)
 
     async def _on_connect(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         task = asyncio.current_task()
@@ -270,17 +281,15 @@ class ControlServer:
                 return
             if len(self.connections) >= self.max_connections:
                 self.refused += 1
-                count = self._full.hit(self.clock())
-                if count:
-                    self._audit(f"too many connections ({self.max_connections}): refused {count}",
-                                reason="connections", count=count, pid=peer.pid, uid=peer.uid)
+                self._audit_repeat("connections", f"too many connections ({self.max_connections}): refused",
+                                   pid=peer.pid, uid=peer.uid)
                 writer.write(error_reply(f"busy: at most {self.max_connections} connections"))
                 return
             self.connections.add(task)
             await self._serve(reader, writer, peer)
         except ConnectionError as exc:
-            self._audit(f"peer {_who(peer)} hung up: {exc.strerror or exc!r}", reason="vanished",
-                        **({} if peer is None else {"pid": peer.pid, "uid": peer.uid}))
+            self._audit_repeat("vanished", f"peer {_who(peer)} hung up: {exc.strerror or exc}",
+                               **({} if peer is None else {"pid": peer.pid, "uid": peer.uid}))
         except asyncio.CancelledError:
             pass
         finally:
@@ -307,9 +316,8 @@ class ControlServer:
                 except TimeoutError:
                     return
                 if not line:
-                    silent = self._silent.hit(self.clock()) if requests == 0 else 0
-                    if silent:
-                        self._audit_silent(silent)
+                    if requests == 0:
+                        self._audit_repeat("silent", f"peer {_who(peer)} closed without a request", **refusals.who)
                     return
                 requests += 1
                 if not line.endswith(b"\n"):
