@@ -73,7 +73,8 @@ async def serve(cfg: Config) -> int:
     def audit(message: str, data: dict) -> None:
         """A client's misdeed into the logs (from the loop, or from a server's thread through the loop)."""
         if threading.get_ident() != loop_thread:
-            loop.call_soon_threadsafe(audit, message, data)
+            with contextlib.suppress(RuntimeError):     # the loop has ended: the log is finished
+                loop.call_soon_threadsafe(audit, message, data)
             return
         for daemon_log in logs:
             daemon_log.event(Event(daemon.now(), "audit", message, data))
