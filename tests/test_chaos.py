@@ -267,8 +267,12 @@ def scrape_garbage_and_stall(c: Crane) -> bytes:
 
 
 def live_view_stall_and_hang_up(c: Crane) -> int:
-    """A viewer that subscribes to everything and never reads, then one that reads a little; both end with a
-    reset. The messages the second one got."""
+    """Garbage instead of a handshake; a viewer that subscribes to everything and never reads, then one that
+    reads a little; both end with a reset. The messages the second one got."""
+    with socket.create_connection(("127.0.0.1", c.live_port), timeout=10) as s:
+        s.sendall(b"\x00\xffgarbage\r\n\r\n")
+        answer = s.recv(100)
+        assert answer == b"" or answer.startswith(b"HTTP/1.1 4"), answer     # a close or an error, never silence
     got = 0
     for reads in (0, 5):
         raw = socket.socket()
@@ -358,7 +362,7 @@ def test_the_daemon_survives_every_client_mid_move(run_dir):
     metrics = {e["data"]["reason"] for e in audits if e["data"].get("server") == "metrics"}
     assert {"vanished", "request"} <= metrics, metrics
     live = {e["data"]["reason"] for e in audits if e["data"].get("server") == "liveview"}
-    assert {"subscribe", "unsubscribe"} <= live, live
+    assert {"handshake", "subscribe", "unsubscribe"} <= live, live
     assert "backlog" in live or "vanished" in live, live
     # and the log stays readable as a whole
     assert next(iter(read_messages(run_dir / "chaos" / "logs", [TICK_TOPIC])), None) is not None

@@ -8,8 +8,9 @@ client. Off unless `daemon.foxglove` (or `cranegw run --foxglove`) names an addr
 
 Each client's backlog is `MESSAGE_BACKLOG` messages. What clients do is audited (`audit(message, data)`,
 called from the SDK's threads): a subscription, its end (a client that leaves or hangs up), and what the
-SDK reports of a client that does not read (its outbox full) or vanished (a failed send or receive), each
-kind at most once per `AUDIT_SUMMARY_S` with a count; the SDK's own lines about clients go no further.
+SDK reports of a client that does not read (its outbox full), vanished (a failed send or receive) or failed
+the handshake, each kind at most once per `AUDIT_SUMMARY_S` with a count; the SDK's own lines about clients go
+no further.
 """
 
 from __future__ import annotations
@@ -29,9 +30,10 @@ from cranegw.log.encoding import encode_message, rounding_plan
 log = logging.getLogger("cranegw")
 
 MESSAGE_BACKLOG = 1024
-SDK_CLIENT_LOGGER = "foxglove.websocket.connected_client"
+SDK_LOGGER = "foxglove.websocket"
 # what the SDK's lines about one client say, by the words they contain
-SDK_CLIENT_LINES = (("outbox", "backlog", "does not read: its outbox is full, the oldest messages dropped"),
+SDK_CLIENT_LINES = (("handshake failed", "handshake", "not a WebSocket client of the protocol: dropped"),
+                    ("outbox", "backlog", "does not read: its outbox is full, the oldest messages dropped"),
                     ("Error sending", "vanished", "a send failed"),
                     ("Error receiving", "vanished", "a receive failed"),
                     ("Connection closed", "closed", "a client closed its connection"))
@@ -76,6 +78,7 @@ class _ClientAudit(logging.Handler):
             if words in text:
                 self.report(reason, f"{meaning} ({text[:200]})")
                 return
+        logging.getLogger().handle(record)      # the SDK's other lines, as before
 
 
 class LiveView:
@@ -95,7 +98,7 @@ class LiveView:
         places = decimals(cfg)
         self._plans = {topic: rounding_plan(places.get(topic, {}), schema) for topic, schema in channels(cfg).items()}
         self._clients = _ClientAudit(audit)
-        sdk = logging.getLogger(SDK_CLIENT_LOGGER)
+        sdk = logging.getLogger(SDK_LOGGER)
         sdk.addHandler(self._clients)
         sdk.propagate = False
         sdk.setLevel(logging.INFO)
@@ -124,5 +127,7 @@ class LiveView:
 
     def close(self) -> None:
         self._server.stop()
-        logging.getLogger(SDK_CLIENT_LOGGER).removeHandler(self._clients)
+        sdk = logging.getLogger(SDK_LOGGER)
+        sdk.removeHandler(self._clients)
+        sdk.propagate = True
         self._clients.flush_all()
