@@ -24,7 +24,8 @@ that far (kind "audit", its `reason`: peer refused, too many connections, oversi
 too), rate-limited, backlog (a peer that does not read), vanished (a peer that hung up before its reply),
 silent (a connection closed without a request)). Malformed and rate-limited requests of one connection are
 audited as the first one, then at most one event a second with the count and the latest example, so that a
-flood of garbage cannot flood the log; so are silent connections and too many connections, server-wide.
+flood of garbage cannot flood the log; so are refused peers, silent, vanished and too many connections,
+server-wide.
 """
 
 from __future__ import annotations
@@ -256,7 +257,7 @@ class ControlServer:
             self.audit(message, data)
 
     def _audit_repeat(self, reason: str, message: str, **data: Any) -> None:
-        """A connection's end that can come in floods (too many, silent, vanished): the first at once, then a
+        """A connection's end that can come in floods (refused, too many, silent, vanished): the first at once, then a
         count with the latest at most every `AUDIT_SUMMARY_S`, and at close."""
         self._latest[reason] = (message, data)
         count = self._repeats.setdefault(reason, AuditThrottle()).hit(self.clock())
@@ -276,7 +277,7 @@ class ControlServer:
             refusal = self.policy.refusal(peer)
             if refusal is not None:
                 self.refused += 1
-                self._audit(refusal, reason="peer", pid=peer.pid, uid=peer.uid, gid=peer.gid)
+                self._audit_repeat("peer", refusal, pid=peer.pid, uid=peer.uid, gid=peer.gid)
                 writer.write(error_reply(refusal))
                 return
             if len(self.connections) >= self.max_connections:

@@ -95,9 +95,9 @@ async def serve(cfg: Config) -> int:
             metrics.attach(daemon)
             metrics.serve(cfg.daemon.metrics, audit)
     except (RuntimeError, OSError) as exc:  # the address is taken or not ours
-        if isinstance(exc, OSError) and exc.errno == errno.EAFNOSUPPORT:
-            exc = OSError(f"{exc.strerror}: IP is not allowed here (under systemd: RestrictAddressFamilies; install "
-                          "cranegw@.service.d/network.conf, docs/SERVICE.md §13)")
+        if getattr(exc, "errno", None) == errno.EAFNOSUPPORT or os.strerror(errno.EAFNOSUPPORT) in str(exc):
+            exc = OSError(f"{os.strerror(errno.EAFNOSUPPORT)}: IP is not allowed here (under systemd: "
+                          "RestrictAddressFamilies; install cranegw@.service.d/network.conf, docs/SERVICE.md §13)")
         log.error("%s: %s", starting, exc)
         for server in servers:
             server.close()
