@@ -105,6 +105,14 @@ class Crane:
     def events(self) -> list[dict]:
         return [m for _, _, m in read_messages(self.logs, [EVENT_TOPIC])]
 
+    def move_indices(self) -> dict:
+        """The Table-I indices of the run's move, from its log (the installed `cranegw replay`)."""
+        out = self.cli("replay", str(self.logs), "--json", timeout_s=120)
+        assert out.returncode == 0, out.stderr
+        moves = json.loads(out.stdout)["moves"]
+        assert moves[0]["target_m"] == TARGET_M, moves        # then SIGTERM's controlled stop, where it stands
+        return moves[0]
+
     def gw_stderr(self) -> str:
         return (self.dir / "gw.err").read_text(errors="replace")
 
@@ -318,6 +326,7 @@ def test_the_daemon_survives_every_client_mid_move(run_dir):
     with crane(run_dir / "quiet") as c:
         quiet = _move(c)
         assert c.terminate() == 0
+        quiet_indices = c.move_indices()
     with crane(run_dir / "chaos") as c:
         os.chmod(c.sock, 0o666)     # a wrong mode lets anyone connect: SO_PEERCRED still refuses
         mover = threading.Thread(target=lambda: results.__setitem__("move", _move(c)))
@@ -337,6 +346,7 @@ def test_the_daemon_survives_every_client_mid_move(run_dir):
         assert c.terminate() == 0, c.gw_stderr()[-2000:]
         assert not c.sock.exists(), "the socket file is left behind"
         events = c.events()
+        chaos_indices = c.move_indices()
     # every client got a reply or a close, never silence
     assert seen["half_close"]["ok"] is True and seen["half_close"]["state"] in ("MOVING", "HOLDING")
     assert seen["garbage"]["ok"] is False and "malformed" in seen["garbage"]["error"]
@@ -353,6 +363,9 @@ def test_the_daemon_survives_every_client_mid_move(run_dir):
         assert settled["state"] == "HOLDING" and settled["settled"] is True, settled
         assert abs(settled["trolley_position_m"] - TARGET_M) < 1e-3, settled
     assert abs(chaos["trolley_position_m"] - quiet["trolley_position_m"]) < 2e-4, (chaos, quiet)
+    assert abs(chaos_indices["final_error_m"] - quiet_indices["final_error_m"]) < 2e-4, (chaos_indices, quiet_indices)
+    assert abs(chaos_indices["theta_max_deg"] - quiet_indices["theta_max_deg"]) < 0.05, (chaos_indices, quiet_indices)
+    assert abs(chaos_indices["ts_s"] - quiet_indices["ts_s"]) < 0.25, (chaos_indices, quiet_indices)
     assert not any(e["kind"] == "fault" for e in events), [e for e in events if e["kind"] == "fault"]
     # every misdeed audited, with what happened
     audits = [e for e in events if e["kind"] == "audit"]
