@@ -384,8 +384,8 @@ def test_the_daemon_survives_every_client_mid_move(run_dir):
 def test_sigpipe_is_the_default_only_for_one_shot_commands():
     """`cranegw status | head` ends quietly; `cranegw run` and `demo` keep Python's SIG_IGN: a client that
     hangs up must not kill the daemon."""
-    probe = ("import signal, sys; from cranegw.cli import main as m; m.main = lambda args: "
-             "print(signal.getsignal(signal.SIGPIPE) == signal.SIG_DFL) or 0; m.entry(sys.argv[1:])")
+    probe = ("import signal, sys; from cranegw.cli import main as m; m.main = lambda *args: "
+             "print(signal.getsignal(signal.SIGPIPE) == signal.SIG_DFL) or 0; sys.argv[0] = 'cranegw'; m.entry()")
     shown = {cmd: subprocess.run([sys.executable, "-c", probe, cmd], capture_output=True, text=True,
                                  check=True).stdout.strip() for cmd in ("status", "replay", "run", "demo")}
     assert shown == {"status": "True", "replay": "True", "run": "False", "demo": "False"}
@@ -402,3 +402,19 @@ def test_a_metrics_port_in_use_is_a_clear_error_at_start(tmp_path):
     assert out.returncode == ExitCode.UNAVAILABLE, (out.returncode, out.stderr)
     assert f"metrics 127.0.0.1:{port}" in out.stderr and "in use" in out.stderr, out.stderr
     assert not (tmp_path / "gw.sock").exists()
+
+
+def test_the_unit_allows_ip_only_through_the_documented_network_drop_in():
+    """The shipped unit keeps IP out; the shipped drop-in lets it in for metrics and the live view, and the
+    service page says how to install it."""
+    root = Path(__file__).resolve().parents[1]
+
+    def families(path: Path) -> set[str]:
+        lines = [line for line in path.read_text().splitlines() if line.startswith("RestrictAddressFamilies=")]
+        return {family for line in lines for family in line.partition("=")[2].split()}
+
+    assert not families(root / "systemd" / "cranegw@.service") & {"AF_INET", "AF_INET6"}
+    drop_in = root / "systemd" / "cranegw@.service.d" / "network.conf.example"
+    assert families(drop_in) == {"AF_INET", "AF_INET6"}
+    service = (root / "docs" / "SERVICE.md").read_text()
+    assert "cranegw@.service.d/network.conf.example" in service and "daemon.metrics" in service
