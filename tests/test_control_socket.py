@@ -30,6 +30,7 @@ from cranegw.control.server import (
     Peer,
     PeerPolicy,
     RateLimit,
+    RepeatedAudit,
     _Refusals,
 )
 from cranegw.control.wire import RequestError, parse_request
@@ -128,6 +129,27 @@ def test_audit_throttle_reports_the_first_then_a_count_per_interval():
     assert [throttle.hit(0.1 * i) for i in range(1, 10)] == [0] * 9
     assert throttle.hit(1.05) == 10
     assert throttle.pending == 0
+
+
+def test_repeated_audit_reports_each_reason_first_then_a_count_with_the_latest_and_the_rest_at_flush():
+    now, events = [0.0], []
+    audit = RepeatedAudit(lambda message, data: events.append((message, data)), {"server": "x"}, 1.0,
+                          clock=lambda: now[0])
+    for k in range(5):
+        now[0] = 0.1 * k
+        audit.report("vanished", f"peer {k} hung up", peer=k)
+    audit.report("silent", "peer 9 said nothing")
+    assert events == [("peer 0 hung up", {"server": "x", "reason": "vanished", "count": 1, "peer": 0}),
+                      ("peer 9 said nothing", {"server": "x", "reason": "silent", "count": 1})]
+    now[0] = 1.2
+    audit.report("vanished", "peer 5 hung up", peer=5)
+    assert events[-1] == ("5 times, the latest: peer 5 hung up", {"server": "x", "reason": "vanished", "count": 5,
+                                                                   "peer": 5})
+    audit.report("vanished", "peer 6 hung up", peer=6)
+    audit.flush()
+    assert events[-1][1]["count"] == 1 and len(events) == 4
+    audit.flush()
+    assert len(events) == 4
 
 
 def test_peer_policy():

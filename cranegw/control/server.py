@@ -38,6 +38,7 @@ import os
 import pwd
 import socket
 import struct
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -115,6 +116,54 @@ class AuditThrottle:
     def flush(self, now: float) -> int:
         count, self.pending, self.last = self.pending, 0, now
         return count
+
+
+Audit = Callable[[str, dict[str, Any]], None]
+
+
+def logged(audit: Audit | None) -> Audit:
+    """`audit` that also writes a warning line (journald)."""
+
+    def both(message: str, data: dict[str, Any]) -> None:
+        log.warning("%s", message)
+        if audit is not None:
+            audit(message, data)
+
+    return both
+
+
+class RepeatedAudit:
+    """Audits, by reason, what can come in floods: the first at once, then the count with the latest at most
+    every `interval_s`, and what is still pending at `flush`. Thread-safe: the metrics and the live view
+    report from their own threads. `data` goes into every event."""
+
+    def __init__(self, audit: Audit, data: dict[str, Any] | None = None, interval_s: float = AUDIT_SUMMARY_S,
+                 clock: Callable[[], float] = time.monotonic):
+        self.audit = audit
+        self.data = data or {}
+        self.interval = interval_s
+        self.clock = clock
+        self._lock = threading.Lock()
+        self._throttles: dict[str, AuditThrottle] = {}
+        self._latest: dict[str, tuple[str, dict[str, Any]]] = {}
+
+    def report(self, reason: str, message: str, **data: Any) -> None:
+        with self._lock:
+            self._latest[reason] = (message, data)
+            count = self._throttles.setdefault(reason, AuditThrottle(self.interval)).hit(self.clock())
+        if count:
+            self._emit(reason, count)
+
+    def flush(self) -> None:
+        with self._lock:
+            pending = [(reason, t.flush(self.clock())) for reason, t in self._throttles.items() if t.pending]
+        for reason, count in pending:
+            self._emit(reason, count)
+
+    def _emit(self, reason: str, count: int) -> None:
+        message, data = self._latest[reason]
+        text = message if count == 1 else f"{count} times, the latest: {message}"
+        self.audit(text, {**self.data, "reason": reason, "count": count, **data})
 
 
 def peer_credentials(sock: socket.socket) -> Peer:
@@ -219,8 +268,7 @@ class ControlServer:
         self.served = 0
         self.refused = 0
         self._server: asyncio.AbstractServer | None = None
-        self._repeats: dict[str, AuditThrottle] = {}           # server-wide, by reason
-        self._latest: dict[str, tuple[str, dict[str, Any]]] = {}
+        self._repeats = RepeatedAudit(lambda message, data: self._audit(message, **data), clock=clock)  # server-wide
         self._busy_reply = error_reply(f"busy: more than {rate_per_s:g} requests/s")
         self._status_cache: tuple[tuple[int, int], bytes] | None = None
         self._changes = 0       # served commands other than status: a status cached before is stale
@@ -238,9 +286,7 @@ class ControlServer:
             os.chown(self.path, -1, self.group_id)
 
     async def close(self) -> None:
-        for reason, throttle in self._repeats.items():
-            if throttle.pending:
-                self._report_repeat(reason, throttle.flush(self.clock()))
+        self._repeats.flush()
         if self._server is not None:
             self._server.close()
             for task in list(self.connections):
@@ -256,19 +302,6 @@ class ControlServer:
         if self.audit is not None:
             self.audit(message, data)
 
-    def _audit_repeat(self, reason: str, message: str, **data: Any) -> None:
-        """A connection's end that can come in floods (refused, too many, silent, vanished): the first at once, then a
-        count with the latest at most every `AUDIT_SUMMARY_S`, and at close."""
-        self._latest[reason] = (message, data)
-        count = self._repeats.setdefault(reason, AuditThrottle()).hit(self.clock())
-        if count:
-            self._report_repeat(reason, count)
-
-    def _report_repeat(self, reason: str, count: int) -> None:
-        message, data = self._latest[reason]
-        self._audit(message if count == 1 else f"{count} connections, the latest: {message}", reason=reason,
-                    count=count, **data)
-
     async def _on_connect(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         task = asyncio.current_task()
         peer = None
@@ -277,19 +310,19 @@ class ControlServer:
             refusal = self.policy.refusal(peer)
             if refusal is not None:
                 self.refused += 1
-                self._audit_repeat("peer", refusal, pid=peer.pid, uid=peer.uid, gid=peer.gid)
+                self._repeats.report("peer", refusal, pid=peer.pid, uid=peer.uid, gid=peer.gid)
                 writer.write(error_reply(refusal))
                 return
             if len(self.connections) >= self.max_connections:
                 self.refused += 1
-                self._audit_repeat("connections", f"too many connections ({self.max_connections}): refused",
+                self._repeats.report("connections", f"too many connections ({self.max_connections}): refused",
                                    pid=peer.pid, uid=peer.uid)
                 writer.write(error_reply(f"busy: at most {self.max_connections} connections"))
                 return
             self.connections.add(task)
             await self._serve(reader, writer, peer)
         except ConnectionError as exc:
-            self._audit_repeat("vanished", f"peer {_who(peer)} hung up: {exc.strerror or exc}",
+            self._repeats.report("vanished", f"peer {_who(peer)} hung up: {exc.strerror or exc}",
                                **({} if peer is None else {"pid": peer.pid, "uid": peer.uid}))
         except asyncio.CancelledError:
             pass
@@ -318,7 +351,7 @@ class ControlServer:
                     return
                 if not line:
                     if requests == 0:
-                        self._audit_repeat("silent", f"peer {_who(peer)} closed without a request", **refusals.who)
+                        self._repeats.report("silent", f"peer {_who(peer)} closed without a request", **refusals.who)
                     return
                 requests += 1
                 if not line.endswith(b"\n"):

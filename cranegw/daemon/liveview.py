@@ -9,21 +9,18 @@ client. Off unless `daemon.foxglove` (or `cranegw run --foxglove`) names an addr
 Each client's backlog is `MESSAGE_BACKLOG` messages. What clients do is audited (`audit(message, data)`,
 called from the SDK's threads): a subscription, its end (a client that leaves or hangs up), and what the
 SDK reports of a client that does not read (its outbox full), vanished (a failed send or receive) or failed
-the handshake, each kind at most once per `AUDIT_SUMMARY_S` with a count; the SDK's own lines about clients go
+the handshake, each kind summarised with a count (`RepeatedAudit`); the SDK's own lines about clients go
 no further.
 """
 
 from __future__ import annotations
 
 import logging
-import threading
-import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from cranegw.config import Config, listen_address
-from cranegw.control.server import AUDIT_SUMMARY_S, AuditThrottle
+from cranegw.control.server import Audit, RepeatedAudit, logged
 from cranegw.log.daemonlog import DaemonLog, channels, decimals
 from cranegw.log.encoding import encode_message, rounding_plan
 
@@ -38,33 +35,16 @@ SDK_CLIENT_LINES = (("handshake failed", "handshake", "not a WebSocket client of
                     ("Error receiving", "vanished", "a receive failed"),
                     ("Connection closed", "closed", "a client closed its connection"))
 
-Audit = Callable[[str, dict[str, Any]], None]
-
 
 class _ClientAudit(logging.Handler):
     """The live view's audit trail: the listener of the SDK's server, and the handler of its client lines."""
 
     def __init__(self, audit: Audit | None):
         super().__init__(logging.INFO)
-        self.audit = audit
-        self._lock = threading.Lock()
-        self._throttles: dict[str, AuditThrottle] = {}
+        self.audits = RepeatedAudit(logged(audit), {"server": "liveview"})
 
     def report(self, reason: str, message: str, **data: Any) -> None:
-        with self._lock:
-            count = self._throttles.setdefault(reason, AuditThrottle(AUDIT_SUMMARY_S)).hit(time.monotonic())
-        if count:
-            text = f"live view: {message}" + (f" ({count} such)" if count > 1 else "")
-            log.warning("%s", text)
-            if self.audit is not None:
-                self.audit(text, {"server": "liveview", "reason": reason, "count": count, **data})
-
-    def flush_all(self) -> None:
-        for reason, throttle in self._throttles.items():
-            if throttle.pending and self.audit is not None:
-                count = throttle.flush(time.monotonic())
-                self.audit(f"live view: {count} more: {reason}", {"server": "liveview", "reason": reason,
-                                                                  "count": count})
+        self.audits.report(reason, f"live view: {message}", **data)
 
     def on_subscribe(self, client: Any, channel: Any) -> None:
         self.report("subscribe", f"client {client.id} subscribed to {channel.topic}", client=client.id)
@@ -130,4 +110,4 @@ class LiveView:
         sdk = logging.getLogger(SDK_LOGGER)
         sdk.removeHandler(self._clients)
         sdk.propagate = True
-        self._clients.flush_all()
+        self._clients.audits.flush()

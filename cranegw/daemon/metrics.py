@@ -10,7 +10,7 @@ address; loopback by default.
 The exposition serves each scraper in a thread of its own, at most `MAX_SCRAPERS` at once (more are closed
 at once), each for at most `SCRAPE_TIMEOUT_S` per read or write: a scraper that hangs up, stalls or sends
 garbage costs its connection, never the daemon, and is audited (`audit(message, data)`, called from those
-threads) at most once per `AUDIT_SUMMARY_S` per kind, with a count.
+threads), repeats summarised with a count (`RepeatedAudit`).
 """
 
 from __future__ import annotations
@@ -22,8 +22,7 @@ import socket
 import socketserver
 import sys
 import threading
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +32,7 @@ from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
 from prometheus_client.registry import Collector
 
 from cranegw.config import Config, listen_address
-from cranegw.control.server import AUDIT_SUMMARY_S, AuditThrottle
+from cranegw.control.server import Audit, RepeatedAudit, logged
 from cranegw.gateway import Event, Gateway, GatewayState
 from cranegw.log.sinks import LogSink
 from cranegw.protocol.e2e import E2EStatus
@@ -46,8 +45,6 @@ ACCEPTED = frozenset({None, E2EStatus.INITIAL.value, E2EStatus.OK.value, E2EStat
 LATENESS_BUCKETS_S = (5e-5, 1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3, 1e-2, 2e-2, 5e-2, 0.1)
 MAX_SCRAPERS = 8
 SCRAPE_TIMEOUT_S = 5.0
-
-Audit = Callable[[str, dict[str, Any]], None]
 
 
 def instance_name(cfg: Config) -> str:
@@ -132,10 +129,9 @@ class _Exposition(socketserver.ThreadingMixIn, http.server.HTTPServer):
 
     def __init__(self, host: str, port: int, handler: type[MetricsHandler], audit: Audit | None):
         self.address_family = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0][0]
-        self.audit = audit
+        self.audits = RepeatedAudit(logged(audit), {"server": "metrics"})
         self._lock = threading.Lock()
         self._active = 0
-        self._throttles: dict[str, AuditThrottle] = {}
         handler = type("Scrape", (_Scrape, handler), {})
         super().__init__((host, port), handler)
 
@@ -162,24 +158,13 @@ class _Exposition(socketserver.ThreadingMixIn, http.server.HTTPServer):
         self.report(reason, f"{type(exc).__name__}: {exc}", client_address)
 
     def report(self, reason: str, message: str, client_address: Any) -> None:
-        """Audit one misbehaving scraper: the first of a kind at once, then a count at most every
-        `AUDIT_SUMMARY_S`."""
-        with self._lock:
-            count = self._throttles.setdefault(reason, AuditThrottle(AUDIT_SUMMARY_S)).hit(time.monotonic())
-        if count:
-            peer = f"{client_address[0]}:{client_address[1]}" if isinstance(client_address, tuple) else "?"
-            text = f"metrics: scraper {peer}: {message}" + (f" ({count} such)" if count > 1 else "")
-            log.warning("%s", text)
-            if self.audit is not None:
-                self.audit(text, {"server": "metrics", "reason": reason, "count": count, "peer": peer})
+        """Audit one misbehaving scraper (repeats summarised: `RepeatedAudit`)."""
+        peer = f"{client_address[0]}:{client_address[1]}" if isinstance(client_address, tuple) else "?"
+        self.audits.report(reason, f"metrics: scraper {peer}: {message}", peer=peer)
 
     def server_close(self) -> None:
         super().server_close()
-        for reason, throttle in self._throttles.items():
-            if throttle.pending and self.audit is not None:
-                count = throttle.flush(time.monotonic())
-                self.audit(f"metrics: {count} more scraper(s): {reason}",
-                           {"server": "metrics", "reason": reason, "count": count})
+        self.audits.flush()
 
 
 class _Scrape(MetricsHandler):
