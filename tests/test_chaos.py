@@ -329,8 +329,8 @@ def test_the_daemon_survives_every_client_mid_move(run_dir):
         quiet_indices = c.move_indices()
     with crane(run_dir / "chaos") as c:
         os.chmod(c.sock, 0o666)     # a wrong mode lets anyone connect: SO_PEERCRED still refuses
+        results: dict[str, dict] = {}
         mover = threading.Thread(target=lambda: results.__setitem__("move", _move(c)))
-        results: dict[str, object] = {}
         mover.start()
         c._until(lambda: c.status()["state"] == "MOVING", 30, "MOVING")
         with ThreadPoolExecutor(len(ABUSES) + 2) as pool:
