@@ -7,6 +7,7 @@ The socket is `--socket PATH`, else `$CRANEGW_SOCKET`, else daemon.socket's defa
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import sys
@@ -18,6 +19,8 @@ from cranegw.control.client import ControlClient, NoDaemon, default_socket
 from cranegw.control.commands import COMMANDS, TargetError, finite_metres, move_target
 
 WAIT_POLL_S = 0.05
+BOOT_WAIT_S = 60.0        # a node's boot: its boot-up may take seconds (canopen.<node>.boot_timeout_s)
+BOOT_POLL_S = 0.5
 ENABLE_WAIT_S = 10.0      # the drive's own step timeouts (canopen.state_timeout_s, 0.5 s) fault well before
 WATCH_REFRESH_S = 0.25
 
@@ -32,6 +35,14 @@ def finite_float(text: str) -> float:
         return finite_metres(value)
     except TargetError:
         raise argparse.ArgumentTypeError(f"not a finite number: {text!r}") from None
+
+
+def deflection(text: str) -> float:
+    """argparse type: a fraction −1 … 1 of an axis's rated speed."""
+    value = finite_float(text)
+    if not -1.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"a deflection is a fraction −1 … 1 of the rated speed: {text!r}")
+    return value
 
 
 def positive_float(text: str) -> float:
@@ -112,11 +123,25 @@ def format_status(status: dict[str, Any]) -> str:
         f"{_fmt(ticks.get('lateness_max_ms'), '.3f', ' ms')} over the run",
         f"frames     rejected {status.get('frames_rejected', '—')}",
     ]
+    if "log" in status:
+        lines.append(f"log        {_log_line(status['log'])}")
     for node_id, node in (status.get("canopen") or {}).items():
         drive = f", {node['cia402']}" if node.get("cia402") else ""
         boot = "" if node.get("boot") == "done" else f", boot {node.get('boot')}"
         lines.append(f"node {node_id:>3}   {node.get('name')}: {node.get('nmt') or '—'}{drive}{boot}")
     return "\n".join(lines)
+
+
+def _log_line(log: dict[str, Any]) -> str:
+    """The MCAP log: the file being written, or why logging stopped and what it lost; past outages."""
+    if log["writing"]:
+        line = f"writing {log.get('file') or '—'}"
+    else:
+        line = (f"STOPPED {log['stopped_s']:.1f} s ago: {log['reason']}; {log['lost']} messages lost so far, "
+                f"next retry in {log['next_retry_s']:.1f} s")
+    if log.get("outages"):
+        line += f" ({log['outages']} outages, {log['lost_total']} messages lost in all)"
+    return line
 
 
 def _report(reply: dict[str, Any], out: TextIO) -> int:
@@ -163,14 +188,125 @@ def _cmd_move(args: argparse.Namespace) -> int:
         return wait_settled(client, targets, args.timeout, sys.stdout)
 
 
+def _jog_target(names: list[str], deflections: list[float], hoist: float | None = None) -> Any:
+    """The jog request's target: a number for a one-axis crane, else axis → fraction (axes not given: 0); with
+    a hoist deflection a mapping that names it."""
+    if len(names) == 1 and hoist is None:
+        return deflections[0] if deflections else 0.0
+    named: dict[str, float] = {name: value for name, value in zip(names, deflections, strict=False)}
+    if hoist is not None:
+        named["hoist"] = hoist
+    return named
+
+
+def _jog_keys(client: ControlClient, names: list[str], speed: float) -> int:
+    from cranegw.cli.keys import run_keys
+
+    failures: list[str] = []
+
+    def send(deflections: tuple[float, ...]) -> None:
+        reply = client.request("jog", _jog_target(names, list(deflections)))
+        if not reply["ok"]:
+            failures.append(reply.get("error", ""))
+
+    first = client.request("jog", _jog_target(names, [0.0] * len(names)))
+    if not first["ok"]:
+        return _report(first, sys.stdout)
+    with contextlib.suppress(KeyboardInterrupt):
+        run_keys(names, speed, first.get("command_timeout_s", 0.3) / 3.0, send)
+    code = _report(client.request("jog", _jog_target(names, [0.0] * len(names))), sys.stdout)
+    if failures:
+        print(f"cranegw: refused: {failures[-1]}", file=sys.stderr)
+        return ExitCode.REFUSED
+    return code
+
+
+@_with_daemon
+def _cmd_jog(args: argparse.Namespace) -> int:
+    """Drive at the given deflections for as long as this runs (or `--for` seconds), refreshing the command three
+    times per deadman timeout; on the way out a zero deflection starts the anti-sway stop at once (killed, the
+    daemon's deadman does the same once the refreshes stop)."""
+    if bool(args.deflection or args.hoist is not None) == args.keys:
+        print("cranegw: jog takes the deflections (and --hoist), or --keys", file=sys.stderr)
+        return ExitCode.USAGE
+    with _connect(args) as client:
+        names = list(_axes(client.request("status")))
+        if args.keys:
+            return _jog_keys(client, names, args.speed)
+        if len(args.deflection) > len(names):
+            print(f"cranegw: the crane has the axes {', '.join(names)}: at most one deflection each", file=sys.stderr)
+            return ExitCode.USAGE
+        target = _jog_target(names, args.deflection, args.hoist)
+        reply = client.request("jog", target)
+        code = _report(reply, sys.stdout)
+        if code != ExitCode.OK:
+            return code
+        refresh_s = reply.get("command_timeout_s", 0.3) / 3.0
+        deadline = None if args.seconds is None else time.monotonic() + args.seconds
+        try:
+            while deadline is None or time.monotonic() < deadline:
+                time.sleep(refresh_s if deadline is None else max(0.0, min(refresh_s, deadline - time.monotonic())))
+                reply = client.request("jog", target)
+                if not reply["ok"]:
+                    return _report(reply, sys.stdout)
+        except KeyboardInterrupt:
+            pass
+        zero = _jog_target(names, [0.0] * len(names), None if args.hoist is None else 0.0)
+        return _report(client.request("jog", zero), sys.stdout)
+
+
+@_with_daemon
+def _cmd_bypass(args: argparse.Namespace) -> int:
+    if bool(args.reason) == args.off:
+        print("cranegw: bypass needs a REASON, or --off", file=sys.stderr)
+        return ExitCode.USAGE
+    with _connect(args) as client:
+        return _report(client.request("bypass", None if args.off else " ".join(args.reason)), sys.stdout)
+
+
 @_with_daemon
 def _cmd_simple(args: argparse.Namespace) -> int:
     with _connect(args) as client:
         reply = client.request(args.command)
+        if args.command == "enable":
+            reply = wait_booted(client, reply)
         code = _report(reply, sys.stdout)
         if args.command == "enable" and code == ExitCode.OK:
             return wait_enabled(client, sys.stdout)
+        if args.command == "reset" and code == ExitCode.OK and reply.get("fault_reset_pending"):
+            return wait_reset(client, reply["fault_reset_pending"], sys.stdout)
         return code
+
+
+def wait_booted(client: ControlClient, reply: dict[str, Any]) -> dict[str, Any]:
+    """While enabling is refused only because a node is still booting, say why and ask again (up to
+    BOOT_WAIT_S): a slow or late node is booted when its boot-up comes."""
+    deadline = time.monotonic() + BOOT_WAIT_S
+    said = None
+    while not reply["ok"] and reply.get("booting") and time.monotonic() < deadline:
+        if reply.get("error") != said:
+            said = reply.get("error")
+            print(f"cranegw: waiting: {said}", file=sys.stderr)
+        time.sleep(BOOT_POLL_S)
+        reply = client.request("enable")
+    return reply
+
+
+def wait_reset(client: ControlClient, pending: list[str], out: TextIO) -> int:
+    """While the drives a fault reset went to have not confirmed it (CiA 402: the statusword leaving Fault),
+    wait, so that `reset` answers once they have, or says that they did not."""
+    deadline = time.monotonic() + ENABLE_WAIT_S
+    while (status := client.request("status")).get("fault_reset_pending") and status.get("state") != "FAULT" and \
+            time.monotonic() < deadline:
+        time.sleep(WAIT_POLL_S)
+    if status.get("state") == "FAULT":
+        print(f"cranegw: the fault reset was not confirmed: {status.get('fault')}", file=sys.stderr)
+        return ExitCode.FAILED
+    if status.get("fault_reset_pending"):
+        print(f"cranegw: no confirmation of the fault reset within {ENABLE_WAIT_S:g} s", file=sys.stderr)
+        return ExitCode.TIMEOUT
+    print(f"fault reset confirmed by {', '.join(pending)}", file=out)
+    return ExitCode.OK
 
 
 def wait_enabled(client: ControlClient, out: TextIO) -> int:
@@ -211,22 +347,29 @@ def _cmd_status(args: argparse.Namespace) -> int:
 
 
 def _cmd_config_check(args: argparse.Namespace) -> int:
+    """Problems (exit 2) and warnings (printed; exit 0 if there are no problems)."""
     from cranegw.config import ConfigError, load_config
+    from cranegw.control.server import resolve_group
+    from cranegw.core.physics import model_range_problems
     from cranegw.core.planner import make_planner
     from cranegw.protocol import protocol_class
 
+    warnings: list[str] = []
     try:
         cfg = load_config(args.file)
     except ConfigError as exc:
         problems = exc.problems
     else:
         problems = [f"{args.file}: {p}" for p in protocol_class(cfg.protocol).config_problems(cfg)]
-        try:
-            make_planner(cfg)  # a min-time jerk profile that does not end at rest at its move
-        except ValueError as exc:
-            problems.append(f"{args.file}: {exc}")
-    for problem in problems:
-        print(problem)
+        for check in (lambda: make_planner(cfg),     # a min-time jerk profile that does not end at rest at its move
+                      lambda: resolve_group(cfg.daemon.socket_group)):   # as `run` resolves it
+            try:
+                check()
+            except ValueError as exc:
+                problems.append(f"{args.file}: {exc}")
+        warnings = [f"{args.file}: warning: {w}" for w in model_range_problems(cfg)]
+    for line in problems + warnings:
+        print(line)
     return ExitCode.USAGE if problems else ExitCode.OK
 
 
@@ -248,6 +391,26 @@ def add_operator_commands(sub: argparse._SubParsersAction) -> None:
             parser.add_argument("--timeout", type=positive_float, default=60.0, metavar="S",
                                 help="for --wait, s (60)")
             parser.set_defaults(func=_cmd_move)
+        elif command.name == "jog":
+            parser.add_argument("deflection", metavar="DEFLECTION", type=deflection, nargs="*",
+                                help="speed of each axis as a fraction −1 … 1 of its rated speed (trolley, then "
+                                     "bridge on a two-axis crane; an axis left out stands still)")
+            parser.add_argument("--for", dest="seconds", type=positive_float, metavar="S",
+                                help="release after S seconds (default: until Ctrl-C)")
+            parser.add_argument("--hoist", type=deflection, metavar="H",
+                                help="the hoist's deflection, a fraction −1 … 1 of hoist.rated_speed_m_s (positive "
+                                     "pays out: lowers); a daemon whose crane has a hoist drive")
+            parser.add_argument("--keys", action="store_true",
+                                help="an interactive terminal: arrow keys drive while held (→ ← trolley, ↑ ↓ "
+                                     "bridge), space stops, q quits")
+            parser.add_argument("--speed", type=deflection, default=0.5, metavar="F",
+                                help="--keys: the deflection a held key gives (0.5)")
+            parser.set_defaults(func=_cmd_jog)
+        elif command.name == "bypass":
+            parser.add_argument("reason", metavar="REASON", nargs="*",
+                                help="why the anti-sway is bypassed (logged), e.g. swing sensor failed")
+            parser.add_argument("--off", action="store_true", help="the anti-sway back on")
+            parser.set_defaults(func=_cmd_bypass)
         elif command.name == "status":
             parser.add_argument("--json", action="store_true", help="one JSON object (with --watch: one per line)")
             parser.add_argument("--watch", action="store_true", help="refresh a few times a second until Ctrl-C")

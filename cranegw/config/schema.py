@@ -104,6 +104,17 @@ class PlannerConfig:
                                      1e-6, 1.0)
     settle_swing_deg: float = _key(0.5, "… and |θ| is within this", "°", 0.0, 10.0)
     min_time: MinTimeConfig = field(default_factory=MinTimeConfig)
+    start_swing_limit_deg: float | None = _key(
+        None, "an automatic move is refused to start while the measured swing exceeds this (none: no check)", "°",
+        0.0, 45.0, lo_open=True)
+    start_with_swing: bool = _key(
+        False, "sun-fang-measured only: start a move whatever the swing (the planner damps the measured swing); "
+        "start_swing_limit_deg is then not checked")
+    growing_swing_periods: int | None = _key(
+        None, "the swing's deviation from the plan growing for this many pendulum periods in a row → controlled stop "
+        "and an event (none: no monitor)", "", 1, 100)
+    growing_swing_floor_deg: float = _key(0.5, "… counted only once the deviation's peak in a period exceeds this",
+                                          "°", 0.0, 45.0)
 
 
 @dataclass(frozen=True)
@@ -141,6 +152,25 @@ class LimitsConfig:
                                 0.0, 100.0, lo_open=True)
     swing_max_deg: float = _key(30.0, "physical swing limit: a larger measured angle is implausible", "°",
                                 0.0, 89.0, lo_open=True)
+    rated_speed_m_s: float = _key(0.3, "rated travel speed: manual mode's full deflection (±1) asks for this",
+                                  "m/s", 0.0, 100.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class ManualConfig:
+    """Manual mode (OPC 40020 MANUAL): the operator's speed demand, shaped and damped (docs/CONTROL.md)."""
+
+    master_switch: bool = _key(False, "the operator's master switch is on the bus (dbc: the MasterSwitch frame) and "
+                               "drives the crane in manual mode")
+    command_timeout_s: float = _key(0.3, "deadman: a speed command not refreshed within this is void, and the crane "
+                                    "makes a controlled anti-sway stop", "s", 0.01, 10.0)
+    accel_m_s2: float = _key(0.5, "acceleration bound of the manual reference", "m/s²", 0.0, 20.0, lo_open=True)
+    jerk_m_s3: float = _key(2.0, "jerk bound of the manual reference", "m/s³", 0.0, 1000.0, lo_open=True)
+    bypass_speed_fraction: float = _key(0.25, "while the anti-sway is bypassed (BYPASS_ON): manual speeds and "
+                                        "automatic moves at most this fraction of the rated speed", "", 0.0, 1.0,
+                                        lo_open=True)
+    limit_margin_m: float = _key(0.002, "the manual reference stops this far inside a soft travel limit: room for the "
+                                 "trolley's following error", "m", 0.0, 10.0)
 
 
 @dataclass(frozen=True)
@@ -227,6 +257,8 @@ class HoistConfig:
     accel_m_s2: float = _key(0.4, "rope-acceleration bound ka of the hoist's S-curve (47)", "m/s²", 0.0, 10.0,
                              lo_open=True)
     epsilon: float = _key(3.5, "time shift ε of the hoist's S-curve", "", 0.5, 50.0)
+    rated_speed_m_s: float = _key(0.2, "rated rope speed: manual mode's full hoist deflection (±1) asks for this "
+                                  "(positive: paying out, the rope gets longer)", "m/s", 0.0, 10.0, lo_open=True)
     max_speed_m_s: float = _key(0.5, "physical top rope speed: a hoist-encoder step implying more is implausible",
                                 "m/s", 0.0, 100.0, lo_open=True)
     position_gain_per_s: float = _key(10.0, "rope-length loop gain: commanded speed = planned speed + this · "
@@ -268,6 +300,8 @@ class AxisConfig:
     travel_max_m: float | None = _key(None, "upper soft travel limit (default limits.travel_max_m)", "m", -1e4, 1e4)
     max_speed_m_s: float | None = _key(None, "physical top speed (default limits.max_speed_m_s)", "m/s", 0.0, 100.0,
                                        lo_open=True)
+    rated_speed_m_s: float | None = _key(None, "rated speed: manual mode's full deflection (default "
+                                         "limits.rated_speed_m_s)", "m/s", 0.0, 100.0, lo_open=True)
     encoder_resolution_m: float | None = _key(None, "simulated encoder quantum (default "
                                               "sim.sensors.encoder_resolution_m)", "m", 1e-9, 0.01)
     position_noise_m: float | None = _key(None, "simulated encoder noise (default sim.sensors.position_noise_m)", "m",
@@ -357,6 +391,19 @@ class CanopenDriveConfig:
     abort_connection_option: int = _key(3, "abort connection option code 0x6007 written at boot: the drive's "
                                         "reaction to the gateway's heartbeat lost (0 none, 1 fault, 2 disable "
                                         "voltage, 3 quick stop)", "", 0, 3)
+    pdo_setup: str | None = _key(None, "this node's PDO set-up at boot (configure or check; none: "
+                                 "canopen.pdo_setup); a mapping its EDS declares read-only is read and used either way",
+                                 choices=PDO_SETUPS)
+    boot_timeout_s: float | None = _key(None, "this node's boot-up wait after NMT reset communication (none: "
+                                        "canopen.boot_timeout_s)", "s", 0.01, 600.0)
+    boot_retries: int | None = _key(None, "NMT reset communication sent again this often when no boot-up comes (none: "
+                                    "canopen.boot_retries)", "", 0, 100)
+    position_offset_m: float = _key(0.0, "axis position where position actual 0x6064 reads 0 (the drive's homing "
+                                    "reference): position = offset + counts / increments_per_m", "m", -1e4, 1e4)
+    mode_timeout_s: float = _key(0.5, "the modes of operation display 0x6061 is read again until it shows the mode "
+                                 "written to 0x6060, for this long", "s", 0.0, 10.0)
+    fault_reset_hold_s: float = _key(0.0, "fault reset: bit 7 of the controlword held high at least this long (drives "
+                                     "that need the edge held; 0: until the statusword leaves Fault)", "s", 0.0, 5.0)
 
 
 @dataclass(frozen=True)
@@ -369,6 +416,16 @@ class CanopenEncoderConfig:
                     "config file)")
     increments_per_m: float = _key(100000.0, "position value 0x6004 increments per m of the axis's travel", "1/m",
                                    0.0, 1e12, lo_open=True)
+    pdo_setup: str | None = _key(None, "this node's PDO set-up at boot (configure or check; none: "
+                                 "canopen.pdo_setup); a mapping its EDS declares read-only is read and used either way",
+                                 choices=PDO_SETUPS)
+    boot_timeout_s: float | None = _key(None, "this node's boot-up wait after NMT reset communication (none: "
+                                        "canopen.boot_timeout_s)", "s", 0.01, 600.0)
+    boot_retries: int | None = _key(None, "NMT reset communication sent again this often when no boot-up comes (none: "
+                                    "canopen.boot_retries)", "", 0, 100)
+    position_offset_m: float = _key(0.0, "axis position where the position value 0x6004 reads 0 (as a CiA 406 preset "
+                                    "would set it): position = offset + counts / increments_per_m; 0x6004 is read at "
+                                    "its EDS width and unwrapped across 0", "m", -1e4, 1e4)
 
 
 @dataclass(frozen=True)
@@ -417,6 +474,13 @@ class CanopenInclinometerConfig:
                     "paths: to the config file)")
     resolution_mdeg: int = _key(10, "resolution 0x6000 written at boot, in 0.001° (10: the slope 0x6010 counts "
                                 "0.01°, and so does 0x6020)", "m°", 1, 1000)
+    pdo_setup: str | None = _key(None, "this node's PDO set-up at boot (configure or check; none: "
+                                 "canopen.pdo_setup); a mapping its EDS declares read-only is read and used either way",
+                                 choices=PDO_SETUPS)
+    boot_timeout_s: float | None = _key(None, "this node's boot-up wait after NMT reset communication (none: "
+                                        "canopen.boot_timeout_s)", "s", 0.01, 600.0)
+    boot_retries: int | None = _key(None, "NMT reset communication sent again this often when no boot-up comes (none: "
+                                    "canopen.boot_retries)", "", 0, 100)
 
 
 @dataclass(frozen=True)
@@ -431,8 +495,11 @@ class CanopenConfig:
                           "read them back; check = only read and compare (a drive configured by its own tool)",
                           choices=PDO_SETUPS)
     sdo_timeout_s: float = _key(0.1, "an SDO answer later than this at boot faults", "s", 0.001, 10.0)
-    boot_timeout_s: float = _key(2.0, "boot-up after NMT reset communication, and the first PDOs after NMT start, "
-                                 "later than this fault", "s", 0.01, 60.0)
+    boot_timeout_s: float = _key(10.0, "boot-up after NMT reset communication later than this: NMT reset communication "
+                                 "again (boot_retries), then the node waits for its boot-up, not booted (no fault); "
+                                 "the first PDOs after NMT start later than this fault", "s", 0.01, 600.0)
+    boot_retries: int = _key(2, "NMT reset communication sent again this often to a node whose boot-up does not come",
+                             "", 0, 100)
     state_timeout_s: float = _key(0.5, "a CiA 402 step (shutdown, switch on, enable operation, fault reset) not "
                                   "confirmed by the statusword within this faults", "s", 0.001, 10.0)
     tpdo_missing_fault_after: int = _key(1, "SYNCs in a row after which a TPDO did not arrive before the next tick "
@@ -461,6 +528,7 @@ class Config:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     limits: LimitsConfig = field(default_factory=LimitsConfig)
     hoist: HoistConfig = field(default_factory=HoistConfig)
+    manual: ManualConfig = field(default_factory=ManualConfig)
     sim: SimConfig = field(default_factory=SimConfig)
     bus: BusConfig = field(default_factory=BusConfig)
     frames: FramesConfig = field(default_factory=FramesConfig)

@@ -2,7 +2,8 @@
 
 A target is in metres. It names the axis or axes it is for: a bare number on a one-axis crane, or a
 mapping axis → number (`{"trolley": 0.6}`). Anything that is not a finite number is refused here,
-before it reaches the gateway; the gateway then checks it against the travel limits.
+before it reaches the gateway; the gateway then checks it against the travel limits (`travel_problem`, which
+`cranegw simulate` applies too).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from cranegw.config import Config, axis_limits, axis_names
 from cranegw.core.numbers import is_real_number
 
 
@@ -24,7 +26,11 @@ class Command:
 
 COMMANDS: dict[str, Command] = {c.name: c for c in (
     Command("move", "move to TARGET_M (m): the trolley, and the bridge on a two-axis crane", takes_target=True),
+    Command("jog", "manual mode: drive each axis at a fraction −1…1 of its rated speed, for as long as the command "
+                   "is refreshed (manual.command_timeout_s)", takes_target=True),
     Command("stop", "controlled anti-sway stop: at rest as soon as the limits allow, no swing left"),
+    Command("bypass", "bypass the anti-sway (OPC 40020 BYPASS_ON) with a REASON, speed-limited; without one: back on",
+            takes_target=True),
     Command("estop", "zero force and disable at once (latched FAULT; reset clears it)"),
     Command("enable", "enable the drive and hold position"),
     Command("disable", "disable the drive (not while moving)"),
@@ -35,6 +41,10 @@ COMMANDS: dict[str, Command] = {c.name: c for c in (
 
 class TargetError(ValueError):
     """A target that is not a finite number of metres for each axis."""
+
+
+class MoveRefused(ValueError):
+    """A move refused as the gateway refuses it (the message says why; nothing moved)."""
 
 
 def _short(value: Any, limit: int = 60) -> str:
@@ -71,6 +81,18 @@ def parse_target(value: Any, axes: Sequence[str]) -> tuple[float, ...]:
     return (finite_metres(value),)
 
 
+def travel_problem(cfg: Config, targets: Sequence[float]) -> str | None:
+    """Why the axes cannot head for `targets` (m, in the order of `axis_names`): a target outside its axis's
+    soft travel limits; None when they can."""
+    names = axis_names(cfg)
+    for axis, value in zip(names, targets, strict=True):
+        lim = axis_limits(cfg, axis)
+        if not lim.travel_min_m <= value <= lim.travel_max_m:
+            which = "" if len(names) == 1 else f"{axis} "
+            return f"{which}target {value:g} m outside the travel limits {lim.travel_min_m:g} … {lim.travel_max_m:g} m"
+    return None
+
+
 def move_target(axes: Sequence[str], targets: Sequence[float], rope_lengths: Sequence[float] = ()) -> Any:
     """The `move` request's target: a number for a one-axis crane, else axis → m; with rope targets (m) a
     mapping that names them under `hoist`."""
@@ -80,3 +102,38 @@ def move_target(axes: Sequence[str], targets: Sequence[float], rope_lengths: Seq
     if rope_lengths:
         named["hoist"] = list(rope_lengths)
     return named
+
+
+REASON_MAX = 200   # characters of a bypass reason
+
+
+def parse_reason(value: Any) -> str | None:
+    """A bypass request's target: a reason (a non-empty line of text) switches the bypass on, None off."""
+    if value is None:
+        return None
+    if not isinstance(value, str) or not value.strip() or len(value) > REASON_MAX or "\n" in value:
+        raise TargetError(f"a bypass needs its reason: one line of text, at most {REASON_MAX} characters, got "
+                          f"{_short(value)}")
+    return value.strip()
+
+
+def parse_deflections(value: Any, axes: Sequence[str]) -> tuple[tuple[float, ...], float]:
+    """The deflection of every axis (a fraction of its rated speed, not yet range-checked), in the order of
+    `axes`, and the hoist's: a number for a one-axis crane, or a mapping that names some axes and `hoist` (the
+    others stand still)."""
+    if isinstance(value, Mapping):
+        unknown = sorted(set(map(str, value)) - {*axes, "hoist"})
+        if unknown:
+            raise TargetError(f"jog names the axes {', '.join(axes)} and hoist; unknown: {', '.join(unknown)}")
+        return (tuple(_finite(value.get(axis, 0.0), f"deflection of {axis}") for axis in axes),
+                _finite(value.get("hoist", 0.0), "deflection of hoist"))
+    if len(axes) != 1:
+        raise TargetError(f"jog must name the axes {', '.join(axes)}, e.g. "
+                          + "{" + ", ".join(f'"{a}": 0.5' for a in axes) + "}")
+    return (_finite(value, "deflection"),), 0.0
+
+
+def _finite(value: Any, what: str) -> float:
+    if not is_real_number(value) or not math.isfinite(float(value)):
+        raise TargetError(f"{what} must be a finite fraction −1 … 1 of the rated speed, got {_short(value)}")
+    return float(value)

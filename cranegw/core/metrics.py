@@ -10,6 +10,14 @@ Definitions (Sun & Fang 2013, Table I and its text):
 - tsp: the moment after which |θ(t)| is within the swing band for good (0 if it never leaves it).
 - tst: the moment after which the trolley stays within the position band of xf for good.
 - ts = max(tsp, tst).
+"For good" is all a record can show, so an index is only given when the record proves it (else None):
+- the band holds from that moment to the last sample, and the record goes on for at least the rule's
+  `proof_s` after it: half a swing period π·√(l/g) at the longest rope of the crane (and at least the
+  hold time). A free swing whose amplitude exceeds the band leaves the band within any half period (its
+  peaks are half a period apart), so a record cut short, or one ending as the swing passes through zero,
+  gives no tsp;
+- for tst, the move reached its target: |xf − target| within the position band.
+`settled` is whether ts is given: the move reached its target and settled within its record.
 - Fa,max: max |Fa|; ∫Fa² dt over the record (trapezoidal; the paper integrates 0–15 s).
 - residual swing: max |θ| over the last 3 s of the record.
 Times are measured from the start of the record (the move's start).
@@ -27,7 +35,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from cranegw.config import PlannerConfig
+from cranegw.config import Config, rope_range
 
 RESIDUAL_WINDOW_S = 3.0
 STANDSTILL_NORM_S = 6.0
@@ -41,16 +49,23 @@ REVERSAL_BAND_N = 0.05
 @dataclass(frozen=True)
 class SettleRule:
     """A move is settled once trolley and plan are within `position_tolerance_m` of the target, the swing
-    within `swing_deg` and the trolley slower than `speed_m_s`, all held for `hold_s`."""
+    within `swing_deg` and the trolley slower than `speed_m_s`, all held for `hold_s` (live). A record proves
+    a settling time when it goes on for `proof_s` after it (the module's docstring)."""
 
     position_tolerance_m: float
     swing_deg: float
     speed_m_s: float = 0.005
     hold_s: float = 0.3
+    proof_s: float = dataclasses.field(kw_only=True)
 
     @classmethod
-    def from_config(cls, planner: PlannerConfig) -> SettleRule:
-        return cls(planner.settle_tolerance_m, planner.settle_swing_deg)
+    def from_config(cls, cfg: Config) -> SettleRule:
+        """The config's bands; `proof_s` half the swing period at the longest rope: the hoist's range, the
+        configured rope or the simulated plant's."""
+        longest = max(rope_range(cfg)[1], cfg.sim.plant(cfg.crane).rope_length_m)
+        planner, hold = cfg.planner, cls.hold_s
+        return cls(planner.settle_tolerance_m, planner.settle_swing_deg,
+                   proof_s=max(hold, math.pi * math.sqrt(longest / cfg.crane.gravity_m_s2)))
 
     def holds(self, position_m: float, planned_m: float, target_m: float, swing_angle_rad: float,
               velocity_m_s: float) -> bool:
@@ -91,10 +106,11 @@ class MoveMetrics:
     force_max_n: float
     force_sq_integral_n2s: float
     residual_swing_deg: float
+    settled: bool                             # ts is given: reached the target and settled within the record
     rope_length_min_m: float | None = None    # a crane with a hoist: the rope's range over the move
     rope_length_max_m: float | None = None
 
-    def as_dict(self) -> dict[str, float | None]:
+    def as_dict(self) -> dict[str, float | bool | None]:
         out = asdict(self)
         if self.rope_length_min_m is None:
             del out["rope_length_min_m"], out["rope_length_max_m"]
@@ -111,14 +127,14 @@ def rope_extent(rope_length_m: Sequence[float] | None) -> dict[str, float]:
     return {"rope_length_min_m": float(np.min(rope)), "rope_length_max_m": float(np.max(rope))}
 
 
-def _settle_time(t: np.ndarray, inside: np.ndarray) -> float | None:
-    """The first time after which `inside` holds to the end; None if the last sample is outside."""
+def _settle_time(t: np.ndarray, inside: np.ndarray, proof_s: float) -> float | None:
+    """The first time (s from the record's start) after which `inside` holds to the end, if the record goes on
+    for `proof_s` after it; None otherwise."""
     if not inside[-1]:
         return None
     outside = np.flatnonzero(~inside)
-    if outside.size == 0:
-        return 0.0
-    return float(t[outside[-1] + 1] - t[0])
+    since = 0.0 if outside.size == 0 else float(t[outside[-1] + 1] - t[0])
+    return since if t[-1] - t[0] - since >= proof_s - 1e-9 else None
 
 
 def move_metrics(time_s: Sequence[float], trolley_position_m: Sequence[float], swing_angle_rad: Sequence[float],
@@ -137,8 +153,9 @@ def move_metrics(time_s: Sequence[float], trolley_position_m: Sequence[float], s
     if np.any(np.diff(t) <= 0):
         raise ValueError("metrics need strictly ascending time")
     xf = float(x[-1])
-    tsp = _settle_time(t, np.abs(th) <= settle.swing_deg)
-    tst = _settle_time(t, np.abs(x - xf) <= settle.position_tolerance_m)
+    tol = settle.position_tolerance_m
+    tsp = _settle_time(t, np.abs(th) <= settle.swing_deg, settle.proof_s)
+    tst = _settle_time(t, np.abs(x - xf) <= tol, settle.proof_s) if abs(xf - target_m) <= tol else None
     ts = None if tsp is None or tst is None else max(tsp, tst)
     tail = t >= t[-1] - RESIDUAL_WINDOW_S
     return MoveMetrics(
@@ -151,6 +168,7 @@ def move_metrics(time_s: Sequence[float], trolley_position_m: Sequence[float], s
         force_max_n=float(np.max(np.abs(f))),
         force_sq_integral_n2s=float(np.sum(0.5 * (f[1:] ** 2 + f[:-1] ** 2) * np.diff(t))),
         residual_swing_deg=float(np.max(np.abs(th[tail]))),
+        settled=ts is not None,
         **rope_extent(rope_length_m),
     )
 
@@ -171,7 +189,7 @@ class PlanarMetrics:
     distance to the target, `theta_max_deg` and `residual_swing_deg` the swing magnitude √(θx² + θy²), `ts_s`
     the moment the magnitude and every axis have settled; `force_max_n` is the largest of any axis,
     `force_sq_integral_n2s` their sum; `path_deviation_max_m` the largest distance from the straight line
-    start → target. `axes` holds each axis's own indices."""
+    start → target; `settled` whether ts is given. `axes` holds each axis's own indices."""
 
     xf_m: tuple[float, ...]
     final_error_m: float
@@ -182,6 +200,7 @@ class PlanarMetrics:
     force_max_n: float
     force_sq_integral_n2s: float
     residual_swing_deg: float
+    settled: bool
     path_deviation_max_m: float
     axes: dict[str, MoveMetrics]
     rope_length_min_m: float | None = None
@@ -209,12 +228,13 @@ def planar_metrics(time_s: Sequence[float], axes: Sequence[str],
     xf = tuple(m.xf_m for m in per_axis.values())
     tst = [m.tst_s for m in per_axis.values()]
     tst_all = None if any(v is None for v in tst) else max(tst)
+    ts = None if whole.tsp_s is None or tst_all is None else max(whole.tsp_s, tst_all)
     return PlanarMetrics(
         xf_m=xf, final_error_m=math.dist(xf, targets), theta_max_deg=whole.theta_max_deg, tsp_s=whole.tsp_s,
-        tst_s=tst_all, ts_s=None if whole.tsp_s is None or tst_all is None else max(whole.tsp_s, tst_all),
+        tst_s=tst_all, ts_s=ts,
         force_max_n=max(m.force_max_n for m in per_axis.values()),
         force_sq_integral_n2s=sum(m.force_sq_integral_n2s for m in per_axis.values()),
-        residual_swing_deg=whole.residual_swing_deg,
+        residual_swing_deg=whole.residual_swing_deg, settled=ts is not None,
         path_deviation_max_m=path_deviation([x for x, _, _ in series], [x[0] for x, _, _ in series], targets),
         axes=per_axis, **rope_extent(rope_length_m))
 
@@ -268,3 +288,60 @@ def standstill_force(time_s: Sequence[float], force_n: Sequence[float], settle_t
     span = t[-1] - t[0] - settle_time_s
     return StandstillForce(float(np.sum(np.abs(np.diff(window)))) * STANDSTILL_NORM_S / span,
                            force_reversals(window.tolist()))
+
+
+@dataclass(frozen=True)
+class ReleaseMetrics:
+    """The release test of manual mode: the operator lets go at full speed (`release_s`); the trolley stops;
+    the load's sway s = l·sin θ (magnitude over the axes) must stay within a band after the stop.
+
+    `stop_s`: when every axis has arrived (first within `position_tolerance_m` of where it ends);
+    `in_band_s`: from that stop until |s| stays within `band_m` (0: already within at the stop);
+    `release_to_band_s`: from the release to the same moment; `sway_after_stop_m`: the largest |s| after the
+    stop, and `swing_after_stop_deg` that as an angle; `limit_overshoot_m`: how far any axis went past a soft
+    travel limit (0: never); `stopping_distance_m`: how far the trolley travelled from the release on (the
+    distance over the axes)."""
+
+    release_s: float
+    stop_s: float
+    stop_after_release_s: float
+    stopping_distance_m: float
+    in_band_s: float
+    release_to_band_s: float
+    sway_after_stop_m: float
+    swing_after_stop_deg: float
+    band_m: float
+    limit_overshoot_m: float
+
+
+def release_metrics(time_s: Sequence[float], positions_m: Sequence[Sequence[float]],
+                    swing_angles_rad: Sequence[Sequence[float]], rope_length_m: float, release_s: float,
+                    band_m: float, position_tolerance_m: float,
+                    travel_limits_m: Sequence[tuple[float, float]]) -> ReleaseMetrics:
+    """`ReleaseMetrics` of sampled signals: per axis its positions and its swing angles (in its direction)."""
+    t = np.asarray(time_s, dtype=float)
+    after = t >= release_s
+    if not after.any():
+        raise ValueError(f"no samples after the release at {release_s:g} s")
+    stop = release_s
+    released = int(np.argmax(after))
+    distance = math.hypot(*(float(np.asarray(x, dtype=float)[-1] - np.asarray(x, dtype=float)[released])
+                            for x in positions_m))
+    for x in positions_m:
+        x = np.asarray(x, dtype=float)
+        arrived = np.nonzero(after & (np.abs(x - x[-1]) <= position_tolerance_m))[0]
+        stop = max(stop, float(t[arrived[0]]) if arrived.size else float(t[-1]))
+    magnitude = np.hypot(*(np.asarray(th, dtype=float) for th in swing_angles_rad)) \
+        if len(swing_angles_rad) > 1 else np.abs(np.asarray(swing_angles_rad[0], dtype=float))
+    sway = rope_length_m * np.sin(magnitude)
+    outside = np.nonzero((t >= release_s) & (sway > band_m))[0]
+    band_at = float(t[min(outside[-1] + 1, t.size - 1)]) if outside.size else release_s
+    after_stop = t >= stop
+    overshoot = 0.0
+    for x, (low, high) in zip(positions_m, travel_limits_m, strict=True):
+        x = np.asarray(x, dtype=float)
+        overshoot = max(overshoot, float(np.max(x - high)), float(np.max(low - x)))
+    largest = float(np.max(sway[after_stop]))
+    return ReleaseMetrics(release_s, stop, stop - release_s, distance, max(0.0, band_at - stop), band_at - release_s,
+                          largest, math.degrees(math.asin(min(1.0, largest / rope_length_m))), band_m,
+                          max(0.0, overshoot))

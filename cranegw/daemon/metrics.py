@@ -3,9 +3,9 @@
 Counted from the daemon's hooks (in the control loop, a few counter increments per tick): ticks, their
 lateness (a histogram) and missed ticks, frames received, sent and rejected (by reason), faults (by
 reason). Read when scraped (in the exposition's thread): the state, the end-to-end check results per
-input and status, the log's drops and bytes. Every metric is `cranegw_…` with an `instance` label, the
-crane's name (`daemon.instance`). Off unless `daemon.metrics` (or `cranegw run --metrics`) names an
-address; loopback by default.
+input and status, the log's drops and bytes, whether it is written, its outages and what they lost.
+Every metric is `cranegw_…` with an `instance` label, the crane's name (`daemon.instance`). Off unless
+`daemon.metrics` (or `cranegw run --metrics`) names an address; loopback by default.
 
 The exposition serves each scraper in a thread of its own, at most `MAX_SCRAPERS` at once (more are closed
 at once), each for at most `SCRAPE_TIMEOUT_S` per read or write: a scraper that hangs up, stalls or sends
@@ -34,6 +34,8 @@ from prometheus_client.registry import Collector
 from cranegw.config import Config, listen_address
 from cranegw.control.server import Audit, RepeatedAudit, logged
 from cranegw.gateway import Event, Gateway, GatewayState
+from cranegw.gateway.manual import MODES
+from cranegw.log.outage import CAUSES
 from cranegw.log.sinks import LogSink
 from cranegw.protocol.e2e import E2EStatus
 
@@ -76,6 +78,8 @@ class PlantMetrics:
         self._rejected = counter("cranegw_frames_rejected", "received frames refused, by reason (E2E result, "
                                  "implausible, error frame, another node's command)", "reason")
         self._faults = counter("cranegw_faults", "faults latched, by reason", "reason")
+        self._warnings = counter("cranegw_drive_warnings", "drive warnings raised (CiA 402 statusword bit 7), by node",
+                                 "node")
         self._missed_seen = 0
         self.registry.register(_ReadAtScrape(gateway, instance, log_sink))
         self._server: Any = None
@@ -96,6 +100,8 @@ class PlantMetrics:
     def event(self, event: Event) -> None:
         if event.kind == "fault" and "cleared" not in event.data:
             self._faults.labels(instance=self.instance, reason=event.data.get("reason", event.message)).inc()
+        elif event.kind == "protocol" and event.data.get("warning") is True:
+            self._warnings.labels(instance=self.instance, node=str(event.data.get("node"))).inc()
 
     def frame(self, at: float, msg: can.Message, direction: str) -> None:
         if direction == "tx":
@@ -183,7 +189,8 @@ class _Scrape(MetricsHandler):
 
 
 class _ReadAtScrape(Collector):
-    """What is read when scraped: the state, the E2E results, the log's drops and bytes."""
+    """What is read when scraped: the state, the operational mode and the deflections in force, the E2E results,
+    the log's drops and bytes."""
 
     def __init__(self, gateway: Gateway, instance: str, log_sink: LogSink | None):
         self._gateway, self._instance, self._sink = gateway, instance, log_sink
@@ -195,6 +202,7 @@ class _ReadAtScrape(Collector):
         for s in GatewayState:
             state.add_metric([self._instance, s.value], 1.0 if s is current else 0.0)
         yield state
+        yield from self._manual()
         e2e = CounterMetricFamily("cranegw_e2e_status", "end-to-end check results, per protected input and status",
                                   labels=["instance", "input", "status"])
         for name, counts in self._gateway.protocol.e2e_counts().items():
@@ -207,6 +215,20 @@ class _ReadAtScrape(Collector):
                                       labels=["instance"])
         dropped.add_metric([self._instance], self._sink.dropped)
         yield dropped
+        health = self._sink.health()
+        writing = GaugeMetricFamily("cranegw_log_writing", "1 while the log is written, 0 while logging is stopped "
+                                    "(a full disk, its directory removed, the writer died)", labels=["instance"])
+        writing.add_metric([self._instance], 1.0 if health["writing"] else 0.0)
+        yield writing
+        lost = CounterMetricFamily("cranegw_log_lost", "log messages lost while logging was stopped",
+                                   labels=["instance"])
+        lost.add_metric([self._instance], health["lost_total"])
+        yield lost
+        outages = CounterMetricFamily("cranegw_log_outages", "times logging stopped, by cause",
+                                      labels=["instance", "cause"])
+        for cause in CAUSES:
+            outages.add_metric([self._instance, cause], health["outages_by_cause"].get(cause, 0))
+        yield outages
         size = GaugeMetricFamily("cranegw_log_bytes", "bytes of the log files this run has written (on disk now)",
                                  labels=["instance"])
         total = 0
@@ -215,3 +237,18 @@ class _ReadAtScrape(Collector):
                 total += path.stat().st_size
         size.add_metric([self._instance], total)
         yield size
+
+    def _manual(self) -> Iterator[Any]:
+        gateway = self._gateway
+        mode = GaugeMetricFamily("cranegw_mode", "operational mode, OPC 40020 (1: the current one)",
+                                 labels=["instance", "mode"])
+        for name in MODES:
+            mode.add_metric([self._instance, name], 1.0 if name == gateway.mode else 0.0)
+        yield mode
+        deflection = GaugeMetricFamily("cranegw_deflection", "manual mode: the operator's deflection in force, a "
+                                       "fraction −1 … 1 of the rated speed (0: none)", labels=["instance", "axis"])
+        valid = gateway.manual.deflections(gateway.last_tick or 0.0) if gateway.law.manual is not None else None
+        for i, axis in enumerate(gateway.axis_names):
+            deflection.add_metric([self._instance, axis], valid[i] if valid is not None else 0.0)
+        yield deflection
+

@@ -8,7 +8,6 @@ import errno
 import logging
 import os
 import signal
-import threading
 
 from cranegw.config import Config
 from cranegw.control.server import ControlServer
@@ -70,16 +69,16 @@ async def serve(cfg: Config) -> int:
     logs = [mcap] if mcap is not None else []
     loop = asyncio.get_running_loop()
 
-    def audit(message: str, data: dict) -> None:
-        """A client's misdeed into the logs (from the loop, or from a server's thread through the loop)."""
-        if threading.get_ident() != loop_thread:
-            with contextlib.suppress(RuntimeError):     # the loop has ended: the log is finished
-                loop.call_soon_threadsafe(audit, message, data)
-            return
+    def write_audit(message: str, data: dict) -> None:
         for daemon_log in logs:
             daemon_log.event(Event(daemon.now(), "audit", message, data))
 
-    loop_thread = threading.get_ident()
+    def audit(message: str, data: dict) -> None:
+        """A client's misdeed into the logs, always from the loop's next turn: reports come from the servers'
+        threads, and from inside the live view's own logging (which must not be re-entered)."""
+        with contextlib.suppress(RuntimeError):     # the loop has ended: the log is finished
+            loop.call_soon_threadsafe(write_audit, message, data)
+
     starting = ""
     try:
         if cfg.daemon.foxglove:
@@ -140,7 +139,10 @@ async def serve(cfg: Config) -> int:
             server.close()
         await asyncio.sleep(0)      # the audits the servers' threads handed to the loop, into the log
         if mcap is not None:
-            mcap.close()
+            try:
+                mcap.close()
+            except RuntimeError as exc:  # a writer hung on its disk: the crane has stopped all the same
+                log.error("MCAP log: %s", exc)
         for sig in (signal.SIGTERM, signal.SIGINT):
             loop.remove_signal_handler(sig)
     if stopping:
