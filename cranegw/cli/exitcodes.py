@@ -13,6 +13,7 @@ class ExitCode(enum.IntEnum):
     TIMEOUT = 4
     NO_DAEMON = 5
     DAMAGED_LOG = 6
+    UNAVAILABLE = 7
 
     @property
     def meaning(self) -> str:
@@ -31,6 +32,8 @@ MEANINGS = {
     ExitCode.NO_DAEMON: "no daemon answers on the control socket",
     ExitCode.DAMAGED_LOG: "`replay`: the log is damaged or cut short; every intact chunk was read and the report says "
                           "what was lost (`--allow-damaged`: exit as for an intact log)",
+    ExitCode.UNAVAILABLE: "`run` could not take what it serves on at start: the bus, the control socket, or the "
+                          "metrics or live-view address (in use, or not this host's); the message names it",
 }
 
 
