@@ -1,5 +1,6 @@
 """Shared pytest setup for cranegw's tests."""
 
+import logging
 import os
 
 import pytest
@@ -15,3 +16,14 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
             if os.environ.get("CRANEGW_REQUIRE_VCAN") == "1":
                 pytest.fail(f"CRANEGW_REQUIRE_VCAN=1 but {reason}", pytrace=False)
             pytest.skip(reason)
+
+
+@pytest.fixture(autouse=True)
+def _root_logger_restored():
+    # `cranegw run` in-process (cli_main) points the root logger at that test's captured stderr, which pytest
+    # closes after it: a later test's log lines would then fail with "--- Logging error ---" on its stderr.
+    root = logging.getLogger()
+    handlers, level = root.handlers[:], root.level
+    yield
+    root.handlers[:] = handlers
+    root.setLevel(level)
