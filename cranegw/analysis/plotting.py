@@ -4,10 +4,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 
 from cranegw.analysis.simulation import Trace
@@ -18,6 +14,11 @@ def plot_run(path: str, time_s: Sequence[float], panels: Sequence[tuple[str, Seq
              title: str, top_view: Sequence[tuple[str, Sequence[float], Sequence[float]]] = ()) -> None:
     """One PNG with a panel per (y label, [(legend, values), …]) sharing the time axis; with `top_view`
     ([(legend, x, y), …]) a last panel draws those paths in the plane, x and y to the same scale."""
+    import matplotlib  # only when a plot is drawn: it is the largest import of a demo's start-up
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
     rows = len(panels) + (2 if top_view else 0)
     fig = plt.figure(figsize=(8, 2.2 * rows + 0.6))
     grid = fig.add_gridspec(rows, 1)
