@@ -21,9 +21,11 @@ the DBC puts the CRC in byte 0 and the counter in bits 8..11, profile 11's defau
 differ: the counter runs 0..15 and wraps at 16 (profile 11: 0..14, 15 reserved), and the CRC and
 counter positions are wherever the DBC puts them (the CRC must be one whole byte).
 
-Speed: cantools encodes a frame in ~3 µs (with `strict=False`; the range checks are done here, with
-clearer messages) and decodes one in ~2.5 µs, well inside the tick budget, so there is no hand-made
-packer to keep in step with the DBC. `bench/codec.py` measures it.
+Speed: the range checks are done here (clearer messages than cantools'); the bits are packed and unpacked
+by integer shifts derived once from the DBC at start (`layout.Packing`), bit for bit what cantools'
+general codec gives (tests/test_frame_packing.py) at a fraction of its cost; a message with a float signal
+is left to cantools. Nothing is written by hand per frame: the DBC stays the one source of the layout.
+`bench/codec.py` measures it.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from typing import Any
 from cranegw.config import Config, ConfigError, FramesConfig, axis_names
 from cranegw.protocol.base import CommandError
 from cranegw.protocol.crc import crc8
-from cranegw.protocol.dbc.layout import Field, Layout, build_layouts, format_number
+from cranegw.protocol.dbc.layout import Field, Layout, build_layouts, format_number, pack, unpack
 from cranegw.protocol.dbc.roles import BOOL, FLOAT
 from cranegw.protocol.e2e import COUNTER_MODULUS
 
@@ -168,12 +170,18 @@ class FrameCodec:
             signals[lay.counter_signal] = counter
         message = lay.message
         if lay.crc_signal is None:
-            return message.frame_id, message.encode(signals, scaling=True, padding=False, strict=False)
+            return message.frame_id, self._pack(lay, signals)
         signals[lay.crc_signal] = 0
-        payload = bytearray(message.encode(signals, scaling=True, padding=False, strict=False))
+        payload = bytearray(self._pack(lay, signals))
         i = lay.crc_index
         payload[i] = crc8(payload[i + 1:], crc8(payload[:i], lay.crc_seed))
         return message.frame_id, bytes(payload)
+
+    @staticmethod
+    def _pack(lay: Layout, signals: dict[str, Value]) -> bytes:
+        if lay.packing is not None:
+            return pack(lay.packing, signals)
+        return lay.message.encode(signals, scaling=True, padding=False, strict=False)
 
     @staticmethod
     def _raise_range(role: str, f: Field, value: Any) -> None:
@@ -200,7 +208,8 @@ class FrameCodec:
         if lay.crc_signal is not None:
             i = lay.crc_index
             crc_ok = crc8(data[i + 1:], crc8(data[:i], lay.crc_seed)) == data[i]
-        raw = message.decode(data, decode_choices=False, scaling=True)
+        raw = (unpack(lay.packing, data) if lay.packing is not None
+               else message.decode(data, decode_choices=False, scaling=True))
         values: dict[str, Value] = {}
         for f in lay.fields:
             v = raw[f.signal]

@@ -6,7 +6,7 @@ codec (`cranegw.protocol.dbc.codec`) works on the layouts.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -56,6 +56,77 @@ class Field:
 
 
 @dataclass(frozen=True)
+class Slot:
+    """Where one integer signal sits in the payload read as one unsigned integer: little-endian (Intel)
+    signals in the payload read little-endian, big-endian (Motorola) ones in the payload read big-endian;
+    both are one run of `length` bits starting `shift` bits above that integer's least significant bit."""
+
+    signal: str
+    big_endian: bool
+    shift: int
+    mask: int
+    sign: int                                   # the sign bit's value; 0 for an unsigned signal
+    to_raw: Callable[[float], int | float]      # the DBC's scaling, the same arithmetic cantools uses
+    to_value: Callable[[int, bool], Any]
+
+
+def _slot(signal: Signal, payload_bytes: int) -> Slot:
+    if signal.byte_order == "little_endian":
+        big_endian, shift = False, signal.start
+    else:
+        # the DBC gives a Motorola signal's most significant bit as byte start // 8, bit start % 8
+        msb = (payload_bytes - 1 - signal.start // 8) * 8 + signal.start % 8
+        big_endian, shift = True, msb - signal.length + 1
+    conversion = signal.conversion
+    return Slot(signal.name, big_endian, shift, (1 << signal.length) - 1,
+                1 << (signal.length - 1) if signal.is_signed else 0, conversion.numeric_scaled_to_raw,
+                conversion.raw_to_scaled)
+
+
+def pack(p: Packing, signals: Mapping[str, float]) -> bytes:
+    """The payload of physical signal values (every signal of the message, each within its range)."""
+    little = big = 0
+    for slot in p.slots:
+        raw = slot.to_raw(signals[slot.signal]) & slot.mask
+        if slot.big_endian:
+            big |= raw << slot.shift
+        else:
+            little |= raw << slot.shift
+    if big:
+        little |= int.from_bytes(big.to_bytes(p.length, "big"), "little")
+    return little.to_bytes(p.length, "little")
+
+
+def unpack(p: Packing, data: bytes | bytearray) -> dict[str, Any]:
+    """Every signal's physical value of a payload of the message's length."""
+    little = int.from_bytes(data, "little")
+    big = int.from_bytes(data, "big")
+    values = {}
+    for slot in p.slots:
+        raw = ((big if slot.big_endian else little) >> slot.shift) & slot.mask
+        if raw & slot.sign:
+            raw -= slot.sign << 1
+        values[slot.signal] = slot.to_value(raw, False)
+    return values
+
+
+@dataclass(frozen=True)
+class Packing:
+    """A message's signals as `Slot`s, derived once from the DBC, so that a frame is packed and unpacked
+    with integer shifts instead of cantools' general codec (bit for bit the same; tests/test_frame_packing.py
+    checks it against cantools). None for a message with a float signal (then cantools does the work)."""
+
+    length: int
+    slots: tuple[Slot, ...]
+
+
+def packing(message: Message) -> Packing | None:
+    if any(s.is_float for s in message.signals):
+        return None
+    return Packing(message.length, tuple(_slot(s, message.length) for s in message.signals))
+
+
+@dataclass(frozen=True)
 class Layout:
     role: str
     message: Message
@@ -66,6 +137,7 @@ class Layout:
     crc_seed: int                   # running CRC after the data ID bytes
     data_id: int | None
     constants: dict[str, float]     # unmapped signals, sent at their initial value
+    packing: Packing | None
 
     @property
     def protected(self) -> bool:
@@ -185,7 +257,8 @@ def _build_layout(role: str, entry: Any, db: cantools.database.Database,
     constants = {s.name: _initial(s) for s in message.signals if s.name not in mapped}
     seed = crc8((data_id & 0xFF, data_id >> 8)) if crc_signal is not None and data_id is not None else 0
     return Layout(role, message, fields, by_quantity["counter"].name if "counter" in by_quantity else None,
-                   crc_signal.name if crc_signal is not None else None, crc_index, seed, data_id, constants)
+                   crc_signal.name if crc_signal is not None else None, crc_index, seed, data_id, constants,
+                  packing(message))
 
 
 def _load_dbc(path: str, problems: list[str]) -> cantools.database.Database | None:
