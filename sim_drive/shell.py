@@ -23,7 +23,7 @@ import can
 
 from cranegw.config import Config, with_overrides
 from cranegw.config.profile import MasterSwitchProfile
-from cranegw.io.bus import BusPort
+from cranegw.io.bus import BusPort, OwnFrame
 from cranegw.io.ticker import PeriodicTicker
 from sim_drive.canopen.crane import CanopenCrane
 from sim_drive.faults import Fault, FaultInjector, OutFrame, fault_from_mapping
@@ -94,8 +94,8 @@ class DriveShell:
 
     def _transmit(self, frames: list[OutFrame]) -> None:
         for frame in frames:
-            msg = can.Message(arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False,
-                              is_error_frame=frame.is_error_frame)
+            msg = OwnFrame(arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False,
+                           is_error_frame=frame.is_error_frame)
             try:
                 self.bus.send(msg, timeout=0.0)
             except Exception:  # a full queue or a lost hub: the drive carries on, like a real node would

@@ -63,6 +63,21 @@ def no_delay(bus: can.BusABC) -> None:
     bus.socket.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
 
 
+class OwnFrame(can.Message):
+    """A frame this process builds and sends. A `virtual` bus hands each receiver a deep copy of every frame
+    it sends, which `copy.deepcopy`'s general machinery makes a tenth of a lockstep tick's cost; a frame's
+    only mutable part is its data, so the copy here is a plain `can.Message` with the data copied."""
+
+    __slots__ = ()
+
+    def __deepcopy__(self, memo: dict | None) -> can.Message:
+        return can.Message(timestamp=self.timestamp, arbitration_id=self.arbitration_id,
+                           is_extended_id=self.is_extended_id, is_remote_frame=self.is_remote_frame,
+                           is_error_frame=self.is_error_frame, channel=self.channel, dlc=self.dlc,
+                           data=bytearray(self.data), is_fd=self.is_fd, is_rx=self.is_rx,
+                           bitrate_switch=self.bitrate_switch, error_state_indicator=self.error_state_indicator)
+
+
 class BusError(RuntimeError):
     """The bus failed: opening, receiving or sending."""
 
@@ -156,7 +171,7 @@ class BusPort:
 
     def send(self, arbitration_id: int, data: bytes) -> None:
         """Send now or raise BusError: never blocks (a full queue fails at once), never queues for later."""
-        msg = can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=False)
+        msg = OwnFrame(arbitration_id=arbitration_id, data=data, is_extended_id=False)
         try:
             self.bus.send(msg, timeout=0.0)
         except Exception as exc:  # ENOBUFS, buffer full, closed socket, lost hub connection, …
