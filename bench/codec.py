@@ -4,7 +4,8 @@
 
 Each call is timed on its own with perf_counter_ns (the timer adds ~0.1 µs), after a warm-up, with the
 garbage collector frozen as in the daemon. The bare cantools calls underneath are timed too, to show what
-the mapping, range checks and CRC add.
+the mapping, range checks and CRC add; and one frame sent and received on a python-can `virtual` bus, as
+the lockstep demo moves every frame, as the `OwnFrame` the gateway sends and as a plain `can.Message`.
 """
 
 from __future__ import annotations
@@ -16,8 +17,10 @@ import sys
 import time
 from collections.abc import Callable
 
+import can
 import cantools
 
+from cranegw.io.bus import OwnFrame
 from cranegw.protocol.dbc.codec import FrameCodec
 
 SAMPLES = {
@@ -70,6 +73,13 @@ def main() -> None:
                              codec.encode("gateway_heartbeat", {"gateway_state": 1}, 3)), n)
     print(f"a gateway tick's frame work (decode encoder + swing, encode command + heartbeat): "
           f"median {tick[0]:.1f} µs, p99 {tick[1]:.1f} µs")
+    with can.Bus(interface="virtual", channel="bench-codec", receive_own_messages=False) as tx, \
+            can.Bus(interface="virtual", channel="bench-codec") as rx:
+        for kind in (OwnFrame, can.Message):
+            hop = _time_us(lambda kind=kind: (tx.send(kind(arbitration_id=0x10, data=b"\x01" * 6,
+                                                           is_extended_id=False), timeout=0.0), rx.recv(0.0)), n)
+            print(f"one frame sent and received on a virtual bus as {kind.__name__}: median {hop[0]:.1f} µs, "
+                  f"p99 {hop[1]:.1f} µs")
 
 
 if __name__ == "__main__":
