@@ -147,6 +147,19 @@ def test_a_superseded_move_wait_exits_1(slow_lockstep, sock_path):
     assert "superseded" in err
 
 
+def test_ctrl_c_during_move_wait_stops_the_waiting_not_the_move(slow_lockstep, sock_path):
+    slow_lockstep.enable()
+    mover = subprocess.Popen([CRANEGW, "move", "1.5", "--wait", "--timeout", "120", "--socket", str(sock_path)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_interruptible)
+    slow_lockstep.wait_until(lambda: slow_lockstep.daemon.gateway.state.value == "MOVING", 30.0, "the move starts")
+    time.sleep(0.5)                    # into the polling
+    mover.send_signal(signal.SIGINT)
+    _, err = mover.communicate(timeout=30)
+    assert mover.returncode == ExitCode.INTERRUPTED == 130, err
+    assert err == "cranegw: stopped waiting: the move goes on; `cranegw stop` stops it\n"
+    assert slow_lockstep.daemon.gateway.state.value == "MOVING"
+
+
 def test_no_daemon_exits_5(tmp_path, monkeypatch):
     missing = tmp_path / "none.sock"
     assert run_cli("status", "--socket", str(missing))[0] == ExitCode.NO_DAEMON

@@ -13,6 +13,7 @@ class ExitCode(enum.IntEnum):
     TIMEOUT = 4
     NO_DAEMON = 5
     DAMAGED_LOG = 6
+    INTERRUPTED = 130   # the shell's 128 + SIGINT
 
     @property
     def meaning(self) -> str:
@@ -31,6 +32,8 @@ MEANINGS = {
     ExitCode.NO_DAEMON: "no daemon answers on the control socket",
     ExitCode.DAMAGED_LOG: "`replay`: the log is damaged or cut short; every intact chunk was read and the report says "
                           "what was lost (`--allow-damaged`: exit as for an intact log)",
+    ExitCode.INTERRUPTED: "Ctrl-C: the command stopped (`move --wait`: only the waiting; the move goes on, "
+                          "`cranegw stop` stops it)",
 }
 
 

@@ -67,6 +67,14 @@ def _axes(status: dict[str, Any]) -> dict[str, dict[str, Any]]:
 def wait_settled(client: ControlClient, targets: dict[str, float], timeout_s: float, out: TextIO) -> int:
     """Poll status until the move to `targets` (axis → m) settled by the daemon's settle rule (0), failed or
     ran out of time."""
+    try:
+        return _wait_settled(client, targets, timeout_s, out)
+    except KeyboardInterrupt:
+        print("cranegw: stopped waiting: the move goes on; `cranegw stop` stops it", file=sys.stderr)
+        return ExitCode.INTERRUPTED
+
+
+def _wait_settled(client: ControlClient, targets: dict[str, float], timeout_s: float, out: TextIO) -> int:
     deadline = time.monotonic() + timeout_s
     wanted = ", ".join(f"{x:g}" for x in targets.values()) + " m"
     status: dict[str, Any] = {}
@@ -169,6 +177,9 @@ def _with_daemon(run: Any) -> Any:
             print(f"cranegw: refused: {socket_path(args)}: {exc.strerror} (root or the daemon's "
                   "daemon.socket_group only)", file=sys.stderr)
             return ExitCode.REFUSED
+        except KeyboardInterrupt:
+            print(f"cranegw: {args.command}: interrupted (Ctrl-C)", file=sys.stderr)
+            return ExitCode.INTERRUPTED
 
     return command
 
