@@ -81,6 +81,11 @@ def test_bypass_needs_a_reason_or_off_and_the_wire_takes_one_line_of_text(tmp_pa
     result = subprocess.run([CRANEGW, "bypass", "--socket", str(tmp_path / "none.sock")], capture_output=True,
                             text=True, timeout=60)
     assert result.returncode == ExitCode.USAGE and "needs a REASON, or --off" in result.stderr
+    both = subprocess.run([CRANEGW, "bypass", "--off", "because", "--socket", str(tmp_path / "none.sock")],
+                          capture_output=True, text=True, timeout=60)
+    assert both.returncode == ExitCode.USAGE and both.stderr == "cranegw: --off takes no REASON\n"
+    usage = subprocess.run([CRANEGW, "--help"], capture_output=True, text=True, timeout=60).stdout
+    assert "without one" not in usage and "--off: back on" in " ".join(usage.split())
     assert parse_request(b'{"command": "bypass", "target": "swing sensor failed"}') == ("bypass",
                                                                                         "swing sensor failed")
     assert parse_request(b'{"command": "bypass", "target": null}') == ("bypass", None)

@@ -268,7 +268,10 @@ def _cmd_jog(args: argparse.Namespace) -> int:
 
 @_with_daemon
 def _cmd_bypass(args: argparse.Namespace) -> int:
-    if bool(args.reason) == args.off:
+    if args.off and args.reason:
+        print("cranegw: --off takes no REASON", file=sys.stderr)
+        return ExitCode.USAGE
+    if not args.off and not args.reason:
         print("cranegw: bypass needs a REASON, or --off", file=sys.stderr)
         return ExitCode.USAGE
     with _connect(args) as client:

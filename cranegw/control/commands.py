@@ -29,7 +29,7 @@ COMMANDS: dict[str, Command] = {c.name: c for c in (
     Command("jog", "manual mode: drive each axis at a fraction −1…1 of its rated speed, for as long as the command "
                    "is refreshed (manual.command_timeout_s)", takes_target=True),
     Command("stop", "controlled anti-sway stop: at rest as soon as the limits allow, no swing left"),
-    Command("bypass", "bypass the anti-sway (OPC 40020 BYPASS_ON) with a REASON, speed-limited; without one: back on",
+    Command("bypass", "bypass the anti-sway (OPC 40020 BYPASS_ON) with a REASON, speed-limited; --off: back on",
             takes_target=True),
     Command("estop", "zero force and disable at once (latched FAULT; reset clears it)"),
     Command("enable", "enable the drive and hold position"),
