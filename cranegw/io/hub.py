@@ -1,4 +1,4 @@
-"""`cranegw-hub`: a loopback CAN hub for separate processes on a kernel without CAN (python-can-remote).
+"""The `cranegw-hub` server: a loopback CAN hub for separate processes on a kernel without CAN (python-can-remote).
 
 python-can-remote's server leaves Nagle's algorithm on. With a few small CAN frames per period on one
 TCP connection, Nagle holds every frame after the first until the peer's (delayed) ACK arrives, which
@@ -8,18 +8,15 @@ on every connection. Clients opened by `cranegw.bus.open_bus` set it on their si
 
 from __future__ import annotations
 
-import argparse
 import contextlib
-import logging
 import signal
 import socket
 import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 
-from can_remote import DEFAULT_PORT
 from can_remote.server import RemoteServer
 
 
@@ -42,7 +39,7 @@ def running_hub(timeout_s: float = 20.0) -> Iterator[str]:
     """A hub in its own process on a free loopback port, for tests and benchmarks; yields its python-can
     channel (`ws://127.0.0.1:PORT/`, use with interface `remote`) once it accepts connections."""
     port = free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "cranegw.io.hub", "--port", str(port)],
+    proc = subprocess.Popen([sys.executable, "-m", "cranegw.cli.hub", "--port", str(port)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + timeout_s
@@ -59,16 +56,9 @@ def running_hub(timeout_s: float = 20.0) -> Iterator[str]:
         proc.wait(10)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="cranegw-hub", description=__doc__.splitlines()[0])
-    parser.add_argument("--host", default="127.0.0.1", help="listen address (loopback only: 127.0.0.1 or ::1)")
-    parser.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"TCP port ({DEFAULT_PORT})")
-    parser.add_argument("--channel", default="cranegw-hub", help="name of the virtual bus behind the hub")
-    args = parser.parse_args(argv)
-    if args.host not in ("127.0.0.1", "::1", "localhost"):
-        parser.error("the hub serves loopback only")
-    logging.basicConfig(level=logging.WARNING)
-    server = NoDelayServer(args.host, args.port, bustype="virtual", channel=args.channel)
+def serve(host: str, port: int, channel: str) -> None:
+    """Serve the hub on `host`:`port` until SIGTERM or Ctrl-C. OSError if the address cannot be had (in use)."""
+    server = NoDelayServer(host, port, bustype="virtual", channel=channel)
     signal.signal(signal.SIGTERM, lambda *_: threading.Thread(target=server.shutdown).start())
     try:
         server.serve_forever()
@@ -76,8 +66,3 @@ def main(argv: Sequence[str] | None = None) -> int:
         pass
     finally:
         server.server_close()
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())
