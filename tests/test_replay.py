@@ -217,3 +217,35 @@ def test_a_log_written_before_the_layered_package_still_replays(capsys):
     assert summary["moves"][0]["target_m"] == 0.6
     assert cli_main(["replay", str(old), "--rerun"]) == 2
     assert "written before cranegw logged its inputs in order" in capsys.readouterr().err
+
+
+def test_replay_reports_times_from_the_logs_start_on_a_clock_that_starts_anywhere(tmp_path):
+    # a real-time daemon's clock is the monotonic clock: thousands of seconds at the log's start
+    from cranegw.log.daemonlog import DaemonLog
+    from devtools.harness import RecordingRig
+
+    rig = RecordingRig(t0=5000.0)
+    log = DaemonLog(rig.cfg, str(tmp_path), "thread")
+    log.attach(rig)
+    rig.start_move(0.6)
+    rig.run(1.0)
+    rig.inject("masquerade", duration=0.02)          # another node sends our command: FAULT
+    rig.run(0.5)
+    log.close()
+    cranegw = str(Path(sys.executable).parent / "cranegw")
+    result = subprocess.run([cranegw, "replay", str(tmp_path), "--json"], capture_output=True, text=True, timeout=120)
+    summary = json.loads(result.stdout)
+    duration = summary["duration_s"]
+    assert 1.4 < duration < 1.7
+    (change,) = summary["target_changes"]
+    (move,) = summary["moves"]
+    assert 0.0 <= change["time_s"] == move["start_s"] < 0.2
+    assert change["new"] == move["target_m"] == 0.6
+    fault = summary["faults"][0]["time_s"]
+    assert 1.0 <= fault <= duration
+    text = subprocess.run([cranegw, "replay", str(tmp_path)], capture_output=True, text=True, timeout=120).stdout
+    assert f"fault at {fault:.3f} s:" in text
+    files = log_files([str(tmp_path)])
+    cfg = replay.config_of(files)
+    changed = replay.rerun(files, with_overrides(cfg, controller={"kp_n_m": cfg.controller.kp_n_m + 1.0}))
+    assert float(changed.first_difference.split(" at ")[1].split(" s")[0]) < duration

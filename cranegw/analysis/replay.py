@@ -57,6 +57,12 @@ class Run:
     last_ns: int | None = None
     health: LogHealth = field(default_factory=LogHealth)   # what reading found damaged or missing
     windowed: bool = False                                  # read with --start/--end
+    start_ns: int | None = None       # log time of the log's first message: the base of --start/--end
+    start_time_s: float = 0.0         # the daemon's clock then (its monotonic clock: anywhere in real time)
+
+    def since_start_s(self, time_s: float) -> float:
+        """A time of the daemon's clock as seconds after the log's start, to the tick resolution (1 µs)."""
+        return round(time_s - self.start_time_s, 6)
 
 
 def load_run(paths: Iterable[str], start_s: float | None = None, end_s: float | None = None) -> Run:
@@ -65,14 +71,16 @@ def load_run(paths: Iterable[str], start_s: float | None = None, end_s: float | 
     if not files:
         raise ValueError("no MCAP files found")
     start_ns = end_ns = None
+    first = next(iter(read_messages(files)), None)
+    first_timed = next(iter(read_messages(files, (TICK_TOPIC, EVENT_TOPIC))), None)
     if start_s is not None or end_s is not None:
-        first = next(iter(read_messages(files)), None)
         if first is None:
             raise ValueError("the log holds no messages")
         base = first[1]
         start_ns = None if start_s is None else base + round(start_s * 1e9)
         end_ns = None if end_s is None else base + round(end_s * 1e9)
-    run = Run(windowed=start_ns is not None or end_ns is not None)
+    run = Run(windowed=start_ns is not None or end_ns is not None, start_ns=None if first is None else first[1],
+              start_time_s=0.0 if first_timed is None else first_timed[2]["time_s"])
     # frames are counted, not decoded: they are most of the bytes
     counts = {FRAMES_TOPIC: 0}
     for topic, log_time, data in read_raw_messages(files, start_ns=start_ns, end_ns=end_ns, counts=counts,
@@ -147,22 +155,28 @@ def analyse(run: Run, settle: SettleRule, axes: Sequence[str] = ("trolley",)) ->
         hoist = {"hoist_m": rope_targets} if rope_targets is not None else {}
         # ticks lost in a damaged log: the indices integrate and look for the settling over the gap
         lost = recs[-1]["tick"] - recs[0]["tick"] + 1 - len(recs)
-        moves.append({"start_s": start, "target_m": targets[0] if len(axes) == 1 else list(targets), **hoist,
+        moves.append({"start_s": run.since_start_s(start),
+                      "target_m": _metres(targets[0]) if len(axes) == 1 else [_metres(x) for x in targets], **hoist,
                       "ticks": len(recs), **({"ticks_lost": lost} if lost else {}), **m.as_dict()})
     # the run's own clock (in lockstep it runs faster than the wall clock of the log times)
     duration = run.ticks[-1]["time_s"] - run.ticks[0]["time_s"] if len(run.ticks) > 1 else 0.0
     return {
-        "duration_s": duration,
+        "duration_s": round(duration, 6),
         "ticks": len(run.ticks),
         "frames": run.frames,
-        "faults": [{"time_s": e["time_s"], "reason": e["message"]} for e in run.events
+        "faults": [{"time_s": run.since_start_s(e["time_s"]), "reason": e["message"]} for e in run.events
                    if e["kind"] == "fault" and "cleared" not in e["data"]],   # not the resets that clear one
-        "target_changes": [{"time_s": e["time_s"], "old": e["data"].get("old"), "new": e["data"].get("new")}
-                           for e in run.events if e["kind"] == "target"],
+        "target_changes": [{"time_s": run.since_start_s(e["time_s"]), "old": _metres(e["data"].get("old")),
+                            "new": _metres(e["data"].get("new"))} for e in run.events if e["kind"] == "target"],
         "tick_lateness_ms": {k: _ms(v) for k, v in percentiles(lateness).items()},
         "missed_ticks": run.ticks[-1].get("missed_ticks", 0) if run.ticks else 0,
         "moves": moves,
     }
+
+
+def _metres(value: Any) -> Any:
+    """A target as reported: to 1 nm (the float noise of the planner's sums left out)."""
+    return round(value, 9) if isinstance(value, float) else value
 
 
 def _ms(value: float) -> float | None:
@@ -233,7 +247,7 @@ def loss_lines(run: Run) -> list[str]:
     count = (f" of {logged} the files' summaries count ({logged - report['ticks_read']} lost)" if logged is not None
              else " (how many the log held is unknown: " + ("read with --start/--end)" if report["windowed"] else
                                                              "a file has no intact summary)"))
-    return [f"DAMAGED LOG: {report['ticks_read']} ticks read{count}", *health_lines(run.health, run.first_ns)]
+    return [f"DAMAGED LOG: {report['ticks_read']} ticks read{count}", *health_lines(run.health, run.start_ns)]
 
 
 def health_lines(health: LogHealth, base_ns: int | None = None) -> list[str]:
@@ -305,6 +319,7 @@ def rerun(files: list[Path], cfg: Config) -> RerunResult:
     confirm_sent = False                    # the last tick's first frame went out (no send failure logged)
     expected: int | None = None
     missed = 0
+    start_time_s: float | None = None       # the daemon's clock at the log's first event or tick
     health = LogHealth()
     for sequence, publish_ns, topic, data in read_in_sequence(files, (TICK_TOPIC, EVENT_TOPIC, LOG_TOPIC,
                                                                       FRAMES_TOPIC), health):
@@ -333,6 +348,8 @@ def rerun(files: list[Path], cfg: Config) -> RerunResult:
                             frame["is_error"], frame["is_rtr"])
             gw.drain_events()
             continue
+        if start_time_s is None:
+            start_time_s = message["time_s"]
         if topic == EVENT_TOPIC and message["kind"] == "bus" and message["data"]["failure"] == "send":
             if message["data"]["frame_index"] > 0 and confirm_sent:
                 gw.on_sent()
@@ -350,7 +367,8 @@ def rerun(files: list[Path], cfg: Config) -> RerunResult:
         else:
             frames, record = gw.tick(message["time_s"], message["missed_ticks"] - missed)
             missed = message["missed_ticks"]
-            _compare(result, message, record, [(f.arbitration_id, f.data) for f in frames][:len(sent)], sent)
+            _compare(result, message, record, [(f.arbitration_id, f.data) for f in frames][:len(sent)], sent,
+                     message["time_s"] - start_time_s)
             sent = []
             confirm_sent = True
         gw.drain_events()
@@ -358,7 +376,7 @@ def rerun(files: list[Path], cfg: Config) -> RerunResult:
 
 
 def _compare(result: RerunResult, logged: dict[str, Any], record: dict[str, Any], frames: list[tuple[int, bytes]],
-             sent: list[tuple[int, bytes]]) -> None:
+             sent: list[tuple[int, bytes]], since_start_s: float) -> None:
     result.ticks += 1
     force_differs = record["force_n"] != logged["force_n"]
     if not force_differs and frames == sent:
@@ -367,9 +385,9 @@ def _compare(result: RerunResult, logged: dict[str, Any], record: dict[str, Any]
     if force_differs:
         result.worst_force_n = max(result.worst_force_n, abs(record["force_n"] - logged["force_n"]))
     if result.first_difference is None:
-        result.first_difference = (f"tick {logged['tick']} at {logged['time_s']:.6f} s: force {record['force_n']!r} N, "
-                                   f"logged {logged['force_n']!r} N" if force_differs else
-                                   f"tick {logged['tick']} at {logged['time_s']:.6f} s: frames differ")
+        at = f"tick {logged['tick']} at {since_start_s:.6f} s"
+        result.first_difference = (f"{at}: force {record['force_n']!r} N, logged {logged['force_n']!r} N"
+                                   if force_differs else f"{at}: frames differ")
 
 
 def play(paths: Iterable[str], bus: can.BusABC, speed: float = 1.0, loop: bool = False,
