@@ -391,7 +391,7 @@ class RunningDaemon:
         self.server = ControlServer(self.socket_path, self.daemon, self.group,
                                     audit=lambda message, data: self.audits.append(
                                         Event(self.daemon.now(), "audit", message, data)),
-                                    **self.server_options)
+                                    **{"daemon_clock": self.daemon.now, **self.server_options})
         await self.server.start()
         self.loop = asyncio.get_running_loop()
         self._stop = asyncio.Event()

@@ -150,3 +150,37 @@ def test_jog_keys_in_a_terminal_moves_the_crane_while_the_arrow_repeats(daemon):
         os.close(fd)
     assert moving > 0.1 and os.waitstatus_to_exitcode(status) == ExitCode.OK
     assert _gateway(daemon, "mode") == "MANUAL"
+
+
+@pytest.fixture
+def fast_daemon(tmp_path: Path) -> Iterator[RunningDaemon]:
+    """Lockstep up to 5× real time, the deadman at its default 0.3 s of the daemon's time (60 ms of wall time)."""
+    with RunningDaemon(tmp_path / "cranegw.sock", Config(), tick_source="lockstep", lockstep_speed=5.0) as d:
+        d.enable()
+        yield d
+
+
+def _deadman_lapses(d: RunningDaemon) -> list[str]:
+    return [e.message for e in list(d.events) if e.kind == "mode" and e.message.startswith("deadman")]
+
+
+@pytest.mark.slow
+def test_jog_refreshes_in_the_daemons_time_when_lockstep_runs_ahead_of_the_wall_clock(fast_daemon):
+    start = _position(fast_daemon)
+    result = subprocess.run([CRANEGW, "jog", "0.5", "--for", "1", "--socket", str(fast_daemon.socket_path)],
+                            capture_output=True, text=True, timeout=60)
+    assert result.returncode == ExitCode.OK, result.stderr
+    assert _deadman_lapses(fast_daemon) == []
+    assert _position(fast_daemon) - start > 0.05
+    jog = subprocess.Popen([CRANEGW, "jog", "0.8", "--socket", str(fast_daemon.socket_path)],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        fast_daemon.wait_until(lambda: fast_daemon.daemon.gateway.law.planner.setpoints[0].reference_velocity > 0.2,
+                               30.0, "the crane runs at the jog's speed")
+    finally:
+        jog.send_signal(signal.SIGKILL)
+        jog.wait(10)
+    fast_daemon.wait_until(lambda: fast_daemon.daemon.gateway.state.value == "HOLDING", 30.0,
+                           "the deadman's controlled stop")
+    lapses = _deadman_lapses(fast_daemon)
+    assert len(lapses) == 1 and "not refreshed" in lapses[0]

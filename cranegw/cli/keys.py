@@ -87,9 +87,10 @@ def _cbreak(fd: int) -> Iterator[None]:
         termios.tcsetattr(fd, termios.TCSADRAIN, saved)
 
 
-def run_keys(axes: Sequence[str], speed: float, refresh_s: float, send: Callable[[tuple[float, ...]], Any],
-             out: Any = sys.stdout) -> None:
-    """The terminal loop: read keys, send the deflections every `refresh_s` (and at once on a change) until q."""
+def run_keys(axes: Sequence[str], speed: float, refresh_s: Callable[[], float],
+             send: Callable[[tuple[float, ...]], Any], out: Any = sys.stdout) -> None:
+    """The terminal loop: read keys, send the deflections every `refresh_s()` seconds (and at once on a change)
+    until q."""
     fd = sys.stdin.fileno()
     if not os.isatty(fd):
         raise ValueError("jog --keys needs an interactive terminal")
@@ -100,7 +101,7 @@ def run_keys(axes: Sequence[str], speed: float, refresh_s: float, send: Callable
         last = None
         next_send = 0.0
         while not jog.quit:
-            ready, _, _ = select.select([fd], [], [], refresh_s / 2)
+            ready, _, _ = select.select([fd], [], [], refresh_s() / 2)
             now = time.monotonic()
             if ready:
                 for key in split_keys(os.read(fd, 64)):
@@ -108,7 +109,7 @@ def run_keys(axes: Sequence[str], speed: float, refresh_s: float, send: Callable
             deflections = jog.deflections(now)
             if deflections != last or now >= next_send:
                 send(deflections)
-                last, next_send = deflections, now + refresh_s
+                last, next_send = deflections, now + refresh_s()
             line = "  ".join(f"{a} {d:+.2f}" for a, d in zip(axes, deflections, strict=True)) + \
                 (f"  ({jog.note})" if jog.note else "")
             if line != shown:

@@ -23,6 +23,30 @@ BOOT_WAIT_S = 60.0        # a node's boot: its boot-up may take seconds (canopen
 BOOT_POLL_S = 0.5
 ENABLE_WAIT_S = 10.0      # the drive's own step timeouts (canopen.state_timeout_s, 0.5 s) fault well before
 WATCH_REFRESH_S = 0.25
+JOG_MIN_REFRESH_S = 0.002  # the fastest a jog refreshes (a lockstep daemon's clock far ahead of the wall clock)
+
+
+class JogPacer:
+    """The wall time between jog refreshes that keeps more than three refreshes per deadman timeout in the
+    daemon's time, which the deadman counts (in lockstep it runs faster than the wall clock, or slower): each
+    reply carries the daemon's clock `t`, and the interval follows the daemon time that passed between two."""
+
+    def __init__(self, reply: dict[str, Any]):
+        self.timeout_s = reply.get("command_timeout_s", 0.3)
+        self.interval_s = JOG_MIN_REFRESH_S
+        self.t = reply.get("t")
+
+    def observe(self, reply: dict[str, Any]) -> float:
+        """The next interval (wall time, s) after this refresh's reply."""
+        t = reply.get("t")
+        if t is None or self.t is None:     # a daemon that does not say its clock: a third of the timeout
+            self.interval_s = self.timeout_s / 3.0
+        else:
+            passed_s = t - self.t
+            scale = 2.0 if passed_s <= 0 else min(2.0, self.timeout_s / 4.0 / passed_s)
+            self.interval_s = min(self.timeout_s / 3.0, max(JOG_MIN_REFRESH_S, self.interval_s * scale))
+        self.t = t
+        return self.interval_s
 
 
 def finite_float(text: str) -> float:
@@ -214,17 +238,19 @@ def _jog_keys(client: ControlClient, names: list[str], speed: float) -> int:
     from cranegw.cli.keys import run_keys
 
     failures: list[str] = []
+    first = client.request("jog", _jog_target(names, [0.0] * len(names)))
+    if not first["ok"]:
+        return _report(first, sys.stdout)
+    pacer = JogPacer(first)
 
     def send(deflections: tuple[float, ...]) -> None:
         reply = client.request("jog", _jog_target(names, list(deflections)))
         if not reply["ok"]:
             failures.append(reply.get("error", ""))
+        pacer.observe(reply)
 
-    first = client.request("jog", _jog_target(names, [0.0] * len(names)))
-    if not first["ok"]:
-        return _report(first, sys.stdout)
     with contextlib.suppress(KeyboardInterrupt):
-        run_keys(names, speed, first.get("command_timeout_s", 0.3) / 3.0, send)
+        run_keys(names, speed, lambda: pacer.interval_s, send)
     code = _report(client.request("jog", _jog_target(names, [0.0] * len(names))), sys.stdout)
     if failures:
         print(f"cranegw: refused: {failures[-1]}", file=sys.stderr)
@@ -234,9 +260,9 @@ def _jog_keys(client: ControlClient, names: list[str], speed: float) -> int:
 
 @_with_daemon
 def _cmd_jog(args: argparse.Namespace) -> int:
-    """Drive at the given deflections for as long as this runs (or `--for` seconds), refreshing the command three
-    times per deadman timeout; on the way out a zero deflection starts the anti-sway stop at once (killed, the
-    daemon's deadman does the same once the refreshes stop)."""
+    """Drive at the given deflections for as long as this runs (or `--for` seconds), refreshing the command more
+    than three times per deadman timeout of the daemon's time (`JogPacer`); on the way out a zero deflection
+    starts the anti-sway stop at once (killed, the daemon's deadman does the same once the refreshes stop)."""
     if bool(args.deflection or args.hoist is not None) == args.keys:
         print("cranegw: jog takes the deflections (and --hoist), or --keys", file=sys.stderr)
         return ExitCode.USAGE
@@ -252,7 +278,8 @@ def _cmd_jog(args: argparse.Namespace) -> int:
         code = _report(reply, sys.stdout)
         if code != ExitCode.OK:
             return code
-        refresh_s = reply.get("command_timeout_s", 0.3) / 3.0
+        pacer = JogPacer(reply)
+        refresh_s = pacer.interval_s
         deadline = None if args.seconds is None else time.monotonic() + args.seconds
         try:
             while deadline is None or time.monotonic() < deadline:
@@ -260,6 +287,7 @@ def _cmd_jog(args: argparse.Namespace) -> int:
                 reply = client.request("jog", target)
                 if not reply["ok"]:
                     return _report(reply, sys.stdout)
+                refresh_s = pacer.observe(reply)
         except KeyboardInterrupt:
             pass
         zero = _jog_target(names, [0.0] * len(names), None if args.hoist is None else 0.0)

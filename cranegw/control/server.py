@@ -89,6 +89,24 @@ class RateLimit:
         return False
 
 
+class FasterClock:
+    """Seconds of whichever of two clocks ran faster since the last reading. The command rate limit counts
+    the daemon's seconds where they run ahead of the wall clock (lockstep: a jog must refresh a few times per
+    deadman timeout of the daemon's time) and wall seconds otherwise (real time, or a lockstep stalled)."""
+
+    def __init__(self, wall: Callable[[], float], daemon: Callable[[], float]):
+        self.wall = wall
+        self.daemon = daemon
+        self.t = 0.0
+        self._last = (wall(), daemon())
+
+    def __call__(self) -> float:
+        now = (self.wall(), self.daemon())
+        self.t += max(0.0, now[0] - self._last[0], now[1] - self._last[1])
+        self._last = now
+        return self.t
+
+
 class AuditThrottle:
     """Counts one kind of repeated refusal; says when to audit (the first, then at most every `interval_s`)."""
 
@@ -191,7 +209,8 @@ class ControlServer:
                  audit: Callable[[str, dict[str, Any]], None] | None = None, policy: PeerPolicy | None = None,
                  max_connections: int = MAX_CONNECTIONS, rate_per_s: float = RATE_PER_S,
                  burst: float = RATE_BURST, command_rate_per_s: float = COMMAND_RATE_PER_S,
-                 command_burst: float = COMMAND_BURST, clock: Callable[[], float] = time.monotonic):
+                 command_burst: float = COMMAND_BURST, clock: Callable[[], float] = time.monotonic,
+                 daemon_clock: Callable[[], float] | None = None):
         self.path = Path(path)
         self.daemon = daemon
         self.group_id = resolve_group(group)
@@ -203,6 +222,8 @@ class ControlServer:
         self.command_rate_per_s = command_rate_per_s
         self.command_burst = command_burst
         self.clock = clock
+        # the command rate limit's time: the daemon's clock `daemon_clock` (s) where it runs ahead
+        self.command_clock = clock if daemon_clock is None else FasterClock(clock, daemon_clock)
         self.connections: set[asyncio.Task] = set()
         self.served = 0
         self.refused = 0
@@ -270,7 +291,7 @@ class ControlServer:
     async def _serve(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, peer: Peer) -> None:
         refusals = _Refusals(self, {"pid": peer.pid, "uid": peer.uid})
         limit = RateLimit(self.rate_per_s, self.burst, self.clock())
-        commands = RateLimit(self.command_rate_per_s, self.command_burst, self.clock())
+        commands = RateLimit(self.command_rate_per_s, self.command_burst, self.command_clock())
         try:
             while True:
                 try:
@@ -309,7 +330,7 @@ class ControlServer:
         if command == "status":
             self.served += 1
             return self._status()
-        if not commands.allow(self.clock()):
+        if not commands.allow(self.command_clock()):
             message = f"busy: more than {commands.rate:g} commands/s"
             refusals.add("rate", message)
             return error_reply(message)

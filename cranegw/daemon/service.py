@@ -87,7 +87,8 @@ async def serve(cfg: Config) -> int:
             for daemon_log in logs:
                 daemon_log.event(Event(daemon.now(), "audit", message, data))
 
-        control = ControlServer(cfg.daemon.socket, daemon, cfg.daemon.socket_group, audit=audit)
+        control = ControlServer(cfg.daemon.socket, daemon, cfg.daemon.socket_group, audit=audit,
+                                daemon_clock=daemon.now)
         try:
             await control.start()
         except (RuntimeError, ValueError, OSError) as exc:

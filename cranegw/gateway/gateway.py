@@ -315,9 +315,10 @@ class Gateway:
             return Reply(False, problem)
         law = self.law
         moving = enable and (any(deflections) or bool(hoist))
+        pacing = {"command_timeout_s": self.manual.timeout, "t": now}   # the client paces its refreshes by them
         if law.manual is None:
             if not moving:
-                return Reply(True, "no deflection: nothing to drive")
+                return Reply(True, "no deflection: nothing to drive", pacing)
             overridden = self.state is GatewayState.MOVING
             law.follow_speeds(self.manual.profiles)
             self._event(now, "mode", f"{SEMIAUTOMATIC} → {MANUAL}" + (
@@ -331,7 +332,7 @@ class Gateway:
         hoisting = f", hoist {hoist:+.2f}" if hoist else ""
         return Reply(True, "jog " + ", ".join(f"{name} {value:+.2f}" for name, value
                                                in zip(self.axis_names, deflections, strict=True)) + hoisting,
-                     {"command_timeout_s": self.manual.timeout})
+                     pacing)
 
     def _on_bypass(self, now: float, target: Any) -> Reply:
         try:
