@@ -16,7 +16,7 @@ def test_a_port_in_use_is_named_and_the_hub_exits_unavailable():
     with running_hub() as channel:
         port = channel.rsplit(":", 1)[1].strip("/")
         result = subprocess.run([HUB, "--port", port], capture_output=True, text=True, timeout=60)
-    assert result.returncode == ExitCode.FAILED, result.stderr
+    assert result.returncode == ExitCode.UNAVAILABLE, result.stderr
     assert result.stderr == f"cranegw-hub: cannot listen on 127.0.0.1 port {port}: Address already in use\n"
 
 

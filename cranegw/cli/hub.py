@@ -38,7 +38,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         serve(args.host, args.port, args.channel)
     except OSError as exc:
         print(f"cranegw-hub: cannot listen on {args.host} port {args.port}: {exc.strerror or exc}", file=sys.stderr)
-        return ExitCode.FAILED
+        return ExitCode.UNAVAILABLE
     return ExitCode.OK
 
 

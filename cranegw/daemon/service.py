@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import errno
 import logging
 import os
 import signal
@@ -20,6 +21,10 @@ from cranegw.log.daemonlog import DaemonLog
 from cranegw.protocol import create
 
 log = logging.getLogger("cranegw")
+
+
+class StartError(Exception):
+    """`run` could not take what it serves on (the bus, the control socket, a listen address); logged."""
 
 
 def _realtime(cfg: Config) -> None:
@@ -42,7 +47,8 @@ def _realtime(cfg: Config) -> None:
 
 
 async def serve(cfg: Config) -> int:
-    """Run the daemon on `cfg` until SIGTERM or SIGINT (a controlled stop); the exit code."""
+    """Run the daemon on `cfg` until SIGTERM or SIGINT (a controlled stop); the exit code. StartError when
+    what it serves on cannot be had."""
     # kernel filters on socketcan; elsewhere python-can filters in software, which also drops error frames
     # (bus-off would go unseen), and the gateway ignores foreign IDs itself anyway
     filters = id_filters(create(cfg).receive_ids()) if cfg.bus.interface == "socketcan" else None
@@ -50,7 +56,7 @@ async def serve(cfg: Config) -> int:
         bus = open_bus(cfg.bus, filters)
     except BusError as exc:
         log.error("%s", exc)
-        return 1
+        raise StartError(str(exc)) from None
     log.info("bus %s:%s open (%s protocol)", cfg.bus.interface, cfg.bus.channel, cfg.protocol)
     daemon = GatewayDaemon(cfg, bus)
     directory = cfg.daemon.log_dir
@@ -61,32 +67,45 @@ async def serve(cfg: Config) -> int:
         log.warning("MCAP logging is off (empty log directory)")
     servers: list[LiveView | PlantMetrics] = []
     logs = [mcap] if mcap is not None else []
+    loop = asyncio.get_running_loop()
+
+    def write_audit(message: str, data: dict) -> None:
+        for daemon_log in logs:
+            daemon_log.event(Event(daemon.now(), "audit", message, data))
+
+    def audit(message: str, data: dict) -> None:
+        """A client's misdeed into the logs, always from the loop's next turn: reports come from the servers'
+        threads, and from inside the live view's own logging (which must not be re-entered)."""
+        with contextlib.suppress(RuntimeError):     # the loop has ended: the log is finished
+            loop.call_soon_threadsafe(write_audit, message, data)
+
+    starting = ""
     try:
         if cfg.daemon.foxglove:
-            live = LiveView(cfg.daemon.foxglove, cfg, f"cranegw {instance_name(cfg)}")
+            starting = f"live view {cfg.daemon.foxglove}"
+            live = LiveView(cfg.daemon.foxglove, cfg, f"cranegw {instance_name(cfg)}", audit)
             servers.append(live)
             logs.append(live.hooks(cfg))
             logs[-1].attach(daemon)
         if cfg.daemon.metrics:
+            starting = f"metrics {cfg.daemon.metrics}"
             metrics = PlantMetrics(daemon.gateway, instance_name(cfg), mcap.sink if mcap is not None else None)
             servers.append(metrics)
             metrics.attach(daemon)
-            metrics.serve(cfg.daemon.metrics)
+            metrics.serve(cfg.daemon.metrics, audit)
     except (RuntimeError, OSError) as exc:  # the address is taken or not ours
-        log.error("live view / metrics: %s", exc)
+        if getattr(exc, "errno", None) == errno.EAFNOSUPPORT or os.strerror(errno.EAFNOSUPPORT) in str(exc):
+            exc = OSError(f"{os.strerror(errno.EAFNOSUPPORT)}: IP is not allowed here (under systemd: "
+                          "RestrictAddressFamilies; install cranegw@.service.d/network.conf, docs/SERVICE.md §13)")
+        log.error("%s: %s", starting, exc)
         for server in servers:
             server.close()
         if mcap is not None:
             mcap.close()
         bus.shutdown()
-        return 1
+        raise StartError(f"{starting}: {exc}") from None
     control = None
     if cfg.daemon.socket:
-
-        def audit(message: str, data: dict) -> None:
-            for daemon_log in logs:
-                daemon_log.event(Event(daemon.now(), "audit", message, data))
-
         control = ControlServer(cfg.daemon.socket, daemon, cfg.daemon.socket_group, audit=audit,
                                 daemon_clock=daemon.now)
         try:
@@ -98,9 +117,8 @@ async def serve(cfg: Config) -> int:
             if mcap is not None:
                 mcap.close()
             bus.shutdown()
-            return 1
+            raise StartError(f"control socket {cfg.daemon.socket}: {exc}") from None
         log.info("control socket %s", cfg.daemon.socket)
-    loop = asyncio.get_running_loop()
     stopping: list[asyncio.Task] = []
 
     def on_signal(signame: str) -> None:
@@ -120,6 +138,7 @@ async def serve(cfg: Config) -> int:
             await control.close()
         for server in servers:
             server.close()
+        await asyncio.sleep(0)      # the audits the servers' threads handed to the loop, into the log
         if mcap is not None:
             try:
                 mcap.close()
