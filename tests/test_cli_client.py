@@ -160,6 +160,15 @@ def test_ctrl_c_during_move_wait_stops_the_waiting_not_the_move(slow_lockstep, s
     assert slow_lockstep.daemon.gateway.state.value == "MOVING"
 
 
+def test_run_on_a_socket_another_daemon_listens_on_names_it_once(lockstep, sock_path, tmp_path):
+    out = subprocess.run([CRANEGW, "run", "--bus", "virtual:twice", "--socket", str(sock_path), "--log-dir",
+                          str(tmp_path / "logs"), "--tick-source", "lockstep"], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == ExitCode.UNAVAILABLE, out.stderr
+    (line,) = [line for line in out.stderr.splitlines() if "another daemon" in line]
+    assert line.count(str(sock_path)) == 1 and f"control socket {sock_path}: another daemon is listening" in line
+
+
 def test_no_daemon_exits_5(tmp_path, monkeypatch):
     missing = tmp_path / "none.sock"
     assert run_cli("status", "--socket", str(missing))[0] == ExitCode.NO_DAEMON

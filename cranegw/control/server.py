@@ -299,7 +299,7 @@ class ControlServer:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         if self.path.is_socket():
             if _listening(self.path):
-                raise RuntimeError(f"control socket {self.path}: another daemon is listening on it")
+                raise RuntimeError("another daemon is listening on it")   # the caller names the socket
             self.path.unlink()
         self._server = await asyncio.start_unix_server(self._on_connect, str(self.path), limit=MAX_REQUEST_BYTES)
         os.chmod(self.path, 0o660)
