@@ -374,3 +374,13 @@ def test_cranegw_run_as_a_service_notify_watchdog_and_sigterm_mid_move(tmp_path)
     assert moving["trolley_position_m"] < at_rest < 0.6      # stopped short of the target, past the SIGTERM point
     held = [t for t in ticks if t["state"] == "HOLDING"]
     assert held and abs(held[-1]["trolley_position_m"] - at_rest) < 0.002
+
+
+def test_demo_says_a_refusal_once_and_a_bad_log_dir_leaves_no_bus_open(tmp_path):
+    refused = subprocess.run([CRANEGW, "demo", "--target", "5", "--json", "--log-dir", str(tmp_path)],
+                             capture_output=True, text=True, timeout=120)
+    assert refused.returncode == ExitCode.REFUSED
+    assert refused.stderr == "cranegw: refused: target 5 m outside the travel limits -0.1 … 2 m\n"
+    bad = subprocess.run([CRANEGW, "demo", "--log-dir", "/proc/nope"], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == ExitCode.USAGE
+    assert bad.stderr == "cranegw: No such file or directory: /proc/nope\n"

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import logging
 import math
 import uuid
 from collections.abc import Callable
@@ -77,6 +78,13 @@ class LocalCrane:
         return self.daemon.request(command, target)
 
 
+class _OwnRefusal(logging.Filter):
+    """The daemon's log line of a refused command: the demo reports the refusal of its own move itself."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not (isinstance(record.args, tuple) and record.args[:1] == ("command",))
+
+
 @dataclasses.dataclass
 class DemoResult:
     metrics: MoveMetrics | PlanarMetrics
@@ -119,7 +127,12 @@ async def run_demo(cfg: Config, targets: float | tuple[float, ...] = 0.6, durati
             if crane.finished():
                 raise crane.ended_because()
             await asyncio.sleep(cfg.daemon.period_s)
-        reply = daemon.request("move", move_target(axis_names(cfg), targets, hoist))
+        quiet = _OwnRefusal()
+        logging.getLogger("cranegw").addFilter(quiet)
+        try:
+            reply = daemon.request("move", move_target(axis_names(cfg), targets, hoist))
+        finally:
+            logging.getLogger("cranegw").removeFilter(quiet)
         if not reply.get("ok"):
             raise MoveRefused(str(reply.get("error")))
         move_started.append(daemon.now())
