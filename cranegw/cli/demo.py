@@ -42,10 +42,11 @@ class LocalCrane:
         self.channel = f"cranegw-{uuid.uuid4().hex[:8]}"
         # the bus it really runs on, in the config: the log names this interface and its metadata says so
         cfg = self.cfg = with_overrides(cfg, bus={"interface": "virtual", "channel": self.channel})
+        # the log first: a log directory that cannot be had leaves no bus open
+        self.log = DaemonLog(cfg, str(log_dir), writer) if log_dir is not None else None
         self.daemon = GatewayDaemon(cfg, gateway_bus(self.channel))
         self.drive = DriveShell(cfg, _virtual(self.channel), lockstep=cfg.daemon.tick_source == "lockstep",
                                 fault_seed=fault_seed, master_switch=master_switch)
-        self.log = DaemonLog(cfg, str(log_dir), writer) if log_dir is not None else None
         if self.log is not None:
             self.log.attach(self.daemon)
         self._tasks: list[asyncio.Task] = []
