@@ -240,9 +240,26 @@ def test_status_watch_terminal_view(lockstep, sock_path):
     watch.send_signal(signal.SIGINT)
     out, err = watch.communicate(timeout=30)
     assert watch.returncode == ExitCode.OK, err
-    screens = out.split("\x1b[H\x1b[2J")[1:]
-    assert len(screens) >= 2
-    assert all(screen.startswith("state      DISABLED") for screen in screens)
+    assert "\x1b" not in out                      # piped: no screen clearing
+    screens = out.split("\nstate      ")[1:]
+    assert len(screens) >= 2 and all(screen.startswith("DISABLED") for screen in screens)
+    import pty
+
+    pid, fd = pty.fork()
+    if pid == 0:
+        os.execv(CRANEGW, [CRANEGW, "status", "--watch", "--socket", str(sock_path)])
+    shown = b""
+    try:
+        deadline = time.monotonic() + 30
+        while shown.count(b"\x1b[H\x1b[2J") < 2 and time.monotonic() < deadline:
+            shown += os.read(fd, 4096)
+        os.kill(pid, signal.SIGINT)
+        _, status = os.waitpid(pid, 0)
+    finally:
+        os.close(fd)
+    assert os.waitstatus_to_exitcode(status) == ExitCode.OK
+    screens = shown.split(b"\x1b[H\x1b[2J")[1:]
+    assert len(screens) >= 2 and all(screen.startswith(b"state      DISABLED") for screen in screens)
 
 
 # ---- config check ----------------------------------------------------------------------------------

@@ -374,13 +374,14 @@ def _cmd_status(args: argparse.Namespace) -> int:
             reply = client.request("status")
             print(json.dumps(reply) if args.json else format_status(reply))
             return ExitCode.OK if reply["ok"] else ExitCode.REFUSED
+        clear = "\x1b[H\x1b[2J" if sys.stdout.isatty() else "\n"    # piped: one screen after another
         try:
             while True:
                 reply = client.request("status")
                 if args.json:
                     print(json.dumps(reply), flush=True)
                 else:
-                    sys.stdout.write("\x1b[H\x1b[2J" + format_status(reply) + f"\n\n{socket_path(args)}  "
+                    sys.stdout.write(clear + format_status(reply) + f"\n\n{socket_path(args)}  "
                                      f"{time.strftime('%H:%M:%S')}  (Ctrl-C ends)\n")
                     sys.stdout.flush()
                 time.sleep(WATCH_REFRESH_S)
