@@ -264,8 +264,9 @@ def test_status_watch_terminal_view(lockstep, sock_path):
 
 # ---- config check ----------------------------------------------------------------------------------
 
-def test_config_check_is_silent_on_a_good_config():
-    assert run_cli("config", "check", str(REPO / "config" / "paper.yaml")) == (0, "", "")
+def test_config_check_says_ok_on_a_good_config():
+    good = REPO / "config" / "paper.yaml"
+    assert run_cli("config", "check", str(good)) == (0, f"{good}: ok\n", "")
     assert run_cli("config", "check", str(REPO / "tests" / "data" / "alt_crane.yaml"))[0] == 0
 
 

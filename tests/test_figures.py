@@ -202,6 +202,7 @@ def test_config_check_warns_about_a_mass_ratio_outside_the_models_range(tmp_path
     done = _cranegw("config", "check", str(config))
     assert done.returncode == ExitCode.OK
     assert f"{config}: warning: payload/trolley mass ratio m/M" in done.stdout and "m/M ≤ 7.65e+04" in done.stdout
+    assert done.stdout.endswith(f"{config}: ok (1 warning(s))\n")
 
 
 def test_config_check_refuses_an_unknown_socket_group_as_run_does(tmp_path):
@@ -257,4 +258,4 @@ def test_every_shipped_config_but_the_papers_uses_the_chatter_free_law():
 def test_every_shipped_config_checks_clean():
     for path in _shipped_crane_configs():
         done = _cranegw("config", "check", str(path))
-        assert done.returncode == ExitCode.OK and done.stdout == "", (path.name, done.stdout)
+        assert done.returncode == ExitCode.OK and done.stdout == f"{path}: ok\n", (path.name, done.stdout)

@@ -390,7 +390,7 @@ def _cmd_status(args: argparse.Namespace) -> int:
 
 
 def _cmd_config_check(args: argparse.Namespace) -> int:
-    """Problems (exit 2) and warnings (printed; exit 0 if there are no problems)."""
+    """Problems (exit 2) and warnings (printed; exit 0 if there are no problems, saying `FILE: ok`)."""
     from cranegw.config import ConfigError, load_config
     from cranegw.control.server import resolve_group
     from cranegw.core.physics import model_range_problems
@@ -413,7 +413,10 @@ def _cmd_config_check(args: argparse.Namespace) -> int:
         warnings = [f"{args.file}: warning: {w}" for w in model_range_problems(cfg)]
     for line in problems + warnings:
         print(line)
-    return ExitCode.USAGE if problems else ExitCode.OK
+    if problems:
+        return ExitCode.USAGE
+    print(f"{args.file}: ok" + (f" ({len(warnings)} warning(s))" if warnings else ""))
+    return ExitCode.OK
 
 
 def add_operator_commands(sub: argparse._SubParsersAction) -> None:
