@@ -249,3 +249,13 @@ def test_replay_reports_times_from_the_logs_start_on_a_clock_that_starts_anywher
     cfg = replay.config_of(files)
     changed = replay.rerun(files, with_overrides(cfg, controller={"kp_n_m": cfg.controller.kp_n_m + 1.0}))
     assert float(changed.first_difference.split(" at ")[1].split(" s")[0]) < duration
+
+
+def test_replay_names_the_files_it_wrote(demo_log, tmp_path, capsys):
+    log_dir, _ = demo_log
+    csv_path, plot_path = tmp_path / "ticks.csv", tmp_path / "run.png"
+    assert cli_main(["replay", str(log_dir), "--csv", str(csv_path), "--plot", str(plot_path)]) == 0
+    out = capsys.readouterr().out.splitlines()
+    assert out[-2:] == [f"csv: {csv_path}", f"plot: {plot_path}"] and csv_path.exists() and plot_path.exists()
+    assert cli_main(["replay", str(log_dir), "--json", "--csv", str(csv_path)]) == 0
+    assert json.loads(capsys.readouterr().out)["csv"] == str(csv_path)

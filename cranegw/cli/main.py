@@ -346,15 +346,19 @@ def _cmd_replay(args: argparse.Namespace) -> int:
         print("cranegw replay: the logged config is unreadable (damaged): the moves are analysed with the built-in "
               "default's settle rule and axes", file=sys.stderr)
     summary = replay.analyse(run, SettleRule.from_config(cfg), axis_names(cfg))
+    written = {}
     if args.csv:
         replay.write_csv(run, args.csv)
+        written["csv"] = args.csv
     if args.plot:
         replay.plot(run, args.plot, axis_names(cfg), cfg.crane.rope_length_m)
+        written["plot"] = args.plot
     if args.json:
-        print(replay.summary_json({**summary, "loss": loss}))
+        print(replay.summary_json({**summary, "loss": loss, **written}))
     else:
         replay.print_summary(summary, files)
         _print_lines(replay.loss_lines(run))
+        _print_lines([f"{what}: {path}" for what, path in written.items()])
     return _damage_exit(args, run.health)
 
 
