@@ -236,7 +236,7 @@ def test_replay_reports_times_from_the_logs_start_on_a_clock_that_starts_anywher
     result = subprocess.run([cranegw, "replay", str(tmp_path), "--json"], capture_output=True, text=True, timeout=120)
     summary = json.loads(result.stdout)
     duration = summary["duration_s"]
-    assert 1.4 < duration < 1.7
+    assert 1.4 < duration < 1.7 and duration == round(duration, 6)      # to the tick resolution, no float noise
     (change,) = summary["target_changes"]
     (move,) = summary["moves"]
     assert 0.0 <= change["time_s"] == move["start_s"] < 0.2
