@@ -147,6 +147,28 @@ def test_a_superseded_move_wait_exits_1(slow_lockstep, sock_path):
     assert "superseded" in err
 
 
+def test_ctrl_c_during_move_wait_stops_the_waiting_not_the_move(slow_lockstep, sock_path):
+    slow_lockstep.enable()
+    mover = subprocess.Popen([CRANEGW, "move", "1.5", "--wait", "--timeout", "120", "--socket", str(sock_path)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_interruptible)
+    slow_lockstep.wait_until(lambda: slow_lockstep.daemon.gateway.state.value == "MOVING", 30.0, "the move starts")
+    time.sleep(0.5)                    # into the polling
+    mover.send_signal(signal.SIGINT)
+    _, err = mover.communicate(timeout=30)
+    assert mover.returncode == ExitCode.INTERRUPTED == 130, err
+    assert err == "cranegw: stopped waiting: the move goes on; `cranegw stop` stops it\n"
+    assert slow_lockstep.daemon.gateway.state.value == "MOVING"
+
+
+def test_run_on_a_socket_another_daemon_listens_on_names_it_once(lockstep, sock_path, tmp_path):
+    out = subprocess.run([CRANEGW, "run", "--bus", "virtual:twice", "--socket", str(sock_path), "--log-dir",
+                          str(tmp_path / "logs"), "--tick-source", "lockstep"], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == ExitCode.UNAVAILABLE, out.stderr
+    (line,) = [line for line in out.stderr.splitlines() if "another daemon" in line]
+    assert line.count(str(sock_path)) == 1 and f"control socket {sock_path}: another daemon is listening" in line
+
+
 def test_no_daemon_exits_5(tmp_path, monkeypatch):
     missing = tmp_path / "none.sock"
     assert run_cli("status", "--socket", str(missing))[0] == ExitCode.NO_DAEMON
@@ -218,15 +240,33 @@ def test_status_watch_terminal_view(lockstep, sock_path):
     watch.send_signal(signal.SIGINT)
     out, err = watch.communicate(timeout=30)
     assert watch.returncode == ExitCode.OK, err
-    screens = out.split("\x1b[H\x1b[2J")[1:]
-    assert len(screens) >= 2
-    assert all(screen.startswith("state      DISABLED") for screen in screens)
+    assert "\x1b" not in out                      # piped: no screen clearing
+    screens = out.split("\nstate      ")[1:]
+    assert len(screens) >= 2 and all(screen.startswith("DISABLED") for screen in screens)
+    import pty
+
+    pid, fd = pty.fork()
+    if pid == 0:
+        os.execv(CRANEGW, [CRANEGW, "status", "--watch", "--socket", str(sock_path)])
+    shown = b""
+    try:
+        deadline = time.monotonic() + 30
+        while shown.count(b"\x1b[H\x1b[2J") < 2 and time.monotonic() < deadline:
+            shown += os.read(fd, 4096)
+        os.kill(pid, signal.SIGINT)
+        _, status = os.waitpid(pid, 0)
+    finally:
+        os.close(fd)
+    assert os.waitstatus_to_exitcode(status) == ExitCode.OK
+    screens = shown.split(b"\x1b[H\x1b[2J")[1:]
+    assert len(screens) >= 2 and all(screen.startswith(b"state      DISABLED") for screen in screens)
 
 
 # ---- config check ----------------------------------------------------------------------------------
 
-def test_config_check_is_silent_on_a_good_config():
-    assert run_cli("config", "check", str(REPO / "config" / "paper.yaml")) == (0, "", "")
+def test_config_check_says_ok_on_a_good_config():
+    good = REPO / "config" / "paper.yaml"
+    assert run_cli("config", "check", str(good)) == (0, f"{good}: ok\n", "")
     assert run_cli("config", "check", str(REPO / "tests" / "data" / "alt_crane.yaml"))[0] == 0
 
 
@@ -352,3 +392,13 @@ def test_cranegw_run_as_a_service_notify_watchdog_and_sigterm_mid_move(tmp_path)
     assert moving["trolley_position_m"] < at_rest < 0.6      # stopped short of the target, past the SIGTERM point
     held = [t for t in ticks if t["state"] == "HOLDING"]
     assert held and abs(held[-1]["trolley_position_m"] - at_rest) < 0.002
+
+
+def test_demo_says_a_refusal_once_and_a_bad_log_dir_leaves_no_bus_open(tmp_path):
+    refused = subprocess.run([CRANEGW, "demo", "--target", "5", "--json", "--log-dir", str(tmp_path)],
+                             capture_output=True, text=True, timeout=120)
+    assert refused.returncode == ExitCode.REFUSED
+    assert refused.stderr == "cranegw: refused: target 5 m outside the travel limits -0.1 … 2 m\n"
+    bad = subprocess.run([CRANEGW, "demo", "--log-dir", "/proc/nope"], capture_output=True, text=True, timeout=120)
+    assert bad.returncode == ExitCode.USAGE
+    assert bad.stderr == "cranegw: No such file or directory: /proc/nope\n"

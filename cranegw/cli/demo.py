@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import dataclasses
+import logging
 import math
 import uuid
 from collections.abc import Callable
@@ -41,10 +42,11 @@ class LocalCrane:
         self.channel = f"cranegw-{uuid.uuid4().hex[:8]}"
         # the bus it really runs on, in the config: the log names this interface and its metadata says so
         cfg = self.cfg = with_overrides(cfg, bus={"interface": "virtual", "channel": self.channel})
+        # the log first: a log directory that cannot be had leaves no bus open
+        self.log = DaemonLog(cfg, str(log_dir), writer) if log_dir is not None else None
         self.daemon = GatewayDaemon(cfg, gateway_bus(self.channel))
         self.drive = DriveShell(cfg, _virtual(self.channel), lockstep=cfg.daemon.tick_source == "lockstep",
                                 fault_seed=fault_seed, master_switch=master_switch)
-        self.log = DaemonLog(cfg, str(log_dir), writer) if log_dir is not None else None
         if self.log is not None:
             self.log.attach(self.daemon)
         self._tasks: list[asyncio.Task] = []
@@ -75,6 +77,13 @@ class LocalCrane:
 
     def request(self, command: str, target: Any = None) -> dict[str, Any]:
         return self.daemon.request(command, target)
+
+
+class _OwnRefusal(logging.Filter):
+    """The daemon's log line of a refused command: the demo reports the refusal of its own move itself."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not (isinstance(record.args, tuple) and record.args[:1] == ("command",))
 
 
 @dataclasses.dataclass
@@ -119,7 +128,12 @@ async def run_demo(cfg: Config, targets: float | tuple[float, ...] = 0.6, durati
             if crane.finished():
                 raise crane.ended_because()
             await asyncio.sleep(cfg.daemon.period_s)
-        reply = daemon.request("move", move_target(axis_names(cfg), targets, hoist))
+        quiet = _OwnRefusal()
+        logging.getLogger("cranegw").addFilter(quiet)
+        try:
+            reply = daemon.request("move", move_target(axis_names(cfg), targets, hoist))
+        finally:
+            logging.getLogger("cranegw").removeFilter(quiet)
         if not reply.get("ok"):
             raise MoveRefused(str(reply.get("error")))
         move_started.append(daemon.now())

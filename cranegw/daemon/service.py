@@ -106,7 +106,8 @@ async def serve(cfg: Config) -> int:
         raise StartError(f"{starting}: {exc}") from None
     control = None
     if cfg.daemon.socket:
-        control = ControlServer(cfg.daemon.socket, daemon, cfg.daemon.socket_group, audit=audit)
+        control = ControlServer(cfg.daemon.socket, daemon, cfg.daemon.socket_group, audit=audit,
+                                daemon_clock=daemon.now)
         try:
             await control.start()
         except (RuntimeError, ValueError, OSError) as exc:
