@@ -367,6 +367,22 @@ PDO_SETUPS = ("configure", "check")
 MOTOR_KINDS = ("linear", "rotary")
 
 
+# Every CANopen node's own boot keys (each falls back to the network's key of the same name).
+def _node_pdo_setup() -> Any:
+    return _key(None, "this node's PDO set-up at boot (configure or check; none: canopen.pdo_setup); a mapping its "
+                "EDS declares read-only is read and used either way", choices=PDO_SETUPS)
+
+
+def _node_boot_timeout() -> Any:
+    return _key(None, "this node's boot-up wait after NMT reset communication (none: canopen.boot_timeout_s)", "s",
+                0.01, 600.0)
+
+
+def _node_boot_retries() -> Any:
+    return _key(None, "NMT reset communication sent again this often when no boot-up comes (none: "
+                "canopen.boot_retries)", "", 0, 100)
+
+
 @dataclass(frozen=True)
 class CanopenDriveConfig:
     """A CiA 402 servo drive of an axis in cyclic synchronous torque (CST): RPDO1 controlword + target torque,
@@ -392,13 +408,9 @@ class CanopenDriveConfig:
     abort_connection_option: int = _key(3, "abort connection option code 0x6007 written at boot: the drive's "
                                         "reaction to the gateway's heartbeat lost (0 none, 1 fault, 2 disable "
                                         "voltage, 3 quick stop)", "", 0, 3)
-    pdo_setup: str | None = _key(None, "this node's PDO set-up at boot (configure or check; none: "
-                                 "canopen.pdo_setup); a mapping its EDS declares read-only is read and used either way",
-                                 choices=PDO_SETUPS)
-    boot_timeout_s: float | None = _key(None, "this node's boot-up wait after NMT reset communication (none: "
-                                        "canopen.boot_timeout_s)", "s", 0.01, 600.0)
-    boot_retries: int | None = _key(None, "NMT reset communication sent again this often when no boot-up comes (none: "
-                                    "canopen.boot_retries)", "", 0, 100)
+    pdo_setup: str | None = _node_pdo_setup()
+    boot_timeout_s: float | None = _node_boot_timeout()
+    boot_retries: int | None = _node_boot_retries()
     position_offset_m: float = _key(0.0, "axis position where position actual 0x6064 reads 0 (the drive's homing "
                                     "reference): position = offset + counts / increments_per_m", "m", -1e4, 1e4)
     mode_timeout_s: float = _key(0.5, "the modes of operation display 0x6061 is read again until it shows the mode "
@@ -417,13 +429,9 @@ class CanopenEncoderConfig:
                     "config file)")
     increments_per_m: float = _key(100000.0, "position value 0x6004 increments per m of the axis's travel", "1/m",
                                    0.0, 1e12, lo_open=True)
-    pdo_setup: str | None = _key(None, "this node's PDO set-up at boot (configure or check; none: "
-                                 "canopen.pdo_setup); a mapping its EDS declares read-only is read and used either way",
-                                 choices=PDO_SETUPS)
-    boot_timeout_s: float | None = _key(None, "this node's boot-up wait after NMT reset communication (none: "
-                                        "canopen.boot_timeout_s)", "s", 0.01, 600.0)
-    boot_retries: int | None = _key(None, "NMT reset communication sent again this often when no boot-up comes (none: "
-                                    "canopen.boot_retries)", "", 0, 100)
+    pdo_setup: str | None = _node_pdo_setup()
+    boot_timeout_s: float | None = _node_boot_timeout()
+    boot_retries: int | None = _node_boot_retries()
     position_offset_m: float = _key(0.0, "axis position where the position value 0x6004 reads 0 (as a CiA 406 preset "
                                     "would set it): position = offset + counts / increments_per_m; 0x6004 is read at "
                                     "its EDS width and unwrapped across 0", "m", -1e4, 1e4)
@@ -475,13 +483,9 @@ class CanopenInclinometerConfig:
                     "paths: to the config file)")
     resolution_mdeg: int = _key(10, "resolution 0x6000 written at boot, in 0.001° (10: the slope 0x6010 counts "
                                 "0.01°, and so does 0x6020)", "m°", 1, 1000)
-    pdo_setup: str | None = _key(None, "this node's PDO set-up at boot (configure or check; none: "
-                                 "canopen.pdo_setup); a mapping its EDS declares read-only is read and used either way",
-                                 choices=PDO_SETUPS)
-    boot_timeout_s: float | None = _key(None, "this node's boot-up wait after NMT reset communication (none: "
-                                        "canopen.boot_timeout_s)", "s", 0.01, 600.0)
-    boot_retries: int | None = _key(None, "NMT reset communication sent again this often when no boot-up comes (none: "
-                                    "canopen.boot_retries)", "", 0, 100)
+    pdo_setup: str | None = _node_pdo_setup()
+    boot_timeout_s: float | None = _node_boot_timeout()
+    boot_retries: int | None = _node_boot_retries()
 
 
 @dataclass(frozen=True)
@@ -522,13 +526,9 @@ class CanopenMasterSwitchConfig:
     trolley: CanopenLeverConfig = field(default_factory=CanopenLeverConfig)
     bridge: CanopenBridgeLeverConfig = field(default_factory=CanopenBridgeLeverConfig)
     hoist: CanopenHoistLeverConfig = field(default_factory=CanopenHoistLeverConfig)
-    pdo_setup: str | None = _key(None, "this node's PDO set-up at boot (configure or check; none: "
-                                 "canopen.pdo_setup); a mapping its EDS declares read-only is read and used either way",
-                                 choices=PDO_SETUPS)
-    boot_timeout_s: float | None = _key(None, "this node's boot-up wait after NMT reset communication (none: "
-                                        "canopen.boot_timeout_s)", "s", 0.01, 600.0)
-    boot_retries: int | None = _key(None, "NMT reset communication sent again this often when no boot-up comes (none: "
-                                    "canopen.boot_retries)", "", 0, 100)
+    pdo_setup: str | None = _node_pdo_setup()
+    boot_timeout_s: float | None = _node_boot_timeout()
+    boot_retries: int | None = _node_boot_retries()
 
 
 @dataclass(frozen=True)
