@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
-from vcan import VCAN_CHANNEL
+from vcan import VCAN_CHANNEL, stop_daemon_and_drive
 
 pytestmark = pytest.mark.vcan
 
@@ -47,16 +47,7 @@ def gateway_and_drive(tmp_path):
         time.sleep(0.2)
     assert sock.exists(), "the daemon did not open its control socket"
     yield sock, log_dir, daemon
-    for proc in (daemon, drive):
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-    for name, proc in (("daemon", daemon), ("drive", drive)):
-        try:
-            _, err = proc.communicate(timeout=60)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            _, err = proc.communicate()
-        print(f"--- {name} (exit {proc.returncode}) stderr:\n{err[-4000:]}")  # shown when a test fails
+    stop_daemon_and_drive(daemon, drive)
 
 
 def test_move_candump_masquerade_and_stop_over_vcan(gateway_and_drive):

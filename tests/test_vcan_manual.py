@@ -6,7 +6,6 @@ other vcan tests. The same processes meet on the loopback hub (`cranegw-hub`) on
 """
 
 import json
-import signal
 import socket
 import subprocess
 import sys
@@ -14,7 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
-from vcan import VCAN_CHANNEL
+from vcan import VCAN_CHANNEL, stop_daemon_and_drive
 
 ROOT = Path(__file__).resolve().parents[1]
 BUS = f"socketcan:{VCAN_CHANNEL}"
@@ -85,13 +84,4 @@ def _drive_by_the_master_switch(bus: str, tmp_path: Path, protocol: str = "dbc")
         held = _until("released: the crane stops and settles", lambda s: s.get("state") == "HOLDING", sock)
         assert held["fault"] is None and held["trolley_position_m"] > moving["trolley_position_m"]
     finally:
-        for proc in (daemon, drive):
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-        for name, proc in (("daemon", daemon), ("drive", drive)):
-            try:
-                _, err = proc.communicate(timeout=60)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                _, err = proc.communicate()
-            print(f"--- {name} (exit {proc.returncode}) stderr:\n{err[-4000:]}")
+        stop_daemon_and_drive(daemon, drive)

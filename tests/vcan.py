@@ -5,7 +5,9 @@ The conftest hook skips every ``vcan`` test with the reason returned here, so a 
 """
 
 import functools
+import signal
 import socket
+import subprocess
 
 VCAN_CHANNEL = "vcan0"
 
@@ -30,3 +32,18 @@ def vcan_unavailable_reason() -> str | None:
         except OSError as error:
             return f"no CAN interface {VCAN_CHANNEL} ({error}); {_HOW_TO}"
     return None
+
+
+def stop_daemon_and_drive(daemon: subprocess.Popen, drive: subprocess.Popen) -> None:
+    """SIGTERM both (the daemon first), wait for each (killed after 60 s) and print its stderr's tail, which
+    pytest shows when the test failed."""
+    for proc in (daemon, drive):
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+    for name, proc in (("daemon", daemon), ("drive", drive)):
+        try:
+            _, err = proc.communicate(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            _, err = proc.communicate()
+        print(f"--- {name} (exit {proc.returncode}) stderr:\n{err[-4000:]}")
