@@ -281,15 +281,16 @@ class FaultInjector:
             return frames
         out: list[OutFrame] = []
         if kind == "delay":
-            if fault.active(t):
-                for frame in frames:
-                    if self._matches(fault, frame):
-                        fault.held.append((t + fault.delay, frame))
-                        self._count(fault)
-                    else:
-                        out.append(frame)
-            else:
-                out = list(frames)
+            for frame in frames:
+                if not self._matches(fault, frame):
+                    out.append(frame)
+                elif fault.active(t):
+                    fault.held.append((t + fault.delay, frame))
+                    self._count(fault)
+                elif fault.held:
+                    fault.held.append((fault.held[-1][0], frame))   # a queue: nothing overtakes what it holds
+                else:
+                    out.append(frame)
             due = [frame for release, frame in fault.held if release <= t + 1e-9]
             fault.held = [(release, frame) for release, frame in fault.held if release > t + 1e-9]
             return out + due

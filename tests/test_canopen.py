@@ -16,6 +16,7 @@ import pytest
 from cranegw.config import Config, ConfigError, config_from_mapping, with_overrides
 from cranegw.gateway import GatewayState
 from cranegw.protocol.canopen import objects as co
+from cranegw.protocol.canopen.boot import SDO, BootFailure, NodeBoot, Step
 from cranegw.protocol.canopen.nodes import DriveScaling, NodeError, interpolation_period
 from cranegw.protocol.canopen.protocol import CanopenProtocol
 from cranegw.protocol.canopen.sdo import SdoFailure, SdoRequest
@@ -190,6 +191,34 @@ def test_a_silent_node_is_reset_again_then_awaited_without_a_fault_and_enable_sa
     reply = rig.request("enable")
     assert not reply["ok"] and "node 3 (swing sensor) is booting (not booted: no boot-up within 100 ms after 2 " \
         "NMT reset communication; waiting for its boot-up message)" in reply["error"], reply
+
+
+@pytest.mark.parametrize("delay_s", [0.11, 0.13, 0.15, 0.17, 0.19])
+def test_boot_ups_late_and_answered_twice_boot_every_node_though_a_reply_of_the_first_boot_comes_late(delay_s):
+    """Every node answers late (CI's loaded hub), so the reset goes out again; the second boot-up begins the
+    boot again while the first boot's read of 0x1000 is in flight, and its reply reaches the next request."""
+    cfg = with_overrides(CANOPEN, canopen={"boot_timeout_s": 0.1, "boot_retries": 1, "sdo_timeout_s": 0.5})
+    rig = Rig(cfg, faults=(("delay", {"delay": delay_s, "duration": 0.3}),))
+    rig.booted()
+    for node in (1, 2, 3):
+        assert rig.sent(co.NMT_ID).count(bytes((0x82, node))) == 2
+        assert [d for d in rig.sent(0x600 + node) if d[:4] == bytes((0x40, 0x00, 0x10, 0x00))][1:], node
+    assert rig.gw.fault is None and rig.request("enable")["ok"]
+
+
+def test_a_reply_for_another_object_is_no_answer_and_is_named_when_the_answer_never_comes():
+    node = CanopenProtocol(CANOPEN).specs[0]
+    read = SdoRequest(node.variable(co.MODES_OF_OPERATION))
+    assert read.answers(bytes([0x4F, 0x60, 0x60, 0, 1, 0, 0, 0]))
+    assert read.answers(bytes([0x80, 0x60, 0x60, 0]) + (0x06090030).to_bytes(4, "little"))
+    assert not read.answers(bytes([0x43, 0x00, 0x10, 0, 0x92, 0x01, 0x02, 0x00]))
+    boot = NodeBoot([Step(SDO, "mode", request=lambda: read)], sdo_timeout_s=0.1, wait_timeout_s=0.1)
+    assert boot.next_request(0.0) == (SDO, read.frame())
+    boot.answer(bytes([0x43, 0x00, 0x10, 0, 0x92, 0x01, 0x02, 0x00]), 0.01)
+    assert boot.waiting and boot.failure is None
+    with pytest.raises(BootFailure, match=r"no answer within 100 ms to read 0x6060:00 .* \(only a reply for "
+                                          r"0x1000:00, to an earlier request\)"):
+        boot.overdue(0.2)
 
 
 # ---- the CiA 402 state machine -------------------------------------------------------------------------

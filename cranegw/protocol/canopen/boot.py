@@ -12,9 +12,11 @@ A step is an NMT command (sent, done), a wait (for the boot-up message, for the 
 (`SdoRequest`); a step that fails, or is not answered in time, fails the boot with a message that names
 the node, the object and what was wrong. Two waits are not failures: a boot-up that does not come is asked
 for again (NMT reset communication, `retries` times), then awaited without a deadline (the node is missing,
-not refused: it is booted when its boot-up arrives); a read with `poll_s` (0x6061, which a drive may confirm
-late) is sent again until its check passes or `poll_s` has passed. Nothing here sends or waits: the protocol
-sends `frame()` from its tick and feeds the answers back.
+not refused: it is booted when its boot-up arrives). A reset sent again may be answered by two boot-ups, the
+second of which begins the boot again (the node has reset its communication objects): a reply that names
+another object than the request in flight answers a request of the boot before and is ignored. A read with
+`poll_s` (0x6061, which a drive may confirm late) is sent again until its check passes or `poll_s` has passed.
+Nothing here sends or waits: the protocol sends `frame()` from its tick and feeds the answers back.
 """
 
 from __future__ import annotations
@@ -65,6 +67,7 @@ class NodeBoot:
         self.failure: str | None = None
         self.missing: str | None = None            # no boot-up after every retry: why it waits without a deadline
         self._done: str | None = None              # what the current step did (an SDO transfer and its value)
+        self.stale: str | None = None              # a reply to an earlier request, ignored while this one waits
 
     @property
     def step(self) -> Step | None:
@@ -109,6 +112,9 @@ class NodeBoot:
         if self.sdo is None:
             return
         request, step = self.sdo, self.step
+        if len(data) >= 8 and not request.answers(data):
+            self.stale = f"0x{data[2] << 8 | data[1]:04X}:{data[3]:02X}"
+            return
         try:
             value = request.answer(data)
         except SdoFailure as exc:
@@ -155,7 +161,8 @@ class NodeBoot:
             self.missing = f"no boot-up within {limit * 1000:.0f} ms after {self.tries} NMT reset communication; " \
                            "waiting for its boot-up message"
             return self.missing
-        self._fail(f"no answer within {limit * 1000:.0f} ms to {what}")
+        stale = f" (only a reply for {self.stale}, to an earlier request)" if self.stale and self.sdo else ""
+        self._fail(f"no answer within {limit * 1000:.0f} ms to {what}{stale}")
         return None
 
     def _advance(self) -> None:
@@ -166,6 +173,7 @@ class NodeBoot:
         self.started_at = None
         self.polled_since = None
         self.missing = None
+        self.stale = None
 
     def _fail(self, why: str) -> None:
         self.failure = why

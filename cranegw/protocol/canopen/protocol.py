@@ -576,7 +576,8 @@ class CanopenProtocol(DriveProtocol):
 
     def _on_sdo(self, now: float, node: _Node, data: bytes) -> Received | None:
         drive = self.drives.get(node.spec.node_id)
-        if drive is not None and drive.error_sdo is not None and drive.error_sdo_at >= 0:
+        if drive is not None and drive.error_sdo is not None and drive.error_sdo_at >= 0 \
+                and drive.error_sdo.answers(data):
             request, drive.error_sdo = drive.error_sdo, None
             try:
                 drive.error_code = request.answer(data)

@@ -80,6 +80,11 @@ class SdoRequest:
         SDO_STRUCT.pack_into(request, 0, command, self.index, self.subindex)
         return bytes(request)
 
+    def answers(self, data: bytes) -> bool:
+        """The reply names this request's object (an abort too). One that names another answers an earlier
+        request on the channel, of a boot begun again, and is no answer to this one."""
+        return len(data) >= 4 and SDO_STRUCT.unpack_from(data)[1:] == (self.index, self.subindex)
+
     def answer(self, data: bytes) -> int | None:
         """The value read (None for a write) from the server's reply; raises `SdoFailure`."""
         if len(data) < 8:
