@@ -26,7 +26,7 @@ the paper's crane has m/M = 0.146, `config/industrial.yaml` 2.5. `model_range_pr
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from cranegw.config import Config, CraneConfig, axis_crane, axis_names, carriage_mass_kg, rope_range
 
@@ -221,7 +221,7 @@ def _diverged(t: float, out_of_range: str | None) -> ModelDiverged:
                          f"finite): {cause}")
 
 
-def _check_finite(t: float, state: tuple[float, ...], out_of_range: str | None) -> None:
+def _check_finite(t: float, state: Sequence[float], out_of_range: str | None) -> None:
     if not all(math.isfinite(value) for value in state):
         raise _diverged(t, out_of_range)
 
@@ -522,15 +522,15 @@ class CraneModel3D:
             return (s[4], s[5], s[6], s[7], *acc(s[4], s[5], s[2], s[6], s[3], s[7], fx, fy, (s[8], s[9], ra)),
                     s[9], ra)
 
-        state: tuple[float, ...] = (x, y, th, ph, vx, vy, om, pr, rl, rv)
+        state: list[float] = [x, y, th, ph, vx, vy, om, pr, rl, rv]
         try:
             for _ in range(n):
                 k1 = derivative(state)
                 k2 = derivative([v + 0.5 * h * d for v, d in zip(state, k1, strict=True)])
                 k3 = derivative([v + 0.5 * h * d for v, d in zip(state, k2, strict=True)])
                 k4 = derivative([v + h * d for v, d in zip(state, k3, strict=True)])
-                state = tuple(v + h / 6.0 * (a + 2.0 * b + 2.0 * c + d)
-                              for v, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True))
+                state = [v + h / 6.0 * (a + 2.0 * b + 2.0 * c + d)
+                         for v, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)]
         except (ValueError, OverflowError):      # the sine of an infinite angle: already diverged
             raise _diverged(self.t + duration, self.out_of_range) from None
         _check_finite(self.t + duration, state, self.out_of_range)

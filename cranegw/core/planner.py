@@ -297,7 +297,7 @@ class SunFangPlanner(_SwingEliminationPlanner):
             a0 = a1
         self.theta[0], self.theta_rate[0], self.integral[0] = th, om, z
 
-    def _derivative_3d(self, s: tuple[float, ...], reference: tuple[float, ...]) -> tuple[float, ...]:
+    def _derivative_3d(self, s: Sequence[float], reference: tuple[float, ...]) -> tuple[float, ...]:
         """d/dt of (θx, θ̇x, θy, θ̇y, ∫σx, ∫σy) under ẍc = ẍr + λx·σ̇x, ÿc = ÿr + λy·θ̇y."""
         th, om, ph, pr = s[0], s[1], s[2], s[3]
         sx, cx, sy, cy = math.sin(th), math.cos(th), math.sin(ph), math.cos(ph)
@@ -318,11 +318,10 @@ class SunFangPlanner(_SwingEliminationPlanner):
             am = ref.accelerations(ta + 0.5 * h)
             a1 = ref.accelerations(ta + h)
             k1 = f(s, a0)
-            k2 = f(tuple(v + 0.5 * h * d for v, d in zip(s, k1, strict=True)), am)
-            k3 = f(tuple(v + 0.5 * h * d for v, d in zip(s, k2, strict=True)), am)
-            k4 = f(tuple(v + h * d for v, d in zip(s, k3, strict=True)), a1)
-            s = tuple(v + h / 6.0 * (a + 2.0 * b + 2.0 * c + d)
-                      for v, a, b, c, d in zip(s, k1, k2, k3, k4, strict=True))
+            k2 = f([v + 0.5 * h * d for v, d in zip(s, k1, strict=True)], am)
+            k3 = f([v + 0.5 * h * d for v, d in zip(s, k2, strict=True)], am)
+            k4 = f([v + h * d for v, d in zip(s, k3, strict=True)], a1)
+            s = [v + h / 6.0 * (a + 2.0 * b + 2.0 * c + d) for v, a, b, c, d in zip(s, k1, k2, k3, k4, strict=True)]
             a0 = a1
         self.theta, self.theta_rate, self.integral = [s[0], s[2]], [s[1], s[3]], [s[4], s[5]]
 

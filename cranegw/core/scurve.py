@@ -173,13 +173,17 @@ class PositioningReference:
     def sample(self, t: float) -> tuple[tuple[float, float, float], ...]:
         """(xr, ẋr, ẍr) of each axis at time t (m, m/s, m/s²)."""
         if t >= self._end_time:
-            return tuple((x, 0.0, 0.0) for x in self.targets)
+            return tuple([(x, 0.0, 0.0) for x in self.targets])
         c, d = self._curve, self._length
         s = t - self._t1
         tau = self._phase0 + s
         decay = math.exp(-s / self._carry_tau)
         T = self._carry_tau
         x, v, a = c.position(tau, d), c.velocity(tau, d), c.acceleration(tau, d)
+        if len(self.targets) == 1:
+            # one axis, the same arithmetic without a generator's cost (sampled several times every tick)
+            (x0,), (c0,), (u,), (dv,) = self._start, self._carry_offset, self._direction, self._carry_velocity
+            return ((x0 + c0 + u * x + dv * T * (1.0 - decay), u * v + dv * decay, u * a - dv / T * decay),)
         return tuple((x0 + c0 + u * x + dv * T * (1.0 - decay), u * v + dv * decay, u * a - dv / T * decay)
                      for x0, c0, u, dv in zip(self._start, self._carry_offset, self._direction,
                                               self._carry_velocity, strict=True))
@@ -193,6 +197,8 @@ class PositioningReference:
         decay = math.exp(-s / self._carry_tau)
         a = c.acceleration(self._phase0 + s, self._length)
         T = self._carry_tau
+        if len(self.targets) == 1:
+            return (self._direction[0] * a - self._carry_velocity[0] / T * decay,)
         return tuple(u * a - dv / T * decay for u, dv in zip(self._direction, self._carry_velocity, strict=True))
 
     def stopping_positions(self, t: float) -> tuple[float, ...]:

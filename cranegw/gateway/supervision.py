@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from cranegw.config import TROLLEY, Config, axis_limits
+from cranegw.config import TROLLEY, Config, LimitsConfig, axis_limits
 from cranegw.protocol.base import HEARTBEAT, MASTER_SWITCH, POSITION, ROPE, SWING, InputSpec, Sample
 
 # a position step may exceed the top speed by this many encoder steps (quantisation, sampling jitter)
@@ -27,11 +27,12 @@ def late(age: float, deadline: float) -> bool:
 class Input:
     """The newest accepted sample of one input, with its receive time (s)."""
 
-    __slots__ = ("deadline", "fresh", "received_at", "spec", "values")
+    __slots__ = ("deadline", "fresh", "limits", "received_at", "spec", "values")
 
-    def __init__(self, spec: InputSpec, deadline: float):
+    def __init__(self, spec: InputSpec, deadline: float, limits: LimitsConfig | None = None):
         self.spec = spec
         self.deadline = deadline
+        self.limits = limits          # a position's: its own axis's limits (resolved once, checked every frame)
         self.values: dict[str, Any] = {}
         self.received_at: float | None = None
         self.fresh = False           # a new accepted sample since the last tick
@@ -52,7 +53,9 @@ class Input:
 
 def make_inputs(specs: tuple[InputSpec, ...], cfg: Config) -> dict[str, Input]:
     default = cfg.daemon.encoder_timeout_periods * cfg.daemon.period_s
-    return {spec.name: Input(spec, spec.timeout_s if spec.timeout_s is not None else default) for spec in specs}
+    return {spec.name: Input(spec, spec.timeout_s if spec.timeout_s is not None else default,
+                             axis_limits(cfg, spec.axis or TROLLEY) if spec.kind == POSITION else None)
+            for spec in specs}
 
 
 def implausible(cfg: Config, slot: Input, sample: Sample) -> str | None:
@@ -64,7 +67,7 @@ def implausible(cfg: Config, slot: Input, sample: Sample) -> str | None:
     kind = slot.spec.kind
     if kind == POSITION:
         axis = slot.spec.axis or TROLLEY
-        limits = axis_limits(cfg, axis)
+        limits = slot.limits
         x = sample.values["position_m"]
         if not limits.travel_min_m <= x <= limits.travel_max_m:
             return f"{axis} position {x:.4f} m outside the travel limits " \

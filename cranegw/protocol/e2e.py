@@ -35,13 +35,15 @@ class E2EStatus(enum.Enum):
     CRC_ERROR = "crc_error"
     NO_NEW_DATA = "no_new_data"
 
-    @property
-    def accepted(self) -> bool:
-        """The frame's values may be used."""
-        return self in _ACCEPTED
+    # a member is itself alone, so the identity hash will do: Enum's own hashes the name in Python, and the
+    # counts are looked up for every protected frame
+    __hash__ = object.__hash__
+
+    accepted: bool      # the frame's values may be used (set below, once per member: read for every frame)
 
 
-_ACCEPTED = frozenset((E2EStatus.INITIAL, E2EStatus.OK, E2EStatus.SOME_LOST))
+for _status in E2EStatus:
+    _status.accepted = _status in (E2EStatus.INITIAL, E2EStatus.OK, E2EStatus.SOME_LOST)
 
 
 class AliveCounter:

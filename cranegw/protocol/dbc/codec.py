@@ -38,7 +38,7 @@ from typing import Any
 from cranegw.config import Config, ConfigError, FramesConfig, axis_names
 from cranegw.protocol.base import CommandError
 from cranegw.protocol.crc import crc8
-from cranegw.protocol.dbc.layout import Field, Layout, build_layouts, format_number, pack, unpack
+from cranegw.protocol.dbc.layout import Field, Layout, Slot, build_layouts, format_number, pack, read
 from cranegw.protocol.dbc.roles import BOOL, FLOAT
 from cranegw.protocol.e2e import COUNTER_MODULUS
 
@@ -50,7 +50,7 @@ class FrameError(CommandError):
 Value = float | int | bool
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class DecodedFrame:
     """One received frame in crane quantities. `crc_ok` is False for a CRC mismatch or a wrong length
     (then `values` is empty and `counter` None); unprotected frames always have `crc_ok` True."""
@@ -77,6 +77,9 @@ class FrameCodec:
             raise ConfigError(problems)
         self.dbc_path = frames.dbc
         self._by_id = {lay.message.frame_id: lay for lay in self._layouts.values()}
+        # per identifier, what a received frame's decode needs, resolved once: the signals read (the
+        # quantities', then the counter's) with their slots, and each quantity's type
+        self._reads = {lay.message.frame_id: _reads(lay) for lay in self._layouts.values()}
 
     @property
     def roles(self) -> tuple[str, ...]:
@@ -208,14 +211,27 @@ class FrameCodec:
         if lay.crc_signal is not None:
             i = lay.crc_index
             crc_ok = crc8(data[i + 1:], crc8(data[:i], lay.crc_seed)) == data[i]
-        raw = (unpack(lay.packing, data) if lay.packing is not None
-               else message.decode(data, decode_choices=False, scaling=True))
+        signals, slots, quantities = self._reads[arbitration_id]
+        if lay.packing is not None:
+            raw = read(slots, data)
+        else:
+            decoded = message.decode(data, decode_choices=False, scaling=True)
+            raw = [decoded[name] for name in signals]
         values: dict[str, Value] = {}
-        for f in lay.fields:
-            v = raw[f.signal]
-            values[f.quantity] = float(v) if f.kind == FLOAT else (bool(v) if f.kind == BOOL else int(v))
-        counter = int(raw[lay.counter_signal]) if lay.counter_signal is not None else None
+        for (quantity, cast), v in zip(quantities, raw):  # noqa: B905 (raw ends with the counter's)
+            values[quantity] = cast(v)
+        counter = int(raw[-1]) if lay.counter_signal is not None else None
         return DecodedFrame(lay.role, values, counter, crc_ok)
+
+
+def _reads(lay: Layout) -> tuple[tuple[str, ...], tuple[Slot, ...], tuple[tuple[str, type], ...]]:
+    """(the signals a decode reads: the quantities' and last the counter's; their slots when the message is
+    packed by shifts; (quantity, its type) of each field)."""
+    signals = tuple(f.signal for f in lay.fields) + ((lay.counter_signal,) if lay.counter_signal is not None else ())
+    by_signal = {slot.signal: slot for slot in lay.packing.slots} if lay.packing is not None else {}
+    slots = tuple(by_signal[name] for name in signals) if by_signal else ()
+    casts = tuple((f.quantity, float if f.kind == FLOAT else bool if f.kind == BOOL else int) for f in lay.fields)
+    return signals, slots, casts
 
 
 def codec_for(cfg: Config) -> FrameCodec:

@@ -99,14 +99,20 @@ def pack(p: Packing, signals: Mapping[str, float]) -> bytes:
 
 def unpack(p: Packing, data: bytes | bytearray) -> dict[str, Any]:
     """Every signal's physical value of a payload of the message's length."""
+    return dict(zip((slot.signal for slot in p.slots), read(p.slots, data), strict=True))
+
+
+def read(slots: tuple[Slot, ...], data: bytes | bytearray) -> list[Any]:
+    """The physical values of these slots (some of a message's signals, in any order) in a payload of the
+    message's length."""
     little = int.from_bytes(data, "little")
     big = int.from_bytes(data, "big")
-    values = {}
-    for slot in p.slots:
+    values = []
+    for slot in slots:
         raw = ((big if slot.big_endian else little) >> slot.shift) & slot.mask
         if raw & slot.sign:
             raw -= slot.sign << 1
-        values[slot.signal] = slot.to_value(raw, False)
+        values.append(slot.to_value(raw, False))
     return values
 
 
