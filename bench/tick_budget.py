@@ -54,7 +54,7 @@ DEMOS = (
 )
 
 _RIG = """
-import json, sys, tempfile, time
+import gc, json, sys, tempfile, time
 import can
 from cranegw.config import Config, load_config, with_overrides
 from cranegw.io.bus import BusPort
@@ -84,6 +84,8 @@ with tempfile.TemporaryDirectory() as tmp:
     reply = rig.request("move", target)
     assert reply["ok"], reply
     canopen = rig_class == "CanopenRig"
+    gc.collect()
+    gc.freeze()    # as the daemon does once started: start-up garbage is never collected again
     cpu, own = [], []
     clock, wall = time.thread_time_ns, time.perf_counter_ns
     for _ in range(periods):

@@ -9,6 +9,7 @@ from pathlib import Path
 import cantools
 import pytest
 
+import cranegw.protocol.dbc.codec as codec_module
 from cranegw.config import DEFAULT_DBC, load_config
 from cranegw.protocol.dbc.codec import FrameCodec
 from cranegw.protocol.dbc.layout import pack, packing, signal_range, unpack
@@ -77,7 +78,7 @@ def test_every_role_encodes_and_decodes_as_through_cantools_with_counter_and_crc
     slow = FrameCodec.__new__(FrameCodec)
     slow.__dict__.update(codec.__dict__)
     slow._layouts = {role: dataclasses.replace(lay, packing=None) for role, lay in codec._layouts.items()}
-    slow._by_id = {lay.message.frame_id: lay for lay in slow._layouts.values()}
+    slow._by_id = {lay.message.frame_id: codec_module._reader(lay) for lay in slow._layouts.values()}
     rng = random.Random(str(codec.roles))
     for role in codec.roles:
         for _ in range(300):

@@ -120,8 +120,9 @@ class BusPort:
         """Move frames a polled (virtual) bus holds into `rx`; the other kinds fill `rx` by themselves."""
         if not self._polled or self.error is not None:
             return
+        waiting = self.bus.queue.qsize   # an empty `recv` costs an exception inside python-can: not asked for
         try:
-            while (msg := self.bus.recv(0.0)) is not None:
+            while waiting() and (msg := self.bus.recv(0.0)) is not None:
                 self.rx.append((self.clock(), msg))
         except Exception as exc:  # any recv failure must reach the tick as a FAULT
             self.error = exc

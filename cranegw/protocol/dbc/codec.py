@@ -32,8 +32,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 from cranegw.config import Config, ConfigError, FramesConfig, axis_names
 from cranegw.protocol.base import CommandError
@@ -50,8 +49,7 @@ class FrameError(CommandError):
 Value = float | int | bool
 
 
-@dataclass(frozen=True, slots=True)
-class DecodedFrame:
+class DecodedFrame(NamedTuple):
     """One received frame in crane quantities. `crc_ok` is False for a CRC mismatch or a wrong length
     (then `values` is empty and `counter` None); unprotected frames always have `crc_ok` True."""
 
@@ -59,6 +57,18 @@ class DecodedFrame:
     values: dict[str, Value]
     counter: int | None
     crc_ok: bool
+
+
+class _Reader(NamedTuple):
+    """What the decode of one identifier's frames needs, resolved once from its layout."""
+
+    layout: Layout
+    length: int                     # bytes
+    crc_index: int | None           # None: unprotected
+    signals: tuple[str, ...]        # the quantities' signals, then the counter's
+    slots: tuple[Slot, ...]         # theirs, when the message is packed by shifts (else cantools decodes)
+    quantities: tuple[tuple[str, type], ...]    # (quantity, its type) of each field
+    counted: bool                   # the last signal is the counter
 
 
 class FrameCodec:
@@ -76,10 +86,7 @@ class FrameCodec:
         if problems:
             raise ConfigError(problems)
         self.dbc_path = frames.dbc
-        self._by_id = {lay.message.frame_id: lay for lay in self._layouts.values()}
-        # per identifier, what a received frame's decode needs, resolved once: the signals read (the
-        # quantities', then the counter's) with their slots, and each quantity's type
-        self._reads = {lay.message.frame_id: _reads(lay) for lay in self._layouts.values()}
+        self._by_id = {lay.message.frame_id: _reader(lay) for lay in self._layouts.values()}
 
     @property
     def roles(self) -> tuple[str, ...]:
@@ -201,37 +208,36 @@ class FrameCodec:
     def decode(self, arbitration_id: int, data: bytes | bytearray, is_extended_id: bool = False
                ) -> DecodedFrame | None:
         """The frame in quantities; None for an identifier no role uses (or an extended one)."""
-        lay = self._by_id.get(arbitration_id)
-        if lay is None or is_extended_id:
+        reader = self._by_id.get(arbitration_id)
+        if reader is None or is_extended_id:
             return None
-        message = lay.message
-        if len(data) != message.length:
+        lay = reader.layout
+        if len(data) != reader.length:
             return DecodedFrame(lay.role, {}, None, False)
         crc_ok = True
-        if lay.crc_signal is not None:
-            i = lay.crc_index
+        i = reader.crc_index
+        if i is not None:
             crc_ok = crc8(data[i + 1:], crc8(data[:i], lay.crc_seed)) == data[i]
-        signals, slots, quantities = self._reads[arbitration_id]
-        if lay.packing is not None:
-            raw = read(slots, data)
+        if reader.slots:
+            raw = read(reader.slots, data)
         else:
-            decoded = message.decode(data, decode_choices=False, scaling=True)
-            raw = [decoded[name] for name in signals]
+            decoded = lay.message.decode(data, decode_choices=False, scaling=True)
+            raw = [decoded[name] for name in reader.signals]
         values: dict[str, Value] = {}
-        for (quantity, cast), v in zip(quantities, raw):  # noqa: B905 (raw ends with the counter's)
+        for (quantity, cast), v in zip(reader.quantities, raw):  # noqa: B905 (raw ends with the counter's)
             values[quantity] = cast(v)
-        counter = int(raw[-1]) if lay.counter_signal is not None else None
-        return DecodedFrame(lay.role, values, counter, crc_ok)
+        return DecodedFrame(lay.role, values, int(raw[-1]) if reader.counted else None, crc_ok)
 
 
-def _reads(lay: Layout) -> tuple[tuple[str, ...], tuple[Slot, ...], tuple[tuple[str, type], ...]]:
-    """(the signals a decode reads: the quantities' and last the counter's; their slots when the message is
-    packed by shifts; (quantity, its type) of each field)."""
+def _reader(lay: Layout) -> _Reader:
     signals = tuple(f.signal for f in lay.fields) + ((lay.counter_signal,) if lay.counter_signal is not None else ())
-    by_signal = {slot.signal: slot for slot in lay.packing.slots} if lay.packing is not None else {}
-    slots = tuple(by_signal[name] for name in signals) if by_signal else ()
+    slots = ()
+    if lay.packing is not None:
+        by_signal = {slot.signal: slot for slot in lay.packing.slots}
+        slots = tuple(by_signal[name] for name in signals)
     casts = tuple((f.quantity, float if f.kind == FLOAT else bool if f.kind == BOOL else int) for f in lay.fields)
-    return signals, slots, casts
+    return _Reader(lay, lay.message.length, lay.crc_index if lay.crc_signal is not None else None, signals, slots,
+                   casts, lay.counter_signal is not None)
 
 
 def codec_for(cfg: Config) -> FrameCodec:
