@@ -6,11 +6,12 @@ with an earlier commit in one run.
 
 Each figure is measured through what both versions share, the two alternating round by round so that both
 see the same machine (shared: CPU time is disturbed less by the neighbours than wall time):
-- compute: per period of the frame-by-frame rig (`devtools.harness.CoreRig`, `CanopenRig`), the CPU time
-  of this thread (`time.thread_time_ns`, so not the log writer's thread) for what the daemon does per tick:
-  every received frame to `Gateway.on_frame` and its log hook, the tick, every command frame sent on a
-  python-can `virtual` bus (`BusPort.send`) and its log hook, the tick record handed to the log
-  (`DaemonLog`, thread writer) and the events drained. Over a move and its settling (`--periods` ticks);
+- compute: per period of the frame-by-frame rig (`devtools.harness.CoreRig`, `CanopenRig`: the gateway and
+  the simulated drive), the CPU time of this thread (`time.thread_time_ns`, so not the log writer's thread)
+  for what `GatewayDaemon._drain` and `._tick` do per tick, over a python-can `virtual` bus: the period's
+  frames polled off the bus, each to `Gateway.on_frame` and the log's frame hook, the tick, every command
+  frame sent (`BusPort.send`) and handed to the log, the tick record handed to the log (`DaemonLog`, thread
+  writer) and the events drained. Over a move and its settling (`--periods` ticks);
   p50 and p99 of the ticks, the gateway's own part (`on_frame` + `tick`) beside it. Goal: one axis DBC
   p50 ≤ 50 µs, p99 ≤ 200 µs; CANopen, two axes and the hoist beside it.
 - lockstep: crane seconds per wall second of `cranegw demo --json` (15 s, with its MCAP log). Goal: one-axis
@@ -87,29 +88,39 @@ with tempfile.TemporaryDirectory() as tmp:
     gc.collect()
     gc.freeze()    # as the daemon does once started: start-up garbage is never collected again
     cpu, own = [], []
-    clock, wall = time.thread_time_ns, time.perf_counter_ns
+    clock = time.thread_time_ns
     for _ in range(periods):
         now = rig.t
         if canopen:
             for fault in faults.node_faults(drive.t):
                 drive.apply(fault)
-        received = list(faults.transform(drive.t, drive.output_frames(drive.t)))
+        for frame in faults.transform(drive.t, drive.output_frames(drive.t)):
+            peer.send(can.Message(arbitration_id=frame.arbitration_id, data=frame.data, is_extended_id=False,
+                                  is_error_frame=frame.is_error_frame))
         c0 = clock()
         g = 0
-        for frame in received:
+        # what GatewayDaemon._drain and ._tick do
+        port.poll()
+        while port.rx:
+            received_at, msg = port.rx.popleft()
             g0 = clock()
-            status = gw.on_frame(now, frame.arbitration_id, frame.data, False, frame.is_error_frame)
+            status = gw.on_frame(now, msg.arbitration_id, bytes(msg.data), msg.is_extended_id, msg.is_error_frame,
+                                 msg.is_remote_frame)
             g += clock() - g0
-            rig._frame_hooks(now, frame.arbitration_id, frame.data, "rx" if status is None else f"rx:{status}",
-                             frame.is_error_frame)
+            for hook in rig.on_frame:
+                hook(now, msg, "rx" if status is None else f"rx:{status}")
         g0 = clock()
         out, record = gw.tick(now)
         g += clock() - g0
         for index, frame in enumerate(out):
+            handed_to_bus = time.time()
             port.send(frame.arbitration_id, frame.data)
             if index == 0:
                 gw.on_sent()
-            rig._frame_hooks(now, frame.arbitration_id, frame.data, "tx")
+            msg = can.Message(timestamp=handed_to_bus, arbitration_id=frame.arbitration_id, data=frame.data,
+                              is_extended_id=frame.is_extended_id, is_rx=False)
+            for hook in rig.on_frame:
+                hook(now, msg, "tx")
         deadline_ns = round(now * 1e9)
         record.update(deadline_ns=deadline_ns, wake_ns=deadline_ns, lateness_s=0.0, compute_s=0.0)
         for hook in rig.on_tick:
@@ -117,16 +128,17 @@ with tempfile.TemporaryDirectory() as tmp:
         rig._flush_events()
         cpu.append(clock() - c0)
         own.append(g)
-        while peer.recv(0.0) is not None:
-            pass
+        received = []
+        while (msg := peer.recv(0.0)) is not None:
+            received.append(msg)
         stepped = not canopen
-        for frame in out:
+        for msg in received:
             if canopen:
-                if frame.arbitration_id in drive.command_ids and not faults.accepts_commands(drive.t):
+                if msg.arbitration_id in drive.command_ids and not faults.accepts_commands(drive.t):
                     continue
-                stepped |= drive.on_frame(drive.t, frame.arbitration_id, frame.data)
+                stepped |= drive.on_frame(drive.t, msg.arbitration_id, bytes(msg.data))
             elif faults.accepts_commands(drive.t):
-                drive.on_frame(drive.t, frame.arbitration_id, frame.data)
+                drive.on_frame(drive.t, msg.arbitration_id, bytes(msg.data))
         if stepped:
             if canopen:
                 drive.watchdog(drive.t)

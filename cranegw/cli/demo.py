@@ -24,12 +24,13 @@ from cranegw.control.commands import MoveRefused, move_target
 from cranegw.core.metrics import MoveMetrics, PlanarMetrics, ReleaseMetrics, SettleRule, release_metrics
 from cranegw.daemon.daemon import GatewayDaemon
 from cranegw.gateway import GatewayState
+from cranegw.io.bus import LocalBus
 from cranegw.log.daemonlog import DaemonLog
 from sim_drive.shell import DriveShell
 
 
 def _virtual(channel: str) -> can.BusABC:
-    return can.Bus(interface="virtual", channel=channel, receive_own_messages=False)
+    return LocalBus(channel)
 
 
 class LocalCrane:

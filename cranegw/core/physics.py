@@ -276,18 +276,24 @@ class CraneModel:
         x, v, th, om = self.trolley_position, self.trolley_velocity, self.swing_angle, self.swing_rate
         rl, rv = self.rope_length, self.rope_rate
         acc, racc = self.accelerations, self._rope_acceleration
+        hoisting = self.hoist is not None      # without a hoist the rope's acceleration is 0.0: not asked for
+        r1 = r2 = r3 = r4 = 0.0
         try:
             for _ in range(n):
-                r1 = racc(rl, rv)
+                if hoisting:
+                    r1 = racc(rl, rv)
                 a1, b1 = acc(v, th, om, force, rl, rv, r1)
                 l2, w2 = rl + 0.5 * h * rv, rv + 0.5 * h * r1
-                r2 = racc(l2, w2)
+                if hoisting:
+                    r2 = racc(l2, w2)
                 a2, b2 = acc(v + 0.5 * h * a1, th + 0.5 * h * om, om + 0.5 * h * b1, force, l2, w2, r2)
                 l3, w3 = rl + 0.5 * h * w2, rv + 0.5 * h * r2
-                r3 = racc(l3, w3)
+                if hoisting:
+                    r3 = racc(l3, w3)
                 a3, b3 = acc(v + 0.5 * h * a2, th + 0.5 * h * (om + 0.5 * h * b1), om + 0.5 * h * b2, force, l3, w3, r3)
                 l4, w4 = rl + h * w3, rv + h * r3
-                r4 = racc(l4, w4)
+                if hoisting:
+                    r4 = racc(l4, w4)
                 a4, b4 = acc(v + h * a3, th + h * (om + 0.5 * h * b2), om + h * b3, force, l4, w4, r4)
                 x += h / 6.0 * (v + 2.0 * (v + 0.5 * h * a1) + 2.0 * (v + 0.5 * h * a2) + (v + h * a3))
                 th += h / 6.0 * (om + 2.0 * (om + 0.5 * h * b1) + 2.0 * (om + 0.5 * h * b2) + (om + h * b3))

@@ -13,12 +13,15 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import queue
 import socket
 import threading
+import time
 from collections import deque
 
 import can
 from can.interfaces.virtual import VirtualBus
+from can.interfaces.virtual import channels_lock as virtual_channels_lock
 
 from cranegw.config import BusConfig
 from cranegw.io.clock import Clock, MonotonicClock
@@ -66,16 +69,68 @@ def no_delay(bus: can.BusABC) -> None:
 class OwnFrame(can.Message):
     """A frame this process builds and sends. A `virtual` bus hands each receiver a deep copy of every frame
     it sends, which `copy.deepcopy`'s general machinery makes a tenth of a lockstep tick's cost; a frame's
-    only mutable part is its data, so the copy here is a plain `can.Message` with the data copied."""
+    only mutable part is its data, so the copy here is a plain `can.Message` with the data copied (its
+    fields set as they are, without the constructor's checks of arguments that came from one)."""
 
     __slots__ = ()
 
     def __deepcopy__(self, memo: dict | None) -> can.Message:
-        return can.Message(timestamp=self.timestamp, arbitration_id=self.arbitration_id,
-                           is_extended_id=self.is_extended_id, is_remote_frame=self.is_remote_frame,
-                           is_error_frame=self.is_error_frame, channel=self.channel, dlc=self.dlc,
-                           data=bytearray(self.data), is_fd=self.is_fd, is_rx=self.is_rx,
-                           bitrate_switch=self.bitrate_switch, error_state_indicator=self.error_state_indicator)
+        copy = _new_message(can.Message)
+        copy.timestamp = self.timestamp
+        copy.arbitration_id = self.arbitration_id
+        copy.is_extended_id = self.is_extended_id
+        copy.is_remote_frame = self.is_remote_frame
+        copy.is_error_frame = self.is_error_frame
+        copy.channel = self.channel
+        copy.dlc = self.dlc
+        copy.data = bytearray(self.data)
+        copy.is_fd = self.is_fd
+        copy.is_rx = self.is_rx
+        copy.bitrate_switch = self.bitrate_switch
+        copy.error_state_indicator = self.error_state_indicator
+        return copy
+
+
+_new_message = can.Message.__new__
+
+
+class _Mailbox(queue.Queue):
+    """A `virtual` bus's receive queue without the locks of `queue.Queue`: a deque's append and popleft are
+    atomic, which is all a sender (any thread) and a polling receiver need. A blocking `get` polls."""
+
+    def put(self, item: can.Message, block: bool = True, timeout: float | None = None) -> None:
+        self.queue.append(item)
+
+    def get(self, block: bool = True, timeout: float | None = None) -> can.Message:
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            try:
+                return self.queue.popleft()
+            except IndexError:
+                if not block or (deadline is not None and time.monotonic() >= deadline):
+                    raise queue.Empty from None
+            time.sleep(MAILBOX_POLL_S)
+
+    def qsize(self) -> int:
+        return len(self.queue)
+
+    def empty(self) -> bool:
+        return not self.queue
+
+
+MAILBOX_POLL_S = 0.0005   # a blocking receive on a `LocalBus` looks again this often (BusPort never blocks)
+
+
+class LocalBus(VirtualBus):
+    """A python-can `virtual` bus for peers in one process that poll it (`BusPort`): the same channels, frames
+    and copies as `virtual` (a `virtual` bus on the same channel talks to it), with a lock-free receive queue
+    (`_Mailbox`): a lockstep demo's frames then cost a copy and a deque's append and popleft."""
+
+    def __init__(self, channel: str, receive_own_messages: bool = False):
+        super().__init__(channel=channel, receive_own_messages=receive_own_messages)
+        with virtual_channels_lock:
+            index = self.channel.index(self.queue)
+            self.queue = self.channel[index] = _Mailbox()
 
 
 class BusError(RuntimeError):
