@@ -106,10 +106,15 @@ def read(slots: tuple[Slot, ...], data: bytes | bytearray) -> list[Any]:
     """The physical values of these slots (some of a message's signals, in any order) in a payload of the
     message's length."""
     little = int.from_bytes(data, "little")
-    big = int.from_bytes(data, "big")
+    big = None              # read as big-endian only for a Motorola signal
     values = []
     for slot in slots:
-        raw = ((big if slot.big_endian else little) >> slot.shift) & slot.mask
+        if slot.big_endian:
+            if big is None:
+                big = int.from_bytes(data, "big")
+            raw = (big >> slot.shift) & slot.mask
+        else:
+            raw = (little >> slot.shift) & slot.mask
         if raw & slot.sign:
             raw -= slot.sign << 1
         values.append(slot.to_value(raw, False))
