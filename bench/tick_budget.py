@@ -13,7 +13,9 @@ see the same machine (shared: CPU time is disturbed less by the neighbours than 
   frame sent (`BusPort.send`) and handed to the log, the tick record handed to the log (`DaemonLog`, thread
   writer) and the events drained. Over a move and its settling (`--periods` ticks);
   p50 and p99 of the ticks, the gateway's own part (`on_frame` + `tick`) beside it. Goal: one axis DBC
-  p50 ≤ 50 µs, p99 ≤ 200 µs; CANopen, two axes and the hoist beside it.
+  p50 ≤ 50 µs, p99 ≤ 200 µs; CANopen, two axes and the hoist beside it. Beside it, the gateway core alone:
+  the rig's run recorded (every `on_frame`, `tick` and request) and fed to a fresh `Gateway` again in a
+  tight loop, µs of CPU per tick (the least of 5 passes): the steadiest figure on a shared machine.
 - lockstep: crane seconds per wall second of `cranegw demo --json` (15 s, with its MCAP log). Goal: one-axis
   DBC ≥ 30×, CANopen ≥ 20×, two axes with the hoist ≥ 15×.
 A figure that misses its goal by more than 20 % prints MISSED, within 20 % "near", else met.
@@ -153,6 +155,61 @@ print(json.dumps({"cpu_us": [v / 1e3 for v in cpu], "own_us": [v / 1e3 for v in 
 """
 
 
+_CORE = """
+import gc, json, sys, time
+from cranegw.config import Config, load_config, with_overrides
+from cranegw.gateway import Gateway
+import devtools.harness as harness
+
+rig_class, config, target, passes = json.loads(sys.argv[1])
+if config is None:
+    cfg = Config()
+else:
+    path, _, hoist = config.partition("+")
+    cfg = load_config(path)
+    if hoist:
+        cfg = with_overrides(cfg, hoist={"drive": "velocity"})
+rig = getattr(harness, rig_class)(cfg)
+gw = rig.gw
+calls = []
+for name in ("on_frame", "tick", "request"):
+    def recorded(*args, _name=name, _f=getattr(gw, name)):
+        calls.append((_name, args))
+        return _f(*args)
+    setattr(gw, name, recorded)
+rig.run_until(lambda: gw.ready() and not gw.protocol.not_ready(), 10.0)
+rig.request("enable")
+rig.run_until(lambda: gw.state.value == "HOLDING", 5.0)
+rig.request("move", target)
+rig.run(12.0)
+ticks = sum(1 for name, _ in calls if name == "tick")
+gc.collect()
+gc.freeze()
+spent = []
+for _ in range(passes):
+    fresh = Gateway(rig.cfg)
+    methods = {name: getattr(fresh, name) for name in ("on_frame", "tick", "request")}
+    t0 = time.process_time()
+    for name, args in calls:
+        methods[name](*args)
+    spent.append((time.process_time() - t0) / ticks * 1e6)
+    assert fresh.state.value == gw.state.value, (fresh.state, gw.state)
+print(json.dumps({"us": min(spent), "ticks": ticks}))
+"""
+
+
+def core_us(tree: Path, rig: tuple, passes: int = 5) -> float:
+    """µs of CPU per tick of the gateway core alone (`on_frame` + `tick`), fed a recorded run again: the least
+    of `passes` passes."""
+    _, rig_class, config, target = rig
+    spec = json.dumps([rig_class, config, target, passes])
+    out = subprocess.run([str(tree / ".venv/bin/python"), "-c", _CORE, spec], cwd=tree, capture_output=True, text=True,
+                         env={"PYTHONPATH": str(tree), "PATH": "/usr/bin:/bin"})
+    if out.returncode != 0:
+        raise RuntimeError(f"{tree}: the core replay failed: {out.stderr.strip()[-2000:]}")
+    return json.loads(out.stdout)["us"]
+
+
 def _quantile(values: list[float], q: float) -> float:
     ordered = sorted(values)
     return ordered[min(len(ordered) - 1, round(q * (len(ordered) - 1)))]
@@ -210,11 +267,13 @@ def main(argv: list[str] | None = None) -> int:
             revs = {name: _rev(tree) for name, tree in trees.items()}
             cpu: dict[str, dict[str, list[dict[str, float]]]] = {n: {r[0]: [] for r in RIGS} for n in trees}
             speed: dict[str, dict[str, list[float]]] = {n: {d[0]: [] for d in DEMOS} for n in trees}
+            alone: dict[str, dict[str, list[float]]] = {n: {r[0]: [] for r in RIGS} for n in trees}
             for _ in range(args.rounds):
                 for name, tree in trees.items():
                     if args.only != "lockstep":
                         for rig in RIGS:
                             cpu[name][rig[0]].append(compute(tree, rig, args.periods))
+                            alone[name][rig[0]].append(core_us(tree, rig))
                     if args.only != "compute":
                         for demo in DEMOS:
                             speed[name][demo[0]].append(demo_speed(tree, demo[1], work))
@@ -244,6 +303,15 @@ def main(argv: list[str] | None = None) -> int:
                   f"{med['head']['p99']:.1f} ({med['head']['own_p99']:.1f}) | "
                   f"{med['head']['p50'] / med['base']['p50']:.2f} / {med['head']['p99'] / med['base']['p99']:.2f} | "
                   f"{goal} | {spread} |")
+        print("\nThe gateway core alone (`on_frame` + `tick`), fed a recorded run of 12 s again (µs of CPU per tick, "
+              "the least of 5 passes): the same work without the bus, the log and the drive's cache traffic\n")
+        print(f"| crane | {b} | {h} | ratio | rounds {b} / {h} |")
+        print("|---|---|---|---|---|")
+        for rig in RIGS:
+            row = rig[0]
+            med = {n: statistics.median(alone[n][row]) for n in trees}
+            spread = " / ".join(", ".join(f"{v:.1f}" for v in alone[n][row]) for n in trees)
+            print(f"| {row} | {med['base']:.1f} | {med['head']:.1f} | {med['head'] / med['base']:.2f} | {spread} |")
         print()
     if args.only != "compute":
         print(f"Lockstep `cranegw demo --json` with its log, {DEMO_S:g} s of crane time (× real time, wall)\n")
