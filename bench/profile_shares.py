@@ -3,10 +3,11 @@
     .venv/bin/py-spy record -r 1000 -f raw -o demo.txt -- .venv/bin/cranegw demo --json --duration 30 --log-dir L
     .venv/bin/python -m bench.profile_shares demo.txt [--root BaseEventLoop.run_forever] [NAME ...]
 
-py-spy (from PyPI) samples the running program without slowing its calls (cProfile's cost per call falls
-hardest on the many small ones and inflates them); its `raw` output is one line per distinct stack,
-`frame;frame;… count`, each frame `function (file:line)`. A NAME is a function as py-spy names it
-(`Gateway.tick`, `CraneModel.advance`); without NAMEs the functions with the largest shares are listed.
+py-spy (from PyPI: `.venv/bin/pip install py-spy`; not a dependency of the project) samples the running
+program without slowing its calls (cProfile's cost per call falls hardest on the many small ones and inflates
+them); its `raw` output is one line per distinct stack, `frame;frame;… count`, each frame `function
+(file:line)`. A NAME is a function as py-spy names it (`Gateway.tick`, `CraneModel.advance`); without NAMEs
+the rows of the lockstep demo's loop (`DEMO_ROWS`) are listed.
 """
 
 from __future__ import annotations
