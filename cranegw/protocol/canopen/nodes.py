@@ -17,6 +17,7 @@ read the same keys on both protocols; another axis's carry its name as a prefix 
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
 from dataclasses import dataclass, field
@@ -120,8 +121,21 @@ class Pdo:
 
     def position(self, index: int, subindex: int | None = None) -> int:
         """Where the object `index` (its `subindex`, when given) is among the PDO's values."""
-        return next(k for k, entry in enumerate(self.entries) if entry.variable.index == index
-                    and (subindex is None or entry.variable.subindex == subindex))
+        try:
+            return self._positions[index, subindex]
+        except KeyError:
+            raise KeyError(f"{self.name} maps no object 0x{index:04X}"
+                           + ("" if subindex is None else f":{subindex:02X}")) from None
+
+    @functools.cached_property
+    def _positions(self) -> dict[tuple[int, int | None], int]:
+        """(index, subindex) and (index, None) → the first of the PDO's values that is that object: every
+        received PDO is read by it."""
+        where: dict[tuple[int, int | None], int] = {}
+        for k, entry in enumerate(self.entries):
+            where.setdefault((entry.variable.index, entry.variable.subindex), k)
+            where.setdefault((entry.variable.index, None), k)
+        return where
 
     @property
     def comm_index(self) -> int:
