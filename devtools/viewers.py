@@ -9,7 +9,8 @@
   annotations, and the validation keywords our messages meet exactly (not `multipleOf`, which rounded
   binary floats break, nor anything a strict validator such as Ajv would not know).
 - `channel_schemas` and `violations`: every message of a log validated by python-jsonschema against the
-  schema its file carries.
+  schema its file carries (the frames of a protobuf block, as the reader gives them back, against
+  `frames_schema`); `protobuf_channels`: the channels a file carries in protobuf.
 - `node_check`: `devtools/js/check-log.mjs` on a file: `@mcap/core`'s indexed reader reads its messages
   and Ajv (strict) validates them; npm installs what it needs into `devtools/js/node_modules`.
 """
@@ -21,6 +22,7 @@ import os
 import shutil
 import subprocess
 from collections import Counter
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +30,7 @@ import jsonschema
 from mcap.records import Channel, Schema
 
 from cranegw.log.encoding import decode_message
+from cranegw.log.frameblock import frames_schema
 from cranegw.log.reader import _records, log_files, read_raw_messages
 
 JS_DIR = Path(__file__).resolve().parent / "js"
@@ -82,18 +85,29 @@ def _property_problems(prop: dict[str, Any], where: str) -> list[str]:
     return problems
 
 
-def channel_schemas(path: str | os.PathLike) -> dict[str, dict[str, Any]]:
-    """Topic → the JSON schema its channel has in this file (as a viewer sees it)."""
+def _channels(path: str | os.PathLike) -> Iterator[tuple[Channel, Schema]]:
     schemas: dict[int, Schema] = {}
-    out: dict[str, dict[str, Any]] = {}
     for record in _records(Path(path)):
         if isinstance(record, Schema):
             schemas[record.id] = record
         elif isinstance(record, Channel):
-            schema = schemas[record.schema_id]
-            assert schema.encoding == "jsonschema" and record.message_encoding == "json", record.topic
-            out[record.topic] = json.loads(schema.data)
+            yield record, schemas[record.schema_id]
+
+
+def channel_schemas(path: str | os.PathLike) -> dict[str, dict[str, Any]]:
+    """Topic → the JSON schema its channel has in this file (as a viewer sees it), of its JSON channels."""
+    out: dict[str, dict[str, Any]] = {}
+    for channel, schema in _channels(path):
+        if channel.message_encoding == "json":
+            assert schema.encoding == "jsonschema", channel.topic
+            out[channel.topic] = json.loads(schema.data)
     return out
+
+
+def protobuf_channels(path: str | os.PathLike) -> dict[str, Schema]:
+    """Topic → the schema record (message name, FileDescriptorSet) of each protobuf channel of this file."""
+    return {channel.topic: schema for channel, schema in _channels(path)
+            if channel.message_encoding == "protobuf" and schema.encoding == "protobuf"}
 
 
 def violations(paths_or_dir: Any) -> tuple[Counter, Counter, list[str]]:
@@ -103,6 +117,8 @@ def violations(paths_or_dir: Any) -> tuple[Counter, Counter, list[str]]:
         for topic, schema in channel_schemas(path).items():
             jsonschema.Draft202012Validator.check_schema(schema)
             validators.setdefault(topic, jsonschema.Draft202012Validator(schema))
+        for topic in protobuf_channels(path):     # a block of frames: the frames-channel messages it holds
+            validators.setdefault(topic, jsonschema.Draft202012Validator(frames_schema(decoded=True)))
     seen: Counter = Counter()
     failed: Counter = Counter()
     examples: list[str] = []

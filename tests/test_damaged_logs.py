@@ -25,6 +25,7 @@ from cranegw.cli.exitcodes import ExitCode
 from cranegw.cli.main import main as cli_main
 from cranegw.config import Config
 from cranegw.log.daemonlog import TICK_TOPIC
+from cranegw.log.frameblock import block_class, block_messages
 from cranegw.log.mcapfile import McapFile
 from cranegw.log.reader import log_files
 
@@ -63,24 +64,42 @@ class Layout:
         return target
 
 
-def rewrite(source: Path, target: Path, keep=lambda message: True, every: int = CHUNK_MESSAGES) -> Path:
-    """`source`'s metadata, channels and the messages `keep` takes, by our writer, a chunk every `every` messages
+def rewrite(source: Path, target: Path, keep=lambda log_time_ns: True, every: int = CHUNK_MESSAGES) -> Path:
+    """`source`'s metadata, channels and the messages whose log time `keep` takes, by our writer, a chunk every `every` messages
     (the daemon closes chunks by the wall clock: a loaded machine makes fewer)."""
     with open(source, "rb") as stream:
         reader = make_reader(stream)
         summary = reader.get_summary()
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         messages = [(channel.topic, message) for _, channel, message in reader.iter_messages(log_time_order=False)]
-    schemas = {s.id: json.loads(s.data) for s in summary.schemas.values()}
+    schemas = summary.schemas
     with open(target, "wb") as out:
         mcap = McapFile(out)
         mcap.start("cranegw/test")
         for name, data in metadata.items():
             mcap.add_metadata(name, data)
-        ids = {c.topic: mcap.add_channel(c.topic, schemas[c.schema_id]) for c in summary.channels.values()}
-        for topic, message in sorted(((t, m) for t, m in messages if keep(m)), key=lambda tm: tm[1].sequence):
-            mcap.add_message(ids[topic], message.log_time, message.data, message.publish_time, message.sequence)
-            if message.sequence % every == 0:
+        ids, blocks = {}, {}
+        for c in summary.channels.values():
+            schema = schemas[c.schema_id]
+            if c.message_encoding == "protobuf":     # the frames: blocked anew, chunk by chunk of the copy
+                ids[c.topic], blocks[c.topic] = mcap.add_block_channel(c.topic, schema.data), block_class(schema.data)
+            else:
+                ids[c.topic] = mcap.add_channel(c.topic, json.loads(schema.data))
+        logged = []       # (sequence, topic, log time, publish time, JSON bytes or a block's message)
+        for topic, message in messages:
+            if topic in blocks:
+                logged += [(sequence, topic, log_time, publish, item) for sequence, log_time, publish, item
+                           in block_messages(blocks[topic], message.data)]
+            else:
+                logged.append((message.sequence, topic, message.log_time, message.publish_time, message.data))
+        for sequence, topic, log_time, publish, item in sorted(logged, key=lambda m: m[0]):
+            if not keep(log_time):
+                continue
+            if topic in blocks:
+                mcap.add_to_block(ids[topic], log_time, item, publish, sequence)
+            else:
+                mcap.add_message(ids[topic], log_time, item, publish, sequence)
+            if sequence % every == 0:
                 mcap.flush_chunk()
         mcap.finish()
     return target
@@ -212,7 +231,7 @@ def _split(layout: Layout, out_dir: Path) -> list[Path]:
     out_dir.mkdir()
     split_ns = layout.chunks[len(layout.chunks) // 2][2]
     return [rewrite(layout.path, out_dir / f"cranegw-20261220T000000Z-{number:04d}.mcap", keep)
-            for number, keep in enumerate((lambda m: m.log_time < split_ns, lambda m: m.log_time >= split_ns), 1)]
+            for number, keep in enumerate((lambda t: t < split_ns, lambda t: t >= split_ns), 1)]
 
 
 def test_a_rotated_set_names_the_damaged_file(layout, tmp_path, capsys):

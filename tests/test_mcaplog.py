@@ -22,8 +22,6 @@ from mcap.reader import make_reader
 
 from cranegw.log import rotation
 from cranegw.log.canframes import (
-    FRAME_SCHEMA,
-    FRAMES_SCHEMA,
     FRAMES_TOPIC,
     McapCanReader,
     McapCanWriter,
@@ -37,6 +35,7 @@ from cranegw.log.canframes import (
 )
 from cranegw.log.encoding import encode_message, rounding_plan
 from cranegw.log.files import RotatingMcapWriter
+from cranegw.log.frameblock import FRAME_SCHEMA, FRAMES_SCHEMA, block_class, block_messages
 from cranegw.log.mcapfile import MCAP_MAGIC, McapFile
 from cranegw.log.metadata import config_from_metadata, run_metadata
 from cranegw.log.reader import log_files, read_messages, read_metadata
@@ -183,13 +182,16 @@ def test_round_trip_through_the_background_logger(tmp_path):
     assert [frame_payload(f)[0] for f in logged] == [k & 0xFF for k in range(300)]
     assert got[2] == ("/events", T0 + 7, {"kind": "target_change"})  # after both messages at T0
     assert read_metadata(path)["cranegw.version"] == meta["cranegw.version"]
-    # the mcap library itself reads the finished file: summary, statistics, JSON-schema channels
+    # the mcap library itself reads the finished file: summary, statistics, JSON-schema channels, and the
+    # frames of the one chunk as one protobuf block
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
-        assert summary.statistics.message_count == 601
-        assert {s.encoding for s in summary.schemas.values()} == {"jsonschema"}
-        assert {c.message_encoding for c in summary.channels.values()} == {"json"}
+        assert summary.statistics.message_count == 300 + 1 + 1
+        assert {(c.topic, c.message_encoding, summary.schemas[c.schema_id].encoding)
+                for c in summary.channels.values()} == {
+            ("/tick", "json", "jsonschema"), ("/events", "json", "jsonschema"), (DROPS_TOPIC, "json", "jsonschema"),
+            (FRAMES_TOPIC, "protobuf", "protobuf")}
         assert sum(1 for _ in reader.iter_messages(topics=["/tick"])) == 300
 
 
@@ -217,7 +219,12 @@ def test_files_are_read_the_same_by_the_mcap_library(tmp_path, indexed):
     with open(writer.path, "rb") as f:
         reader = make_reader(f)
         assert (len(reader.get_summary().chunk_indexes) == 5) is indexed
-        theirs = [(c.topic, m.log_time, json.dumps(json.loads(m.data))) for _, c, m in reader.iter_messages()]
+        theirs = [(c.topic, m.log_time, json.dumps(json.loads(m.data))) for _, c, m in reader.iter_messages()
+                  if c.message_encoding == "json"]
+        # the frames, one block per chunk, decoded from the descriptor the file carries
+        theirs += [(c.topic, log_time, json.dumps(message)) for s, c, m in reader.iter_messages()
+                   if c.message_encoding == "protobuf" for _, log_time, _, message in block_messages(
+                       block_class(s.data), m.data)]
     assert sorted(ours) == sorted(theirs) and len(ours) == 100
 
 

@@ -20,11 +20,21 @@ from cranegw.cli.main import main as cli_main
 from cranegw.config import Config, load_config, with_overrides
 from cranegw.gateway import GatewayState
 from cranegw.log.canframes import FRAMES_TOPIC
-from cranegw.log.daemonlog import EVENT_TOPIC, FOXGLOVE_LOG_SCHEMA, LOG_TOPIC, TICK_TOPIC, DaemonLog, channels
+from cranegw.log.daemonlog import (
+    EVENT_DATA,
+    EVENT_DATA_UNTYPED,
+    EVENT_TOPIC,
+    FOXGLOVE_LOG_SCHEMA,
+    LOG_TOPIC,
+    TICK_TOPIC,
+    DaemonLog,
+    channels,
+)
+from cranegw.log.frameblock import BLOCK_NAME
 from cranegw.log.reader import log_files, read_messages, read_raw_messages
 from cranegw.log.sinks import DROPS_SCHEMA, DROPS_TOPIC
 from devtools.harness import CoreRig
-from devtools.viewers import channel_schemas, node_check, schema_problems, violations
+from devtools.viewers import channel_schemas, node_check, protobuf_channels, schema_problems, violations
 
 ROOT = Path(__file__).resolve().parents[1]
 TWO_AXIS = load_config(ROOT / "config/two-axis.yaml")
@@ -122,7 +132,9 @@ def test_every_channel_schema_follows_the_viewers_rules(crane, demo_dir, two_axi
         assert schema_problems(schema) == [], topic
     [path] = log_files(log_dir)
     in_file = channel_schemas(path)
-    assert set(in_file) == {*channels(cfg), DROPS_TOPIC}
+    # the frames go in protobuf blocks (their JSON schema is what the live view sends and the reader gives back)
+    assert set(in_file) == {*channels(cfg), DROPS_TOPIC} - {FRAMES_TOPIC}
+    assert {topic: schema.name for topic, schema in protobuf_channels(path).items()} == {FRAMES_TOPIC: BLOCK_NAME}
     for topic, schema in in_file.items():
         assert schema_problems(schema) == [], topic
     assert in_file[LOG_TOPIC] == FOXGLOVE_LOG_SCHEMA and FOXGLOVE_LOG_SCHEMA["title"] == "foxglove.Log"
@@ -136,6 +148,10 @@ def test_every_message_validates_against_its_schema(which, demo_dir, two_axis_di
     seen, failed, examples = violations(log_dir)
     assert failed == Counter() and examples == []
     assert seen[TICK_TOPIC] > 500 and seen[EVENT_TOPIC] == seen[LOG_TOPIC] > 3
+    # every key of an event's data is declared (with its type, which the validation above checked), for the
+    # viewers' path completion, but for the three whose type depends on the kind
+    keys = {key for _, _, m in read_messages(log_dir, topics=[EVENT_TOPIC]) for key in m["data"]}
+    assert keys - set(EVENT_DATA) <= set(EVENT_DATA_UNTYPED) and len(keys & set(EVENT_DATA)) >= 3
     if which == "hoisting demo":
         ticks = [m for _, _, m in read_messages(log_dir, topics=[TICK_TOPIC])]
         assert all({"rope_length_m", "planned_rope_length_m", "hoist_setpoint"} <= set(m) for m in ticks)
@@ -176,9 +192,15 @@ def test_the_mcap_core_indexed_reader_reads_every_message_of_a_demo_log(which, d
     [path] = log_files({"demo": demo_dir, "hoisting demo": hoist_dir}[which])
     ours = Counter(topic for topic, _, _ in read_raw_messages(path))
     report = node_check(path)
+    frames = report["topics"].pop(FRAMES_TOPIC)
+    # one block of frames per chunk, decoded by protobufjs from the file's descriptor: every message in it
+    assert frames["messages"] == ours.pop(FRAMES_TOPIC) and frames["read"] == report["chunks"]
+    assert frames["frames"] == sum(len(m["frames"]) for _, _, m in read_messages(path, topics=[FRAMES_TOPIC]))
+    # the declared types a viewer plots with: an identifier (a COB-ID such as 0x80000182) uint32, times int64
+    assert frames["fields"]["id"] == "uint32" and frames["fields"]["stamp_step_ns"] == "sint64"
     assert {topic: counts["read"] for topic, counts in report["topics"].items()} == dict(ours)
-    assert all(counts["invalid"] == 0 for counts in report["topics"].values()), report["errors"]
-    assert report["statistics"]["messageCount"] == sum(ours.values()) and report["outOfOrder"] == 0
+    assert all(counts["invalid"] == 0 for counts in [frames, *report["topics"].values()]), report["errors"]
+    assert report["statistics"]["messageCount"] == sum(ours.values()) + frames["read"] and report["outOfOrder"] == 0
     assert report["chunks"] == report["statistics"]["chunkCount"] > 1
 
 
@@ -229,6 +251,8 @@ def test_a_file_cut_by_kill_9_is_read_and_recovered_for_the_viewers(tmp_path):
     assert cli_main(["replay", str(log_dir), "--recover", str(out_dir)]) == 0
     [copy] = log_files(out_dir)
     report = node_check(copy)                            # … which the copy has: every readable message
-    assert {t: c["read"] for t, c in report["topics"].items()} == dict(Counter(t for t, _, _ in readable))
+    counts = Counter(t for t, _, _ in readable)
+    assert report["topics"].pop(FRAMES_TOPIC)["messages"] == counts.pop(FRAMES_TOPIC)
+    assert {t: c["read"] for t, c in report["topics"].items()} == dict(counts)
     assert list(read_raw_messages(copy)) == readable
     assert cli_main(["replay", str(out_dir), "--rerun"]) == 0

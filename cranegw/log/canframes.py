@@ -2,8 +2,8 @@
 
 Every frame the gateway received or sent is on `FRAMES_TOPIC`: the fields of ROS can_msgs/Frame plus the
 direction seen from the gateway and the gateway's clock. Frames logged one after another go in one
-message (`FRAMES_SCHEMA`: one tick's frames, as a rule), because an indexed MCAP file pays 16 uncompressed
-bytes of message index per message: a message per frame made the hour's log half again as large.
+message (`FRAMES_SCHEMA`: one tick's frames, as a rule); the daemon's log stores a chunk's messages as one
+protobuf block (`cranegw.log.frameblock`), which the readers give back message by message.
 `can.LogReader("x.mcap")`, `can.Logger("x.mcap")` and
 `python -m can.player x.mcap` work on these frames through the `can.io.message_reader` /
 `can.io.message_writer` entry points (see pyproject.toml); `export_candump` writes can-utils' format.
@@ -21,6 +21,7 @@ import can
 from can.io.generic import MessageReader, SizedMessageWriter
 
 from cranegw.log.encoding import encode_message
+from cranegw.log.frameblock import FRAMES_SCHEMA
 from cranegw.log.integrity import LogHealth
 from cranegw.log.mcapfile import CHUNK_BYTES, McapFile
 from cranegw.log.metadata import software_versions
@@ -32,78 +33,6 @@ CAN_ERR_FLAG = 0x20000000
 # how far out of bus-time order the frames of a log may be (a frame that arrived while a tick computed is
 # logged with the next tick's): the candump export puts them back in order within this window
 EXPORT_REORDER_NS = 1_000_000_000
-
-FRAME_SCHEMA: dict[str, Any] = {
-    "title": "cranegw.CanFrame",
-    "description": "A raw CAN frame, field for field ROS can_msgs/Frame, plus the direction seen from the gateway "
-                   "and the gateway's clock",
-    "type": "object",
-    "properties": {
-        "header": {
-            "type": "object",
-            "properties": {
-                "stamp": {
-                    "type": "object",
-                    "description": "bus timestamp (µs resolution): when the frame came off the bus (rx) or was "
-                                   "handed to it (tx); crane time in lockstep",
-                    "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
-                },
-                "frame_id": {"type": "string", "description": "CAN interface (bus.channel), the same both ways"},
-            },
-        },
-        "id": {"type": "integer", "minimum": 0, "description": "arbitration id (11 or 29 bit)"},
-        "is_rtr": {"type": "boolean"},
-        "is_extended": {"type": "boolean"},
-        "is_error": {"type": "boolean"},
-        "dlc": {"type": "integer", "minimum": 0, "maximum": 8},
-        "data": {"type": "string", "contentEncoding": "base64",
-                 "description": "payload bytes (uint8[8]), zero-padded to 8, base64"},
-        "direction": {"type": "string", "enum": ["rx", "tx"]},
-        "offset_ns": {"type": "integer", "description": "gateway clock when received (rx) or sent (tx), less the "
-                                                       "message's publish time (that of its first frame), ns"},
-    },
-}
-
-# a frame in the drive protocol's own words (`DriveProtocol.describe`): the frames of a protocol that gives one
-# carry it as `decoded` (`frames_schema(decoded=True)`)
-DECODED_SCHEMA: dict[str, Any] = {
-    "type": "object",
-    "description": "the frame in the drive protocol's own words (CANopen: its service, node and objects)",
-    "properties": {
-        "service": {"type": "string", "description": "NMT, SYNC, TPDO1 … RPDO4, EMCY, heartbeat, SDO request, "
-                                                     "SDO response"},
-        "node": {"type": "integer", "description": "node ID (NMT: the node addressed, 0 all)"},
-        "objects": {"type": "array", "description": "a PDO's mapped objects in order",
-                    "items": {"type": "object", "properties": {
-                        "object": {"type": "string", "description": "index:subindex, hex"},
-                        "name": {"type": "string"}, "value": {"type": "integer"}}}},
-        "command": {"type": "string", "description": "NMT command; SDO command specifier"},
-        "state": {"type": "string", "description": "heartbeat: the node's NMT state"},
-        "object": {"type": "string", "description": "SDO: the object, index:subindex, hex"},
-        "data": {"type": "integer", "description": "SDO: an expedited transfer's value"},
-        "abort_code": {"type": "integer", "description": "SDO abort code"},
-        "error_code": {"type": "integer", "description": "EMCY error code"},
-        "error_register": {"type": "integer", "description": "EMCY: the error register 0x1001"},
-        "text": {"type": "string", "description": "the meaning of an error or abort code"},
-    },
-}
-
-FRAMES_SCHEMA: dict[str, Any] = {
-    "title": "cranegw.CanFrames",
-    "description": "CAN frames received and sent one after another, with nothing else logged between them "
-                   "(one tick's, as a rule), in the order the gateway saw them",
-    "type": "object",
-    "properties": {"frames": {"type": "array", "items": FRAME_SCHEMA}},
-}
-
-
-def frames_schema(decoded: bool) -> dict[str, Any]:
-    """The frames channel's schema; `decoded`: its frames carry the protocol's reading (`DECODED_SCHEMA`)."""
-    if not decoded:
-        return FRAMES_SCHEMA
-    frame = {**FRAME_SCHEMA, "properties": {**FRAME_SCHEMA["properties"], "decoded": DECODED_SCHEMA}}
-    return {**FRAMES_SCHEMA, "properties": {"frames": {"type": "array", "items": frame}}}
-
 
 def frame_message(msg: can.Message, direction: str, offset_ns: int = 0, frame_id: str | None = None,
                   stamp_s: float | None = None) -> dict:

@@ -23,7 +23,8 @@ import can
 from cranegw.config import Config, axis_names
 from cranegw.gateway.events import EVENT_KINDS, Event, event_level
 from cranegw.gateway.record import tick_decimals, tick_schema
-from cranegw.log.canframes import FRAMES_TOPIC, frame_message, frames_schema
+from cranegw.log.canframes import FRAMES_TOPIC, frame_message
+from cranegw.log.frameblock import frames_schema
 from cranegw.log.metadata import run_metadata
 from cranegw.log.sinks import LogSink, ProcessLogSink, ThreadLogSink
 from cranegw.protocol import describes_frames, frame_describer
@@ -32,6 +33,46 @@ TICK_TOPIC = "/cranegw/tick"
 EVENT_TOPIC = "/cranegw/event"
 LOG_TOPIC = "/cranegw/log"
 
+# the keys of an event's `data` (each kind has a few), for the viewers' path completion: key → (type, meaning).
+# `old`, `new` and `target` are not declared, as their type depends on the kind (a state's name, a target in m,
+# a list of rope lengths, a command's argument): a schema property has one type.
+EVENT_DATA: dict[str, tuple[str, str]] = {
+    "accepted": ("boolean", "command: accepted (or refused)"),
+    "axis": ("string", "target: the axis (trolley, bridge, hoist)"),
+    "boot": ("string", "protocol: a CANopen boot's step or wait"),
+    "bytes": ("integer", "audit: bytes of replies a peer left unread"),
+    "cause": ("string", "log: why logging stopped (disk_full, file_removed, writer_died, …)"),
+    "cleared": ("string", "fault, sensor, mode: what a reset or a return cleared"),
+    "client": ("integer", "audit: the live-view client"),
+    "command": ("string", "command: the operator command"),
+    "count": ("integer", "audit: how many times since the last report"),
+    "duration_s": ("number", "log: how long logging was stopped, s"),
+    "error_code": ("integer", "protocol: the drive's error code (0x603F)"),
+    "failure": ("string", "bus: receive or send"),
+    "file": ("string", "log: the file being written"),
+    "frame_index": ("integer", "bus: the tick's frame that could not be sent"),
+    "gid": ("integer", "audit: the peer's group id"),
+    "heartbeat_lost": ("boolean", "protocol: a node's heartbeat lost (or back)"),
+    "lost": ("integer", "log: messages lost"),
+    "mode": ("string", "mode: the operational mode a lapse concerns"),
+    "node": ("integer", "protocol: the CANopen node ID"),
+    "override": ("boolean", "mode: the operator's deflection ended an automatic move"),
+    "peer": ("string", "audit: the metrics scraper"),
+    "pid": ("integer", "audit: the peer's process id"),
+    "reaction": ("string", "sensor: the configured swing-loss reaction"),
+    "reason": ("string", "fault, sensor, mode, sway, bus, audit, log: why"),
+    "request": ("string", "audit: the refused request (its first 200 bytes)"),
+    "reset_time_s": ("number", "sensor: when the control law restarted, s"),
+    "resumed_in": ("string", "log: the file logging resumed in"),
+    "server": ("string", "audit: the server that refused (liveview, metrics)"),
+    "source": ("string", "mode: where the manual command came from (the socket, the master switch)"),
+    "speed_fraction": ("number", "mode: the bypass's fraction of the rated speed"),
+    "speed_limit_m_s": ("number", "sensor, mode: the speed limit in force, m/s"),
+    "swing_source": ("string", "sensor: measured or model"),
+    "uid": ("integer", "audit: the peer's user id"),
+    "warning": ("boolean", "protocol: a drive's warning bit set (or cleared)"),
+    "writing": ("boolean", "log: logging is being written"),
+}
 EVENT_SCHEMA: dict[str, Any] = {
     "title": "cranegw.Event",
     "description": "state transitions, faults, target changes, operator commands (accepted or refused)",
@@ -40,10 +81,13 @@ EVENT_SCHEMA: dict[str, Any] = {
         "time_s": {"type": "number", "description": "daemon clock, s"},
         "kind": {"type": "string", "enum": list(EVENT_KINDS)},
         "message": {"type": "string"},
-        "data": {"type": "object", "description": "the event's details (keys depend on the kind)",
-                 "properties": {}},
+        "data": {"type": "object", "description": "the event's details (keys depend on the kind; also old, new "
+                                                  "and target, whose type depends on it)",
+                 "properties": {key: {"type": kind, "description": doc} for key, (kind, doc) in EVENT_DATA.items()}},
     },
 }
+# the keys of `data` left undeclared (see EVENT_DATA)
+EVENT_DATA_UNTYPED = ("old", "new", "target")
 
 # Foxglove's well-known log message (the schema name and field names are what its Log panel reads)
 FOXGLOVE_LEVELS = {"UNKNOWN": 0, "DEBUG": 1, "INFO": 2, "WARNING": 3, "ERROR": 4, "FATAL": 5}

@@ -15,6 +15,7 @@ from typing import IO, Any
 
 from cranegw.log import outage, rotation
 from cranegw.log.encoding import encode_message, rounding_plan
+from cranegw.log.frameblock import FRAMES_SCHEMA, descriptor_set
 from cranegw.log.mcapfile import CHUNK_BYTES, DEFAULT_ZSTD_LEVEL, McapFile
 from cranegw.log.metadata import software_versions
 
@@ -52,6 +53,7 @@ class RotatingMcapWriter:
         self._file: McapFile | None = None
         self._stream: IO[bytes] | None = None
         self._channel_ids: dict[str, int] = {}
+        self._blocked: set[str] = set()          # the topics written in blocks
         self._opened_ns = 0
         self._sequence = 0
         self._previous_name = previous_file
@@ -85,8 +87,15 @@ class RotatingMcapWriter:
             "previous_file": previous})
         for name, data in self._metadata.items():
             self._file.add_metadata(name, data)
-        self._channel_ids = {topic: self._file.add_channel(topic, schema) for topic, schema in self._schemas.items()}
+        self._channel_ids = {topic: self._add_channel(topic, schema) for topic, schema in self._schemas.items()}
         self._enforce_cap()
+
+    def _add_channel(self, topic: str, schema: dict) -> int:
+        # the frames channel (with or without the protocol's reading) goes in blocks, every other as JSON
+        if schema.get("title") == FRAMES_SCHEMA["title"]:
+            self._blocked.add(topic)
+            return self._file.add_block_channel(topic, descriptor_set())
+        return self._file.add_channel(topic, schema)
 
     def _enforce_cap(self) -> None:
         files = [(p.name, p.stat().st_size) for p in self._our_files()]
@@ -103,17 +112,20 @@ class RotatingMcapWriter:
         """A channel registered after the start (it is registered in every later file too)."""
         self._schemas[topic] = schema
         self._plans[topic] = rounding_plan(decimals or {}, schema, f"{topic}: ")
-        self._channel_ids[topic] = self._file.add_channel(topic, schema)
+        self._channel_ids[topic] = self._add_channel(topic, schema)
 
     def write(self, topic: str, log_time_ns: int, message: dict, publish_time_ns: int | None = None,
               sequence: int = 0) -> None:
         """Serialise one message into the current chunk (KeyError for an unregistered topic); a chunk that
         reaches `CHUNK_BYTES` is closed at once, so a producer faster than real time (lockstep) cannot grow
         it with its speed."""
-        data = encode_message(self._plans[topic], message)
-        group = message.get("id", 0)
-        self._file.add_message(self._channel_ids[topic], log_time_ns, data, publish_time_ns, sequence,
-                               group if isinstance(group, int) else 0)
+        if topic in self._blocked:
+            self._file.add_to_block(self._channel_ids[topic], log_time_ns, message, publish_time_ns, sequence)
+        else:
+            data = encode_message(self._plans[topic], message)
+            group = message.get("id", 0)
+            self._file.add_message(self._channel_ids[topic], log_time_ns, data, publish_time_ns, sequence,
+                                   group if isinstance(group, int) else 0)
         self.unwritten += 1
         self.messages_in_file += 1
         if self._file.pending_bytes >= CHUNK_BYTES:

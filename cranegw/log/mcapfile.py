@@ -1,7 +1,9 @@
 """One MCAP file, written in mcap.Writer's start/add/finish manner, with our own chunking.
 
-Channels are JSON-schema / JSON. A chunk holds the messages added since the last `flush_chunk`, grouped
-by channel (and by a group key such as the CAN id) rather than in time order, which compresses better.
+Channels are JSON-schema / JSON, but for a block channel (`add_block_channel`: the CAN frames), whose messages
+are gathered while a chunk fills and go into it as one protobuf message (`cranegw.log.frameblock`). A chunk
+holds the messages added since the last `flush_chunk`, grouped by channel (and by a group key such as the CAN
+id) rather than in time order, which compresses better.
 
 Indexed (the default): every chunk is followed at once by its message indexes (per channel: log time and
 offset of each message), and the summary holds a chunk index per chunk and the statistics, so that an
@@ -41,6 +43,8 @@ from mcap.records import (
     Statistics,
     SummaryOffset,
 )
+
+from cranegw.log.frameblock import BLOCK_NAME, FrameBlock
 
 # zstd 19 makes the files ~20 % smaller than 9 but costs the writer ~10× the CPU (bench/logging.py:
 # 14 % of a core at 200 ticks/s against 1 %), which the daemon's CPU budget cannot spare
@@ -93,6 +97,7 @@ class McapFile:
         self._pending_index: dict[tuple[int, int], array] = {}
         self._pending_bytes = self._chunk_messages = 0
         self._chunk_start = self._chunk_end = 0
+        self._blocks: dict[int, FrameBlock] = {}  # channel id → the block being filled
         self._offset = 0
         self._data_crc = 0                 # of every byte before the data end, for `DataEnd`
         self._schemas: list[Schema] = []
@@ -139,10 +144,22 @@ class McapFile:
 
     def add_channel(self, topic: str, schema: dict) -> int:
         """Register a JSON-schema channel (written before any later chunk); returns its channel id."""
+        return self.add_channel_record(topic, schema.get("title", topic), "jsonschema", json.dumps(schema).encode(),
+                                       "json")
+
+    def add_block_channel(self, topic: str, descriptor_set: bytes) -> int:
+        """Register a channel whose messages `add_to_block` gathers into one block per chunk."""
+        channel_id = self.add_channel_record(topic, BLOCK_NAME, "protobuf", descriptor_set, "protobuf")
+        self._blocks[channel_id] = FrameBlock(descriptor_set)
+        return channel_id
+
+    def add_channel_record(self, topic: str, schema_name: str, schema_encoding: str, schema_data: bytes,
+                           message_encoding: str) -> int:
+        """Register a channel with its schema as given; returns its channel id."""
         self.flush_chunk()
-        schema_record = Schema(id=len(self._schemas) + 1, name=schema.get("title", topic),
-                               encoding="jsonschema", data=json.dumps(schema).encode())
-        channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding="json",
+        schema_record = Schema(id=len(self._schemas) + 1, name=schema_name, encoding=schema_encoding,
+                               data=schema_data)
+        channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=message_encoding,
                           schema_id=schema_record.id, metadata={})
         self._schemas.append(schema_record)
         self._channels.append(channel)
@@ -176,8 +193,28 @@ class McapFile:
         self._chunk_messages += 1
         self._counts[channel_id] += 1
 
+    def add_to_block(self, channel_id: int, log_time_ns: int, message: dict, publish_time_ns: int | None = None,
+                     sequence: int = 0) -> None:
+        """Add a message of a block channel to its block, which goes into the next chunk."""
+        block = self._blocks[channel_id]
+        before = block.pending_bytes
+        block.add(log_time_ns, publish_time_ns, sequence, message)
+        self._pending_bytes += block.pending_bytes - before
+
+    def widen_chunk(self, start_ns: int, end_ns: int) -> None:
+        """The pending chunk's messages (a block's) reach from `start_ns` to `end_ns` of log time."""
+        self._chunk_start = min(self._chunk_start, start_ns)
+        self._chunk_end = max(self._chunk_end, end_ns)
+
     def flush_chunk(self) -> None:
         """Compress and write the pending messages as one chunk (grouped by channel, then `group`)."""
+        for channel_id, block in self._blocks.items():
+            if block.count:
+                start, end, publish, sequence = (block.first_log_ns, block.last_log_ns, block.first_publish_ns,
+                                                 block.first_sequence)
+                self._pending_bytes -= block.pending_bytes
+                self.add_message(channel_id, start, block.take(), publish, sequence)
+                self.widen_chunk(start, end)
         if not self._chunk_messages:
             return
         message_index: dict[int, list[tuple[int, int]]] = collections.defaultdict(list)

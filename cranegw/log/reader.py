@@ -1,9 +1,11 @@
 """Reading the daemon's logs: a rotated set (or a directory) as one run, every intact chunk of a damaged file.
 
 `read_messages` yields in log-time order; `read_in_sequence` in the order the daemon logged (its
-sequence numbers), which is what a rerun needs. A damaged chunk is skipped and reading goes on at the next
-intact one (`cranegw.log.integrity`); what was lost goes into a `LogHealth` the caller passes. A file cut
-short by SIGKILL loses its last, unfinished chunk.
+sequence numbers), which is what a rerun needs. The reader dispatches on each channel's encoding: a JSON
+channel's messages are yielded as they are; a block of frames (`cranegw.log.frameblock`, protobuf) as the
+JSON messages it holds, each with its own log time, publish time and sequence number. A damaged chunk is
+skipped and reading goes on at the next intact one (`cranegw.log.integrity`); what was lost goes into a
+`LogHealth` the caller passes. A file cut short by SIGKILL loses its last, unfinished chunk.
 """
 
 from __future__ import annotations
@@ -16,13 +18,15 @@ from io import BytesIO
 from pathlib import Path
 from typing import Any
 
+import orjson
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Metadata
+from mcap.records import Channel, Chunk, Metadata, Schema
 from mcap.records import Message as McapMessage
 
 from cranegw.log import rotation
 from cranegw.log.encoding import decode_message
+from cranegw.log.frameblock import BLOCK_NAME, block_class, block_frame_count, block_messages
 from cranegw.log.integrity import LogFile, LogHealth, chunk_records
 from cranegw.log.mcapfile import MSG_FIELDS, MSG_FIXED, RECORD_HEADER
 
@@ -48,6 +52,33 @@ def _records(path: Path, health: LogHealth | None = None) -> Iterator[Any]:
         yield record
 
 
+class Channels:
+    """The channels of one file as read so far: channel id → topic, and the block class of a block channel."""
+
+    def __init__(self) -> None:
+        self.schemas: dict[int, Schema] = {}
+        self.topics: dict[int, str] = {}
+        self.blocks: dict[int, Any] = {}
+
+    def add(self, record: Channel | Schema) -> None:
+        if isinstance(record, Schema):
+            self.schemas[record.id] = record
+            return
+        schema = self.schemas.get(record.schema_id)
+        if record.message_encoding == "json":
+            pass
+        elif record.message_encoding == "protobuf" and schema is not None and schema.name == BLOCK_NAME:
+            self.blocks[record.id] = block_class(schema.data)
+        else:
+            raise ValueError(f"channel {record.topic}: {record.message_encoding} messages of schema "
+                             f"{schema.name if schema else record.schema_id!r} are not a cranegw log's")
+        self.topics[record.id] = record.topic
+
+
+def _parse_in_chunk(opcode: int, data: bytes) -> Channel | Schema:
+    return (Channel if opcode == Opcode.CHANNEL else Schema).read(ReadDataStream(BytesIO(data)))
+
+
 def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | None, end_ns: int | None,
                    counts: dict[str, int] | None = None, count_marker: bytes | None = None,
                    health: LogHealth | None = None) -> Iterator[tuple[int, int, str, bytes]]:
@@ -62,16 +93,31 @@ def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | No
     counting = frozenset(counts or ())
     lo = -1 if start_ns is None else start_ns
     hi = 1 << 64 if end_ns is None else end_ns
+    whole = start_ns is None and end_ns is None
     pending: list[tuple[int, int, str, bytes]] = []
     order = 0
+    known = Channels()
 
-    def channel(record: Channel) -> None:
-        if topics is None or record.topic in topics:
+    def channel(record: Channel | Schema) -> None:
+        known.add(record)
+        if isinstance(record, Channel) and (topics is None or record.topic in topics):
             wanted[record.id] = record.topic
+
+    def block(cls: Any, topic: str, data: bytes) -> None:
+        nonlocal order
+        if topic in counting:
+            counts[topic] += block_frame_count(cls, data) if whole else sum(
+                len(message["frames"]) for _, log_time, _, message in block_messages(cls, data)
+                if lo <= log_time < hi)
+            return
+        for _, log_time, _, message in block_messages(cls, data):
+            if lo <= log_time < hi:
+                heapq.heappush(pending, (log_time, order, topic, orjson.dumps(message)))
+                order += 1
 
     log = LogFile(path, health)
     for offset, record in log.records():
-        if isinstance(record, Channel):
+        if isinstance(record, (Channel, Schema)):
             channel(record)
         elif isinstance(record, Chunk):
             while pending and pending[0][0] < record.message_start_time:
@@ -93,17 +139,25 @@ def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | No
                 if opcode == Opcode.MESSAGE:
                     channel_id, _seq, log_time, _pub = MSG_FIELDS.unpack_from(body, begin)
                     topic = wanted.get(channel_id)
-                    if topic is None or not lo <= log_time < hi:
+                    if topic is None:
+                        continue
+                    if channel_id in known.blocks:
+                        block(known.blocks[channel_id], topic, body[begin + MSG_FIXED:end])
+                        continue
+                    if not lo <= log_time < hi:
                         continue
                     if topic in counting:
                         counts[topic] += body.count(count_marker, begin + MSG_FIXED, end) if count_marker else 1
                         continue
                     heapq.heappush(pending, (log_time, order, topic, body[begin + MSG_FIXED:end]))
                     order += 1
-                elif opcode == Opcode.CHANNEL:
-                    channel(Channel.read(ReadDataStream(BytesIO(body[begin:end]))))
+                elif opcode in (Opcode.CHANNEL, Opcode.SCHEMA):
+                    channel(_parse_in_chunk(opcode, body[begin:end]))
         elif isinstance(record, McapMessage):
             topic = wanted.get(record.channel_id)
+            if topic is not None and record.channel_id in known.blocks:
+                block(known.blocks[record.channel_id], topic, record.data)
+                continue
             if topic is None or not lo <= record.log_time < hi:
                 continue
             if topic in counting:
@@ -120,6 +174,7 @@ def read_raw_messages(paths_or_dir: PathsOrDir, topics: Iterable[str] | None = N
                       counts: dict[str, int] | None = None, count_marker: bytes | None = None,
                       health: LogHealth | None = None) -> Iterator[tuple[str, int, bytes]]:
     """(topic, log_time_ns, JSON bytes) of a rotated set as one run, in log-time order; [start_ns, end_ns).
+    A block of frames yields the messages it holds, each at its own log time.
 
     Messages of the topics that are keys of `counts` are only counted into it (nothing decoded nor
     ordered: counting the frames of an hour costs a fraction of yielding them): each adds the number of
@@ -185,11 +240,12 @@ def read_in_sequence(paths_or_dir: PathsOrDir, topics: Iterable[str] | None = No
     wanted = frozenset(topics) if topics is not None else None
     last = 0
     for path in log_files(paths_or_dir):
-        channels: dict[int, str] = {}
+        known = Channels()
+        channels = known.topics
         log = LogFile(path, health)
         for offset, record in log.records():
-            if isinstance(record, Channel):
-                channels[record.id] = record.topic
+            if isinstance(record, (Channel, Schema)):
+                known.add(record)
                 continue
             if not isinstance(record, Chunk):
                 continue
@@ -201,11 +257,15 @@ def read_in_sequence(paths_or_dir: PathsOrDir, topics: Iterable[str] | None = No
                 if opcode == Opcode.MESSAGE:
                     channel_id, sequence, _log_time, publish = MSG_FIELDS.unpack_from(body, begin)
                     topic = channels.get(channel_id)
-                    if sequence and topic is not None and (wanted is None or topic in wanted):
+                    if topic is None or (wanted is not None and topic not in wanted):
+                        continue
+                    if channel_id in known.blocks:
+                        messages += [(number, published, topic, orjson.dumps(message)) for number, _, published, message
+                                     in block_messages(known.blocks[channel_id], body[begin + MSG_FIXED:pos]) if number]
+                    elif sequence:
                         messages.append((sequence, publish, topic, body[begin + MSG_FIXED:pos]))
-                elif opcode == Opcode.CHANNEL:
-                    channel = Channel.read(ReadDataStream(BytesIO(body[begin:pos])))
-                    channels[channel.id] = channel.topic
+                elif opcode in (Opcode.CHANNEL, Opcode.SCHEMA):
+                    known.add(_parse_in_chunk(opcode, body[begin:pos]))
             messages.sort()
             if messages and messages[0][0] <= last:
                 raise LogOrderError(f"{path.name}: message {messages[0][0]} after message {last}")

@@ -9,7 +9,6 @@ and finishes it, so that `replay --rerun` and the viewers both read the copy.
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
@@ -29,7 +28,7 @@ def recover(source: str | os.PathLike, target: str | os.PathLike, health: LogHea
     header = next((record for _offset, record in records), None)
     if not isinstance(header, Header):
         raise ValueError(f"{source}: not an MCAP file (no header)")
-    schemas: dict[int, dict] = {}
+    schemas: dict[int, Schema] = {}
     channels: dict[int, int] = {}           # channel id in the source → in the copy
     copied = 0
     with open(target, "xb") as out:
@@ -39,9 +38,11 @@ def recover(source: str | os.PathLike, target: str | os.PathLike, health: LogHea
             if isinstance(record, Metadata):
                 mcap.add_metadata(record.name, dict(record.metadata))
             elif isinstance(record, Schema):
-                schemas[record.id] = json.loads(record.data)
+                schemas[record.id] = record
             elif isinstance(record, Channel) and record.id not in channels:
-                channels[record.id] = mcap.add_channel(record.topic, schemas[record.schema_id])
+                schema = schemas[record.schema_id]
+                channels[record.id] = mcap.add_channel_record(record.topic, schema.name, schema.encoding, schema.data,
+                                                              record.message_encoding)
             elif isinstance(record, Chunk):
                 body = log.body(offset, record)
                 if body is None:
@@ -52,6 +53,7 @@ def recover(source: str | os.PathLike, target: str | os.PathLike, health: LogHea
                         mcap.add_message(channels[channel_id], log_time, body[begin + MSG_FIXED:end], publish,
                                          sequence)
                         copied += 1
+                mcap.widen_chunk(record.message_start_time, record.message_end_time)   # a block's span
                 mcap.flush_chunk()
         mcap.finish()
     return copied

@@ -1,10 +1,11 @@
 // What a Foxglove/Lichtblick user's tools see in one cranegw MCAP file, printed as JSON:
 // every message read by @mcap/core's indexed reader (the one those viewers seek with), each validated by
-// Ajv in strict mode against its channel's schema. Usage: node check-log.mjs FILE.mcap
+// Ajv in strict mode against its channel's JSON schema, or decoded by protobufjs from the FileDescriptorSet
+// its protobuf channel carries (as the viewers do, through @mcap/support). Usage: node check-log.mjs FILE.mcap
 import { open } from "node:fs/promises";
 
 import { McapIndexedReader } from "@mcap/core";
-import { loadDecompressHandlers } from "@mcap/support";
+import { loadDecompressHandlers, protobufFromBinaryDescriptor } from "@mcap/support";
 import Ajv from "ajv";
 
 const path = process.argv[2];
@@ -23,22 +24,40 @@ const ajv = new Ajv({ strict: true, allErrors: false });
 const validators = new Map();
 for (const channel of reader.channelsById.values()) {
   const schema = reader.schemasById.get(channel.schemaId);
-  const text = new TextDecoder().decode(schema.data);
-  validators.set(channel.id, { topic: channel.topic, validate: ajv.compile(JSON.parse(text)) });
+  if (channel.messageEncoding === "protobuf" && schema.encoding === "protobuf") {
+    const type = protobufFromBinaryDescriptor(schema.data).lookupType(schema.name);
+    // a block's columns run in step: as many frames as its messages count
+    const validate = (data) => {
+      const message = type.decode(data);
+      const frames = message.frame_count.reduce((sum, n) => sum + n, 0);
+      validate.errors = frames === message.id.length ? null : [`${frames} frames counted, ${message.id.length} ids`];
+      return validate.errors === null;
+    };
+    const fields = Object.fromEntries(type.fieldsArray.map((field) => [field.name, field.type]));
+    validators.set(channel.id, { topic: channel.topic, validate, fields, raw: true, decode: (d) => type.decode(d) });
+  } else {
+    const text = new TextDecoder().decode(schema.data);
+    validators.set(channel.id, { topic: channel.topic, validate: ajv.compile(JSON.parse(text)) });
+  }
 }
 const topics = {};
 const errors = [];
 let previous = -1n;
 let outOfOrder = 0;
 for await (const message of reader.readMessages()) {
-  const { topic, validate } = validators.get(message.channelId);
-  const counts = (topics[topic] ??= { read: 0, invalid: 0 });
+  const { topic, validate, fields, raw } = validators.get(message.channelId);
+  const counts = (topics[topic] ??= fields ? { read: 0, invalid: 0, fields } : { read: 0, invalid: 0 });
   counts.read += 1;
   if (message.logTime < previous) outOfOrder += 1;
   previous = message.logTime;
-  if (!validate(JSON.parse(new TextDecoder().decode(message.data)))) {
+  if (raw) {
+    const block = validators.get(message.channelId).decode(message.data);
+    counts.messages = (counts.messages ?? 0) + block.frame_count.length;
+    counts.frames = (counts.frames ?? 0) + block.id.length;
+  }
+  if (!validate(raw ? message.data : JSON.parse(new TextDecoder().decode(message.data)))) {
     counts.invalid += 1;
-    if (errors.length < 5) errors.push(`${topic}: ${ajv.errorsText(validate.errors)}`);
+    if (errors.length < 5) errors.push(`${topic}: ${raw ? validate.errors.join("; ") : ajv.errorsText(validate.errors)}`);
   }
 }
 await handle.close();

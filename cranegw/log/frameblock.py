@@ -1,0 +1,309 @@
+"""The CAN-frame channel's schemas, and its encoding in the log: a protobuf block of columns per chunk.
+
+`FRAMES_SCHEMA` (JSON) is what the frames channel's messages are to everyone who reads them: one message per
+run of frames logged one after another (a tick's), each frame field for field ROS can_msgs/Frame. The live
+view sends them as they are; the MCAP log stores the messages of one chunk as one protobuf message,
+`cranegw.CanFrameBlock`, field by field in columns (struct of arrays): an indexed MCAP file pays 31 bytes of
+message record and 16 uncompressed bytes of message index per message, and a column of like values (the
+identifiers, the payloads, the small steps of the stamps) compresses far better than frame after frame. Every
+value is kept (docs/LOGS.md): the readers give back each logged message with its own log time, publish time
+and sequence number, frame for frame as it was logged. Foxglove and Lichtblick decode the block from the
+descriptor the file carries (`descriptor_set`), with its declared types (an identifier uint32, times int64).
+"""
+
+from __future__ import annotations
+
+import base64
+from collections.abc import Iterator
+from typing import Any
+
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+FRAME_SCHEMA: dict[str, Any] = {
+    "title": "cranegw.CanFrame",
+    "description": "A raw CAN frame, field for field ROS can_msgs/Frame, plus the direction seen from the gateway "
+                   "and the gateway's clock",
+    "type": "object",
+    "properties": {
+        "header": {
+            "type": "object",
+            "properties": {
+                "stamp": {
+                    "type": "object",
+                    "description": "bus timestamp (µs resolution): when the frame came off the bus (rx) or was "
+                                   "handed to it (tx); crane time in lockstep",
+                    "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
+                },
+                "frame_id": {"type": "string", "description": "CAN interface (bus.channel), the same both ways"},
+            },
+        },
+        "id": {"type": "integer", "minimum": 0, "description": "arbitration id (11 or 29 bit)"},
+        "is_rtr": {"type": "boolean"},
+        "is_extended": {"type": "boolean"},
+        "is_error": {"type": "boolean"},
+        "dlc": {"type": "integer", "minimum": 0, "maximum": 8},
+        "data": {"type": "string", "contentEncoding": "base64",
+                 "description": "payload bytes (uint8[8]), zero-padded to 8, base64"},
+        "direction": {"type": "string", "enum": ["rx", "tx"]},
+        "offset_ns": {"type": "integer", "description": "gateway clock when received (rx) or sent (tx), less the "
+                                                       "message's publish time (that of its first frame), ns"},
+    },
+}
+
+# a frame in the drive protocol's own words (`DriveProtocol.describe`): the frames of a protocol that gives one
+# carry it as `decoded` (`frames_schema(decoded=True)`)
+DECODED_SCHEMA: dict[str, Any] = {
+    "title": "cranegw.DecodedFrame",
+    "type": "object",
+    "description": "the frame in the drive protocol's own words (CANopen: its service, node and objects)",
+    "properties": {
+        "service": {"type": "string", "description": "NMT, SYNC, TPDO1 … RPDO4, EMCY, heartbeat, SDO request, "
+                                                     "SDO response"},
+        "node": {"type": "integer", "description": "node ID (NMT: the node addressed, 0 all)"},
+        "objects": {"type": "array", "description": "a PDO's mapped objects in order",
+                    "items": {"title": "cranegw.PdoObject", "type": "object", "properties": {
+                        "object": {"type": "string", "description": "index:subindex, hex"},
+                        "name": {"type": "string"}, "value": {"type": "integer"}}}},
+        "command": {"type": "string", "description": "NMT command; SDO command specifier"},
+        "state": {"type": "string", "description": "heartbeat: the node's NMT state"},
+        "object": {"type": "string", "description": "SDO: the object, index:subindex, hex"},
+        "data": {"type": "integer", "description": "SDO: an expedited transfer's value (a COB-ID such as "
+                                                   "0x80000182 among them)"},
+        "abort_code": {"type": "integer", "description": "SDO abort code"},
+        "error_code": {"type": "integer", "description": "EMCY error code"},
+        "error_register": {"type": "integer", "description": "EMCY: the error register 0x1001"},
+        "text": {"type": "string", "description": "the meaning of an error or abort code"},
+    },
+}
+
+FRAMES_SCHEMA: dict[str, Any] = {
+    "title": "cranegw.CanFrames",
+    "description": "CAN frames received and sent one after another, with nothing else logged between them "
+                   "(one tick's, as a rule), in the order the gateway saw them",
+    "type": "object",
+    "properties": {"frames": {"type": "array", "items": FRAME_SCHEMA}},
+}
+
+
+def frames_schema(decoded: bool) -> dict[str, Any]:
+    """The frames channel's schema; `decoded`: its frames carry the protocol's reading (`DECODED_SCHEMA`)."""
+    if not decoded:
+        return FRAMES_SCHEMA
+    frame = {**FRAME_SCHEMA, "properties": {**FRAME_SCHEMA["properties"], "decoded": DECODED_SCHEMA}}
+    return {**FRAMES_SCHEMA, "properties": {"frames": {"type": "array", "items": frame}}}
+
+
+BLOCK_NAME = "cranegw.CanFrameBlock"
+_FD = descriptor_pb2.FieldDescriptorProto
+# the block's columns: (name, protobuf type, what each holds). Per logged message, then per frame. A `…_step`
+# column holds each value less the one before it (the first: the value itself), which is what compresses.
+MESSAGE_COLUMNS = (
+    ("sequence_step", _FD.TYPE_SINT64, "the message's sequence number (the order of the daemon's hooks), as a step"),
+    ("log_time_step_ns", _FD.TYPE_SINT64, "the message's log time, ns, as a step"),
+    ("publish_time_step_ns", _FD.TYPE_SINT64, "the message's publish time (the gateway clock at its first "
+                                              "frame), ns, as a step"),
+    ("frame_count", _FD.TYPE_UINT32, "how many of the frames below are the message's"),
+)
+FRAME_COLUMNS = (
+    ("stamp_step_ns", _FD.TYPE_SINT64, "header.stamp (bus timestamp, ns since the epoch) as a step"),
+    ("offset_ns", _FD.TYPE_SINT64, FRAME_SCHEMA["properties"]["offset_ns"]["description"]),
+    ("id", _FD.TYPE_UINT32, FRAME_SCHEMA["properties"]["id"]["description"]),
+    ("dlc", _FD.TYPE_UINT32, "data length code"),
+    ("is_rtr", _FD.TYPE_BOOL, "remote frame"),
+    ("is_extended", _FD.TYPE_BOOL, "29-bit identifier"),
+    ("is_error", _FD.TYPE_BOOL, "error frame"),
+    ("direction", _FD.TYPE_ENUM, "rx: received by the gateway, tx: sent by it"),
+    ("frame_id", _FD.TYPE_STRING, "header.frame_id: the CAN interface"),
+    ("described", _FD.TYPE_BOOL, "the frame has a `decoded` below (the next one in order)"),
+)
+_DIRECTIONS = ("rx", "tx")     # FRAME_SCHEMA's enum, as the values of the Direction enum
+
+
+def _scalar(prop: dict[str, Any]) -> int:
+    kind = prop["type"]
+    if kind == "integer":
+        return _FD.TYPE_INT64      # an SDO value or a COB-ID (0x80000182) needs more than int32
+    return {"string": _FD.TYPE_STRING, "boolean": _FD.TYPE_BOOL, "number": _FD.TYPE_DOUBLE}[kind]
+
+
+def _message_of(schema: dict[str, Any], name: str, into: Any, scope: str) -> None:
+    """A protobuf message type of a JSON object schema (the decoded frame): its scalars optional (so that the
+    keys present are known), an array of objects a repeated nested message."""
+    message = into.add(name=name)
+    for number, (key, prop) in enumerate(schema["properties"].items(), 1):
+        field = message.field.add(name=key, number=number, json_name=key)
+        if prop["type"] == "array":
+            item = prop["items"]["title"].split(".")[-1]
+            _message_of(prop["items"], item, message.nested_type, f"{scope}.{name}")
+            field.label, field.type, field.type_name = _FD.LABEL_REPEATED, _FD.TYPE_MESSAGE, f"{scope}.{name}.{item}"
+        else:
+            field.label, field.type, field.proto3_optional = _FD.LABEL_OPTIONAL, _scalar(prop), True
+            field.oneof_index = len(message.oneof_decl)
+            message.oneof_decl.add(name=f"_{key}")
+
+
+def _file_descriptor() -> descriptor_pb2.FileDescriptorProto:
+    file = descriptor_pb2.FileDescriptorProto(name="cranegw/can_frame_block.proto", package="cranegw",
+                                              syntax="proto3")
+    block = file.message_type.add(name=BLOCK_NAME.split(".")[-1])
+    direction = block.enum_type.add(name="Direction")
+    for value, name in enumerate(_DIRECTIONS):
+        direction.value.add(name=name.upper(), number=value)
+    for number, (name, kind, _doc) in enumerate((*MESSAGE_COLUMNS, *FRAME_COLUMNS), 1):
+        field = block.field.add(name=name, number=number, label=_FD.LABEL_REPEATED, type=kind, json_name=name)
+        if kind == _FD.TYPE_ENUM:
+            field.type_name = ".cranegw.CanFrameBlock.Direction"
+    number = len(MESSAGE_COLUMNS) + len(FRAME_COLUMNS)
+    block.field.add(name="data", number=number + 1, label=_FD.LABEL_OPTIONAL, type=_FD.TYPE_BYTES, json_name="data")
+    _message_of(DECODED_SCHEMA, "DecodedFrame", block.nested_type, f".{BLOCK_NAME}")
+    block.field.add(name="decoded", number=number + 2, label=_FD.LABEL_REPEATED, type=_FD.TYPE_MESSAGE,
+                    type_name=".cranegw.CanFrameBlock.DecodedFrame", json_name="decoded")
+    # the descriptions, for whoever reads the schema (protobuf keeps them as source comments)
+    info = file.source_code_info.location
+    for number, (_name, _kind, doc) in enumerate((*MESSAGE_COLUMNS, *FRAME_COLUMNS), 1):
+        info.add(path=[4, 0, 2, number - 1], leading_comments=f" {doc}\n")
+    info.add(path=[4, 0, 2, number], leading_comments=" the payloads one after another: dlc bytes each (none for a "
+                                                       "remote frame)\n")
+    info.add(path=[4, 0, 2, number + 1], leading_comments=" the protocol's reading of each described frame\n")
+    return file
+
+
+def descriptor_set() -> bytes:
+    """The block's schema as MCAP wants a protobuf schema: a serialised FileDescriptorSet."""
+    return descriptor_pb2.FileDescriptorSet(file=[_file_descriptor()]).SerializeToString()
+
+
+_CLASSES: dict[bytes, Any] = {}
+
+
+def block_class(schema_data: bytes) -> Any:
+    """The message class of a block from the descriptor a file carries (so a file is read by its own schema)."""
+    cls = _CLASSES.get(schema_data)
+    if cls is None:
+        pool = descriptor_pool.DescriptorPool()
+        for file in descriptor_pb2.FileDescriptorSet.FromString(schema_data).file:
+            pool.Add(file)
+        cls = _CLASSES[schema_data] = message_factory.GetMessageClass(pool.FindMessageTypeByName(BLOCK_NAME))
+    return cls
+
+
+def _fill(message: Any, value: dict[str, Any]) -> None:
+    for key, item in value.items():
+        if isinstance(item, list):
+            for element in item:
+                _fill(getattr(message, key).add(), element)
+        else:
+            setattr(message, key, item)
+
+
+def _as_dict(message: Any) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for field, value in message.ListFields():
+        out[field.name] = [_as_dict(v) for v in value] if field.is_repeated else value
+    return out
+
+
+class FrameBlock:
+    """The frames-channel messages of the chunk being filled, column by column; `take()` encodes them."""
+
+    def __init__(self, schema_data: bytes):
+        self._class = block_class(schema_data)
+        self._clear()
+
+    def _clear(self) -> None:
+        self._columns: dict[str, list] = {name: [] for name, *_ in (*MESSAGE_COLUMNS, *FRAME_COLUMNS)}
+        self._payloads: list[bytes] = []
+        self._decoded: list[dict] = []
+        self._last = [0, 0, 0]              # sequence, log time, publish time of the message before
+        self._last_stamp = 0
+        self.first_log_ns = self.last_log_ns = self.first_publish_ns = self.first_sequence = 0
+        self.count = 0
+        self.pending_bytes = 0              # about the bytes added (before zstd): for the chunk's size
+
+    def add(self, log_time_ns: int, publish_time_ns: int | None, sequence: int, message: dict[str, Any]) -> None:
+        """One frames-channel message (`FRAMES_SCHEMA`)."""
+        publish = log_time_ns if publish_time_ns is None else publish_time_ns
+        c = self._columns
+        if self.count == 0:
+            self.first_log_ns = self.last_log_ns = log_time_ns
+            self.first_publish_ns, self.first_sequence = publish, sequence
+        self.first_log_ns = min(self.first_log_ns, log_time_ns)    # the wall clock may step back
+        self.last_log_ns = max(self.last_log_ns, log_time_ns)
+        last = self._last
+        c["sequence_step"].append(sequence - last[0])
+        c["log_time_step_ns"].append(log_time_ns - last[1])
+        c["publish_time_step_ns"].append(publish - last[2])
+        self._last = [sequence, log_time_ns, publish]
+        frames = message["frames"]
+        c["frame_count"].append(len(frames))
+        for frame in frames:
+            stamp = frame["header"]["stamp"]
+            stamp_ns = stamp["sec"] * 1_000_000_000 + stamp["nsec"]
+            c["stamp_step_ns"].append(stamp_ns - self._last_stamp)
+            self._last_stamp = stamp_ns
+            c["offset_ns"].append(frame["offset_ns"])
+            c["id"].append(frame["id"])
+            c["dlc"].append(frame["dlc"])
+            c["is_rtr"].append(frame["is_rtr"])
+            c["is_extended"].append(frame["is_extended"])
+            c["is_error"].append(frame["is_error"])
+            c["direction"].append(_DIRECTIONS.index(frame["direction"]))
+            c["frame_id"].append(frame["header"]["frame_id"])
+            payload = base64.b64decode(frame["data"])
+            if payload != _padded(payload[:frame["dlc"]], frame["is_rtr"], frame["dlc"]):
+                raise ValueError(f"frame {frame['id']:#x}: data {frame['data']!r} is not its dlc bytes, zero-padded")
+            self._payloads.append(b"" if frame["is_rtr"] else payload[:frame["dlc"]])
+            decoded = frame.get("decoded")
+            c["described"].append(decoded is not None)
+            if decoded is not None:
+                self._decoded.append(decoded)
+        self.count += 1
+        self.pending_bytes += 24 + 24 * len(frames)
+
+    def take(self) -> bytes:
+        """The block of the messages added since the last `take` (then empty)."""
+        block = self._class(data=b"".join(self._payloads), **self._columns)
+        for decoded in self._decoded:
+            _fill(block.decoded.add(), decoded)
+        self._clear()
+        return block.SerializeToString()
+
+
+def _padded(payload: bytes, is_rtr: bool, dlc: int) -> bytes:
+    return (b"" if is_rtr else payload[:dlc]).ljust(8, b"\0")
+
+
+def block_frame_count(cls: Any, data: bytes) -> int:
+    """How many frames a block holds."""
+    return len(cls.FromString(data).id)
+
+
+def block_messages(cls: Any, data: bytes) -> Iterator[tuple[int, int, int, dict[str, Any]]]:
+    """(sequence, log time ns, publish time ns, message) of each frames-channel message of a block, as logged."""
+    block = cls.FromString(data)
+    payloads, decoded = block.data, iter(block.decoded)
+    sequence = log_time = publish = stamp = 0
+    frame = at = 0
+    stamp_steps, offsets, ids, dlcs = block.stamp_step_ns, block.offset_ns, block.id, block.dlc
+    rtrs, extended, errors, directions = block.is_rtr, block.is_extended, block.is_error, block.direction
+    frame_ids, described = block.frame_id, block.described
+    for i, count in enumerate(block.frame_count):
+        sequence += block.sequence_step[i]
+        log_time += block.log_time_step_ns[i]
+        publish += block.publish_time_step_ns[i]
+        frames = []
+        for j in range(frame, frame + count):
+            stamp += stamp_steps[j]
+            rtr, dlc = rtrs[j], dlcs[j]
+            size = 0 if rtr else dlc
+            out = {"header": {"stamp": {"sec": stamp // 1_000_000_000, "nsec": stamp % 1_000_000_000},
+                              "frame_id": frame_ids[j]},
+                   "id": ids[j], "is_rtr": rtr, "is_extended": extended[j], "is_error": errors[j], "dlc": dlc,
+                   "data": base64.b64encode(payloads[at:at + size].ljust(8, b"\0")).decode(),
+                   "direction": _DIRECTIONS[directions[j]], "offset_ns": offsets[j]}
+            at += size
+            if described[j]:
+                out["decoded"] = _as_dict(next(decoded))
+            frames.append(out)
+        frame += count
+        yield sequence, log_time, publish, {"frames": frames}
