@@ -35,10 +35,10 @@ from cranegw.log.canframes import (
 )
 from cranegw.log.encoding import encode_message, rounding_plan
 from cranegw.log.files import RotatingMcapWriter
-from cranegw.log.frameblock import FRAME_SCHEMA, FRAMES_SCHEMA, block_class, block_messages
+from cranegw.log.frameblock import FRAME_SCHEMA, FRAMES_SCHEMA, block_class, block_messages, frames_schema
 from cranegw.log.mcapfile import MCAP_MAGIC, McapFile
 from cranegw.log.metadata import config_from_metadata, run_metadata
-from cranegw.log.reader import log_files, read_messages, read_metadata
+from cranegw.log.reader import log_files, read_in_sequence, read_messages, read_metadata
 from cranegw.log.sinks import DROPS_TOPIC, ProcessLogSink, ThreadLogSink
 
 T0 = 1_765_616_400_000_000_000  # 2025-12-13T09:00:00Z
@@ -155,6 +155,45 @@ def test_encoding_writes_declared_decimals_and_leaves_out_what_does_not_exist():
         rounding_plan({"tick": 3}, TICK_SCHEMA)         # decimals of an integer property
     with pytest.raises(ValueError, match="x: decimals"):
         rounding_plan({"x": 2}, TICK_SCHEMA)            # a field the schema does not have
+
+
+def test_a_block_of_frames_gives_back_every_message_as_logged(tmp_path):
+    """The frames block (protobuf columns per chunk) of odd frames: remote frames with a DLC, an error frame,
+    extended identifiers, one identifier with payloads of several lengths, the protocol's reading with a
+    COB-ID above int32, messages of several frames, log times stepping back (the wall clock)."""
+    decoded_schema = frames_schema(decoded=True)
+    sdo = {"service": "SDO response", "node": 2, "object": "1800:01", "command": "upload", "data": 0x80000182}
+    pdo = {"service": "TPDO1", "node": 2, "objects": [{"object": "6041:00", "name": "Statusword", "value": 0x1237},
+                                                      {"object": "6077:00", "name": "Torque", "value": -120}]}
+    logged = []
+    for k in range(40):
+        msgs = [frame(k, T0 + k * 5_000_000 + 10, data=bytes(range(k % 9)), arbitration_id=0x181),
+                frame(k, T0 + k * 5_000_000 + 20, is_remote_frame=True, dlc=k % 9, data=b"", arbitration_id=0x602),
+                frame(k, T0 + k * 5_000_000 + 30, is_extended_id=True, arbitration_id=0x18FF50E5, data=b"\xff" * 8)]
+        if k % 7 == 0:
+            msgs.append(frame(k, T0 + k * 5_000_000 + 40, is_error_frame=True, arbitration_id=0x4, data=b"\x00\x08"))
+        message = {"frames": [frame_message(m, "rx" if i % 2 else "tx", 1000 * i) for i, m in enumerate(msgs)]}
+        message["frames"][0]["decoded"] = sdo if k % 2 else pdo
+        log_time = T0 + k * 5_000_000 - (3_000_000 if k == 20 else 0)
+        logged.append((FRAMES_TOPIC, log_time, message, T0 + k * 5_000_000 + 7, 2 * k + 1))
+        logged.append(("/tick", T0 + k * 5_000_000, tick(k), T0 + k * 5_000_000, 2 * k + 2))
+    writer = RotatingMcapWriter(tmp_path, {**CHANNELS, FRAMES_TOPIC: decoded_schema}, clock_ns=FakeClock())
+    for topic, log_time, message, publish, sequence in logged:
+        writer.write(topic, log_time, message, publish, sequence)
+        if sequence % 30 == 0:
+            writer.flush()
+    writer.close()
+    frames_logged = [(t, m) for topic, t, m, _, _ in logged if topic == FRAMES_TOPIC]
+    assert sorted((t, json.dumps(m, sort_keys=True)) for topic, t, m in read_messages(tmp_path, [FRAMES_TOPIC])) == \
+        sorted((t, json.dumps(m, sort_keys=True)) for t, m in frames_logged)
+    assert [(sequence, publish, topic, json.loads(data)) for sequence, publish, topic, data
+            in read_in_sequence(tmp_path, [FRAMES_TOPIC])] == \
+        [(sequence, publish, topic, message) for topic, _, message, publish, sequence in logged
+         if topic == FRAMES_TOPIC]
+    with open(writer.path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    [frames_id] = [c.id for c in summary.channels.values() if c.topic == FRAMES_TOPIC]
+    assert summary.statistics.channel_message_counts[frames_id] == summary.statistics.chunk_count == 3  # a block each
 
 
 # ------------------------------------------------------------------------------------------- round trip
@@ -315,7 +354,7 @@ def test_size_cap_deletes_the_oldest_files(tmp_path):
     foreign.write_bytes(b"x" * 100_000)
     clock = FakeClock()
     writer = RotatingMcapWriter(tmp_path, CHANNELS, max_file_bytes=2000, max_file_age_s=None,
-                                max_total_bytes=15000, zstd_level=1, clock_ns=clock)
+                                max_total_bytes=25000, zstd_level=1, clock_ns=clock)
     for k in range(3000):
         clock.now_ns = T0 + k * 5_000_000
         writer.write("/tick", clock.now_ns, tick(k))
@@ -325,7 +364,7 @@ def test_size_cap_deletes_the_oldest_files(tmp_path):
     left = [p for p in log_files(tmp_path) if p != foreign]
     assert len(writer.paths) > len(left) >= 2
     assert left == writer.paths[-len(left):]  # the newest survive
-    assert sum(p.stat().st_size for p in left) <= 15000
+    assert sum(p.stat().st_size for p in left) <= 25000
     assert foreign.exists()  # not ours: never deleted
     ticks = [m["tick"] for topic, _, m in read_messages(left) if topic == "/tick"]
     assert ticks[-1] == 2999 and ticks == list(range(ticks[0], 3000))

@@ -117,6 +117,9 @@ FRAME_COLUMNS = (
     ("described", _FD.TYPE_BOOL, "the frame has a `decoded` below (the next one in order)"),
 )
 _DIRECTIONS = ("rx", "tx")     # FRAME_SCHEMA's enum, as the values of the Direction enum
+PAYLOADS_DOC = (" the payloads, identifier by identifier in increasing order, each identifier's in byte planes:"
+                " the first byte of each of its frames in order, then the second, …, every frame's payload (its DLC"
+                " bytes, none for a remote frame) padded with zeros to the longest of its identifier's\n")
 
 
 def _scalar(prop: dict[str, Any]) -> int:
@@ -162,8 +165,7 @@ def _file_descriptor() -> descriptor_pb2.FileDescriptorProto:
     info = file.source_code_info.location
     for number, (_name, _kind, doc) in enumerate((*MESSAGE_COLUMNS, *FRAME_COLUMNS), 1):
         info.add(path=[4, 0, 2, number - 1], leading_comments=f" {doc}\n")
-    info.add(path=[4, 0, 2, number], leading_comments=" the payloads one after another: dlc bytes each (none for a "
-                                                       "remote frame)\n")
+    info.add(path=[4, 0, 2, number], leading_comments=PAYLOADS_DOC)
     info.add(path=[4, 0, 2, number + 1], leading_comments=" the protocol's reading of each described frame\n")
     return file
 
@@ -262,11 +264,47 @@ class FrameBlock:
 
     def take(self) -> bytes:
         """The block of the messages added since the last `take` (then empty)."""
-        block = self._class(data=b"".join(self._payloads), **self._columns)
+        block = self._class(data=_planes(self._columns["id"], self._payloads), **self._columns)
         for decoded in self._decoded:
             _fill(block.decoded.add(), decoded)
         self._clear()
         return block.SerializeToString()
+
+
+def _planes(ids: list[int], payloads: list[bytes]) -> bytes:
+    """`PAYLOADS_DOC`: the bytes of one signal lie side by side, which is what compresses (half the block)."""
+    by_id: dict[int, list[bytes]] = {}
+    for ident, payload in zip(ids, payloads, strict=True):
+        by_id.setdefault(ident, []).append(payload)
+    out = bytearray()
+    for ident in sorted(by_id):
+        rows = by_id[ident]
+        width = max(map(len, rows))
+        joined = b"".join(row.ljust(width, b"\0") for row in rows)
+        for byte in range(width):
+            out += joined[byte::width]
+    return bytes(out)
+
+
+def _payloads(ids: Any, sizes: list[int], data: bytes) -> list[bytes]:
+    """Each frame's payload (its `sizes` bytes) from `_planes`' bytes."""
+    order: dict[int, list[int]] = {}
+    for frame, ident in enumerate(ids):
+        order.setdefault(ident, []).append(frame)
+    out: list[bytes] = [b""] * len(sizes)
+    at = 0
+    for ident in sorted(order):
+        frames = order[ident]
+        count, width = len(frames), max(sizes[f] for f in frames)
+        rows = bytearray(count * width)
+        for byte in range(width):
+            rows[byte::width] = data[at + byte * count:at + (byte + 1) * count]
+        at += count * width
+        for row, frame in enumerate(frames):
+            out[frame] = bytes(rows[row * width:row * width + sizes[frame]])
+    if at != len(data):
+        raise ValueError(f"a frame block's payloads are {len(data)} bytes, its frames' {at}")
+    return out
 
 
 def _padded(payload: bytes, is_rtr: bool, dlc: int) -> bytes:
@@ -281,12 +319,13 @@ def block_frame_count(cls: Any, data: bytes) -> int:
 def block_messages(cls: Any, data: bytes) -> Iterator[tuple[int, int, int, dict[str, Any]]]:
     """(sequence, log time ns, publish time ns, message) of each frames-channel message of a block, as logged."""
     block = cls.FromString(data)
-    payloads, decoded = block.data, iter(block.decoded)
+    decoded = iter(block.decoded)
     sequence = log_time = publish = stamp = 0
-    frame = at = 0
+    frame = 0
     stamp_steps, offsets, ids, dlcs = block.stamp_step_ns, block.offset_ns, block.id, block.dlc
     rtrs, extended, errors, directions = block.is_rtr, block.is_extended, block.is_error, block.direction
     frame_ids, described = block.frame_id, block.described
+    payloads = _payloads(ids, [0 if rtr else dlc for rtr, dlc in zip(rtrs, dlcs, strict=True)], block.data)
     for i, count in enumerate(block.frame_count):
         sequence += block.sequence_step[i]
         log_time += block.log_time_step_ns[i]
@@ -294,14 +333,11 @@ def block_messages(cls: Any, data: bytes) -> Iterator[tuple[int, int, int, dict[
         frames = []
         for j in range(frame, frame + count):
             stamp += stamp_steps[j]
-            rtr, dlc = rtrs[j], dlcs[j]
-            size = 0 if rtr else dlc
             out = {"header": {"stamp": {"sec": stamp // 1_000_000_000, "nsec": stamp % 1_000_000_000},
                               "frame_id": frame_ids[j]},
-                   "id": ids[j], "is_rtr": rtr, "is_extended": extended[j], "is_error": errors[j], "dlc": dlc,
-                   "data": base64.b64encode(payloads[at:at + size].ljust(8, b"\0")).decode(),
+                   "id": ids[j], "is_rtr": rtrs[j], "is_extended": extended[j], "is_error": errors[j],
+                   "dlc": dlcs[j], "data": base64.b64encode(payloads[j].ljust(8, b"\0")).decode(),
                    "direction": _DIRECTIONS[directions[j]], "offset_ns": offsets[j]}
-            at += size
             if described[j]:
                 out["decoded"] = _as_dict(next(decoded))
             frames.append(out)
