@@ -35,7 +35,15 @@ from cranegw.log.canframes import (
 )
 from cranegw.log.encoding import encode_message, rounding_plan
 from cranegw.log.files import RotatingMcapWriter
-from cranegw.log.frameblock import FRAME_SCHEMA, FRAMES_SCHEMA, block_class, block_messages, frames_schema
+from cranegw.log.frameblock import (
+    FRAME_SCHEMA,
+    FRAMES_SCHEMA,
+    FrameBlock,
+    block_class,
+    block_messages,
+    descriptor_set,
+    frames_schema,
+)
 from cranegw.log.mcapfile import MCAP_MAGIC, McapFile
 from cranegw.log.metadata import config_from_metadata, run_metadata
 from cranegw.log.reader import log_files, read_in_sequence, read_messages, read_metadata
@@ -194,6 +202,21 @@ def test_a_block_of_frames_gives_back_every_message_as_logged(tmp_path):
         summary = make_reader(f).get_summary()
     [frames_id] = [c.id for c in summary.channels.values() if c.topic == FRAMES_TOPIC]
     assert summary.statistics.channel_message_counts[frames_id] == summary.statistics.chunk_count == 3  # a block each
+
+
+def test_a_frame_the_block_cannot_hold_is_refused_whole_and_the_block_stays_readable():
+    block = FrameBlock(descriptor_set())
+    good = frames(frame(1, T0))
+    block.add(T0, T0, 1, good)
+    unpadded = frames(frame(2, T0 + 1000), frame(3, T0 + 2000))
+    unpadded["frames"][1]["data"] = base64.b64encode(b"\x03\xab\xcd\x01\0\0\0\0").decode()  # a byte past its DLC
+    with pytest.raises(ValueError, match="not its dlc bytes"):
+        block.add(T0 + 1000, T0 + 1000, 2, unpadded)
+    unknown = frames(frame(4, T0 + 3000))
+    unknown["frames"][0]["decoded"] = {"service": "SYNC", "colour": "red"}       # not a key of DECODED_SCHEMA
+    with pytest.raises(AttributeError, match="colour"):
+        block.add(T0 + 3000, T0 + 3000, 3, unknown)
+    assert list(block_messages(block_class(descriptor_set()), block.take())) == [(1, T0, T0, good)]
 
 
 # ------------------------------------------------------------------------------------------- round trip

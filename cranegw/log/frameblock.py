@@ -210,12 +210,14 @@ class FrameBlock:
 
     def __init__(self, schema_data: bytes):
         self._class = block_class(schema_data)
+        self._decoded_class = message_factory.GetMessageClass(
+            self._class.DESCRIPTOR.nested_types_by_name["DecodedFrame"])
         self._clear()
 
     def _clear(self) -> None:
         self._columns: dict[str, list] = {name: [] for name, *_ in (*MESSAGE_COLUMNS, *FRAME_COLUMNS)}
         self._payloads: list[bytes] = []
-        self._decoded: list[dict] = []
+        self._decoded: list[Any] = []          # DecodedFrame messages
         self._last = [0, 0, 0]              # sequence, log time, publish time of the message before
         self._last_stamp = 0
         self.first_log_ns = self.last_log_ns = self.first_publish_ns = self.first_sequence = 0
@@ -223,9 +225,33 @@ class FrameBlock:
         self.pending_bytes = 0              # about the bytes added (before zstd): for the chunk's size
 
     def add(self, log_time_ns: int, publish_time_ns: int | None, sequence: int, message: dict[str, Any]) -> None:
-        """One frames-channel message (`FRAMES_SCHEMA`)."""
+        """One frames-channel message (`FRAMES_SCHEMA`). A frame that does not fit the block raises before
+        anything is added (the block stays whole)."""
         publish = log_time_ns if publish_time_ns is None else publish_time_ns
+        rows, payloads, decoded = [], [], []
+        stamp_before = self._last_stamp
+        for frame in message["frames"]:
+            stamp = frame["header"]["stamp"]
+            stamp_ns = stamp["sec"] * 1_000_000_000 + stamp["nsec"]
+            payload = base64.b64decode(frame["data"])
+            if payload != _padded(payload[:frame["dlc"]], frame["is_rtr"], frame["dlc"]):
+                raise ValueError(f"frame {frame['id']:#x}: data {frame['data']!r} is not its dlc bytes, zero-padded")
+            reading = frame.get("decoded")
+            if reading is not None:
+                decoded.append(self._decoded_class())
+                _fill(decoded[-1], reading)
+            rows.append((stamp_ns - stamp_before, frame["offset_ns"], frame["id"], frame["dlc"], frame["is_rtr"],
+                         frame["is_extended"], frame["is_error"], _DIRECTIONS.index(frame["direction"]),
+                         frame["header"]["frame_id"], reading is not None))
+            payloads.append(b"" if frame["is_rtr"] else payload[:frame["dlc"]])
+            stamp_before = stamp_ns
         c = self._columns
+        if rows:
+            for (name, *_), column in zip(FRAME_COLUMNS, zip(*rows, strict=True), strict=True):
+                c[name] += column
+        self._payloads += payloads
+        self._decoded += decoded
+        self._last_stamp = stamp_before
         if self.count == 0:
             self.first_log_ns = self.last_log_ns = log_time_ns
             self.first_publish_ns, self.first_sequence = publish, sequence
@@ -235,38 +261,15 @@ class FrameBlock:
         c["sequence_step"].append(sequence - last[0])
         c["log_time_step_ns"].append(log_time_ns - last[1])
         c["publish_time_step_ns"].append(publish - last[2])
+        c["frame_count"].append(len(rows))
         self._last = [sequence, log_time_ns, publish]
-        frames = message["frames"]
-        c["frame_count"].append(len(frames))
-        for frame in frames:
-            stamp = frame["header"]["stamp"]
-            stamp_ns = stamp["sec"] * 1_000_000_000 + stamp["nsec"]
-            c["stamp_step_ns"].append(stamp_ns - self._last_stamp)
-            self._last_stamp = stamp_ns
-            c["offset_ns"].append(frame["offset_ns"])
-            c["id"].append(frame["id"])
-            c["dlc"].append(frame["dlc"])
-            c["is_rtr"].append(frame["is_rtr"])
-            c["is_extended"].append(frame["is_extended"])
-            c["is_error"].append(frame["is_error"])
-            c["direction"].append(_DIRECTIONS.index(frame["direction"]))
-            c["frame_id"].append(frame["header"]["frame_id"])
-            payload = base64.b64decode(frame["data"])
-            if payload != _padded(payload[:frame["dlc"]], frame["is_rtr"], frame["dlc"]):
-                raise ValueError(f"frame {frame['id']:#x}: data {frame['data']!r} is not its dlc bytes, zero-padded")
-            self._payloads.append(b"" if frame["is_rtr"] else payload[:frame["dlc"]])
-            decoded = frame.get("decoded")
-            c["described"].append(decoded is not None)
-            if decoded is not None:
-                self._decoded.append(decoded)
         self.count += 1
-        self.pending_bytes += 24 + 24 * len(frames)
+        self.pending_bytes += 24 + 24 * len(rows)
 
     def take(self) -> bytes:
         """The block of the messages added since the last `take` (then empty)."""
         block = self._class(data=_planes(self._columns["id"], self._payloads), **self._columns)
-        for decoded in self._decoded:
-            _fill(block.decoded.add(), decoded)
+        block.decoded.extend(self._decoded)
         self._clear()
         return block.SerializeToString()
 
@@ -319,6 +322,9 @@ def block_frame_count(cls: Any, data: bytes) -> int:
 def block_messages(cls: Any, data: bytes) -> Iterator[tuple[int, int, int, dict[str, Any]]]:
     """(sequence, log time ns, publish time ns, message) of each frames-channel message of a block, as logged."""
     block = cls.FromString(data)
+    if not sum(block.frame_count) == len(block.id) == len(block.dlc) == len(block.described) or \
+            sum(block.described) != len(block.decoded):
+        raise ValueError("a frame block whose columns do not run in step")
     decoded = iter(block.decoded)
     sequence = log_time = publish = stamp = 0
     frame = 0
