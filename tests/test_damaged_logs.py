@@ -65,8 +65,9 @@ class Layout:
 
 
 def rewrite(source: Path, target: Path, keep=lambda log_time_ns: True, every: int = CHUNK_MESSAGES) -> Path:
-    """`source`'s metadata, channels and the messages whose log time `keep` takes, by our writer, a chunk every `every` messages
-    (the daemon closes chunks by the wall clock: a loaded machine makes fewer)."""
+    """`source`'s metadata, channels and the messages whose log time `keep` takes, by our writer, a chunk every
+    `every` messages (the daemon closes chunks by the wall clock: a loaded machine makes fewer); the frames
+    blocked anew, chunk by chunk of the copy."""
     with open(source, "rb") as stream:
         reader = make_reader(stream)
         summary = reader.get_summary()
