@@ -25,7 +25,8 @@ from cranegw.cli.exitcodes import ExitCode
 from cranegw.cli.main import main as cli_main
 from cranegw.config import Config
 from cranegw.log.daemonlog import TICK_TOPIC
-from cranegw.log.frameblock import block_class, block_messages
+from cranegw.log.encoding import encode_message
+from cranegw.log.frameblock import FRAMES_SCHEMA, block_class, block_messages
 from cranegw.log.mcapfile import McapFile
 from cranegw.log.reader import log_files
 
@@ -64,10 +65,12 @@ class Layout:
         return target
 
 
-def rewrite(source: Path, target: Path, keep=lambda log_time_ns: True, every: int = CHUNK_MESSAGES) -> Path:
+def rewrite(source: Path, target: Path, keep=lambda log_time_ns: True, every: int = CHUNK_MESSAGES,
+            json_frames: bool = False) -> Path:
     """`source`'s metadata, channels and the messages whose log time `keep` takes, by our writer, a chunk every
     `every` messages (the daemon closes chunks by the wall clock: a loaded machine makes fewer); the frames
-    blocked anew, chunk by chunk of the copy."""
+    blocked anew, chunk by chunk of the copy, or with `json_frames` as a log before the blocks had them: a JSON
+    message each (`FRAMES_SCHEMA`)."""
     with open(source, "rb") as stream:
         reader = make_reader(stream)
         summary = reader.get_summary()
@@ -82,7 +85,9 @@ def rewrite(source: Path, target: Path, keep=lambda log_time_ns: True, every: in
         ids, blocks = {}, {}
         for c in summary.channels.values():
             schema = schemas[c.schema_id]
-            if c.message_encoding == "protobuf":     # the frames: blocked anew, chunk by chunk of the copy
+            if c.message_encoding == "protobuf" and json_frames:
+                ids[c.topic], blocks[c.topic] = mcap.add_channel(c.topic, FRAMES_SCHEMA), block_class(schema.data)
+            elif c.message_encoding == "protobuf":
                 ids[c.topic], blocks[c.topic] = mcap.add_block_channel(c.topic, schema.data), block_class(schema.data)
             else:
                 ids[c.topic] = mcap.add_channel(c.topic, json.loads(schema.data))
@@ -96,7 +101,9 @@ def rewrite(source: Path, target: Path, keep=lambda log_time_ns: True, every: in
         for sequence, topic, log_time, publish, item in sorted(logged, key=lambda m: m[0]):
             if not keep(log_time):
                 continue
-            if topic in blocks:
+            if topic in blocks and json_frames:
+                mcap.add_message(ids[topic], log_time, encode_message({}, item), publish, sequence)
+            elif topic in blocks:
                 mcap.add_to_block(ids[topic], log_time, item, publish, sequence)
             else:
                 mcap.add_message(ids[topic], log_time, item, publish, sequence)
@@ -130,6 +137,24 @@ def _replay_json(path: Path, capsys, *extra: str) -> tuple[int, dict, str]:
     code = cli_main(["replay", str(path), "--json", *extra])
     captured = capsys.readouterr()
     return code, json.loads(captured.out) if captured.out.strip() else {}, captured.err
+
+
+def test_a_log_with_its_frames_as_json_messages_reads_and_reruns_the_same(layout, tmp_path, capsys):
+    """A log as written before the frames went in blocks (87765f4 and older): every frames message JSON."""
+    old = rewrite(layout.path, tmp_path / "old.mcap", json_frames=True)
+    with open(old, "rb") as stream:
+        assert {c.message_encoding for c in make_reader(stream).get_summary().channels.values()} == {"json"}
+    code, summary, _ = _replay_json(old, capsys)
+    assert code == ExitCode.OK and summary["frames"] > 4 * len(layout.ticks)
+    code, new_summary, _ = _replay_json(layout.path, capsys)
+    for run in (summary, new_summary):
+        run.pop("loss")
+    assert summary == new_summary
+    assert cli_main(["replay", str(old), "--rerun"]) == ExitCode.OK
+    assert f"rerun: {len(layout.ticks)} commands compared, 0 differ" in capsys.readouterr().out
+    def frames(path: Path) -> list[tuple]:
+        return [(m.timestamp, m.arbitration_id, bytes(m.data), m.is_rx, m.channel) for m in can.LogReader(str(path))]
+    assert frames(old) == frames(layout.path)
 
 
 def test_a_byte_flipped_anywhere_is_reported_and_every_intact_chunk_is_read(layout, tmp_path, capsys):
