@@ -212,6 +212,10 @@ def test_a_frame_the_block_cannot_hold_is_refused_whole_and_the_block_stays_read
     unpadded["frames"][1]["data"] = base64.b64encode(b"\x03\xab\xcd\x01\0\0\0\0").decode()  # a byte past its DLC
     with pytest.raises(ValueError, match="not its dlc bytes"):
         block.add(T0 + 1000, T0 + 1000, 2, unpadded)
+    extra = frames(frame(5, T0 + 2500))
+    extra["frames"][0]["colour"] = "red"                                      # not a field of FRAME_SCHEMA
+    with pytest.raises(ValueError, match="colour not a field"):
+        block.add(T0 + 2500, T0 + 2500, 3, extra)
     unknown = frames(frame(4, T0 + 3000))
     unknown["frames"][0]["decoded"] = {"service": "SYNC", "colour": "red"}       # not a key of DECODED_SCHEMA
     with pytest.raises(AttributeError, match="colour"):

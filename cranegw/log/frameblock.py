@@ -117,6 +117,7 @@ FRAME_COLUMNS = (
     ("described", _FD.TYPE_BOOL, "the frame has a `decoded` below (the next one in order)"),
 )
 _DIRECTIONS = ("rx", "tx")     # FRAME_SCHEMA's enum, as the values of the Direction enum
+_FRAME_KEYS = frozenset({*FRAME_SCHEMA["properties"], "decoded"})    # what the columns hold of a frame
 PAYLOADS_DOC = (" the payloads, identifier by identifier in increasing order, each identifier's in byte planes:"
                 " the first byte of each of its frames in order, then the second, …, every frame's payload (its DLC"
                 " bytes, none for a remote frame) padded with zeros to the longest of its identifier's\n")
@@ -233,6 +234,9 @@ class FrameBlock:
         for frame in message["frames"]:
             stamp = frame["header"]["stamp"]
             stamp_ns = stamp["sec"] * 1_000_000_000 + stamp["nsec"]
+            if not frame.keys() <= _FRAME_KEYS:
+                raise ValueError(f"frame {frame['id']:#x}: {', '.join(sorted(frame.keys() - _FRAME_KEYS))} not a "
+                                 "field of the frames block")
             payload = base64.b64decode(frame["data"])
             if payload != _padded(payload[:frame["dlc"]], frame["is_rtr"], frame["dlc"]):
                 raise ValueError(f"frame {frame['id']:#x}: data {frame['data']!r} is not its dlc bytes, zero-padded")
