@@ -642,3 +642,20 @@ def test_candump_export_format(tmp_path):
     assert [(m.arbitration_id, bytes(m.data), m.is_extended_id, m.is_rx) for m in back] == [
         (0x181, bytes.fromhex("DEADBEEF"), False, True), (0x1ABCDEF0, b"\x01", True, False)]
     assert math.isclose(back[0].timestamp, 1699999999.123456, abs_tol=1e-6)
+
+
+def test_a_channel_in_a_foreign_encoding_is_an_error_only_when_its_messages_are_asked_for(tmp_path):
+    path = tmp_path / "foreign.mcap"
+    with open(path, "wb") as out:
+        mcap = McapFile(out)
+        mcap.start("test")
+        ticks = mcap.add_channel("/tick", TICK_SCHEMA)
+        foreign = mcap.add_channel_record("/camera", "foxglove.CompressedImage", "protobuf", b"", "protobuf")
+        mcap.add_message(ticks, T0, json.dumps(tick(1)).encode())
+        mcap.add_message(foreign, T0, b"\x0a\x00")
+        mcap.finish()
+    assert [m for _, _, m in read_messages(path, ["/tick"])] == [json.loads(json.dumps(tick(1)))]
+    with pytest.raises(ValueError, match=r"/camera: protobuf messages of schema 'foxglove\.CompressedImage'"):
+        list(read_messages(path))
+    with pytest.raises(ValueError, match="not a cranegw log's"):
+        list(read_in_sequence(path, ["/camera"]))

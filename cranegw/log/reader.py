@@ -53,26 +53,31 @@ def _records(path: Path, health: LogHealth | None = None) -> Iterator[Any]:
 
 
 class Channels:
-    """The channels of one file as read so far: channel id → topic, and the block class of a block channel."""
+    """The channels of one file as read so far: channel id → topic, and the block class of a block channel.
+    A channel in another encoding is only an error when its messages are asked for (`check`)."""
 
     def __init__(self) -> None:
         self.schemas: dict[int, Schema] = {}
         self.topics: dict[int, str] = {}
         self.blocks: dict[int, Any] = {}
+        self.unreadable: dict[int, str] = {}
 
     def add(self, record: Channel | Schema) -> None:
         if isinstance(record, Schema):
             self.schemas[record.id] = record
             return
         schema = self.schemas.get(record.schema_id)
-        if record.message_encoding == "json":
-            pass
-        elif record.message_encoding == "protobuf" and schema is not None and schema.name == BLOCK_NAME:
+        if record.message_encoding == "protobuf" and schema is not None and schema.name == BLOCK_NAME:
             self.blocks[record.id] = block_class(schema.data)
-        else:
-            raise ValueError(f"channel {record.topic}: {record.message_encoding} messages of schema "
-                             f"{schema.name if schema else record.schema_id!r} are not a cranegw log's")
+        elif record.message_encoding != "json":
+            self.unreadable[record.id] = (f"channel {record.topic}: {record.message_encoding} messages of schema "
+                                          f"{schema.name if schema else record.schema_id!r} are not a cranegw log's")
         self.topics[record.id] = record.topic
+
+    def check(self, channel_id: int) -> None:
+        """Raise for a channel whose messages this reader cannot give as JSON."""
+        if channel_id in self.unreadable:
+            raise ValueError(self.unreadable[channel_id])
 
 
 def _parse_in_chunk(opcode: int, data: bytes) -> Channel | Schema:
@@ -101,6 +106,7 @@ def _file_messages(path: Path, topics: frozenset[str] | None, start_ns: int | No
     def channel(record: Channel | Schema) -> None:
         known.add(record)
         if isinstance(record, Channel) and (topics is None or record.topic in topics):
+            known.check(record.id)
             wanted[record.id] = record.topic
 
     def block(cls: Any, topic: str, data: bytes) -> None:
@@ -259,6 +265,7 @@ def read_in_sequence(paths_or_dir: PathsOrDir, topics: Iterable[str] | None = No
                     topic = channels.get(channel_id)
                     if topic is None or (wanted is not None and topic not in wanted):
                         continue
+                    known.check(channel_id)
                     if channel_id in known.blocks:
                         messages += [(number, published, topic, orjson.dumps(message)) for number, _, published, message
                                      in block_messages(known.blocks[channel_id], body[begin + MSG_FIXED:pos]) if number]
