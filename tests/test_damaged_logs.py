@@ -25,6 +25,8 @@ from cranegw.cli.exitcodes import ExitCode
 from cranegw.cli.main import main as cli_main
 from cranegw.config import Config
 from cranegw.log.daemonlog import TICK_TOPIC
+from cranegw.log.encoding import encode_message
+from cranegw.log.frameblock import FRAMES_SCHEMA, block_class, block_messages
 from cranegw.log.mcapfile import McapFile
 from cranegw.log.reader import log_files
 
@@ -63,24 +65,49 @@ class Layout:
         return target
 
 
-def rewrite(source: Path, target: Path, keep=lambda message: True, every: int = CHUNK_MESSAGES) -> Path:
-    """`source`'s metadata, channels and the messages `keep` takes, by our writer, a chunk every `every` messages
-    (the daemon closes chunks by the wall clock: a loaded machine makes fewer)."""
+def rewrite(source: Path, target: Path, keep=lambda log_time_ns: True, every: int = CHUNK_MESSAGES,
+            json_frames: bool = False) -> Path:
+    """`source`'s metadata, channels and the messages whose log time `keep` takes, by our writer, a chunk every
+    `every` messages (the daemon closes chunks by the wall clock: a loaded machine makes fewer); the frames
+    blocked anew, chunk by chunk of the copy, or with `json_frames` as a log before the blocks had them: a JSON
+    message each (`FRAMES_SCHEMA`)."""
     with open(source, "rb") as stream:
         reader = make_reader(stream)
         summary = reader.get_summary()
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         messages = [(channel.topic, message) for _, channel, message in reader.iter_messages(log_time_order=False)]
-    schemas = {s.id: json.loads(s.data) for s in summary.schemas.values()}
+    schemas = summary.schemas
     with open(target, "wb") as out:
         mcap = McapFile(out)
         mcap.start("cranegw/test")
         for name, data in metadata.items():
             mcap.add_metadata(name, data)
-        ids = {c.topic: mcap.add_channel(c.topic, schemas[c.schema_id]) for c in summary.channels.values()}
-        for topic, message in sorted(((t, m) for t, m in messages if keep(m)), key=lambda tm: tm[1].sequence):
-            mcap.add_message(ids[topic], message.log_time, message.data, message.publish_time, message.sequence)
-            if message.sequence % every == 0:
+        ids, blocks = {}, {}
+        for c in summary.channels.values():
+            schema = schemas[c.schema_id]
+            if c.message_encoding == "protobuf" and json_frames:
+                ids[c.topic], blocks[c.topic] = mcap.add_channel(c.topic, FRAMES_SCHEMA), block_class(schema.data)
+            elif c.message_encoding == "protobuf":
+                ids[c.topic], blocks[c.topic] = mcap.add_block_channel(c.topic, schema.data), block_class(schema.data)
+            else:
+                ids[c.topic] = mcap.add_channel(c.topic, json.loads(schema.data))
+        logged = []       # (sequence, topic, log time, publish time, JSON bytes or a block's message)
+        for topic, message in messages:
+            if topic in blocks:
+                logged += [(sequence, topic, log_time, publish, item) for sequence, log_time, publish, item
+                           in block_messages(blocks[topic], message.data)]
+            else:
+                logged.append((message.sequence, topic, message.log_time, message.publish_time, message.data))
+        for sequence, topic, log_time, publish, item in sorted(logged, key=lambda m: m[0]):
+            if not keep(log_time):
+                continue
+            if topic in blocks and json_frames:
+                mcap.add_message(ids[topic], log_time, encode_message({}, item), publish, sequence)
+            elif topic in blocks:
+                mcap.add_to_block(ids[topic], log_time, item, publish, sequence)
+            else:
+                mcap.add_message(ids[topic], log_time, item, publish, sequence)
+            if sequence % every == 0:
                 mcap.flush_chunk()
         mcap.finish()
     return target
@@ -110,6 +137,24 @@ def _replay_json(path: Path, capsys, *extra: str) -> tuple[int, dict, str]:
     code = cli_main(["replay", str(path), "--json", *extra])
     captured = capsys.readouterr()
     return code, json.loads(captured.out) if captured.out.strip() else {}, captured.err
+
+
+def test_a_log_with_its_frames_as_json_messages_reads_and_reruns_the_same(layout, tmp_path, capsys):
+    """A log as written before the frames went in blocks (87765f4 and older): every frames message JSON."""
+    old = rewrite(layout.path, tmp_path / "old.mcap", json_frames=True)
+    with open(old, "rb") as stream:
+        assert {c.message_encoding for c in make_reader(stream).get_summary().channels.values()} == {"json"}
+    code, summary, _ = _replay_json(old, capsys)
+    assert code == ExitCode.OK and summary["frames"] > 4 * len(layout.ticks)
+    code, new_summary, _ = _replay_json(layout.path, capsys)
+    for run in (summary, new_summary):
+        run.pop("loss")
+    assert summary == new_summary
+    assert cli_main(["replay", str(old), "--rerun"]) == ExitCode.OK
+    assert f"rerun: {len(layout.ticks)} commands compared, 0 differ" in capsys.readouterr().out
+    def frames(path: Path) -> list[tuple]:
+        return [(m.timestamp, m.arbitration_id, bytes(m.data), m.is_rx, m.channel) for m in can.LogReader(str(path))]
+    assert frames(old) == frames(layout.path)
 
 
 def test_a_byte_flipped_anywhere_is_reported_and_every_intact_chunk_is_read(layout, tmp_path, capsys):
@@ -212,7 +257,7 @@ def _split(layout: Layout, out_dir: Path) -> list[Path]:
     out_dir.mkdir()
     split_ns = layout.chunks[len(layout.chunks) // 2][2]
     return [rewrite(layout.path, out_dir / f"cranegw-20261220T000000Z-{number:04d}.mcap", keep)
-            for number, keep in enumerate((lambda m: m.log_time < split_ns, lambda m: m.log_time >= split_ns), 1)]
+            for number, keep in enumerate((lambda t: t < split_ns, lambda t: t >= split_ns), 1)]
 
 
 def test_a_rotated_set_names_the_damaged_file(layout, tmp_path, capsys):

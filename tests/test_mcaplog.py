@@ -22,8 +22,6 @@ from mcap.reader import make_reader
 
 from cranegw.log import rotation
 from cranegw.log.canframes import (
-    FRAME_SCHEMA,
-    FRAMES_SCHEMA,
     FRAMES_TOPIC,
     McapCanReader,
     McapCanWriter,
@@ -37,9 +35,18 @@ from cranegw.log.canframes import (
 )
 from cranegw.log.encoding import encode_message, rounding_plan
 from cranegw.log.files import RotatingMcapWriter
+from cranegw.log.frameblock import (
+    FRAME_SCHEMA,
+    FRAMES_SCHEMA,
+    FrameBlock,
+    block_class,
+    block_messages,
+    descriptor_set,
+    frames_schema,
+)
 from cranegw.log.mcapfile import MCAP_MAGIC, McapFile
 from cranegw.log.metadata import config_from_metadata, run_metadata
-from cranegw.log.reader import log_files, read_messages, read_metadata
+from cranegw.log.reader import log_files, read_in_sequence, read_messages, read_metadata
 from cranegw.log.sinks import DROPS_TOPIC, ProcessLogSink, ThreadLogSink
 
 T0 = 1_765_616_400_000_000_000  # 2025-12-13T09:00:00Z
@@ -158,6 +165,64 @@ def test_encoding_writes_declared_decimals_and_leaves_out_what_does_not_exist():
         rounding_plan({"x": 2}, TICK_SCHEMA)            # a field the schema does not have
 
 
+def test_a_block_of_frames_gives_back_every_message_as_logged(tmp_path):
+    """The frames block (protobuf columns per chunk) of odd frames: remote frames with a DLC, an error frame,
+    extended identifiers, one identifier with payloads of several lengths, the protocol's reading with a
+    COB-ID above int32, messages of several frames, log times stepping back (the wall clock)."""
+    decoded_schema = frames_schema(decoded=True)
+    sdo = {"service": "SDO response", "node": 2, "object": "1800:01", "command": "upload", "data": 0x80000182}
+    pdo = {"service": "TPDO1", "node": 2, "objects": [{"object": "6041:00", "name": "Statusword", "value": 0x1237},
+                                                      {"object": "6077:00", "name": "Torque", "value": -120}]}
+    logged = []
+    for k in range(40):
+        msgs = [frame(k, T0 + k * 5_000_000 + 10, data=bytes(range(k % 9)), arbitration_id=0x181),
+                frame(k, T0 + k * 5_000_000 + 20, is_remote_frame=True, dlc=k % 9, data=b"", arbitration_id=0x602),
+                frame(k, T0 + k * 5_000_000 + 30, is_extended_id=True, arbitration_id=0x18FF50E5, data=b"\xff" * 8)]
+        if k % 7 == 0:
+            msgs.append(frame(k, T0 + k * 5_000_000 + 40, is_error_frame=True, arbitration_id=0x4, data=b"\x00\x08"))
+        message = {"frames": [frame_message(m, "rx" if i % 2 else "tx", 1000 * i) for i, m in enumerate(msgs)]}
+        message["frames"][0]["decoded"] = sdo if k % 2 else pdo
+        log_time = T0 + k * 5_000_000 - (3_000_000 if k == 20 else 0)
+        logged.append((FRAMES_TOPIC, log_time, message, T0 + k * 5_000_000 + 7, 2 * k + 1))
+        logged.append(("/tick", T0 + k * 5_000_000, tick(k), T0 + k * 5_000_000, 2 * k + 2))
+    writer = RotatingMcapWriter(tmp_path, {**CHANNELS, FRAMES_TOPIC: decoded_schema}, clock_ns=FakeClock())
+    for topic, log_time, message, publish, sequence in logged:
+        writer.write(topic, log_time, message, publish, sequence)
+        if sequence % 30 == 0:
+            writer.flush()
+    writer.close()
+    frames_logged = [(t, m) for topic, t, m, _, _ in logged if topic == FRAMES_TOPIC]
+    assert sorted((t, json.dumps(m, sort_keys=True)) for topic, t, m in read_messages(tmp_path, [FRAMES_TOPIC])) == \
+        sorted((t, json.dumps(m, sort_keys=True)) for t, m in frames_logged)
+    assert [(sequence, publish, topic, json.loads(data)) for sequence, publish, topic, data
+            in read_in_sequence(tmp_path, [FRAMES_TOPIC])] == \
+        [(sequence, publish, topic, message) for topic, _, message, publish, sequence in logged
+         if topic == FRAMES_TOPIC]
+    with open(writer.path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    [frames_id] = [c.id for c in summary.channels.values() if c.topic == FRAMES_TOPIC]
+    assert summary.statistics.channel_message_counts[frames_id] == summary.statistics.chunk_count == 3  # a block each
+
+
+def test_a_frame_the_block_cannot_hold_is_refused_whole_and_the_block_stays_readable():
+    block = FrameBlock(descriptor_set())
+    good = frames(frame(1, T0))
+    block.add(T0, T0, 1, good)
+    unpadded = frames(frame(2, T0 + 1000), frame(3, T0 + 2000))
+    unpadded["frames"][1]["data"] = base64.b64encode(b"\x03\xab\xcd\x01\0\0\0\0").decode()  # a byte past its DLC
+    with pytest.raises(ValueError, match="not its dlc bytes"):
+        block.add(T0 + 1000, T0 + 1000, 2, unpadded)
+    extra = frames(frame(5, T0 + 2500))
+    extra["frames"][0]["colour"] = "red"                                      # not a field of FRAME_SCHEMA
+    with pytest.raises(ValueError, match="colour not a field"):
+        block.add(T0 + 2500, T0 + 2500, 3, extra)
+    unknown = frames(frame(4, T0 + 3000))
+    unknown["frames"][0]["decoded"] = {"service": "SYNC", "colour": "red"}       # not a key of DECODED_SCHEMA
+    with pytest.raises(AttributeError, match="colour"):
+        block.add(T0 + 3000, T0 + 3000, 3, unknown)
+    assert list(block_messages(block_class(descriptor_set()), block.take())) == [(1, T0, T0, good)]
+
+
 # ------------------------------------------------------------------------------------------- round trip
 
 def test_round_trip_through_the_background_logger(tmp_path):
@@ -183,13 +248,16 @@ def test_round_trip_through_the_background_logger(tmp_path):
     assert [frame_payload(f)[0] for f in logged] == [k & 0xFF for k in range(300)]
     assert got[2] == ("/events", T0 + 7, {"kind": "target_change"})  # after both messages at T0
     assert read_metadata(path)["cranegw.version"] == meta["cranegw.version"]
-    # the mcap library itself reads the finished file: summary, statistics, JSON-schema channels
+    # the mcap library itself reads the finished file: summary, statistics, JSON-schema channels, and the
+    # frames of the one chunk as one protobuf block
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
-        assert summary.statistics.message_count == 601
-        assert {s.encoding for s in summary.schemas.values()} == {"jsonschema"}
-        assert {c.message_encoding for c in summary.channels.values()} == {"json"}
+        assert summary.statistics.message_count == 300 + 1 + 1
+        assert {(c.topic, c.message_encoding, summary.schemas[c.schema_id].encoding)
+                for c in summary.channels.values()} == {
+            ("/tick", "json", "jsonschema"), ("/events", "json", "jsonschema"), (DROPS_TOPIC, "json", "jsonschema"),
+            (FRAMES_TOPIC, "protobuf", "protobuf")}
         assert sum(1 for _ in reader.iter_messages(topics=["/tick"])) == 300
 
 
@@ -217,7 +285,12 @@ def test_files_are_read_the_same_by_the_mcap_library(tmp_path, indexed):
     with open(writer.path, "rb") as f:
         reader = make_reader(f)
         assert (len(reader.get_summary().chunk_indexes) == 5) is indexed
-        theirs = [(c.topic, m.log_time, json.dumps(json.loads(m.data))) for _, c, m in reader.iter_messages()]
+        theirs = [(c.topic, m.log_time, json.dumps(json.loads(m.data))) for _, c, m in reader.iter_messages()
+                  if c.message_encoding == "json"]
+        # the frames, one block per chunk, decoded from the descriptor the file carries
+        theirs += [(c.topic, log_time, json.dumps(message)) for s, c, m in reader.iter_messages()
+                   if c.message_encoding == "protobuf" for _, log_time, _, message in block_messages(
+                       block_class(s.data), m.data)]
     assert sorted(ours) == sorted(theirs) and len(ours) == 100
 
 
@@ -308,7 +381,7 @@ def test_size_cap_deletes_the_oldest_files(tmp_path):
     foreign.write_bytes(b"x" * 100_000)
     clock = FakeClock()
     writer = RotatingMcapWriter(tmp_path, CHANNELS, max_file_bytes=2000, max_file_age_s=None,
-                                max_total_bytes=15000, zstd_level=1, clock_ns=clock)
+                                max_total_bytes=25000, zstd_level=1, clock_ns=clock)
     for k in range(3000):
         clock.now_ns = T0 + k * 5_000_000
         writer.write("/tick", clock.now_ns, tick(k))
@@ -318,7 +391,7 @@ def test_size_cap_deletes_the_oldest_files(tmp_path):
     left = [p for p in log_files(tmp_path) if p != foreign]
     assert len(writer.paths) > len(left) >= 2
     assert left == writer.paths[-len(left):]  # the newest survive
-    assert sum(p.stat().st_size for p in left) <= 15000
+    assert sum(p.stat().st_size for p in left) <= 25000
     assert foreign.exists()  # not ours: never deleted
     ticks = [m["tick"] for topic, _, m in read_messages(left) if topic == "/tick"]
     assert ticks[-1] == 2999 and ticks == list(range(ticks[0], 3000))
@@ -569,3 +642,20 @@ def test_candump_export_format(tmp_path):
     assert [(m.arbitration_id, bytes(m.data), m.is_extended_id, m.is_rx) for m in back] == [
         (0x181, bytes.fromhex("DEADBEEF"), False, True), (0x1ABCDEF0, b"\x01", True, False)]
     assert math.isclose(back[0].timestamp, 1699999999.123456, abs_tol=1e-6)
+
+
+def test_a_channel_in_a_foreign_encoding_is_an_error_only_when_its_messages_are_asked_for(tmp_path):
+    path = tmp_path / "foreign.mcap"
+    with open(path, "wb") as out:
+        mcap = McapFile(out)
+        mcap.start("test")
+        ticks = mcap.add_channel("/tick", TICK_SCHEMA)
+        foreign = mcap.add_channel_record("/camera", "foxglove.CompressedImage", "protobuf", b"", "protobuf")
+        mcap.add_message(ticks, T0, json.dumps(tick(1)).encode())
+        mcap.add_message(foreign, T0, b"\x0a\x00")
+        mcap.finish()
+    assert [m for _, _, m in read_messages(path, ["/tick"])] == [json.loads(json.dumps(tick(1)))]
+    with pytest.raises(ValueError, match=r"/camera: protobuf messages of schema 'foxglove\.CompressedImage'"):
+        list(read_messages(path))
+    with pytest.raises(ValueError, match="not a cranegw log's"):
+        list(read_in_sequence(path, ["/camera"]))
