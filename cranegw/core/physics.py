@@ -26,7 +26,7 @@ the paper's crane has m/M = 0.146, `config/industrial.yaml` 2.5. `model_range_pr
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from cranegw.config import Config, CraneConfig, axis_crane, axis_names, carriage_mass_kg, rope_range
 
@@ -221,7 +221,7 @@ def _diverged(t: float, out_of_range: str | None) -> ModelDiverged:
                          f"finite): {cause}")
 
 
-def _check_finite(t: float, state: tuple[float, ...], out_of_range: str | None) -> None:
+def _check_finite(t: float, state: Sequence[float], out_of_range: str | None) -> None:
     if not all(math.isfinite(value) for value in state):
         raise _diverged(t, out_of_range)
 
@@ -276,18 +276,24 @@ class CraneModel:
         x, v, th, om = self.trolley_position, self.trolley_velocity, self.swing_angle, self.swing_rate
         rl, rv = self.rope_length, self.rope_rate
         acc, racc = self.accelerations, self._rope_acceleration
+        hoisting = self.hoist is not None      # without a hoist the rope's acceleration is 0.0: not asked for
+        r1 = r2 = r3 = r4 = 0.0
         try:
             for _ in range(n):
-                r1 = racc(rl, rv)
+                if hoisting:
+                    r1 = racc(rl, rv)
                 a1, b1 = acc(v, th, om, force, rl, rv, r1)
                 l2, w2 = rl + 0.5 * h * rv, rv + 0.5 * h * r1
-                r2 = racc(l2, w2)
+                if hoisting:
+                    r2 = racc(l2, w2)
                 a2, b2 = acc(v + 0.5 * h * a1, th + 0.5 * h * om, om + 0.5 * h * b1, force, l2, w2, r2)
                 l3, w3 = rl + 0.5 * h * w2, rv + 0.5 * h * r2
-                r3 = racc(l3, w3)
+                if hoisting:
+                    r3 = racc(l3, w3)
                 a3, b3 = acc(v + 0.5 * h * a2, th + 0.5 * h * (om + 0.5 * h * b1), om + 0.5 * h * b2, force, l3, w3, r3)
                 l4, w4 = rl + h * w3, rv + h * r3
-                r4 = racc(l4, w4)
+                if hoisting:
+                    r4 = racc(l4, w4)
                 a4, b4 = acc(v + h * a3, th + h * (om + 0.5 * h * b2), om + h * b3, force, l4, w4, r4)
                 x += h / 6.0 * (v + 2.0 * (v + 0.5 * h * a1) + 2.0 * (v + 0.5 * h * a2) + (v + h * a3))
                 th += h / 6.0 * (om + 2.0 * (om + 0.5 * h * b1) + 2.0 * (om + 0.5 * h * b2) + (om + h * b3))
@@ -522,15 +528,15 @@ class CraneModel3D:
             return (s[4], s[5], s[6], s[7], *acc(s[4], s[5], s[2], s[6], s[3], s[7], fx, fy, (s[8], s[9], ra)),
                     s[9], ra)
 
-        state: tuple[float, ...] = (x, y, th, ph, vx, vy, om, pr, rl, rv)
+        state: list[float] = [x, y, th, ph, vx, vy, om, pr, rl, rv]
         try:
             for _ in range(n):
                 k1 = derivative(state)
                 k2 = derivative([v + 0.5 * h * d for v, d in zip(state, k1, strict=True)])
                 k3 = derivative([v + 0.5 * h * d for v, d in zip(state, k2, strict=True)])
                 k4 = derivative([v + h * d for v, d in zip(state, k3, strict=True)])
-                state = tuple(v + h / 6.0 * (a + 2.0 * b + 2.0 * c + d)
-                              for v, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True))
+                state = [v + h / 6.0 * (a + 2.0 * b + 2.0 * c + d)
+                         for v, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)]
         except (ValueError, OverflowError):      # the sine of an infinite angle: already diverged
             raise _diverged(self.t + duration, self.out_of_range) from None
         _check_finite(self.t + duration, state, self.out_of_range)
