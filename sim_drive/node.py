@@ -206,19 +206,18 @@ class DriveNode:
         self.plant = Plant(cfg, with_rate)
         self.drives = [SimDrive(axis, cfg, self.codec) for axis in self.axes]
         self.hoist = SimHoist(cfg, self.codec, self.plant) if cfg.hoist.drive != "none" else None
-        self._by_command = {self.codec.arbitration_id(d.command_role): d for d in self.drives + self._hoists}
+        self._all_drives = self.drives + ([self.hoist] if self.hoist is not None else [])  # the hoist's last
+        self._by_command = {self.codec.arbitration_id(d.command_role): d for d in self._all_drives}
+        # per axis: its encoder's role, quantity and counter
+        self._encoders = [(ROLES[axis][3], ROLES[axis][4], AliveCounter()) for axis in self.axes]
+        self._has_swing = self.codec.has_role("swing")
         self._hoist_counter = AliveCounter()
-        self._encoder_counters = [AliveCounter() for _ in self.axes]
         self._swing_counter = AliveCounter()
         self.last_heartbeat_at: float | None = None
         hb = self.codec.period_s("gateway_heartbeat")
         self.heartbeat_timeout = cfg.sim.gateway_heartbeat_timeout_periods * hb if hb else None
         self.gateway_heartbeat_id = self.codec.arbitration_id("gateway_heartbeat")
         self.master_switch = SimMasterSwitch(self.codec, master_switch, self.axes) if master_switch else None
-
-    @property
-    def _hoists(self) -> list[SimHoist]:
-        return [self.hoist] if self.hoist is not None else []
 
     @property
     def command_ids(self) -> frozenset[int]:
@@ -287,18 +286,18 @@ class DriveNode:
 
     def watchdog(self, now: float) -> None:
         """The drives' watchdogs, checked every period on the node's clock."""
-        for drive in self.drives + self._hoists:
+        for drive in self._all_drives:
             drive.watchdog(now, self.last_heartbeat_at, self.heartbeat_timeout)
 
     @property
     def watching(self) -> bool:
         """A watchdog is armed: some drive's power stage is on (enabled) or braking (quick stop)."""
-        return any(drive.watching for drive in self.drives + self._hoists)
+        return any(drive.watching for drive in self._all_drives)
 
     def commands_lost(self) -> None:
         """The shell judged the commands lost on a clock of its own (lockstep: wall time, since the node's clock
         stands still without commands): the watchdogs trip as they do in real time."""
-        for drive in self.drives + self._hoists:
+        for drive in self._all_drives:
             drive.commands_lost()
 
     def advance(self, duration: float) -> None:
@@ -315,10 +314,10 @@ class DriveNode:
         frames = []
         readings = self.plant.readings()
         if all(r is not None for r in readings):
-            for axis, counter, r in zip(self.axes, self._encoder_counters, readings, strict=True):
-                _, _, _, role, quantity = ROLES[axis]
-                frames.append(self.codec.encode(role, {quantity: r.position_m}, counter.next()))
-            if self.codec.has_role("swing"):
+            encode = self.codec.encode
+            for (role, quantity, counter), r in zip(self._encoders, readings, strict=True):
+                frames.append(encode(role, {quantity: r.position_m}, counter.next()))
+            if self._has_swing:
                 frames.append(self.codec.encode("swing", self._swing_values(readings), self._swing_counter.next()))
             if self.hoist is not None:
                 frames.append(self.codec.encode("hoist_encoder", {"rope_length_m": self.plant.rope_reading},
@@ -327,7 +326,7 @@ class DriveNode:
             frames += drive.heartbeat_frames(now)
         if self.master_switch is not None:
             frames += self.master_switch.frames(self.t)
-        frames += [drive.status_frame() for drive in self.drives + self._hoists]
+        frames += [drive.status_frame() for drive in self._all_drives]
         return frames
 
     def _swing_values(self, readings: list[Measurement]) -> dict[str, float]:

@@ -21,7 +21,7 @@ import can
 from can.io.generic import MessageReader, SizedMessageWriter
 
 from cranegw.log.encoding import encode_message
-from cranegw.log.frameblock import FRAMES_SCHEMA
+from cranegw.log.frameblock import FRAMES_SCHEMA, frame_of_row, frame_row
 from cranegw.log.integrity import LogHealth
 from cranegw.log.mcapfile import CHUNK_BYTES, McapFile
 from cranegw.log.metadata import software_versions
@@ -42,26 +42,10 @@ def frame_message(msg: can.Message, direction: str, offset_ns: int = 0, frame_id
 
     The stamp is kept to the microsecond: a float epoch timestamp holds no finer time.
     """
-    if direction not in ("rx", "tx"):
-        raise ValueError(f"direction must be 'rx' or 'tx', not {direction!r}")
-    if msg.is_fd or len(msg.data) > 8:
-        raise ValueError("can_msgs/Frame holds classic CAN frames only (at most 8 data bytes)")
-    stamp_ns = round((msg.timestamp if stamp_s is None else stamp_s) * 1e6) * 1000
-    payload = b"" if msg.is_remote_frame else bytes(msg.data)
+    row = frame_row(msg, direction, offset_ns, msg.timestamp if stamp_s is None else stamp_s)
     if frame_id is None:
         frame_id = "" if msg.channel is None else str(msg.channel)
-    return {
-        "header": {"stamp": {"sec": stamp_ns // 1_000_000_000, "nsec": stamp_ns % 1_000_000_000},
-                   "frame_id": frame_id},
-        "id": msg.arbitration_id,
-        "is_rtr": msg.is_remote_frame,
-        "is_extended": msg.is_extended_id,
-        "is_error": msg.is_error_frame,
-        "dlc": msg.dlc,
-        "data": base64.b64encode(payload.ljust(8, b"\0")).decode(),
-        "direction": direction,
-        "offset_ns": offset_ns,
-    }
+    return frame_of_row(row, frame_id)
 
 
 def frames_of(message: dict, publish_time_ns: int) -> list[tuple[int, dict]]:

@@ -23,8 +23,8 @@ import can
 from cranegw.config import Config, axis_names
 from cranegw.gateway.events import EVENT_KINDS, Event, event_level
 from cranegw.gateway.record import tick_decimals, tick_schema
-from cranegw.log.canframes import FRAMES_TOPIC, frame_message
-from cranegw.log.frameblock import frames_schema
+from cranegw.log.canframes import FRAMES_TOPIC
+from cranegw.log.frameblock import FrameRows, frame_row, frames_schema
 from cranegw.log.metadata import run_metadata
 from cranegw.log.sinks import LogSink, ProcessLogSink, ThreadLogSink
 from cranegw.protocol import describes_frames, frame_describer
@@ -121,6 +121,7 @@ def decimals(cfg: Config) -> dict[str, dict[str, int]]:
     """The decimals the log writes of each channel's rounded fields."""
     return {TICK_TOPIC: tick_decimals(axis_names(cfg), cfg.hoist.drive != "none")}
 SINKS = {"thread": ThreadLogSink, "process": ProcessLogSink}
+LOCKSTEP_HOLD_TICKS = 10     # 50 ms of crane time at 5 ms ticks, a few ms of wall time
 
 log = logging.getLogger("cranegw")
 
@@ -167,9 +168,17 @@ class DaemonLog:
         self.sink = sink
         self.crane_time = cfg.daemon.tick_source == "lockstep"
         self.interface = cfg.bus.channel
-        self._frames: list[dict[str, Any]] = []
+        self._rows: list[tuple] = []          # the pending frames (`frame_row`)
         self._frames_times = (0, 0)           # log time and publish time of the first pending frame
         self._describe = frame_describer(cfg)
+        # the log's own writers make the frames' dicts in the writer and take a tick's messages in one hand-over;
+        # any other sink (the live view) gets the messages one by one, as they are read
+        self._writer_sink = isinstance(sink, ThreadLogSink | ProcessLogSink)
+        # in lockstep the ticks' messages are handed over `LOCKSTEP_HOLD_TICKS` ticks at a time (a write to
+        # the writer process's pipe costs about as much as a tick's frames); in real time every tick's at once
+        self._hold = LOCKSTEP_HOLD_TICKS if self.crane_time and self._writer_sink else 1
+        self._held: list[tuple[str, int, Any, int]] = []
+        self._held_ticks = 0
 
     def attach(self, daemon: Any) -> None:
         daemon.on_tick.append(self.tick)
@@ -186,38 +195,56 @@ class DaemonLog:
     def _log_ns(self, publish_ns: int) -> int:
         return publish_ns if self.crane_time else time.time_ns()
 
-    def _flush_frames(self) -> None:
-        if self._frames:
-            log_ns, publish_ns = self._frames_times
-            self.sink.log(FRAMES_TOPIC, log_ns, {"frames": self._frames}, publish_ns)
-            self._frames = []
+    def _frames_entry(self) -> tuple[str, int, Any, int]:
+        """The pending frames as a message to log (and none pending any more)."""
+        log_ns, publish_ns = self._frames_times
+        rows = FrameRows(self.interface, self._rows)
+        self._rows = []
+        return FRAMES_TOPIC, log_ns, rows if self._writer_sink else rows.message(), publish_ns
+
+    def _log(self, entries: list[tuple[str, int, Any, int]]) -> None:
+        """Hand `entries` to the sink now, after what is held."""
+        if self._held:
+            entries = self._held + entries
+            self._held = []
+        self._held_ticks = 0
+        if self._writer_sink:
+            if entries:
+                self.sink.log_all(entries)
+        else:
+            for entry in entries:
+                self.sink.log(*entry)
 
     def tick(self, record: dict[str, Any]) -> None:
-        self._flush_frames()
         publish = _ns(record["time_s"])
-        self.sink.log(TICK_TOPIC, self._log_ns(publish), record, publish)
+        entry = (TICK_TOPIC, self._log_ns(publish), record, publish)
+        entries = [self._frames_entry(), entry] if self._rows else [entry]
+        self._held_ticks += 1
+        if self._held_ticks < self._hold:
+            self._held += entries
+        else:
+            self._log(entries)
 
     def event(self, event: Event) -> None:
-        self._flush_frames()
         publish = _ns(event.time)
         log_ns = self._log_ns(publish)
-        self.sink.log(EVENT_TOPIC, log_ns, event_message(event), publish)
-        self.sink.log(LOG_TOPIC, log_ns, log_message(event, log_ns), publish)
+        entries = [self._frames_entry()] if self._rows else []
+        entries += [(EVENT_TOPIC, log_ns, event_message(event), publish),
+                    (LOG_TOPIC, log_ns, log_message(event, log_ns), publish)]
+        self._log(entries)
 
     def frame(self, at: float, msg: can.Message, direction: str) -> None:
         publish = _ns(at)
-        if not self._frames:
+        if not self._rows:
             self._frames_times = (self._log_ns(publish), publish)
-        message = frame_message(msg, direction.split(":")[0], publish - self._frames_times[1], self.interface,
-                                at if self.crane_time else None)
+        decoded = None
         if self._describe is not None and not msg.is_error_frame:
             decoded = self._describe(msg.arbitration_id, bytes(msg.data))
-            if decoded is not None:
-                message["decoded"] = decoded
-        self._frames.append(message)
+        self._rows.append(frame_row(msg, direction.split(":")[0], publish - self._frames_times[1],
+                                    at if self.crane_time else msg.timestamp, decoded))
 
     def close(self) -> None:
-        self._flush_frames()
+        self._log([self._frames_entry()] if self._rows else [])
         self.sink.close()
         if self.watch is not None:
             self.watch.closed()

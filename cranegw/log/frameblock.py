@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import base64
 from collections.abc import Iterator
-from typing import Any
+from typing import Any, NamedTuple
 
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 
@@ -83,6 +83,54 @@ FRAMES_SCHEMA: dict[str, Any] = {
     "type": "object",
     "properties": {"frames": {"type": "array", "items": FRAME_SCHEMA}},
 }
+
+
+class FrameRows(NamedTuple):
+    """A frames-channel message as the daemon's hook gathers it: one `frame_row` per frame, on interface
+    `frame_id`. The log's writer makes it the `FRAMES_SCHEMA` message (`message()`), off the control loop: a
+    tuple per frame is cheaper to gather and to hand over (pickled to a writer process) than its dict."""
+
+    frame_id: str
+    rows: list[tuple]
+
+    def message(self) -> dict[str, Any]:
+        """The frames-channel message (`FRAMES_SCHEMA`) of these frames."""
+        return {"frames": [frame_of_row(row, self.frame_id) for row in self.rows]}
+
+
+def frame_row(msg: Any, direction: str, offset_ns: int, stamp_s: float, decoded: dict[str, Any] | None = None
+              ) -> tuple:
+    """A python-can frame as a row of `FrameRows` (`frame_of_row` makes its `FRAME_SCHEMA` frame): its
+    `direction` "rx"/"tx", gateway time as `offset_ns` from the message's publish time, bus stamp `stamp_s`
+    and the protocol's reading `decoded`. A frame the channel cannot hold raises here, in the hook."""
+    if direction not in _DIRECTIONS:
+        raise ValueError(f"direction must be 'rx' or 'tx', not {direction!r}")
+    if msg.is_fd or len(msg.data) > 8:
+        raise ValueError("can_msgs/Frame holds classic CAN frames only (at most 8 data bytes)")
+    return (direction, offset_ns, stamp_s, msg.arbitration_id, msg.is_remote_frame, msg.is_extended_id,
+            msg.is_error_frame, msg.dlc, b"" if msg.is_remote_frame else bytes(msg.data), decoded)
+
+
+def frame_of_row(row: tuple, frame_id: str) -> dict[str, Any]:
+    """The `FRAME_SCHEMA` frame of a `frame_row` (the stamp kept to the microsecond: a float epoch
+    timestamp holds no finer time)."""
+    direction, offset_ns, stamp_s, ident, is_rtr, is_extended, is_error, dlc, payload, decoded = row
+    stamp_ns = round(stamp_s * 1e6) * 1000
+    frame = {
+        "header": {"stamp": {"sec": stamp_ns // 1_000_000_000, "nsec": stamp_ns % 1_000_000_000},
+                   "frame_id": frame_id},
+        "id": ident,
+        "is_rtr": is_rtr,
+        "is_extended": is_extended,
+        "is_error": is_error,
+        "dlc": dlc,
+        "data": base64.b64encode(payload.ljust(8, b"\0")).decode(),
+        "direction": direction,
+        "offset_ns": offset_ns,
+    }
+    if decoded is not None:
+        frame["decoded"] = decoded
+    return frame
 
 
 def frames_schema(decoded: bool) -> dict[str, Any]:

@@ -128,6 +128,10 @@ class ThreadLogSink:
         self._queue.append((topic, log_time_ns, message, publish_time_ns, self._sequence))
         return True
 
+    def log_all(self, entries: list[tuple[str, int, Any, int | None]]) -> int:
+        """`log()` each (topic, log time, message, publish time) in turn; how many were queued."""
+        return sum(self.log(*entry) for entry in entries)
+
     @property
     def queued(self) -> int:
         """Messages waiting for the writer thread."""
@@ -313,10 +317,7 @@ class ProcessLogSink:
         writer process runs. Never blocks for ticks."""
         if topic not in self._topics:
             raise KeyError(f"topic {topic!r} is not registered with the logger")
-        if self._fd is not None and self.dropped != self._dropped_logged \
-                and time.monotonic() >= self._next_drop_report:
-            self._next_drop_report = time.monotonic() + 1.0
-            self._send(DROPS_TOPIC, self._last_log_ns, {"dropped_total": self.dropped, "queue_capacity": -1})
+        self._report_drops()
         self._sequence += 1
         self._last_log_ns = log_time_ns
         if self._fd is None:
@@ -324,25 +325,56 @@ class ProcessLogSink:
             return False
         return self._send(topic, log_time_ns, message, publish_time_ns, self._sequence)
 
+    def log_all(self, entries: list[tuple[str, int, Any, int | None]]) -> int:
+        """Queue several messages (topic, log time, message, publish time) in one pickle and one write (a
+        tick's frames and record): all or none, as `log()` one; how many were queued."""
+        for topic, *_ in entries:
+            if topic not in self._topics:
+                raise KeyError(f"topic {topic!r} is not registered with the logger")
+        self._report_drops()
+        batch = []
+        for topic, log_time_ns, message, publish_time_ns in entries:
+            self._sequence += 1
+            batch.append((topic, log_time_ns, message, publish_time_ns, self._sequence))
+        self._last_log_ns = batch[-1][1]
+        if self._fd is None:
+            self._health.lose(len(batch))
+            return 0
+        return len(batch) if self._write_record(_frame_record(batch), len(batch)) else 0
+
+    def _report_drops(self) -> None:
+        if self._fd is not None and self.dropped != self._dropped_logged \
+                and time.monotonic() >= self._next_drop_report:
+            self._next_drop_report = time.monotonic() + 1.0
+            self._send(DROPS_TOPIC, self._last_log_ns, {"dropped_total": self.dropped, "queue_capacity": -1})
+
     def _send(self, topic: str, log_time_ns: int, message: dict, publish_time_ns: int | None = None,
               sequence: int = 0) -> bool:
         record = _frame_record((topic, log_time_ns, message, publish_time_ns, sequence))
+        if topic == DROPS_TOPIC:  # a drop report that did not fit is retried later, not counted
+            sent = self._write_record(record, 1, counted=False)
+            if sent:
+                self._dropped_logged = message["dropped_total"]
+            return sent
+        return self._write_record(record, 1)
+
+    def _write_record(self, record: bytes, messages: int, counted: bool = True) -> bool:
+        """Write one pickled record of `messages` messages to the pipe; False (dropped, counted when
+        `counted`) when it is full, or lost when the writer died."""
         try:
             if len(record) <= self._PIPE_BUF:
                 os.write(self._fd, record)  # atomic: all or EAGAIN
             else:
                 _write_fully(self._fd, record)
         except BlockingIOError:
-            if topic != DROPS_TOPIC:  # a drop report that did not fit is retried later, not counted
-                self.dropped += 1
+            if counted:
+                self.dropped += messages
             return False
-        except OSError:  # the writer died: this message is lost with what it had not settled
-            self._sent += 1
+        except OSError:  # the writer died: these messages are lost with what it had not settled
+            self._sent += messages
             self._writer_died()
             return False
-        self._sent += 1
-        if topic == DROPS_TOPIC:
-            self._dropped_logged = message["dropped_total"]
+        self._sent += messages
         return True
 
     def watch(self) -> int:
@@ -585,7 +617,9 @@ def _writer_process() -> None:
                     size = int.from_bytes(buffer[pos:pos + 4], "little")
                     if len(buffer) - pos - 4 < size:
                         break
-                    writer.write(*pickle.loads(buffer[pos + 4:pos + 4 + size]))
+                    record = pickle.loads(buffer[pos + 4:pos + 4 + size])
+                    for entry in record if type(record) is list else (record,):  # `log_all`'s, `log`'s
+                        writer.write(*entry)
                     pos += 4 + size
                 del buffer[:pos]
             now = time.monotonic()
