@@ -208,6 +208,8 @@ class DriveNode:
         self.hoist = SimHoist(cfg, self.codec, self.plant) if cfg.hoist.drive != "none" else None
         self._all_drives = self.drives + ([self.hoist] if self.hoist is not None else [])  # the hoist's last
         self._by_command = {self.codec.arbitration_id(d.command_role): d for d in self._all_drives}
+        self.command_ids = frozenset(self._by_command)
+        self.step_ids = self.command_ids       # a lockstep period steps once every drive's command has arrived
         # per axis: its encoder's role, quantity and counter
         self._encoders = [(ROLES[axis][3], ROLES[axis][4], AliveCounter()) for axis in self.axes]
         self._has_swing = self.codec.has_role("swing")
@@ -218,15 +220,6 @@ class DriveNode:
         self.heartbeat_timeout = cfg.sim.gateway_heartbeat_timeout_periods * hb if hb else None
         self.gateway_heartbeat_id = self.codec.arbitration_id("gateway_heartbeat")
         self.master_switch = SimMasterSwitch(self.codec, master_switch, self.axes) if master_switch else None
-
-    @property
-    def command_ids(self) -> frozenset[int]:
-        return frozenset(self._by_command)
-
-    @property
-    def step_ids(self) -> frozenset[int]:
-        """A lockstep period steps once every drive's command has arrived."""
-        return self.command_ids
 
     @property
     def model(self) -> CraneModel | CraneModel3D:
