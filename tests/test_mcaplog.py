@@ -659,3 +659,50 @@ def test_a_channel_in_a_foreign_encoding_is_an_error_only_when_its_messages_are_
         list(read_messages(path))
     with pytest.raises(ValueError, match="not a cranegw log's"):
         list(read_in_sequence(path, ["/camera"]))
+
+
+class _RecordingSink:
+    """A sink that keeps every message as handed over (what the live view gets)."""
+
+    dropped = 0
+
+    def __init__(self):
+        self.messages: list[tuple[str, int, dict, int]] = []
+
+    def log(self, topic, log_time_ns, message, publish_time_ns=None):
+        self.messages.append((topic, log_time_ns, message, publish_time_ns))
+        return True
+
+    def close(self):
+        pass
+
+
+@pytest.mark.parametrize("writer", ["process", "thread"])
+def test_the_daemon_logs_hooks_give_the_same_messages_as_the_live_views_in_the_same_order(tmp_path, writer):
+    # the writers take the frames as rows and a lockstep run's ticks several at a time: the file must still
+    # hold every message as the hooks' dicts, numbered in the order of the hooks (an event between ticks,
+    # frames pending at the close)
+    from cranegw.config import load_config, with_overrides
+    from cranegw.gateway.events import Event
+    from cranegw.log.daemonlog import LOCKSTEP_HOLD_TICKS, DaemonLog
+
+    cfg = with_overrides(load_config(None), daemon={"tick_source": "lockstep"})
+    log, live = DaemonLog(cfg, str(tmp_path), writer), _RecordingSink()
+    view = DaemonLog.over(live, cfg)
+    ticks = 2 * LOCKSTEP_HOLD_TICKS + 3
+    for tick in range(ticks):
+        t = tick * 0.005
+        for hook in (log, view):
+            hook.frame(t, can.Message(arbitration_id=0x100, data=bytes([tick % 256, 1, 2]), is_extended_id=False),
+                       "rx")
+            hook.frame(t + 0.001, can.Message(arbitration_id=0x10, data=bytes(6)), "tx:command")
+            hook.tick({"tick": tick, "time_s": t})
+            if tick == 3:
+                hook.event(Event(t, "command", "move to 0.6 m", {"command": "move", "accepted": True}))
+    for hook in (log, view):
+        hook.frame(ticks * 0.005, can.Message(arbitration_id=0x180, data=bytes(7)), "rx")
+        hook.close()
+    logged = [(topic, json.loads(data)) for _, _, topic, data in read_in_sequence(str(tmp_path))]
+    handed = [(topic, json.loads(json.dumps(message))) for topic, _, message, _ in live.messages]
+    assert len(handed) == 2 * ticks + 2 + 1
+    assert logged == handed
