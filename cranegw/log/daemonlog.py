@@ -9,6 +9,11 @@ and its sequence number the order of the hooks: `cranegw replay --rerun` feeds t
 back into a gateway at those times, in that order. Log time is the wall clock (ns since the epoch); in
 lockstep it is the crane time (the gateway clock, from 0), and so are the frames' bus stamps, so that a
 viewer's timeline shows the crane's seconds, not the few wall seconds a lockstep run takes.
+
+The hooks are cheap: a frame is kept as a tuple (`frameblock.frame_row`) that the log's writer makes its
+dict of (`FrameRows`), and a tick's messages go to the sink in one hand-over; in lockstep those of
+`LOCKSTEP_HOLD_TICKS` ticks together (an event or the close hands over what is held at once). Any other
+sink (the live view) gets every message as its dict, one by one.
 """
 
 from __future__ import annotations

@@ -1,8 +1,9 @@
 """Where the daemon's log messages go: the `LogSink` interface and its two writers.
 
 `log(topic, log_time_ns, message, publish_time_ns)` never blocks the control loop: a sink queues the
-message and returns; its writer serialises (JSON, floats written with the decimals declared for them; the
-CAN frames into a protobuf block per chunk, `cranegw.log.frameblock`), compresses (zstd) and writes a
+message and returns (`log_all` queues several: the process sink pickles and writes them as one record); its
+writer serialises (JSON, floats written with the decimals declared for them; the CAN frames into a protobuf
+block per chunk, `cranegw.log.frameblock`), compresses (zstd) and writes a
 `RotatingMcapWriter`. A full queue drops the message and
 counts it; the count is itself logged on `DROPS_TOPIC`, at the log time of the last message queued (the
 log's own clock: crane time in lockstep). Every message gets the next sequence number
