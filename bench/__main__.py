@@ -45,6 +45,9 @@ BENCHES: list[tuple[str, str, list[str]]] = [
     ("canopen", "The CANopen path beside the DBC path: demo indices, lockstep speed, real-time compute (issue 13)",
      []),
     ("manual", "Manual mode: the release test, full speed then the operator lets go (issue 24)", []),
+    ("startup", "Start-up: the daemon ready after start, the demo's early imports (issue 25)", []),
+    ("budget", "The budget guard: per-tick compute, lockstep speed, log size, start-up against their goals "
+               "(issue 25)", []),
 ]
 KEPT_SECTION = "Soak"
 # sections written by hand from runs of their own (their commands inside), kept by a full run
