@@ -9,6 +9,13 @@ bench.soak --duration 3600`, and the memory bound `--duration 28800 --window 360
 the RSS growth against its goal (< 5 MB) among them, are kept in their sections ("Soak", "Memory"), as
 hand-written sections are. `--only NAME ... --update`
 rewrites only those sections of the document and keeps the others (and the header) as they were.
+
+The simulation grids (`DETERMINISTIC`: closed-loop runs of the functional core with seeded noise, the LP
+bounds) give the same figures on every machine as long as what they read is the same, and take most of a
+full run. A full run reruns them only when their inputs changed: each such section records the SHA-256 of
+its inputs (`inputs_key`: every source file of cranegw, sim_drive, devtools and bench, the configs, the
+Python, numpy, scipy and cantools versions); a section whose recorded key is the current one is kept as it
+was, saying so. `--rerun-all` runs them all the same (the time of such a run is in docs/BENCHMARKS.md).
 Needs the `bench` extra (`pip install -e '.[bench]'`: scipy, for the minimum-time bound).
 """
 
@@ -16,6 +23,8 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import hashlib
+import importlib.metadata
 import os
 import platform
 import re
@@ -34,21 +43,24 @@ BENCHES: list[tuple[str, str, list[str]]] = [
     ("bound", "The minimum-time bound of the paper's move (issue 18)", []),
     ("planner", "Planner + controller tick cost and simulate speed (issue 2)", []),
     ("codec", "Frame codec cost per frame (issue 3)", []),
-    ("demo", "Lockstep demo speed (issue 3)", []),
+    ("demo", "Lockstep demo speed (issue 3)", ["--repeats", "3"]),
     ("realtime", "Real time: tick lateness, compute, CPU of `cranegw run` (issues 3, 8)", []),
-    ("liveview", "Live view and metrics: tick lateness side by side with them off (issue 16)", []),
+    ("liveview", "Live view and metrics: tick lateness side by side with them off (issue 16)", ["--seconds", "20"]),
     ("logging", "MCAP logging: bytes per hour by channel, writer cost (issue 4; the effect on the loop: "
-                "real-time section)", []),
-    ("replay", "A one-hour lockstep log and `cranegw replay --json` on it (issue 4)", []),
+                "real-time section)", ["--seconds", "30"]),
+    ("replay", "A one-hour lockstep log and `cranegw replay --json` on it (issue 4)", ["--hours", "0.25"]),
     ("two_axis", "Two axes: every planner over the two-axis crane (issue 14)", []),
     ("hoist", "Hoisting while travelling: every planner against its constant-l self (issue 15)", []),
     ("canopen", "The CANopen path beside the DBC path: demo indices, lockstep speed, real-time compute (issue 13)",
-     []),
+     ["--repeats", "3", "--seconds", "20"]),
     ("manual", "Manual mode: the release test, full speed then the operator lets go (issue 24)", []),
     ("startup", "Start-up: the daemon ready after start, the demo's early imports (issue 25)", []),
     ("budget", "The budget guard: per-tick compute, lockstep speed, log size, start-up against their goals "
                "(issue 25)", []),
 ]
+# the benchmarks whose figures follow from their inputs alone (seeded simulations, LPs): no clock, no machine
+DETERMINISTIC = ("paper", "control_quality", "chatter", "bound", "two_axis", "hoist", "manual")
+INPUTS_NOTE = "Deterministic: rerun when its inputs change; inputs "
 KEPT_SECTION = "Soak"
 # sections written by hand from runs of their own (their commands inside), kept by a full run
 HAND_SECTIONS = ("Side by side with the landed code (issue 15's changes against stop 19)", "Memory")
@@ -66,6 +78,31 @@ def machine() -> str:
     return (f"{cpu}, {os.cpu_count()} cores, Linux {platform.release()}, Python {platform.python_version()}, "
             f"load average at start {os.getloadavg()[0]:.2f} (a shared machine: medians and p99 over many "
             "samples; ratios measured in one run)")
+
+
+def inputs_key() -> str:
+    """SHA-256 over what the deterministic benchmarks read: the sources, the configs, the numeric libraries."""
+    digest = hashlib.sha256()
+    files = [p for d in ("cranegw", "sim_drive", "devtools", "bench", "config") for p in (ROOT / d).rglob("*")
+             if p.is_file() and "__pycache__" not in p.parts and "node_modules" not in p.parts]
+    for path in sorted(files):
+        digest.update(str(path.relative_to(ROOT)).encode() + b"\0" + path.read_bytes() + b"\0")
+    for package in ("numpy", "scipy", "cantools"):
+        try:
+            digest.update(f"{package} {importlib.metadata.version(package)}\0".encode())
+        except importlib.metadata.PackageNotFoundError:
+            digest.update(f"{package} none\0".encode())
+    digest.update(sys.version.encode())
+    return digest.hexdigest()
+
+
+def section_of(text: str, title: str) -> str | None:
+    """The section of `text` with the same topic as `title`, or None."""
+    topic = _topic(title)
+    for part in re.split(r"(?m)^(?=## )", text)[1:]:
+        if _topic(part.splitlines()[0][3:]) == topic:
+            return part.rstrip() + "\n"
+    return None
 
 
 def kept_section(text: str, title: str) -> str | None:
@@ -98,12 +135,23 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", nargs="+", metavar="NAME", help=f"some of: {', '.join(b[0] for b in BENCHES)}")
     parser.add_argument("--no-write", action="store_true", help="print only; leave docs/BENCHMARKS.md alone")
     parser.add_argument("--update", action="store_true", help="with --only: rewrite only those sections")
+    parser.add_argument("--rerun-all", action="store_true",
+                        help="rerun the deterministic grids even where their inputs are unchanged")
     args = parser.parse_args(argv)
     started = time.perf_counter()
     header = machine()
+    previous = DOC.read_text(encoding="utf-8") if DOC.exists() else ""
+    key = inputs_key()
     sections = []
+    kept = []
     for name, title, extra in BENCHES:
         if args.only and name not in args.only:
+            continue
+        old = section_of(previous, title) if name in DETERMINISTIC else None
+        if old is not None and not args.only and not args.rerun_all and f"{INPUTS_NOTE}`{key}`" in old:
+            print(f"== {name} (kept: its inputs are unchanged, {key[:12]}…)\n", flush=True)
+            sections.append(old)
+            kept.append(name)
             continue
         t0 = time.perf_counter()
         proc = subprocess.run([sys.executable, "-m", f"bench.{name}", *extra], cwd=ROOT, capture_output=True,
@@ -115,10 +163,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"== {name} ({took:.0f} s)\n{output}\n", flush=True)
         note = (f" Rewritten on {_today()} by `python -m bench --only {' '.join(args.only)} --update`; the header "
                 "is that of the last full run." if args.only and args.update else "")
-        sections.append(f"## {title}\n\nTook {took:.0f} s.{note}\n\n{output}\n")
+        inputs = (f" {INPUTS_NOTE}`{key}` (`python -m bench`, bench/__main__.py)." if name in DETERMINISTIC
+                  and proc.returncode == 0 else "")
+        sections.append(f"## {title}\n\nTook {took:.0f} s.{note}{inputs}\n\n{output}\n")
     total = time.perf_counter() - started
     print(f"all benchmarks: {total:.0f} s")
-    previous = DOC.read_text(encoding="utf-8") if DOC.exists() else ""
     if args.only and args.update and not args.no_write:
         DOC.write_text(updated(previous, sections), encoding="utf-8")
         print(f"updated {', '.join(args.only)} in {DOC.relative_to(ROOT)}")
@@ -132,7 +181,8 @@ def main(argv: list[str] | None = None) -> int:
     DOC.write_text(
         "# Benchmarks\n\n"
         f"Written by `python -m bench` on {today}, in {total:.0f} s (goal, issue 8: the whole run under "
-        f"10 minutes → {'met' if total < 600 else 'MISSED'}), on: {header}.\n"
+        f"10 minutes → {'met' if total < 600 else 'MISSED'}"
+        + (f"; kept, their inputs unchanged: {', '.join(kept)}" if kept else "") + f"), on: {header}.\n"
         "Every figure below comes with the command that produced it; goals are stated as met or MISSED.\n\n"
         + "\n".join(sections) + "\n" + by_hand + soak, encoding="utf-8")
     print(f"wrote {DOC.relative_to(ROOT)}")

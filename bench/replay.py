@@ -6,7 +6,9 @@ The run: `bench.workload.BusyCrane` (the gateway core and the simulated drive co
 encoded frames in memory, one period per step, so that an hour of 5 ms ticks is generated in minutes;
 a new random target every 10 s). Everything goes through the daemon's own MCAP hooks
 (`DaemonLog`, its process writer): every tick, every frame in both directions, every event.
-Goals (issue 4): ≤ 30 MB per hour; `cranegw replay --json` on it within 15 s.
+Goals (issue 4): ≤ 30 MB per hour; `cranegw replay --json` on it within 15 s. With `--hours` below 1 (`python
+-m bench` writes a quarter of an hour) both figures are scaled to the hour: size and replay time grow with the
+log, and the replay's fixed start-up scaled too makes the figure a little worse, never better.
 """
 
 from __future__ import annotations
@@ -55,11 +57,13 @@ def main(argv: list[str] | None = None) -> int:
                              capture_output=True, text=True, check=True).stdout
         replay_s = time.perf_counter() - t0
     per_hour = size / args.hours / 1e6
+    replay_hour_s = replay_s / args.hours   # replay is linear in the log: a part of an hour, scaled
     print(f"{ticks} ticks ({args.hours:g} h at 5 ms) generated in {generated:.1f} s; log {size / 1e6:.1f} MB "
           f"= {per_hour:.1f} MB per hour, {size / ticks:.1f} B per tick")
-    print(f"cranegw replay --json: {replay_s:.1f} s ({len(out)} bytes of JSON)")
+    print(f"cranegw replay --json: {replay_s:.1f} s ({len(out)} bytes of JSON)"
+          + (f" = {replay_hour_s:.1f} s per hour of log" if args.hours != 1.0 else ""))
     print(f"- ≤ 30 MB per hour: {per_hour:.1f} MB → {'met' if per_hour <= 30 else 'MISSED'}")
-    print(f"- replay within 15 s: {replay_s:.1f} s → {'met' if replay_s <= 15 else 'MISSED'}")
+    print(f"- replay of one hour within 15 s: {replay_hour_s:.1f} s → {'met' if replay_hour_s <= 15 else 'MISSED'}")
     print(command_line("bench.replay", argv))
     return 0
 
