@@ -48,7 +48,9 @@ class _Viewer(threading.Thread):
         self.port, self.received, self._done = port, 0, threading.Event()
 
     def run(self) -> None:
-        with connect(f"ws://127.0.0.1:{self.port}", subprotocols=["foxglove.sdk.v1"], open_timeout=20) as ws:
+        # close_timeout: frames still streaming in keep the closing handshake from ending before its timeout
+        with connect(f"ws://127.0.0.1:{self.port}", subprotocols=["foxglove.sdk.v1"], open_timeout=20,
+                     close_timeout=1) as ws:
             while (message := json.loads(ws.recv(timeout=20)))["op"] != "advertise":
                 pass
             ws.send(json.dumps({"op": "subscribe", "subscriptions": [

@@ -34,8 +34,11 @@ class FoxgloveClient:
     """The client side of the Foxglove WebSocket protocol, as far as a viewer needs it to subscribe."""
 
     def __init__(self, port: int):
+        # close_timeout: the messages the client left unread fill its queue, so the server's closing frame is
+        # never read and the closing handshake would wait out the default 10 s
         self._connection = connect(f"ws://127.0.0.1:{port}",
-                                   subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"], open_timeout=10)
+                                   subprotocols=["foxglove.sdk.v1", "foxglove.websocket.v1"], open_timeout=10,
+                                   close_timeout=0.5)
         self.ws = self._connection.__enter__()
         self.server_info = self._op("serverInfo")
         self.channels = {c["topic"]: c for c in self._op("advertise")["channels"]}

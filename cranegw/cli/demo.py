@@ -17,7 +17,6 @@ from typing import Any
 
 import can
 
-from cranegw.analysis.replay import record_metrics
 from cranegw.config import Config, axis_limits, axis_names, field_name, with_overrides
 from cranegw.config.profile import MasterSwitchProfile
 from cranegw.control.commands import MoveRefused, move_target
@@ -148,6 +147,8 @@ async def run_demo(cfg: Config, targets: float | tuple[float, ...] = 0.6, durati
     # the loop above notices the end some ticks late (it polls the wall clock): the indices cover the duration
     # asked for, whatever the polling, so that lockstep demos repeat to the digit
     records = [r for r in records if r["time_s"] - t0 < duration_s - 1e-9]
+    from cranegw.analysis.replay import record_metrics  # after the run: the demo's start does not wait for it
+
     metrics = record_metrics(records, axis_names(cfg), targets, SettleRule.from_config(cfg))
     paths = crane.log.sink.paths if crane.log is not None else []
     return DemoResult(metrics, records, daemon, wall, Path(log_dir) if log_dir else None, paths)
