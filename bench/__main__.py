@@ -63,7 +63,8 @@ DETERMINISTIC = ("paper", "control_quality", "chatter", "bound", "two_axis", "ho
 INPUTS_NOTE = "Deterministic: rerun when its inputs change; inputs "
 KEPT_SECTION = "Soak"
 # sections written by hand from runs of their own (their commands inside), kept by a full run
-HAND_SECTIONS = ("Side by side with the landed code (issue 15's changes against stop 19)", "Memory")
+HAND_SECTIONS = ("Side by side with the landed code (issue 15's changes against stop 19)", "Memory",
+                 "Issue 25: first wins", "Issue 25: the daemon's shell, start-up, the time of the runs")
 
 
 def machine() -> str:
