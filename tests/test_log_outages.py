@@ -86,9 +86,12 @@ async def outage_during_a_move(log_dir: Path, fail, repair, writer: str = "threa
         daemon_log.attach(pair.daemon)
         metrics = PlantMetrics(pair.gw, "test", daemon_log.sink)
         stack.callback(daemon_log.close)     # after the crane has stopped
-        # twice real time: the move (~5 s) lasts through the outage, and a chunk is on disk before it
+        # twice real time until logging resumes: the move (~5 s) lasts through the outage, and a chunk is on
+        # disk before it; the rest of the move runs at lockstep's own speed
         started = time.monotonic()
-        pair.daemon.backpressure.append(lambda: pair.daemon.now() > 2.0 * (time.monotonic() - started))
+        outage_over: list[bool] = []
+        pair.daemon.backpressure.append(
+            lambda: not outage_over and pair.daemon.now() > 2.0 * (time.monotonic() - started))
         await pair.start_move(target, moving_s=0.3)
         # a chunk on disk before the failure: the file it cuts short has something to recover
         assert await until(lambda: any(True for _ in read_messages(log_files(log_dir)[-1:])))
@@ -99,6 +102,7 @@ async def outage_during_a_move(log_dir: Path, fail, repair, writer: str = "threa
         scraped = generate_latest(metrics.registry).decode()
         repair()
         assert await until(lambda: log_status()["writing"]), log_status()
+        outage_over.append(True)
         assert await until(lambda: pair.gw.state is GatewayState.HOLDING and pair.gw.tick_index > 0)
         await pair.run_for(0.5)
         end = pair.daemon.request("status")
