@@ -64,7 +64,9 @@ INPUTS_NOTE = "Deterministic: rerun when its inputs change; inputs "
 KEPT_SECTION = "Soak"
 # sections written by hand from runs of their own (their commands inside), kept by a full run
 HAND_SECTIONS = ("Side by side with the landed code (issue 15's changes against stop 19)", "Memory",
-                 "Issue 25: first wins", "Issue 25: the daemon's shell, start-up, the time of the runs")
+                 "Issue 25: first wins", "Issue 25: the log's size, its replay and its declared types (branch i25-log)",
+                 "Issue 25: the tick's compute and lockstep (branch i25-tick)",
+                 "Issue 25: the daemon's shell, start-up, the time of the runs")
 
 
 def machine() -> str:

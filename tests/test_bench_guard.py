@@ -4,18 +4,18 @@ keeping a deterministic section."""
 from __future__ import annotations
 
 import bench.__main__ as bench_main
-from bench.budget import verdict
+from bench import verdict
 
 
 def test_a_goal_missed_by_more_than_20_percent_is_missed_and_within_it_is_said_so():
-    assert verdict(50.0, 50.0, at_most=True) == "met"
-    assert verdict(55.0, 50.0, at_most=True) == "over by 10 %, within the 20 % margin"
-    assert verdict(60.0, 50.0, at_most=True).endswith("within the 20 % margin")
-    assert verdict(60.5, 50.0, at_most=True) == "MISSED"
+    assert verdict(50.0, 50.0) == "met"
+    assert verdict(55.0, 50.0) == "missed by 10 % (within the 20 % margin)"
+    assert verdict(60.0, 50.0).endswith("(within the 20 % margin)")
+    assert verdict(60.5, 50.0) == "MISSED by 21 %"
     # a speed: at least the goal
-    assert verdict(31.0, 30.0, at_most=False) == "met"
-    assert verdict(25.0, 30.0, at_most=False) == "over by 20 %, within the 20 % margin"
-    assert verdict(24.0, 30.0, at_most=False) == "MISSED"
+    assert verdict(31.0, 30.0, higher_is_better=True) == "met"
+    assert verdict(25.0, 30.0, higher_is_better=True) == "missed by 20 % (within the 20 % margin)"
+    assert verdict(24.0, 30.0, higher_is_better=True) == "MISSED by 25 %"
 
 
 def test_a_section_is_found_by_its_topic_whatever_issues_its_title_names():
