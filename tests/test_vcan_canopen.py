@@ -24,7 +24,10 @@ pytestmark = pytest.mark.vcan
 ROOT = Path(__file__).resolve().parents[1]
 BUS = f"socketcan:{VCAN_CHANNEL}"
 PERIOD_S = 0.02        # a quarter of the ticks of 5 ms, for the VM's slow CPU
-VM_CONFIG = f"protocol: canopen\ndaemon:\n  period_s: {PERIOD_S}\n"
+# the lockstep waits scaled for the emulated CPU, so that a stall of the VM holds a tick back rather than letting
+# the gateway tick without its TPDOs or the drive send its frames again (either puts two of one frame in a period)
+VM_CONFIG = "protocol: canopen\nsim:\n  lockstep_resend_s: 10.0\n  lockstep_command_timeout_s: 12.0\n" \
+    f"daemon:\n  period_s: {PERIOD_S}\n  lockstep_wait_s: 5.0\n"
 START_TIMEOUT_S = 180.0
 MOVE_TIMEOUT_S = 400.0
 
