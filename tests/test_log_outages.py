@@ -475,3 +475,27 @@ def test_every_message_is_in_a_file_or_counted_lost_process_writer(tmp_path):
     # writer could report it (~50 ms of messages here)
     assert 600 <= len(ticks) + health["lost_total"] <= 600 + 60, (len(ticks), health["lost_total"])
     assert health["outages_by_cause"] == {"writer_died": 1} and "SIGKILL" in health["last_outage"]["reason"]
+
+
+def test_a_writer_whose_pipe_breaks_before_its_exit_status_is_reported_with_its_cause(tmp_path, monkeypatch):
+    """The kernel closes a killed process's pipe before its exit status is there (a loaded machine can hold
+    that gap open for a while): the death waits for the status, so the reason names the signal."""
+    sink = ProcessLogSink(tmp_path, {"/tick": SCHEMA}, flush_interval_s=0.05, **RETRY)
+    for tick in range(100):
+        sink.log("/tick", tick, {"tick": tick})
+    process, killed_at = sink._process, []
+    real_poll = process.poll
+    monkeypatch.setattr(process, "poll", lambda: None if time.monotonic() - killed_at[0] < 0.3 else real_poll())
+    pid = sink.writer_pid
+    os.kill(pid, signal.SIGKILL)
+    killed_at.append(time.monotonic())
+    for tick in range(100, 400):
+        sink.log("/tick", tick, {"tick": tick})
+        sink.watch()
+        time.sleep(0.002)
+    wait_for(lambda: (sink.watch(), sink.health()["writing"])[1] and sink.writer_pid not in (None, pid))
+    sink.close()
+    health = sink.health()
+    assert health["outages_by_cause"] == {"writer_died": 1}
+    assert f"process {pid} died (killed by SIGKILL)" in health["last_outage"]["reason"], health
+    assert 400 <= len(logged_ticks(tmp_path)) + health["lost_total"] <= 400 + 60

@@ -238,6 +238,7 @@ class ProcessLogSink:
 
     _PIPE_BUF = 4096
     _WATCH_INTERVAL_S = 0.05
+    _EXIT_STATUS_WAIT_S = 1.0   # a broken pipe with no exit status after this long: the death is reported without it
 
     def __init__(self, log_dir: str | os.PathLike, channels: dict[str, dict],
                  metadata: dict[str, dict[str, str]] | None = None, *, pipe_bytes: int = 1 << 20,
@@ -296,6 +297,7 @@ class ProcessLogSink:
         import fcntl
 
         self._process, self._fd, self._report_fd = process, fd, report_fd
+        self._pipe_broken_at: float | None = None   # its pipe broke before its exit status was there
         self._pipe_bytes = fcntl.fcntl(fd, 1032)  # F_GETPIPE_SZ: what it got (the limit may refuse more)
         self._sent = 0
         self._settled = 0
@@ -338,6 +340,12 @@ class ProcessLogSink:
             return False
         except OSError:  # the writer died: this message is lost with what it had not settled
             self._sent += 1
+            if self._process.poll() is None:
+                # the kernel closes a dying process's pipe before its exit status is there: `watch` reports the
+                # death with its cause once it is (the messages meanwhile are lost, as this one)
+                if self._pipe_broken_at is None:
+                    self._pipe_broken_at = time.monotonic()
+                return False
             self._writer_died()
             return False
         self._sent += 1
@@ -358,7 +366,8 @@ class ProcessLogSink:
                 self._exited.remove(process)
         if self._fd is not None:
             self._read_reports()
-            if self._process.poll() is not None:
+            if self._process.poll() is not None or (
+                    self._pipe_broken_at is not None and now - self._pipe_broken_at > self._EXIT_STATUS_WAIT_S):
                 self._writer_died()
         elif isinstance(self._replacement, BaseException):
             self._health.retry_failed(now, f"no new writer process: {describe(self._replacement)}")
