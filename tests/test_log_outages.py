@@ -86,9 +86,12 @@ async def outage_during_a_move(log_dir: Path, fail, repair, writer: str = "threa
         daemon_log.attach(pair.daemon)
         metrics = PlantMetrics(pair.gw, "test", daemon_log.sink)
         stack.callback(daemon_log.close)     # after the crane has stopped
-        # twice real time: the move (~5 s) lasts through the outage, and a chunk is on disk before it
+        # twice real time until logging resumes: the move (~5 s) lasts through the outage, and a chunk is on
+        # disk before it; the rest of the move runs at lockstep's own speed
         started = time.monotonic()
-        pair.daemon.backpressure.append(lambda: pair.daemon.now() > 2.0 * (time.monotonic() - started))
+        outage_over: list[bool] = []
+        pair.daemon.backpressure.append(
+            lambda: not outage_over and pair.daemon.now() > 2.0 * (time.monotonic() - started))
         await pair.start_move(target, moving_s=0.3)
         # a chunk on disk before the failure: the file it cuts short has something to recover
         assert await until(lambda: any(True for _ in read_messages(log_files(log_dir)[-1:])))
@@ -99,6 +102,7 @@ async def outage_during_a_move(log_dir: Path, fail, repair, writer: str = "threa
         scraped = generate_latest(metrics.registry).decode()
         repair()
         assert await until(lambda: log_status()["writing"]), log_status()
+        outage_over.append(True)
         assert await until(lambda: pair.gw.state is GatewayState.HOLDING and pair.gw.tick_index > 0)
         await pair.run_for(0.5)
         end = pair.daemon.request("status")
@@ -471,3 +475,27 @@ def test_every_message_is_in_a_file_or_counted_lost_process_writer(tmp_path):
     # writer could report it (~50 ms of messages here)
     assert 600 <= len(ticks) + health["lost_total"] <= 600 + 60, (len(ticks), health["lost_total"])
     assert health["outages_by_cause"] == {"writer_died": 1} and "SIGKILL" in health["last_outage"]["reason"]
+
+
+def test_a_writer_whose_pipe_breaks_before_its_exit_status_is_reported_with_its_cause(tmp_path, monkeypatch):
+    """The kernel closes a killed process's pipe before its exit status is there (a loaded machine can hold
+    that gap open for a while): the death waits for the status, so the reason names the signal."""
+    sink = ProcessLogSink(tmp_path, {"/tick": SCHEMA}, flush_interval_s=0.05, **RETRY)
+    for tick in range(100):
+        sink.log("/tick", tick, {"tick": tick})
+    process, killed_at = sink._process, []
+    real_poll = process.poll
+    monkeypatch.setattr(process, "poll", lambda: None if time.monotonic() - killed_at[0] < 0.3 else real_poll())
+    pid = sink.writer_pid
+    os.kill(pid, signal.SIGKILL)
+    killed_at.append(time.monotonic())
+    for tick in range(100, 400):
+        sink.log("/tick", tick, {"tick": tick})
+        sink.watch()
+        time.sleep(0.002)
+    wait_for(lambda: (sink.watch(), sink.health()["writing"])[1] and sink.writer_pid not in (None, pid))
+    sink.close()
+    health = sink.health()
+    assert health["outages_by_cause"] == {"writer_died": 1}
+    assert f"process {pid} died (killed by SIGKILL)" in health["last_outage"]["reason"], health
+    assert 400 <= len(logged_ticks(tmp_path)) + health["lost_total"] <= 400 + 60
