@@ -1,8 +1,9 @@
 """Where the daemon's log messages go: the `LogSink` interface and its two writers.
 
 `log(topic, log_time_ns, message, publish_time_ns)` never blocks the control loop: a sink queues the
-message and returns; its writer serialises (JSON, floats written with the decimals declared for them; the
-CAN frames into a protobuf block per chunk, `cranegw.log.frameblock`), compresses (zstd) and writes a
+message and returns (`log_all` queues several: the process sink pickles and writes them as one record); its
+writer serialises (JSON, floats written with the decimals declared for them; the CAN frames into a protobuf
+block per chunk, `cranegw.log.frameblock`), compresses (zstd) and writes a
 `RotatingMcapWriter`. A full queue drops the message and
 counts it; the count is itself logged on `DROPS_TOPIC`, at the log time of the last message queued (the
 log's own clock: crane time in lockstep). Every message gets the next sequence number
@@ -127,6 +128,10 @@ class ThreadLogSink:
             return False
         self._queue.append((topic, log_time_ns, message, publish_time_ns, self._sequence))
         return True
+
+    def log_all(self, entries: list[tuple[str, int, Any, int | None]]) -> int:
+        """`log()` each (topic, log time, message, publish time) in turn; how many were queued."""
+        return sum(self.log(*entry) for entry in entries)
 
     @property
     def queued(self) -> int:
@@ -315,10 +320,7 @@ class ProcessLogSink:
         writer process runs. Never blocks for ticks."""
         if topic not in self._topics:
             raise KeyError(f"topic {topic!r} is not registered with the logger")
-        if self._fd is not None and self.dropped != self._dropped_logged \
-                and time.monotonic() >= self._next_drop_report:
-            self._next_drop_report = time.monotonic() + 1.0
-            self._send(DROPS_TOPIC, self._last_log_ns, {"dropped_total": self.dropped, "queue_capacity": -1})
+        self._report_drops()
         self._sequence += 1
         self._last_log_ns = log_time_ns
         if self._fd is None:
@@ -326,31 +328,62 @@ class ProcessLogSink:
             return False
         return self._send(topic, log_time_ns, message, publish_time_ns, self._sequence)
 
+    def log_all(self, entries: list[tuple[str, int, Any, int | None]]) -> int:
+        """Queue several messages (topic, log time, message, publish time) in one pickle and one write (a
+        tick's frames and record): all or none, as `log()` one; how many were queued."""
+        for topic, *_ in entries:
+            if topic not in self._topics:
+                raise KeyError(f"topic {topic!r} is not registered with the logger")
+        self._report_drops()
+        batch = []
+        for topic, log_time_ns, message, publish_time_ns in entries:
+            self._sequence += 1
+            batch.append((topic, log_time_ns, message, publish_time_ns, self._sequence))
+        self._last_log_ns = batch[-1][1]
+        if self._fd is None:
+            self._health.lose(len(batch))
+            return 0
+        return len(batch) if self._write_record(_frame_record(batch), len(batch)) else 0
+
+    def _report_drops(self) -> None:
+        if self._fd is not None and self.dropped != self._dropped_logged \
+                and time.monotonic() >= self._next_drop_report:
+            self._next_drop_report = time.monotonic() + 1.0
+            self._send(DROPS_TOPIC, self._last_log_ns, {"dropped_total": self.dropped, "queue_capacity": -1})
+
     def _send(self, topic: str, log_time_ns: int, message: dict, publish_time_ns: int | None = None,
               sequence: int = 0) -> bool:
         record = _frame_record((topic, log_time_ns, message, publish_time_ns, sequence))
+        if topic == DROPS_TOPIC:  # a drop report that did not fit is retried later, not counted
+            sent = self._write_record(record, 1, counted=False)
+            if sent:
+                self._dropped_logged = message["dropped_total"]
+            return sent
+        return self._write_record(record, 1)
+
+    def _write_record(self, record: bytes, messages: int, counted: bool = True) -> bool:
+        """Write one pickled record of `messages` messages to the pipe; False (dropped, counted when
+        `counted`) when it is full, or lost when the writer died."""
         try:
             if len(record) <= self._PIPE_BUF:
                 os.write(self._fd, record)  # atomic: all or EAGAIN
             else:
                 _write_fully(self._fd, record)
         except BlockingIOError:
-            if topic != DROPS_TOPIC:  # a drop report that did not fit is retried later, not counted
-                self.dropped += 1
+            if counted:
+                self.dropped += messages
             return False
-        except OSError:  # the writer died: this message is lost with what it had not settled
-            self._sent += 1
+        except OSError:  # the writer died: these messages are lost with what it had not settled
+            self._sent += messages
             if self._process.poll() is None:
                 # the kernel closes a dying process's pipe before its exit status is there: `watch` reports the
-                # death with its cause once it is (the messages meanwhile are lost, as this one)
+                # death with its cause once it is (the messages meanwhile are lost, as these)
                 if self._pipe_broken_at is None:
                     self._pipe_broken_at = time.monotonic()
                 return False
             self._writer_died()
             return False
-        self._sent += 1
-        if topic == DROPS_TOPIC:
-            self._dropped_logged = message["dropped_total"]
+        self._sent += messages
         return True
 
     def watch(self) -> int:
@@ -594,7 +627,9 @@ def _writer_process() -> None:
                     size = int.from_bytes(buffer[pos:pos + 4], "little")
                     if len(buffer) - pos - 4 < size:
                         break
-                    writer.write(*pickle.loads(buffer[pos + 4:pos + 4 + size]))
+                    record = pickle.loads(buffer[pos + 4:pos + 4 + size])
+                    for entry in record if type(record) is list else (record,):  # `log_all`'s, `log`'s
+                        writer.write(*entry)
                     pos += 4 + size
                 del buffer[:pos]
             now = time.monotonic()
