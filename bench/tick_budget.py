@@ -59,20 +59,12 @@ DEMOS = (
 _RIG = """
 import gc, json, sys, tempfile, time
 import can
-from cranegw.config import Config, load_config, with_overrides
 from cranegw.io.bus import BusPort
 from cranegw.log.daemonlog import DaemonLog
 import devtools.harness as harness
 
 rig_class, config, target, periods = json.loads(sys.argv[1])
-if config is None:
-    cfg = Config()
-else:
-    path, _, hoist = config.partition("+")
-    cfg = load_config(path)
-    if hoist:
-        cfg = with_overrides(cfg, hoist={"drive": "velocity"})
-rig = getattr(harness, rig_class)(cfg)
+rig = getattr(harness, rig_class)(harness.rig_config(config))
 gw, drive, faults = rig.gw, rig.drive, rig.faults
 channel = f"tick-budget-{time.time_ns()}"
 port = BusPort(can.Bus(interface="virtual", channel=channel, receive_own_messages=False), None)
@@ -157,19 +149,11 @@ print(json.dumps({"cpu_us": [v / 1e3 for v in cpu], "own_us": [v / 1e3 for v in 
 
 _CORE = """
 import gc, json, sys, time
-from cranegw.config import Config, load_config, with_overrides
 from cranegw.gateway import Gateway
 import devtools.harness as harness
 
 rig_class, config, target, passes = json.loads(sys.argv[1])
-if config is None:
-    cfg = Config()
-else:
-    path, _, hoist = config.partition("+")
-    cfg = load_config(path)
-    if hoist:
-        cfg = with_overrides(cfg, hoist={"drive": "velocity"})
-rig = getattr(harness, rig_class)(cfg)
+rig = getattr(harness, rig_class)(harness.rig_config(config))
 gw = rig.gw
 calls = []
 for name in ("on_frame", "tick", "request"):

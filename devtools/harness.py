@@ -39,12 +39,22 @@ from typing import Any
 import can
 
 from cranegw.cli.demo import LocalCrane
-from cranegw.config import Config, with_overrides
+from cranegw.config import Config, load_config, with_overrides
 from cranegw.control.server import ControlServer
 from cranegw.daemon.daemon import GatewayDaemon
 from cranegw.gateway import Event, Gateway, GatewayState
 from sim_drive.faults import Fault, FaultInjector
 from sim_drive.shell import DriveShell, simulated_drive
+
+
+def rig_config(spec: str | None) -> Config:
+    """A benchmark's crane: None for the built-in defaults, else a config file, with "+hoist" for its hoist
+    driven in velocity (`config/two-axis.yaml+hoist`)."""
+    if spec is None:
+        return Config()
+    path, _, hoist = spec.partition("+")
+    cfg = load_config(path)
+    return with_overrides(cfg, hoist={"drive": "velocity"}) if hoist else cfg
 
 
 class CoreRig:
