@@ -18,7 +18,7 @@ see the same machine (shared: CPU time is disturbed less by the neighbours than 
   tight loop, µs of CPU per tick (the least of 5 passes): the steadiest figure on a shared machine.
 - lockstep: crane seconds per wall second of `cranegw demo --json` (15 s, with its MCAP log). Goal: one-axis
   DBC ≥ 30×, CANopen ≥ 20×, two axes with the hoist ≥ 15×.
-A figure that misses its goal by more than 20 % prints MISSED, within 20 % "near", else met.
+A figure that misses its goal by more than 20 % prints MISSED, within 20 % "missed by N %", else met (`bench.verdict`).
 """
 
 from __future__ import annotations
@@ -31,12 +31,11 @@ import sys
 import tempfile
 from pathlib import Path
 
-from bench import command_line
+from bench import command_line, verdict
 from bench.versions import prepare
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO_S = 15.0
-MARGIN = 1.2      # a figure beyond its goal by more than this factor is MISSED
 
 # (name, rig class, config file or None, move target) for the compute figure
 RIGS = (
@@ -220,13 +219,6 @@ def demo_speed(tree: Path, args: list[str], work: Path) -> float:
     if out.returncode != 0:
         raise RuntimeError(f"{tree}: demo {' '.join(args)} failed: {out.stderr.strip()[-2000:]}")
     return DEMO_S / json.loads(out.stdout)["wall_s"]
-
-
-def verdict(value: float, goal: float, higher_is_better: bool) -> str:
-    if (value >= goal) if higher_is_better else (value <= goal):
-        return "met"
-    near = value * MARGIN >= goal if higher_is_better else value <= goal * MARGIN
-    return "near (within 20 %)" if near else "MISSED"
 
 
 def _rev(tree: Path) -> str:
