@@ -184,13 +184,18 @@ print(json.dumps({"us": min(spent), "ticks": ticks}))
 def core_us(tree: Path, rig: tuple, passes: int = 5) -> float:
     """µs of CPU per tick of the gateway core alone (`on_frame` + `tick`), fed a recorded run again: the least
     of `passes` passes."""
+    return _rig_script(tree, _CORE, rig, passes, "the core replay")["us"]
+
+
+def _rig_script(tree: Path, script: str, rig: tuple, count: int, what: str) -> dict:
+    """One of the rig scripts run by `tree`'s own Python on `rig` (its class, config and target), its JSON."""
     _, rig_class, config, target = rig
-    spec = json.dumps([rig_class, config, target, passes])
-    out = subprocess.run([str(tree / ".venv/bin/python"), "-c", _CORE, spec], cwd=tree, capture_output=True, text=True,
-                         env={"PYTHONPATH": str(tree), "PATH": "/usr/bin:/bin"})
+    spec = json.dumps([rig_class, config, target, count])
+    out = subprocess.run([str(tree / ".venv/bin/python"), "-c", script, spec], cwd=tree, capture_output=True,
+                         text=True, env={"PYTHONPATH": str(tree), "PATH": "/usr/bin:/bin"})
     if out.returncode != 0:
-        raise RuntimeError(f"{tree}: the core replay failed: {out.stderr.strip()[-2000:]}")
-    return json.loads(out.stdout)["us"]
+        raise RuntimeError(f"{tree}: {what} failed: {out.stderr.strip()[-2000:]}")
+    return json.loads(out.stdout)
 
 
 def _quantile(values: list[float], q: float) -> float:
@@ -200,13 +205,7 @@ def _quantile(values: list[float], q: float) -> float:
 
 def compute(tree: Path, rig: tuple, periods: int) -> dict[str, float]:
     """p50 and p99 (µs of CPU) of the whole per-tick work and of the gateway's own part, on `tree`."""
-    _, rig_class, config, target = rig
-    spec = json.dumps([rig_class, config, target, periods])
-    out = subprocess.run([str(tree / ".venv/bin/python"), "-c", _RIG, spec], cwd=tree, capture_output=True, text=True,
-                         env={"PYTHONPATH": str(tree), "PATH": "/usr/bin:/bin"})
-    if out.returncode != 0:
-        raise RuntimeError(f"{tree}: the rig failed: {out.stderr.strip()[-2000:]}")
-    data = json.loads(out.stdout)
+    data = _rig_script(tree, _RIG, rig, periods, "the rig")
     return {"p50": _quantile(data["cpu_us"], 0.5), "p99": _quantile(data["cpu_us"], 0.99),
             "own_p50": _quantile(data["own_us"], 0.5), "own_p99": _quantile(data["own_us"], 0.99)}
 
