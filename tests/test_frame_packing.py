@@ -12,7 +12,7 @@ import pytest
 import cranegw.protocol.dbc.codec as codec_module
 from cranegw.config import DEFAULT_DBC, load_config
 from cranegw.protocol.dbc.codec import FrameCodec
-from cranegw.protocol.dbc.layout import pack, packing, signal_range, unpack
+from cranegw.protocol.dbc.layout import pack, packing, read, signal_range
 
 DATA = Path(__file__).resolve().parent / "data"
 
@@ -54,7 +54,7 @@ def test_every_message_packs_and_unpacks_as_cantools_does(tmp_path):
             for _ in range(400):
                 data = rng.randbytes(message.length)
                 reference = message.decode(data, decode_choices=False, scaling=True)
-                got = unpack(p, data)
+                got = dict(zip((slot.signal for slot in p.slots), read(p.slots, data), strict=True))
                 assert got == reference
                 assert [type(v) for v in got.values()] == [type(reference[k]) for k in got]
                 assert pack(p, got) == message.encode(reference, scaling=True, padding=False, strict=False)

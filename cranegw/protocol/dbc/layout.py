@@ -97,11 +97,6 @@ def pack(p: Packing, signals: Mapping[str, float]) -> bytes:
     return little.to_bytes(p.length, "little")
 
 
-def unpack(p: Packing, data: bytes | bytearray) -> dict[str, Any]:
-    """Every signal's physical value of a payload of the message's length."""
-    return dict(zip((slot.signal for slot in p.slots), read(p.slots, data), strict=True))
-
-
 def read(slots: tuple[Slot, ...], data: bytes | bytearray) -> list[Any]:
     """The physical values of these slots (some of a message's signals, in any order) in a payload of the
     message's length."""
