@@ -318,15 +318,7 @@ class ProcessLogSink:
     def log(self, topic: str, log_time_ns: int, message: dict, publish_time_ns: int | None = None) -> bool:
         """Queue a message; False (and counted in `dropped`) when the pipe is full, or counted lost while no
         writer process runs. Never blocks for ticks."""
-        if topic not in self._topics:
-            raise KeyError(f"topic {topic!r} is not registered with the logger")
-        self._report_drops()
-        self._sequence += 1
-        self._last_log_ns = log_time_ns
-        if self._fd is None:
-            self._health.lose()
-            return False
-        return self._send(topic, log_time_ns, message, publish_time_ns, self._sequence)
+        return self.log_all([(topic, log_time_ns, message, publish_time_ns)]) == 1
 
     def log_all(self, entries: list[tuple[str, int, Any, int | None]]) -> int:
         """Queue several messages (topic, log time, message, publish time) in one pickle and one write (a
@@ -349,17 +341,13 @@ class ProcessLogSink:
         if self._fd is not None and self.dropped != self._dropped_logged \
                 and time.monotonic() >= self._next_drop_report:
             self._next_drop_report = time.monotonic() + 1.0
-            self._send(DROPS_TOPIC, self._last_log_ns, {"dropped_total": self.dropped, "queue_capacity": -1})
+            self._send_drops()
 
-    def _send(self, topic: str, log_time_ns: int, message: dict, publish_time_ns: int | None = None,
-              sequence: int = 0) -> bool:
-        record = _frame_record((topic, log_time_ns, message, publish_time_ns, sequence))
-        if topic == DROPS_TOPIC:  # a drop report that did not fit is retried later, not counted
-            sent = self._write_record(record, 1, counted=False)
-            if sent:
-                self._dropped_logged = message["dropped_total"]
-            return sent
-        return self._write_record(record, 1)
+    def _send_drops(self) -> None:
+        """The drop count as a message on `DROPS_TOPIC`; one that does not fit is retried later, not counted."""
+        message = {"dropped_total": self.dropped, "queue_capacity": -1}
+        if self._write_record(_frame_record((DROPS_TOPIC, self._last_log_ns, message, None, 0)), 1, counted=False):
+            self._dropped_logged = message["dropped_total"]
 
     def _write_record(self, record: bytes, messages: int, counted: bool = True) -> bool:
         """Write one pickled record of `messages` messages to the pipe; False (dropped, counted when
@@ -519,7 +507,7 @@ class ProcessLogSink:
         if self.dropped != self._dropped_logged:
             os.set_blocking(self._fd, True)
             with contextlib.suppress(OSError):
-                self._send(DROPS_TOPIC, self._last_log_ns, {"dropped_total": self.dropped, "queue_capacity": -1})
+                self._send_drops()
         if self._fd is None:
             return
         os.close(self._fd)
