@@ -10,6 +10,7 @@ crane:
   trolley_mass_kg: 7.0
   payload_mass_kg: 1.025
   rope_length_m: 0.75          # the rope at start, m; must lie within the hoist's range below
+  suspension_height_m: 2.0     # m, the rope's suspension point above the floor: the hook 0.5 m up at the longest rope
   gravity_m_s2: 9.8
   friction_coulomb_n: 4.4      # fr0
   friction_xi_m_s: 0.01        # ξ
@@ -43,3 +44,14 @@ hoist:
   max_speed_m_s: 0.5           # m/s, a hoist-encoder step implying more is implausible
 daemon:
   period_s: 0.005
+# No-go zones (docs/ZONES.md): boxes from the floor up that the load keeps its margin from (on this one-axis
+# crane each spans every y). The 5 cm margin covers the lab payload's own size.
+zones:
+  - name: fixture              # passing over it needs the hook above 0.75 m (rope ≤ 1.25 m)
+    x_m: [0.35, 0.5]
+    top_m: 0.7
+    margin_m: 0.05
+  - name: rack                 # passing over it needs the hook above 0.95 m (rope ≤ 1.05 m)
+    x_m: [1.05, 1.2]
+    top_m: 0.9
+    margin_m: 0.05

@@ -9,6 +9,7 @@ crane:
   trolley_mass_kg: 2000.0
   payload_mass_kg: 5000.0
   rope_length_m: 12.0          # the rope at start, m (the benchmark sets its own start lengths)
+  suspension_height_m: 24.0    # m, the rope's suspension point above the floor: the hook 4 m up at the longest rope
   gravity_m_s2: 9.81
   # rolling resistance of steel wheels: about 0.7 % of the weight of trolley and payload (7 t · g = 68.7 kN)
   friction_coulomb_n: 500.0
@@ -70,3 +71,15 @@ sim:
   hoist_accel_limit_m_s2: 0.5  # the simulated hoist drive's own limit, above the plan's 0.2 m/s²
 daemon:
   period_s: 0.005
+# No-go zones (docs/ZONES.md): boxes from the floor up that the load keeps its margin from; without y_m a zone
+# spans the whole bay (so they hold for the one-axis runs too). The margin of 0.5 m covers half the width of a
+# 5 t load on its sling.
+zones:
+  - name: machine-row          # a row of machine tools across the bay
+    x_m: [6.0, 8.0]
+    top_m: 6.0
+    margin_m: 0.5
+  - name: coil-stack           # stacked coils: passing over them needs the hook above 10.5 m (rope ≤ 13.5 m)
+    x_m: [13.0, 15.5]
+    top_m: 10.0
+    margin_m: 0.5

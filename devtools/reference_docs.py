@@ -68,6 +68,11 @@ def config_reference() -> str:
                 lines.append(f"| `{key}` |  | {{}} | {' / '.join(meta['choices'])} | {doc} |")
                 walk(meta["entries"](), f"{key}.<axis>.")
                 continue
+            if meta.get("items") is not None:
+                doc = meta.get("doc", "").replace("|", "\\|")
+                lines.append(f"| `{key}` |  | {_default(value)} |  | {doc} |")
+                walk(meta["items"](), f"{key}[].")
+                continue
             doc = meta.get("doc", "").replace("|", "\\|")
             lines.append(f"| `{key}` | {meta.get('unit', '')} | {_default(value)} | {_bound(meta)} | {doc} |")
 

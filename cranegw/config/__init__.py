@@ -24,6 +24,7 @@ from cranegw.config.loading import (
     load_config,
     rope_range,
     with_overrides,
+    zone_entry,
 )
 from cranegw.config.schema import (
     AXES,
@@ -53,6 +54,7 @@ from cranegw.config.schema import (
     ReferenceConfig,
     SensorConfig,
     SimConfig,
+    ZoneConfig,
 )
 
 __all__ = [
@@ -86,6 +88,7 @@ __all__ = [
     "ReferenceConfig",
     "SensorConfig",
     "SimConfig",
+    "ZoneConfig",
     "axis_controller",
     "axis_crane",
     "axis_limits",
@@ -104,4 +107,5 @@ __all__ = [
     "swing_gain_exponent",
     "swing_gain_for",
     "with_overrides",
+    "zone_entry",
 ]

@@ -9,14 +9,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import yaml
 
 from cranegw.config.axes import axis_limits, axis_names, axis_swing_gain
-from cranegw.config.schema import Config, PlannerConfig
+from cranegw.config.schema import Config, PlannerConfig, ZoneConfig
 
 
 class _Loader(yaml.SafeLoader):
@@ -151,6 +151,8 @@ def _build(cls: type, data: Any, path: str, problems: list[str]) -> Any:
             values[name] = _build(f.default_factory, data[name], sub, problems)
         elif f.metadata.get("entries") is not None:
             values[name] = _build_entries(f, data[name], sub, problems)
+        elif f.metadata.get("items") is not None:
+            values[name] = _build_items(f, data[name], sub, problems)
         else:
             values[name] = _check_value(sub, data[name], f, problems)
     return cls(**values)
@@ -183,6 +185,77 @@ def _build_entries(f: dataclasses.Field, data: Any, path: str, problems: list[st
         problems.append(f"{path}.{unknown}: unknown (known: {', '.join(names)})")
     return {name: _build(f.metadata["entries"], data[name], f"{path}.{name}", problems)
             for name in names if name in data}
+
+
+def _build_items(f: dataclasses.Field, data: Any, path: str, problems: list[str]) -> tuple:
+    """A list of sections of the field's `items` dataclass; each problem names the entry (its `name` if it has
+    one)."""
+    if data is None:
+        return ()
+    if not isinstance(data, (list, tuple)):
+        problems.append(f"{path}: must be a list of entries")
+        return ()
+    return tuple(_build(f.metadata["items"], entry, _entry_path(path, i, entry), problems)
+                 for i, entry in enumerate(data))
+
+
+def _entry_path(path: str, index: int, entry: Any) -> str:
+    name = entry.get("name") if isinstance(entry, Mapping) else None
+    return f"{path}[{index}]" + (f" {name!r}" if isinstance(name, str) and name else "")
+
+
+def zone_problems(zone: ZoneConfig, where: str, axes: Sequence[str], suspension_height_m: float | None) -> list[str]:
+    """What is wrong with one no-go zone entry (its keys' types and bounds already checked), each line starting
+    with `where`, which names the zone."""
+    problems = []
+    if not zone.name:
+        problems.append(f"{where}: name: a name is required (refusals name the zone)")
+    for key in ("x_m", "top_m", "margin_m"):
+        if getattr(zone, key) is None:
+            problems.append(f"{where}: {key}: a value is required")
+    if zone.y_m is not None and len(axes) < 2:
+        problems.append(f"{where}: y_m: only on a two-axis crane (axes.bridge); a one-axis crane's zone spans every y")
+    for key in ("x_m", "y_m"):
+        span = getattr(zone, key)
+        if span is None:
+            continue
+        if len(span) != 2:
+            problems.append(f"{where}: {key} = {list(span)}: must be [min, max]")
+        elif not span[0] < span[1]:
+            problems.append(f"{where}: {key} = {list(span)}: min {span[0]:g} must be below max {span[1]:g}")
+    if zone.top_m is not None and suspension_height_m is not None and zone.top_m > suspension_height_m:
+        problems.append(f"{where}: top_m = {zone.top_m:g}: above the rope's suspension point, "
+                        f"crane.suspension_height_m = {suspension_height_m:g} m")
+    return problems
+
+
+def zone_entry(data: Any, where: str, axes: Sequence[str], suspension_height_m: float | None
+               ) -> tuple[ZoneConfig, list[str]]:
+    """One no-go zone entry (the config's `zones:` item, or the socket's `zone add`) checked: the entry and
+    every problem with it, each naming the zone."""
+    problems: list[str] = []
+    if not isinstance(data, Mapping):
+        return ZoneConfig(), [f"{where}: must be a mapping of zone keys, not {type(data).__name__}"]
+    zone = _build(ZoneConfig, data, where, problems)
+    return zone, problems + zone_problems(zone, where, axes, suspension_height_m)
+
+
+def _zone_checks(cfg: Config, problems: list[str]) -> None:
+    """The suspension point lies above the longest rope; every zone is well-formed and named once."""
+    height = cfg.crane.suspension_height_m
+    longest = max(rope_range(cfg)[1], cfg.sim.rope_length_m or 0.0)
+    if not height > longest:
+        key = "hoist.rope_length_max_m" if cfg.hoist.drive != "none" else "crane.rope_length_m"
+        problems.append(f"crane.suspension_height_m = {height:g}: must exceed the longest rope ({key}, "
+                        f"sim.rope_length_m) {longest:g} m, or the hook would hang below the floor")
+    names = axis_names(cfg)
+    seen: set[str] = set()
+    for i, zone in enumerate(cfg.zones):
+        where = f"zones[{i}]" + (f" {zone.name!r}" if zone.name else "")
+        problems.extend(zone_problems(zone, where, names, height))
+        if zone.name and zone.name in seen:
+            problems.append(f"{where}: the name {zone.name!r} is taken by an earlier zone")
+        seen.add(zone.name)
 
 
 def gain_bound_3d(swing_limit_deg: float) -> tuple[float, float]:
@@ -285,6 +358,7 @@ def _cross_checks(cfg: Config, problems: list[str]) -> None:
     _hoist_checks(cfg, problems)
     _return_term_check(cfg, problems)
     _min_time_checks(cfg, problems)
+    _zone_checks(cfg, problems)
     if len(axis_names(cfg)) > 1 and cfg.axes["bridge"].carriage_mass_kg is None:
         problems.append("axes.bridge.carriage_mass_kg: a value is required (the bridge girder's mass)")
     ref = cfg.planner.reference
@@ -375,6 +449,9 @@ def config_to_mapping(cfg: Any) -> dict:
             out[f.name] = config_to_mapping(v)
         elif f.metadata.get("entries") is not None:
             out[f.name] = {name: config_to_mapping(entry) for name, entry in v.items()}
+        elif f.metadata.get("items") is not None:
+            out[f.name] = [{k: list(x) if isinstance(x, tuple) else x for k, x in config_to_mapping(entry).items()
+                            if x is not None} for entry in v]
         else:
             out[f.name] = v
     return out

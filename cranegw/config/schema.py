@@ -21,12 +21,12 @@ EDS_DIR = PACKAGE_DATA / "canopen"
 
 def _key(default: Any, doc: str, unit: str = "", lo: float | None = None, hi: float | None = None,
          lo_open: bool = False, choices: tuple[str, ...] | None = None, entries: type | None = None,
-         legacy: dict | None = None) -> Any:
+         legacy: dict | None = None, items: type | None = None) -> Any:
     """A schema field: default, meaning, unit and bounds (inclusive unless `lo_open`); `entries`: a mapping of
-    `choices` → sections of that dataclass; `legacy` maps values an older schema allowed (e.g. a boolean) to
-    the choice they now read as."""
+    `choices` → sections of that dataclass; `items`: a list of sections of that dataclass; `legacy` maps values
+    an older schema allowed (e.g. a boolean) to the choice they now read as."""
     meta = {"doc": doc, "unit": unit, "lo": lo, "hi": hi, "lo_open": lo_open, "choices": choices, "entries": entries,
-            "legacy": legacy}
+            "legacy": legacy, "items": items}
     if isinstance(default, (dict, list)):
         return field(default_factory=lambda: type(default)(default), metadata=meta)
     return field(default=default, metadata=meta)
@@ -39,6 +39,9 @@ class CraneConfig:
     trolley_mass_kg: float = _key(7.0, "trolley mass M", "kg", 0.01, 1e6, lo_open=True)
     payload_mass_kg: float = _key(1.025, "payload mass m", "kg", 0.0, 1e6, lo_open=True)
     rope_length_m: float = _key(0.75, "rope length l", "m", 0.05, 100.0)
+    suspension_height_m: float = _key(2.0, "height of the rope's suspension point on the trolley above the floor: "
+                                      "the hook hangs at z = this − l (no-go zones, docs/ZONES.md); must exceed the "
+                                      "longest rope", "m", 0.05, 1000.0)
     gravity_m_s2: float = _key(9.8, "gravitational acceleration g", "m/s²", 9.7, 9.9)
     friction_coulomb_n: float = _key(4.4, "girder friction fr0 in fr = fr0·tanh(ẋ/ξ) − kr·|ẋ|·ẋ", "N", 0.0, 1e5)
     friction_xi_m_s: float = _key(0.01, "friction smoothing speed ξ", "m/s", 1e-5, 10.0)
@@ -565,6 +568,21 @@ PROTOCOLS = ("dbc", "canopen")
 
 
 @dataclass(frozen=True)
+class ZoneConfig:
+    """A no-go zone: a box from the floor up to `top_m` in the crane's coordinates, which the load keeps
+    `margin_m` away from (docs/ZONES.md). Every key but `y_m` is required."""
+
+    name: str = _key("", "the zone's name (unique; refusals name it)")
+    x_m: tuple | None = _key(None, "[min, max] of the box along the trolley axis x", "m", -1e4, 1e4)
+    y_m: tuple | None = _key(None, "[min, max] along the bridge axis y (two-axis crane only; omitted: every y)", "m",
+                             -1e4, 1e4)
+    top_m: float | None = _key(None, "the box's top above the floor (at most crane.suspension_height_m)", "m", 0.0,
+                               1000.0)
+    margin_m: float | None = _key(None, "the clearance the load keeps from the box (covers the load's own size)", "m",
+                                  0.0, 100.0)
+
+
+@dataclass(frozen=True)
 class Config:
     protocol: str = _key("dbc", "drive protocol on the bus: dbc = the frames of `frames.dbc` with E2E protection; "
                          "canopen = CiA 402 drives (CST; the hoist's CSV or CSP), CiA 406 encoders, CiA 410 swing "
@@ -583,6 +601,8 @@ class Config:
     frames: FramesConfig = field(default_factory=FramesConfig)
     canopen: CanopenConfig = field(default_factory=CanopenConfig)
     daemon: DaemonConfig = field(default_factory=DaemonConfig)
+    zones: tuple = _key((), "the fixed no-go zones: a list of boxes (ZoneConfig) the load never enters "
+                        "(docs/ZONES.md)", items=ZoneConfig)
     source: str = field(default="<built-in defaults>", compare=False, metadata={"internal": True})
 
 
