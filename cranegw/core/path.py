@@ -60,7 +60,13 @@ class PathSetup:
 @dataclass(frozen=True)
 class LegPlan:
     """One leg: the rope heads for `rope_travel_m` at t = 0, the travel starts at `travel_delay_s`, the rope
-    heads for `rope_target_m` at `lower_start_s` (None: no second rope phase); all over by `duration_s`."""
+    heads for `rope_target_m` at `lower_start_s` (None: no second rope phase), and not before the trolley is
+    `lower_after_m` along the travel line (None: wherever it is); all over by about `duration_s`.
+
+    The times follow the positioning reference. A planner that damps or shapes the swing puts the trolley
+    behind its reference (sun-fang's λ∫θ, a shaper's delayed impulses), never ahead of it: the load then
+    reaches a zone later than planned, which only gives the lift more time, and leaves it later, which is why
+    the lowering also waits for the trolley's own position (`lower_after_m`)."""
 
     start: tuple[float, ...]
     targets: tuple[float, ...]
@@ -69,6 +75,7 @@ class LegPlan:
     rope_travel_m: float
     travel_delay_s: float
     lower_start_s: float | None
+    lower_after_m: float | None
     duration_s: float
     zones_crossed: tuple[str, ...]
     swing_allowance_m: float
@@ -132,6 +139,7 @@ class LegPlan:
                 "rope_travel_m": self.rope_travel_m, "rope_target_m": self.rope_target_m,
                 "lift_height_m": self.suspension_height_m - self.rope_travel_m,
                 "travel_delay_s": self.travel_delay_s, "lower_start_s": self.lower_start_s,
+                "lower_after_m": self.lower_after_m,
                 "duration_s": self.duration_s, "zones_crossed": list(self.zones_crossed),
                 "swing_allowance_m": self.swing_allowance_m}
 
@@ -236,7 +244,7 @@ def plan_leg(setup: PathSetup, zones: Sequence[Zone], start: Sequence[float], ta
     travel_time = move_time_s(curve, length)
     if not crossed:
         rope_time = move_time_s(setup.hoist_curve, l1 - l0) if setup.hoist_curve is not None else 0.0
-        return LegPlan(start, targets, l0, l1, l1 if rope_travel_m is None else rope_travel_m, 0.0, None,
+        return LegPlan(start, targets, l0, l1, l1 if rope_travel_m is None else rope_travel_m, 0.0, None, None,
                        max(travel_time, rope_time), (), allowance, height, curve, setup.hoist_curve)
     travel = PositioningReference(curve, start, 0.0)
     travel.retarget(0.0, targets)
@@ -256,7 +264,7 @@ def plan_leg(setup: PathSetup, zones: Sequence[Zone], start: Sequence[float], ta
                 lifted = _first_time(lambda t, l_zone=l_zone: l_zone - lift.sample(t)[0][0], 0.0, horizon)
                 reach = _first_time(arc(s_in), 0.0, travel_time) if s_in > 0.0 else 0.0
                 delay = max(delay, lifted - reach)
-    lower_start = None
+    lower_start = lower_after = None
     rope_time = 0.0
     if l1 != l_travel:
         rope_time = move_time_s(setup.hoist_curve, l1 - l_travel)
@@ -265,8 +273,9 @@ def plan_leg(setup: PathSetup, zones: Sequence[Zone], start: Sequence[float], ta
             if l1 > l_zone:
                 left = travel_time if s_out >= length else _first_time(arc(s_out), 0.0, travel_time)
                 lower_start = max(lower_start, delay + left)
+                lower_after = min(length, max(lower_after or 0.0, s_out))
     duration = max(delay + travel_time, lift_time, (lower_start or 0.0) + rope_time)
-    return LegPlan(start, targets, l0, l1, l_travel, delay, lower_start, duration,
+    return LegPlan(start, targets, l0, l1, l_travel, delay, lower_start, lower_after, duration,
                    tuple(zone.name for zone, *_ in crossed), allowance, height, curve, setup.hoist_curve)
 
 

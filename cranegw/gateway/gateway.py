@@ -14,7 +14,9 @@ What it is made of:
 - the swing-loss mode (cranegw.gateway.swingloss);
 - manual mode (cranegw.gateway.manual): the operator's speed commands and their deadman;
 - on a crane with a hoist, the rope: its encoder (a `rope` input), the hoist drive's status, the rope
-  targets of a move and the hoist command of every tick (cranegw.gateway.hoist).
+  targets of a move and the hoist command of every tick (cranegw.gateway.hoist);
+- the no-go zones (`zones`) and the leg under way (`leg`): a move's combined trolley-and-hoist path over them,
+  its phases issued at their planned times (cranegw.gateway.path, docs/ZONES.md).
 
 Supervision (docs/SAFETY.md has the whole fault table): every input has a freshness deadline; protected
 frames are classified end to end by the protocol and `daemon.e2e_fault_after` bad ones in a row fault;
@@ -39,14 +41,18 @@ from cranegw.control.commands import (
     parse_target,
     travel_problem,
 )
+from cranegw.core.hoist import rope_target_problem
 from cranegw.core.law import ControlLaw
 from cranegw.core.numbers import is_real_number, json_safe
+from cranegw.core.path import LegPlan, PathRefused, PathSetup, plan_leg
 from cranegw.core.scurve import SCurve, reference_curve
 from cranegw.core.sensors import Measurement
+from cranegw.core.zones import ZoneSet, config_zones
 from cranegw.gateway.axis import Axis
 from cranegw.gateway.events import Event, Reply
 from cranegw.gateway.hoist import Hoist
 from cranegw.gateway.manual import BYPASS_ON, MANUAL, SEMIAUTOMATIC, ManualMode
+from cranegw.gateway.path import TRAVEL, LegPhases
 from cranegw.gateway.record import tick_record
 from cranegw.gateway.state import GatewayState
 from cranegw.gateway.supervision import Input, implausible, late, make_inputs, missing
@@ -76,6 +82,9 @@ from cranegw.protocol.base import (
 CAN_ERROR_CLASSES = ((0x001, "TX timeout"), (0x002, "arbitration lost"), (0x004, "controller problem"),
                      (0x008, "protocol violation"), (0x010, "transceiver status"), (0x020, "no ACK"),
                      (0x040, "bus-off"), (0x080, "bus error"), (0x100, "controller restarted"))
+
+
+_AT_REST_M_S = 1e-3   # a planned speed below this is at rest for a leg over zones (a settled S-curve's tail)
 
 
 def error_frame_reason(arbitration_id: int) -> str:
@@ -125,6 +134,11 @@ class Gateway:
         self.growing_swing = GrowingSwing(cfg)
         self.bypass: str | None = None    # why the anti-sway is bypassed (BYPASS_ON), None: it is not
         self._jog_refreshed = False   # the last jog request repeated the command in force: not audited again
+        self.zones = ZoneSet(config_zones(cfg))
+        self.leg: LegPlan | None = None          # the leg under way (its plan), None: none
+        self._leg_t0 = 0.0                       # when it started (s, the control law's time)
+        self._leg_why = ""                       # its target events' wording
+        self._leg_phases: LegPhases | None = None   # a leg over zones: its phases not issued yet
 
     @property
     def axis(self) -> Axis:
@@ -250,7 +264,20 @@ class Gateway:
             targets = parse_target(target, self.axis_names)
         except TargetError as exc:
             return Reply(False, str(exc))
+        if len(rope_lengths) == 2:
+            return self.start_leg(now, targets, rope_lengths[1], "target {old} → {new:g} m", rope_lengths[0])
+        return self.start_leg(now, targets, rope_lengths[0] if rope_lengths else None, "target {old} → {new:g} m")
+
+    def start_leg(self, now: float, targets: tuple[float, ...], rope_length_m: float | None, why: str,
+                  rope_travel_m: float | None = None) -> Reply:
+        """The one way a move (and a cycle's leg) starts: the axes head for `targets` (m) and, with
+        `rope_length_m`, the rope for that length, on one path over the zones (docs/ZONES.md). `rope_travel_m`
+        is a move's first rope target (`hoist: [L1, L2]`): the rope length during the travel. Checks the limits,
+        the state and the zones; a refusal names the zone. `why` words the target events ({old}, {new})."""
         problem = travel_problem(self.cfg, targets)
+        if problem is None and rope_length_m is not None:
+            lengths = (rope_length_m,) if rope_travel_m is None else (rope_travel_m, rope_length_m)
+            problem = rope_target_problem(self.cfg, lengths)
         if problem is not None:
             return Reply(False, problem)
         if not self.state.active:
@@ -267,11 +294,88 @@ class Gateway:
             if self.state is GatewayState.MOVING:
                 return Reply(False, f"{loss.reason}: let this move end; later moves are speed-limited")
             self._limit_speed(now)
+        try:
+            plan = self._plan_leg(targets, rope_length_m, rope_travel_m)
+        except PathRefused as exc:
+            return Reply(False, str(exc), {"zone": exc.zone})
+        if plan.phased and not self._at_rest():
+            return Reply(False, f"the path crosses zone {plan.zones_crossed[0]!r}: a leg over zones starts from "
+                                "rest; stop first, or let the move end", {"zone": plan.zones_crossed[0]})
+        self._cancel_leg(now, "a new move")
         self._end_manual(now, "an automatic move")
-        self._retarget(now, targets, "target {old} → {new:g} m", rope_lengths)
+        self.leg, self._leg_t0, self._leg_why = plan, self.law.planner.last_time, why
+        if plan.phased:
+            self._start_phases(now, plan)
+        else:
+            rope_lengths = () if rope_length_m is None else \
+                (rope_length_m,) if rope_travel_m is None else (rope_travel_m, rope_length_m)
+            self._retarget(now, targets, why, rope_lengths)
         self._set_state(now, GatewayState.MOVING)
-        hoisting = (", rope " + " then ".join(f"{value:g} m" for value in rope_lengths)) if rope_lengths else ""
-        return Reply(True, "moving to " + ", ".join(f"{value:g} m" for value in targets) + hoisting)
+        rope = [rope_length_m] if rope_travel_m is None else [rope_travel_m, rope_length_m]
+        hoisting = (", rope " + " then ".join(f"{value:g} m" for value in rope)) if rope_length_m is not None else ""
+        over = f", over {', '.join(plan.zones_crossed)}" if plan.phased else ""
+        return Reply(True, "moving to " + ", ".join(f"{value:g} m" for value in targets) + hoisting + over,
+                     {"leg": plan.as_dict()} if self.zones else {})
+
+    def _plan_leg(self, targets: tuple[float, ...], rope_length_m: float | None, rope_travel_m: float | None
+                  ) -> LegPlan:
+        """The leg from where the plan is now (the last tick) to `targets`; PathRefused naming the zone."""
+        t = self.law.planner.last_time
+        start = tuple(x for x, _, _ in self.law.planner.reference.sample(t))
+        rope = self.law.rope.plan.sample(t)[0] if self.law.rope is not None else self.cfg.crane.rope_length_m
+        setup = PathSetup.of(self.cfg, self.law.planner.reference.curve)
+        return plan_leg(setup, self.zones.all(), start, targets, rope, rope_length_m, rope_travel_m)
+
+    def _at_rest(self) -> bool:
+        """The plan stands still (axes and rope), within what a settled move's S-curve tail still moves."""
+        t = self.law.planner.last_time
+        still = all(abs(v) < _AT_REST_M_S for _, v, _ in self.law.planner.reference.sample(t))
+        return still and (self.law.rope is None or abs(self.law.rope.plan.sample(t)[1]) < _AT_REST_M_S)
+
+    def _start_phases(self, now: float, plan: LegPlan) -> None:
+        """A leg over zones: the rope lifts from the last tick on; the travel and the rope's second phase wait for
+        their times (`_leg_tick`)."""
+        t0 = self._leg_t0
+        self._leg_phases = LegPhases(plan, t0)
+        if plan.rope_travel_m != plan.rope_start_m:
+            self.law.rope.plan.retarget(t0, (plan.rope_travel_m,))
+            self._event(now, "target", f"rope target → {plan.rope_travel_m:g} m (lift over the zones)",
+                        {"new": [plan.rope_travel_m], "axis": "hoist"})
+        lowering = f", the rope to {plan.rope_target_m:g} m from {plan.lower_start_s:.2f} s" \
+            if plan.lower_start_s is not None else ""
+        self._event(now, "path", f"leg over {', '.join(plan.zones_crossed)}: hook up to "
+                                 f"{plan.suspension_height_m - plan.rope_travel_m:.3f} m, travel from "
+                                 f"{plan.travel_delay_s:.2f} s{lowering}, {plan.duration_s:.2f} s in all",
+                    {"leg": plan.as_dict()})
+        self._leg_tick(now, t0)
+
+    def _leg_tick(self, now: float, t: float) -> None:
+        """Issue the leg's phases due at time t (s, the control law's time: the last tick)."""
+        phases = self._leg_phases
+        plan = phases.plan
+        positions = [sp.position for sp in self.law.planner.setpoints]
+        for phase in phases.due(t, positions, self.cfg.planner.settle_tolerance_m):
+            if phase == TRAVEL:
+                self._retarget(now, plan.targets, self._leg_why)
+            else:
+                self.law.rope.plan.retarget(t, (plan.rope_target_m,))
+                self._event(now, "target", f"rope target → {plan.rope_target_m:g} m (clear of the zones)",
+                            {"new": [plan.rope_target_m], "axis": "hoist"})
+            self._event(now, "path", f"leg: {phase} issued at {t - phases.t0:.3f} s", {"phase": phase})
+        if phases.issued:
+            self._leg_phases = None
+
+    def _cancel_leg(self, now: float, why: str) -> None:
+        """The leg's pending phases are not issued (a stop, a new move, the law restarting)."""
+        self.leg = None
+        if self._leg_phases is None:
+            return
+        self._leg_phases = None
+        self._event(now, "path", f"leg cancelled ({why}): its pending phases are not issued", {"phase": "cancelled"})
+
+    def leg_done(self, now: float) -> bool:
+        """The leg under way has had its last phase issued and the settle rule found it settled."""
+        return self.leg is not None and self._leg_phases is None and self.state is GatewayState.HOLDING
 
     def _retarget(self, now: float, targets: tuple[float, ...], what: str,
                   rope_lengths: tuple[float, ...] = ()) -> None:
@@ -320,6 +424,7 @@ class Gateway:
             if not moving:
                 return Reply(True, "no deflection: nothing to drive", pacing)
             overridden = self.state is GatewayState.MOVING
+            self._cancel_leg(now, "operator override")
             law.follow_speeds(self.manual.profiles)
             self._event(now, "mode", f"{SEMIAUTOMATIC} → {MANUAL}" + (
                         ": operator override, the automatic move ends" if overridden else ""),
@@ -412,6 +517,7 @@ class Gateway:
         if self.law.manual is not None:
             self.manual.release()
             return "stopping: manual speed demand zero"
+        self._cancel_leg(now, why)
         stops = self.law.stopping_targets()
         self._retarget(now, stops, why + ": target {old} → {new:.4f} m")
         self._set_state(now, GatewayState.MOVING)
@@ -523,7 +629,9 @@ class Gateway:
                 self._manual_tick(now)
             if self.growing_swing.enabled and self.state is GatewayState.MOVING:
                 self._watch_swing(now, measurements)
-            if self.state is GatewayState.MOVING and self.axes[0].target is not None:
+            if self._leg_phases is not None:
+                self._leg_tick(now, now)
+            if self.state is GatewayState.MOVING and self.axes[0].target is not None and self._leg_phases is None:
                 swing = math.hypot(*self._settle_swings(measurements))
                 settled = [axis.settle_reached(now, m.position_m, sp.position, swing, law.velocities[axis.index])
                            for axis, m, sp in zip(self.axes, measurements, law.planner.setpoints, strict=True)]
@@ -612,6 +720,7 @@ class Gateway:
             if self.law.manual is not None:
                 self.manual.release()
             elif self.state is GatewayState.MOVING:
+                self._cancel_leg(now, "swing sensor lost")
                 self._retarget(now, self.law.stopping_targets(), "swing sensor lost: target {old} → {new:.4f} m")
         else:
             what = (f"continuing on the model swing, later moves at most "
@@ -652,6 +761,8 @@ class Gateway:
 
     def _hold(self, now: float, measurements: list[Measurement]) -> None:
         """Restart the control law at rest where the axes (and the rope) are: no target without a position."""
+        if self.leg is not None:
+            self._cancel_leg(now, "the control law restarts")
         if self.law.manual is not None:
             self.manual.release()
             self._event(now, "mode", f"{MANUAL} → {SEMIAUTOMATIC}: the control law restarts",
@@ -720,6 +831,11 @@ class Gateway:
             out["axes"] = per_axis
         if self.hoist is not None:
             out["hoist"] = self.hoist.status(self.law, self.inputs)
+        if self.leg is not None:
+            phases = self._leg_phases
+            out["leg"] = {**self.leg.as_dict(), "started_s": self._leg_t0,
+                          "phase": phases.phase if phases is not None else
+                          "settled" if self.state is GatewayState.HOLDING else "issued"}
         out.update({
             "planner": self.law.planner.kind, "protocol": self.protocol.name,
             "ticks": self.tick_index, "missed_ticks": self.missed_ticks,
