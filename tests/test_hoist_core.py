@@ -338,7 +338,9 @@ def test_a_start_rope_outside_the_hoist_range_is_refused(length):
     assert "hoist.rope_length_min_m" in message and "rope_length_max_m" in message
     with pytest.raises(ConfigError, match=r"sim\.rope_length_m = 1\.6"):
         with_overrides(HOIST, sim={"rope_length_m": 1.6})
-    assert with_overrides(PAPER, crane={"rope_length_m": length}).crane.rope_length_m == length   # no hoist: fine
+    # no hoist: fine, below the rope's suspension point
+    assert with_overrides(PAPER, crane={"rope_length_m": length, "suspension_height_m": 3.0}).crane.rope_length_m \
+        == length
 
 
 @pytest.mark.parametrize(("shortest", "longest"), [(1.0, 1.0), (1.2, 0.5)])

@@ -90,7 +90,9 @@ EVENT_SCHEMA: dict[str, Any] = {
         "message": {"type": "string"},
         "data": {"type": "object", "description": "the event's details (keys depend on the kind; also old, new "
                                                   "and target, whose type depends on it)",
-                 "properties": {key: {"type": kind, "description": doc} for key, (kind, doc) in EVENT_DATA.items()}},
+                 "properties": {key: {"type": kind, "description": doc, **({"properties": {}} if kind == "object"
+                                                                             else {})}
+                                for key, (kind, doc) in EVENT_DATA.items()}},
     },
 }
 # the keys of `data` left undeclared (see EVENT_DATA)
