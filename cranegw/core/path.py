@@ -10,8 +10,9 @@ bisection: planning a leg costs some hundred samples of the S-curve, no simulati
 
 A zone is crossed when the straight travel line passes through its footprint inflated by its margin and
 by the swing allowance: the load hangs up to l·sin θ ahead of or behind the trolley, and the plan bounds θ
-by 2·a/g for the leg's peak planned acceleration a (docs/ZONES.md says why). Times are in s after the leg's
-start, lengths in m.
+by 2·a/g for the leg's peak planned acceleration a under a planner that damps or shapes the swing, and by
+5·a/g under the bare reference, whose pendulum nothing damps (docs/ZONES.md says why). Times are in s after
+the leg's start, lengths in m.
 """
 
 from __future__ import annotations
@@ -26,7 +27,8 @@ from cranegw.core.hoist import hoist_curve, move_time_s
 from cranegw.core.scurve import PositioningReference, SCurve
 from cranegw.core.zones import Point, Zone, load_point, margin_violation
 
-SWING_FACTOR = 2.0          # θ ≤ SWING_FACTOR·a_peak/g (docs/ZONES.md, "The swing allowance")
+SWING_FACTOR = 2.0          # θ ≤ SWING_FACTOR·a_peak/g with the swing damped or shaped (docs/ZONES.md)
+UNDAMPED_SWING_FACTOR = 5.0  # … with the bare reference: |a|/g plus the total variation 4·a_peak/g
 LIFT_SPARE_M = 0.005        # the lift goes this much above the height needed, reached in finite time
 _BISECTIONS = 48            # halvings of a time bracket: far below a tick
 
@@ -49,12 +51,17 @@ class PathSetup:
     rope_max_m: float
     suspension_height_m: float
     gravity_m_s2: float
+    swing_factor: float = SWING_FACTOR    # the swing allowance's bound θ ≤ this·a_peak/g
 
     @classmethod
-    def of(cls, cfg: Config, travel_curve: SCurve) -> PathSetup:
+    def of(cls, cfg: Config, travel_curve: SCurve, planner_kind: str | None = None) -> PathSetup:
+        """From the config, for the travel's S-curve and the planner in use (default: the configured one)."""
         shortest, longest = rope_range(cfg)
         curve = hoist_curve(cfg.hoist) if cfg.hoist.drive != "none" else None
-        return cls(travel_curve, curve, shortest, longest, cfg.crane.suspension_height_m, cfg.crane.gravity_m_s2)
+        kind = cfg.planner.kind if planner_kind is None else planner_kind
+        factor = UNDAMPED_SWING_FACTOR if kind == "reference" else SWING_FACTOR
+        return cls(travel_curve, curve, shortest, longest, cfg.crane.suspension_height_m, cfg.crane.gravity_m_s2,
+                   factor)
 
 
 @dataclass(frozen=True)
@@ -232,7 +239,7 @@ def plan_leg(setup: PathSetup, zones: Sequence[Zone], start: Sequence[float], ta
     length = math.hypot(*delta)
     direction = tuple(d / length for d in delta) if length > 0.0 else (0.0,) * len(delta)
     curve = setup.travel_curve
-    allowance = SWING_FACTOR * max(l0, l1, rope_travel_m or 0.0) * peak_acceleration(curve, length) \
+    allowance = setup.swing_factor * max(l0, l1, rope_travel_m or 0.0) * peak_acceleration(curve, length) \
         / setup.gravity_m_s2
     crossed: list[tuple[Zone, float, float, float]] = []     # zone, s_in, s_out, the longest rope over it
     if length > 0.0:

@@ -323,7 +323,7 @@ class Gateway:
         t = self.law.planner.last_time
         start = tuple(x for x, _, _ in self.law.planner.reference.sample(t))
         rope = self.law.rope.plan.sample(t)[0] if self.law.rope is not None else self.cfg.crane.rope_length_m
-        setup = PathSetup.of(self.cfg, self.law.planner.reference.curve)
+        setup = PathSetup.of(self.cfg, self.law.planner.reference.curve, self.law.planner.kind)
         return plan_leg(setup, self.zones.all(), start, targets, rope, rope_length_m, rope_travel_m)
 
     def _at_rest(self) -> bool:
