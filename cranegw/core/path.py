@@ -31,6 +31,7 @@ SWING_FACTOR = 2.0          # θ ≤ SWING_FACTOR·a_peak/g with the swing dampe
 UNDAMPED_SWING_FACTOR = 5.0  # … with the bare reference: |a|/g plus the total variation 4·a_peak/g
 LIFT_SPARE_M = 0.005        # the lift goes this much above the height needed, reached in finite time
 _BISECTIONS = 48            # halvings of a time bracket: far below a tick
+_SPARE_MIN_M = 1e-4         # a lift that ends closer than this to the height needed does not count as clearing it
 
 
 class PathRefused(ValueError):
@@ -309,7 +310,7 @@ def _travel_rope(setup: PathSetup, crossed: Sequence[tuple[Zone, float, float, f
     if l0 <= needed:
         return min(l0, l1)
     lifted = needed - min(LIFT_SPARE_M, needed - setup.rope_min_m)
-    if not lifted < needed:
+    if not lifted < needed - _SPARE_MIN_M:
         raise PathRefused(f"{over}: passing over it needs the rope shorter than {needed:g} m, and the hoist's "
                           f"shortest rope is {setup.rope_min_m:g} m (hoist.rope_length_min_m)", zone.name)
     return min(lifted, l1)
