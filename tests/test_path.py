@@ -67,7 +67,9 @@ def test_a_fixed_rope_passes_a_zone_only_above_it():
     setup = PathSetup.of(PAPER, reference_curve(PAPER.planner.reference))     # hook at 2 − 0.75 = 1.25 m
     low, high = Zone("low", (0.2, 0.3), None, 1.15, 0.05), Zone("high", (0.2, 0.3), None, 1.25, 0.05)
     plan = plan_leg(setup, (low,), (0.0,), (0.6,), 0.75)
-    assert plan.phased and plan.travel_delay_s == 0.0 and plan.lower_start_s is None
+    # crossed, but nothing waits for it: an ordinary move
+    assert plan.zones_crossed == ("low",) and not plan.phased
+    assert plan.travel_delay_s == 0.0 and plan.lower_start_s is None
     with pytest.raises(PathRefused) as err:
         plan_leg(setup, (high,), (0.0,), (0.6,), 0.75)
     assert err.value.zone == "high" and "the load on its fixed 0.75 m rope hangs at 1.25 m, below 1.3 m, and this " \
@@ -272,6 +274,18 @@ def test_the_two_rope_form_is_checked_against_the_zones():
     assert reply["ok"] and reply["leg"]["rope_travel_m"] == 0.9
     reply = rig.request("move", {"trolley": 0.4, "hoist": 1.5})
     assert not reply["ok"] and reply["zone"] == "fixture"
+
+
+def test_a_move_over_zones_is_refused_while_the_plan_still_moves():
+    rig = _rig(HOIST, 0.75)
+    assert rig.request("move", {"trolley": 0.2})["ok"]
+    rig.run(1.5)
+    reply = rig.request("move", {"trolley": 1.5, "hoist": 1.2})
+    assert not reply["ok"] and reply["zone"] == "fixture"
+    assert "a leg over zones starts from rest; stop first, or let the move end" in reply["error"]
+    assert rig.request("move", {"trolley": 0.1})["ok"]           # a retarget under no zone goes on as before
+    assert rig.run_until(lambda: rig.gw.state is GatewayState.HOLDING, 15.0)
+    assert rig.request("move", {"trolley": 1.5, "hoist": 1.2})["ok"]
 
 
 def test_a_move_under_no_zone_is_todays_move_bit_for_bit():

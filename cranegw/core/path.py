@@ -93,9 +93,9 @@ class LegPlan:
 
     @property
     def phased(self) -> bool:
-        """The leg crosses a zone: its travel and rope phases are issued at their planned times. Otherwise it
-        is an ordinary move (the travel at once, the rope with it)."""
-        return bool(self.zones_crossed)
+        """The leg's travel or its rope's second phase waits for a zone: they are issued at their planned times.
+        Otherwise it is an ordinary move (the travel at once, the rope with it)."""
+        return bool(self.zones_crossed) and (self.travel_delay_s > 0.0 or self.lower_start_s is not None)
 
     def travel_reference(self) -> PositioningReference:
         """The travel as the planner runs it: at rest at the start, heading for the targets from t = delay."""
@@ -217,12 +217,14 @@ def _fmt(values: Sequence[float]) -> str:
 
 
 def plan_leg(setup: PathSetup, zones: Sequence[Zone], start: Sequence[float], targets: Sequence[float],
-             rope_start_m: float, rope_target_m: float | None = None, rope_travel_m: float | None = None) -> LegPlan:
+             rope_start_m: float, rope_target_m: float | None = None, rope_travel_m: float | None = None,
+             extra_allowance_m: float = 0.0) -> LegPlan:
     """Plan a leg from rest at `start` (m, one per axis) with the rope at `rope_start_m` to rest at `targets`
     with the rope at `rope_target_m` (None: where it starts). `rope_travel_m` forces the rope length during
-    the travel (a move's `hoist: [L1, L2]`), which must then clear the zones itself. PathRefused names the
-    zone when the start or the target lies within a zone's margin, or no lift within the hoist's range
-    clears a zone under the path."""
+    the travel (a move's `hoist: [L1, L2]`), which must then clear the zones itself. `extra_allowance_m`
+    widens every footprint further (a start that is not at rest bends the path off the line). PathRefused
+    names the zone when the start or the target lies within a zone's margin, or no lift within the hoist's
+    range clears a zone under the path."""
     start, targets = tuple(float(x) for x in start), tuple(float(x) for x in targets)
     height = setup.suspension_height_m
     l0 = float(rope_start_m)
@@ -241,7 +243,7 @@ def plan_leg(setup: PathSetup, zones: Sequence[Zone], start: Sequence[float], ta
     direction = tuple(d / length for d in delta) if length > 0.0 else (0.0,) * len(delta)
     curve = setup.travel_curve
     allowance = setup.swing_factor * max(l0, l1, rope_travel_m or 0.0) * peak_acceleration(curve, length) \
-        / setup.gravity_m_s2
+        / setup.gravity_m_s2 + extra_allowance_m
     crossed: list[tuple[Zone, float, float, float]] = []     # zone, s_in, s_out, the longest rope over it
     if length > 0.0:
         for zone in zones:

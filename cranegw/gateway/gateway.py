@@ -295,10 +295,10 @@ class Gateway:
                 return Reply(False, f"{loss.reason}: let this move end; later moves are speed-limited")
             self._limit_speed(now)
         try:
-            plan = self._plan_leg(targets, rope_length_m, rope_travel_m)
+            plan, moving = self._plan_leg(targets, rope_length_m, rope_travel_m)
         except PathRefused as exc:
             return Reply(False, str(exc), {"zone": exc.zone})
-        if plan.phased and not self._at_rest():
+        if plan.zones_crossed and moving:
             return Reply(False, f"the path crosses zone {plan.zones_crossed[0]!r}: a leg over zones starts from "
                                 "rest; stop first, or let the move end", {"zone": plan.zones_crossed[0]})
         self._cancel_leg(now, "a new move")
@@ -318,19 +318,22 @@ class Gateway:
                      {"leg": plan.as_dict()} if self.zones else {})
 
     def _plan_leg(self, targets: tuple[float, ...], rope_length_m: float | None, rope_travel_m: float | None
-                  ) -> LegPlan:
-        """The leg from where the plan is now (the last tick) to `targets`; PathRefused naming the zone."""
+                  ) -> tuple[LegPlan, bool]:
+        """The leg from where the plan is now (the last tick) to `targets`, and whether the plan still moves
+        there (axes or rope): a retarget then bends the path off the line by up to v²/ka + v/(4·k1) (the
+        reference's carry), which widens the footprints. PathRefused naming the zone."""
         t = self.law.planner.last_time
-        start = tuple(x for x, _, _ in self.law.planner.reference.sample(t))
-        rope = self.law.rope.plan.sample(t)[0] if self.law.rope is not None else self.cfg.crane.rope_length_m
-        setup = PathSetup.of(self.cfg, self.law.planner.reference.curve, self.law.planner.kind)
-        return plan_leg(setup, self.zones.all(), start, targets, rope, rope_length_m, rope_travel_m)
-
-    def _at_rest(self) -> bool:
-        """The plan stands still (axes and rope), within what a settled move's S-curve tail still moves."""
-        t = self.law.planner.last_time
-        still = all(abs(v) < _AT_REST_M_S for _, v, _ in self.law.planner.reference.sample(t))
-        return still and (self.law.rope is None or abs(self.law.rope.plan.sample(t)[1]) < _AT_REST_M_S)
+        reference = self.law.planner.reference
+        sample = reference.sample(t)
+        start = tuple(x for x, _, _ in sample)
+        speed = math.hypot(*(v for _, v, _ in sample))
+        rope, rope_rate, _ = self.law.rope.plan.sample(t) if self.law.rope is not None \
+            else (self.cfg.crane.rope_length_m, 0.0, 0.0)
+        moving = speed >= _AT_REST_M_S or abs(rope_rate) >= _AT_REST_M_S
+        curve = reference.curve
+        bend = speed * speed / curve.acceleration_bound_m_s2 + 0.25 * speed / curve.k1 if moving else 0.0
+        setup = PathSetup.of(self.cfg, curve, self.law.planner.kind)
+        return plan_leg(setup, self.zones.all(), start, targets, rope, rope_length_m, rope_travel_m, bend), moving
 
     def _start_phases(self, now: float, plan: LegPlan) -> None:
         """A leg over zones: the rope lifts from the last tick on; the travel and the rope's second phase wait for
