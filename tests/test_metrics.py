@@ -90,7 +90,8 @@ def test_a_record_cut_short_proves_no_settling():
 def test_the_proof_is_half_a_swing_period_at_the_longest_rope():
     g = Config().crane.gravity_m_s2
     assert RULE.proof_s == pytest.approx(math.pi * math.sqrt(0.75 / g))
-    hoist = SettleRule.from_config(with_overrides(Config(), hoist={"drive": "velocity", "rope_length_max_m": 4.0}))
+    hoist = SettleRule.from_config(with_overrides(Config(), hoist={"drive": "velocity", "rope_length_max_m": 4.0},
+                                                  crane={"suspension_height_m": 5.0}))
     assert hoist.proof_s == pytest.approx(math.pi * math.sqrt(4.0 / g))
     # a swing of 0.6° spends 0.63 s inside the 0.5° band around a zero crossing: less than half a period
     omega = math.sqrt(9.81 / 0.75)

@@ -30,7 +30,7 @@ from cranegw.core.zones import Point, Zone, load_point, margin_violation
 SWING_FACTOR = 2.0          # θ ≤ SWING_FACTOR·a_peak/g with the swing damped or shaped (docs/ZONES.md)
 UNDAMPED_SWING_FACTOR = 5.0  # … with the bare reference: |a|/g plus the total variation 4·a_peak/g
 LIFT_SPARE_M = 0.005        # the lift goes this much above the height needed, reached in finite time
-_BISECTIONS = 48            # halvings of a time bracket: far below a tick
+_TIME_RESOLUTION_S = 1e-4  # a bisection stops within this: far below a tick
 _SPARE_MIN_M = 1e-4         # a lift that ends closer than this to the height needed does not count as clearing it
 
 
@@ -168,7 +168,7 @@ def peak_acceleration(curve: SCurve, length: float) -> float:
     low, high = 0.0, (curve.epsilon + 0.5 * curve.k2 * abs(length)) / curve.k1
     if curve.jerk(low, length) <= 0.0:
         high = low
-    for _ in range(_BISECTIONS):
+    while high - low > _TIME_RESOLUTION_S:
         middle = 0.5 * (low + high)
         if curve.jerk(middle, length) > 0.0:
             low = middle
@@ -177,18 +177,19 @@ def peak_acceleration(curve: SCurve, length: float) -> float:
     return abs(curve.acceleration(0.5 * (low + high), length)) + 0.005 * curve.acceleration_bound_m_s2
 
 
-def _first_time(value: Callable[[float], float], start: float, end: float) -> float:
-    """The first t in [start, end] where the monotone non-decreasing `value(t)` is ≥ 0 (end if never)."""
+def _first_time(value: Callable[[float], float], start: float, end: float, late: bool) -> float:
+    """The first t in [start, end] where the monotone non-decreasing `value(t)` is ≥ 0 (end if never), to within
+    _TIME_RESOLUTION_S: no earlier than it with `late`, no later without (whichever side is the safe one)."""
     if value(start) >= 0.0:
         return start
     low, high = start, end
-    for _ in range(_BISECTIONS):
+    while high - low > _TIME_RESOLUTION_S:
         middle = 0.5 * (low + high)
         if value(middle) >= 0.0:
             high = middle
         else:
             low = middle
-    return high
+    return high if late else low
 
 
 def _crossing(zone: Zone, inflate: float, start: Sequence[float], direction: Sequence[float], length: float
@@ -271,8 +272,8 @@ def plan_leg(setup: PathSetup, zones: Sequence[Zone], start: Sequence[float], ta
         horizon = 4.0 * lift_time + 1.0
         for _, s_in, _, l_zone in crossed:
             if l0 > l_zone:
-                lifted = _first_time(lambda t, l_zone=l_zone: l_zone - lift.sample(t)[0][0], 0.0, horizon)
-                reach = _first_time(arc(s_in), 0.0, travel_time) if s_in > 0.0 else 0.0
+                lifted = _first_time(lambda t, l_zone=l_zone: l_zone - lift.sample(t)[0][0], 0.0, horizon, True)
+                reach = _first_time(arc(s_in), 0.0, travel_time, False) if s_in > 0.0 else 0.0
                 delay = max(delay, lifted - reach)
     lower_start = lower_after = None
     rope_time = 0.0
@@ -281,7 +282,7 @@ def plan_leg(setup: PathSetup, zones: Sequence[Zone], start: Sequence[float], ta
         lower_start = max(0.0, delay + travel_time - rope_time)
         for _, _, s_out, l_zone in crossed:
             if l1 > l_zone:
-                left = travel_time if s_out >= length else _first_time(arc(s_out), 0.0, travel_time)
+                left = travel_time if s_out >= length else _first_time(arc(s_out), 0.0, travel_time, True)
                 lower_start = max(lower_start, delay + left)
                 lower_after = min(length, max(lower_after or 0.0, s_out))
     duration = max(delay + travel_time, lift_time, (lower_start or 0.0) + rope_time)
