@@ -22,6 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CRANEGW = str(ROOT / ".venv/bin/cranegw")
 HOIST = load_config(ROOT / "config/hoist.yaml")            # H = 2 m, rope 0.3–1.5 m, zones fixture and rack
 BRIDGE_HOIST = load_config(ROOT / "config/bridge-hoist.yaml")
+INDUSTRIAL = load_config(ROOT / "config/industrial.yaml")   # H = 24 m, rope 2–20 m, machine-row and coil-stack
 PAPER = load_config(ROOT / "config/paper.yaml")            # a fixed 0.75 m rope
 LAB = PathSetup.of(HOIST, reference_curve(HOIST.planner.reference))
 ZONES = config_zones(HOIST)
@@ -195,7 +196,7 @@ def _load(rig):
                       rig.cfg.crane.suspension_height_m)
 
 
-def _run_leg(rig, target, max_s=30.0):
+def _run_leg(rig, target, max_s=90.0):
     """Run the leg to its end; the smallest (clearance − margin) of the simulated load, the ropes seen."""
     events = []
     rig.on_event.append(events.append)
@@ -217,6 +218,7 @@ def _run_leg(rig, target, max_s=30.0):
     (HOIST, 1.4, {"trolley": 1.5, "hoist": 1.4}),
     (HOIST, 0.75, {"trolley": 1.9, "hoist": 1.45}),
     (BRIDGE_HOIST, 1.4, {"trolley": 1.6, "bridge": 1.0, "hoist": 1.3}),
+    pytest.param(INDUSTRIAL, 18.0, {"trolley": 20.0, "bridge": 10.0, "hoist": 17.0}, marks=pytest.mark.slow),
 ])
 def test_a_move_over_zones_lifts_travels_and_lowers_with_the_load_clear_of_them(cfg, rope, target):
     rig = _rig(cfg, rope)
@@ -225,7 +227,8 @@ def test_a_move_over_zones_lifts_travels_and_lowers_with_the_load_clear_of_them(
     assert worst >= 0.0, f"the simulated load came {-worst * 1000:.1f} mm within a zone's margin"
     leg = reply["leg"]
     assert leg["zones_crossed"] and reply["message"].endswith("over " + ", ".join(leg["zones_crossed"]))
-    assert min(ropes) <= leg["rope_travel_m"] + 0.005 and ropes[-1] == pytest.approx(target["hoist"], abs=0.002)
+    assert min(ropes) <= leg["rope_travel_m"] + 0.005
+    assert ropes[-1] == pytest.approx(target["hoist"], abs=rig.cfg.planner.settle_tolerance_m + 1e-4)
     phases = [e.data.get("phase") for e in events if e.kind == "path"]
     assert phases[-1] == "rope" and "travel" in phases
     assert rig.gw.status(rig.t)["leg"]["phase"] == "settled"
