@@ -25,7 +25,7 @@ from typing import Any
 from cranegw.config import Config, rope_range
 from cranegw.core.hoist import hoist_curve, move_time_s
 from cranegw.core.scurve import PositioningReference, SCurve
-from cranegw.core.zones import Point, Zone, load_point, margin_violation
+from cranegw.core.zones import Point, Zone, horizontal_clearance, load_point, margin_violation
 
 SWING_FACTOR = 2.0          # θ ≤ SWING_FACTOR·a_peak/g with the swing damped or shaped (docs/ZONES.md)
 UNDAMPED_SWING_FACTOR = 5.0  # … with the bare reference: |a|/g plus the total variation 4·a_peak/g
@@ -53,6 +53,7 @@ class PathSetup:
     suspension_height_m: float
     gravity_m_s2: float
     swing_factor: float = SWING_FACTOR    # the swing allowance's bound θ ≤ this·a_peak/g
+    settle_swing_rad: float = 0.0         # the settle rule's swing band: a settled load may still swing this much
 
     @classmethod
     def of(cls, cfg: Config, travel_curve: SCurve, planner_kind: str | None = None) -> PathSetup:
@@ -62,14 +63,16 @@ class PathSetup:
         kind = cfg.planner.kind if planner_kind is None else planner_kind
         factor = UNDAMPED_SWING_FACTOR if kind == "reference" else SWING_FACTOR
         return cls(travel_curve, curve, shortest, longest, cfg.crane.suspension_height_m, cfg.crane.gravity_m_s2,
-                   factor)
+                   factor, math.radians(cfg.planner.settle_swing_deg))
 
 
 @dataclass(frozen=True)
 class LegPlan:
     """One leg: the rope heads for `rope_travel_m` at t = 0, the travel starts at `travel_delay_s`, the rope
     heads for `rope_target_m` at `lower_start_s` (None: no second rope phase), and not before the trolley is
-    `lower_after_m` along the travel line (None: wherever it is); all over by about `duration_s`.
+    `lower_after_m` along the travel line (None: wherever it is) and, where it lowers the load beside a zone at
+    the target, not before the load's swing is within `lower_room_m` horizontally (None: no zone beside the
+    target); all over by about `duration_s`.
 
     The times follow the positioning reference. A planner that damps or shapes the swing puts the trolley
     behind its reference (sun-fang's λ∫θ, a shaper's delayed impulses), never ahead of it: the load then
@@ -84,6 +87,7 @@ class LegPlan:
     travel_delay_s: float
     lower_start_s: float | None
     lower_after_m: float | None
+    lower_room_m: float | None
     duration_s: float
     zones_crossed: tuple[str, ...]
     swing_allowance_m: float
@@ -147,7 +151,7 @@ class LegPlan:
                 "rope_travel_m": self.rope_travel_m, "rope_target_m": self.rope_target_m,
                 "lift_height_m": self.suspension_height_m - self.rope_travel_m,
                 "travel_delay_s": self.travel_delay_s, "lower_start_s": self.lower_start_s,
-                "lower_after_m": self.lower_after_m,
+                "lower_after_m": self.lower_after_m, "lower_room_m": self.lower_room_m,
                 "duration_s": self.duration_s, "zones_crossed": list(self.zones_crossed),
                 "swing_allowance_m": self.swing_allowance_m}
 
@@ -255,7 +259,7 @@ def plan_leg(setup: PathSetup, zones: Sequence[Zone], start: Sequence[float], ta
     travel_time = move_time_s(curve, length)
     if not crossed:
         rope_time = move_time_s(setup.hoist_curve, l1 - l0) if setup.hoist_curve is not None else 0.0
-        return LegPlan(start, targets, l0, l1, l1 if rope_travel_m is None else rope_travel_m, 0.0, None, None,
+        return LegPlan(start, targets, l0, l1, l1 if rope_travel_m is None else rope_travel_m, 0.0, None, None, None,
                        max(travel_time, rope_time), (), allowance, height, curve, setup.hoist_curve)
     travel = PositioningReference(curve, start, 0.0)
     travel.retarget(0.0, targets)
@@ -275,19 +279,35 @@ def plan_leg(setup: PathSetup, zones: Sequence[Zone], start: Sequence[float], ta
                 lifted = _first_time(lambda t, l_zone=l_zone: l_zone - lift.sample(t)[0][0], 0.0, horizon, True)
                 reach = _first_time(arc(s_in), 0.0, travel_time, False) if s_in > 0.0 else 0.0
                 delay = max(delay, lifted - reach)
-    lower_start = lower_after = None
+    lower_start = lower_after = room = None
     rope_time = 0.0
     if l1 != l_travel:
         rope_time = move_time_s(setup.hoist_curve, l1 - l_travel)
         lower_start = max(0.0, delay + travel_time - rope_time)
-        for _, _, s_out, l_zone in crossed:
+        for zone, _, s_out, l_zone in crossed:
             if l1 > l_zone:
                 left = travel_time if s_out >= length else _first_time(arc(s_out), 0.0, travel_time, True)
                 lower_start = max(lower_start, delay + left)
                 lower_after = min(length, max(lower_after or 0.0, s_out))
+                if s_out >= length:
+                    room = _room_beside(setup, zone, targets, l1, room)
     duration = max(delay + travel_time, lift_time, (lower_start or 0.0) + rope_time)
-    return LegPlan(start, targets, l0, l1, l_travel, delay, lower_start, lower_after, duration,
+    return LegPlan(start, targets, l0, l1, l_travel, delay, lower_start, lower_after, room, duration,
                    tuple(zone.name for zone, *_ in crossed), allowance, height, curve, setup.hoist_curve)
+
+
+def _room_beside(setup: PathSetup, zone: Zone, targets: tuple[float, ...], l1: float, room: float | None) -> float:
+    """How far (m) the load may still swing horizontally when it is lowered beside `zone` at the target: its
+    horizontal clearance less the margin (the smaller of it and `room`). PathRefused naming the zone when that
+    is no more than a settled load still swings (the settle rule's band at the rope l1)."""
+    point = (targets[0], targets[1] if len(targets) > 1 else 0.0)
+    beside = horizontal_clearance(zone, point) - zone.margin_m
+    settled = l1 * math.sin(setup.settle_swing_rad)
+    if beside <= settled:
+        raise PathRefused(f"the target {_fmt(targets)} lies {beside + zone.margin_m:.3f} m beside zone {zone.name!r}: "
+                          f"too close to lower the load there (margin {zone.margin_m:g} m, and a settled load on "
+                          f"{l1:g} m of rope may still swing {settled:.3f} m)", zone.name)
+    return beside if room is None else min(room, beside)
 
 
 def _travel_rope(setup: PathSetup, crossed: Sequence[tuple[Zone, float, float, float]], l0: float, l1: float,

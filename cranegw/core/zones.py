@@ -118,6 +118,11 @@ def _gap(value: float, span: tuple[float, float] | None) -> float:
     return low - value if value < low else value - high if value > high else 0.0
 
 
+def horizontal_clearance(zone: Zone, point: Sequence[float]) -> float:
+    """The distance (m) from `point`'s (x, y) to the zone's footprint; 0 above or inside it."""
+    return math.hypot(_gap(point[0], zone.x_m), _gap(point[1], zone.y_m))
+
+
 def clearance(zone: Zone, point: Sequence[float]) -> float:
     """The Euclidean distance (m) from `point` (x, y, z) to the zone's box; 0 inside it."""
     x, y, z = point

@@ -357,7 +357,8 @@ class Gateway:
         phases = self._leg_phases
         plan = phases.plan
         positions = [sp.position for sp in self.law.planner.setpoints]
-        for phase in phases.due(t, positions, self.cfg.planner.settle_tolerance_m):
+        for phase in phases.due(t, positions, self.cfg.planner.settle_tolerance_m,
+                                lambda: self._swing_amplitude_m(plan.rope_target_m)):
             if phase == TRAVEL:
                 self._retarget(now, plan.targets, self._leg_why)
             else:
@@ -367,6 +368,20 @@ class Gateway:
             self._event(now, "path", f"leg: {phase} issued at {t - phases.t0:.3f} s", {"phase": phase})
         if phases.issued:
             self._leg_phases = None
+
+    def _swing_amplitude_m(self, rope_target_m: float) -> float:
+        """The load's horizontal swing amplitude (m) once lowered to `rope_target_m`: per axis √(θ² + (θ̇/ω)²)
+        from the swing estimates (the planner's model swing without a sensor), times the rope, grown by
+        (l1/l)^¼ as a pendulum's amplitude does while it is slowly lengthened."""
+        rope = self.law.rope.at(self.law.planner.last_time)[0]
+        omega = math.sqrt(self.cfg.crane.gravity_m_s2 / rope)
+        swing = self.axes[0].swing_input
+        if swing is not None and self.inputs[swing].received_at is not None and not self.swing_loss.active:
+            pairs = zip(self.law.swing_angles, self.law.swing_rates, strict=True)
+        else:
+            pairs = ((sp.swing_angle, sp.swing_rate) for sp in self.law.planner.setpoints)
+        amplitude = math.hypot(*(math.hypot(angle, rate / omega) for angle, rate in pairs))
+        return rope * amplitude * (max(rope_target_m, rope) / rope) ** 0.25
 
     def _cancel_leg(self, now: float, why: str) -> None:
         """The leg's pending phases are not issued (a stop, a new move, the law restarting)."""

@@ -4,14 +4,15 @@ The plan (`cranegw.core.path.LegPlan`) gives the travel's start and the rope's s
 the leg's start. The gateway starts the rope's lift with the leg, then calls `due` once per tick after the
 control law's update: a phase whose time has come is issued from that tick on, never earlier, and the rope's
 second phase only once the planned trolley has passed the last zone it would lower the load into (the
-planner's trolley runs behind the reference the times follow). A later start than planned (the tick's
-granularity, a lagging trolley) only keeps the load higher over a zone for longer.
+planner's trolley runs behind the reference the times follow) and, beside a zone at the target, once the
+load's swing leaves it room there. A later start than planned (the tick's granularity, a lagging trolley, a
+swinging load) only keeps the load higher over a zone for longer.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from cranegw.core.path import LegPlan
 
@@ -36,15 +37,17 @@ class LegPhases:
         """Every phase is issued: the leg is an ordinary move from now on, for the settle rule too."""
         return self.travel_at is None and self.rope_at is None
 
-    def due(self, t: float, positions: Sequence[float], tolerance_m: float) -> list[str]:
+    def due(self, t: float, positions: Sequence[float], tolerance_m: float, swing: Callable[[], float]) -> list[str]:
         """The phases to issue at the tick at time t (s) with the trolley planned at `positions` (m), travel
-        first; each only once. The trolley is past the end of the line within `tolerance_m` (m)."""
+        first; each only once. The trolley is past the end of the line within `tolerance_m` (m); `swing()` is
+        the load's horizontal swing amplitude (m) at the target's rope, asked only beside a zone."""
         out = []
         if self.travel_at is not None and t >= self.travel_at:
             self.travel_at = None
             out.append(TRAVEL)
-        if self.rope_at is not None and self.travel_at is None and t >= self.rope_at and self._past(positions,
-                                                                                                  tolerance_m):
+        room = self.plan.lower_room_m
+        if self.rope_at is not None and self.travel_at is None and t >= self.rope_at \
+                and self._past(positions, tolerance_m) and (room is None or swing() <= room):
             self.rope_at = None
             out.append(ROPE)
         return out
