@@ -139,6 +139,19 @@ def test_the_lowering_arrives_with_the_travel_where_no_zone_holds_it_back():
     assert _clear_everywhere(plan, ZONES) >= 0.0
 
 
+def test_lowering_beside_a_zone_at_the_target_leaves_the_swing_room_or_is_refused():
+    wall = Zone("wall", (1.6, 1.7), None, 1.0, 0.05)
+    plan = plan_leg(LAB, (wall,), (0.0,), (1.45,), 0.75, 1.4)    # the hook ends at 0.6 m, 0.15 m beside the wall
+    assert plan.lower_room_m == pytest.approx(0.15 - 0.05)
+    assert plan.lower_after_m == pytest.approx(1.45)              # the lowering waits for the travel's end
+    with pytest.raises(PathRefused) as err:                       # 1 cm of room: less than 1.4·sin(0.5°) = 1.2 cm
+        plan_leg(LAB, (wall,), (0.0,), (1.54,), 0.75, 1.4)
+    assert err.value.zone == "wall" and "the target 1.54 m lies 0.060 m beside zone 'wall': too close to lower the " \
+                                        "load there (margin 0.05 m, and a settled load on 1.4 m of rope may still " \
+                                        "swing 0.012 m)" in str(err.value)
+    assert plan_leg(LAB, (wall,), (0.0,), (1.54,), 0.75, 0.9).lower_room_m is None   # not lowered below its top
+
+
 def test_two_axes_cross_a_zone_only_where_their_line_passes_it():
     setup = PathSetup.of(BRIDGE_HOIST, reference_curve(BRIDGE_HOIST.planner.reference))
     zones = config_zones(BRIDGE_HOIST)      # fixture: y 0.2–0.6, rack: y 0.5–1.2
@@ -218,6 +231,8 @@ def _run_leg(rig, target, max_s=90.0):
     (HOIST, 1.4, {"trolley": 1.5, "hoist": 1.4}),
     (HOIST, 0.75, {"trolley": 1.9, "hoist": 1.45}),
     (BRIDGE_HOIST, 1.4, {"trolley": 1.6, "bridge": 1.0, "hoist": 1.3}),
+    (with_overrides(HOIST, zones=[{"name": "wall", "x_m": [1.6, 1.7], "top_m": 1.0, "margin_m": 0.05}]), 0.75,
+     {"trolley": 1.45, "hoist": 1.4}),        # lowered 0.15 m beside the wall, once the swing leaves room
     pytest.param(INDUSTRIAL, 18.0, {"trolley": 20.0, "bridge": 10.0, "hoist": 17.0}, marks=pytest.mark.slow),
 ])
 def test_a_move_over_zones_lifts_travels_and_lowers_with_the_load_clear_of_them(cfg, rope, target):
@@ -236,6 +251,20 @@ def test_a_move_over_zones_lifts_travels_and_lowers_with_the_load_clear_of_them(
         else [rig.gw.status(rig.t)]
     assert axes[0]["target_m"] == target["trolley"]
     assert all(axis["settled"] for axis in axes)
+
+
+def test_the_bare_reference_holds_the_load_up_beside_a_zone_while_it_swings():
+    # nothing damps the bare reference's swing: lowered beside the post at once, the load swung into its margin
+    cfg = with_overrides(HOIST, planner={"kind": "reference"},
+                         zones=[{"name": "post", "x_m": [1.58, 1.63], "top_m": 1.33, "margin_m": 0.01}])
+    rig = _rig(cfg, 1.27)
+    reply, worst, ropes, events = _run_leg(rig, {"trolley": 1.49, "hoist": 1.35}, max_s=20.0)
+    assert reply["leg"]["lower_room_m"] == pytest.approx(0.09 - 0.01)
+    assert worst >= 0.0, f"the simulated load came {-worst * 1000:.1f} mm within the post's margin"
+    assert rig.gw._swing_amplitude_m(1.35) > 0.08                 # still swinging more than the room
+    assert rig.gw.status(rig.t)["leg"]["phase"] == "travelling" and max(ropes) < 1.27 + 1e-3
+    assert not [e for e in events if e.kind == "path" and e.data.get("phase") == "rope"]
+    assert rig.request("stop")["ok"] and rig.gw.leg is None
 
 
 def test_the_travel_waits_and_the_settle_rule_waits_for_the_last_phase():
