@@ -274,6 +274,7 @@ class Gateway:
         `rope_length_m`, the rope for that length, on one path over the zones (docs/ZONES.md). `rope_travel_m`
         is a move's first rope target (`hoist: [L1, L2]`): the rope length during the travel. Checks the limits,
         the state and the zones; a refusal names the zone. `why` words the target events ({old}, {new})."""
+        targets = tuple(float(value) for value in targets)
         problem = travel_problem(self.cfg, targets)
         if problem is None and rope_length_m is not None:
             lengths = (rope_length_m,) if rope_travel_m is None else (rope_travel_m, rope_length_m)
