@@ -34,8 +34,8 @@ MEANINGS = {
     ExitCode.DAMAGED_LOG: "`replay`: the log is damaged or cut short; every intact chunk was read and the report says "
                           "what was lost (`--allow-damaged`: exit as for an intact log)",
     ExitCode.UNAVAILABLE: "`run` could not take what it serves on at start: the bus, the control socket, or the "
-                          "metrics or live-view address (in use, or not this host's); `cranegw-hub`: its port in "
-                          "use; the message names it",
+                          "metrics or live-view address (in use, or not this host's), or read its zones' state file "
+                          "(damaged: left as it is); `cranegw-hub`: its port in use; the message names it",
     ExitCode.INTERRUPTED: "Ctrl-C: the command stopped (`move --wait`: only the waiting; the move goes on, "
                           "`cranegw stop` stops it)",
 }

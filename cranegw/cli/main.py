@@ -180,6 +180,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         interface, channel = parse_bus_spec(args.bus)
         cfg = with_overrides(cfg, bus={"interface": interface, "channel": channel})
     daemon = {key: value for key, value in (("socket", args.socket), ("log_dir", args.log_dir),
+                                            ("state_file", args.state_file),
                                             ("tick_source", args.tick_source), ("foxglove", args.foxglove),
                                             ("metrics", args.metrics)) if value is not None}
     if daemon:
@@ -387,6 +388,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="override bus.*: socketcan:can0, socketcan:vcan0, virtual:demo, remote:ws://127.0.0.1:54701/")
     run.add_argument("--socket", metavar="PATH", help="override daemon.socket (control socket path)")
     run.add_argument("--log-dir", metavar="DIR", help="override daemon.log_dir (MCAP files)")
+    run.add_argument("--state-file", metavar="FILE",
+                     help="override daemon.state_file (the variable no-go zones, kept across restarts)")
     run.add_argument("--planner", choices=PLANNERS, help="override planner.kind")
     run.add_argument("--protocol", choices=PROTOCOLS, help="override protocol (the drive protocol on the bus)")
     run.add_argument("--tick-source", choices=TICK_SOURCES, help="override daemon.tick_source")

@@ -69,6 +69,17 @@ def deflection(text: str) -> float:
     return value
 
 
+def _whole(text: str) -> int:
+    """argparse type: a whole number ≥ 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1: {text!r}")
+    return value
+
+
 def positive_float(text: str) -> float:
     value = finite_float(text)
     if value <= 0:
@@ -307,6 +318,86 @@ def _cmd_bypass(args: argparse.Namespace) -> int:
 
 
 @_with_daemon
+def _cmd_cycle(args: argparse.Namespace) -> int:
+    """Read and check the cycle file against the daemon's crane (its axes, its hoist), then send its content: the
+    daemon checks it against the limits and the zones and starts it, or refuses it whole."""
+    from cranegw.config.cycle import load_cycle
+    from cranegw.control.server import MAX_REQUEST_BYTES
+    from cranegw.control.wire import encode_request
+
+    with _connect(args) as client:
+        status = client.request("status")
+        names = list(_axes(status))
+        cycle = load_cycle(args.file, names, "hoist" in status, args.repeat)
+        target = cycle.as_request(names)
+        size = len(encode_request("cycle", target))
+        if size > MAX_REQUEST_BYTES:
+            print(f"cranegw: {args.file}: the cycle is {size} bytes as a request, the control socket takes at most "
+                  f"{MAX_REQUEST_BYTES}: shorter names or fewer entries", file=sys.stderr)
+            return ExitCode.USAGE
+        code = _report(client.request("cycle", target), sys.stdout)
+        if code != ExitCode.OK or not args.wait:
+            return code
+        return wait_cycle(client, cycle.name, args.timeout, sys.stdout)
+
+
+def wait_cycle(client: ControlClient, name: str, timeout_s: float, out: TextIO) -> int:
+    """Poll status until the cycle `name` is over: done (0), stopped, ended or superseded (1), or out of time (4)."""
+    deadline = time.monotonic() + timeout_s
+    try:
+        while True:
+            cycle = client.request("status").get("cycle") or {}
+            if cycle.get("name") != name:
+                print(f"cranegw: the cycle {name} was superseded by {cycle.get('name')}", file=sys.stderr)
+                return ExitCode.FAILED
+            if cycle.get("state") != "running":
+                for entry in cycle.get("entries", ()):
+                    reason = f": {entry['reason']}" if entry.get("reason") else ""
+                    print(f"  {entry['index']:>2} {entry['name']:{20}s} {entry['state']}{reason}", file=out)
+                if cycle.get("state") == "done":
+                    print(f"cycle {name} done: {cycle.get('round')} round(s)", file=out)
+                    return ExitCode.OK
+                print(f"cranegw: cycle {name} {cycle.get('state')}: {cycle.get('reason')}", file=sys.stderr)
+                return ExitCode.FAILED
+            if time.monotonic() >= deadline:
+                print(f"cranegw: cycle {name} not done within {timeout_s:g} s: round {cycle.get('round')}, entry "
+                      f"{cycle.get('active')} {cycle.get('phase')}", file=sys.stderr)
+                return ExitCode.TIMEOUT
+            time.sleep(WAIT_POLL_S)
+    except KeyboardInterrupt:
+        print("cranegw: stopped waiting: the cycle goes on; `cranegw stop` stops it", file=sys.stderr)
+        return ExitCode.INTERRUPTED
+
+
+@_with_daemon
+def _cmd_zone(args: argparse.Namespace) -> int:
+    if args.action == "list":
+        with _connect(args) as client:
+            reply = client.request("zone", {"action": "list"})
+            if not reply["ok"]:
+                return _report(reply, sys.stdout)
+            if args.json:
+                print(json.dumps(reply))
+                return ExitCode.OK
+            for zone in reply["zones"]:
+                y = f" y {zone['y_m'][0]:g} … {zone['y_m'][1]:g} m" if zone.get("y_m") else ""
+                print(f"{zone['name']:20s} {'fixed' if zone['fixed'] else 'variable':8s} x {zone['x_m'][0]:g} … "
+                      f"{zone['x_m'][1]:g} m{y}, top {zone['top_m']:g} m, margin {zone['margin_m']:g} m")
+            return ExitCode.OK
+    if args.action == "remove":
+        request: dict[str, Any] = {"action": "remove", "name": args.name}
+    else:
+        zone: dict[str, Any] = {"name": args.name, "x_m": args.x, "top_m": args.top}
+        if args.y is not None:
+            zone["y_m"] = args.y
+        if args.margin is not None:
+            zone["margin_m"] = args.margin
+        request = {"action": "add", "zone": zone}
+    with _connect(args) as client:
+        return _report(client.request("zone", request), sys.stdout)
+
+
+@_with_daemon
 def _cmd_simple(args: argparse.Namespace) -> int:
     with _connect(args) as client:
         reply = client.request(args.command)
@@ -457,6 +548,33 @@ def add_operator_commands(sub: argparse._SubParsersAction) -> None:
                                 help="why the anti-sway is bypassed (logged), e.g. swing sensor failed")
             parser.add_argument("--off", action="store_true", help="the anti-sway back on")
             parser.set_defaults(func=_cmd_bypass)
+        elif command.name == "cycle":
+            parser.add_argument("file", metavar="FILE", help="the cycle file (YAML, docs/CYCLES.md), read here: the "
+                                                             "daemon gets its content")
+            parser.add_argument("--repeat", type=_whole, metavar="N", help="run it N times (overrides the file's)")
+            parser.add_argument("--wait", action="store_true",
+                                help="return once the cycle is over: done (exit 0), stopped or ended (1), timeout (4)")
+            parser.add_argument("--timeout", type=positive_float, default=3600.0, metavar="S",
+                                help="for --wait, s (3600)")
+            parser.set_defaults(func=_cmd_cycle)
+        elif command.name == "zone":
+            actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
+            add = actions.add_parser("add", parents=[common], help="add a variable no-go zone (a box from the floor)")
+            add.add_argument("name", metavar="NAME")
+            add.add_argument("--x", type=finite_float, nargs=2, required=True, metavar=("MIN", "MAX"),
+                             help="its extent along the trolley axis, m")
+            add.add_argument("--y", type=finite_float, nargs=2, metavar=("MIN", "MAX"),
+                             help="its extent along the bridge axis, m (a two-axis crane; default: every y)")
+            add.add_argument("--top", type=finite_float, required=True, metavar="H",
+                             help="its top, m above the floor")
+            add.add_argument("--margin", type=finite_float, metavar="M",
+                             help="the clearance the load keeps from it, m (default: the zone default, "
+                                  "docs/ZONES.md)")
+            remove = actions.add_parser("remove", parents=[common], help="remove a variable zone")
+            remove.add_argument("name", metavar="NAME")
+            listing = actions.add_parser("list", parents=[common], help="the zones in force, fixed and variable")
+            listing.add_argument("--json", action="store_true", help="the reply as one JSON object")
+            parser.set_defaults(func=_cmd_zone)
         elif command.name == "status":
             parser.add_argument("--json", action="store_true", help="one JSON object (with --watch: one per line)")
             parser.add_argument("--watch", action="store_true", help="refresh a few times a second until Ctrl-C")

@@ -335,6 +335,9 @@ class DaemonConfig:
     socket: str = _key("/run/cranegw/cranegw.sock", "control socket path")
     socket_group: str | None = _key(None, "group whose members may use the control socket (besides root)")
     log_dir: str = _key("./cranegw-logs", "MCAP log directory (empty: no MCAP log, for benchmarks only)")
+    state_file: str = _key("./cranegw-state/zones.json", "the variable no-go zones' state file (JSON), kept across "
+                           "restarts; under systemd in the unit's StateDirectory= (empty: not kept, for tests "
+                           "only; docs/CYCLES.md)")
     encoder_timeout_periods: float = _key(3.0, "no valid encoder frame for this many periods → FAULT", "",
                                           1.0, 100.0)
     drive_heartbeat_timeout_periods: float = _key(1.5, "no drive heartbeat for this many of its DBC cycle times "

@@ -22,6 +22,7 @@ class Command:
     name: str
     help: str
     takes_target: bool = False
+    takes_mapping: bool = False    # the target is a structure of its own (a cycle, a zone request)
 
 
 COMMANDS: dict[str, Command] = {c.name: c for c in (
@@ -36,6 +37,14 @@ COMMANDS: dict[str, Command] = {c.name: c for c in (
     Command("disable", "disable the drive (not while moving)"),
     Command("reset", "clear a latched fault once its cause is gone"),
     Command("status", "state, position, swing, target, force, fault, ticks"),
+    Command("cycle", "run a cycle FILE's target list (SEMIAUTOMATIC): each entry in turn, its dwell, its "
+                     "confirmation (docs/CYCLES.md)", takes_target=True, takes_mapping=True),
+    Command("confirm", "the cycle's entry that waits for the operator's confirmation: go on"),
+    Command("pause", "the cycle: anti-sway stop and hold, the entry stays active (resume goes on)"),
+    Command("resume", "the paused cycle: re-plan the leg from where it stopped"),
+    Command("skip", "the cycle's active entry: skipped (anti-sway stop), on to the next"),
+    Command("zone", "variable no-go zones: add, remove, list (kept across a restart)", takes_target=True,
+            takes_mapping=True),
 )}
 
 

@@ -5,7 +5,8 @@ axis → number, which on a crane with a hoist may name the rope targets too: ``
 ``[0.4, 0.75]``, m). Reply: ``{"ok": true, "message": …, …}`` or ``{"ok": false, "error": …}``. Malformed
 JSON, a non-object, unknown keys or commands, and a target that is not a finite number (NaN, ±Infinity,
 1e999, strings, booleans, nested values) are refused here, before they reach the gateway. ``bypass`` takes
-its reason, a line of text (or null: the bypass off).
+its reason, a line of text (or null: the bypass off). ``cycle`` and ``zone`` take a mapping, which the gateway
+checks by its own schema (the cycle file's, `cranegw.config.cycle`; a zone's, `cranegw.core.zones`).
 """
 
 from __future__ import annotations
@@ -53,6 +54,10 @@ def parse_request(line: bytes) -> tuple[str, Any]:
         if target is not None:
             raise RequestError(f"{command} takes no target")
         return command, None
+    if COMMANDS[command].takes_mapping:
+        if not isinstance(target, Mapping):     # its content is checked by its own schema, in the gateway
+            raise RequestError(f"{command} takes a mapping, got {_short(target)}")
+        return command, target
     try:
         if command == "bypass":
             return command, parse_reason(target)

@@ -15,6 +15,7 @@ from cranegw.daemon import sdnotify
 from cranegw.daemon.daemon import GatewayDaemon
 from cranegw.daemon.liveview import LiveView
 from cranegw.daemon.metrics import PlantMetrics, instance_name
+from cranegw.daemon.zonestate import StateFileError, ZoneStateFile
 from cranegw.gateway import Event
 from cranegw.io.bus import BusError, id_filters, open_bus
 from cranegw.log.daemonlog import DaemonLog
@@ -59,6 +60,17 @@ async def serve(cfg: Config) -> int:
         raise StartError(str(exc)) from None
     log.info("bus %s:%s open (%s protocol)", cfg.bus.interface, cfg.bus.channel, cfg.protocol)
     daemon = GatewayDaemon(cfg, bus)
+    if cfg.daemon.state_file:
+        zone_state = ZoneStateFile(cfg.daemon.state_file, daemon.gateway)
+        try:
+            zone_state.load()
+        except StateFileError as exc:   # never run without the no-go zones it was told to keep
+            log.error("%s", exc)
+            bus.shutdown()
+            raise StartError(str(exc)) from None
+        zone_state.attach(daemon)
+    else:
+        log.warning("the variable no-go zones are not kept across a restart (empty daemon.state_file)")
     directory = cfg.daemon.log_dir
     mcap = DaemonLog(cfg, directory) if directory else None
     if mcap is not None:

@@ -11,8 +11,11 @@ from typing import Any
 # reports of its own (a node booted, a fault reset confirmed); log: the MCAP log stopped or resumed (the
 # daemon's, never the gateway's: logging is not a safety function); mode: the operational mode changed (OPC
 # 40020: MANUAL, SEMIAUTOMATIC, BYPASS_ON), a manual command lapsed (the deadman); sway: the sway supervision
-# stopped the crane (a growing oscillation)
-EVENT_KINDS = ("state", "fault", "command", "target", "sensor", "bus", "audit", "protocol", "log", "mode", "sway")
+# stopped the crane (a growing oscillation); cycle: a semi-automatic cycle started, paused, resumed or ended, an
+# entry's state changed (pending → active → reached or skipped, with the reason); zone: a variable no-go zone
+# added or removed over the socket, or its state file written or not
+EVENT_KINDS = ("state", "fault", "command", "target", "sensor", "bus", "audit", "protocol", "log", "mode", "sway",
+               "cycle", "zone")
 
 
 @dataclass
@@ -33,6 +36,8 @@ def event_level(event: Event) -> str:
     if event.kind == "fault":
         return "INFO" if "cleared" in data else "ERROR"
     if event.kind in ("bus", "audit", "sway"):
+        return "WARNING"
+    if event.kind in ("cycle", "zone") and (data.get("state") == "ended" or data.get("persisted") is False):
         return "WARNING"
     if event.kind == "sensor":
         return "INFO" if data.get("swing_source") == "measured" else "WARNING"

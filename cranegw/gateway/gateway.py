@@ -13,6 +13,7 @@ What it is made of:
 - the state machine (cranegw.gateway.state) over all axes, latching FAULT with its reason;
 - the swing-loss mode (cranegw.gateway.swingloss);
 - manual mode (cranegw.gateway.manual): the operator's speed commands and their deadman;
+- semi-automatic cycles (cranegw.gateway.cycle): a target list, entry by entry, each leg through `start_leg`;
 - on a crane with a hoist, the rope: its encoder (a `rope` input), the hoist drive's status, the rope
   targets of a move and the hoist command of every tick (cranegw.gateway.hoist).
 
@@ -27,10 +28,11 @@ FAULT or stops its heartbeat all latch FAULT, and so does whatever the protocol'
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from cranegw.config import Config, ConfigError, axis_limits, axis_names, with_overrides
+from cranegw.config.cycle import CycleError, cycle_from_mapping, entry_label
 from cranegw.control.commands import (
     COMMANDS,
     TargetError,
@@ -43,7 +45,9 @@ from cranegw.core.law import ControlLaw
 from cranegw.core.numbers import is_real_number, json_safe
 from cranegw.core.scurve import SCurve, reference_curve
 from cranegw.core.sensors import Measurement
+from cranegw.core.zones import Zone, clearance, load_point, zone_from_dict
 from cranegw.gateway.axis import Axis
+from cranegw.gateway.cycle import CycleMode
 from cranegw.gateway.events import Event, Reply
 from cranegw.gateway.hoist import Hoist
 from cranegw.gateway.manual import BYPASS_ON, MANUAL, SEMIAUTOMATIC, ManualMode
@@ -125,6 +129,8 @@ class Gateway:
         self.growing_swing = GrowingSwing(cfg)
         self.bypass: str | None = None    # why the anti-sway is bypassed (BYPASS_ON), None: it is not
         self._jog_refreshed = False   # the last jog request repeated the command in force: not audited again
+        self.cycle = CycleMode(self.axis_names, cfg.crane.suspension_height_m, cfg.crane.rope_length_m,
+                               lambda now, message, data: self._event(now, "cycle", message, data))
 
     @property
     def axis(self) -> Axis:
@@ -255,6 +261,8 @@ class Gateway:
             return Reply(False, problem)
         if not self.state.active:
             return Reply(False, self._inactive(f"cannot move while {self.state.value}"))
+        if self.cycle.running:
+            return Reply(False, f"cycle {self.cycle.cycle.name} is running: stop it first (or pause, skip)")
         problem = self.law.planner.refusal(targets)
         if problem is None and self.state is GatewayState.HOLDING:
             problem = start_refusal(self.cfg, self._measured_swing(), self.uses_measured_swing)
@@ -320,6 +328,7 @@ class Gateway:
             if not moving:
                 return Reply(True, "no deflection: nothing to drive", pacing)
             overridden = self.state is GatewayState.MOVING
+            self.cycle.end(now, f"manual takeover ({source}): {MANUAL}")
             law.follow_speeds(self.manual.profiles)
             self._event(now, "mode", f"{SEMIAUTOMATIC} → {MANUAL}" + (
                         ": operator override, the automatic move ends" if overridden else ""),
@@ -404,6 +413,7 @@ class Gateway:
     def _on_stop(self, now: float) -> Reply:
         if not self.state.active:
             return Reply(False, f"nothing to stop while {self.state.value}")
+        self.cycle.stop(now)
         return Reply(True, self._controlled_stop(now, "stop"))
 
     def _controlled_stop(self, now: float, why: str) -> str:
@@ -432,6 +442,7 @@ class Gateway:
         reason = self.growing_swing.update(now, [m.swing_angle_rad for m in measurements],
                                            [sp.swing_angle for sp in self.law.planner.setpoints], rope)
         if reason is not None:
+            self.cycle.end(now, reason)
             what = self._controlled_stop(now, "growing oscillation")
             self._event(now, "sway", f"{reason}: controlled stop ({what})", {"reason": reason})
 
@@ -493,6 +504,98 @@ class Gateway:
     def _on_status(self, now: float) -> Reply:
         return Reply(True, self.state.value, self.status(now))
 
+    # ---- semi-automatic cycles (cranegw.gateway.cycle) ------------------------------------------------
+
+    def _on_cycle(self, now: float, target: Any) -> Reply:
+        try:
+            cycle = cycle_from_mapping(target, self.axis_names, self.hoist is not None, "cycle")
+        except CycleError as exc:
+            return Reply(False, str(exc))
+        if not self.state.active:
+            return Reply(False, self._inactive(f"cannot start a cycle while {self.state.value}"))
+        if self.state is GatewayState.MOVING:
+            return Reply(False, "moving: a cycle starts at rest (wait until HOLDING, or stop)")
+        here = tuple(axis.measurement(self.inputs).position_m for axis in self.axes)
+        return self.cycle.start(now, cycle, self, here, self._rope_now())
+
+    def _on_confirm(self, now: float) -> Reply:
+        return self.cycle.confirm(now, self)
+
+    def _on_pause(self, now: float) -> Reply:
+        return self.cycle.pause(now, self)
+
+    def _on_resume(self, now: float) -> Reply:
+        return self.cycle.resume(now, self, self.state is GatewayState.HOLDING)
+
+    def _on_skip(self, now: float) -> Reply:
+        return self.cycle.skip(now, self)
+
+    # ---- variable no-go zones over the socket ----------------------------------------------------------
+
+    def _on_zone(self, now: float, target: Any) -> Reply:
+        action = target.get("action")
+        if action == "list":
+            return Reply(True, f"{len(self.zones.all())} zone(s)",
+                         {"zones": [{**zone.as_dict(), "fixed": zone.fixed} for zone in self.zones.all()]})
+        if action == "remove":
+            name = target.get("name")
+            try:
+                zone = self.zones.remove(name if isinstance(name, str) else repr(name))
+            except KeyError as exc:
+                return Reply(False, exc.args[0])
+            except ValueError as exc:
+                return Reply(False, str(exc))
+            self._event(now, "zone", f"zone {zone.name} removed", {"action": "remove", "zone": zone.as_dict()})
+            return Reply(True, f"zone {zone.name} removed")
+        if action != "add":
+            return Reply(False, f"zone takes an action add, remove or list, got {action!r}")
+        try:
+            zone = zone_from_dict(target.get("zone"), False, self.axis_names, self.cfg.crane.suspension_height_m)
+        except ValueError as exc:
+            return Reply(False, str(exc))
+        problem = self._zone_refusal(zone)
+        if problem is None:
+            try:
+                self.zones.add(zone)
+            except ValueError as exc:
+                problem = str(exc)
+        if problem is not None:
+            return Reply(False, problem)
+        self._event(now, "zone", f"zone {zone.name} added: {zone.as_dict()}", {"action": "add", "zone": zone.as_dict()})
+        return Reply(True, f"zone {zone.name} added")
+
+    def _zone_refusal(self, zone: Zone) -> str | None:
+        """Why a variable zone cannot be added now: its margin would hold the load, the target the crane heads
+        for, or a target of the cycle that runs."""
+        rope = self._rope_now()
+        rope = self.cfg.crane.rope_length_m if rope is None else rope
+        height = self.cfg.crane.suspension_height_m
+        measurements = [axis.measurement(self.inputs) for axis in self.axes]
+        points = [("the load", load_point([m.position_m for m in measurements], rope,
+                                          [m.swing_angle_rad for m in measurements], height))]
+        if self.state is GatewayState.MOVING and all(value is not None for value in self.targets):
+            rope_target = self.law.rope.plan.targets[-1] if self.law.rope is not None else rope
+            points.append(("the target", (self.targets[0], self.targets[1] if len(self.targets) > 1 else 0.0,
+                                          height - rope_target)))
+        if self.cycle.running:
+            points += [(f"the cycle's {entry_label(i, entry.name)}", point) for i, (entry, point)
+                       in enumerate(zip(self.cycle.cycle.entries, self.cycle.targets(), strict=True), 1)]
+        for what, point in points:
+            distance = clearance(zone, point)
+            if distance < zone.margin_m:
+                return (f"zone {zone.name} refused: {what} would lie within its margin ({distance:.3f} m from it, "
+                        f"margin {zone.margin_m:g} m)")
+        return None
+
+    def restore_zones(self, zones: Sequence[Zone]) -> None:
+        """The variable zones of the state file, at start; ValueError when one clashes with the config's."""
+        for zone in zones:
+            self.zones.add(zone)
+
+    def anti_sway_stop(self, now: float, why: str) -> str:
+        """The controlled anti-sway stop (the cycle's pause and skip); what it does."""
+        return self._controlled_stop(now, why)
+
     # ---- the tick -----------------------------------------------------------------------------------
 
     def tick(self, now: float, missed: int = 0) -> tuple[list[Frame], dict[str, Any]]:
@@ -529,6 +632,10 @@ class Gateway:
                            for axis, m, sp in zip(self.axes, measurements, law.planner.setpoints, strict=True)]
                 if all(settled) and (self.hoist is None or self.hoist.settled(law, rope_length)):
                     self._set_state(now, GatewayState.HOLDING)
+            if self.cycle.running:
+                swing = self._measured_swing()
+                self.cycle.update(now, self, self.state is GatewayState.HOLDING,
+                                  None if swing is None else math.degrees(swing))
         else:
             self._hold(now, measurements)
             forces = [0.0] * len(self.axes)
@@ -609,6 +716,7 @@ class Gateway:
         reaction = self.swing_loss.reaction
         if reaction == "stop":
             what = "controlled stop on the model swing, moves refused until reset"
+            self.cycle.end(now, why)
             if self.law.manual is not None:
                 self.manual.release()
             elif self.state is GatewayState.MOVING:
@@ -666,6 +774,8 @@ class Gateway:
         if state is self.state:
             return
         old, self.state = self.state, state
+        if state is GatewayState.FAULT or state is GatewayState.DISABLED:
+            self.cycle.end(now, f"fault: {self.fault}" if self.fault else f"the drive {state.value}")
         self.growing_swing.reset()
         for axis in self.axes:
             axis.restart_settle()
@@ -727,6 +837,7 @@ class Gateway:
             "degraded": self.swing_loss.reason, "speed_limit_m_s": self.swing_loss.speed_limit,
             "e2e": self.protocol.e2e_counts(), **self.protocol.status_info(),
         })
+        out["cycle"] = self.cycle.status(now)
         if self.law.manual is not None:
             valid = self.manual.deflections(now)
             last = self.manual.last
