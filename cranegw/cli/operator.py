@@ -387,11 +387,9 @@ def _cmd_zone(args: argparse.Namespace) -> int:
     if args.action == "remove":
         request: dict[str, Any] = {"action": "remove", "name": args.name}
     else:
-        zone: dict[str, Any] = {"name": args.name, "x_m": args.x, "top_m": args.top}
+        zone: dict[str, Any] = {"name": args.name, "x_m": args.x, "top_m": args.top, "margin_m": args.margin}
         if args.y is not None:
             zone["y_m"] = args.y
-        if args.margin is not None:
-            zone["margin_m"] = args.margin
         request = {"action": "add", "zone": zone}
     with _connect(args) as client:
         return _report(client.request("zone", request), sys.stdout)
@@ -567,9 +565,8 @@ def add_operator_commands(sub: argparse._SubParsersAction) -> None:
                              help="its extent along the bridge axis, m (a two-axis crane; default: every y)")
             add.add_argument("--top", type=finite_float, required=True, metavar="H",
                              help="its top, m above the floor")
-            add.add_argument("--margin", type=finite_float, metavar="M",
-                             help="the clearance the load keeps from it, m (default: the zone default, "
-                                  "docs/ZONES.md)")
+            add.add_argument("--margin", type=finite_float, required=True, metavar="M",
+                             help="the clearance the load keeps from it, m (covers the load's own size)")
             remove = actions.add_parser("remove", parents=[common], help="remove a variable zone")
             remove.add_argument("name", metavar="NAME")
             listing = actions.add_parser("list", parents=[common], help="the zones in force, fixed and variable")

@@ -97,11 +97,7 @@ class CycleMode:
         entry and the reason."""
         if self.running:
             return Reply(False, f"cycle {self.cycle.name} is running: stop it first")
-        legs = [(i, here if i == 0 else cycle.entries[i - 1].position_m,
-                 rope_m if i == 0 else self.rope_of(cycle.entries[i - 1])) for i in range(len(cycle.entries))]
-        if cycle.repeat > 1 and len(cycle.entries) > 1:
-            legs.append((0, cycle.entries[-1].position_m, self.rope_of(cycle.entries[-1])))
-        for i, start, start_rope in legs:
+        for i, start, start_rope in self._legs(cycle, 0, here, rope_m, cycle.repeat > 1):
             entry = cycle.entries[i]
             problem = host.leg_problem(start, start_rope, entry.position_m, self.rope_of(entry))
             if problem is not None:
@@ -245,7 +241,30 @@ class CycleMode:
                 "started_at_s": self.started_at_s, "reached_total": self.reached_total,
                 "skipped_total": self.skipped_total, "entries": entries}
 
+    def remaining_legs(self) -> list[tuple[int, tuple[float, ...], float | None]]:
+        """The legs still to come after the active entry's (entry index from 0, its start, the rope there), as
+        `start` checks them: a zone added now must leave every one of them a path."""
+        if not self.running:
+            return []
+        cycle, index = self.cycle, self.index
+        previous = cycle.entries[index]
+        return self._legs(cycle, index + 1, previous.position_m, self.rope_of(previous),
+                          self.round < cycle.repeat)
+
     # ---- inside ----------------------------------------------------------------------------------------
+
+    def _legs(self, cycle: Cycle, first: int, here: tuple[float, ...], rope_m: float | None, again: bool
+              ) -> list[tuple[int, tuple[float, ...], float | None]]:
+        """The legs to entries `first` … last, the first from `here` (rope `rope_m`), each next from the entry
+        before; with `again` (a round follows) the leg back to the first entry too."""
+        legs = []
+        for i in range(first, len(cycle.entries)):
+            before = cycle.entries[i - 1] if i > first else None
+            legs.append((i, here if before is None else before.position_m,
+                         rope_m if before is None else self.rope_of(before)))
+        if again and len(cycle.entries) > 1:
+            legs.append((0, cycle.entries[-1].position_m, self.rope_of(cycle.entries[-1])))
+        return legs
 
     def _label(self, index: int | None = None) -> str:
         index = self.index if index is None else index

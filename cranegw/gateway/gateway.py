@@ -41,8 +41,10 @@ from cranegw.control.commands import (
     parse_target,
     travel_problem,
 )
+from cranegw.core.hoist import rope_target_problem
 from cranegw.core.law import ControlLaw
 from cranegw.core.numbers import is_real_number, json_safe
+from cranegw.core.path import PathRefused, PathSetup, plan_leg
 from cranegw.core.scurve import SCurve, reference_curve
 from cranegw.core.sensors import Measurement
 from cranegw.core.zones import Zone, clearance, load_point, zone_from_dict
@@ -565,8 +567,8 @@ class Gateway:
         return Reply(True, f"zone {zone.name} added")
 
     def _zone_refusal(self, zone: Zone) -> str | None:
-        """Why a variable zone cannot be added now: its margin would hold the load, the target the crane heads
-        for, or a target of the cycle that runs."""
+        """Why a variable zone cannot be added now: its margin would hold the load or the target the crane heads
+        for, or a leg still to come of the cycle that runs would have no path."""
         rope = self._rope_now()
         rope = self.cfg.crane.rope_length_m if rope is None else rope
         height = self.cfg.crane.suspension_height_m
@@ -577,20 +579,42 @@ class Gateway:
             rope_target = self.law.rope.plan.targets[-1] if self.law.rope is not None else rope
             points.append(("the target", (self.targets[0], self.targets[1] if len(self.targets) > 1 else 0.0,
                                           height - rope_target)))
-        if self.cycle.running:
-            points += [(f"the cycle's {entry_label(i, entry.name)}", point) for i, (entry, point)
-                       in enumerate(zip(self.cycle.cycle.entries, self.cycle.targets(), strict=True), 1)]
         for what, point in points:
             distance = clearance(zone, point)
             if distance < zone.margin_m:
                 return (f"zone {zone.name} refused: {what} would lie within its margin ({distance:.3f} m from it, "
                         f"margin {zone.margin_m:g} m)")
+        cycle = self.cycle
+        zones = (*self.zones.all(), zone)
+        for i, start, start_rope in cycle.remaining_legs():
+            entry = cycle.cycle.entries[i]
+            problem = self.leg_problem(start, start_rope, entry.position_m, cycle.rope_of(entry), zones)
+            if problem is not None:
+                return (f"zone {zone.name} refused: the running cycle's leg to {entry_label(i + 1, entry.name)} "
+                        f"would have no path: {problem}")
         return None
 
     def restore_zones(self, zones: Sequence[Zone]) -> None:
         """The variable zones of the state file, at start; ValueError when one clashes with the config's."""
         for zone in zones:
             self.zones.add(zone)
+
+    def leg_problem(self, start: tuple[float, ...], start_rope_m: float | None, targets: tuple[float, ...],
+                    rope_length_m: float | None, zones: Sequence[Zone] | None = None) -> str | None:
+        """Why a leg from `start` (m, the rope at `start_rope_m`) to `targets` (the rope to `rope_length_m`) could
+        not be planned: the travel and hoist limits, then the path over the zones in force (or `zones`)."""
+        problem = travel_problem(self.cfg, targets)
+        if problem is None and rope_length_m is not None:
+            problem = rope_target_problem(self.cfg, (rope_length_m,))
+        if problem is not None:
+            return problem
+        try:
+            plan_leg(PathSetup.of(self.cfg, self.law.planner.reference.curve),
+                     self.zones.all() if zones is None else zones, start, targets,
+                     self.cfg.crane.rope_length_m if start_rope_m is None else start_rope_m, rope_length_m)
+        except PathRefused as exc:
+            return str(exc)
+        return None
 
     def anti_sway_stop(self, now: float, why: str) -> str:
         """The controlled anti-sway stop (the cycle's pause and skip); what it does."""
