@@ -18,11 +18,14 @@ from typing import Any
 import can
 
 from cranegw.config import Config, axis_limits, axis_names, field_name, with_overrides
+from cranegw.config.cycle import Cycle
 from cranegw.config.profile import MasterSwitchProfile
 from cranegw.control.commands import MoveRefused, move_target
 from cranegw.core.metrics import MoveMetrics, PlanarMetrics, ReleaseMetrics, SettleRule, release_metrics
+from cranegw.core.zones import Zone, load_point, margin_violation, smallest_clearance
 from cranegw.daemon.daemon import GatewayDaemon
 from cranegw.gateway import GatewayState
+from cranegw.gateway.cycle import CONFIRMING, ENDED
 from cranegw.io.bus import LocalBus
 from cranegw.log.daemonlog import DaemonLog
 from sim_drive.shell import DriveShell
@@ -200,6 +203,112 @@ async def run_manual_demo(cfg: Config, profile: MasterSwitchProfile, log_dir: st
                               band, cfg.planner.settle_tolerance_m, limits)
     paths = crane.log.sink.paths if crane.log is not None else []
     return ManualDemoResult(metrics, records, daemon, wall, paths)
+
+
+@dataclasses.dataclass
+class CycleDemoResult:
+    cycle: dict[str, Any]                 # the gateway's `cycle` status at the end
+    entries: list[dict[str, Any]]         # per entry: state, reason, arrival (s after the start), residual swing
+    clearance: dict[str, Any]             # the load's smallest distance to any zone, swing included
+    records: list[dict[str, Any]]
+    daemon: GatewayDaemon
+    wall_s: float
+    log_paths: list[Path]
+
+
+async def run_cycle_demo(cfg: Config, cycle: Cycle, log_dir: str | None = None, max_s: float = 900.0
+                         ) -> CycleDemoResult:
+    """Enable, run `cycle` in lockstep (confirming each entry that waits at once, as an operator would) until it
+    is over or `max_s` of crane time passed; per entry its arrival and the largest swing while it dwelt, and the
+    smallest clearance of the load to any zone over the whole run (`load_point` of every tick record)."""
+    cfg = with_overrides(cfg, daemon={"tick_source": "lockstep"})
+    crane = LocalCrane(cfg, log_dir=log_dir, writer="process")
+    daemon = crane.daemon
+    records: list[dict[str, Any]] = []
+    daemon.on_tick.append(records.append)
+    loop = asyncio.get_running_loop()
+    started = loop.time()
+    async with crane:
+        while not daemon.gateway.ready() or daemon.gateway.protocol.not_ready():
+            if crane.finished() or daemon.gateway.state is GatewayState.FAULT:
+                raise RuntimeError(f"demo: the gateway did not come up: {daemon.gateway.fault}")
+            await asyncio.sleep(cfg.daemon.period_s)
+        _check(daemon.request("enable"))
+        while daemon.gateway.state is GatewayState.ENABLING:
+            if crane.finished():
+                raise crane.ended_because()
+            await asyncio.sleep(cfg.daemon.period_s)
+        quiet = _OwnRefusal()
+        logging.getLogger("cranegw").addFilter(quiet)
+        try:
+            reply = daemon.request("cycle", cycle.as_request(axis_names(cfg)))
+        finally:
+            logging.getLogger("cranegw").removeFilter(quiet)
+        if not reply.get("ok"):
+            raise MoveRefused(str(reply.get("error")))
+        start = daemon.now()
+        room = daemon.gateway.cycle
+        while room.running and daemon.now() - start < max_s:
+            if crane.finished():
+                raise crane.ended_because()
+            if room.phase == CONFIRMING:
+                _check(daemon.request("confirm"))
+            await asyncio.sleep(0.01)
+        if room.running:
+            daemon.request("stop")
+    wall = loop.time() - started
+    status = room.status(daemon.now())
+    if status["state"] == ENDED and daemon.gateway.state is GatewayState.FAULT:
+        raise RuntimeError(f"demo faulted: {daemon.gateway.fault}")
+    run = [r for r in records if r["time_s"] >= start]
+    paths = crane.log.sink.paths if crane.log is not None else []
+    return CycleDemoResult(status, _entry_figures(status, run, start, axis_names(cfg)),
+                           _smallest_clearance(cfg, daemon.gateway.zones.all(), run), run, daemon, wall, paths)
+
+
+def _swing_deg(record: dict[str, Any], axes: tuple[str, ...]) -> float:
+    return math.degrees(math.hypot(*(record[field_name(a, "swing_angle_rad")] for a in axes)))
+
+
+def _entry_figures(status: dict[str, Any], records: list[dict[str, Any]], start: float, axes: tuple[str, ...]
+                   ) -> list[dict[str, Any]]:
+    """Each entry's state and reason, its arrival (s after the cycle's start) and its residual swing: the
+    largest swing magnitude from its arrival until the crane left it (°)."""
+    out = []
+    for entry in status["entries"]:
+        figures = {key: entry[key] for key in ("index", "name", "state", "reason")}
+        reached, left = entry["reached_at_s"], entry["left_at_s"]
+        figures["arrival_s"] = None if reached is None else reached - start
+        window = [r for r in records if reached is not None and reached - 1e-9 <= r["time_s"] <= (left or reached)
+                  + 1e-9]
+        figures["residual_swing_deg"] = max((_swing_deg(r, axes) for r in window), default=None)
+        out.append(figures)
+    return out
+
+
+def _smallest_clearance(cfg: Config, zones: tuple[Zone, ...], records: list[dict[str, Any]]) -> dict[str, Any]:
+    """The load's smallest distance to any zone over `records` (its point from the measured positions, rope and
+    swing of each tick), the zone and when; and whether every zone's margin held, else the first breach."""
+    axes = axis_names(cfg)
+    rope = cfg.sim.plant(cfg.crane).rope_length_m
+    height = cfg.crane.suspension_height_m
+    best: tuple[float, str | None, float | None] = (math.inf, None, None)
+    breach = None
+    for r in records:
+        point = load_point([r[field_name(a, "trolley_position_m")] for a in axes], r.get("rope_length_m", rope),
+                           [r[field_name(a, "swing_angle_rad")] for a in axes], height)
+        distance, name = smallest_clearance(zones, point)
+        if distance < best[0]:
+            best = (distance, name, r["time_s"])
+        hit = margin_violation(zones, point) if breach is None else None
+        if hit is not None:
+            breach = {"zone": hit[0].name, "clearance_m": hit[1], "margin_m": hit[0].margin_m,
+                      "at_s": r["time_s"] - records[0]["time_s"]}
+    distance, name, when = best
+    margins = {zone.name: zone.margin_m for zone in zones}
+    return {"smallest_clearance_m": None if name is None else distance, "zone": name, "margin_m": margins.get(name),
+            "at_s": None if when is None else when - records[0]["time_s"], "margins_kept": breach is None,
+            "first_breach": breach}
 
 
 def _check(reply: dict[str, Any]) -> None:

@@ -200,6 +200,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     cfg = _config(args)
     if args.manual:
         return _manual_demo(cfg, args)
+    if args.cycle:
+        return _cycle_demo(cfg, args)
+    args.duration = args.duration or 15.0
     targets = _targets(cfg, args.target)
     hoist = tuple(args.hoist or ())
     result = asyncio.run(run_demo(cfg, targets, args.duration, realtime=args.realtime, log_dir=args.log_dir,
@@ -246,6 +249,45 @@ def _manual_demo(cfg: Config, args: argparse.Namespace) -> int:
         for key, value in release.items():
             print(f"  {key:24s} {value:.4f}")
         print(f"  MCAP log: {', '.join(str(p) for p in result.log_paths)}")
+    return ExitCode.OK
+
+
+def _cycle_demo(cfg: Config, args: argparse.Namespace) -> int:
+    import asyncio
+
+    from cranegw.cli.demo import run_cycle_demo
+    from cranegw.config.cycle import load_cycle
+
+    if args.target or args.hoist or args.realtime or args.manual:
+        raise ValueError("demo --cycle runs the cycle file's targets in lockstep: no --target, --hoist, --realtime, "
+                         "--manual")
+    cycle = load_cycle(args.cycle, axis_names(cfg), cfg.hoist.drive != "none")
+    result = asyncio.run(run_cycle_demo(cfg, cycle, log_dir=args.log_dir, max_s=args.duration or 900.0))
+    kind = result.daemon.gateway.law.planner.kind
+    state, clear = result.cycle["state"], result.clearance
+    if args.json:
+        print(json.dumps({"planner": kind, "protocol": cfg.protocol, "mode": "SEMIAUTOMATIC", "cycle": cycle.name,
+                          "file": str(args.cycle), "state": state, "reason": result.cycle["reason"],
+                          "entries": result.entries, "clearance": clear, "log": [str(p) for p in result.log_paths],
+                          "wall_s": result.wall_s, "ticks": result.daemon.stats.ticks}))
+    else:
+        print(f"demo --cycle: {kind} over a virtual CAN bus ({cfg.protocol}), cycle {cycle.name} from {args.cycle}, "
+              f"lockstep, {result.wall_s:.2f} s wall: {state}")
+        for e in result.entries:
+            arrival = "—" if e["arrival_s"] is None else f"{e['arrival_s']:.2f} s"
+            swing = "—" if e["residual_swing_deg"] is None else f"{e['residual_swing_deg']:.3f}°"
+            print(f"  {e['index']:>2} {e['name']:16s} {e['state']:8s} arrival {arrival:>9s}  residual swing "
+                  f"{swing}" + (f"  ({e['reason']})" if e["reason"] else ""))
+        if clear["zone"] is not None:
+            print(f"  smallest clearance {clear['smallest_clearance_m']:.3f} m to zone {clear['zone']} (margin "
+                  f"{clear['margin_m']:g} m) at {clear['at_s']:.2f} s; margins "
+                  + ("kept" if clear["margins_kept"] else f"BREACHED: {clear['first_breach']}"))
+        print(f"  MCAP log: {', '.join(str(p) for p in result.log_paths)}")
+    if state != "done" or not clear["margins_kept"]:
+        print(f"cranegw: the cycle {cycle.name} {state}" + (f": {result.cycle['reason']}" if result.cycle["reason"]
+              else "") + ("" if clear["margins_kept"] else f"; a zone's margin was breached: {clear['first_breach']}"),
+              file=sys.stderr)
+        return ExitCode.FAILED
     return ExitCode.OK
 
 
@@ -409,7 +451,8 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--target", type=finite_float, nargs="+", metavar="M",
                       help="target position of each axis, m (0.6; on a two-axis crane two values, 0.6 0.4)")
     demo.add_argument("--hoist", type=finite_float, nargs="+", metavar="L", help=HOIST_HELP)
-    demo.add_argument("--duration", type=positive_float, default=15.0, help="time recorded after the move, s (15)")
+    demo.add_argument("--duration", type=positive_float, help="time recorded after the move, s (15); --cycle: the "
+                                                              "longest the cycle may take (900)")
     demo.add_argument("--realtime", action="store_true", help="timer ticks in real time instead of lockstep")
     demo.add_argument("--json", action="store_true", help="print one JSON object (keys as simulate --json)")
     demo.add_argument("--plot", metavar="OUT.png", help="plot file (default: demo.png in the log directory)")
@@ -417,6 +460,10 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--manual", metavar="PROFILE.yaml",
                       help="manual mode instead of a move: the simulated master switch plays this profile "
                            "(config/manual-release.yaml), and the release figures are reported")
+    demo.add_argument("--cycle", metavar="CYCLE.yaml",
+                      help="a semi-automatic cycle instead of a move: the cycle file's entries in turn over the "
+                           "config's zones (config/cycle-hoist.yaml; entries that wait for a confirmation get it at "
+                           "once); every entry and the load's smallest clearance to a zone are reported")
     demo.set_defaults(func=_cmd_demo)
 
     rep = sub.add_parser("replay", help="analyse, re-send or re-run MCAP logs (a rotated set reads as one run)")

@@ -166,6 +166,9 @@ def format_status(status: dict[str, Any]) -> str:
         f"{_fmt(ticks.get('lateness_max_ms'), '.3f', ' ms')} over the run",
         f"frames     rejected {status.get('frames_rejected', '—')}",
     ]
+    cycle = status.get("cycle") or {}
+    if cycle.get("state"):
+        lines.append(f"cycle      {_cycle_line(cycle)}")
     if "log" in status:
         lines.append(f"log        {_log_line(status['log'])}")
     for node_id, node in (status.get("canopen") or {}).items():
@@ -173,6 +176,19 @@ def format_status(status: dict[str, Any]) -> str:
         boot = "" if node.get("boot") == "done" else f", boot {node.get('boot')}"
         lines.append(f"node {node_id:>3}   {node.get('name')}: {node.get('nmt') or '—'}{drive}{boot}")
     return "\n".join(lines)
+
+
+def _cycle_line(cycle: dict[str, Any]) -> str:
+    """The cycle: its state, round and active entry, and how many entries were reached and skipped."""
+    entries = cycle["entries"]
+    counts = {state: sum(e["state"] == state for e in entries) for state in ("reached", "skipped")}
+    line = f"{cycle['name']} {cycle['state']}, round {cycle['round']}/{cycle['repeat']}"
+    if cycle.get("active"):
+        active = entries[cycle["active"] - 1]
+        line += f", entry {active['index']} ({active['name']}) {cycle['phase']}"
+    elif cycle.get("reason"):
+        line += f": {cycle['reason']}"
+    return line + f"; {counts['reached']} reached, {counts['skipped']} skipped of {len(entries)}"
 
 
 def _log_line(log: dict[str, Any]) -> str:

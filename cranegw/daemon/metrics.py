@@ -34,6 +34,7 @@ from prometheus_client.registry import Collector
 from cranegw.config import Config, listen_address
 from cranegw.control.server import Audit, RepeatedAudit, logged
 from cranegw.gateway import Event, Gateway, GatewayState
+from cranegw.gateway.cycle import ENTRY_STATES
 from cranegw.gateway.manual import MODES
 from cranegw.log.outage import CAUSES
 from cranegw.log.sinks import LogSink
@@ -203,6 +204,7 @@ class _ReadAtScrape(Collector):
             state.add_metric([self._instance, s.value], 1.0 if s is current else 0.0)
         yield state
         yield from self._manual()
+        yield from self._cycle()
         e2e = CounterMetricFamily("cranegw_e2e_status", "end-to-end check results, per protected input and status",
                                   labels=["instance", "input", "status"])
         for name, counts in self._gateway.protocol.e2e_counts().items():
@@ -252,3 +254,23 @@ class _ReadAtScrape(Collector):
             deflection.add_metric([self._instance, axis], valid[i] if valid is not None else 0.0)
         yield deflection
 
+    def _cycle(self) -> Iterator[Any]:
+        cycle = self._gateway.cycle
+        status = cycle.status()
+        state = GaugeMetricFamily("cranegw_cycle_entry_state", "the semi-automatic cycle's entries (the last cycle's "
+                                  "once over): 1 for each entry's current state", labels=["instance", "entry", "name",
+                                                                                         "state"])
+        for entry in status.get("entries", ()):
+            for name in ENTRY_STATES:
+                state.add_metric([self._instance, str(entry["index"]), entry["name"], name],
+                                 1.0 if entry["state"] == name else 0.0)
+        yield state
+        running = GaugeMetricFamily("cranegw_cycle_running", "1 while a semi-automatic cycle runs",
+                                    labels=["instance"])
+        running.add_metric([self._instance], 1.0 if cycle.running else 0.0)
+        yield running
+        for what, total in (("reached", cycle.reached_total), ("skipped", cycle.skipped_total)):
+            counter = CounterMetricFamily(f"cranegw_cycle_entries_{what}", f"cycle entries {what} since the start",
+                                          labels=["instance"])
+            counter.add_metric([self._instance], total)
+            yield counter

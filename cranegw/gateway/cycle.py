@@ -52,6 +52,9 @@ class CycleHost(Protocol):
 
 @dataclass
 class EntryState:
+    """One entry of the cycle in force and what became of it in this round."""
+
+    entry: CycleEntry
     state: str = PENDING
     reason: str | None = None
     reached_at_s: float | None = None      # the gateway's clock
@@ -104,7 +107,7 @@ class CycleMode:
                 return Reply(False, f"cycle {cycle.name} refused: {entry_label(i + 1, entry.name)}: {problem}")
         self.cycle, self.result, self.reason, self.round = cycle, RUNNING, None, 1
         self.started_at_s = now
-        self.entries = [EntryState() for _ in cycle.entries]
+        self.entries = [EntryState(entry) for entry in cycle.entries]
         self._event(now, f"cycle {cycle.name}: started, {len(cycle.entries)} entries, {cycle.repeat} round(s)",
                     {"cycle": cycle.name, "repeat": cycle.repeat, "entries": len(cycle.entries), "state": RUNNING})
         self._begin(now, 0, host)
@@ -225,19 +228,22 @@ class CycleMode:
         return tuple(points)
 
     def status(self, now: float | None = None) -> dict[str, Any]:
-        """The `cycle` section of the status: None entries before the first cycle."""
-        if self.cycle is None:
+        """The `cycle` section of the status (`{"state": None}` before the first cycle; the last one's once over);
+        `now` (s) for the dwell left."""
+        cycle = self.cycle
+        if cycle is None:
             return {"state": None}
         entries = []
-        for i, (entry, st) in enumerate(zip(self.cycle.entries, self.entries, strict=True), 1):
-            entries.append({"index": i, "name": entry.name, "state": st.state, "reason": st.reason,
+        for i, st in enumerate(self.entries, 1):     # one list: the metrics read it from their own thread
+            entries.append({"index": i, "name": st.entry.name, "state": st.state, "reason": st.reason,
                             "reached_at_s": st.reached_at_s, "left_at_s": st.left_at_s,
                             "swing_at_arrival_deg": st.swing_at_arrival_deg})
-        active = self.index + 1 if self.running else None
-        return {"name": self.cycle.name, "state": self.result, "reason": self.reason, "repeat": self.cycle.repeat,
-                "round": self.round, "active": active, "phase": self.phase if self.running else None,
-                "dwell_left_s": max(0.0, self._dwell_until - now) if self.running and self.phase == DWELLING
-                and now is not None else None,
+        running = self.running
+        dwelling = running and self.phase == DWELLING and now is not None
+        return {"name": cycle.name, "state": self.result, "reason": self.reason, "repeat": cycle.repeat,
+                "round": self.round, "active": self.index + 1 if running else None,
+                "phase": self.phase if running else None,
+                "dwell_left_s": max(0.0, self._dwell_until - now) if dwelling else None,
                 "started_at_s": self.started_at_s, "reached_total": self.reached_total,
                 "skipped_total": self.skipped_total, "entries": entries}
 
@@ -314,7 +320,7 @@ class CycleMode:
                 self._finish(now, DONE, None)
                 return
             self.round += 1
-            self.entries = [EntryState() for _ in self.cycle.entries]
+            self.entries = [EntryState(entry) for entry in self.cycle.entries]
             self._event(now, f"cycle {self.cycle.name}: round {self.round} of {self.cycle.repeat}",
                         {"cycle": self.cycle.name, "round": self.round, "state": RUNNING})
             index = 0
