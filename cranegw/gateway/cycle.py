@@ -277,7 +277,9 @@ class CycleMode:
         return entry_label(index + 1, self.cycle.entries[index].name)
 
     def _why(self) -> str:
-        return f"cycle {self.cycle.name}, round {self.round}: {self._label()}"
+        """The wording of the leg's target events (`start_leg` fills in {old} and {new})."""
+        text = f"cycle {self.cycle.name}, round {self.round}: {self._label()}".replace("{", "{{").replace("}", "}}")
+        return text + ": target {old} → {new:g} m"
 
     def _phase_text(self, now: float) -> str:
         if self.phase == DWELLING:

@@ -11,11 +11,12 @@ from typing import Any
 # reports of its own (a node booted, a fault reset confirmed); log: the MCAP log stopped or resumed (the
 # daemon's, never the gateway's: logging is not a safety function); mode: the operational mode changed (OPC
 # 40020: MANUAL, SEMIAUTOMATIC, BYPASS_ON), a manual command lapsed (the deadman); sway: the sway supervision
-# stopped the crane (a growing oscillation); cycle: a semi-automatic cycle started, paused, resumed or ended, an
-# entry's state changed (pending → active → reached or skipped, with the reason); zone: a variable no-go zone
-# added or removed over the socket, or its state file written or not
+# stopped the crane (a growing oscillation); path: a leg's plan over the no-go zones, a phase of it issued or
+# cancelled; cycle: a semi-automatic cycle started, paused, resumed or ended, an entry's state changed (pending →
+# active → reached or skipped, with the reason); zone: a variable no-go zone added or removed over the socket, or
+# its state file not written
 EVENT_KINDS = ("state", "fault", "command", "target", "sensor", "bus", "audit", "protocol", "log", "mode", "sway",
-               "cycle", "zone")
+               "path", "cycle", "zone")
 
 
 @dataclass
