@@ -22,6 +22,7 @@ from cranegw.gateway.cycle import (
     TRAVELLING,
     CycleMode,
 )
+from cranegw.core.zones import Zone
 from cranegw.gateway.events import Reply
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -305,3 +306,139 @@ def test_the_targets_are_the_hook_points_for_the_scene():
     room.start(0.0, _cycle(A, B), Host(), (0.0,), 1.4)
     assert room.targets() == ((0.2, 0.0, 1.2), (0.8, 0.0, pytest.approx(1.0)))
     assert room.remaining_legs() == [(1, (0.2,), pytest.approx(0.8))]
+
+
+# ---- through the gateway (the core rig: gateway and simulated drive frame by frame) --------------------------
+
+from cranegw.config import load_config  # noqa: E402
+from devtools.harness import RecordingRig  # noqa: E402
+
+HOIST = ROOT / "config" / "hoist.yaml"
+
+
+def _rig() -> RecordingRig:
+    rig = RecordingRig(load_config(HOIST))
+    rig.run(0.1)
+    assert rig.request("enable")["ok"]
+    rig.run(0.1)
+    return rig
+
+
+def _request(entries: list[dict], repeat: int = 1) -> dict:
+    return {"name": "t", "repeat": repeat, "entries": entries}
+
+
+def _entry(name: str, x: float, hook: float, **more) -> dict:
+    return {"name": name, "position_m": {"trolley": x}, "hook_height_m": hook, **more}
+
+
+def _entries(rig: RecordingRig) -> list[dict]:
+    return rig.request("status")["cycle"]["entries"]
+
+
+def test_the_sample_cycle_runs_over_the_zones_every_entry_reached_and_logged():
+    rig = _rig()
+    cycle = load_cycle(ROOT / "config/cycle-hoist.yaml", ONE, hoist=True)
+    reply = rig.request("cycle", cycle.as_request(ONE))
+    assert reply["ok"], reply
+    assert rig.gw.mode == "SEMIAUTOMATIC" and rig.request("status")["cycle"]["state"] == "running"
+    assert rig.run_until(lambda: not rig.gw.cycle.running, 120.0)
+    status = rig.request("status")["cycle"]
+    assert status["state"] == "done" and [e["state"] for e in status["entries"]] == [REACHED] * 4
+    for entry, wanted in zip(status["entries"], cycle.entries, strict=True):
+        at = next(r for r in rig.records if r["time_s"] >= entry["reached_at_s"] - 1e-9)
+        assert at["trolley_position_m"] == pytest.approx(wanted.position_m[0], abs=2e-3)
+        assert at["rope_length_m"] == pytest.approx(2.0 - wanted.hook_height_m, abs=2e-3)
+        assert entry["swing_at_arrival_deg"] < 0.5
+    cycle_events = [e for e in rig.events if e.kind == "cycle"]
+    assert [e.data["state"] for e in cycle_events if "index" in e.data and e.data["state"] in (ACTIVE, REACHED)] \
+        == [ACTIVE, REACHED] * 4
+    assert any(e.kind == "path" and "over fixture" in e.message for e in rig.events)
+    assert rig.gw.cycle.targets()[1] == (0.8, 0.0, pytest.approx(0.6))
+
+
+@pytest.mark.parametrize("bad, expected", [
+    (_entry("inside", 0.42, 0.5), "entry 2 (inside): the target 0.42 m with the rope at 1.5 m puts the load inside "
+                                  "zone 'fixture'"),
+    (_entry("far", 2.5, 0.6), "entry 2 (far): target 2.5 m outside the travel limits"),
+    (_entry("deep", 0.1, 0.2), "entry 2 (deep): rope length 1.8 m outside the hoist limits"),
+])
+def test_a_bad_cycle_is_refused_whole_naming_the_entry_and_nothing_moves(bad, expected):
+    rig = _rig()
+    reply = rig.request("cycle", _request([_entry("ok", 0.1, 0.6), bad, _entry("last", 0.2, 0.6)]))
+    assert not reply["ok"] and expected in reply["error"], reply
+    assert rig.gw.state.value == "HOLDING" and not any(e.kind == "target" for e in rig.events)
+    assert rig.request("status")["cycle"] == {"state": None}
+
+
+def test_a_cycle_over_a_zone_no_lift_can_clear_is_refused_naming_it():
+    rig = _rig()
+    rig.gw.zones.add(Zone("wall", (0.6, 0.7), None, 1.8, 0.05, fixed=False))
+    reply = rig.request("cycle", _request([_entry("a", 0.1, 0.6), _entry("b", 1.0, 0.6)]))
+    assert not reply["ok"] and "entry 2 (b)" in reply["error"] and "'wall'" in reply["error"]
+
+
+def test_requests_while_a_cycle_runs_pause_resume_skip_stop_and_a_move_refused():
+    rig = _rig()
+    entries = [_entry("a", 0.3, 1.2), _entry("b", 0.1, 1.2, confirm=True), _entry("c", 0.25, 1.2), _entry("d", 0.0, 1.2)]
+    assert rig.request("cycle", _request(entries))["ok"]
+    assert not rig.request("move", 0.5)["ok"]
+    assert not rig.request("cycle", _request(entries))["ok"]
+    rig.run(0.5)
+    assert rig.request("pause")["ok"] and rig.gw.state.value == "MOVING"     # the anti-sway stop
+    assert not rig.request("resume")["ok"]                                    # still stopping
+    assert rig.run_until(lambda: rig.gw.state.value == "HOLDING", 20.0)
+    assert _entries(rig)[0]["state"] == ACTIVE
+    assert rig.request("resume")["ok"]
+    assert rig.run_until(lambda: rig.gw.cycle.phase == CONFIRMING, 40.0)
+    assert [e["state"] for e in _entries(rig)] == [REACHED, REACHED, PENDING, PENDING]
+    assert rig.request("confirm")["ok"] and not rig.request("confirm")["ok"]
+    rig.run(0.3)
+    assert rig.request("skip")["ok"]
+    assert _entries(rig)[2]["reason"] == SKIPPED_BY_OPERATOR
+    assert rig.run_until(lambda: _entries(rig)[3]["state"] == ACTIVE, 20.0)
+    assert rig.request("stop")["ok"]
+    status = rig.request("status")["cycle"]
+    assert status["state"] == "stopped" and status["entries"][3]["reason"] == STOPPED_BY_OPERATOR
+    assert rig.run_until(lambda: rig.gw.state.value == "HOLDING", 20.0)
+    assert rig.request("move", 0.1)["ok"]                                    # the cycle is over
+
+
+@pytest.mark.parametrize("how, reason", [
+    (lambda rig: rig.request("estop"), "fault: emergency stop requested by the operator"),
+    (lambda rig: rig.request("jog", 0.3), "manual takeover (socket): MANUAL"),
+])
+def test_a_fault_or_a_manual_takeover_ends_the_cycle(how, reason):
+    rig = _rig()
+    assert rig.request("cycle", _request([_entry("a", 0.3, 1.2), _entry("b", 0.0, 1.2)]))["ok"]
+    rig.run(0.5)
+    assert how(rig)["ok"]
+    status = rig.request("status")["cycle"]
+    assert status["state"] == "ended" and status["reason"] == reason
+    assert [e["reason"] for e in status["entries"]] == [reason, reason]
+
+
+def test_variable_zones_added_listed_refused_and_removed_over_the_socket():
+    rig = _rig()
+    zone = {"name": "pallet", "x_m": [0.9, 1.0], "top_m": 0.3, "margin_m": 0.05}
+    assert rig.request("zone", {"action": "add", "zone": zone})["ok"]
+    listed = rig.request("zone", {"action": "list"})["zones"]
+    assert [(z["name"], z["fixed"]) for z in listed] == [("fixture", True), ("rack", True), ("pallet", False)]
+    assert "taken" in rig.request("zone", {"action": "add", "zone": zone})["error"]
+    here = {"name": "here", "x_m": [-0.05, 0.05], "top_m": 1.5, "margin_m": 0.05}    # the load hangs at 0, 1.25 m
+    assert "the load would lie within its margin" in rig.request("zone", {"action": "add", "zone": here})["error"]
+    bad = rig.request("zone", {"action": "add", "zone": {"name": "x", "x_m": [1, 0], "top_m": 0.3, "margin_m": 0}})
+    assert not bad["ok"] and "x_m" in bad["error"]
+    assert "fixed" in rig.request("zone", {"action": "remove", "name": "fixture"})["error"]
+    assert "no zone 'nope'" in rig.request("zone", {"action": "remove", "name": "nope"})["error"]
+    assert not rig.request("zone", {"action": "rename"})["ok"]
+    assert rig.request("cycle", _request([_entry("a", 0.3, 1.2), _entry("b", 1.5, 0.6)]))["ok"]
+    block = {"name": "block", "x_m": [1.25, 1.35], "top_m": 1.8, "margin_m": 0.05}
+    reply = rig.request("zone", {"action": "add", "zone": block})
+    assert not reply["ok"] and "the running cycle's leg to entry 2 (b) would have no path" in reply["error"]
+    target = {"name": "target", "x_m": [0.25, 0.35], "top_m": 1.3, "margin_m": 0.05}   # the hook to 1.2 m there
+    assert "the target would lie within its margin" in rig.request("zone", {"action": "add", "zone": target})["error"]
+    assert rig.request("zone", {"action": "remove", "name": "pallet"})["ok"]
+    zone_events = [e for e in rig.events if e.kind == "zone"]
+    assert [(e.data["action"], e.data["zone"]["name"]) for e in zone_events] == [("add", "pallet"),
+                                                                                 ("remove", "pallet")]
