@@ -8,7 +8,9 @@ from pathlib import Path
 
 import pytest
 
+from cranegw.config import load_config
 from cranegw.config.cycle import Cycle, CycleEntry, CycleError, cycle_from_mapping, load_cycle
+from cranegw.core.zones import Zone
 from cranegw.gateway.cycle import (
     ACTIVE,
     CONFIRMING,
@@ -22,8 +24,8 @@ from cranegw.gateway.cycle import (
     TRAVELLING,
     CycleMode,
 )
-from cranegw.core.zones import Zone
 from cranegw.gateway.events import Reply
+from devtools.harness import RecordingRig
 
 ROOT = Path(__file__).resolve().parents[1]
 ONE = ("trolley",)
@@ -310,9 +312,6 @@ def test_the_targets_are_the_hook_points_for_the_scene():
 
 # ---- through the gateway (the core rig: gateway and simulated drive frame by frame) --------------------------
 
-from cranegw.config import load_config  # noqa: E402
-from devtools.harness import RecordingRig  # noqa: E402
-
 HOIST = ROOT / "config" / "hoist.yaml"
 
 
@@ -380,7 +379,8 @@ def test_a_cycle_over_a_zone_no_lift_can_clear_is_refused_naming_it():
 
 def test_requests_while_a_cycle_runs_pause_resume_skip_stop_and_a_move_refused():
     rig = _rig()
-    entries = [_entry("a", 0.3, 1.2), _entry("b", 0.1, 1.2, confirm=True), _entry("c", 0.25, 1.2), _entry("d", 0.0, 1.2)]
+    entries = [_entry("a", 0.3, 1.2), _entry("b", 0.1, 1.2, confirm=True), _entry("c", 0.25, 1.2),
+               _entry("d", 0.0, 1.2)]
     assert rig.request("cycle", _request(entries))["ok"]
     assert not rig.request("move", 0.5)["ok"]
     assert not rig.request("cycle", _request(entries))["ok"]
