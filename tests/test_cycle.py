@@ -442,3 +442,23 @@ def test_variable_zones_added_listed_refused_and_removed_over_the_socket():
     zone_events = [e for e in rig.events if e.kind == "zone"]
     assert [(e.data["action"], e.data["zone"]["name"]) for e in zone_events] == [("add", "pallet"),
                                                                                  ("remove", "pallet")]
+
+
+def test_the_metrics_give_each_entry_its_state_and_count_the_reached_and_skipped():
+    from prometheus_client import generate_latest
+
+    from cranegw.daemon.metrics import PlantMetrics
+
+    rig = _rig()
+    assert rig.request("cycle", _request([_entry("a", 0.2, 1.2, dwell_s=5.0), _entry("b", 0.0, 1.2)]))["ok"]
+    assert rig.run_until(lambda: rig.gw.cycle.entries[0].state == REACHED, 30.0)
+    assert rig.request("skip")["ok"]                  # the dwell cut short: on to b
+    text = generate_latest(PlantMetrics(rig.gw, "lab").registry).decode()
+    assert 'cranegw_cycle_entry_state{entry="1",instance="lab",name="a",state="reached"} 1.0' in text
+    assert 'cranegw_cycle_entry_state{entry="2",instance="lab",name="b",state="active"} 1.0' in text
+    assert 'cranegw_cycle_running{instance="lab"} 1.0' in text
+    assert 'cranegw_cycle_entries_reached_total{instance="lab"} 1.0' in text
+    rig.request("stop")
+    text = generate_latest(PlantMetrics(rig.gw, "lab").registry).decode()
+    assert 'cranegw_cycle_entries_skipped_total{instance="lab"} 1.0' in text
+    assert 'cranegw_cycle_running{instance="lab"} 0.0' in text
