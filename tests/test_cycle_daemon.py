@@ -161,6 +161,11 @@ class Crane:
         return subprocess.run([str(BIN / "cranegw"), *map(str, args)], capture_output=True, text=True,
                               timeout=timeout_s, env={**os.environ, "CRANEGW_SOCKET": str(self.sock)})
 
+    def status(self) -> dict:
+        out = self.cli("status", "--json")
+        assert out.returncode == 0, out.stderr
+        return json.loads(out.stdout)
+
     def stop_gateway(self) -> int:
         self.gw.send_signal(signal.SIGTERM)
         code = self.gw.wait(60)
@@ -212,10 +217,32 @@ def test_installed_cycle_and_zones_against_a_running_daemon_and_the_zones_surviv
     done = crane.cli("cycle", ROOT / "config/cycle-hoist.yaml", "--wait", "--timeout", "300", timeout_s=330)
     assert done.returncode == ExitCode.OK, (done.stdout, done.stderr)
     assert done.stdout.count("reached") == 4 and "cycle lab-pick-and-place done" in done.stdout
-    status = json.loads(crane.cli("status", "--json").stdout)
-    assert [e["state"] for e in status["cycle"]["entries"]] == ["reached"] * 4
+    assert [e["state"] for e in crane.status()["cycle"]["entries"]] == ["reached"] * 4
     assert "cycle      lab-pick-and-place done" in crane.cli("status").stdout
     assert crane.cli("pause").returncode == ExitCode.REFUSED          # no cycle runs
+    steps = tmp_path / "steps.yaml"
+    steps.write_text("name: steps\nentries:\n"
+                     "  - {name: far, position_m: {trolley: 1.5}, hook_height_m: 0.8}\n"
+                     "  - {name: wait, position_m: {trolley: 0.1}, hook_height_m: 0.8, confirm: true}\n"
+                     "  - {name: far-again, position_m: {trolley: 1.5}, hook_height_m: 0.8}\n"
+                     "  - {name: last, position_m: {trolley: 0.0}, hook_height_m: 0.8}\n")
+    assert crane.cli("cycle", steps).returncode == ExitCode.OK
+    paused = crane.cli("pause")
+    assert paused.returncode == ExitCode.OK and "paused at entry 1 (far)" in paused.stdout, paused.stderr
+    crane._until(lambda: crane.status()["state"] == "HOLDING", 60, "the pause's stop")
+    assert crane.status()["cycle"]["phase"] == "paused"
+    assert crane.cli("resume").returncode == ExitCode.OK
+    crane._until(lambda: crane.status()["cycle"]["phase"] == "confirming", 120, "entry 2 waits")
+    assert crane.cli("confirm").returncode == ExitCode.OK
+    skipped = crane.cli("skip")
+    assert skipped.returncode == ExitCode.OK and "entry 3 (far-again) skipped" in skipped.stdout, skipped.stdout
+    assert crane.cli("stop").returncode == ExitCode.OK
+    cycle = crane.status()["cycle"]
+    assert cycle["state"] == "stopped"
+    assert [(e["state"], e["reason"]) for e in cycle["entries"]] == [
+        ("reached", None), ("reached", None), ("skipped", "skipped by the operator"),
+        ("skipped", "stopped by the operator")]
+    crane._until(lambda: crane.status()["state"] == "HOLDING", 60, "the stop")
     added = crane.cli("zone", "add", "pallet", "--x", "0.9", "1.0", "--top", "0.3", "--margin", "0.05")
     assert added.returncode == ExitCode.OK, added.stderr
     inside = crane.cli("zone", "add", "here", "--x", "-0.5", "1.9", "--top", "1.9", "--margin", "0.05")
