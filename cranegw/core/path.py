@@ -10,8 +10,9 @@ bisection: planning a leg costs some hundred samples of the S-curve, no simulati
 
 A zone is crossed when the straight travel line passes through its footprint inflated by its margin and
 by the swing allowance: the load hangs up to l·sin θ ahead of or behind the trolley, and the plan bounds θ
-by 2·a/g for the leg's peak planned acceleration a (docs/ZONES.md says why). Times are in s after the leg's
-start, lengths in m.
+by 2·a/g for the leg's peak planned acceleration a under a planner that damps or shapes the swing, and by
+5·a/g under the bare reference, whose pendulum nothing damps (docs/ZONES.md says why). Times are in s after
+the leg's start, lengths in m.
 """
 
 from __future__ import annotations
@@ -26,9 +27,11 @@ from cranegw.core.hoist import hoist_curve, move_time_s
 from cranegw.core.scurve import PositioningReference, SCurve
 from cranegw.core.zones import Point, Zone, load_point, margin_violation
 
-SWING_FACTOR = 2.0          # θ ≤ SWING_FACTOR·a_peak/g (docs/ZONES.md, "The swing allowance")
+SWING_FACTOR = 2.0          # θ ≤ SWING_FACTOR·a_peak/g with the swing damped or shaped (docs/ZONES.md)
+UNDAMPED_SWING_FACTOR = 5.0  # … with the bare reference: |a|/g plus the total variation 4·a_peak/g
 LIFT_SPARE_M = 0.005        # the lift goes this much above the height needed, reached in finite time
 _BISECTIONS = 48            # halvings of a time bracket: far below a tick
+_SPARE_MIN_M = 1e-4         # a lift that ends closer than this to the height needed does not count as clearing it
 
 
 class PathRefused(ValueError):
@@ -49,12 +52,17 @@ class PathSetup:
     rope_max_m: float
     suspension_height_m: float
     gravity_m_s2: float
+    swing_factor: float = SWING_FACTOR    # the swing allowance's bound θ ≤ this·a_peak/g
 
     @classmethod
-    def of(cls, cfg: Config, travel_curve: SCurve) -> PathSetup:
+    def of(cls, cfg: Config, travel_curve: SCurve, planner_kind: str | None = None) -> PathSetup:
+        """From the config, for the travel's S-curve and the planner in use (default: the configured one)."""
         shortest, longest = rope_range(cfg)
         curve = hoist_curve(cfg.hoist) if cfg.hoist.drive != "none" else None
-        return cls(travel_curve, curve, shortest, longest, cfg.crane.suspension_height_m, cfg.crane.gravity_m_s2)
+        kind = cfg.planner.kind if planner_kind is None else planner_kind
+        factor = UNDAMPED_SWING_FACTOR if kind == "reference" else SWING_FACTOR
+        return cls(travel_curve, curve, shortest, longest, cfg.crane.suspension_height_m, cfg.crane.gravity_m_s2,
+                   factor)
 
 
 @dataclass(frozen=True)
@@ -85,9 +93,9 @@ class LegPlan:
 
     @property
     def phased(self) -> bool:
-        """The leg crosses a zone: its travel and rope phases are issued at their planned times. Otherwise it
-        is an ordinary move (the travel at once, the rope with it)."""
-        return bool(self.zones_crossed)
+        """The leg's travel or its rope's second phase waits for a zone: they are issued at their planned times.
+        Otherwise it is an ordinary move (the travel at once, the rope with it)."""
+        return bool(self.zones_crossed) and (self.travel_delay_s > 0.0 or self.lower_start_s is not None)
 
     def travel_reference(self) -> PositioningReference:
         """The travel as the planner runs it: at rest at the start, heading for the targets from t = delay."""
@@ -209,12 +217,14 @@ def _fmt(values: Sequence[float]) -> str:
 
 
 def plan_leg(setup: PathSetup, zones: Sequence[Zone], start: Sequence[float], targets: Sequence[float],
-             rope_start_m: float, rope_target_m: float | None = None, rope_travel_m: float | None = None) -> LegPlan:
+             rope_start_m: float, rope_target_m: float | None = None, rope_travel_m: float | None = None,
+             extra_allowance_m: float = 0.0) -> LegPlan:
     """Plan a leg from rest at `start` (m, one per axis) with the rope at `rope_start_m` to rest at `targets`
     with the rope at `rope_target_m` (None: where it starts). `rope_travel_m` forces the rope length during
-    the travel (a move's `hoist: [L1, L2]`), which must then clear the zones itself. PathRefused names the
-    zone when the start or the target lies within a zone's margin, or no lift within the hoist's range
-    clears a zone under the path."""
+    the travel (a move's `hoist: [L1, L2]`), which must then clear the zones itself. `extra_allowance_m`
+    widens every footprint further (a start that is not at rest bends the path off the line). PathRefused
+    names the zone when the start or the target lies within a zone's margin, or no lift within the hoist's
+    range clears a zone under the path."""
     start, targets = tuple(float(x) for x in start), tuple(float(x) for x in targets)
     height = setup.suspension_height_m
     l0 = float(rope_start_m)
@@ -232,8 +242,8 @@ def plan_leg(setup: PathSetup, zones: Sequence[Zone], start: Sequence[float], ta
     length = math.hypot(*delta)
     direction = tuple(d / length for d in delta) if length > 0.0 else (0.0,) * len(delta)
     curve = setup.travel_curve
-    allowance = SWING_FACTOR * max(l0, l1, rope_travel_m or 0.0) * peak_acceleration(curve, length) \
-        / setup.gravity_m_s2
+    allowance = setup.swing_factor * max(l0, l1, rope_travel_m or 0.0) * peak_acceleration(curve, length) \
+        / setup.gravity_m_s2 + extra_allowance_m
     crossed: list[tuple[Zone, float, float, float]] = []     # zone, s_in, s_out, the longest rope over it
     if length > 0.0:
         for zone in zones:
@@ -302,7 +312,7 @@ def _travel_rope(setup: PathSetup, crossed: Sequence[tuple[Zone, float, float, f
     if l0 <= needed:
         return min(l0, l1)
     lifted = needed - min(LIFT_SPARE_M, needed - setup.rope_min_m)
-    if not lifted < needed:
+    if not lifted < needed - _SPARE_MIN_M:
         raise PathRefused(f"{over}: passing over it needs the rope shorter than {needed:g} m, and the hoist's "
                           f"shortest rope is {setup.rope_min_m:g} m (hoist.rope_length_min_m)", zone.name)
     return min(lifted, l1)
