@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -23,7 +24,10 @@ from cranegw.core.zones import Zone
 from cranegw.daemon.zonestate import StateFileError, ZoneStateFile, read_zones, write_zones
 from cranegw.gateway import Event, Gateway
 from cranegw.io.hub import free_port
+from cranegw.log.daemonlog import EVENT_DATA, EVENT_DATA_UNTYPED, EVENT_TOPIC
+from cranegw.log.reader import read_messages
 from devtools.harness import RunningDaemon
+from devtools.viewers import violations
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -282,3 +286,12 @@ def test_installed_demo_cycle_reports_every_entry_and_the_smallest_clearance(tmp
     clear = report["clearance"]
     assert clear["margins_kept"] and clear["zone"] in ("fixture", "rack")
     assert clear["smallest_clearance_m"] >= 0.05
+    seen, failed, examples = violations(tmp_path)          # the log: every message valid against its schema
+    assert failed == Counter() and examples == [] and seen[EVENT_TOPIC] > 10
+    events = [m for _, _, m in read_messages(tmp_path, topics=[EVENT_TOPIC])]
+    assert {key for e in events for key in e["data"]} - set(EVENT_DATA) <= set(EVENT_DATA_UNTYPED)
+    transitions = [(e["data"]["index"], e["data"]["state"]) for e in events
+                   if e["kind"] == "cycle" and "index" in e["data"]]
+    assert transitions == [(i, state) for i in range(1, 5) for state in ("active", "reached")]
+    assert [e["data"]["state"] for e in events if e["kind"] == "cycle" and "index" not in e["data"]] == \
+        ["running", "done"]

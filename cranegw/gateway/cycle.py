@@ -71,7 +71,7 @@ class CycleMode:
         self.axes = tuple(axes)
         self.suspension_height_m = suspension_height_m
         self.fixed_rope_m = rope_length_m
-        self._event = event
+        self._emit = event
         self.cycle: Cycle | None = None
         self.entries: list[EntryState] = []
         self.result: str | None = None        # RUNNING, DONE, STOPPED, ENDED
@@ -258,6 +258,10 @@ class CycleMode:
                           self.round < cycle.repeat)
 
     # ---- inside ----------------------------------------------------------------------------------------
+
+    def _event(self, now: float, message: str, data: dict[str, Any]) -> None:
+        """An event of kind cycle; a value that does not exist is left out (a logged key has one type)."""
+        self._emit(now, message, {key: value for key, value in data.items() if value is not None})
 
     def _legs(self, cycle: Cycle, first: int, here: tuple[float, ...], rope_m: float | None, again: bool
               ) -> list[tuple[int, tuple[float, ...], float | None]]:
