@@ -124,6 +124,19 @@ def test_cycle_and_zone_requests_over_the_socket(tmp_path):
 
 # ---- the installed commands ---------------------------------------------------------------------------------
 
+def test_the_cli_reads_the_cycle_file_first_and_the_zone_actions_take_the_socket_anywhere(tmp_path):
+    def cli(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([str(BIN / "cranegw"), *args], capture_output=True, text=True, timeout=60)
+
+    missing = cli("cycle", str(tmp_path / "none.yaml"), "--socket", str(tmp_path / "none.sock"))
+    assert missing.returncode == ExitCode.USAGE and f"{tmp_path / 'none.yaml'}: No such file" in missing.stderr
+    for argv in (["zone", "--socket", str(tmp_path / "a.sock"), "list"], ["zone", "list", "--socket",
+                                                                         str(tmp_path / "a.sock")]):
+        out = cli(*argv)
+        assert out.returncode == ExitCode.NO_DAEMON and str(tmp_path / "a.sock") in out.stderr, argv
+    assert cli("cycle", "x.yaml", "--repeat", "0").returncode == ExitCode.USAGE
+
+
 class Crane:
     """`cranegw-hub`, `sim-drive` and `cranegw run` as installed commands, lockstep, on config/hoist.yaml."""
 
@@ -218,6 +231,12 @@ def test_installed_cycle_and_zones_against_a_running_daemon_and_the_zones_surviv
     invalid.write_text("name: x\nentries:\n  - name: a\n    position_m: {trolley: 0.1}\n    dwell_s: -1\n")
     usage = crane.cli("cycle", invalid)
     assert usage.returncode == ExitCode.USAGE and "entry 1 (a): dwell_s" in usage.stderr, usage.stderr
+    long = tmp_path / "long.yaml"
+    long.write_text("name: long\nentries:\n" + "".join(
+        f"  - {{name: entry-{i:02d}{'x' * 32}, position_m: {{trolley: 0.123456789}}, hook_height_m: "
+        "0.812345678, dwell_s: 12.5, confirm: true}\n" for i in range(32)))
+    too_long = crane.cli("cycle", long)
+    assert too_long.returncode == ExitCode.USAGE and "the control socket takes at most 4096" in too_long.stderr
     done = crane.cli("cycle", ROOT / "config/cycle-hoist.yaml", "--wait", "--timeout", "300", timeout_s=330)
     assert done.returncode == ExitCode.OK, (done.stdout, done.stderr)
     assert done.stdout.count("reached") == 4 and "cycle lab-pick-and-place done" in done.stdout

@@ -337,14 +337,15 @@ def _cmd_bypass(args: argparse.Namespace) -> int:
 def _cmd_cycle(args: argparse.Namespace) -> int:
     """Read and check the cycle file against the daemon's crane (its axes, its hoist), then send its content: the
     daemon checks it against the limits and the zones and starts it, or refuses it whole."""
-    from cranegw.config.cycle import load_cycle
+    from cranegw.config.cycle import cycle_from_mapping, read_cycle_file
     from cranegw.control.server import MAX_REQUEST_BYTES
     from cranegw.control.wire import encode_request
 
+    data = read_cycle_file(args.file)
     with _connect(args) as client:
         status = client.request("status")
         names = list(_axes(status))
-        cycle = load_cycle(args.file, names, "hoist" in status, args.repeat)
+        cycle = cycle_from_mapping(data, names, "hoist" in status, args.file, args.repeat)
         target = cycle.as_request(names)
         size = len(encode_request("cycle", target))
         if size > MAX_REQUEST_BYTES:
@@ -529,6 +530,10 @@ def add_operator_commands(sub: argparse._SubParsersAction) -> None:
     common = argparse.ArgumentParser(add_help=False)
     common.add_argument("--socket", metavar="PATH",
                         help="control socket (default: $CRANEGW_SOCKET, else /run/cranegw/cranegw.sock)")
+    # an action's own --socket (`zone list --socket P`) must not reset the command's (`zone --socket P list`)
+    action_common = argparse.ArgumentParser(add_help=False)
+    action_common.add_argument("--socket", metavar="PATH", default=argparse.SUPPRESS,
+                               help="control socket (default: $CRANEGW_SOCKET, else /run/cranegw/cranegw.sock)")
     for command in COMMANDS.values():
         parser = sub.add_parser(command.name, parents=[common], help=command.help)
         if command.name == "move":
@@ -573,7 +578,8 @@ def add_operator_commands(sub: argparse._SubParsersAction) -> None:
             parser.set_defaults(func=_cmd_cycle)
         elif command.name == "zone":
             actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
-            add = actions.add_parser("add", parents=[common], help="add a variable no-go zone (a box from the floor)")
+            add = actions.add_parser("add", parents=[action_common],
+                                     help="add a variable no-go zone (a box from the floor)")
             add.add_argument("name", metavar="NAME")
             add.add_argument("--x", type=finite_float, nargs=2, required=True, metavar=("MIN", "MAX"),
                              help="its extent along the trolley axis, m")
@@ -583,9 +589,9 @@ def add_operator_commands(sub: argparse._SubParsersAction) -> None:
                              help="its top, m above the floor")
             add.add_argument("--margin", type=finite_float, required=True, metavar="M",
                              help="the clearance the load keeps from it, m (covers the load's own size)")
-            remove = actions.add_parser("remove", parents=[common], help="remove a variable zone")
+            remove = actions.add_parser("remove", parents=[action_common], help="remove a variable zone")
             remove.add_argument("name", metavar="NAME")
-            listing = actions.add_parser("list", parents=[common], help="the zones in force, fixed and variable")
+            listing = actions.add_parser("list", parents=[action_common], help="the zones in force, fixed and variable")
             listing.add_argument("--json", action="store_true", help="the reply as one JSON object")
             parser.set_defaults(func=_cmd_zone)
         elif command.name == "status":

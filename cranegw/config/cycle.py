@@ -183,12 +183,17 @@ def cycle_from_mapping(data: Any, axes: Sequence[str], hoist: bool, source: str 
     return Cycle(name.strip(), tuple(entries), rounds)
 
 
-def load_cycle(path: str | Path, axes: Sequence[str], hoist: bool, repeat: int | None = None) -> Cycle:
-    """Read a cycle file; CycleError (never a traceback) for a missing or bad file."""
+def read_cycle_file(path: str | Path) -> Any:
+    """A cycle file's parsed YAML, not yet checked; CycleError (never a traceback) for a missing or unreadable
+    file, or one that is not YAML."""
     try:
-        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+        return yaml.safe_load(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
         raise CycleError([f"{path}: {exc.strerror or exc}"]) from None
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise CycleError([f"{path}: not YAML: {exc}"]) from None
-    return cycle_from_mapping(data, axes, hoist, str(path), repeat)
+
+
+def load_cycle(path: str | Path, axes: Sequence[str], hoist: bool, repeat: int | None = None) -> Cycle:
+    """Read and check a cycle file; CycleError naming every problem."""
+    return cycle_from_mapping(read_cycle_file(path), axes, hoist, str(path), repeat)
