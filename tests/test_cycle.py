@@ -462,3 +462,16 @@ def test_the_metrics_give_each_entry_its_state_and_count_the_reached_and_skipped
     text = generate_latest(PlantMetrics(rig.gw, "lab").registry).decode()
     assert 'cranegw_cycle_entries_skipped_total{instance="lab"} 1.0' in text
     assert 'cranegw_cycle_running{instance="lab"} 0.0' in text
+
+
+def test_disabling_in_a_dwell_ends_the_cycle_and_a_zone_needs_the_load_known():
+    rig = _rig()
+    assert rig.request("cycle", _request([_entry("a", 0.1, 1.2, dwell_s=5.0), _entry("b", 0.0, 1.2)]))["ok"]
+    assert rig.run_until(lambda: rig.gw.cycle.phase == DWELLING, 30.0)
+    assert rig.request("disable")["ok"]
+    status = rig.request("status")["cycle"]
+    assert status["state"] == "ended" and status["entries"][1]["reason"] == "the drive was disabled"
+    fresh = RecordingRig(load_config(HOIST))            # no sensor frame yet
+    zone = {"name": "z", "x_m": [0.9, 1.0], "top_m": 0.3, "margin_m": 0.05}
+    assert "not known yet" in fresh.request("zone", {"action": "add", "zone": zone})["error"]
+    assert "takes the zone's name" in rig.request("zone", {"action": "remove", "name": 3})["error"]

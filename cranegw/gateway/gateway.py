@@ -648,8 +648,10 @@ class Gateway:
                          {"zones": [{**zone.as_dict(), "fixed": zone.fixed} for zone in self.zones.all()]})
         if action == "remove":
             name = target.get("name")
+            if not isinstance(name, str):
+                return Reply(False, f"zone remove takes the zone's name, got {name!r}")
             try:
-                zone = self.zones.remove(name if isinstance(name, str) else repr(name))
+                zone = self.zones.remove(name)
             except KeyError as exc:
                 return Reply(False, exc.args[0])
             except ValueError as exc:
@@ -676,6 +678,8 @@ class Gateway:
     def _zone_refusal(self, zone: Zone) -> str | None:
         """Why a variable zone cannot be added now: its margin would hold the load or the target the crane heads
         for, or a leg still to come of the cycle that runs would have no path."""
+        if not self.ready():
+            return f"zone {zone.name} refused: where the load hangs is not known yet (no sensor frames)"
         rope = self._rope_now()
         rope = self.cfg.crane.rope_length_m if rope is None else rope
         height = self.cfg.crane.suspension_height_m
@@ -911,7 +915,7 @@ class Gateway:
             return
         old, self.state = self.state, state
         if state is GatewayState.FAULT or state is GatewayState.DISABLED:
-            self.cycle.end(now, f"fault: {self.fault}" if self.fault else f"the drive {state.value}")
+            self.cycle.end(now, f"fault: {self.fault}" if self.fault else "the drive was disabled")
         self.growing_swing.reset()
         for axis in self.axes:
             axis.restart_settle()
