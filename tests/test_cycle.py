@@ -93,7 +93,8 @@ def test_load_cycle_names_the_file_and_never_tracebacks(tmp_path):
         load_cycle(bad, ONE, False)
 
 
-@pytest.mark.parametrize("cycle, axes", [("config/cycle-hoist.yaml", ONE), ("config/cycle-industrial.yaml", TWO)])
+@pytest.mark.parametrize("cycle, axes", [("config/cycle-hoist.yaml", ONE), ("config/cycle-bridge-hoist.yaml", TWO),
+                                         ("config/cycle-industrial.yaml", TWO)])
 def test_the_sample_cycles_parse(cycle, axes):
     parsed = load_cycle(ROOT / cycle, axes, hoist=True)
     assert len(parsed.entries) == 4 and all(e.hook_height_m is not None for e in parsed.entries)
