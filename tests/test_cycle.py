@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from cranegw.config import load_config
+from cranegw.config import field_name, load_config
 from cranegw.config.cycle import Cycle, CycleEntry, CycleError, cycle_from_mapping, load_cycle
 from cranegw.core.zones import Zone
 from cranegw.gateway.cycle import (
@@ -336,10 +336,15 @@ def _entries(rig: RecordingRig) -> list[dict]:
     return rig.request("status")["cycle"]["entries"]
 
 
-def test_the_sample_cycle_runs_over_the_zones_every_entry_reached_and_logged():
-    rig = _rig()
-    cycle = load_cycle(ROOT / "config/cycle-hoist.yaml", ONE, hoist=True)
-    reply = rig.request("cycle", cycle.as_request(ONE))
+@pytest.mark.parametrize("config, cycle_file, axes", [("hoist.yaml", "cycle-hoist.yaml", ONE),
+                                                       ("bridge-hoist.yaml", "cycle-bridge-hoist.yaml", TWO)])
+def test_the_sample_cycle_runs_over_the_zones_every_entry_reached_and_logged(config, cycle_file, axes):
+    rig = RecordingRig(load_config(ROOT / "config" / config))
+    rig.run(0.1)
+    assert rig.request("enable")["ok"]
+    rig.run(0.1)
+    cycle = load_cycle(ROOT / "config" / cycle_file, axes, hoist=True)
+    reply = rig.request("cycle", cycle.as_request(axes))
     assert reply["ok"], reply
     assert rig.gw.mode == "SEMIAUTOMATIC" and rig.request("status")["cycle"]["state"] == "running"
     assert rig.run_until(lambda: not rig.gw.cycle.running, 120.0)
@@ -347,14 +352,17 @@ def test_the_sample_cycle_runs_over_the_zones_every_entry_reached_and_logged():
     assert status["state"] == "done" and [e["state"] for e in status["entries"]] == [REACHED] * 4
     for entry, wanted in zip(status["entries"], cycle.entries, strict=True):
         at = next(r for r in rig.records if r["time_s"] >= entry["reached_at_s"] - 1e-9)
-        assert at["trolley_position_m"] == pytest.approx(wanted.position_m[0], abs=2e-3)
+        for axis, x in zip(axes, wanted.position_m, strict=True):
+            assert at[field_name(axis, "trolley_position_m")] == pytest.approx(x, abs=2e-3)
         assert at["rope_length_m"] == pytest.approx(2.0 - wanted.hook_height_m, abs=2e-3)
         assert entry["swing_at_arrival_deg"] < 0.5
     cycle_events = [e for e in rig.events if e.kind == "cycle"]
     assert [e.data["state"] for e in cycle_events if "index" in e.data and e.data["state"] in (ACTIVE, REACHED)] \
         == [ACTIVE, REACHED] * 4
     assert any(e.kind == "path" and "over fixture" in e.message for e in rig.events)
-    assert rig.gw.cycle.targets()[1] == (0.8, 0.0, pytest.approx(0.6))
+    first = cycle.entries[0]
+    assert rig.gw.cycle.targets()[0] == (first.position_m[0], first.position_m[1] if len(axes) > 1 else 0.0,
+                                         pytest.approx(first.hook_height_m))
 
 
 @pytest.mark.parametrize("bad, expected", [
