@@ -314,3 +314,12 @@ def test_installed_demo_cycle_reports_every_entry_and_the_smallest_clearance(tmp
     assert transitions == [(i, state) for i in range(1, 5) for state in ("active", "reached")]
     assert [e["data"]["state"] for e in events if e["kind"] == "cycle" and "index" not in e["data"]] == \
         ["running", "done"]
+
+
+def test_the_unit_keeps_the_state_file_in_its_state_directory_as_service_md_says():
+    unit = (ROOT / "systemd" / "cranegw@.service").read_text()
+    settings = dict(line.split("=", 1) for line in unit.splitlines() if "=" in line and not line.startswith("#"))
+    assert settings["StateDirectory"] == "cranegw/%i" and settings["StateDirectoryMode"] == "0750"
+    assert "--state-file /var/lib/cranegw/%i/zones.json" in settings["ExecStart"]
+    service_md = " ".join((ROOT / "docs" / "SERVICE.md").read_text().split())
+    assert "`--state-file /var/lib/cranegw/<instance>/zones.json`" in service_md and "StateDirectory=" in service_md
