@@ -484,3 +484,13 @@ def test_disabling_in_a_dwell_ends_the_cycle_and_a_zone_needs_the_load_known():
     zone = {"name": "z", "x_m": [0.9, 1.0], "top_m": 0.3, "margin_m": 0.05}
     assert "not known yet" in fresh.request("zone", {"action": "add", "zone": zone})["error"]
     assert "takes the zone's name" in rig.request("zone", {"action": "remove", "name": 3})["error"]
+
+
+def test_the_service_status_line_names_the_cycle_that_runs():
+    from cranegw.daemon.daemon import service_status
+
+    rig = _rig()
+    assert rig.request("cycle", _request([_entry("a", 0.2, 1.2), _entry("b", 0.0, 1.2)]))["ok"]
+    assert service_status(rig.gw).endswith("; cycle t round 1/1, entry 1/2 (a) travelling")
+    rig.request("stop")
+    assert "cycle" not in service_status(rig.gw)

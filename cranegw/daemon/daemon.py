@@ -30,12 +30,12 @@ from cranegw.protocol.base import POSITION, SWING, Frame
 log = logging.getLogger("cranegw")
 
 # the events after which the line `systemctl status` shows has changed
-STATUS_EVENTS = frozenset({"state", "fault", "target", "sensor", "log"})
+STATUS_EVENTS = frozenset({"state", "fault", "target", "sensor", "log", "cycle"})
 
 
 def service_status(gateway: Gateway) -> str:
     """The one line systemd shows for the service (STATUS=): before READY what it waits for; then the state,
-    with a fault's reason, where the axes hold or move to (m), and a degraded swing source."""
+    with a fault's reason, where the axes hold or move to (m), the cycle that runs, and a degraded swing source."""
     if not gateway.ready():
         waiting = ", ".join(slot.spec.label for slot in gateway.inputs.values()
                             if slot.spec.kind in (POSITION, SWING) and slot.received_at is None)
@@ -49,6 +49,11 @@ def service_status(gateway: Gateway) -> str:
         text = f"{state.value} {'to' if state is GatewayState.MOVING else 'at'} {where}"
     else:
         text = state.value
+    cycle = gateway.cycle
+    if cycle.running:
+        entry = cycle.cycle.entries[cycle.index]
+        text += (f"; cycle {cycle.cycle.name} round {cycle.round}/{cycle.cycle.repeat}, entry {cycle.index + 1}/"
+                 f"{len(cycle.cycle.entries)} ({entry.name}) {cycle.phase}")
     if gateway.swing_loss.reason is not None:
         text += f"; degraded: {gateway.swing_loss.reason}"
     return text
