@@ -494,3 +494,14 @@ def test_the_service_status_line_names_the_cycle_that_runs():
     assert service_status(rig.gw).endswith("; cycle t round 1/1, entry 1/2 (a) travelling")
     rig.request("stop")
     assert "cycle" not in service_status(rig.gw)
+
+
+def test_a_zone_across_the_leg_under_way_is_refused_until_the_leg_is_over():
+    rig = _rig()
+    assert rig.request("move", {"trolley": 0.8, "hoist": [1.4]})["ok"]      # over the fixture, the hook to 0.6 m
+    rig.run(1.0)
+    wall = {"name": "wall", "x_m": [0.6, 0.65], "top_m": 1.2, "margin_m": 0.05}
+    reply = rig.request("zone", {"action": "add", "zone": wall})
+    assert not reply["ok"] and "the leg under way passes" in reply["error"], reply
+    assert rig.run_until(lambda: rig.gw.state.value == "HOLDING", 30.0)
+    assert rig.request("zone", {"action": "add", "zone": wall})["ok"]

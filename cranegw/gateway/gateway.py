@@ -90,6 +90,9 @@ CAN_ERROR_CLASSES = ((0x001, "TX timeout"), (0x002, "arbitration lost"), (0x004,
 _AT_REST_M_S = 1e-3   # a planned speed below this is at rest for a leg over zones (a settled S-curve's tail)
 
 
+LEG_CHECK_STEP_S = 0.05      # the planned hook path of the leg under way, sampled against a zone added meanwhile
+
+
 def error_frame_reason(arbitration_id: int) -> str:
     """What a CAN error frame reports, from its error class bits."""
     names = [name for bit, name in CAN_ERROR_CLASSES if arbitration_id & bit]
@@ -695,6 +698,14 @@ class Gateway:
             if distance < zone.margin_m:
                 return (f"zone {zone.name} refused: {what} would lie within its margin ({distance:.3f} m from it, "
                         f"margin {zone.margin_m:g} m)")
+        leg = self.leg
+        if leg is not None and self.state is GatewayState.MOVING:
+            # the leg under way keeps its plan: its hook path must keep clear with the plan's own swing allowance
+            distance = min(clearance(zone, point) for point in leg.points(LEG_CHECK_STEP_S))
+            if distance < zone.margin_m + leg.swing_allowance_m:
+                return (f"zone {zone.name} refused: the leg under way passes {distance:.3f} m from it (its margin "
+                        f"{zone.margin_m:g} m and the leg's swing allowance {leg.swing_allowance_m:.3f} m); add it "
+                        "once the leg is over")
         cycle = self.cycle
         zones = (*self.zones.all(), zone)
         for i, start, start_rope in cycle.remaining_legs():
