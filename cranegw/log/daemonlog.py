@@ -43,6 +43,7 @@ LOG_TOPIC = "/cranegw/log"
 # a list of rope lengths, a command's argument): a schema property has one type.
 EVENT_DATA: dict[str, tuple[str, str]] = {
     "accepted": ("boolean", "command: accepted (or refused)"),
+    "action": ("string", "zone: add or remove"),
     "axis": ("string", "target: the axis (trolley, bridge, hoist)"),
     "boot": ("string", "protocol: a CANopen boot's step or wait"),
     "bytes": ("integer", "audit: bytes of replies a peer left unread"),
@@ -51,32 +52,46 @@ EVENT_DATA: dict[str, tuple[str, str]] = {
     "client": ("integer", "audit: the live-view client"),
     "command": ("string", "command: the operator command"),
     "count": ("integer", "audit: how many times since the last report"),
+    "cycle": ("string", "cycle: the cycle's name"),
     "duration_s": ("number", "log: how long logging was stopped, s"),
+    "entries": ("integer", "cycle: how many entries the cycle has"),
+    "entry": ("string", "cycle: the entry's name"),
     "error_code": ("integer", "protocol: the drive's error code (0x603F)"),
     "failure": ("string", "bus: receive or send"),
-    "file": ("string", "log: the file being written"),
+    "file": ("string", "log: the file being written; zone: the state file"),
     "frame_index": ("integer", "bus: the tick's frame that could not be sent"),
     "gid": ("integer", "audit: the peer's group id"),
     "heartbeat_lost": ("boolean", "protocol: a node's heartbeat lost (or back)"),
+    "index": ("integer", "cycle: the entry's number in the list, from 1"),
+    "leg": ("object", "path: the leg's plan (rope lengths, lift height, travel delay, lowering start, zones crossed)"),
     "lost": ("integer", "log: messages lost"),
     "mode": ("string", "mode: the operational mode a lapse concerns"),
     "node": ("integer", "protocol: the CANopen node ID"),
     "override": ("boolean", "mode: the operator's deflection ended an automatic move"),
+    "phase": ("string", "path: the phase issued (travel, rope) or cancelled"),
     "peer": ("string", "audit: the metrics scraper"),
+    "persisted": ("boolean", "zone: the state file written (false: the zones hold until a restart)"),
     "pid": ("integer", "audit: the peer's process id"),
     "reaction": ("string", "sensor: the configured swing-loss reaction"),
-    "reason": ("string", "fault, sensor, mode, sway, bus, audit, log: why"),
+    "reason": ("string", "fault, sensor, mode, sway, bus, audit, log, cycle, zone: why"),
+    "repeat": ("integer", "cycle: its rounds"),
     "request": ("string", "audit: the refused request (its first 200 bytes)"),
     "reset_time_s": ("number", "sensor: when the control law restarted, s"),
     "resumed_in": ("string", "log: the file logging resumed in"),
+    "round": ("integer", "cycle: the round, from 1"),
     "server": ("string", "audit: the server that refused (liveview, metrics)"),
     "source": ("string", "mode: where the manual command came from (the socket, the master switch)"),
     "speed_fraction": ("number", "mode: the bypass's fraction of the rated speed"),
     "speed_limit_m_s": ("number", "sensor, mode: the speed limit in force, m/s"),
+    "state": ("string", "cycle: the entry's state (pending, active, reached, skipped) or the cycle's (running, "
+                        "done, stopped, ended)"),
+    "swing_deg": ("number", "cycle: the measured swing magnitude on arrival, °"),
     "swing_source": ("string", "sensor: measured or model"),
     "uid": ("integer", "audit: the peer's user id"),
+    "waiting": ("boolean", "cycle: the entry waits for the operator's confirmation"),
     "warning": ("boolean", "protocol: a drive's warning bit set (or cleared)"),
     "writing": ("boolean", "log: logging is being written"),
+    "zone": ("object", "zone: the zone added or removed (the config entry's keys)"),
 }
 EVENT_SCHEMA: dict[str, Any] = {
     "title": "cranegw.Event",
@@ -88,7 +103,9 @@ EVENT_SCHEMA: dict[str, Any] = {
         "message": {"type": "string"},
         "data": {"type": "object", "description": "the event's details (keys depend on the kind; also old, new "
                                                   "and target, whose type depends on it)",
-                 "properties": {key: {"type": kind, "description": doc} for key, (kind, doc) in EVENT_DATA.items()}},
+                 "properties": {key: {"type": kind, "description": doc, **({"properties": {}} if kind == "object"
+                                                                             else {})}
+                                for key, (kind, doc) in EVENT_DATA.items()}},
     },
 }
 # the keys of `data` left undeclared (see EVENT_DATA)
