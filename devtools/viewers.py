@@ -12,7 +12,9 @@
   schema its file carries (the frames of a protobuf block, as the reader gives them back, against
   `frames_schema`); `protobuf_channels`: the channels a file carries in protobuf.
 - `node_check`: `devtools/js/check-log.mjs` on a file: `@mcap/core`'s indexed reader reads its messages
-  and Ajv (strict) validates them; npm installs what it needs into `devtools/js/node_modules`.
+  and Ajv (strict) validates them, those of a well-known Foxglove schema (`foxglove.SceneUpdate`,
+  `foxglove.Log`) also against the official JSON schema of `@foxglove/schemas`; `official_schema`: that
+  official schema. npm installs what they need into `devtools/js/node_modules` (from the lock file).
 """
 
 from __future__ import annotations
@@ -132,16 +134,29 @@ def violations(paths_or_dir: Any) -> tuple[Counter, Counter, list[str]]:
     return seen, failed, examples
 
 
-def node_check(path: str | os.PathLike) -> dict[str, Any]:
-    """`check-log.mjs` on one MCAP file: per topic, messages read by `@mcap/core`'s indexed reader and
-    messages Ajv refused; the file's statistics. Installs the script's npm packages when missing."""
+def _node(script: str, *args: str) -> Any:
+    """A script of devtools/js run by node, its output read as JSON; installs the npm packages of
+    package.json when one is missing."""
     node, npm = shutil.which("node"), shutil.which("npm")
     if node is None or npm is None:
         raise RuntimeError("node and npm are needed (Debian: apt-get install nodejs npm)")
-    if not (JS_DIR / "node_modules" / "@mcap" / "core").is_dir():
+    packages = json.loads((JS_DIR / "package.json").read_text())["dependencies"]
+    if not all((JS_DIR / "node_modules" / name).is_dir() for name in packages):
         subprocess.run([npm, "ci", "--no-audit", "--no-fund", "--silent"], cwd=JS_DIR, check=True, timeout=600)
-    out = subprocess.run([node, str(JS_DIR / "check-log.mjs"), str(path)], capture_output=True, text=True,
-                         timeout=300)
+    out = subprocess.run([node, str(JS_DIR / script), *args], capture_output=True, text=True, timeout=300)
     if out.returncode != 0:
-        raise RuntimeError(f"check-log.mjs failed: {out.stderr.strip()}")
+        raise RuntimeError(f"{script} failed: {out.stderr.strip()}")
     return json.loads(out.stdout)
+
+
+def node_check(path: str | os.PathLike) -> dict[str, Any]:
+    """`check-log.mjs` on one MCAP file: per topic, messages read by `@mcap/core`'s indexed reader and
+    messages Ajv refused (and of a well-known Foxglove schema, in `official`, those its official JSON schema
+    refused); the file's statistics."""
+    return _node("check-log.mjs", str(path))
+
+
+def official_schema(name: str) -> dict[str, Any]:
+    """The official JSON schema of a well-known Foxglove message (`foxglove.SceneUpdate`), from the npm package
+    @foxglove/schemas at the version of devtools/js/package-lock.json."""
+    return _node("foxglove-schema.mjs", name)

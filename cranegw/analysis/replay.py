@@ -41,6 +41,7 @@ from cranegw.log.daemonlog import EVENT_TOPIC, LOG_TOPIC, TICK_TOPIC
 from cranegw.log.encoding import decode_message
 from cranegw.log.integrity import Damage, LogHealth
 from cranegw.log.metadata import config_from_metadata
+from cranegw.log.scene import SCENE_TOPIC
 from cranegw.log.reader import log_files, read_in_sequence, read_messages, read_metadata, read_raw_messages
 
 MIN_MOVE_TICKS = 10
@@ -322,7 +323,7 @@ def rerun(files: list[Path], cfg: Config) -> RerunResult:
     start_time_s: float | None = None       # the daemon's clock at the log's first event or tick
     health = LogHealth()
     for sequence, publish_ns, topic, data in read_in_sequence(files, (TICK_TOPIC, EVENT_TOPIC, LOG_TOPIC,
-                                                                      FRAMES_TOPIC), health):
+                                                                      FRAMES_TOPIC, SCENE_TOPIC), health):
         if result.gap is None and any(file.damage for file in health.files.values()):
             result.gap = next((damage for damage in health.damage if damage.lost), None)
         if result.gap is not None:
@@ -333,8 +334,8 @@ def rerun(files: list[Path], cfg: Config) -> RerunResult:
                              "dropped them, or the file is a `--recover` copy of a damaged one): a rerun cannot be "
                              "exact")
         expected = sequence + 1
-        if topic == LOG_TOPIC:
-            continue  # the events again, as log lines
+        if topic in (LOG_TOPIC, SCENE_TOPIC):
+            continue  # the events again, as log lines; the scene, drawn from the ticks
         message = decode_message(data)
         if topic == FRAMES_TOPIC:
             for at_ns, frame in frames_of(message, publish_ns):

@@ -359,6 +359,9 @@ class DaemonConfig:
                          "(empty: off; HOST defaults to 127.0.0.1)")
     metrics: str = _key("", "plant metrics: [HOST:]PORT of a Prometheus exposition over HTTP (empty: off; HOST "
                         "defaults to 127.0.0.1)")
+    scene_interval_s: float = _key(0.1, "the crane in Foxglove's 3D panel: a foxglove.SceneUpdate on /scene (the "
+                                   "log and the live view) at most this often, in the daemon's clock (0: off)", "s",
+                                   0.0, 60.0)
     instance: str = _key("", "the crane's name: the instance label of the metrics (empty: the config file's name "
                          "without .yaml, cranegw for the built-in defaults)")
 

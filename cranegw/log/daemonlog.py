@@ -19,18 +19,20 @@ sink (the live view) gets every message as its dict, one by one.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable
 from typing import Any
 
 import can
 
-from cranegw.config import Config, axis_names
+from cranegw.config import Config, axis_names, field_name
 from cranegw.gateway.events import EVENT_KINDS, Event, event_level
 from cranegw.gateway.record import tick_decimals, tick_schema
 from cranegw.log.canframes import FRAMES_TOPIC
 from cranegw.log.frameblock import FrameRows, frame_row, frames_schema
 from cranegw.log.metadata import run_metadata
+from cranegw.log.scene import SCENE_SCHEMA, SCENE_TOPIC, CranePose, crane_geometry, entity_ids, scene_update
 from cranegw.log.sinks import LogSink, ProcessLogSink, ThreadLogSink
 from cranegw.protocol import describes_frames, frame_describer
 
@@ -118,8 +120,11 @@ FOXGLOVE_LOG_SCHEMA: dict[str, Any] = {
 def channels(cfg: Config) -> dict[str, dict[str, Any]]:
     """The daemon's channels for the configured crane (the tick record names every axis's fields) and protocol
     (its frames with its own reading of them, where it gives one)."""
-    return {TICK_TOPIC: tick_schema(axis_names(cfg), cfg.hoist.drive != "none"), EVENT_TOPIC: EVENT_SCHEMA,
-            LOG_TOPIC: FOXGLOVE_LOG_SCHEMA, FRAMES_TOPIC: frames_schema(describes_frames(cfg))}
+    out = {TICK_TOPIC: tick_schema(axis_names(cfg), cfg.hoist.drive != "none"), EVENT_TOPIC: EVENT_SCHEMA,
+           LOG_TOPIC: FOXGLOVE_LOG_SCHEMA, FRAMES_TOPIC: frames_schema(describes_frames(cfg))}
+    if cfg.daemon.scene_interval_s > 0:
+        out[SCENE_TOPIC] = SCENE_SCHEMA
+    return out
 
 
 def decimals(cfg: Config) -> dict[str, dict[str, int]]:
@@ -184,12 +189,15 @@ class DaemonLog:
         self._hold = LOCKSTEP_HOLD_TICKS if self.crane_time and self._writer_sink else 1
         self._held: list[tuple[str, int, Any, int]] = []
         self._held_ticks = 0
+        self.scene = SceneFeed(cfg) if cfg.daemon.scene_interval_s > 0 else None
 
     def attach(self, daemon: Any) -> None:
         daemon.on_tick.append(self.tick)
         daemon.on_event.append(self.event)
         daemon.on_frame.append(self.frame)
         daemon.backpressure.append(self.backlogged)
+        if self.scene is not None:
+            self.scene.gateway = daemon.gateway
         if self.watch is not None:
             self.watch.attach(daemon)
 
@@ -224,6 +232,8 @@ class DaemonLog:
         publish = _ns(record["time_s"])
         entry = (TICK_TOPIC, self._log_ns(publish), record, publish)
         entries = [self._frames_entry(), entry] if self._rows else [entry]
+        if self.scene is not None and record["time_s"] >= self.scene.next_s:
+            entries.append((SCENE_TOPIC, entry[1], self.scene.message(record, entry[1]), publish))
         self._held_ticks += 1
         if self._held_ticks < self._hold:
             self._held += entries
@@ -253,6 +263,64 @@ class DaemonLog:
         self.sink.close()
         if self.watch is not None:
             self.watch.closed()
+
+
+class SceneFeed:
+    """The `/scene` messages of a daemon's ticks (`cranegw.log.scene`): one at the first tick and then at most
+    every `daemon.scene_interval_s` of the gateway's clock, from the tick record (the crane's pose) and the
+    gateway's zones, its leg under way and its cycle. Between two messages a tick costs one comparison."""
+
+    PATH_STEP_S = 0.1       # the planned path's points, s apart
+
+    def __init__(self, cfg: Config):
+        self.interval_s = cfg.daemon.scene_interval_s
+        self.crane = crane_geometry(cfg)
+        self.next_s = -math.inf              # the tick time from which the next message is due
+        self._scheduled_s = -math.inf
+        self._slack_s = cfg.daemon.period_s / 2    # a tick's time within half a period counts as on time
+        self.gateway: Any = None             # the daemon's Gateway (`DaemonLog.attach`)
+        axes = axis_names(cfg)
+        self._positions = [field_name(axis, "trolley_position_m") for axis in axes]
+        self._swings = [field_name(axis, "swing_angle_rad") for axis in axes]
+        self._rope_m = None if cfg.hoist.drive != "none" else cfg.crane.rope_length_m   # None: the hoist's reading
+        self._shown: frozenset[str] = frozenset()
+        self._leg: Any = None
+        self._path: tuple[tuple[float, float, float], ...] = ()
+
+    def pose(self, record: dict[str, Any]) -> CranePose | None:
+        """The crane's measured pose in a tick record; None while a reading is missing (none received yet)."""
+        positions = [record.get(name) for name in self._positions]
+        swings = [record.get(name) for name in self._swings]
+        rope = self._rope_m if self._rope_m is not None else record.get("rope_length_m")
+        if rope is None or None in positions or None in swings:
+            return None
+        return CranePose(tuple(positions), rope, tuple(swings))
+
+    def path(self) -> tuple[tuple[float, float, float], ...]:
+        """The leg's planned path of the hook, planned once per leg."""
+        leg = self.gateway.leg
+        if leg is not self._leg:
+            self._leg = leg
+            self._path = leg.points(self.PATH_STEP_S) if leg is not None else ()
+        return self._path
+
+    def message(self, record: dict[str, Any], log_ns: int) -> dict[str, Any]:
+        """The scene at this tick (and the next one due an interval later)."""
+        now = record["time_s"]
+        self._scheduled_s += self.interval_s
+        if self._scheduled_s <= now:        # the first message, or the clock jumped: count from now
+            self._scheduled_s = now + self.interval_s
+        self.next_s = self._scheduled_s - self._slack_s
+        message = scene_update(log_ns, self.crane, self.pose(record), self.gateway.zones.all(), self.path(),
+                               cycle_targets(self.gateway), self._shown)
+        self._shown = entity_ids(message)
+        return message
+
+
+def cycle_targets(gateway: Any) -> tuple[tuple[float, float, float], ...]:
+    """The running cycle's target points (x, y, z, m) for the scene. HOOK for the merge of i26-cycle: it
+    becomes `gateway.cycle.targets()` (that branch's `Gateway.cycle`); until then no cycle exists."""
+    return ()
 
 
 class LogWatch:

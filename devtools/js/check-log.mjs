@@ -1,12 +1,18 @@
 // What a Foxglove/Lichtblick user's tools see in one cranegw MCAP file, printed as JSON:
 // every message read by @mcap/core's indexed reader (the one those viewers seek with), each validated by
 // Ajv in strict mode against its channel's JSON schema, or decoded by protobufjs from the FileDescriptorSet
-// its protobuf channel carries (as the viewers do, through @mcap/support). Usage: node check-log.mjs FILE.mcap
+// its protobuf channel carries (as the viewers do, through @mcap/support). A channel whose schema is one of
+// Foxglove's well-known messages (foxglove.SceneUpdate, foxglove.Log) is validated as well against the official
+// JSON schema of @foxglove/schemas: `official` counts its messages and those it refused.
+// Usage: node check-log.mjs FILE.mcap
 import { open } from "node:fs/promises";
+import { createRequire } from "node:module";
 
 import { McapIndexedReader } from "@mcap/core";
 import { loadDecompressHandlers, protobufFromBinaryDescriptor } from "@mcap/support";
 import Ajv from "ajv";
+
+const foxglove = createRequire(import.meta.url)("@foxglove/schemas/jsonschema");
 
 const path = process.argv[2];
 const handle = await open(path, "r");
@@ -37,7 +43,9 @@ for (const channel of reader.channelsById.values()) {
     validators.set(channel.id, { topic: channel.topic, validate, fields, raw: true, decode: (d) => type.decode(d) });
   } else {
     const text = new TextDecoder().decode(schema.data);
-    validators.set(channel.id, { topic: channel.topic, validate: ajv.compile(JSON.parse(text)) });
+    const name = schema.name.startsWith("foxglove.") ? schema.name.slice("foxglove.".length) : undefined;
+    const official = name !== undefined && foxglove[name] !== undefined ? ajv.compile(foxglove[name]) : undefined;
+    validators.set(channel.id, { topic: channel.topic, validate: ajv.compile(JSON.parse(text)), official });
   }
 }
 const topics = {};
@@ -45,8 +53,9 @@ const errors = [];
 let previous = -1n;
 let outOfOrder = 0;
 for await (const message of reader.readMessages()) {
-  const { topic, validate, fields, raw } = validators.get(message.channelId);
+  const { topic, validate, fields, raw, official } = validators.get(message.channelId);
   const counts = (topics[topic] ??= fields ? { read: 0, invalid: 0, fields } : { read: 0, invalid: 0 });
+  if (official) counts.official ??= { read: 0, invalid: 0 };
   counts.read += 1;
   if (message.logTime < previous) outOfOrder += 1;
   previous = message.logTime;
@@ -55,9 +64,17 @@ for await (const message of reader.readMessages()) {
     counts.messages = (counts.messages ?? 0) + block.frame_count.length;
     counts.frames = (counts.frames ?? 0) + block.id.length;
   }
-  if (!validate(raw ? message.data : JSON.parse(new TextDecoder().decode(message.data)))) {
+  const value = raw ? message.data : JSON.parse(new TextDecoder().decode(message.data));
+  if (!validate(value)) {
     counts.invalid += 1;
     if (errors.length < 5) errors.push(`${topic}: ${raw ? validate.errors.join("; ") : ajv.errorsText(validate.errors)}`);
+  }
+  if (official) {
+    counts.official.read += 1;
+    if (!official(value)) {
+      counts.official.invalid += 1;
+      if (errors.length < 5) errors.push(`${topic} (@foxglove/schemas): ${ajv.errorsText(official.errors)}`);
+    }
   }
 }
 await handle.close();
