@@ -80,6 +80,11 @@ class CoreRig:
         self.shell_event = self.shell_events.append
         self._heartbeat_id = self.drive.gateway_heartbeat_id
 
+    @property
+    def gateway(self) -> Gateway:
+        """The gateway by the name a `GatewayDaemon` gives it (the log's scene reads its zones and leg)."""
+        return self.gw
+
     def simulated(self) -> Any:
         """The drive side: the project's simulated drive of the config."""
         return simulated_drive(self.cfg)

@@ -41,8 +41,8 @@ from cranegw.log.daemonlog import EVENT_TOPIC, LOG_TOPIC, TICK_TOPIC
 from cranegw.log.encoding import decode_message
 from cranegw.log.integrity import Damage, LogHealth
 from cranegw.log.metadata import config_from_metadata
-from cranegw.log.scene import SCENE_TOPIC
 from cranegw.log.reader import log_files, read_in_sequence, read_messages, read_metadata, read_raw_messages
+from cranegw.log.scene import SCENE_TOPIC
 
 MIN_MOVE_TICKS = 10
 
