@@ -27,6 +27,7 @@ from typing import Any
 import can
 
 from cranegw.config import Config, axis_names, field_name
+from cranegw.gateway import Gateway
 from cranegw.gateway.events import EVENT_KINDS, Event, event_level
 from cranegw.gateway.record import tick_decimals, tick_schema
 from cranegw.log.canframes import FRAMES_TOPIC
@@ -189,15 +190,16 @@ class DaemonLog:
         self._hold = LOCKSTEP_HOLD_TICKS if self.crane_time and self._writer_sink else 1
         self._held: list[tuple[str, int, Any, int]] = []
         self._held_ticks = 0
-        self.scene = SceneFeed(cfg) if cfg.daemon.scene_interval_s > 0 else None
+        self._cfg = cfg
+        self.scene: SceneFeed | None = None   # the daemon's scene, once attached to one (it draws its gateway)
 
     def attach(self, daemon: Any) -> None:
         daemon.on_tick.append(self.tick)
         daemon.on_event.append(self.event)
         daemon.on_frame.append(self.frame)
         daemon.backpressure.append(self.backlogged)
-        if self.scene is not None:
-            self.scene.gateway = daemon.gateway
+        if self._cfg.daemon.scene_interval_s > 0:
+            self.scene = SceneFeed(self._cfg, daemon.gateway)
         if self.watch is not None:
             self.watch.attach(daemon)
 
@@ -272,13 +274,13 @@ class SceneFeed:
 
     PATH_STEP_S = 0.1       # the planned path's points, s apart
 
-    def __init__(self, cfg: Config):
+    def __init__(self, cfg: Config, gateway: Gateway):
         self.interval_s = cfg.daemon.scene_interval_s
         self.crane = crane_geometry(cfg)
         self.next_s = -math.inf              # the tick time from which the next message is due
         self._scheduled_s = -math.inf
         self._slack_s = cfg.daemon.period_s / 2    # a tick's time within half a period counts as on time
-        self.gateway: Any = None             # the daemon's Gateway (`DaemonLog.attach`)
+        self.gateway = gateway
         axes = axis_names(cfg)
         self._positions = [field_name(axis, "trolley_position_m") for axis in axes]
         self._swings = [field_name(axis, "swing_angle_rad") for axis in axes]
@@ -317,7 +319,7 @@ class SceneFeed:
         return message
 
 
-def cycle_targets(gateway: Any) -> tuple[tuple[float, float, float], ...]:
+def cycle_targets(gateway: Gateway) -> tuple[tuple[float, float, float], ...]:
     """The running cycle's target points (x, y, z, m) for the scene. HOOK for the merge of i26-cycle: it
     becomes `gateway.cycle.targets()` (that branch's `Gateway.cycle`); until then no cycle exists."""
     return ()
