@@ -61,10 +61,12 @@ EVENT_DATA: dict[str, tuple[str, str]] = {
     "frame_index": ("integer", "bus: the tick's frame that could not be sent"),
     "gid": ("integer", "audit: the peer's group id"),
     "heartbeat_lost": ("boolean", "protocol: a node's heartbeat lost (or back)"),
+    "leg": ("object", "path: the leg's plan (rope lengths, lift height, travel delay, lowering start, zones crossed)"),
     "lost": ("integer", "log: messages lost"),
     "mode": ("string", "mode: the operational mode a lapse concerns"),
     "node": ("integer", "protocol: the CANopen node ID"),
     "override": ("boolean", "mode: the operator's deflection ended an automatic move"),
+    "phase": ("string", "path: the phase issued (travel, rope) or cancelled"),
     "peer": ("string", "audit: the metrics scraper"),
     "pid": ("integer", "audit: the peer's process id"),
     "reaction": ("string", "sensor: the configured swing-loss reaction"),
@@ -91,7 +93,9 @@ EVENT_SCHEMA: dict[str, Any] = {
         "message": {"type": "string"},
         "data": {"type": "object", "description": "the event's details (keys depend on the kind; also old, new "
                                                   "and target, whose type depends on it)",
-                 "properties": {key: {"type": kind, "description": doc} for key, (kind, doc) in EVENT_DATA.items()}},
+                 "properties": {key: {"type": kind, "description": doc, **({"properties": {}} if kind == "object"
+                                                                             else {})}
+                                for key, (kind, doc) in EVENT_DATA.items()}},
     },
 }
 # the keys of `data` left undeclared (see EVENT_DATA)
