@@ -8,6 +8,9 @@ import copy
 import itertools
 import json
 import math
+import re
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -15,7 +18,6 @@ import jsonschema
 import pytest
 
 from cranegw.cli.demo import run_demo
-from cranegw.cli.main import main as cli_main
 from cranegw.config import Config, load_config, with_overrides
 from cranegw.core.zones import Zone
 from cranegw.daemon.liveview import LiveView
@@ -38,6 +40,7 @@ from devtools.viewers import channel_schemas, node_check, official_schema, schem
 from tests.test_liveview import FoxgloveClient
 
 ROOT = Path(__file__).resolve().parents[1]
+CRANEGW = str(Path(sys.executable).with_name("cranegw"))
 HOIST = load_config(ROOT / "config/hoist.yaml")
 BRIDGE_HOIST = load_config(ROOT / "config/bridge-hoist.yaml")
 ONE_AXIS = CraneGeometry((-0.1, 2.0), None, 2.0)
@@ -234,11 +237,23 @@ def test_every_scene_message_validates_against_the_official_schema_in_ajv(hoist_
     assert log["official"]["read"] == log["read"] > 0 and log["official"]["invalid"] == 0, report["errors"]
 
 
-def test_replay_and_rerun_read_a_log_with_the_scene(hoist_log, capsys):
-    assert cli_main(["replay", str(hoist_log)]) == 0
-    assert cli_main(["replay", str(hoist_log), "--rerun"]) == 0
-    out = capsys.readouterr().out
-    assert "0 differ" in out or "differ" not in out, out
+@pytest.fixture(scope="module")
+def plain_log(tmp_path_factory) -> Path:
+    """A demo of the built-in crane (the scene on by default)."""
+    log_dir = tmp_path_factory.mktemp("scene-plain")
+    asyncio.run(run_demo(Config(), 0.6, 6.0, log_dir=str(log_dir)))
+    return log_dir
+
+
+def test_replay_and_rerun_read_a_log_with_the_scene(plain_log, hoist_log):
+    assert sum(1 for _ in read_messages(plain_log, topics=[SCENE_TOPIC])) > 50
+    summary = subprocess.run([CRANEGW, "replay", str(plain_log)], capture_output=True, text=True, timeout=120)
+    assert summary.returncode == 0 and "move 1 to 0.6 m" in summary.stdout, summary.stderr
+    for log_dir in (plain_log, hoist_log):       # the rerun skips the scene, as it skips the log lines
+        rerun = subprocess.run([CRANEGW, "replay", str(log_dir), "--rerun"], capture_output=True, text=True,
+                               timeout=120)
+        assert rerun.returncode == 0, rerun.stdout + rerun.stderr
+        assert re.search(r"rerun: [1-9]\d+ commands compared, 0 differ", rerun.stdout), rerun.stdout
 
 
 # --------------------------------------------------------------------------------------------- the live view
