@@ -2,7 +2,7 @@
 primitive as they say (boxes, balls, line strips, labels with their colours and sizes), not a screenshot of a
 viewer: no browser with WebGL runs here (docs/LOGS.md, "The crane in the 3D panel").
 
-    python -m devtools.scene_picture docs/scene.png              # a demo log of config/bridge-hoist.yaml
+    python -m devtools.scene_picture docs/scene.png              # a cycle demo: config/cycle-hoist.yaml
     python -m devtools.scene_picture OUT.png --log DIR [--at S]  # the scene of a log S seconds after its first
 
 `scene_at` plays the messages as a viewer does: each message's deletions first, then its entities, each
@@ -19,15 +19,15 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from cranegw.config import load_config
+from cranegw.config import axis_names, load_config
+from cranegw.config.cycle import load_cycle
 from cranegw.log.reader import read_messages
 from cranegw.log.scene import MATCHING_ID, SCENE_TOPIC
 
 ROOT = Path(__file__).resolve().parents[1]
-DEMO_CONFIG = ROOT / "config/bridge-hoist.yaml"
-DEMO_TARGET = (1.6, 1.0)          # across both zones, the bridge moving too
-DEMO_ROPE_M = 0.75
-DEMO_AT_S = 3.0                   # into the move: the load swung, on its way
+DEMO_CONFIG = ROOT / "config/hoist.yaml"
+DEMO_CYCLE = ROOT / "config/cycle-hoist.yaml"
+DEMO_AT_S = 24.6                  # the leg from the fixture to the shelf, over the rack
 
 
 def scene_at(messages: Iterable[tuple[int, dict[str, Any]]], until_ns: int) -> tuple[dict[str, dict], list]:
@@ -103,7 +103,8 @@ def render(entities: dict[str, dict], trail: list, out: Path, title: str) -> Non
     ax.set_xlabel("x (trolley), m")
     ax.set_ylabel("y (bridge), m")
     ax.set_zlabel("z, m")
-    ax.view_init(elev=22, azim=-58)
+    ax.locator_params(axis="y", nbins=3)
+    ax.view_init(elev=20, azim=-64)
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(out)
@@ -122,10 +123,13 @@ def picture(log: Path, out: Path, at_s: float) -> dict[str, dict]:
 
 
 def demo_log(directory: Path) -> Path:
-    """A lockstep demo of the bridge crane with a hoist over its two zones, logged into `directory`."""
-    from cranegw.cli.demo import run_demo
+    """The sample cycle of the lab crane with its hoist over its two zones (`cranegw demo --cycle`), logged into
+    `directory`."""
+    from cranegw.cli.demo import run_cycle_demo
 
-    asyncio.run(run_demo(load_config(DEMO_CONFIG), DEMO_TARGET, 8.0, log_dir=str(directory), hoist=(DEMO_ROPE_M,)))
+    cfg = load_config(DEMO_CONFIG)
+    cycle = load_cycle(DEMO_CYCLE, axis_names(cfg), cfg.hoist.drive != "none")
+    asyncio.run(run_cycle_demo(cfg, cycle, log_dir=str(directory)))
     return directory
 
 

@@ -18,11 +18,12 @@ import jsonschema
 import pytest
 
 from cranegw.cli.demo import run_demo
-from cranegw.config import Config, load_config, with_overrides
+from cranegw.config import Config, axis_names, load_config, with_overrides
+from cranegw.config.cycle import load_cycle
 from cranegw.core.zones import Zone
 from cranegw.daemon.liveview import LiveView
 from cranegw.gateway.record import tick_schema
-from cranegw.log.daemonlog import EVENT_TOPIC, LOG_TOPIC, TICK_TOPIC, channels
+from cranegw.log.daemonlog import EVENT_TOPIC, LOG_TOPIC, TICK_TOPIC, DaemonLog, channels
 from cranegw.log.reader import log_files, read_messages
 from cranegw.log.scene import (
     FRAME_ID,
@@ -36,6 +37,7 @@ from cranegw.log.scene import (
     scene_update,
 )
 from devtools.harness import RecordingRig
+from devtools.scene_picture import DEMO_CONFIG, DEMO_CYCLE, picture, scene_at
 from devtools.viewers import channel_schemas, node_check, official_schema, schema_problems
 from tests.test_liveview import FoxgloveClient
 
@@ -254,6 +256,58 @@ def test_replay_and_rerun_read_a_log_with_the_scene(plain_log, hoist_log):
                                timeout=120)
         assert rerun.returncode == 0, rerun.stdout + rerun.stderr
         assert re.search(r"rerun: [1-9]\d+ commands compared, 0 differ", rerun.stdout), rerun.stdout
+
+
+@pytest.fixture(scope="module")
+def cycle_log(tmp_path_factory) -> Path:
+    """The sample cycle of the lab crane with its hoist over its two zones, on the lockstep rig, logged on for
+    half a second after the cycle is over."""
+    log_dir = tmp_path_factory.mktemp("scene-cycle")
+    cfg = load_config(DEMO_CONFIG)
+    rig = RecordingRig(cfg)
+    log = DaemonLog(cfg, str(log_dir))
+    log.attach(rig)
+    rig.run(0.1)
+    assert rig.request("enable")["ok"]
+    rig.run(0.1)
+    assert rig.request("cycle", load_cycle(DEMO_CYCLE, axis_names(cfg), True).as_request(axis_names(cfg)))["ok"]
+    assert rig.run_until(lambda: not rig.gw.cycle.running, 120.0), rig.gw.cycle.status()
+    rig.run(0.5)
+    log.close()
+    assert [e["state"] for e in rig.gw.cycle.status()["entries"]] == ["reached"] * 4
+    return log_dir
+
+
+@pytest.mark.slow
+def test_a_cycle_draws_its_targets_and_paths_until_it_ends_and_the_picture_draws_the_messages(cycle_log, tmp_path):
+    cfg = load_config(DEMO_CONFIG)
+    cycle = load_cycle(DEMO_CYCLE, axis_names(cfg), True)
+    messages = [(t, m) for _, t, m in read_messages(cycle_log, topics=[SCENE_TOPIC])]
+    expected = [c for e in cycle.entries for c in (e.position_m[0], 0.0, e.hook_height_m)]
+    with_targets = [t for t, m in messages if "targets" in _entities(m)]
+    assert with_targets and all(
+        [c for s in _entities(m)["targets"]["spheres"] for c in _xyz(s["pose"]["position"])] == pytest.approx(expected)
+        for t, m in messages if t in with_targets)
+    # the cycle ends: its targets are deleted once, by id, and not drawn again
+    [(ended, last)] = [(t, m) for t, m in messages if any(d["id"] == "targets" for d in m["deletions"])]
+    assert ended > max(with_targets) and "targets" not in _entities(last)
+    # a path while a leg is under way (one per leg: lifts over the zones), deleted between the legs' dwells
+    paths = [t for t, m in messages if "path" in _entities(m)]
+    path_deleted = [t for t, m in messages if any(d["id"] == "path" for d in m["deletions"])]
+    assert len(path_deleted) >= len(cycle.entries) - 1 and paths
+    highest = max(p["z"] for _, m in messages if "path" in _entities(m) for p in _entities(m)["path"]["lines"][0]
+                  ["points"])
+    rack = next(z for z in cfg.zones if z.name == "rack")
+    assert highest >= rack.top_m + rack.margin_m
+    # the picture is what the messages say at a moment: the entities a viewer shows then (the load over the rack)
+    over_rack = next(t for t, m in messages if "path" in _entities(m) and
+                     rack.x_m[0] <= _entities(m)["load"]["cubes"][0]["pose"]["position"]["x"] <= rack.x_m[1])
+    shown, trail = scene_at(messages, over_rack)
+    assert {"targets", "path", "load", "zone/rack"} <= set(shown) and len(trail) > 100
+    assert shown == _entities(dict(messages)[over_rack])       # every message is the whole scene
+    out = tmp_path / "scene.png"
+    assert picture(cycle_log, out, (over_rack - messages[0][0]) / 1e9) == shown
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and out.stat().st_size > 20_000
 
 
 # --------------------------------------------------------------------------------------------- the live view

@@ -274,7 +274,8 @@ class DaemonLog:
 class SceneFeed:
     """The `/scene` messages of a daemon's ticks (`cranegw.log.scene`): one at the first tick and then at most
     every `daemon.scene_interval_s` of the gateway's clock, from the tick record (the crane's pose) and the
-    gateway's zones, its leg under way and its cycle. Between two messages a tick costs one comparison."""
+    gateway's zones, its leg under way and the targets of its cycle while one runs. Between two messages a tick
+    costs one comparison."""
 
     PATH_STEP_S = 0.1       # the planned path's points, s apart
 
@@ -302,9 +303,9 @@ class SceneFeed:
             return None
         return CranePose(tuple(positions), rope, tuple(swings))
 
-    def path(self) -> tuple[tuple[float, float, float], ...]:
-        """The leg's planned path of the hook, planned once per leg."""
-        leg = self.gateway.leg
+    def path(self, now: float) -> tuple[tuple[float, float, float], ...]:
+        """The planned path of the hook while its leg is under way (its points made once per leg)."""
+        leg = self.gateway.leg if not self.gateway.leg_done(now) else None
         if leg is not self._leg:
             self._leg = leg
             self._path = leg.points(self.PATH_STEP_S) if leg is not None else ()
@@ -317,16 +318,11 @@ class SceneFeed:
         if self._scheduled_s <= now:        # the first message, or the clock jumped: count from now
             self._scheduled_s = now + self.interval_s
         self.next_s = self._scheduled_s - self._slack_s
-        message = scene_update(log_ns, self.crane, self.pose(record), self.gateway.zones.all(), self.path(),
-                               cycle_targets(self.gateway), self._shown)
+        cycle = self.gateway.cycle
+        message = scene_update(log_ns, self.crane, self.pose(record), self.gateway.zones.all(), self.path(now),
+                               cycle.targets() if cycle.running else (), self._shown)
         self._shown = entity_ids(message)
         return message
-
-
-def cycle_targets(gateway: Gateway) -> tuple[tuple[float, float, float], ...]:
-    """The running cycle's target points (x, y, z, m) for the scene. HOOK for the merge of i26-cycle: it
-    becomes `gateway.cycle.targets()` (that branch's `Gateway.cycle`); until then no cycle exists."""
-    return ()
 
 
 class LogWatch:
