@@ -8,6 +8,7 @@ import copy
 import itertools
 import json
 import math
+import os
 import re
 import subprocess
 import sys
@@ -23,6 +24,7 @@ from cranegw.config.cycle import load_cycle
 from cranegw.core.zones import Zone
 from cranegw.daemon.liveview import LiveView
 from cranegw.gateway.record import tick_schema
+from cranegw.io.hub import running_hub
 from cranegw.log.daemonlog import EVENT_TOPIC, LOG_TOPIC, TICK_TOPIC, DaemonLog, channels
 from cranegw.log.reader import log_files, read_messages
 from cranegw.log.scene import (
@@ -39,7 +41,7 @@ from cranegw.log.scene import (
 from devtools.harness import RecordingRig
 from devtools.scene_picture import DEMO_CONFIG, DEMO_CYCLE, picture, scene_at
 from devtools.viewers import channel_schemas, node_check, official_schema, schema_problems
-from tests.test_liveview import FoxgloveClient
+from tests.test_liveview import FoxgloveClient, _free_port
 
 ROOT = Path(__file__).resolve().parents[1]
 CRANEGW = str(Path(sys.executable).with_name("cranegw"))
@@ -334,6 +336,54 @@ def test_the_live_view_carries_the_scene():
         assert topic == SCENE_TOPIC
         official.validate(message)
         assert {"girder", "trolley", "rope", "load", "zone/fixture", "zone/rack"} <= set(_entities(message))
+
+
+@pytest.mark.slow
+def test_cranegw_run_streams_the_scene_to_a_live_viewer(tmp_path):
+    """`cranegw run --foxglove` (lockstep, on a hub with the simulated drive, the hoist crane and its zones): a
+    viewer subscribed to /scene gets scenes that meet the official schema; a move draws its path."""
+    config = str(ROOT / "config/hoist.yaml")
+    port = _free_port()
+    procs = []
+    with running_hub() as channel:
+        bus = f"remote:{channel}"
+        try:
+            procs.append(subprocess.Popen([str(Path(CRANEGW).with_name("sim-drive")), "--config", config, "--bus", bus,
+                                           "--lockstep"], stderr=subprocess.DEVNULL))
+            procs.append(subprocess.Popen([CRANEGW, "run", "--config", config, "--bus", bus, "--tick-source",
+                                           "lockstep", "--socket", str(tmp_path / "gw.sock"), "--log-dir",
+                                           str(tmp_path / "logs"), "--foxglove", str(port)],
+                                          stderr=subprocess.DEVNULL))
+            deadline = time.monotonic() + 30
+            while True:
+                try:
+                    client = FoxgloveClient(port)
+                    break
+                except OSError:
+                    assert time.monotonic() < deadline, "no live view"
+                    time.sleep(0.2)
+            client.subscribe(SCENE_TOPIC)
+            time.sleep(0.3)
+            env = {**os.environ, "CRANEGW_SOCKET": str(tmp_path / "gw.sock")}
+            for command in (["enable"], ["move", "1.5"]):
+                deadline = time.monotonic() + 30
+                while subprocess.run([CRANEGW, *command], env=env, capture_output=True, timeout=30).returncode:
+                    assert time.monotonic() < deadline, command
+                    time.sleep(0.3)
+            got = client.messages(10)
+            while not any("path" in _entities(m) for _, _, m in got) and len(got) < 300:
+                got += client.messages(10)          # the scenes queued since the subscription, then the move's
+            client.close()
+        finally:
+            for proc in procs:
+                proc.terminate()
+                proc.wait(20)
+    official = jsonschema.Draft202012Validator(official_schema("foxglove.SceneUpdate"))
+    for topic, _, message in got:
+        assert topic == SCENE_TOPIC
+        official.validate(message)
+        assert {"girder", "trolley", "rope", "load", "zone/fixture", "zone/rack"} <= set(_entities(message))
+    assert any("path" in _entities(message) for _, _, message in got)
 
 
 # ------------------------------------------------------------------------------------------------ the layout
