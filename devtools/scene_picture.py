@@ -1,6 +1,6 @@
 """The picture of the scene (docs/scene.png): the `/scene` messages of a log drawn with matplotlib, primitive for
 primitive as they say (boxes, balls, line strips, labels with their colours and sizes), not a screenshot of a
-viewer: no browser with WebGL runs here (docs/LOGS.md, "The crane in the 3D panel").
+viewer (why: docs/LOGS.md, "The crane in the 3D panel").
 
     python -m devtools.scene_picture docs/scene.png              # a cycle demo: config/cycle-hoist.yaml
     python -m devtools.scene_picture OUT.png --log DIR [--at S]  # the scene of a log S seconds after its first

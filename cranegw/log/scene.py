@@ -175,7 +175,7 @@ def scene_update(time_ns: int, crane: CraneGeometry, pose: CranePose | None, zon
                  path: Sequence[Point] = (), targets: Sequence[Point] = (),
                  shown: frozenset[str] = frozenset()) -> dict[str, Any]:
     """The `foxglove.SceneUpdate` of the scene at `time_ns` (the message's log time): the crane at `pose`
-    (nothing of it but the girders while its pose is unknown), the `zones`, the planned `path` of the hook and
+    (none of it while its pose is unknown), the `zones`, the planned `path` of the hook and
     the cycle's `targets` (x, y, z, m). `shown`: the ids the last message drew; those not drawn now are
     deleted."""
     b = crane.beam_m
