@@ -1,12 +1,13 @@
 """What the `/scene` channel (the crane in Foxglove's 3D panel) costs: the log's size with and without it, and
-the time to build one scene message, on the sample cycle of the lab crane with its hoist over its two zones.
+the time to make one scene, on the sample cycle of the lab crane with its hoist over its two zones.
 
     .venv/bin/python -m bench.scene [--interval 0.1]
 
 The cycle runs twice in lockstep (`cranegw demo --cycle config/cycle-hoist.yaml`), once with the scene at the
 interval and once with it off; the figures are bytes of the finished MCAP file per hour of crane time. The
-build time is `SceneFeed.message` on that crane (its zones, a leg's path, the cycle's targets), the median of
-2000, which a tick pays once per interval. No goal in the issue: figures only (docs/LOGS.md).
+times, medians of 2000 on that crane under way (its zones, a leg's path, the cycle's targets): the tick's part,
+`SceneFeed.scene` (the `Scene` tuple, once per interval), and the writer's, `Scene.message` (its dicts; the live
+view's too, while a viewer subscribes). No goal in the issue: figures only (docs/LOGS.md).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import statistics
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from cranegw.cli.demo import run_cycle_demo
@@ -42,8 +44,18 @@ def log_mb_per_hour(cfg: Config) -> tuple[float, float]:
         return os.path.getsize(path) / span * 3600 / 1e6, span
 
 
-def build_us(cfg: Config) -> float:
-    """Median µs of one scene message on a gateway of `cfg` under way on a cycle's first leg."""
+def _median_us(work: Callable[[], object]) -> float:
+    samples = []
+    for _ in range(2000):
+        start = time.perf_counter()
+        work()
+        samples.append(time.perf_counter() - start)
+    return statistics.median(samples) * 1e6
+
+
+def build_us(cfg: Config) -> tuple[float, float]:
+    """Median µs of the tick's part of one scene and of making its message, on a gateway of `cfg` under way on a
+    cycle's first leg."""
     from devtools.harness import RecordingRig
 
     rig = RecordingRig(cfg)
@@ -54,12 +66,9 @@ def build_us(cfg: Config) -> float:
     rig.run(1.0)
     feed = SceneFeed(cfg, rig.gw)
     record = rig.records[-1]
-    samples = []
-    for _ in range(2000):
-        start = time.perf_counter()
-        feed.message(record, 0)
-        samples.append(time.perf_counter() - start)
-    return statistics.median(samples) * 1e6
+    scene = feed.scene(record, 0)
+    assert "path" in scene.ids() and "targets" in scene.ids(), scene.ids()
+    return _median_us(lambda: feed.scene(record, 0)), _median_us(scene.message)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -73,7 +82,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"sample cycle ({span:.1f} s of crane time): log {with_scene:.1f} MB/h with the scene every "
           f"{args.interval:g} s, {without:.1f} MB/h without: +{with_scene - without:.1f} MB/h "
           f"({(with_scene / without - 1) * 100:.0f} %)")
-    print(f"one scene message built in {build_us(cfg):.0f} µs (median), once per {args.interval:g} s")
+    tick_us, message_us = build_us(cfg)
+    print(f"one scene: {tick_us:.0f} µs on the tick (median), once per {args.interval:g} s; its message made in "
+          f"{message_us:.0f} µs by the writer")
     return 0
 
 

@@ -34,8 +34,9 @@ from cranegw.log.scene import (
     SCENE_TOPIC,
     CraneGeometry,
     CranePose,
+    Scene,
     crane_geometry,
-    entity_ids,
+    drawn_ids,
     scene_update,
 )
 from devtools.harness import RecordingRig
@@ -123,13 +124,26 @@ def test_what_is_no_longer_drawn_is_deleted_by_id():
                          [(1.0, 0.0, 1.0)])
     assert first["deletions"] == []
     # a zone removed, the leg and the cycle ended, the encoder lost (no pose)
-    second = scene_update(1_000, ONE_AXIS, None, [WALL], shown=entity_ids(first))
+    second = scene_update(1_000, ONE_AXIS, None, [WALL], shown=frozenset(_entities(first)))
     assert {d["id"] for d in second["deletions"]} == {"zone/bin", "path", "targets", "girder", "trolley", "rope",
                                                       "load"}
     assert all(d["type"] == MATCHING_ID and d["timestamp"] == {"sec": 0, "nsec": 1_000} for d in second["deletions"])
     assert set(_entities(second)) == {"zone/wall"}
-    third = scene_update(2_000, ONE_AXIS, None, [WALL], shown=entity_ids(second))
+    third = scene_update(2_000, ONE_AXIS, None, [WALL], shown=frozenset(_entities(second)))
     assert third["deletions"] == []
+
+
+@pytest.mark.parametrize("crane", [ONE_AXIS, TWO_AXES])
+def test_the_ids_a_scene_draws_are_those_of_its_message(crane):
+    pose = CranePose((0.3, 0.2)[:1 if crane.y_range_m is None else 2], 0.75, (0.01, 0.0)[:1 if crane.y_range_m is
+                                                                                         None else 2])
+    for values in ((pose, (WALL, BIN), ((0, 0, 1), (1, 0, 1)), ((1.0, 0.0, 1.0),)), (None, (BIN,), (), ()),
+                   (pose, (), ((0, 0, 1),), ())):
+        scene = Scene(7, crane, *values, frozenset({"zone/gone", "path"}))
+        message = scene.message()
+        assert scene.ids() == drawn_ids(crane, *values) == frozenset(_entities(message))
+        assert message == scene_update(*scene)
+        assert {d["id"] for d in message["deletions"]} == {"zone/gone", "path"} - scene.ids()
 
 
 def _differences(ours: dict, theirs: dict, where: str) -> list[str]:

@@ -23,6 +23,7 @@ from cranegw.config import Config, listen_address
 from cranegw.control.server import Audit, RepeatedAudit, logged
 from cranegw.log.daemonlog import DaemonLog, channels, decimals
 from cranegw.log.encoding import encode_message, rounding_plan
+from cranegw.log.scene import Scene
 
 log = logging.getLogger("cranegw")
 
@@ -91,9 +92,12 @@ class LiveView:
         """The daemon's log hooks feeding this view (`.attach(daemon)` them)."""
         return DaemonLog.over(self, cfg)
 
-    def log(self, topic: str, log_time_ns: int, message: dict[str, Any], publish_time_ns: int | None = None) -> bool:
+    def log(self, topic: str, log_time_ns: int, message: dict[str, Any] | Scene,
+            publish_time_ns: int | None = None) -> bool:
         channel = self._channels[topic]
         if channel.has_sinks():
+            if type(message) is Scene:        # made only for a subscriber
+                message = message.message()
             channel.log(encode_message(self._plans[topic], message), log_time=log_time_ns)
         return True
 

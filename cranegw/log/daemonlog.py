@@ -33,7 +33,7 @@ from cranegw.gateway.record import tick_decimals, tick_schema
 from cranegw.log.canframes import FRAMES_TOPIC
 from cranegw.log.frameblock import FrameRows, frame_row, frames_schema
 from cranegw.log.metadata import run_metadata
-from cranegw.log.scene import SCENE_SCHEMA, SCENE_TOPIC, CranePose, crane_geometry, entity_ids, scene_update
+from cranegw.log.scene import SCENE_SCHEMA, SCENE_TOPIC, CranePose, Scene, crane_geometry
 from cranegw.log.sinks import LogSink, ProcessLogSink, ThreadLogSink
 from cranegw.protocol import describes_frames, frame_describer
 
@@ -239,7 +239,7 @@ class DaemonLog:
         entry = (TICK_TOPIC, self._log_ns(publish), record, publish)
         entries = [self._frames_entry(), entry] if self._rows else [entry]
         if self.scene is not None and record["time_s"] >= self.scene.next_s:
-            entries.append((SCENE_TOPIC, entry[1], self.scene.message(record, entry[1]), publish))
+            entries.append((SCENE_TOPIC, entry[1], self.scene.scene(record, entry[1]), publish))
         self._held_ticks += 1
         if self._held_ticks < self._hold:
             self._held += entries
@@ -275,7 +275,8 @@ class SceneFeed:
     """The `/scene` messages of a daemon's ticks (`cranegw.log.scene`): one at the first tick and then at most
     every `daemon.scene_interval_s` of the gateway's clock, from the tick record (the crane's pose) and the
     gateway's zones, its leg under way and the targets of its cycle while one runs. Between two messages a tick
-    costs one comparison."""
+    costs one comparison; a message's tick the `Scene` tuple (the writer, or a subscribed live view, makes the
+    message of it)."""
 
     PATH_STEP_S = 0.1       # the planned path's points, s apart
 
@@ -311,18 +312,19 @@ class SceneFeed:
             self._path = leg.points(self.PATH_STEP_S) if leg is not None else ()
         return self._path
 
-    def message(self, record: dict[str, Any], log_ns: int) -> dict[str, Any]:
-        """The scene at this tick (and the next one due an interval later)."""
+    def scene(self, record: dict[str, Any], log_ns: int) -> Scene:
+        """The scene at this tick, for the log's writer to make its message of (the next one due an interval
+        later)."""
         now = record["time_s"]
         self._scheduled_s += self.interval_s
         if self._scheduled_s <= now:        # the first message, or the clock jumped: count from now
             self._scheduled_s = now + self.interval_s
         self.next_s = self._scheduled_s - self._slack_s
         cycle = self.gateway.cycle
-        message = scene_update(log_ns, self.crane, self.pose(record), self.gateway.zones.all(), self.path(now),
-                               cycle.targets() if cycle.running else (), self._shown)
-        self._shown = entity_ids(message)
-        return message
+        scene = Scene(log_ns, self.crane, self.pose(record), self.gateway.zones.all(), self.path(now),
+                      cycle.targets() if cycle.running else (), self._shown)
+        self._shown = scene.ids()
+        return scene
 
 
 class LogWatch:

@@ -18,6 +18,7 @@ from cranegw.log.encoding import encode_message, rounding_plan
 from cranegw.log.frameblock import FRAMES_SCHEMA, FrameRows, descriptor_set
 from cranegw.log.mcapfile import CHUNK_BYTES, DEFAULT_ZSTD_LEVEL, McapFile
 from cranegw.log.metadata import software_versions
+from cranegw.log.scene import Scene
 
 
 class RotatingMcapWriter:
@@ -114,12 +115,13 @@ class RotatingMcapWriter:
         self._plans[topic] = rounding_plan(decimals or {}, schema, f"{topic}: ")
         self._channel_ids[topic] = self._add_channel(topic, schema)
 
-    def write(self, topic: str, log_time_ns: int, message: dict | FrameRows, publish_time_ns: int | None = None,
+    def write(self, topic: str, log_time_ns: int, message: dict | FrameRows | Scene, publish_time_ns: int | None = None,
               sequence: int = 0) -> None:
         """Serialise one message into the current chunk (KeyError for an unregistered topic); a chunk that
         reaches `CHUNK_BYTES` is closed at once, so a producer faster than real time (lockstep) cannot grow
-        it with its speed. A frames message may come as `FrameRows` (the daemon's hook): made the message here."""
-        if type(message) is FrameRows:
+        it with its speed. A frames message may come as `FrameRows`, a scene as `Scene` (the daemon's hooks): made
+        the message here."""
+        if type(message) is FrameRows or type(message) is Scene:
             message = message.message()
         if topic in self._blocked:
             self._file.add_to_block(self._channel_ids[topic], log_time_ns, message, publish_time_ns, sequence)

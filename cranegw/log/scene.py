@@ -14,6 +14,9 @@ stable entity ids; an entity that is no longer drawn (a zone removed, a path or 
 position is unknown) is deleted by id in the next message. Entities have no lifetime: each stays until it
 is replaced or deleted. Positions are rounded to `DECIMALS` (0.1 mm): the picture needs no more.
 
+The daemon hands the log a `Scene` (the inputs, a tuple) and the log's writer makes the message of it
+(`Scene.message`), as it makes the frames' of their rows: the tick pays for a tuple, not for the dicts.
+
 The message is plain JSON values (the log's encoding); `SCENE_SCHEMA` is the subset of @foxglove/schemas'
 `foxglove.SceneUpdate` that the messages use (the primitives they leave empty are declared as always
 empty). The tests validate every message of a demo log against the official schema (devtools/js).
@@ -23,7 +26,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 from cranegw.config import Config, axis_limits, axis_names
 from cranegw.core.zones import Zone, load_point
@@ -188,15 +191,42 @@ def scene_update(time_ns: int, crane: CraneGeometry, pose: CranePose | None, zon
                                 spheres=[_cube(p, (1.5 * b, 1.5 * b, 1.5 * b), TARGET) for p in targets],
                                 texts=[_text((p[0], p[1], p[2] + 1.5 * b), str(n)) for n, p in
                                        enumerate(targets, 1)]))
-    drawn = {entity["id"] for entity in entities}
+    drawn = drawn_ids(crane, pose, zones, path, targets)
     return {"deletions": [{"timestamp": _time(time_ns), "type": MATCHING_ID, "id": entity_id}
                           for entity_id in sorted(shown - drawn)],
             "entities": entities}
 
 
-def entity_ids(message: dict[str, Any]) -> frozenset[str]:
-    """The ids a scene message draws (the next message's `shown`)."""
-    return frozenset(entity["id"] for entity in message["entities"])
+def drawn_ids(crane: CraneGeometry, pose: CranePose | None, zones: Sequence[Zone], path: Sequence[Point],
+              targets: Sequence[Point]) -> frozenset[str]:
+    """The ids of the entities `scene_update` draws of these values (the next message's `shown`)."""
+    ids = {f"zone/{zone.name}" for zone in zones}
+    if pose is not None:
+        ids |= {"girder", "trolley", "rope", "load", *(("runways",) if crane.y_range_m is not None else ())}
+    if len(path) > 1:
+        ids.add("path")
+    if targets:
+        ids.add("targets")
+    return frozenset(ids)
+
+
+class Scene(NamedTuple):
+    """The values of one scene message (`scene_update`'s arguments), made the message by the log's writer."""
+
+    time_ns: int
+    crane: CraneGeometry
+    pose: CranePose | None
+    zones: tuple[Zone, ...]
+    path: tuple[Point, ...]
+    targets: tuple[Point, ...]
+    shown: frozenset[str]
+
+    def message(self) -> dict[str, Any]:
+        return scene_update(*self)
+
+    def ids(self) -> frozenset[str]:
+        """The ids its message draws."""
+        return drawn_ids(self.crane, self.pose, self.zones, self.path, self.targets)
 
 
 # ------------------------------------------------------------------------------------------------ the schema

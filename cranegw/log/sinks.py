@@ -64,7 +64,8 @@ class LogSink(Protocol):
     dropped: int
 
     def log(self, topic: str, log_time_ns: int, message: dict, publish_time_ns: int | None = None) -> bool:
-        """Queue one message (the caller must not change it afterwards); False when it was dropped."""
+        """Queue one message (the caller must not change it afterwards): a dict, or the daemon's `FrameRows` or
+        `Scene` (`cranegw.log.scene`), whose message the writer makes; False when it was dropped."""
 
     def backlogged(self) -> bool:
         """About a second of messages waits: a producer that can wait (lockstep) should."""
