@@ -45,6 +45,7 @@ from cranegw.log.files import RotatingMcapWriter  # noqa: E402
 from cranegw.log.mcapfile import DEFAULT_ZSTD_LEVEL as ZSTD_LEVEL  # noqa: E402
 from cranegw.log.mcapfile import McapFile  # noqa: E402
 from cranegw.log.metadata import run_metadata  # noqa: E402
+from cranegw.log.scene import SCENE_TOPIC  # noqa: E402
 
 Logged = tuple[str, int, dict[str, Any], int | None]
 
@@ -233,7 +234,8 @@ def main(argv: list[str] | None = None) -> int:
     stretch = 1e9 * args.seconds / span
     logged = [(topic, logged[0][1] + round((t - logged[0][1]) * stretch), m, p) for topic, t, m, p in logged]
     per_hour = 3600 / args.seconds
-    counts = {topic: sum(1 for t, *_ in logged if t == topic) for topic in (TICK_TOPIC, FRAMES_TOPIC, EVENT_TOPIC)}
+    counts = {topic: sum(1 for t, *_ in logged if t == topic)
+              for topic in (TICK_TOPIC, FRAMES_TOPIC, EVENT_TOPIC, SCENE_TOPIC)}
     frames = sum(len(m["frames"]) for t, _, m, _ in logged if t == FRAMES_TOPIC)
     print(f"{ticks} ticks ({args.seconds:g} s of crane time at 5 ms): {counts[TICK_TOPIC]} ticks, "
           f"{frames} frames in {counts[FRAMES_TOPIC]} messages, {counts[EVENT_TOPIC]} events logged")
@@ -251,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print("| channel | messages per tick | MB per hour |")
     print("|---|---|---|")
-    for topic in (TICK_TOPIC, FRAMES_TOPIC, EVENT_TOPIC):
+    for topic in (TICK_TOPIC, FRAMES_TOPIC, EVENT_TOPIC, SCENE_TOPIC):
         size, _ = write(logged, ZSTD_LEVEL, frozenset([topic]))
         print(f"| {topic} | {counts[topic] / ticks:.2f} | {size * per_hour / 1e6:.1f} |")
     print(f"\nOnce per file: {empty_file(ZSTD_LEVEL) / 1e3:.1f} kB (config and version metadata, schemas, summary).")
