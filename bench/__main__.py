@@ -57,6 +57,7 @@ BENCHES: list[tuple[str, str, list[str]]] = [
     ("startup", "Start-up: the daemon ready after start, the demo's early imports (issue 25)", []),
     ("budget", "The budget guard: per-tick compute, lockstep speed, log size, start-up against their goals "
                "(issue 25)", []),
+    ("scene", "The crane in Foxglove's 3D panel: what /scene costs the log and the tick (issue 26)", []),
 ]
 # the benchmarks whose figures follow from their inputs alone (seeded simulations, LPs): no clock, no machine
 DETERMINISTIC = ("paper", "control_quality", "chatter", "bound", "two_axis", "hoist", "manual")

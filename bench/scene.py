@@ -16,12 +16,12 @@ import argparse
 import asyncio
 import os
 import statistics
-import sys
 import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
 
+from bench import command_line
 from cranegw.cli.demo import run_cycle_demo
 from cranegw.config import Config, axis_names, load_config, with_overrides
 from cranegw.config.cycle import load_cycle
@@ -78,13 +78,13 @@ def main(argv: list[str] | None = None) -> int:
     cfg = load_config(CONFIG)
     with_scene, span = log_mb_per_hour(with_overrides(cfg, daemon={"scene_interval_s": args.interval}))
     without, _ = log_mb_per_hour(with_overrides(cfg, daemon={"scene_interval_s": 0.0}))
-    print(f"command: {' '.join([Path(sys.executable).name, '-m', 'bench.scene', *(argv or sys.argv[1:])])}")
-    print(f"sample cycle ({span:.1f} s of crane time): log {with_scene:.1f} MB/h with the scene every "
+    tick_us, message_us = build_us(cfg)
+    print(f"- the sample cycle's log ({span:.1f} s of crane time): {with_scene:.1f} MB/h with the scene every "
           f"{args.interval:g} s, {without:.1f} MB/h without: +{with_scene - without:.1f} MB/h "
           f"({(with_scene / without - 1) * 100:.0f} %)")
-    tick_us, message_us = build_us(cfg)
-    print(f"one scene: {tick_us:.0f} µs on the tick (median), once per {args.interval:g} s; its message made in "
+    print(f"- one scene: {tick_us:.0f} µs on the tick (median), once per {args.interval:g} s; its message made in "
           f"{message_us:.0f} µs by the writer")
+    print(command_line("bench.scene", argv))
     return 0
 
 
