@@ -8,7 +8,9 @@ from pathlib import Path
 
 import pytest
 
+from cranegw.config import field_name, load_config
 from cranegw.config.cycle import Cycle, CycleEntry, CycleError, cycle_from_mapping, load_cycle
+from cranegw.core.zones import Zone
 from cranegw.gateway.cycle import (
     ACTIVE,
     CONFIRMING,
@@ -22,8 +24,8 @@ from cranegw.gateway.cycle import (
     TRAVELLING,
     CycleMode,
 )
-from cranegw.core.zones import Zone
 from cranegw.gateway.events import Reply
+from devtools.harness import RecordingRig
 
 ROOT = Path(__file__).resolve().parents[1]
 ONE = ("trolley",)
@@ -91,7 +93,8 @@ def test_load_cycle_names_the_file_and_never_tracebacks(tmp_path):
         load_cycle(bad, ONE, False)
 
 
-@pytest.mark.parametrize("cycle, axes", [("config/cycle-hoist.yaml", ONE), ("config/cycle-industrial.yaml", TWO)])
+@pytest.mark.parametrize("cycle, axes", [("config/cycle-hoist.yaml", ONE), ("config/cycle-bridge-hoist.yaml", TWO),
+                                         ("config/cycle-industrial.yaml", TWO)])
 def test_the_sample_cycles_parse(cycle, axes):
     parsed = load_cycle(ROOT / cycle, axes, hoist=True)
     assert len(parsed.entries) == 4 and all(e.hook_height_m is not None for e in parsed.entries)
@@ -310,9 +313,6 @@ def test_the_targets_are_the_hook_points_for_the_scene():
 
 # ---- through the gateway (the core rig: gateway and simulated drive frame by frame) --------------------------
 
-from cranegw.config import load_config  # noqa: E402
-from devtools.harness import RecordingRig  # noqa: E402
-
 HOIST = ROOT / "config" / "hoist.yaml"
 
 
@@ -336,10 +336,15 @@ def _entries(rig: RecordingRig) -> list[dict]:
     return rig.request("status")["cycle"]["entries"]
 
 
-def test_the_sample_cycle_runs_over_the_zones_every_entry_reached_and_logged():
-    rig = _rig()
-    cycle = load_cycle(ROOT / "config/cycle-hoist.yaml", ONE, hoist=True)
-    reply = rig.request("cycle", cycle.as_request(ONE))
+@pytest.mark.parametrize("config, cycle_file, axes", [("hoist.yaml", "cycle-hoist.yaml", ONE),
+                                                       ("bridge-hoist.yaml", "cycle-bridge-hoist.yaml", TWO)])
+def test_the_sample_cycle_runs_over_the_zones_every_entry_reached_and_logged(config, cycle_file, axes):
+    rig = RecordingRig(load_config(ROOT / "config" / config))
+    rig.run(0.1)
+    assert rig.request("enable")["ok"]
+    rig.run(0.1)
+    cycle = load_cycle(ROOT / "config" / cycle_file, axes, hoist=True)
+    reply = rig.request("cycle", cycle.as_request(axes))
     assert reply["ok"], reply
     assert rig.gw.mode == "SEMIAUTOMATIC" and rig.request("status")["cycle"]["state"] == "running"
     assert rig.run_until(lambda: not rig.gw.cycle.running, 120.0)
@@ -347,14 +352,17 @@ def test_the_sample_cycle_runs_over_the_zones_every_entry_reached_and_logged():
     assert status["state"] == "done" and [e["state"] for e in status["entries"]] == [REACHED] * 4
     for entry, wanted in zip(status["entries"], cycle.entries, strict=True):
         at = next(r for r in rig.records if r["time_s"] >= entry["reached_at_s"] - 1e-9)
-        assert at["trolley_position_m"] == pytest.approx(wanted.position_m[0], abs=2e-3)
+        for axis, x in zip(axes, wanted.position_m, strict=True):
+            assert at[field_name(axis, "trolley_position_m")] == pytest.approx(x, abs=2e-3)
         assert at["rope_length_m"] == pytest.approx(2.0 - wanted.hook_height_m, abs=2e-3)
         assert entry["swing_at_arrival_deg"] < 0.5
     cycle_events = [e for e in rig.events if e.kind == "cycle"]
     assert [e.data["state"] for e in cycle_events if "index" in e.data and e.data["state"] in (ACTIVE, REACHED)] \
         == [ACTIVE, REACHED] * 4
     assert any(e.kind == "path" and "over fixture" in e.message for e in rig.events)
-    assert rig.gw.cycle.targets()[1] == (0.8, 0.0, pytest.approx(0.6))
+    first = cycle.entries[0]
+    assert rig.gw.cycle.targets()[0] == (first.position_m[0], first.position_m[1] if len(axes) > 1 else 0.0,
+                                         pytest.approx(first.hook_height_m))
 
 
 @pytest.mark.parametrize("bad, expected", [
@@ -380,7 +388,8 @@ def test_a_cycle_over_a_zone_no_lift_can_clear_is_refused_naming_it():
 
 def test_requests_while_a_cycle_runs_pause_resume_skip_stop_and_a_move_refused():
     rig = _rig()
-    entries = [_entry("a", 0.3, 1.2), _entry("b", 0.1, 1.2, confirm=True), _entry("c", 0.25, 1.2), _entry("d", 0.0, 1.2)]
+    entries = [_entry("a", 0.3, 1.2), _entry("b", 0.1, 1.2, confirm=True), _entry("c", 0.25, 1.2),
+               _entry("d", 0.0, 1.2)]
     assert rig.request("cycle", _request(entries))["ok"]
     assert not rig.request("move", 0.5)["ok"]
     assert not rig.request("cycle", _request(entries))["ok"]
@@ -442,3 +451,46 @@ def test_variable_zones_added_listed_refused_and_removed_over_the_socket():
     zone_events = [e for e in rig.events if e.kind == "zone"]
     assert [(e.data["action"], e.data["zone"]["name"]) for e in zone_events] == [("add", "pallet"),
                                                                                  ("remove", "pallet")]
+
+
+def test_the_metrics_give_each_entry_its_state_and_count_the_reached_and_skipped():
+    from prometheus_client import generate_latest
+
+    from cranegw.daemon.metrics import PlantMetrics
+
+    rig = _rig()
+    assert rig.request("cycle", _request([_entry("a", 0.2, 1.2, dwell_s=5.0), _entry("b", 0.0, 1.2)]))["ok"]
+    assert rig.run_until(lambda: rig.gw.cycle.entries[0].state == REACHED, 30.0)
+    assert rig.request("skip")["ok"]                  # the dwell cut short: on to b
+    text = generate_latest(PlantMetrics(rig.gw, "lab").registry).decode()
+    assert 'cranegw_cycle_entry_state{entry="1",instance="lab",name="a",state="reached"} 1.0' in text
+    assert 'cranegw_cycle_entry_state{entry="2",instance="lab",name="b",state="active"} 1.0' in text
+    assert 'cranegw_cycle_running{instance="lab"} 1.0' in text
+    assert 'cranegw_cycle_entries_reached_total{instance="lab"} 1.0' in text
+    rig.request("stop")
+    text = generate_latest(PlantMetrics(rig.gw, "lab").registry).decode()
+    assert 'cranegw_cycle_entries_skipped_total{instance="lab"} 1.0' in text
+    assert 'cranegw_cycle_running{instance="lab"} 0.0' in text
+
+
+def test_disabling_in_a_dwell_ends_the_cycle_and_a_zone_needs_the_load_known():
+    rig = _rig()
+    assert rig.request("cycle", _request([_entry("a", 0.1, 1.2, dwell_s=5.0), _entry("b", 0.0, 1.2)]))["ok"]
+    assert rig.run_until(lambda: rig.gw.cycle.phase == DWELLING, 30.0)
+    assert rig.request("disable")["ok"]
+    status = rig.request("status")["cycle"]
+    assert status["state"] == "ended" and status["entries"][1]["reason"] == "the drive was disabled"
+    fresh = RecordingRig(load_config(HOIST))            # no sensor frame yet
+    zone = {"name": "z", "x_m": [0.9, 1.0], "top_m": 0.3, "margin_m": 0.05}
+    assert "not known yet" in fresh.request("zone", {"action": "add", "zone": zone})["error"]
+    assert "takes the zone's name" in rig.request("zone", {"action": "remove", "name": 3})["error"]
+
+
+def test_the_service_status_line_names_the_cycle_that_runs():
+    from cranegw.daemon.daemon import service_status
+
+    rig = _rig()
+    assert rig.request("cycle", _request([_entry("a", 0.2, 1.2), _entry("b", 0.0, 1.2)]))["ok"]
+    assert service_status(rig.gw).endswith("; cycle t round 1/1, entry 1/2 (a) travelling")
+    rig.request("stop")
+    assert "cycle" not in service_status(rig.gw)

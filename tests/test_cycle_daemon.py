@@ -11,6 +11,7 @@ import signal
 import subprocess
 import sys
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -23,7 +24,10 @@ from cranegw.core.zones import Zone
 from cranegw.daemon.zonestate import StateFileError, ZoneStateFile, read_zones, write_zones
 from cranegw.gateway import Event, Gateway
 from cranegw.io.hub import free_port
+from cranegw.log.daemonlog import EVENT_DATA, EVENT_DATA_UNTYPED, EVENT_TOPIC
+from cranegw.log.reader import read_messages
 from devtools.harness import RunningDaemon
+from devtools.viewers import violations
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
@@ -120,6 +124,19 @@ def test_cycle_and_zone_requests_over_the_socket(tmp_path):
 
 # ---- the installed commands ---------------------------------------------------------------------------------
 
+def test_the_cli_reads_the_cycle_file_first_and_the_zone_actions_take_the_socket_anywhere(tmp_path):
+    def cli(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run([str(BIN / "cranegw"), *args], capture_output=True, text=True, timeout=60)
+
+    missing = cli("cycle", str(tmp_path / "none.yaml"), "--socket", str(tmp_path / "none.sock"))
+    assert missing.returncode == ExitCode.USAGE and f"{tmp_path / 'none.yaml'}: No such file" in missing.stderr
+    for argv in (["zone", "--socket", str(tmp_path / "a.sock"), "list"], ["zone", "list", "--socket",
+                                                                         str(tmp_path / "a.sock")]):
+        out = cli(*argv)
+        assert out.returncode == ExitCode.NO_DAEMON and str(tmp_path / "a.sock") in out.stderr, argv
+    assert cli("cycle", "x.yaml", "--repeat", "0").returncode == ExitCode.USAGE
+
+
 class Crane:
     """`cranegw-hub`, `sim-drive` and `cranegw run` as installed commands, lockstep, on config/hoist.yaml."""
 
@@ -160,6 +177,11 @@ class Crane:
     def cli(self, *args: str, timeout_s: float = 60) -> subprocess.CompletedProcess:
         return subprocess.run([str(BIN / "cranegw"), *map(str, args)], capture_output=True, text=True,
                               timeout=timeout_s, env={**os.environ, "CRANEGW_SOCKET": str(self.sock)})
+
+    def status(self) -> dict:
+        out = self.cli("status", "--json")
+        assert out.returncode == 0, out.stderr
+        return json.loads(out.stdout)
 
     def stop_gateway(self) -> int:
         self.gw.send_signal(signal.SIGTERM)
@@ -209,13 +231,41 @@ def test_installed_cycle_and_zones_against_a_running_daemon_and_the_zones_surviv
     invalid.write_text("name: x\nentries:\n  - name: a\n    position_m: {trolley: 0.1}\n    dwell_s: -1\n")
     usage = crane.cli("cycle", invalid)
     assert usage.returncode == ExitCode.USAGE and "entry 1 (a): dwell_s" in usage.stderr, usage.stderr
+    long = tmp_path / "long.yaml"
+    long.write_text("name: long\nentries:\n" + "".join(
+        f"  - {{name: entry-{i:02d}{'x' * 32}, position_m: {{trolley: 0.123456789}}, hook_height_m: "
+        "0.812345678, dwell_s: 12.5, confirm: true}\n" for i in range(32)))
+    too_long = crane.cli("cycle", long)
+    assert too_long.returncode == ExitCode.USAGE and "the control socket takes at most 4096" in too_long.stderr
     done = crane.cli("cycle", ROOT / "config/cycle-hoist.yaml", "--wait", "--timeout", "300", timeout_s=330)
     assert done.returncode == ExitCode.OK, (done.stdout, done.stderr)
     assert done.stdout.count("reached") == 4 and "cycle lab-pick-and-place done" in done.stdout
-    status = json.loads(crane.cli("status", "--json").stdout)
-    assert [e["state"] for e in status["cycle"]["entries"]] == ["reached"] * 4
+    assert [e["state"] for e in crane.status()["cycle"]["entries"]] == ["reached"] * 4
     assert "cycle      lab-pick-and-place done" in crane.cli("status").stdout
     assert crane.cli("pause").returncode == ExitCode.REFUSED          # no cycle runs
+    steps = tmp_path / "steps.yaml"
+    steps.write_text("name: steps\nentries:\n"
+                     "  - {name: far, position_m: {trolley: 1.5}, hook_height_m: 0.8}\n"
+                     "  - {name: wait, position_m: {trolley: 0.1}, hook_height_m: 0.8, confirm: true}\n"
+                     "  - {name: far-again, position_m: {trolley: 1.5}, hook_height_m: 0.8}\n"
+                     "  - {name: last, position_m: {trolley: 0.0}, hook_height_m: 0.8}\n")
+    assert crane.cli("cycle", steps).returncode == ExitCode.OK
+    paused = crane.cli("pause")
+    assert paused.returncode == ExitCode.OK and "paused at entry 1 (far)" in paused.stdout, paused.stderr
+    crane._until(lambda: crane.status()["state"] == "HOLDING", 60, "the pause's stop")
+    assert crane.status()["cycle"]["phase"] == "paused"
+    assert crane.cli("resume").returncode == ExitCode.OK
+    crane._until(lambda: crane.status()["cycle"]["phase"] == "confirming", 120, "entry 2 waits")
+    assert crane.cli("confirm").returncode == ExitCode.OK
+    skipped = crane.cli("skip")
+    assert skipped.returncode == ExitCode.OK and "entry 3 (far-again) skipped" in skipped.stdout, skipped.stdout
+    assert crane.cli("stop").returncode == ExitCode.OK
+    cycle = crane.status()["cycle"]
+    assert cycle["state"] == "stopped"
+    assert [(e["state"], e["reason"]) for e in cycle["entries"]] == [
+        ("reached", None), ("reached", None), ("skipped", "skipped by the operator"),
+        ("skipped", "stopped by the operator")]
+    crane._until(lambda: crane.status()["state"] == "HOLDING", 60, "the stop")
     added = crane.cli("zone", "add", "pallet", "--x", "0.9", "1.0", "--top", "0.3", "--margin", "0.05")
     assert added.returncode == ExitCode.OK, added.stderr
     inside = crane.cli("zone", "add", "here", "--x", "-0.5", "1.9", "--top", "1.9", "--margin", "0.05")
@@ -255,3 +305,21 @@ def test_installed_demo_cycle_reports_every_entry_and_the_smallest_clearance(tmp
     clear = report["clearance"]
     assert clear["margins_kept"] and clear["zone"] in ("fixture", "rack")
     assert clear["smallest_clearance_m"] >= 0.05
+    seen, failed, examples = violations(tmp_path)          # the log: every message valid against its schema
+    assert failed == Counter() and examples == [] and seen[EVENT_TOPIC] > 10
+    events = [m for _, _, m in read_messages(tmp_path, topics=[EVENT_TOPIC])]
+    assert {key for e in events for key in e["data"]} - set(EVENT_DATA) <= set(EVENT_DATA_UNTYPED)
+    transitions = [(e["data"]["index"], e["data"]["state"]) for e in events
+                   if e["kind"] == "cycle" and "index" in e["data"]]
+    assert transitions == [(i, state) for i in range(1, 5) for state in ("active", "reached")]
+    assert [e["data"]["state"] for e in events if e["kind"] == "cycle" and "index" not in e["data"]] == \
+        ["running", "done"]
+
+
+def test_the_unit_keeps_the_state_file_in_its_state_directory_as_service_md_says():
+    unit = (ROOT / "systemd" / "cranegw@.service").read_text()
+    settings = dict(line.split("=", 1) for line in unit.splitlines() if "=" in line and not line.startswith("#"))
+    assert settings["StateDirectory"] == "cranegw/%i" and settings["StateDirectoryMode"] == "0750"
+    assert "--state-file /var/lib/cranegw/%i/zones.json" in settings["ExecStart"]
+    service_md = " ".join((ROOT / "docs" / "SERVICE.md").read_text().split())
+    assert "`--state-file /var/lib/cranegw/<instance>/zones.json`" in service_md and "StateDirectory=" in service_md
