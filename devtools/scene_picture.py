@@ -2,7 +2,7 @@
 primitive as they say (boxes, balls, line strips, labels with their colours and sizes), not a screenshot of a
 viewer (why: docs/LOGS.md, "The crane in the 3D panel").
 
-    python -m devtools.scene_picture docs/scene.png              # a cycle demo: config/cycle-hoist.yaml
+    python -m devtools.scene_picture docs/scene.png              # a cycle demo: config/cycle-bridge-hoist.yaml
     python -m devtools.scene_picture OUT.png --log DIR [--at S]  # the scene of a log S seconds after its first
 
 `scene_at` plays the messages as a viewer does: each message's deletions first, then its entities, each
@@ -25,9 +25,9 @@ from cranegw.log.reader import read_messages
 from cranegw.log.scene import MATCHING_ID, SCENE_TOPIC
 
 ROOT = Path(__file__).resolve().parents[1]
-DEMO_CONFIG = ROOT / "config/hoist.yaml"
-DEMO_CYCLE = ROOT / "config/cycle-hoist.yaml"
-DEMO_AT_S = 24.6                  # the leg from the fixture to the shelf, over the rack
+DEMO_CONFIG = ROOT / "config/bridge-hoist.yaml"
+DEMO_CYCLE = ROOT / "config/cycle-bridge-hoist.yaml"
+DEMO_AT_S = 25.6                  # the leg from the fixture to the shelf, over the rack
 
 
 def scene_at(messages: Iterable[tuple[int, dict[str, Any]]], until_ns: int) -> tuple[dict[str, dict], list]:
@@ -123,8 +123,8 @@ def picture(log: Path, out: Path, at_s: float) -> dict[str, dict]:
 
 
 def demo_log(directory: Path) -> Path:
-    """The sample cycle of the lab crane with its hoist over its two zones (`cranegw demo --cycle`), logged into
-    `directory`."""
+    """The sample cycle of the lab crane with a bridge and a hoist over its two zones (`cranegw demo --cycle`),
+    logged into `directory`."""
     from cranegw.cli.demo import run_cycle_demo
 
     cfg = load_config(DEMO_CONFIG)

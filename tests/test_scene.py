@@ -276,8 +276,8 @@ def test_replay_and_rerun_read_a_log_with_the_scene(plain_log, hoist_log):
 
 @pytest.fixture(scope="module")
 def cycle_log(tmp_path_factory) -> Path:
-    """The sample cycle of the lab crane with its hoist over its two zones, on the lockstep rig, logged on for
-    half a second after the cycle is over."""
+    """The picture's sample cycle (the lab crane with a bridge and a hoist over its two zones), on the lockstep rig,
+    logged on for half a second after the cycle is over."""
     log_dir = tmp_path_factory.mktemp("scene-cycle")
     cfg = load_config(DEMO_CONFIG)
     rig = RecordingRig(cfg)
@@ -299,7 +299,8 @@ def test_a_cycle_draws_its_targets_and_paths_until_it_ends_and_the_picture_draws
     cfg = load_config(DEMO_CONFIG)
     cycle = load_cycle(DEMO_CYCLE, axis_names(cfg), True)
     messages = [(t, m) for _, t, m in read_messages(cycle_log, topics=[SCENE_TOPIC])]
-    expected = [c for e in cycle.entries for c in (e.position_m[0], 0.0, e.hook_height_m)]
+    expected = [c for e in cycle.entries for c in (*e.position_m, e.hook_height_m)]
+    assert len(expected) == 3 * len(cycle.entries)         # two axes: x, y, z
     with_targets = [t for t, m in messages if "targets" in _entities(m)]
     assert with_targets and all(
         [c for s in _entities(m)["targets"]["spheres"] for c in _xyz(s["pose"]["position"])] == pytest.approx(expected)
