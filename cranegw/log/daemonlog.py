@@ -2,18 +2,20 @@
 
 Channels: `/cranegw/tick` (the tick record, `cranegw.gateway.record`), `/cranegw/event` (the gateway's
 events), `/cranegw/log` (the same events as `foxglove.Log`, for the Log panels of Foxglove and
-Lichtblick) and `/can/frames` (every frame received and sent, with the protocol's own reading of it where
+Lichtblick), `/can/frames` (every frame received and sent, with the protocol's own reading of it where
 the protocol gives one: CANopen frames per node and object; the frames logged one after another go in
-one message). The publish time of a message is the gateway's own clock at the moment it happened (ns),
-and its sequence number the order of the hooks: `cranegw replay --rerun` feeds the frames and requests
-back into a gateway at those times, in that order. Log time is the wall clock (ns since the epoch); in
-lockstep it is the crane time (the gateway clock, from 0), and so are the frames' bus stamps, so that a
-viewer's timeline shows the crane's seconds, not the few wall seconds a lockstep run takes.
+one message) and `/scene` (the crane, its zones, path and targets in Foxglove's 3D panel, `cranegw.log.scene`,
+every `daemon.scene_interval_s`: `SceneFeed`). The publish time of a message is the gateway's own clock at
+the moment it happened (ns), and its sequence number the order of the hooks: `cranegw replay --rerun` feeds
+the frames and requests back into a gateway at those times, in that order. Log time is the wall clock (ns
+since the epoch); in lockstep it is the crane time (the gateway clock, from 0), and so are the frames' bus
+stamps, so that a viewer's timeline shows the crane's seconds, not the few wall seconds a lockstep run takes.
 
 The hooks are cheap: a frame is kept as a tuple (`frameblock.frame_row`) that the log's writer makes its
 dict of (`FrameRows`), and a tick's messages go to the sink in one hand-over; in lockstep those of
-`LOCKSTEP_HOLD_TICKS` ticks together (an event or the close hands over what is held at once). Any other
-sink (the live view) gets every message as its dict, one by one.
+`LOCKSTEP_HOLD_TICKS` ticks together (an event or the close hands over what is held at once); a scene is
+handed over as its values (`Scene`), whose message the writer makes. Any other sink (the live view) gets
+every message as its dict, one by one, but a scene as its `Scene` (made only for a subscriber).
 """
 
 from __future__ import annotations
