@@ -747,7 +747,7 @@ class Gateway:
         if problem is not None:
             return problem
         try:
-            plan_leg(PathSetup.of(self.cfg, self.law.planner.reference.curve),
+            plan_leg(PathSetup.of(self.cfg, self.law.planner.reference.curve, self.law.planner.kind),
                      self.zones.all() if zones is None else zones, start, targets,
                      self.cfg.crane.rope_length_m if start_rope_m is None else start_rope_m, rope_length_m)
         except PathRefused as exc:
