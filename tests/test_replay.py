@@ -259,3 +259,29 @@ def test_replay_names_the_files_it_wrote(demo_log, tmp_path, capsys):
     assert out[-2:] == [f"csv: {csv_path}", f"plot: {plot_path}"] and csv_path.exists() and plot_path.exists()
     assert cli_main(["replay", str(log_dir), "--json", "--csv", str(csv_path)]) == 0
     assert json.loads(capsys.readouterr().out)["csv"] == str(csv_path)
+
+
+def test_a_leg_over_zones_is_one_move_from_its_start_with_its_rope_phases():
+    # the lift and the travel, then the later lowering: target events at several times, one move
+    from cranegw.config import load_config
+    from cranegw.log.daemonlog import event_message
+    from devtools.harness import CoreRig
+
+    cfg = load_config(Path(__file__).parents[1] / "config" / "hoist.yaml")
+    rig = CoreRig(with_overrides(cfg, crane={"rope_length_m": 1.4}))
+    rig.run(0.05)
+    assert rig.request("enable")["ok"]
+    rig.run(0.1)
+    events = []
+    rig.on_event.append(events.append)
+    started = rig.t
+    reply = rig.request("move", {"trolley": 1.5, "hoist": 1.4})
+    assert reply["ok"] and reply["leg"]["zones_crossed"], reply
+    while not rig.gw.leg_done(rig.t):
+        assert rig.t - started < 60.0, "the leg did not end"
+        rig.step()
+    times = {round(e.time, 6) for e in events if e.kind == "target"}
+    assert len(times) >= 2, "the lowering comes after the lift and the travel"
+    ((start, end, targets, ropes),) = replay.find_moves(replay.Run(events=[event_message(e) for e in events]))
+    assert start == pytest.approx(min(times)) and end is None
+    assert targets == (1.5,) and ropes == [reply["leg"]["rope_travel_m"], 1.4]

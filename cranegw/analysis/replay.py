@@ -103,17 +103,33 @@ def find_moves(run: Run, axes: Sequence[str] = ("trolley",)
                ) -> list[tuple[float, float | None, tuple[float, ...], list[float] | None]]:
     """(start time, end time or None, targets, rope targets or None) of each move: from a retarget to the next
     one. A retarget is one target event per axis at the same time (a log of a one-axis crane, or older, names no
-    axis), and one of the hoist (axis `hoist`) when the move names rope lengths."""
-    starts: list[tuple[float, dict[str, float]]] = []
+    axis), and one of the hoist (axis `hoist`) when the move names rope lengths. A leg over zones (a `path` event
+    with its `leg`) is one move from its start: the target events of its later phases (a `path` event with the
+    `phase` at the same time) carry on the move, the rope's adding its length to the move's rope targets. A leg
+    cancelled before its travel was issued moved no axis and is no move."""
+    phases = {e["time_s"] for e in run.events
+              if e["kind"] == "path" and e["data"].get("phase") not in (None, "cancelled")}
+    starts: list[tuple[float, dict[str, Any]]] = []
     for e in run.events:
+        t = e["time_s"]
+        if e["kind"] == "path" and "leg" in e["data"]:
+            if not starts or starts[-1][0] != t:
+                starts.append((t, {}))
+            continue
         if e["kind"] != "target":
             continue
         axis = e["data"].get("axis", axes[0])
-        if not starts or starts[-1][0] != e["time_s"]:
-            starts.append((e["time_s"], {}))
-        starts[-1][1][axis] = e["data"]["new"]
+        if not starts or (starts[-1][0] != t and t not in phases):
+            starts.append((t, {}))
+        targets = starts[-1][1]
+        if axis == "hoist" and "hoist" in targets and starts[-1][0] != t:
+            targets["hoist"] = [*targets["hoist"], *e["data"]["new"]]
+        else:
+            targets[axis] = e["data"]["new"]
     moves = []
     for i, (t, targets) in enumerate(starts):
+        if any(axis not in targets for axis in axes):
+            continue
         end = starts[i + 1][0] if i + 1 < len(starts) else None
         moves.append((t, end, tuple(targets[axis] for axis in axes), targets.get("hoist")))
     return moves
