@@ -256,3 +256,11 @@ def test_a_file_cut_by_kill_9_is_read_and_recovered_for_the_viewers(tmp_path):
     assert {t: c["read"] for t, c in report["topics"].items()} == dict(counts)
     assert list(read_raw_messages(copy)) == readable
     assert cli_main(["replay", str(out_dir), "--rerun"]) == 0
+
+
+def test_a_finished_file_is_recovered_whole(demo_dir, tmp_path):
+    # a finished file gives its summary's schemas and channels before its header: the copy holds all of it
+    [log] = log_files(demo_dir)
+    assert cli_main(["replay", str(log), "--recover", str(tmp_path)]) == 0
+    [copy] = log_files(tmp_path)
+    assert list(read_raw_messages(copy)) == list(read_raw_messages(log))

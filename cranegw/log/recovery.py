@@ -9,6 +9,7 @@ and finishes it, so that `replay --rerun` and the viewers both read the copy.
 
 from __future__ import annotations
 
+import itertools
 import os
 from pathlib import Path
 
@@ -25,8 +26,16 @@ def recover(source: str | os.PathLike, target: str | os.PathLike, health: LogHea
     not copied (a damaged chunk, the cut) goes into `health`: the copy itself is whole and no longer shows it."""
     log = LogFile(Path(source), health)
     records = log.records()
-    header = next((record for _offset, record in records), None)
-    if not isinstance(header, Header):
+    early = []     # a finished file's summary gives its schemas and channels before the header
+    header = None
+    for offset, record in records:
+        if isinstance(record, Header):
+            header = record
+            break
+        if not isinstance(record, (Schema, Channel)):
+            break
+        early.append((offset, record))
+    if header is None:
         raise ValueError(f"{source}: not an MCAP file (no header)")
     schemas: dict[int, Schema] = {}
     channels: dict[int, int] = {}           # channel id in the source → in the copy
@@ -34,7 +43,7 @@ def recover(source: str | os.PathLike, target: str | os.PathLike, health: LogHea
     with open(target, "xb") as out:
         mcap = McapFile(out)
         mcap.start(header.library)
-        for offset, record in records:
+        for offset, record in itertools.chain(early, records):
             if isinstance(record, Metadata):
                 mcap.add_metadata(record.name, dict(record.metadata))
             elif isinstance(record, Schema):
