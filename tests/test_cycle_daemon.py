@@ -314,6 +314,11 @@ def test_installed_demo_cycle_reports_every_entry_and_the_smallest_clearance(tmp
     assert transitions == [(i, state) for i in range(1, 5) for state in ("active", "reached")]
     assert [e["data"]["state"] for e in events if e["kind"] == "cycle" and "index" not in e["data"]] == \
         ["running", "done"]
+    replayed = subprocess.run([str(BIN / "cranegw"), "replay", "--json", str(tmp_path)], capture_output=True,
+                              text=True, timeout=120)
+    assert replayed.returncode == ExitCode.OK, replayed.stderr
+    moves = json.loads(replayed.stdout)["moves"]              # one per entry, each settled in the log
+    assert len(moves) == 4 and all(m["ts_s"] is not None for m in moves), moves
 
 
 def test_the_unit_keeps_the_state_file_in_its_state_directory_as_service_md_says():

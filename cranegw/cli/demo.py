@@ -256,6 +256,10 @@ async def run_cycle_demo(cfg: Config, cycle: Cycle, log_dir: str | None = None, 
             await asyncio.sleep(0.01)
         if room.running:
             daemon.request("stop")
+        # the log goes on as long as replay needs to prove the last entry's settling time
+        ended, proof_s = daemon.now(), SettleRule.from_config(cfg).proof_s
+        while daemon.now() - ended < proof_s and not crane.finished():
+            await asyncio.sleep(0.01)
     wall = loop.time() - started
     status = room.status(daemon.now())
     if status["state"] == ENDED and daemon.gateway.state is GatewayState.FAULT:
