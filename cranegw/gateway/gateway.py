@@ -285,6 +285,7 @@ class Gateway:
         `rope_length_m`, the rope for that length, on one path over the zones (docs/ZONES.md). `rope_travel_m`
         is a move's first rope target (`hoist: [L1, L2]`): the rope length during the travel. Checks the limits,
         the state and the zones; a refusal names the zone. `why` words the target events ({old}, {new})."""
+        targets = tuple(float(value) for value in targets)
         problem = travel_problem(self.cfg, targets)
         if problem is None and rope_length_m is not None:
             lengths = (rope_length_m,) if rope_travel_m is None else (rope_travel_m, rope_length_m)
@@ -368,7 +369,8 @@ class Gateway:
         phases = self._leg_phases
         plan = phases.plan
         positions = [sp.position for sp in self.law.planner.setpoints]
-        for phase in phases.due(t, positions, self.cfg.planner.settle_tolerance_m):
+        for phase in phases.due(t, positions, self.cfg.planner.settle_tolerance_m,
+                                lambda: self._swing_amplitude_m(plan.rope_target_m)):
             if phase == TRAVEL:
                 self._retarget(now, plan.targets, self._leg_why)
             else:
@@ -378,6 +380,20 @@ class Gateway:
             self._event(now, "path", f"leg: {phase} issued at {t - phases.t0:.3f} s", {"phase": phase})
         if phases.issued:
             self._leg_phases = None
+
+    def _swing_amplitude_m(self, rope_target_m: float) -> float:
+        """The load's horizontal swing amplitude (m) once lowered to `rope_target_m`: per axis √(θ² + (θ̇/ω)²)
+        from the swing estimates (the planner's model swing without a sensor), times the rope, grown by
+        (l1/l)^¼ as a pendulum's amplitude does while it is slowly lengthened."""
+        rope = self.law.rope.at(self.law.planner.last_time)[0]
+        omega = math.sqrt(self.cfg.crane.gravity_m_s2 / rope)
+        swing = self.axes[0].swing_input
+        if swing is not None and self.inputs[swing].received_at is not None and not self.swing_loss.active:
+            pairs = zip(self.law.swing_angles, self.law.swing_rates, strict=True)
+        else:
+            pairs = ((sp.swing_angle, sp.swing_rate) for sp in self.law.planner.setpoints)
+        amplitude = math.hypot(*(math.hypot(angle, rate / omega) for angle, rate in pairs))
+        return rope * amplitude * (max(rope_target_m, rope) / rope) ** 0.25
 
     def _cancel_leg(self, now: float, why: str) -> None:
         """The leg's pending phases are not issued (a stop, a new move, the law restarting)."""
@@ -731,7 +747,7 @@ class Gateway:
         if problem is not None:
             return problem
         try:
-            plan_leg(PathSetup.of(self.cfg, self.law.planner.reference.curve),
+            plan_leg(PathSetup.of(self.cfg, self.law.planner.reference.curve, self.law.planner.kind),
                      self.zones.all() if zones is None else zones, start, targets,
                      self.cfg.crane.rope_length_m if start_rope_m is None else start_rope_m, rope_length_m)
         except PathRefused as exc:
