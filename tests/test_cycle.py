@@ -427,6 +427,17 @@ def test_a_fault_or_a_manual_takeover_ends_the_cycle(how, reason):
     assert [e["reason"] for e in status["entries"]] == [reason, reason]
 
 
+def test_no_zone_is_added_over_the_socket_to_a_crane_whose_suspension_point_hangs_below_its_rope():
+    from cranegw.config import with_overrides
+
+    rig = RecordingRig(with_overrides(load_config(HOIST), zones=[], crane={"suspension_height_m": 1.2}))
+    rig.run(0.1)
+    zone = {"name": "pallet", "x_m": [0.9, 1.0], "top_m": 0.3, "margin_m": 0.05}
+    reply = rig.request("zone", {"action": "add", "zone": zone})
+    assert not reply["ok"] and "crane.suspension_height_m = 1.2: must exceed the longest rope" in reply["error"]
+    assert rig.request("zone", {"action": "list"})["zones"] == []
+
+
 def test_variable_zones_added_listed_refused_and_removed_over_the_socket():
     rig = _rig()
     zone = {"name": "pallet", "x_m": [0.9, 1.0], "top_m": 0.3, "margin_m": 0.05}

@@ -6,7 +6,15 @@ from pathlib import Path
 
 import pytest
 
-from cranegw.config import Config, ConfigError, config_from_mapping, config_to_mapping, load_config, with_overrides
+from cranegw.config import (
+    Config,
+    ConfigError,
+    config_from_mapping,
+    config_to_mapping,
+    load_config,
+    suspension_problem,
+    with_overrides,
+)
 from cranegw.core.zones import (
     Zone,
     ZoneSet,
@@ -157,12 +165,15 @@ def test_a_two_axis_crane_takes_zones_with_y_and_a_one_axis_crane_without():
                                                                   "longest rope (hoist.rope_length_max_m"),
     ({"sim": {"rope_length_m": 2.2}}, "the longest rope (crane.rope_length_m, sim.rope_length_m) 2.2 m"),
 ])
-def test_the_suspension_point_must_lie_above_the_longest_rope(sections, expected):
+def test_the_suspension_point_must_lie_above_the_longest_rope_of_a_crane_with_zones(sections, expected):
+    assert not config_from_mapping(sections).zones          # no zones: no hook height is ever worked out
+    zoned = {**sections, "zones": [{"name": "a", "x_m": [0.5, 0.6], "top_m": 0.1, "margin_m": 0.0}]}
     with pytest.raises(ConfigError) as err:
-        config_from_mapping(sections)
+        config_from_mapping(zoned)
     assert expected in str(err.value)
-    raised = {**sections, "crane": {**sections.get("crane", {}), "suspension_height_m": 3.0}}
+    raised = {**zoned, "crane": {**sections.get("crane", {}), "suspension_height_m": 3.0}}
     assert config_from_mapping(raised).crane.suspension_height_m == 3.0
+    assert suspension_problem(config_from_mapping(sections)) is not None   # what refuses a zone over the socket
 
 
 @pytest.mark.parametrize("name", ["hoist.yaml", "industrial.yaml", "bridge-hoist.yaml"])

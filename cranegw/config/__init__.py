@@ -23,6 +23,7 @@ from cranegw.config.loading import (
     listen_address,
     load_config,
     rope_range,
+    suspension_problem,
     with_overrides,
     zone_entry,
 )
@@ -104,6 +105,7 @@ __all__ = [
     "listen_address",
     "load_config",
     "rope_range",
+    "suspension_problem",
     "swing_gain_exponent",
     "swing_gain_for",
     "with_overrides",

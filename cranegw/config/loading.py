@@ -240,14 +240,25 @@ def zone_entry(data: Any, where: str, axes: Sequence[str], suspension_height_m: 
     return zone, problems + zone_problems(zone, where, axes, suspension_height_m)
 
 
-def _zone_checks(cfg: Config, problems: list[str]) -> None:
-    """The suspension point lies above the longest rope; every zone is well-formed and named once."""
+def suspension_problem(cfg: Config) -> str | None:
+    """Why the hook heights of no-go zones cannot be worked out: the suspension point does not lie above the
+    longest rope; None when it does."""
     height = cfg.crane.suspension_height_m
     longest = max(rope_range(cfg)[1], cfg.sim.rope_length_m or 0.0)
-    if not height > longest:
-        key = "hoist.rope_length_max_m" if cfg.hoist.drive != "none" else "crane.rope_length_m"
-        problems.append(f"crane.suspension_height_m = {height:g}: must exceed the longest rope ({key}, "
-                        f"sim.rope_length_m) {longest:g} m, or the hook would hang below the floor")
+    if height > longest:
+        return None
+    key = "hoist.rope_length_max_m" if cfg.hoist.drive != "none" else "crane.rope_length_m"
+    return (f"crane.suspension_height_m = {height:g}: must exceed the longest rope ({key}, sim.rope_length_m) "
+            f"{longest:g} m, or the hook would hang below the floor")
+
+
+def _zone_checks(cfg: Config, problems: list[str]) -> None:
+    """With zones: the suspension point lies above the longest rope; every zone is well-formed and named once.
+    A crane without zones never works out a hook height, so its suspension height is not checked."""
+    height = cfg.crane.suspension_height_m
+    problem = suspension_problem(cfg) if cfg.zones else None
+    if problem is not None:
+        problems.append(problem)
     names = axis_names(cfg)
     seen: set[str] = set()
     for i, zone in enumerate(cfg.zones):

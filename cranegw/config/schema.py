@@ -40,8 +40,8 @@ class CraneConfig:
     payload_mass_kg: float = _key(1.025, "payload mass m", "kg", 0.0, 1e6, lo_open=True)
     rope_length_m: float = _key(0.75, "rope length l", "m", 0.05, 100.0)
     suspension_height_m: float = _key(2.0, "height of the rope's suspension point on the trolley above the floor: "
-                                      "the hook hangs at z = this − l (no-go zones, docs/ZONES.md); must exceed the "
-                                      "longest rope", "m", 0.05, 1000.0)
+                                      "the hook hangs at z = this − l (no-go zones, docs/ZONES.md); with zones it must "
+                                      "exceed the longest rope", "m", 0.05, 1000.0)
     gravity_m_s2: float = _key(9.8, "gravitational acceleration g", "m/s²", 9.7, 9.9)
     friction_coulomb_n: float = _key(4.4, "girder friction fr0 in fr = fr0·tanh(ẋ/ξ) − kr·|ẋ|·ẋ", "N", 0.0, 1e5)
     friction_xi_m_s: float = _key(0.01, "friction smoothing speed ξ", "m/s", 1e-5, 10.0)

@@ -33,7 +33,7 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from cranegw.config import Config, ConfigError, axis_limits, axis_names, with_overrides
+from cranegw.config import Config, ConfigError, axis_limits, axis_names, suspension_problem, with_overrides
 from cranegw.config.cycle import CycleError, cycle_from_mapping, entry_label
 from cranegw.control.commands import (
     COMMANDS,
@@ -679,6 +679,9 @@ class Gateway:
             return Reply(True, f"zone {zone.name} removed")
         if action != "add":
             return Reply(False, f"zone takes an action add, remove or list, got {action!r}")
+        problem = suspension_problem(self.cfg)
+        if problem is not None:
+            return Reply(False, f"no zone can be added: {problem}")
         try:
             zone = zone_from_dict(target.get("zone"), False, self.axis_names, self.cfg.crane.suspension_height_m)
         except ValueError as exc:
