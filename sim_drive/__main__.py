@@ -10,6 +10,7 @@ import sys
 from collections.abc import Sequence
 
 from cranegw.config import PROTOCOLS, ConfigError, load_config, with_overrides
+from cranegw.config.plant import plant_config
 from cranegw.config.profile import load_profile
 from cranegw.core.physics import ModelDiverged, model_range_problems
 from cranegw.io.bus import BusError, open_bus, parse_bus_spec
@@ -36,6 +37,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--lockstep", action="store_true",
                         help="override sim.lockstep: advance one period per received command (for a gateway with "
                              "daemon.tick_source lockstep)")
+    parser.add_argument("--plant", metavar="CONFIG",
+                        help="the simulated crane's true parameters (masses, friction, rope, sensors: "
+                             "cranegw.config.plant.PLANT_KEYS) from this config; the rest stays --config's, the "
+                             "gateway's")
     parser.add_argument("--fault", action="append", default=[], metavar="KIND[:key=value,…]",
                         help=f"inject a fault (repeatable; kinds: {', '.join(KINDS)}; keys: role, count, bits, at, "
                              "duration, delay; see sim_drive/faults.py), e.g. stop:role=encoder,at=2,duration=0.02")
@@ -59,6 +64,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             cfg = with_overrides(cfg, bus={"interface": interface, "channel": channel})
         if args.lockstep:
             cfg = with_overrides(cfg, sim={"lockstep": True})
+        if args.plant:
+            cfg = plant_config(cfg, load_config(args.plant))
         profile = load_profile(args.master_switch) if args.master_switch else None
         shell = DriveShell(cfg, None, lockstep=cfg.sim.lockstep, faults=faults, fault_seed=args.fault_seed,
                            control=args.control, master_switch=profile)
@@ -66,8 +73,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ConfigError, ValueError, BusError) as exc:
         print(f"sim-drive: {exc}", file=sys.stderr)
         return 2
-    log.info("simulated %s drive on %s:%s (%s)", cfg.protocol, cfg.bus.interface, cfg.bus.channel,
-             "lockstep" if cfg.sim.lockstep else "real time")
+    log.info("simulated %s drive on %s:%s (%s), the crane of %s", cfg.protocol, cfg.bus.interface, cfg.bus.channel,
+             "lockstep" if cfg.sim.lockstep else "real time", cfg.source)
     try:
         asyncio.run(_serve(shell))
     except (ModelDiverged, CommandError) as exc:

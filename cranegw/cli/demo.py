@@ -18,6 +18,7 @@ from typing import Any
 import can
 
 from cranegw.config import Config, axis_limits, axis_names, field_name, with_overrides
+from cranegw.config.plant import plant_config
 from cranegw.config.profile import MasterSwitchProfile
 from cranegw.control.commands import MoveRefused, move_target
 from cranegw.core.metrics import MoveMetrics, PlanarMetrics, ReleaseMetrics, SettleRule, release_metrics
@@ -34,18 +35,21 @@ def _virtual(channel: str) -> can.BusABC:
 
 class LocalCrane:
     """`async with LocalCrane(cfg) as crane:` runs a `GatewayDaemon` and a `DriveShell` on one in-process
-    virtual bus (the drive in lockstep when the daemon's tick source is), with an MCAP log in `log_dir`."""
+    virtual bus (the drive in lockstep when the daemon's tick source is), with an MCAP log in `log_dir`; with
+    `plant`, the simulated crane has that config's true parameters and the daemon keeps `cfg`."""
 
     def __init__(self, cfg: Config, *, log_dir: str | Path | None = None, writer: str = "thread",
                  gateway_bus: Callable[[str], can.BusABC] = _virtual, fault_seed: int = 1,
-                 master_switch: MasterSwitchProfile | None = None):
+                 master_switch: MasterSwitchProfile | None = None, plant: Config | None = None):
         self.channel = f"cranegw-{uuid.uuid4().hex[:8]}"
         # the bus it really runs on, in the config: the log names this interface and its metadata says so
         cfg = self.cfg = with_overrides(cfg, bus={"interface": "virtual", "channel": self.channel})
         # the log first: a log directory that cannot be had leaves no bus open
         self.log = DaemonLog(cfg, str(log_dir), writer) if log_dir is not None else None
         self.daemon = GatewayDaemon(cfg, gateway_bus(self.channel))
-        self.drive = DriveShell(cfg, _virtual(self.channel), lockstep=cfg.daemon.tick_source == "lockstep",
+        # the simulated crane: the gateway's config, or with `plant`'s true parameters (cranegw.config.plant)
+        self.drive_cfg = plant_config(cfg, plant) if plant is not None else cfg
+        self.drive = DriveShell(self.drive_cfg, _virtual(self.channel), lockstep=cfg.daemon.tick_source == "lockstep",
                                 fault_seed=fault_seed, master_switch=master_switch)
         if self.log is not None:
             self.log.attach(self.daemon)
@@ -97,14 +101,16 @@ class DemoResult:
 
 
 async def run_demo(cfg: Config, targets: float | tuple[float, ...] = 0.6, duration_s: float = 15.0,
-                   realtime: bool = False, log_dir: str | None = None, hoist: tuple[float, ...] = ()) -> DemoResult:
+                   realtime: bool = False, log_dir: str | None = None, hoist: tuple[float, ...] = (),
+                   plant: Config | None = None) -> DemoResult:
     """Enable, move to `targets` (one per axis; a number for one axis) with the rope to `hoist` (m, one or
-    two; a crane with a hoist), record `duration_s` of the move; Table-I indices from the gateway's samples."""
+    two; a crane with a hoist), record `duration_s` of the move; Table-I indices from the gateway's samples.
+    `plant`: the simulated crane's true parameters (the gateway keeps `cfg`)."""
     targets = (targets,) if isinstance(targets, (int, float)) else tuple(targets)
     cfg = with_overrides(cfg, daemon={"tick_source": "timer" if realtime else "lockstep"})
     # lockstep logs as fast as it ticks: a writer thread would share the GIL with the loop and halve its
     # speed (bench.demo), a writer process works on the other core
-    crane = LocalCrane(cfg, log_dir=log_dir, writer="thread" if realtime else "process")
+    crane = LocalCrane(cfg, log_dir=log_dir, writer="thread" if realtime else "process", plant=plant)
     daemon = crane.daemon
     records: list[dict[str, Any]] = []
     move_started: list[float] = []

@@ -201,8 +201,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         return _manual_demo(cfg, args)
     targets = _targets(cfg, args.target)
     hoist = tuple(args.hoist or ())
+    plant = load_config(args.plant) if args.plant else None
     result = asyncio.run(run_demo(cfg, targets, args.duration, realtime=args.realtime, log_dir=args.log_dir,
-                                  hoist=hoist))
+                                  hoist=hoist, plant=plant))
     metrics = result.metrics.as_dict()
     kind = result.daemon.gateway.law.planner.kind
     plot = args.plot or str(result.log_dir / "demo.png")
@@ -411,6 +412,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--json", action="store_true", help="print one JSON object (keys as simulate --json)")
     demo.add_argument("--plot", metavar="OUT.png", help="plot file (default: demo.png in the log directory)")
     demo.add_argument("--log-dir", metavar="DIR", default="./cranegw-logs", help="MCAP log directory (./cranegw-logs)")
+    demo.add_argument("--plant", metavar="CONFIG",
+                      help="the simulated crane's true parameters (masses, friction, rope, sensors) from this config; "
+                           "the gateway keeps --config's")
     demo.add_argument("--manual", metavar="PROFILE.yaml",
                       help="manual mode instead of a move: the simulated master switch plays this profile "
                            "(config/manual-release.yaml), and the release figures are reported")

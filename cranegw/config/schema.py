@@ -43,6 +43,9 @@ class CraneConfig:
     friction_coulomb_n: float = _key(4.4, "girder friction fr0 in fr = fr0·tanh(ẋ/ξ) − kr·|ẋ|·ẋ", "N", 0.0, 1e5)
     friction_xi_m_s: float = _key(0.01, "friction smoothing speed ξ", "m/s", 1e-5, 10.0)
     friction_kr_n_s2_m2: float = _key(0.5, "friction speed coefficient kr", "N·s²/m²", -1e4, 1e4)
+    swing_sensor_zero_deg: float = _key(0.0, "the swing sensor's reading with the payload hanging still, subtracted "
+                                        "from every reading of θ (the gateway's own: never the plant's; `cranegw "
+                                        "commission` identifies it)", "°", -10.0, 10.0)
 
 
 @dataclass(frozen=True)
@@ -184,6 +187,8 @@ class SensorConfig:
                                         "without one the gateway differentiates the angle)", "rad/s", 1e-7, 1.0)
     position_noise_m: float = _key(0.0, "encoder noise, standard deviation", "m", 0.0, 0.01)
     angle_noise_deg: float = _key(0.0, "swing-angle noise, standard deviation", "°", 0.0, 5.0)
+    angle_offset_deg: float = _key(0.0, "swing-angle sensor zero offset: what it reads with the payload hanging "
+                                   "still (θx only)", "°", -10.0, 10.0)
     latency_s: float = _key(0.0, "sensor latency (delivered this much after sampling)", "s", 0.0, 0.1)
     noise_seed: int = _key(1, "seed of the sensor-noise generator (runs are reproducible)", "", 0, 2**32 - 1)
     rope_length_resolution_m: float = _key(1e-4, "hoist encoder quantum: one count of the rope length", "m",

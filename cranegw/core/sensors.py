@@ -32,6 +32,7 @@ class Sensors:
         self._rng = random.Random(cfg.noise_seed)
         self._angle_quantum = math.radians(cfg.angle_resolution_deg)
         self._angle_noise = math.radians(cfg.angle_noise_deg)
+        self._angle_offset = math.radians(cfg.angle_offset_deg)
         self._queue: deque[tuple[float, Measurement]] = deque()
         self._latest: Measurement | None = None
 
@@ -42,7 +43,9 @@ class Sensors:
     def sample(self, t: float, trolley_position: float, swing_angle: float, swing_rate: float) -> None:
         c = self.cfg
         x = trolley_position + (self._rng.gauss(0.0, c.position_noise_m) if c.position_noise_m else 0.0)
-        th = swing_angle + (self._rng.gauss(0.0, self._angle_noise) if self._angle_noise else 0.0)
+        th = swing_angle + self._angle_offset
+        if self._angle_noise:
+            th += self._rng.gauss(0.0, self._angle_noise)
         rate = self._quantise(swing_rate, c.rate_resolution_rad_s) if self.with_rate else None
         reading = Measurement(self._quantise(x, c.encoder_resolution_m), self._quantise(th, self._angle_quantum), rate)
         self._queue.append((t + c.latency_s, reading))
@@ -54,7 +57,8 @@ class Sensors:
 
 
 def for_axis(cfg: SensorConfig, axis_index: int) -> SensorConfig:
-    """Each axis's sensors draw their own noise: the first axis keeps the configured seed, the next add one."""
+    """Each axis's sensors draw their own noise: the first axis keeps the configured seed, the next add one; the
+    zero offset is the first axis's (θx)."""
     if axis_index == 0:
         return cfg
-    return dataclasses.replace(cfg, noise_seed=(cfg.noise_seed + axis_index) % 2**32)
+    return dataclasses.replace(cfg, noise_seed=(cfg.noise_seed + axis_index) % 2**32, angle_offset_deg=0.0)

@@ -6,6 +6,8 @@ plans both axes together: a planar move and the 3-D swing couple them).
 
 from __future__ import annotations
 
+import math
+
 from cranegw.config import Config
 from cranegw.core.metrics import SettleRule, SettleTimer
 from cranegw.core.sensors import Measurement
@@ -25,6 +27,8 @@ class Axis:
         self.position_input = position_input
         self.swing_input = swing_input
         self._angle_key, self._rate_key = SWING_KEYS[name]
+        # the swing sensor's zero (θx): what it reads with the payload hanging still
+        self._swing_zero = math.radians(cfg.crane.swing_sensor_zero_deg) if name == "trolley" else 0.0
         self.target: float | None = None
         self.settled = False         # the last move ended by the settle rule, and no move began since
         self._settle = SettleTimer(SettleRule.from_config(cfg))
@@ -34,7 +38,8 @@ class Axis:
         sensor), swing rate (rad/s from the sensor, None without one)."""
         position = inputs[self.position_input].values.get("position_m", 0.0)
         swing = inputs[self.swing_input].values if self.swing_input is not None else {}
-        return Measurement(position, swing.get(self._angle_key, 0.0), swing.get(self._rate_key))
+        angle = swing.get(self._angle_key)
+        return Measurement(position, 0.0 if angle is None else angle - self._swing_zero, swing.get(self._rate_key))
 
     def has_position(self, inputs: dict[str, Input]) -> bool:
         return inputs[self.position_input].received_at is not None
