@@ -36,6 +36,9 @@ COMMANDS: dict[str, Command] = {c.name: c for c in (
     Command("disable", "disable the drive (not while moving)"),
     Command("reset", "clear a latched fault once its cause is gone"),
     Command("status", "state, position, swing, target, force, fault, ticks"),
+    Command("commission", "identify the crane from its own motion within {\"range\": [A, B], \"speed_cap\": F} "
+                          "(m; a fraction of the rated speed): progress and results in status (docs/COMMISSIONING.md)",
+            takes_target=True),
 )}
 
 
@@ -102,6 +105,20 @@ def move_target(axes: Sequence[str], targets: Sequence[float], rope_lengths: Seq
     if rope_lengths:
         named["hoist"] = list(rope_lengths)
     return named
+
+
+def parse_commission(value: Any) -> tuple[tuple[float, float], float]:
+    """A commission request's target: {"range": [A, B] (m), "speed_cap": F (a fraction of the rated speed)}."""
+    if not isinstance(value, Mapping) or set(value) != {"range", "speed_cap"}:
+        raise TargetError(f'commission takes {{"range": [A, B], "speed_cap": F}}, got {_short(value)}')
+    bounds = value["range"]
+    if not isinstance(bounds, Sequence) or isinstance(bounds, str) or len(bounds) != 2:
+        raise TargetError(f"commission range must be two positions [A, B] (m), got {_short(bounds)}")
+    low, high = (finite_metres(v, "commission range end") for v in bounds)
+    cap = value["speed_cap"]
+    if not is_real_number(cap) or not math.isfinite(float(cap)):
+        raise TargetError(f"commission speed cap must be a fraction of the rated speed, got {_short(cap)}")
+    return (low, high), float(cap)
 
 
 REASON_MAX = 200   # characters of a bypass reason

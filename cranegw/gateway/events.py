@@ -11,8 +11,9 @@ from typing import Any
 # reports of its own (a node booted, a fault reset confirmed); log: the MCAP log stopped or resumed (the
 # daemon's, never the gateway's: logging is not a safety function); mode: the operational mode changed (OPC
 # 40020: MANUAL, SEMIAUTOMATIC, BYPASS_ON), a manual command lapsed (the deadman); sway: the sway supervision
-# stopped the crane (a growing oscillation)
-EVENT_KINDS = ("state", "fault", "command", "target", "sensor", "bus", "audit", "protocol", "log", "mode", "sway")
+# stopped the crane (a growing oscillation); commission: a commissioning run's step done, its end or its failure
+EVENT_KINDS = ("state", "fault", "command", "target", "sensor", "bus", "audit", "protocol", "log", "mode", "sway",
+               "commission")
 
 
 @dataclass

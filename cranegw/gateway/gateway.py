@@ -34,6 +34,7 @@ from cranegw.config import Config, ConfigError, axis_limits, axis_names, with_ov
 from cranegw.control.commands import (
     COMMANDS,
     TargetError,
+    parse_commission,
     parse_deflections,
     parse_reason,
     parse_target,
@@ -44,6 +45,7 @@ from cranegw.core.numbers import is_real_number, json_safe
 from cranegw.core.scurve import SCurve, reference_curve
 from cranegw.core.sensors import Measurement
 from cranegw.gateway.axis import Axis
+from cranegw.gateway.commission import Commissioning, CommissionPlan, plan_problem
 from cranegw.gateway.events import Event, Reply
 from cranegw.gateway.hoist import Hoist
 from cranegw.gateway.manual import BYPASS_ON, MANUAL, SEMIAUTOMATIC, ManualMode
@@ -71,6 +73,9 @@ from cranegw.protocol.base import (
     Sample,
     inputs_of,
 )
+
+# what a commissioning run refuses while it drives the crane (stop and estop end it)
+COMMISSION_EXCLUDES = frozenset({"move", "jog", "bypass", "commission", "disable"})
 
 # error class bits of a SocketCAN error frame's identifier (linux/can/error.h), for the fault reason
 CAN_ERROR_CLASSES = ((0x001, "TX timeout"), (0x002, "arbitration lost"), (0x004, "controller problem"),
@@ -125,6 +130,8 @@ class Gateway:
         self.growing_swing = GrowingSwing(cfg)
         self.bypass: str | None = None    # why the anti-sway is bypassed (BYPASS_ON), None: it is not
         self._jog_refreshed = False   # the last jog request repeated the command in force: not audited again
+        self.commissioning: Commissioning | None = None    # a commissioning run in progress
+        self.commissioned: dict[str, Any] | None = None     # the last run's status, once it ended
 
     @property
     def axis(self) -> Axis:
@@ -225,6 +232,8 @@ class Gateway:
         spec = COMMANDS.get(command) if isinstance(command, str) else None
         if spec is None:
             reply = Reply(False, f"unknown command {command!r} (known: {', '.join(COMMANDS)})")
+        elif self.commissioning is not None and command in COMMISSION_EXCLUDES:
+            reply = Reply(False, f"commissioning runs (step {self.commissioning.step}): `cranegw stop` ends it")
         elif spec.takes_target:
             reply = getattr(self, f"_on_{command}")(now, target)
         else:
@@ -289,6 +298,61 @@ class Gateway:
     def _inactive(self, what: str) -> str:
         hint = ": the drive is being enabled" if self.state is GatewayState.ENABLING else ": enable first"
         return what + (f" ({self.fault})" if self.fault else hint)
+
+    def _on_commission(self, now: float, target: Any) -> Reply:
+        try:
+            bounds, cap = parse_commission(target)
+        except TargetError as exc:
+            return Reply(False, str(exc))
+        if len(self.axes) != 1:
+            return Reply(False, "commissioning identifies a one-axis crane (axes: trolley only)")
+        if self.state is not GatewayState.HOLDING or self.law.manual is not None:
+            return Reply(False, self._inactive(f"commissioning starts holding at rest, not while {self.state.value}"))
+        if self.bypass is not None or self.swing_loss.active:
+            return Reply(False, "commissioning needs the swing sensor and the anti-sway on (no bypass, no swing loss)")
+        if self.axes[0].swing_input is None:
+            return Reply(False, "commissioning needs a swing sensor")
+        plan = CommissionPlan(bounds, cap)
+        position = self.axes[0].measurement(self.inputs).position_m
+        problem = plan_problem(self.cfg, plan, position)
+        if problem is not None:
+            return Reply(False, problem)
+        self.commissioning = Commissioning(self.cfg, plan, self._law_time(now), position)
+        self.commissioned = None
+        self._rebuild_law(now, None)     # the bare S-curve law: the swing stays free to be measured
+        speeds = ", ".join(f"{abs(v):.3f}" for v in plan.speeds_m_s(self.cfg)[::2])
+        self._event(now, "commission", f"commissioning started: range {bounds[0]:g} … {bounds[1]:g} m, speeds "
+                    f"{speeds} m/s both ways", {"step": "start", "range_m": list(bounds), "speed_cap": cap})
+        return Reply(True, f"commissioning in {bounds[0]:g} … {bounds[1]:g} m at {speeds} m/s both ways",
+                     {"commission": self.commissioning.status(now)})
+
+    def _commission_tick(self, now: float, measurement: Measurement, force: float) -> None:
+        """Commissioning's part of a tick: the room's speed demand for the coming period, through manual mode's
+        reference; once it has ended and the trolley is at rest, the configured law again."""
+        room = self.commissioning
+        reference = self.law.manual
+        if reference is None:
+            reference = self.law.follow_speeds(self.manual.profiles)
+        demand = room.demand(now, measurement.position_m, measurement.swing_angle_rad, force, reference)
+        for message, data in room.notes:
+            self._event(now, "commission", message, data)
+        room.notes.clear()
+        if room.fault is not None:
+            self._latch(now, f"commissioning: {room.fault}")
+            return
+        rated = self.manual.profiles[0].rated_speed_m_s
+        self._operator_command(now, (max(-1.0, min(1.0, demand / rated)),), True, "commissioning")
+        if room.finished and reference.at_rest() and demand == 0.0:
+            self._end_commissioning(now)
+
+    def _end_commissioning(self, now: float) -> None:
+        self.commissioned = self.commissioning.status(now)
+        self.commissioning = None
+        self.manual.release()
+        self._rebuild_law(now, None)
+        self._event(now, "mode", f"{MANUAL} → {SEMIAUTOMATIC}: commissioning ended",
+                    {"old": MANUAL, "new": SEMIAUTOMATIC})
+        self._set_state(now, GatewayState.HOLDING)
 
     def _on_jog(self, now: float, target: Any) -> Reply:
         self._jog_refreshed = False
@@ -366,8 +430,9 @@ class Gateway:
         return all(sp.velocity == 0.0 and sp.acceleration == 0.0 for sp in self.law.planner.setpoints)
 
     def _law_config(self) -> Config:
-        """The control law's config: the configured one, or with the anti-sway bypassed the bare reference."""
-        if self.bypass is None:
+        """The control law's config: the configured one, or with the anti-sway bypassed or while commissioning
+        the bare reference."""
+        if self.bypass is None and self.commissioning is None:
             return self.cfg
         return with_overrides(self.cfg, planner={"kind": "reference", "start_with_swing": False})
 
@@ -409,6 +474,10 @@ class Gateway:
     def _controlled_stop(self, now: float, why: str) -> str:
         """The anti-sway stop: in manual mode the speed demand goes to zero, else the axes head for their stopping
         positions; what it does, for the reply."""
+        if self.commissioning is not None:
+            self.commissioning.abort(f"{why}: ended by the operator")
+            self.manual.release()
+            return "stopping commissioning: speed demand zero"
         if self.law.manual is not None:
             self.manual.release()
             return "stopping: manual speed demand zero"
@@ -519,7 +588,9 @@ class Gateway:
                             for m, angle, rate in zip(measurements, angles, rates, strict=True)]
         if active:
             forces = [c.force for c in law.update(now, measurements, rope_length)]
-            if law.manual is not None:
+            if self.commissioning is not None:
+                self._commission_tick(now, measurements[0], forces[0])
+            if self.law.manual is not None:
                 self._manual_tick(now)
             if self.growing_swing.enabled and self.state is GatewayState.MOVING:
                 self._watch_swing(now, measurements)
@@ -674,6 +745,13 @@ class Gateway:
     def _latch(self, now: float, reason: str) -> None:
         if self.state is GatewayState.FAULT:
             return
+        room = self.commissioning
+        if room is not None:
+            room.abort(f"fault: {reason}")
+            for message, data in room.notes:
+                self._event(now, "commission", message, data)
+            self.commissioned, self.commissioning = room.status(now), None
+            self.law = ControlLaw(self._law_config())
         self.fault = reason
         self._event(now, "fault", reason, {"reason": reason})
         self._set_state(now, GatewayState.FAULT)
@@ -727,6 +805,8 @@ class Gateway:
             "degraded": self.swing_loss.reason, "speed_limit_m_s": self.swing_loss.speed_limit,
             "e2e": self.protocol.e2e_counts(), **self.protocol.status_info(),
         })
+        if self.commissioning is not None or self.commissioned is not None:
+            out["commission"] = self.commissioning.status(now) if self.commissioning is not None else self.commissioned
         if self.law.manual is not None:
             valid = self.manual.deflections(now)
             last = self.manual.last

@@ -1,0 +1,307 @@
+"""Commissioning (issue 27): the crane identifies itself from its own motion, run by the gateway like any move.
+
+A room of its own beside manual mode: `Commissioning` holds the plan (the range, the speeds), the step in
+progress and the samples it collects from the ticks, and each tick tells the gateway the trolley's speed
+demand for the coming period. The gateway drives it through manual mode's speed reference under the bare
+S-curve law (no swing elimination: the swing must be free to be measured), so every motion keeps the
+supervision, the soft limits and the deadman of manual mode. The fits are the core's (`cranegw.core.identify`).
+
+The steps, in order:
+1. rest — `rest_s` at rest: the swing sensor's zero offset and noise, the encoder's noise;
+2. direction — the first segment's start: the trolley must follow the reference in +x within
+   `direction_travel_m`, else the gateway faults with "encoder sign inverted or drive reversed?";
+3. drive — six segments at three speeds up to the cap, both ways, alternating inside the range: each
+   accelerates, runs at constant speed for `cruise_s` (or as far as the range allows) and brakes; the samples
+   give M, m, fr0 and kr (`identify.fit_drive`);
+4. swing — the last braking leaves the payload swinging with the trolley held: `swing_periods` periods of
+   the configured rope give ω, the damping ratio and l_eff (`identify.fit_swing`).
+A `stop`, a fault or a failed fit ends it: the speed demand goes to zero (or the fault's zero force).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+from cranegw.config import Config, axis_limits
+from cranegw.core import identify
+from cranegw.core.manual import SpeedReference, speed_profiles, stopping_distance
+
+STEPS = ("rest", "direction", "drive", "swing")
+SPEED_FRACTIONS = (1.0 / 3.0, 2.0 / 3.0, 1.0)     # of the speed cap, each both ways
+
+
+@dataclass(frozen=True)
+class CommissionPlan:
+    """What a commissioning run may do: stay within `range_m` (m), below `speed_cap` of the rated speed."""
+
+    range_m: tuple[float, float]
+    speed_cap: float
+    rest_s: float = 2.0
+    cruise_s: float = 2.0
+    settle_s: float = 0.5
+    swing_periods: float = 6.0
+    direction_travel_m: float = 0.003
+    margin_m: float = 0.02
+
+    def speeds_m_s(self, cfg: Config) -> tuple[float, ...]:
+        """The segments' speeds (m/s), signed, in the order they run."""
+        top = self.speed_cap * axis_limits(cfg, "trolley").rated_speed_m_s
+        return tuple(sign * top * fraction for fraction in SPEED_FRACTIONS for sign in (1.0, -1.0))
+
+
+def plan_problem(cfg: Config, plan: CommissionPlan, position_m: float) -> str | None:
+    """Why commissioning cannot run with `plan` from `position_m` (m); None when it can."""
+    low, high = plan.range_m
+    limits = axis_limits(cfg, "trolley")
+    if not 0.0 < plan.speed_cap <= 1.0:
+        return f"speed cap {plan.speed_cap:g} outside (0, 1] (a fraction of limits.rated_speed_m_s)"
+    if not limits.travel_min_m <= low < high <= limits.travel_max_m:
+        return (f"range {low:g} … {high:g} m must lie within the travel limits {limits.travel_min_m:g} … "
+                f"{limits.travel_max_m:g} m, lower end first")
+    if not low + plan.margin_m <= position_m <= high - plan.margin_m:
+        return (f"the trolley at {position_m:.3f} m is not inside the range {low:g} … {high:g} m (with "
+                f"{plan.margin_m:g} m to spare): move it there first")
+    profile = speed_profiles(cfg)[0]
+    top = max(abs(v) for v in plan.speeds_m_s(cfg))
+    braking = stopping_distance(top, 0.0, profile.acceleration_m_s2, profile.jerk_m_s3)
+    needed = 2.0 * braking + top * 0.5 + 2 * plan.margin_m
+    if high - low < needed:
+        return (f"range {low:g} … {high:g} m too short for {top:.3f} m/s: at least {needed:.3f} m (or a lower "
+                "--speed-cap)")
+    return None
+
+
+@dataclass
+class _Segment:
+    speed_m_s: float
+    start_m: float
+    end_m: float                 # where the reference is to come to rest, at the latest
+    positions: list[float]
+    forces: list[float]
+    angles: list[float]
+    cruise_speeds: list[float]   # the encoder's speed at constant reference speed (m/s)
+    cruise_forces: list[float]
+    cruise_swing: list[float]    # g·sin θ·cos θ (m/s²) at those samples
+    released: bool = False
+    rested_at: float | None = None
+
+
+class Commissioning:
+    """One commissioning run of a one-axis crane, started at `now` (s) with the trolley at `position_m`."""
+
+    def __init__(self, cfg: Config, plan: CommissionPlan, now: float, position_m: float):
+        self.cfg = cfg
+        self.plan = plan
+        self.period = cfg.daemon.period_s
+        self.gravity = cfg.crane.gravity_m_s2
+        self.speeds = plan.speeds_m_s(cfg)
+        self.started = now
+        self.step = STEPS[0]
+        self.step_started = now
+        self.error: str | None = None
+        self.fault: str | None = None        # a reason the gateway must latch FAULT for (the direction check)
+        self.finished = False
+        self.results: dict[str, Any] = {}
+        self.notes: list[tuple[str, dict[str, Any]]] = []     # events for the gateway to emit
+        self._rest_angles: list[float] = []
+        self._rest_positions: list[float] = []
+        self._zero = 0.0
+        self._segments: list[_Segment] = []
+        self._swing_times: list[float] = []
+        self._swing_angles: list[float] = []
+        self._start_position = position_m
+        self._last_position = position_m
+        rope = cfg.crane.rope_length_m
+        self._swing_s = max(8.0, plan.swing_periods * 2.0 * math.pi * math.sqrt(rope / self.gravity))
+
+    # ---- the tick --------------------------------------------------------------------------------
+
+    def demand(self, now: float, position_m: float, swing_angle_rad: float, force_n: float,
+               reference: SpeedReference) -> float:
+        """The trolley's speed demand (m/s) for the coming period, from this tick's samples (the force is the
+        one this tick commands, held until the next)."""
+        if self.finished:
+            return 0.0
+        low, high = self.plan.range_m
+        if not low - self.plan.margin_m <= position_m <= high + self.plan.margin_m:
+            self._fail(f"the trolley at {position_m:.4f} m left the commissioning range {low:g} … {high:g} m",
+                       fault=True)
+            return 0.0
+        step = self.step
+        if step == "rest":
+            return self._rest(now, position_m, swing_angle_rad)
+        if step in ("direction", "drive"):
+            return self._drive(now, position_m, swing_angle_rad, force_n, reference)
+        return self._swing(now, swing_angle_rad)
+
+    def _next(self, now: float, step: str, message: str, data: dict[str, Any]) -> None:
+        self.notes.append((f"commissioning: {message}", {"step": self.step, "next": step, **data}))
+        self.step, self.step_started = step, now
+
+    def _fail(self, reason: str, fault: bool = False) -> None:
+        self.error = reason
+        self.finished = True
+        if fault:
+            self.fault = reason
+        self.notes.append((f"commissioning failed in step {self.step}: {reason}", {"step": self.step,
+                                                                                   "error": reason}))
+
+    def abort(self, reason: str) -> None:
+        """The operator stopped it (or the gateway must end it): the speed demand goes to zero."""
+        if not self.finished:
+            self._fail(reason)
+
+    def _rest(self, now: float, position_m: float, angle: float) -> float:
+        self._rest_angles.append(angle)
+        self._rest_positions.append(position_m)
+        if now - self.step_started < self.plan.rest_s - 1e-9:
+            return 0.0
+        try:
+            rest = identify.at_rest(self._rest_angles, self._rest_positions)
+        except identify.IdentificationError as exc:
+            self._fail(str(exc))
+            return 0.0
+        # the gateway's angles already have its configured zero taken off: the sensor's own is that plus this
+        self._zero = rest.swing_offset_rad.value
+        configured = self.cfg.crane.swing_sensor_zero_deg
+        self.results["rest"] = {
+            "swing_offset_deg": {"value": configured + math.degrees(rest.swing_offset_rad.value),
+                                 "ci95": math.degrees(rest.swing_offset_rad.ci95)},
+            "swing_noise_deg": math.degrees(rest.swing_noise_rad), "position_noise_m": rest.position_noise_m,
+            "samples": rest.samples}
+        self._next(now, "direction", f"at rest: swing sensor zero {configured + math.degrees(self._zero):+.4f}°, "
+                   f"noise {math.degrees(rest.swing_noise_rad):.4f}°; encoder noise {rest.position_noise_m:.2e} m",
+                   {"rest": self.results["rest"]})
+        self._open_segment(position_m)
+        return self.speeds[0]
+
+    def _open_segment(self, position_m: float) -> None:
+        speed = self.speeds[len(self._segments)]
+        low, high = self.plan.range_m
+        ramp = abs(speed) / self.cfg.manual.accel_m_s2
+        reach = abs(speed) * (self.plan.cruise_s + 2.0 * ramp)
+        end = min(high - self.plan.margin_m, position_m + reach) if speed > 0 else \
+            max(low + self.plan.margin_m, position_m - reach)
+        self._segments.append(_Segment(speed, position_m, end, [], [], [], [], [], []))
+
+    def _drive(self, now: float, position_m: float, angle: float, force_n: float,
+               reference: SpeedReference) -> float:
+        segment = self._segments[-1]
+        segment.positions.append(position_m)
+        segment.forces.append(force_n)
+        segment.angles.append(angle - self._zero)
+        (x_ref, v_ref, a_ref), = reference.sample(now)
+        if abs(v_ref - segment.speed_m_s) < 1e-9 and a_ref == 0.0 and len(segment.positions) > 1:
+            segment.cruise_speeds.append((position_m - self._last_position) / self.period)
+            # the swing's reaction taken off with the payload mass fitted later: m·g·sin θ·cos θ
+            segment.cruise_forces.append(force_n)
+            segment.cruise_swing.append(self.gravity * math.sin(angle - self._zero) * math.cos(angle - self._zero))
+        self._last_position = position_m
+        if self.step == "direction":
+            travelled = position_m - segment.start_m
+            planned = x_ref - segment.start_m
+            if planned >= self.plan.direction_travel_m:
+                if travelled < 0.3 * planned:
+                    self._fail(f"the reference moved {planned * 1000:+.1f} mm in +x, the encoder "
+                               f"{travelled * 1000:+.1f} mm: encoder sign inverted or drive reversed?", fault=True)
+                    return 0.0
+                self._next(now, "drive", f"direction checked: the encoder follows +x ({travelled * 1000:+.2f} mm "
+                           f"for {planned * 1000:+.2f} mm)", {"encoder_m": travelled, "reference_m": planned})
+        if not segment.released:
+            (stop,) = reference.stopping_positions(now)
+            ahead = stop + segment.speed_m_s * self.period
+            if (segment.speed_m_s > 0 and ahead >= segment.end_m) or (segment.speed_m_s < 0 and ahead <= segment.end_m):
+                segment.released = True
+            else:
+                return segment.speed_m_s
+        if not reference.at_rest():
+            return 0.0
+        if segment.rested_at is None:
+            segment.rested_at = now
+        if now - segment.rested_at < self.plan.settle_s - 1e-9:
+            return 0.0
+        if len(self._segments) < len(self.speeds):
+            self.notes.append((f"commissioning: segment {len(self._segments)} of {len(self.speeds)} at "
+                               f"{segment.speed_m_s:+.3f} m/s done", {"step": "drive",
+                                                                      "segment": len(self._segments)}))
+            self._open_segment(position_m)
+            return self.speeds[len(self._segments) - 1]
+        self._next(now, "swing", "drive segments done; measuring the free swing", {})
+        return 0.0
+
+    def _swing(self, now: float, angle: float) -> float:
+        self._swing_times.append(now)
+        self._swing_angles.append(angle - self._zero)
+        if now - self.step_started < self._swing_s - 1e-9:
+            return 0.0
+        try:
+            self._identify()
+        except identify.IdentificationError as exc:
+            self._fail(str(exc))
+            return 0.0
+        self.finished = True
+        self.notes.append((f"commissioning done in {now - self.started:.1f} s of crane time",
+                           {"step": "done", "crane_time_s": now - self.started}))
+        self.results["crane_time_s"] = now - self.started
+        return 0.0
+
+    def _identify(self) -> None:
+        crane = self.cfg.crane
+        swing = identify.fit_swing(self._swing_times, self._swing_angles, self.gravity)
+        if swing.amplitude_rad < math.radians(0.2):
+            raise identify.IdentificationError(f"the free swing of {math.degrees(swing.amplitude_rad):.3f}° is too "
+                                               "small to measure (at least 0.2°): a higher --speed-cap excites more")
+        drive = identify.fit_drive(self.period, [(s.positions, s.forces, s.angles) for s in self._segments],
+                                   self.gravity, crane.friction_xi_m_s)
+        rest = self.results["rest"]
+        self.results["identified"] = {
+            "crane.swing_sensor_zero_deg": {**rest["swing_offset_deg"], "unit": "°",
+                                            "fit": f"mean of {rest['samples']} readings at rest"},
+            "crane.rope_length_m": _entry(swing.rope_length_m, "m", f"l_eff = g/ω² of a free swing of "
+                                          f"{math.degrees(swing.amplitude_rad):.2f}°, residual "
+                                          f"{math.degrees(swing.residual_rms_rad):.4f}° rms"),
+            "crane.trolley_mass_kg": _entry(drive.trolley_mass_kg, "kg", _drive_quality(drive)),
+            "crane.payload_mass_kg": _entry(drive.payload_mass_kg, "kg", "the swing's reaction on the trolley"),
+            "crane.friction_coulomb_n": _entry(drive.friction_coulomb_n, "N", _drive_quality(drive)),
+            "crane.friction_kr_n_s2_m2": _entry(drive.friction_kr_n_s2_m2, "N·s²/m²", _drive_quality(drive)),
+        }
+        self.results["total_mass_kg"] = {"value": drive.total_mass_kg.value, "ci95": drive.total_mass_kg.ci95}
+        self.results["swing"] = {"omega_n_rad_s": swing.omega_n_rad_s.value, "damping_ratio": swing.damping_ratio.value,
+                                 "amplitude_deg": math.degrees(swing.amplitude_rad),
+                                 "times_s": [t - self._swing_times[0] for t in self._swing_times[::4]],
+                                 "angles_deg": [math.degrees(a) for a in self._swing_angles[::4]]}
+        # each segment's friction: its mean force at constant speed with the fitted swing reaction taken off
+        payload = drive.payload_mass_kg.value
+        self.results["friction_points"] = [
+            {"speed_m_s": sum(s.cruise_speeds) / len(s.cruise_speeds),
+             "force_n": sum(f + payload * w for f, w in zip(s.cruise_forces, s.cruise_swing, strict=True))
+             / len(s.cruise_forces)} for s in self._segments if s.cruise_speeds]
+        self.results["friction_xi_m_s"] = drive.friction_xi_m_s
+
+    # ---- what it reports ---------------------------------------------------------------------------
+
+    def progress(self, now: float) -> float:
+        """A rough fraction done (0 … 1): the steps' share of the crane time."""
+        if self.finished:
+            return 1.0
+        if self.step == "rest":
+            return 0.05 * min(1.0, (now - self.step_started) / self.plan.rest_s)
+        if self.step in ("direction", "drive"):
+            return 0.05 + 0.6 * (len(self._segments) - 1) / len(self.speeds)
+        return 0.65 + 0.35 * min(1.0, (now - self.step_started) / self._swing_s)
+
+    def status(self, now: float) -> dict[str, Any]:
+        state = "failed" if self.error else "done" if self.finished else "running"
+        return {"state": state, "step": self.step, "progress": self.progress(now), "error": self.error,
+                "range_m": list(self.plan.range_m), "speed_cap": self.plan.speed_cap,
+                "speeds_m_s": list(self.speeds), "crane_time_s": now - self.started, **self.results}
+
+
+def _entry(estimate: identify.Estimate, unit: str, fit: str) -> dict[str, Any]:
+    return {"value": estimate.value, "ci95": estimate.ci95, "unit": unit, "fit": fit}
+
+
+def _drive_quality(drive: identify.DriveFit) -> str:
+    return f"least squares over {drive.samples} samples, residual {drive.residual_rms_n:.3f} N rms"
