@@ -211,3 +211,28 @@ async def run_manual_demo(cfg: Config, profile: MasterSwitchProfile, log_dir: st
 def _check(reply: dict[str, Any]) -> None:
     if not reply.get("ok"):
         raise RuntimeError(f"demo: the gateway refused: {reply.get('error')}")
+
+
+async def run_commission_demo(cfg: Config, plant: Config | None, bounds: tuple[float, float], speed_cap: float,
+                              log_dir: str | None = None) -> dict[str, Any]:
+    """Enable, then commission the simulated crane (true parameters: `plant`) in lockstep within `bounds` (m) at
+    `speed_cap` of the rated speed: the commissioning's final status (`cranegw.gateway.commission`)."""
+    cfg = with_overrides(cfg, daemon={"tick_source": "lockstep"})
+    crane = LocalCrane(cfg, log_dir=log_dir, writer="process", plant=plant)
+    daemon = crane.daemon
+    async with crane:
+        while not daemon.gateway.ready() or daemon.gateway.protocol.not_ready():
+            if crane.finished() or daemon.gateway.state is GatewayState.FAULT:
+                raise RuntimeError(f"demo: the gateway did not come up: {daemon.gateway.fault}")
+            await asyncio.sleep(cfg.daemon.period_s)
+        _check(daemon.request("enable"))
+        while daemon.gateway.state is GatewayState.ENABLING:
+            if crane.finished():
+                raise crane.ended_because()
+            await asyncio.sleep(cfg.daemon.period_s)
+        _check(daemon.request("commission", {"range": list(bounds), "speed_cap": speed_cap}))
+        while daemon.gateway.commissioning is not None:
+            if crane.finished():
+                raise crane.ended_because()
+            await asyncio.sleep(0.01)
+    return daemon.gateway.commissioned

@@ -199,6 +199,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     cfg = _config(args)
     if args.manual:
         return _manual_demo(cfg, args)
+    if args.commission:
+        from cranegw.cli.commission import commission_demo
+
+        return commission_demo(cfg, args)
     targets = _targets(cfg, args.target)
     hoist = tuple(args.hoist or ())
     plant = load_config(args.plant) if args.plant else None
@@ -415,6 +419,13 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--plant", metavar="CONFIG",
                       help="the simulated crane's true parameters (masses, friction, rope, sensors) from this config; "
                            "the gateway keeps --config's")
+    demo.add_argument("--commission", action="store_true",
+                      help="commission the simulated crane (`cranegw commission`, lockstep), then validate the "
+                           "identified config with a move; with --plant, a crane unlike the gateway's config")
+    demo.add_argument("--range", type=finite_float, nargs=2, metavar=("A", "B"), default=(-0.05, 1.0),
+                      help="--commission: every motion within A … B, m (-0.05 1.0)")
+    demo.add_argument("--speed-cap", type=positive_float, default=0.8, metavar="F",
+                      help="--commission: top speed as a fraction of limits.rated_speed_m_s (0.8)")
     demo.add_argument("--manual", metavar="PROFILE.yaml",
                       help="manual mode instead of a move: the simulated master switch plays this profile "
                            "(config/manual-release.yaml), and the release figures are reported")

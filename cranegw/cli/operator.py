@@ -307,6 +307,14 @@ def _cmd_bypass(args: argparse.Namespace) -> int:
 
 
 @_with_daemon
+def _cmd_commission(args: argparse.Namespace) -> int:
+    from cranegw.cli.commission import cmd_commission
+
+    with _connect(args) as client:
+        return cmd_commission(args, client)
+
+
+@_with_daemon
 def _cmd_simple(args: argparse.Namespace) -> int:
     with _connect(args) as client:
         reply = client.request(args.command)
@@ -457,6 +465,18 @@ def add_operator_commands(sub: argparse._SubParsersAction) -> None:
                                 help="why the anti-sway is bypassed (logged), e.g. swing sensor failed")
             parser.add_argument("--off", action="store_true", help="the anti-sway back on")
             parser.set_defaults(func=_cmd_bypass)
+        elif command.name == "commission":
+            parser.add_argument("--range", type=finite_float, nargs=2, metavar=("A", "B"),
+                                help="every motion stays within A … B, m (default: the trolley's position ± 0.5 m)")
+            parser.add_argument("--speed-cap", type=positive_float, default=0.8, metavar="F",
+                                help="top speed as a fraction of limits.rated_speed_m_s (0.8)")
+            parser.add_argument("--yes", action="store_true", help="start without asking")
+            parser.add_argument("--out", metavar="DIR", default="./cranegw-commission",
+                                help="where crane.yaml and report.md go (./cranegw-commission)")
+            parser.add_argument("--config", metavar="FILE",
+                                help="the daemon's config file: crane.yaml is it with the identified keys changed "
+                                     "(default: the built-in defaults)")
+            parser.set_defaults(func=_cmd_commission)
         elif command.name == "status":
             parser.add_argument("--json", action="store_true", help="one JSON object (with --watch: one per line)")
             parser.add_argument("--watch", action="store_true", help="refresh a few times a second until Ctrl-C")

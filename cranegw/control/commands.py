@@ -107,10 +107,15 @@ def move_target(axes: Sequence[str], targets: Sequence[float], rope_lengths: Seq
     return named
 
 
-def parse_commission(value: Any) -> tuple[tuple[float, float], float]:
-    """A commission request's target: {"range": [A, B] (m), "speed_cap": F (a fraction of the rated speed)}."""
-    if not isinstance(value, Mapping) or set(value) != {"range", "speed_cap"}:
-        raise TargetError(f'commission takes {{"range": [A, B], "speed_cap": F}}, got {_short(value)}')
+def parse_commission(value: Any) -> tuple[tuple[float, float], float, bool]:
+    """A commission request's target: {"range": [A, B] (m), "speed_cap": F (a fraction of the rated speed)}, and
+    optionally "dry_run": true (only check the plan and say what it would do)."""
+    if not isinstance(value, Mapping) or not {"range", "speed_cap"} <= set(value) <= {"range", "speed_cap", "dry_run"}:
+        raise TargetError(f'commission takes {{"range": [A, B], "speed_cap": F[, "dry_run": true]}}, got '
+                          f'{_short(value)}')
+    dry_run = value.get("dry_run", False)
+    if not isinstance(dry_run, bool):
+        raise TargetError(f"commission dry_run must be true or false, got {_short(dry_run)}")
     bounds = value["range"]
     if not isinstance(bounds, Sequence) or isinstance(bounds, str) or len(bounds) != 2:
         raise TargetError(f"commission range must be two positions [A, B] (m), got {_short(bounds)}")
@@ -118,7 +123,7 @@ def parse_commission(value: Any) -> tuple[tuple[float, float], float]:
     cap = value["speed_cap"]
     if not is_real_number(cap) or not math.isfinite(float(cap)):
         raise TargetError(f"commission speed cap must be a fraction of the rated speed, got {_short(cap)}")
-    return (low, high), float(cap)
+    return (low, high), float(cap), dry_run
 
 
 REASON_MAX = 200   # characters of a bypass reason

@@ -74,6 +74,8 @@ class DriveFit:
     friction_xi_m_s: float       # the ξ the fit used (not identified: the segments run far above it)
     residual_rms_n: float
     samples: int
+    # per segment, (speed m/s, friction N) at steady speed: the force with the fitted inertia and swing taken off
+    friction_points: tuple[tuple[float, float], ...] = ()
 
 
 class IdentificationError(ValueError):
@@ -193,10 +195,10 @@ def gaussian_smooth(values: np.ndarray, sigma_samples: float) -> np.ndarray:
 
 def fit_drive(period_s: float, segments: Sequence[tuple[Sequence[float], Sequence[float], Sequence[float]]],
               gravity_m_s2: float, friction_xi_m_s: float, smoothing_s: float = 0.04,
-              min_speed_xi: float = 5.0) -> DriveFit:
+              min_speed_xi: float = 5.0, steady_accel_m_s2: float = 0.02) -> DriveFit:
     """(M, m, fr0, kr) from `segments` of samples taken every `period_s`: each (positions m, forces N,
     swing angles rad, the sensor's zero taken off), the force of sample k held until sample k + 1."""
-    rows, rhs = [], []
+    rows, rhs, steady = [], [], []
     sigma = smoothing_s / period_s
     edge = math.ceil(4.0 * sigma) + 2
     for positions, forces, angles in segments:
@@ -218,6 +220,7 @@ def fit_drive(period_s: float, segments: Sequence[tuple[Sequence[float], Sequenc
         moving = np.abs(v) > min_speed_xi * friction_xi_m_s
         rows.append(np.column_stack([a, swing, np.tanh(v / friction_xi_m_s), -np.abs(v) * v])[moving])
         rhs.append(fs[moving])
+        steady.append((v[moving], (np.abs(a) < steady_accel_m_s2)[moving]))
     if not rows:
         raise IdentificationError("drive: no segments")
     design, target = np.vstack(rows), np.concatenate(rhs)
@@ -240,10 +243,15 @@ def fit_drive(period_s: float, segments: Sequence[tuple[Sequence[float], Sequenc
     sd = np.sqrt(np.maximum(0.0, np.diag(cov)))
     total_sd = math.sqrt(max(0.0, cov[0, 0] + cov[1, 1] + 2.0 * cov[0, 1]))
     trolley, payload, fr0, kr = (float(value) for value in coef)
+    points = []
+    for block, force, (speed, mask) in zip(rows, rhs, steady, strict=True):
+        if np.any(mask):
+            friction = force[mask] - block[mask][:, :2] @ coef[:2]
+            points.append((float(np.mean(speed[mask])), float(np.mean(friction))))
     return DriveFit(Estimate(trolley, Z95 * sd[0]), Estimate(payload, Z95 * sd[1]),
                     Estimate(trolley + payload, Z95 * total_sd), Estimate(fr0, Z95 * sd[2]),
                     Estimate(kr, Z95 * sd[3]), friction_xi_m_s, math.sqrt(float(residual @ residual) / len(target)),
-                    len(target))
+                    len(target), tuple(points))
 
 
 def fit_rope_offset(hoist_lengths_m: Sequence[float], effective_lengths_m: Sequence[float]) -> Estimate:

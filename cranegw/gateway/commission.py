@@ -81,9 +81,6 @@ class _Segment:
     positions: list[float]
     forces: list[float]
     angles: list[float]
-    cruise_speeds: list[float]   # the encoder's speed at constant reference speed (m/s)
-    cruise_forces: list[float]
-    cruise_swing: list[float]    # g·sin θ·cos θ (m/s²) at those samples
     released: bool = False
     rested_at: float | None = None
 
@@ -111,8 +108,6 @@ class Commissioning:
         self._segments: list[_Segment] = []
         self._swing_times: list[float] = []
         self._swing_angles: list[float] = []
-        self._start_position = position_m
-        self._last_position = position_m
         rope = cfg.crane.rope_length_m
         self._swing_s = max(8.0, plan.swing_periods * 2.0 * math.pi * math.sqrt(rope / self.gravity))
 
@@ -184,7 +179,7 @@ class Commissioning:
         reach = abs(speed) * (self.plan.cruise_s + 2.0 * ramp)
         end = min(high - self.plan.margin_m, position_m + reach) if speed > 0 else \
             max(low + self.plan.margin_m, position_m - reach)
-        self._segments.append(_Segment(speed, position_m, end, [], [], [], [], [], []))
+        self._segments.append(_Segment(speed, position_m, end, [], [], []))
 
     def _drive(self, now: float, position_m: float, angle: float, force_n: float,
                reference: SpeedReference) -> float:
@@ -192,13 +187,7 @@ class Commissioning:
         segment.positions.append(position_m)
         segment.forces.append(force_n)
         segment.angles.append(angle - self._zero)
-        (x_ref, v_ref, a_ref), = reference.sample(now)
-        if abs(v_ref - segment.speed_m_s) < 1e-9 and a_ref == 0.0 and len(segment.positions) > 1:
-            segment.cruise_speeds.append((position_m - self._last_position) / self.period)
-            # the swing's reaction taken off with the payload mass fitted later: m·g·sin θ·cos θ
-            segment.cruise_forces.append(force_n)
-            segment.cruise_swing.append(self.gravity * math.sin(angle - self._zero) * math.cos(angle - self._zero))
-        self._last_position = position_m
+        ((x_ref, _, _),) = reference.sample(now)
         if self.step == "direction":
             travelled = position_m - segment.start_m
             planned = x_ref - segment.start_m
@@ -272,12 +261,7 @@ class Commissioning:
                                  "amplitude_deg": math.degrees(swing.amplitude_rad),
                                  "times_s": [t - self._swing_times[0] for t in self._swing_times[::4]],
                                  "angles_deg": [math.degrees(a) for a in self._swing_angles[::4]]}
-        # each segment's friction: its mean force at constant speed with the fitted swing reaction taken off
-        payload = drive.payload_mass_kg.value
-        self.results["friction_points"] = [
-            {"speed_m_s": sum(s.cruise_speeds) / len(s.cruise_speeds),
-             "force_n": sum(f + payload * w for f, w in zip(s.cruise_forces, s.cruise_swing, strict=True))
-             / len(s.cruise_forces)} for s in self._segments if s.cruise_speeds]
+        self.results["friction_points"] = [{"speed_m_s": v, "force_n": f} for v, f in drive.friction_points]
         self.results["friction_xi_m_s"] = drive.friction_xi_m_s
 
     # ---- what it reports ---------------------------------------------------------------------------
@@ -294,7 +278,7 @@ class Commissioning:
 
     def status(self, now: float) -> dict[str, Any]:
         state = "failed" if self.error else "done" if self.finished else "running"
-        return {"state": state, "step": self.step, "progress": self.progress(now), "error": self.error,
+        return {"state": state, "ended": False, "step": self.step, "progress": self.progress(now), "error": self.error,
                 "range_m": list(self.plan.range_m), "speed_cap": self.plan.speed_cap,
                 "speeds_m_s": list(self.speeds), "crane_time_s": now - self.started, **self.results}
 

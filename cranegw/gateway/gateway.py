@@ -301,7 +301,7 @@ class Gateway:
 
     def _on_commission(self, now: float, target: Any) -> Reply:
         try:
-            bounds, cap = parse_commission(target)
+            bounds, cap, dry_run = parse_commission(target)
         except TargetError as exc:
             return Reply(False, str(exc))
         if len(self.axes) != 1:
@@ -317,10 +317,15 @@ class Gateway:
         problem = plan_problem(self.cfg, plan, position)
         if problem is not None:
             return Reply(False, problem)
+        speeds = ", ".join(f"{abs(v):.3f}" for v in plan.speeds_m_s(self.cfg)[::2])
+        if dry_run:
+            return Reply(True, f"commissioning would run in {bounds[0]:g} … {bounds[1]:g} m (the trolley at "
+                               f"{position:.3f} m) at {speeds} m/s both ways",
+                         {"range_m": list(bounds), "speeds_m_s": list(plan.speeds_m_s(self.cfg)),
+                          "position_m": position})
         self.commissioning = Commissioning(self.cfg, plan, self._law_time(now), position)
         self.commissioned = None
         self._rebuild_law(now, None)     # the bare S-curve law: the swing stays free to be measured
-        speeds = ", ".join(f"{abs(v):.3f}" for v in plan.speeds_m_s(self.cfg)[::2])
         self._event(now, "commission", f"commissioning started: range {bounds[0]:g} … {bounds[1]:g} m, speeds "
                     f"{speeds} m/s both ways", {"step": "start", "range_m": list(bounds), "speed_cap": cap})
         return Reply(True, f"commissioning in {bounds[0]:g} … {bounds[1]:g} m at {speeds} m/s both ways",
@@ -346,7 +351,7 @@ class Gateway:
             self._end_commissioning(now)
 
     def _end_commissioning(self, now: float) -> None:
-        self.commissioned = self.commissioning.status(now)
+        self.commissioned = {**self.commissioning.status(now), "ended": True}
         self.commissioning = None
         self.manual.release()
         self._rebuild_law(now, None)
@@ -750,7 +755,7 @@ class Gateway:
             room.abort(f"fault: {reason}")
             for message, data in room.notes:
                 self._event(now, "commission", message, data)
-            self.commissioned, self.commissioning = room.status(now), None
+            self.commissioned, self.commissioning = {**room.status(now), "ended": True}, None
             self.law = ControlLaw(self._law_config())
         self.fault = reason
         self._event(now, "fault", reason, {"reason": reason})
