@@ -347,8 +347,10 @@ class RunningDaemon:
     """
 
     def __init__(self, socket_path: Path, cfg: Config | None = None, tick_source: str = "timer",
-                 group: str | None = None, lockstep_speed: float = 20.0, **server_options: Any):
+                 group: str | None = None, lockstep_speed: float = 20.0, plant: Config | None = None,
+                 **server_options: Any):
         self.socket_path = socket_path
+        self.plant = plant
         self.lockstep_speed = lockstep_speed
         self.cfg = with_overrides(cfg or Config(), daemon={"tick_source": tick_source})
         self.tick_source = tick_source
@@ -389,7 +391,7 @@ class RunningDaemon:
             self._started.set()
 
     async def _serve(self) -> None:
-        crane = LocalCrane(self.cfg)
+        crane = LocalCrane(self.cfg, plant=self.plant)
         self.daemon = crane.daemon
         self.drive = crane.drive
         self.daemon.on_tick.append(self.ticks.append)

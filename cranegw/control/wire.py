@@ -5,7 +5,8 @@ axis → number, which on a crane with a hoist may name the rope targets too: ``
 ``[0.4, 0.75]``, m). Reply: ``{"ok": true, "message": …, …}`` or ``{"ok": false, "error": …}``. Malformed
 JSON, a non-object, unknown keys or commands, and a target that is not a finite number (NaN, ±Infinity,
 1e999, strings, booleans, nested values) are refused here, before they reach the gateway. ``bypass`` takes
-its reason, a line of text (or null: the bypass off).
+its reason, a line of text (or null: the bypass off); ``commission`` its plan, ``{"range": [A, B], "speed_cap": F}``
+(and ``"dry_run": true`` to only check it).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import json
 from collections.abc import Mapping
 from typing import Any
 
-from cranegw.control.commands import COMMANDS, TargetError, finite_metres, parse_reason
+from cranegw.control.commands import COMMANDS, TargetError, finite_metres, parse_commission, parse_reason
 from cranegw.core.numbers import json_safe
 
 
@@ -56,6 +57,9 @@ def parse_request(line: bytes) -> tuple[str, Any]:
     try:
         if command == "bypass":
             return command, parse_reason(target)
+        if command == "commission":
+            (low, high), cap, dry_run = parse_commission(target)
+            return command, {"range": [low, high], "speed_cap": cap, "dry_run": dry_run}
         if command == "jog" and isinstance(target, Mapping):
             return command, {str(axis): finite_metres(value, f"deflection of {axis}") for axis, value in target.items()}
         if isinstance(target, Mapping):
