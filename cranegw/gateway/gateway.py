@@ -312,6 +312,9 @@ class Gateway:
             return Reply(False, "commissioning needs the swing sensor and the anti-sway on (no bypass, no swing loss)")
         if self.axes[0].swing_input is None:
             return Reply(False, "commissioning needs a swing sensor")
+        if self.hoist is not None:
+            return Reply(False, "commissioning a crane with a hoist (l_eff = l_hoist + offset over hoist positions) is "
+                                "not implemented: commission it with hoist.drive: none at a fixed rope")
         plan = CommissionPlan(bounds, cap)
         position = self.axes[0].measurement(self.inputs).position_m
         problem = plan_problem(self.cfg, plan, position)
