@@ -30,8 +30,9 @@ PLANTS = {
 class Experiment:
     """The crane model under a PD loop on a speed profile, sampled every period by the simulated sensors."""
 
-    def __init__(self, crane: CraneConfig, sensors: SensorConfig):
+    def __init__(self, crane: CraneConfig, sensors: SensorConfig, kp_n_m: float = 250.0, kd_n_s_m: float = 30.0):
         self.crane = crane
+        self.gains = kp_n_m, kd_n_s_m
         self.model = CraneModel(crane)
         self.sensors = Sensors(sensors, with_rate=False)
         self.reference = 0.0
@@ -46,7 +47,8 @@ class Experiment:
             v = speed(k * PERIOD)
             self.reference += v * PERIOD
             # the gateway's defaults, not the plant's: the fits must not depend on them
-            force = 250.0 * (self.reference - reading.position_m) + 30.0 * (v - model.trolley_velocity) \
+            kp, kd = self.gains
+            force = kp * (self.reference - reading.position_m) + kd * (v - model.trolley_velocity) \
                 + 4.4 * math.tanh(v / 0.01)
             times.append(model.t)
             positions.append(reading.position_m)
@@ -81,9 +83,10 @@ def commissioned(request):
         _, x, f, th = run.run(*trapezoid(speed))
         segments.append((x, f, [a - zero for a in th]))
     drive = identify.fit_drive(PERIOD, segments, crane.gravity_m_s2, crane.friction_xi_m_s)
-    t, _, _, th = run.run(lambda t: 0.0, 8.0)
+    t, x, _, th = run.run(lambda t: 0.0, 8.0)
     swing = identify.fit_swing(t, [a - zero for a in th], crane.gravity_m_s2)
-    return cfg, crane, rest, drive, swing
+    length = identify.fit_pendulum_length(PERIOD, x, [a - zero for a in th], crane.gravity_m_s2)
+    return cfg, crane, rest, drive, (swing, length)
 
 
 def test_the_swing_offset_and_the_noise_at_rest(commissioned):
@@ -107,11 +110,26 @@ def test_the_masses_and_the_friction(commissioned):
 
 
 def test_the_pendulum_from_a_free_swing(commissioned):
-    _, crane, _, _, swing = commissioned
+    _, crane, _, _, (swing, length) = commissioned
     assert swing.rope_length_m.value == pytest.approx(crane.rope_length_m, rel=0.01)
+    assert length.value == pytest.approx(crane.rope_length_m, rel=0.01)
     assert swing.omega_n_rad_s.value == pytest.approx(math.sqrt(crane.gravity_m_s2 / crane.rope_length_m), rel=0.005)
     assert 0.0 <= swing.damping_ratio.value < 0.05
     assert swing.amplitude_rad > math.radians(0.5)
+
+
+def test_the_length_from_the_pendulum_equation_whatever_the_trolley_does():
+    # a heavy load on a trolley held by a soft loop: the trolley moves with the swing, and the free oscillation's
+    # g/ω² is far from the rope, while the pendulum's own equation, with the trolley's motion in it, is not
+    crane = CraneConfig(trolley_mass_kg=2600.0, payload_mass_kg=3500.0, rope_length_m=8.1, friction_coulomb_n=70.0)
+    run = Experiment(crane, SensorConfig(angle_noise_deg=0.01, position_noise_m=5e-5), kp_n_m=3000.0, kd_n_s_m=4000.0)
+    run.model.swing_angle = math.radians(2.0)
+    t, x, _, th = run.run(lambda t: 0.0, 40.0)
+    free = identify.fit_swing(t, th, crane.gravity_m_s2).rope_length_m.value
+    assert abs(free / crane.rope_length_m - 1.0) > 0.02
+    length = identify.fit_pendulum_length(PERIOD, x, th, crane.gravity_m_s2, smoothing_s=0.2)
+    assert length.value == pytest.approx(crane.rope_length_m, rel=0.005)
+    assert abs(length.value - crane.rope_length_m) < 3 * length.ci95 + 0.002 * crane.rope_length_m
 
 
 def test_a_damped_sinusoid_is_recovered_exactly():

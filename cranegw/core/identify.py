@@ -19,6 +19,9 @@ commissioning room (`cranegw.gateway.commission`) collects the samples from its 
   the trolley, the g·sin θ·cos θ term). Every signal goes through one Gaussian smoothing first, which the
   equation commutes with (the accelerations are the second derivative of the smoothed position); samples
   slower than `min_speed_xi`·ξ are left out, where tanh(ẋ/ξ) is steep and the smoothed speed would not do.
+- `fit_pendulum_length`: l_eff from the pendulum's own equation, l·θ̈ + c·θ̇ = −(ẍ·cos θ + g·sin θ), by least
+  squares over the same swing with the trolley's measured motion in it: a trolley that a slow loop holds moves
+  with the swing and shifts the free oscillation's frequency, never this.
 - `fit_rope_offset`: with a hoist, l_eff = l_hoist + offset at three or more hoist positions.
 """
 
@@ -252,6 +255,42 @@ def fit_drive(period_s: float, segments: Sequence[tuple[Sequence[float], Sequenc
                     Estimate(trolley + payload, Z95 * total_sd), Estimate(fr0, Z95 * sd[2]),
                     Estimate(kr, Z95 * sd[3]), friction_xi_m_s, math.sqrt(float(residual @ residual) / len(target)),
                     len(target), tuple(points))
+
+
+def fit_pendulum_length(period_s: float, positions_m: Sequence[float], swing_angles_rad: Sequence[float],
+                        gravity_m_s2: float, smoothing_s: float = 0.04) -> Estimate:
+    """l_eff (m) from the pendulum's own equation θ̈ = −(ẍ·cos θ + g·sin θ)/l − (c/l)·θ̇ by least squares, on samples
+    taken every `period_s`: exact whatever the trolley does meanwhile. A trolley held by a slow position loop
+    moves with the swing, which shifts the free oscillation's frequency away from √(g/l)."""
+    x = _array(positions_m, "pendulum: positions", 100)
+    th = _array(swing_angles_rad, "pendulum: swing angles", len(x))
+    if len(th) != len(x):
+        raise IdentificationError("pendulum: one swing angle per position")
+    sigma = smoothing_s / period_s
+    edge = math.ceil(4.0 * sigma) + 2
+    xs, ts = gaussian_smooth(x, sigma), gaussian_smooth(th, sigma)
+    x_acc = np.gradient(np.gradient(xs, period_s), period_s)
+    rate = np.gradient(ts, period_s)
+    th_acc = np.gradient(rate, period_s)
+    drive = -(x_acc * gaussian_smooth(np.cos(th), sigma) + gravity_m_s2 * gaussian_smooth(np.sin(th), sigma))
+    keep = slice(edge, len(x) - edge)
+    # θ̈ on the right: it carries the noise (a second derivative of the sensor), which in a regressor would bias
+    # the slope towards zero; the pendulum's drive is smooth. θ̈ = k·drive − (c/l)·θ̇ with k = 1/l.
+    design = np.column_stack([drive[keep], rate[keep]])
+    target = th_acc[keep]
+    scale = np.sqrt(np.mean(design ** 2, axis=0))
+    if np.any(scale == 0.0):
+        raise IdentificationError("pendulum: the payload does not swing")
+    coef, *_ = np.linalg.lstsq(design / scale, target, rcond=None)
+    coef = coef / scale
+    residual = target - design @ coef
+    dof = max(1, len(target) - 2)
+    correlated = max(1.0, math.sqrt(2.0 * math.pi) * sigma)
+    cov = float(residual @ residual) / dof * np.linalg.pinv(design.T @ design) * correlated
+    inverse = float(coef[0])
+    if inverse <= 0.0:
+        raise IdentificationError("pendulum: the swing does not follow a pendulum's equation")
+    return Estimate(1.0 / inverse, Z95 * math.sqrt(max(0.0, float(cov[0, 0]))) / inverse ** 2)
 
 
 def fit_rope_offset(hoist_lengths_m: Sequence[float], effective_lengths_m: Sequence[float]) -> Estimate:

@@ -8,13 +8,15 @@ supervision, the soft limits and the deadman of manual mode. The fits are the co
 
 The steps, in order:
 1. rest — `rest_s` at rest: the swing sensor's zero offset and noise, the encoder's noise;
-2. direction — the first segment's start: the trolley must follow the reference in +x within
-   `direction_travel_m`, else the gateway faults with "encoder sign inverted or drive reversed?";
+2. direction — the first segment's start: the encoder must follow the reference in +x (30 % of it once the
+   reference has moved `direction_travel_m`), else the gateway faults with "encoder sign inverted or drive
+   reversed?": at once when it moves a third of that the wrong way, after ten times that when it lags;
 3. drive — six segments at three speeds up to the cap, both ways, alternating inside the range: each
    accelerates, runs at constant speed for `cruise_s` (or as far as the range allows) and brakes; the samples
    give M, m, fr0 and kr (`identify.fit_drive`);
 4. swing — the last braking leaves the payload swinging with the trolley held: `swing_periods` periods of
-   the configured rope give ω, the damping ratio and l_eff (`identify.fit_swing`).
+   the configured rope give ω and the damping ratio (`identify.fit_swing`) and l_eff from the pendulum's
+   equation with the trolley's measured motion (`identify.fit_pendulum_length`).
 A `stop`, a fault or a failed fit ends it: the speed demand goes to zero (or the fault's zero force).
 """
 
@@ -108,6 +110,7 @@ class Commissioning:
         self._segments: list[_Segment] = []
         self._swing_times: list[float] = []
         self._swing_angles: list[float] = []
+        self._swing_positions: list[float] = []
         rope = cfg.crane.rope_length_m
         self._swing_s = max(8.0, plan.swing_periods * 2.0 * math.pi * math.sqrt(rope / self.gravity))
 
@@ -129,7 +132,7 @@ class Commissioning:
             return self._rest(now, position_m, swing_angle_rad)
         if step in ("direction", "drive"):
             return self._drive(now, position_m, swing_angle_rad, force_n, reference)
-        return self._swing(now, swing_angle_rad)
+        return self._swing(now, position_m, swing_angle_rad)
 
     def _next(self, now: float, step: str, message: str, data: dict[str, Any]) -> None:
         self.notes.append((f"commissioning: {message}", {"step": self.step, "next": step, **data}))
@@ -191,11 +194,13 @@ class Commissioning:
         if self.step == "direction":
             travelled = position_m - segment.start_m
             planned = x_ref - segment.start_m
-            if planned >= self.plan.direction_travel_m:
-                if travelled < 0.3 * planned:
-                    self._fail(f"the reference moved {planned * 1000:+.1f} mm in +x, the encoder "
-                               f"{travelled * 1000:+.1f} mm: encoder sign inverted or drive reversed?", fault=True)
-                    return 0.0
+            check = self.plan.direction_travel_m
+            # a slow loop lags the reference: the wrong way is a fault at once, too little only much later
+            if travelled <= -check / 3.0 or (planned >= 10.0 * check and travelled < 0.3 * planned):
+                self._fail(f"the reference moved {planned * 1000:+.1f} mm in +x, the encoder "
+                           f"{travelled * 1000:+.1f} mm: encoder sign inverted or drive reversed?", fault=True)
+                return 0.0
+            if planned >= check and travelled >= 0.3 * planned:
                 self._next(now, "drive", f"direction checked: the encoder follows +x ({travelled * 1000:+.2f} mm "
                            f"for {planned * 1000:+.2f} mm)", {"encoder_m": travelled, "reference_m": planned})
         if not segment.released:
@@ -220,8 +225,9 @@ class Commissioning:
         self._next(now, "swing", "drive segments done; measuring the free swing", {})
         return 0.0
 
-    def _swing(self, now: float, angle: float) -> float:
+    def _swing(self, now: float, position_m: float, angle: float) -> float:
         self._swing_times.append(now)
+        self._swing_positions.append(position_m)
         self._swing_angles.append(angle - self._zero)
         if now - self.step_started < self._swing_s - 1e-9:
             return 0.0
@@ -242,15 +248,19 @@ class Commissioning:
         if swing.amplitude_rad < math.radians(0.2):
             raise identify.IdentificationError(f"the free swing of {math.degrees(swing.amplitude_rad):.3f}° is too "
                                                "small to measure (at least 0.2°): a higher --speed-cap excites more")
+        # the length from the pendulum's equation with the trolley's motion in it, smoothed over 1 % of a period
+        smoothing = max(0.04, 0.01 * 2.0 * math.pi / swing.omega_n_rad_s.value)
+        length = identify.fit_pendulum_length(self.period, self._swing_positions, self._swing_angles, self.gravity,
+                                              smoothing)
         drive = identify.fit_drive(self.period, [(s.positions, s.forces, s.angles) for s in self._segments],
                                    self.gravity, crane.friction_xi_m_s)
         rest = self.results["rest"]
         self.results["identified"] = {
             "crane.swing_sensor_zero_deg": {**rest["swing_offset_deg"], "unit": "°",
                                             "fit": f"mean of {rest['samples']} readings at rest"},
-            "crane.rope_length_m": _entry(swing.rope_length_m, "m", f"l_eff = g/ω² of a free swing of "
-                                          f"{math.degrees(swing.amplitude_rad):.2f}°, residual "
-                                          f"{math.degrees(swing.residual_rms_rad):.4f}° rms"),
+            "crane.rope_length_m": _entry(length, "m", f"l·θ̈ = −(ẍ·cos θ + g·sin θ) over a free swing of "
+                                          f"{math.degrees(swing.amplitude_rad):.2f}° (g/ω² = "
+                                          f"{swing.rope_length_m.value:.4f} m)"),
             "crane.trolley_mass_kg": _entry(drive.trolley_mass_kg, "kg", _drive_quality(drive)),
             "crane.payload_mass_kg": _entry(drive.payload_mass_kg, "kg", "the swing's reaction on the trolley"),
             "crane.friction_coulomb_n": _entry(drive.friction_coulomb_n, "N", _drive_quality(drive)),
