@@ -54,7 +54,7 @@ BENCHES: list[tuple[str, str, list[str]]] = [
     ("canopen", "The CANopen path beside the DBC path: demo indices, lockstep speed, real-time compute (issue 13)",
      ["--repeats", "3", "--seconds", "20"]),
     ("manual", "Manual mode: the release test, full speed then the operator lets go (issue 24)", []),
-    ("commission", "Commissioning: seven plants identified from their own motion, and the move after (issue 27)", []),
+    ("commission", "Commissioning: eight plants identified from their own motion, and the move after (issue 27)", []),
     ("startup", "Start-up: the daemon ready after start, the demo's early imports (issue 25)", []),
     ("budget", "The budget guard: per-tick compute, lockstep speed, log size, start-up against their goals "
                "(issue 25)", []),

@@ -1,4 +1,4 @@
-"""Commissioning over seven plants that differ from the gateway's config (issue 27).
+"""Commissioning over eight plants that differ from the gateway's config (issue 27).
 
     .venv/bin/python -m bench.commission
 
@@ -6,6 +6,8 @@ Each plant is a simulated crane with its own true parameters (`cranegw demo --co
 DBC), commissioned by a gateway that starts from its config's values:
 - the lab plants: the built-in defaults (the paper's crane);
 - the industrial plant: config/industrial.yaml without its bridge and hoist.
+One plant is a double pendulum (a hook, the load on its rigging below): its true l_eff is its primary mode's
+g/ω1², its payload the hook and the load, and the second frequency is shown beside the two-mode theory's.
 The plants' sensors keep their quantisation and add noise: 0.01° on the swing, 5 µm on the encoder (the
 industrial one 50 µm). Each plant's rope is written as the rope plus a 0.1 m hook. The model is a single
 pendulum, so the plant's rope length is l_eff = rope + 0.1 m.
@@ -37,7 +39,14 @@ from pathlib import Path
 from typing import Any
 
 from bench import command_line, verdict
-from cranegw.cli.commission import GOALS, RESIDUAL_SWING_GOAL_DEG, VALIDATION_TOLERANCE, errors_against, true_values
+from cranegw.cli.commission import (
+    GOALS,
+    RESIDUAL_SWING_GOAL_DEG,
+    VALIDATION_TOLERANCE,
+    errors_against,
+    frequencies,
+    true_values,
+)
 from cranegw.cli.demo import run_commission_demo, run_demo
 from cranegw.config import Config, config_from_mapping, config_to_mapping, load_config, with_overrides
 
@@ -53,6 +62,7 @@ class Plant:
     crane: dict[str, float]     # the true crane.* (rope: without the hook)
     offset_deg: float
     industrial: bool = False
+    source: str = "lab-heavy.yaml"     # a shipped plant (config/plants/), for a plant without its own crane keys
 
 
 PLANTS = (
@@ -66,6 +76,8 @@ PLANTS = (
           {"trolley_mass_kg": 10.5, "payload_mass_kg": 0.5125, "rope_length_m": 1.0, "friction_coulomb_n": 2.2}, -0.3),
     Plant("trolley −25 %, payload +25 %, fr0 +25 %, rope 0.8 m",
           {"trolley_mass_kg": 5.25, "payload_mass_kg": 1.28, "rope_length_m": 0.8, "friction_coulomb_n": 5.5}, 0.3),
+    Plant("double pendulum (config/plants/lab-double.yaml): a 0.4 kg hook, 0.25 m rigging", {}, 0.3,
+          source="lab-double.yaml"),
     Plant("industrial: M +30 %, m −30 %, fr0 +40 %, rope 8 m",
           {"trolley_mass_kg": 2600.0, "payload_mass_kg": 3500.0, "rope_length_m": 8.0, "friction_coulomb_n": 700.0},
           0.3, industrial=True),
@@ -85,7 +97,7 @@ def gateway_config(plant: Plant) -> Config:
 def plant_config(plant: Plant) -> Config:
     """The simulated crane's true parameters."""
     if not plant.crane:
-        return load_config(ROOT / "config" / "plants" / "lab-heavy.yaml")
+        return load_config(ROOT / "config" / "plants" / plant.source)
     base = gateway_config(plant)
     crane = {**plant.crane, "rope_length_m": plant.crane["rope_length_m"] + HOOK_M}
     noise = {"angle_noise_deg": 0.01, "position_noise_m": 5e-5} if plant.industrial else LAB_NOISE
@@ -119,7 +131,8 @@ def run(index: int) -> dict[str, Any]:
                ("defaults", cfg))
     for name, c in configs:
         moves[name] = asyncio.run(run_demo(c, target, duration, plant=truth_cfg)).metrics.as_dict()
-    out.update(errors=errors_against(result, truth), moves=moves, target=target, cpu_s=time.process_time() - started)
+    out.update(errors=errors_against(result, truth), moves=moves, target=target, cpu_s=time.process_time() - started,
+               frequencies=frequencies(result, truth_cfg))
     return out
 
 
@@ -188,6 +201,17 @@ def main() -> int:
               f"{_fmt(base.get('ts_s'), '.2f')} | {ours['theta_max_deg']:.3f} / {true['theta_max_deg']:.3f} / "
               f"{base['theta_max_deg']:.3f} | {ours['residual_swing_deg']:.3f} / {true['residual_swing_deg']:.3f} / "
               f"{base['residual_swing_deg']:.3f} | {'met' if not missed else '; '.join(missed)} |")
+    print("\nThe swing's frequencies (rad/s), found / theory (the pendulum or the double pendulum hanging from a "
+          "fixed point; a second frequency without a rigging is the trolley's own loop under the load's swing):\n")
+    print("| plant | primary | second | damping ratio |")
+    print("|---|---|---|---|")
+    for row in rows:
+        if "frequencies" in row:
+            f = row["frequencies"]
+            second = "none found" if f["second_rad_s"] is None else f"{f['second_rad_s']:.3f}"
+            theory = "—" if f["true_second_rad_s"] is None else f"{f['true_second_rad_s']:.3f}"
+            print(f"| {row['plant']} | {f['primary_rad_s']:.4f} / {f['true_primary_rad_s']:.4f} | {second} / "
+                  f"{theory} | {f['damping_ratio']:.4f} |")
     print("\nGoals (issue 27): l_eff within 1 %, M + m within 3 %, m within 5 %, fr0 within 10 %, the swing zero "
           "within 0.02°, at most 120 s of crane time on the lab crane; the move after: ts and θmax within 5 % of "
           "the true config's, residual swing < 0.5°. \"—\": did not settle within the move's duration.")

@@ -17,6 +17,7 @@ import yaml
 
 from cranegw.cli.demo import LocalCrane
 from cranegw.config import Config, load_config, with_overrides
+from cranegw.core.manual import stopping_distance
 from cranegw.gateway import GatewayState
 from cranegw.gateway.commission import Commissioning, CommissionPlan
 from devtools.harness import RunningDaemon
@@ -101,6 +102,25 @@ def test_the_steps_are_events_and_the_configured_law_returns(commissioned):
     assert gateway.law.planner.kind == Config().planner.kind == "sun-fang"
 
 
+def test_a_double_pendulum_gives_its_primary_length_and_its_second_frequency():
+    from cranegw.cli.commission import frequencies, true_values
+
+    double = load_config(ROOT / "config" / "plants" / "lab-double.yaml")
+
+    async def scenario() -> dict:
+        from cranegw.cli.demo import run_commission_demo
+
+        return await run_commission_demo(Config(), double, tuple(RANGE), 0.8)
+
+    result = run(scenario())
+    assert result["state"] == "done"
+    truth = true_values(double)
+    assert result["identified"]["crane.rope_length_m"]["value"] == pytest.approx(truth["crane.rope_length_m"], rel=0.01)
+    found = frequencies(result, double)
+    assert found["primary_rad_s"] == pytest.approx(found["true_primary_rad_s"], rel=0.005)
+    assert found["second_rad_s"] == pytest.approx(found["true_second_rad_s"], rel=0.01)
+
+
 def test_commissioning_refuses_what_it_cannot_do_safely():
     async def scenario() -> None:
         crane = LocalCrane(with_overrides(Config(), daemon={"tick_source": "lockstep"}), plant=PLANT)
@@ -133,7 +153,7 @@ def test_stop_ends_commissioning_at_rest_without_a_fault():
 
     def stop_in_the_drive_step(crane: LocalCrane, status: dict) -> None:
         if status["commission"]["step"] == "drive" and not stopped:
-            stopped.append(status["trolley_position_m"])
+            stopped.append(crane.daemon.now())
             assert crane.request("stop")["ok"]
 
     crane, records, _ = run(_commission(Config(), {"range": RANGE, "speed_cap": 0.8}, stop_in_the_drive_step))
@@ -142,8 +162,15 @@ def test_stop_ends_commissioning_at_rest_without_a_fault():
     assert result["state"] == "failed" and "ended by the operator" in result["error"]
     assert gateway.state is GatewayState.HOLDING and gateway.fault is None
     assert "identified" not in result
-    # it braked where it was (the first segment, 0.08 m/s): a few centimetres on, not the segment's end
-    assert abs(records[-1]["trolley_position_m"] - stopped[0]) < 0.03
+    # it braked where it was, within the manual reference's stopping distance, not at the segment's end
+    # the reference's period under way when the request came is already planned: it brakes from the next tick
+    at_stop = records[next(i for i, r in enumerate(records) if r["time_s"] >= stopped[0]) + 1]
+    speed = abs(at_stop["planned_velocity_m_s"])
+    assert speed > 0.0
+    cfg = Config()
+    braking = stopping_distance(speed, at_stop["planned_acceleration_m_s2"], cfg.manual.accel_m_s2,
+                                cfg.manual.jerk_m_s3)
+    assert abs(records[-1]["planned_position_m"] - at_stop["planned_position_m"]) < braking + 0.002
 
 
 def test_a_reversed_drive_faults_in_the_direction_check():

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from cranegw.config import Config, CraneConfig, SensorConfig, SimConfig, load_config
+from cranegw.config import Config, ConfigError, CraneConfig, SensorConfig, SimConfig, config_from_mapping, load_config
 from cranegw.core import identify
-from cranegw.core.physics import CraneModel
+from cranegw.core.physics import CraneModel, DoublePendulumCrane, double_pendulum_frequencies
 from cranegw.core.sensors import Sensors
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -166,3 +166,32 @@ def test_what_the_data_cannot_give_is_refused():
         identify.fit_swing(t, th, 9.8)
     with pytest.raises(identify.IdentificationError, match="at least 3"):
         identify.fit_rope_offset([0.5, 1.0], [0.6, 1.1])
+
+
+def test_the_double_pendulum_plant_and_its_second_frequency():
+    crane = CraneConfig(trolley_mass_kg=1e6, payload_mass_kg=1.45, rope_length_m=0.75, hook_mass_kg=0.4,
+                        rigging_length_m=0.25, friction_coulomb_n=0.0, friction_kr_n_s2_m2=0.0)
+    model = DoublePendulumCrane(crane)
+    model.swing_angle, model.rigging_angle = 0.01, 0.03
+    energy = model.energy()
+    times, angles = [], []
+    for _ in range(4000):
+        model.advance(0.0, PERIOD)
+        times.append(model.t)
+        angles.append(model.swing_angle)
+    assert model.energy() == pytest.approx(energy, rel=1e-8)
+    low, high = double_pendulum_frequencies(0.75, 0.25, 0.4, 1.45, 9.8)
+    fit = identify.fit_swing(times, angles, 9.8)
+    assert fit.omega_n_rad_s.value == pytest.approx(low, rel=1e-3)
+    second = identify.second_mode(times, angles, fit)
+    assert second is not None and second[0] == pytest.approx(high, rel=2e-3)
+    # a single pendulum shows none
+    single = Experiment(CraneConfig(), SensorConfig(angle_noise_deg=0.01))
+    single.model.swing_angle = math.radians(2.0)
+    t, _, _, th = single.run(lambda t: 0.0, 10.0)
+    assert identify.second_mode(t, th, identify.fit_swing(t, th, 9.8)) is None
+
+
+def test_a_rigging_needs_a_hook():
+    with pytest.raises(ConfigError, match=r"needs crane\.hook_mass_kg > 0"):
+        config_from_mapping({"crane": {"rigging_length_m": 0.2}})

@@ -127,6 +127,8 @@ def _report(result: dict[str, Any], base: Config, validation: dict[str, Any] | N
         f"{rest['position_noise_m']:.2e} m",
         f"- free swing: ω_n = {result['swing']['omega_n_rad_s']:.4f} rad/s, damping ratio "
         f"{result['swing']['damping_ratio']:.4f}, amplitude {result['swing']['amplitude_deg']:.2f}°",
+        f"- a second frequency in the swing (a double pendulum's second mode, the hook and the load on its rigging; "
+        f"or the trolley's own loop under a heavy load): {_second(result['swing'])}",
         f"- friction ξ = {result['friction_xi_m_s']:g} m/s kept (not identifiable from speeds far above it)", "",
         "![free swing](swing.png)", "", "![friction](friction.png)", "",
     ]
@@ -138,6 +140,13 @@ def _report(result: dict[str, Any], base: Config, validation: dict[str, Any] | N
             lines.append(f"| {index} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
+
+
+def _second(swing: dict[str, Any]) -> str:
+    if swing.get("second_omega_rad_s") is None:
+        return "none in the spectrum"
+    return (f"{swing['second_omega_rad_s']:.3f} rad/s, amplitude {swing['second_relative_amplitude']:.3f} of the "
+            "primary's at the swing sensor")
 
 
 def _cell(value: Any) -> str:
@@ -214,13 +223,20 @@ RESIDUAL_SWING_GOAL_DEG = 0.5
 
 
 def true_values(plant: Config) -> dict[str, float]:
-    """What commissioning should find on the simulated crane `plant` (its sim.* overrides applied)."""
+    """What commissioning should find on the simulated crane `plant` (its sim.* overrides applied); with a double
+    pendulum the effective length is that of its primary mode, g/ω1², and the payload the hook and the load."""
+    from cranegw.core.physics import double_pendulum_frequencies
+
     crane = plant.sim.plant(plant.crane)
+    length, payload = crane.rope_length_m, crane.payload_mass_kg
+    if crane.rigging_length_m > 0.0:
+        omega = double_pendulum_frequencies(crane.rope_length_m, crane.rigging_length_m, crane.hook_mass_kg,
+                                            crane.payload_mass_kg, crane.gravity_m_s2)[0]
+        length, payload = crane.gravity_m_s2 / omega ** 2, crane.payload_mass_kg + crane.hook_mass_kg
     return {"crane.swing_sensor_zero_deg": plant.sim.sensors.angle_offset_deg,
-            "crane.rope_length_m": crane.rope_length_m, "crane.trolley_mass_kg": crane.trolley_mass_kg,
-            "crane.payload_mass_kg": crane.payload_mass_kg, "crane.friction_coulomb_n": crane.friction_coulomb_n,
-            "crane.friction_kr_n_s2_m2": crane.friction_kr_n_s2_m2,
-            "total_mass_kg": crane.trolley_mass_kg + crane.payload_mass_kg}
+            "crane.rope_length_m": length, "crane.trolley_mass_kg": crane.trolley_mass_kg,
+            "crane.payload_mass_kg": payload, "crane.friction_coulomb_n": crane.friction_coulomb_n,
+            "crane.friction_kr_n_s2_m2": crane.friction_kr_n_s2_m2, "total_mass_kg": crane.trolley_mass_kg + payload}
 
 
 def errors_against(result: dict[str, Any], truth: dict[str, float]) -> dict[str, dict[str, Any]]:
@@ -238,6 +254,22 @@ def errors_against(result: dict[str, Any], truth: dict[str, float]) -> dict[str,
             row["goal"] = {kind: bound, "met": error <= bound}
         out[key] = row
     return out
+
+
+def frequencies(result: dict[str, Any], plant: Config) -> dict[str, Any]:
+    """The swing's frequencies found beside the plant's (a double pendulum's two modes, hanging from a fixed
+    point; a single pendulum's one)."""
+    from cranegw.core.physics import double_pendulum_frequencies
+
+    crane = plant.sim.plant(plant.crane)
+    if crane.rigging_length_m > 0.0:
+        true = double_pendulum_frequencies(crane.rope_length_m, crane.rigging_length_m, crane.hook_mass_kg,
+                                           crane.payload_mass_kg, crane.gravity_m_s2)
+    else:
+        true = (math.sqrt(crane.gravity_m_s2 / crane.rope_length_m), None)
+    swing = result["swing"]
+    return {"primary_rad_s": swing["omega_n_rad_s"], "second_rad_s": swing["second_omega_rad_s"],
+            "damping_ratio": swing["damping_ratio"], "true_primary_rad_s": true[0], "true_second_rad_s": true[1]}
 
 
 def _crane_overrides(values: dict[str, float]) -> dict[str, float]:
@@ -286,7 +318,8 @@ def commission_demo(cfg: Config, args: argparse.Namespace) -> int:
     paths = write_results(Path(args.log_dir) / "commission", args.config, result, validation)
     errors = errors_against(result, truth)
     out = {"protocol": cfg.protocol, "plant": args.plant, "crane_time_s": result["crane_time_s"],
-           "identified": errors, "validation": {"target_m": target, **validation},
+           "identified": errors, "frequencies": frequencies(result, plant if plant is not None else cfg),
+           "validation": {"target_m": target, **validation},
            "validation_goals": validation_goals(validation), "files": paths}
     if args.json:
         print(json.dumps(out))

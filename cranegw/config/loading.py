@@ -285,6 +285,10 @@ def _cross_checks(cfg: Config, problems: list[str]) -> None:
     _hoist_checks(cfg, problems)
     _return_term_check(cfg, problems)
     _min_time_checks(cfg, problems)
+    if cfg.crane.rigging_length_m > 0.0 and (cfg.crane.hook_mass_kg <= 0.0 or len(axis_names(cfg)) > 1
+                                             or cfg.hoist.drive != "none"):
+        problems.append("crane.rigging_length_m > 0 (a double pendulum in the simulated plant) needs "
+                        "crane.hook_mass_kg > 0, one axis and hoist.drive: none")
     if len(axis_names(cfg)) > 1 and cfg.axes["bridge"].carriage_mass_kg is None:
         problems.append("axes.bridge.carriage_mass_kg: a value is required (the bridge girder's mass)")
     ref = cfg.planner.reference

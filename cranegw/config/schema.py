@@ -43,6 +43,10 @@ class CraneConfig:
     friction_coulomb_n: float = _key(4.4, "girder friction fr0 in fr = fr0·tanh(ẋ/ξ) − kr·|ẋ|·ẋ", "N", 0.0, 1e5)
     friction_xi_m_s: float = _key(0.01, "friction smoothing speed ξ", "m/s", 1e-5, 10.0)
     friction_kr_n_s2_m2: float = _key(0.5, "friction speed coefficient kr", "N·s²/m²", -1e4, 1e4)
+    hook_mass_kg: float = _key(0.0, "the simulated plant only: the hook's mass at the rope's end, with the payload on "
+                               "its rigging below it (a double pendulum, when rigging_length_m > 0)", "kg", 0.0, 1e6)
+    rigging_length_m: float = _key(0.0, "the simulated plant only: the rigging from the hook to the payload (0: a "
+                                   "single pendulum, the payload at the rope's end)", "m", 0.0, 100.0)
     swing_sensor_zero_deg: float = _key(0.0, "the swing sensor's reading with the payload hanging still, subtracted "
                                         "from every reading of θ (the gateway's own: never the plant's; `cranegw "
                                         "commission` identifies it)", "°", -10.0, 10.0)

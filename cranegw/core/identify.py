@@ -19,6 +19,7 @@ commissioning room (`cranegw.gateway.commission`) collects the samples from its 
   the trolley, the g·sin θ·cos θ term). Every signal goes through one Gaussian smoothing first, which the
   equation commutes with (the accelerations are the second derivative of the smoothed position); samples
   slower than `min_speed_xi`·ξ are left out, where tanh(ẋ/ξ) is steep and the smoothed speed would not do.
+- `second_mode`: a second frequency in the swing's spectrum (a double pendulum), where there is one.
 - `fit_pendulum_length`: l_eff from the pendulum's own equation, l·θ̈ + c·θ̇ = −(ẍ·cos θ + g·sin θ), by least
   squares over the same swing with the trolley's measured motion in it: a trolley that a slow loop holds moves
   with the swing and shifts the free oscillation's frequency, never this.
@@ -65,6 +66,8 @@ class SwingFit:
     amplitude_rad: float         # at the start of the record
     residual_rms_rad: float
     samples: int
+    decay_per_s: float = 0.0     # σ and ω_d of the fit θ = c + e^(−σ·t)·(a·cos ω_d·t + b·sin ω_d·t)
+    omega_d_rad_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -139,6 +142,29 @@ def spectrum_peak_rad_s(times_s: Sequence[float], values: Sequence[float], lowes
     return float(freqs[k] + shift * (freqs[1] - freqs[0]))
 
 
+def second_mode(times_s: Sequence[float], swing_angles_rad: Sequence[float], primary: SwingFit,
+                floor_factor: float = 10.0) -> tuple[float, float] | None:
+    """A second swing frequency (a double pendulum: the hook and the load on its rigging) where the spectrum
+    shows one: the largest peak of what the primary's fit leaves, above 1.2·ω1, standing `floor_factor` times
+    above that spectrum's median: (ω2 rad/s, its amplitude relative to the primary's); None when there is none."""
+    t = _array(times_s, "second mode: times", 64)
+    y = _array(swing_angles_rad, "second mode: angles", len(t))
+    t = t - t[0]
+    _, residual = _project(t, y, primary.decay_per_s, primary.omega_d_rad_s)
+    step = float(np.median(np.diff(t)))
+    n = 8 * len(y)
+    amplitude = np.abs(np.fft.rfft(residual * np.hanning(len(y)), n)) * 4.0 / len(y)   # a sinusoid's amplitude
+    freqs = np.fft.rfftfreq(n, step) * 2.0 * math.pi
+    band = amplitude[freqs > 1.2 * primary.omega_n_rad_s.value]
+    if len(band) == 0:
+        return None
+    k = int(np.argmax(band))
+    if band[k] < floor_factor * float(np.median(band)):
+        return None
+    omega = spectrum_peak_rad_s(t, residual, lowest_rad_s=1.2 * primary.omega_n_rad_s.value)
+    return omega, float(band[k]) / primary.amplitude_rad
+
+
 def fit_swing(times_s: Sequence[float], swing_angles_rad: Sequence[float], gravity_m_s2: float) -> SwingFit:
     """The free oscillation's ω_n, damping ratio and l_eff = g/ω_n² (see the module's docstring)."""
     t = _array(times_s, "swing: times", 50)
@@ -183,7 +209,7 @@ def fit_swing(times_s: Sequence[float], swing_angles_rad: Sequence[float], gravi
     length = gravity_m_s2 / omega_n ** 2
     return SwingFit(Estimate(omega_n, Z95 * sd_n), Estimate(sigma / omega_n, Z95 * sd_z),
                     Estimate(length, Z95 * 2.0 * length * sd_n / omega_n), amplitude,
-                    math.sqrt(float(r @ r) / len(t)), len(t))
+                    math.sqrt(float(r @ r) / len(t)), len(t), sigma, omega)
 
 
 def gaussian_smooth(values: np.ndarray, sigma_samples: float) -> np.ndarray:

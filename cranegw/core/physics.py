@@ -350,6 +350,127 @@ class CraneModel:
         return 0.5 * M * v * v + 0.5 * m * (px * px + pz * pz) + m * g * l * (1.0 - c) - m * g * (l - p.rope_length_m)
 
 
+def double_pendulum_frequencies(rope_m: float, rigging_m: float, hook_kg: float, payload_kg: float,
+                                gravity_m_s2: float) -> tuple[float, float]:
+    """The two natural frequencies (rad/s, lower first) of a hook on its rope with the payload on its rigging below,
+    hanging from a fixed point, linearised: det(K − ω²·M) = 0 with M = [[(m1+m2)·l1², m2·l1·l2], [m2·l1·l2,
+    m2·l2²]] and K = diag((m1+m2)·g·l1, m2·g·l2)."""
+    l1, l2, m1, m2, g = rope_m, rigging_m, hook_kg, payload_kg, gravity_m_s2
+    mt = m1 + m2
+    a = mt * m2 * l1 * l1 * l2 * l2 - (m2 * l1 * l2) ** 2
+    b = -(mt * l1 * l1 * m2 * g * l2 + m2 * l2 * l2 * mt * g * l1)
+    c = mt * g * l1 * m2 * g * l2
+    root = math.sqrt(b * b - 4.0 * a * c)
+    return math.sqrt((-b - root) / (2.0 * a)), math.sqrt((-b + root) / (2.0 * a))
+
+
+class DoublePendulumCrane:
+    """The one-axis crane whose payload hangs on a rigging below a hook (the simulated plant only, `crane.
+    hook_mass_kg` and `crane.rigging_length_m`): the trolley x, the rope's angle θ1 (what the swing sensor at the
+    trolley measures) and the rigging's θ2. Lagrange's equations M(q)·q̈ = Q with, for m_t = m1 + m2,
+
+        M = [[M + m_t, m_t·l1·C1, m2·l2·C2], [m_t·l1·C1, m_t·l1², m2·l1·l2·C12], [m2·l2·C2, m2·l1·l2·C12, m2·l2²]]
+        Q = (F − fr + m_t·l1·S1·θ̇1² + m2·l2·S2·θ̇2², −m2·l1·l2·S12·θ̇2² − m_t·g·l1·S1, m2·l1·l2·S12·θ̇1² − m2·g·l2·S2)
+
+    with C12 = cos(θ1 − θ2), S12 = sin(θ1 − θ2). The interface is `CraneModel`'s, without a hoist."""
+
+    hoist = None
+
+    def __init__(self, plant: CraneConfig, step_s: float = 0.001, swing_angle: float = 0.0,
+                 out_of_range: str | None = None):
+        if not 0.0 < step_s <= 0.001:
+            raise ValueError(f"model step must be in (0, 1 ms], got {step_s} s")
+        if plant.hook_mass_kg <= 0.0 or plant.rigging_length_m <= 0.0:
+            raise ValueError("a double pendulum needs crane.hook_mass_kg > 0 and crane.rigging_length_m > 0")
+        self.plant = plant
+        self.step_s = step_s
+        self.out_of_range = out_of_range
+        self.t = 0.0
+        self.trolley_position = self.trolley_velocity = 0.0
+        self.swing_angle, self.swing_rate = swing_angle, 0.0
+        self.rigging_angle, self.rigging_rate = swing_angle, 0.0
+        self.rope_length = plant.rope_length_m
+        self.rope_rate = 0.0
+
+    def accelerations(self, v: float, th1: float, om1: float, th2: float, om2: float, force: float
+                      ) -> tuple[float, float, float]:
+        """(ẍ, θ̈1, θ̈2) at the state and the drive force Fa (N)."""
+        p = self.plant
+        big, m2, g = p.trolley_mass_kg, p.payload_mass_kg, p.gravity_m_s2
+        l1, l2, mt = p.rope_length_m, p.rigging_length_m, p.hook_mass_kg + p.payload_mass_kg
+        s1, c1, s2, c2 = math.sin(th1), math.cos(th1), math.sin(th2), math.cos(th2)
+        s12, c12 = math.sin(th1 - th2), math.cos(th1 - th2)
+        a = ((big + mt, mt * l1 * c1, m2 * l2 * c2), (mt * l1 * c1, mt * l1 * l1, m2 * l1 * l2 * c12),
+             (m2 * l2 * c2, m2 * l1 * l2 * c12, m2 * l2 * l2))
+        q = (force - girder_friction(v, p) + mt * l1 * s1 * om1 * om1 + m2 * l2 * s2 * om2 * om2,
+             -m2 * l1 * l2 * s12 * om2 * om2 - mt * g * l1 * s1, m2 * l1 * l2 * s12 * om1 * om1 - m2 * g * l2 * s2)
+        x_acc, th1_acc, th2_acc = _solve([list(row) for row in a], list(q))
+        return x_acc, th1_acc, th2_acc
+
+    def advance(self, force: float, duration: float) -> None:
+        """Hold the drive force Fa (N) for `duration` s."""
+        if not math.isfinite(force):
+            raise ValueError(f"force must be finite, got {force!r}")
+        n, h = _substeps(duration, self.step_s)
+        acc = self.accelerations
+
+        def derivative(s: list[float]) -> tuple[float, ...]:
+            x_acc, a1, a2 = acc(s[1], s[2], s[3], s[4], s[5], force)
+            return (s[1], x_acc, s[3], a1, s[5], a2)
+
+        state = [self.trolley_position, self.trolley_velocity, self.swing_angle, self.swing_rate, self.rigging_angle,
+                 self.rigging_rate]
+        try:
+            for _ in range(n):
+                k1 = derivative(state)
+                k2 = derivative([v + 0.5 * h * d for v, d in zip(state, k1, strict=True)])
+                k3 = derivative([v + 0.5 * h * d for v, d in zip(state, k2, strict=True)])
+                k4 = derivative([v + h * d for v, d in zip(state, k3, strict=True)])
+                state = [v + h / 6.0 * (a + 2.0 * b + 2.0 * c + d)
+                         for v, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)]
+        except (ValueError, OverflowError):
+            raise _diverged(self.t + duration, self.out_of_range) from None
+        _check_finite(self.t + duration, state, self.out_of_range)
+        (self.trolley_position, self.trolley_velocity, self.swing_angle, self.swing_rate, self.rigging_angle,
+         self.rigging_rate) = state
+        self.t += duration
+
+    def axis_states(self) -> tuple[tuple[float, float, float, float], ...]:
+        """(position m, velocity m/s, the rope's swing angle rad, its rate rad/s): what the sensors see."""
+        return ((self.trolley_position, self.trolley_velocity, self.swing_angle, self.swing_rate),)
+
+    def apply(self, forces: tuple[float, ...], duration: float) -> None:
+        self.advance(forces[0], duration)
+
+    def impulse(self, impulse_x_n_s: float, impulse_y_n_s: float = 0.0) -> None:
+        """A horizontal impulse J on the payload: M(q)·Δq̇ = Jᵀ·J, J the payload's Jacobian (1, l1·C1, l2·C2)."""
+        p = self.plant
+        l1, l2 = p.rope_length_m, p.rigging_length_m
+        big, mt, m2 = p.trolley_mass_kg, p.hook_mass_kg + p.payload_mass_kg, p.payload_mass_kg
+        c1, c2, c12 = math.cos(self.swing_angle), math.cos(self.rigging_angle), math.cos(self.swing_angle
+                                                                                          - self.rigging_angle)
+        mass = [[big + mt, mt * l1 * c1, m2 * l2 * c2], [mt * l1 * c1, mt * l1 * l1, m2 * l1 * l2 * c12],
+                [m2 * l2 * c2, m2 * l1 * l2 * c12, m2 * l2 * l2]]
+        dv, d1, d2 = _solve(mass, [impulse_x_n_s, impulse_x_n_s * l1 * c1, impulse_x_n_s * l2 * c2])
+        self.trolley_velocity += dv
+        self.swing_rate += d1
+        self.rigging_rate += d2
+
+    def energy(self) -> float:
+        """Kinetic plus potential energy (J); conserved without force and friction."""
+        p = self.plant
+        l1, l2, g = p.rope_length_m, p.rigging_length_m, p.gravity_m_s2
+        v, th1, om1, th2, om2 = (self.trolley_velocity, self.swing_angle, self.swing_rate, self.rigging_angle,
+                                 self.rigging_rate)
+        hook = (v + l1 * math.cos(th1) * om1, l1 * math.sin(th1) * om1)
+        load = (hook[0] + l2 * math.cos(th2) * om2, hook[1] + l2 * math.sin(th2) * om2)
+        kinetic = 0.5 * (p.trolley_mass_kg * v * v + p.hook_mass_kg * (hook[0] ** 2 + hook[1] ** 2)
+                         + p.payload_mass_kg * (load[0] ** 2 + load[1] ** 2))
+        potential = (p.hook_mass_kg * g * l1 * (1.0 - math.cos(th1))
+                     + p.payload_mass_kg * g * (l1 * (1.0 - math.cos(th1)) + l2 * (1.0 - math.cos(th2))))
+        return kinetic + potential
+
+
 def swing_accelerations_3d(theta_x: float, rate_x: float, theta_y: float, rate_y: float, x_acc: float,
                            y_acc: float, rope_length_m: float, gravity_m_s2: float, rope_rate_m_s: float = 0.0
                            ) -> tuple[float, float]:
@@ -615,11 +736,15 @@ def _solve(matrix: list[list[float]], rhs: list[float]) -> list[float]:
     return x
 
 
-def crane_model(cfg: Config) -> CraneModel | CraneModel3D:
-    """The simulated plant of the configured crane: the 2-D crane for one axis, the 3-D crane for two."""
+def crane_model(cfg: Config) -> CraneModel | CraneModel3D | DoublePendulumCrane:
+    """The simulated plant of the configured crane: the 2-D crane for one axis, the 3-D crane for two; the double
+    pendulum for one axis with a rigging below the hook (`crane.rigging_length_m` > 0)."""
     plant = cfg.sim.plant(cfg.crane)
     swing_x = math.radians(cfg.sim.initial_swing_deg)
     out_of_range = "; ".join(model_range_problems(cfg)) or None
+    if plant.rigging_length_m > 0.0:
+        return DoublePendulumCrane(axis_crane(cfg, "trolley", plant), cfg.sim.model_step_s, swing_x,
+                                   out_of_range=out_of_range)
     if len(axis_names(cfg)) == 1:
         return CraneModel(axis_crane(cfg, "trolley", plant), cfg.sim.model_step_s, swing_x, hoist=hoist_drive(cfg),
                           out_of_range=out_of_range)

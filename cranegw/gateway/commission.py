@@ -267,7 +267,10 @@ class Commissioning:
             "crane.friction_kr_n_s2_m2": _entry(drive.friction_kr_n_s2_m2, "N·s²/m²", _drive_quality(drive)),
         }
         self.results["total_mass_kg"] = {"value": drive.total_mass_kg.value, "ci95": drive.total_mass_kg.ci95}
+        second = identify.second_mode(self._swing_times, self._swing_angles, swing)
         self.results["swing"] = {"omega_n_rad_s": swing.omega_n_rad_s.value, "damping_ratio": swing.damping_ratio.value,
+                                 "second_omega_rad_s": second[0] if second else None,
+                                 "second_relative_amplitude": second[1] if second else None,
                                  "amplitude_deg": math.degrees(swing.amplitude_rad),
                                  "times_s": [t - self._swing_times[0] for t in self._swing_times[::4]],
                                  "angles_deg": [math.degrees(a) for a in self._swing_angles[::4]]}
