@@ -97,6 +97,9 @@ def test_the_steps_are_events_and_the_configured_law_returns(commissioned):
     steps = [e.data.get("next") for e in events if e.kind == "commission" and "next" in e.data]
     assert steps == ["direction", "drive", "swing"]
     assert any(e.kind == "commission" and e.data.get("step") == "done" for e in events)
+    modes = [e.message for e in events if e.kind == "mode"]
+    assert modes == ["SEMIAUTOMATIC → MANUAL: commissioning drives the trolley",
+                     "MANUAL → SEMIAUTOMATIC: commissioning ended"]
     gateway = crane.daemon.gateway
     assert gateway.state is GatewayState.HOLDING and gateway.mode == "SEMIAUTOMATIC"
     assert gateway.law.planner.kind == Config().planner.kind == "sun-fang"

@@ -338,9 +338,13 @@ class Gateway:
         """Commissioning's part of a tick: the room's speed demand for the coming period, through manual mode's
         reference; once it has ended and the trolley is at rest, the configured law again."""
         room = self.commissioning
+        if self.swing_loss.active:
+            room.abort(f"{self.swing_loss.reason}: the identification needs the measured swing")
         reference = self.law.manual
         if reference is None:
             reference = self.law.follow_speeds(self.manual.profiles)
+            self._event(now, "mode", f"{SEMIAUTOMATIC} → {MANUAL}: commissioning drives the trolley",
+                        {"old": SEMIAUTOMATIC, "new": MANUAL, "source": "commissioning"})
         demand = room.demand(now, measurement.position_m, measurement.swing_angle_rad, force, reference)
         for message, data in room.notes:
             self._event(now, "commission", message, data)
