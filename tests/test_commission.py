@@ -269,3 +269,26 @@ def test_installed_cranegw_commission_against_a_daemon(tmp_path):
     load_config(tmp_path / "out" / "crane.yaml")
     report = (tmp_path / "out" / "report.md").read_text()
     assert "![free swing](swing.png)" in report and (tmp_path / "out" / "swing.png").stat().st_size > 1000
+
+
+def test_installed_cranegw_commission_asks_first_and_shows_the_range_and_speeds(tmp_path):
+    import os
+    import pty
+
+    sock = tmp_path / "gw.sock"
+    with RunningDaemon(sock, Config(), tick_source="lockstep", plant=PLANT) as daemon:
+        daemon.enable()
+        primary, secondary = pty.openpty()
+        try:
+            proc = subprocess.Popen([str(BIN / "cranegw"), "commission", "--socket", str(sock), "--range", "-0.05",
+                                     "1.0", "--speed-cap", "0.5"], stdin=secondary, stdout=subprocess.PIPE,
+                                    stderr=subprocess.PIPE, text=True)
+            os.write(primary, b"n\n")
+            out, err = proc.communicate(timeout=60)
+        finally:
+            os.close(primary)
+            os.close(secondary)
+        assert proc.returncode == 0, err
+        assert "within -0.05 … 1 m at up to 0.150 m/s. Start? [y/N]" in out and "not started" in out
+        assert daemon.call(lambda: daemon.daemon.gateway.commissioning) is None
+        assert daemon.state() == "HOLDING"
