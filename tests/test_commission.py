@@ -220,6 +220,17 @@ def test_the_direction_check_of_the_room_itself():
     assert reference.x < 0.005
 
 
+def test_an_encoder_scale_unlike_the_drives_fails_the_run():
+    room = Commissioning(Config(), CommissionPlan((-0.05, 1.0), 0.8), 0.0, 0.0)
+    room._scale_start, room._drive_position = (0.0, 0.0), 0.21
+    room._check_scale(0.2)
+    assert room.finished and room.fault is None and "encoder scale" in room.error and "ratio 0.9524" in room.error
+    fine = Commissioning(Config(), CommissionPlan((-0.05, 1.0), 0.8), 0.0, 0.0)
+    fine._scale_start, fine._drive_position = (0.0, 0.0), 0.2001
+    fine._check_scale(0.2)
+    assert not fine.finished and fine.results["scale"]["ratio"] == pytest.approx(0.9995)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("protocol", ["dbc", "canopen"])
 def test_installed_demo_commission_json(tmp_path, protocol):
@@ -229,6 +240,11 @@ def test_installed_demo_commission_json(tmp_path, protocol):
     assert out.returncode == 0, out.stderr
     result = json.loads(out.stdout)
     assert result["protocol"] == protocol
+    # the encoder's scale is checked against the CiA 402 drive's position actual; DBC has no drive position
+    if protocol == "canopen":
+        assert result["scale"]["ratio"] == pytest.approx(1.0, abs=1e-3) and result["scale"]["encoder_m"] > 0.1
+    else:
+        assert result["scale"] is None
     for key, row in result["identified"].items():
         assert row["error"] == pytest.approx(row["identified"] - row["true"])
         if "goal" in row:

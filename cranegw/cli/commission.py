@@ -129,6 +129,7 @@ def _report(result: dict[str, Any], base: Config, validation: dict[str, Any] | N
         f"{result['swing']['damping_ratio']:.4f}, amplitude {result['swing']['amplitude_deg']:.2f}°",
         f"- a second frequency in the swing (a double pendulum's second mode, the hook and the load on its rigging; "
         f"or the trolley's own loop under a heavy load): {_second(result['swing'])}",
+        f"- encoder scale against the drive's own position (CiA 402 0x6064): {_scale(result.get('scale'))}",
         f"- friction ξ = {result['friction_xi_m_s']:g} m/s kept (not identifiable from speeds far above it)", "",
         "![free swing](swing.png)", "", "![friction](friction.png)", "",
     ]
@@ -140,6 +141,12 @@ def _report(result: dict[str, Any], base: Config, validation: dict[str, Any] | N
             lines.append(f"| {index} | " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)
+
+
+def _scale(scale: dict[str, Any] | None) -> str:
+    if scale is None:
+        return "not checked (the protocol reports no drive position)"
+    return f"ratio {scale['ratio']:.5f} over {scale['encoder_m']:.4f} m"
 
 
 def _second(swing: dict[str, Any]) -> str:
@@ -319,6 +326,7 @@ def commission_demo(cfg: Config, args: argparse.Namespace) -> int:
     errors = errors_against(result, truth)
     out = {"protocol": cfg.protocol, "plant": args.plant, "crane_time_s": result["crane_time_s"],
            "identified": errors, "frequencies": frequencies(result, plant if plant is not None else cfg),
+           "scale": result.get("scale"),
            "validation": {"target_m": target, **validation},
            "validation_goals": validation_goals(validation), "files": paths}
     if args.json:

@@ -10,7 +10,9 @@ The steps, in order:
 1. rest — `rest_s` at rest: the swing sensor's zero offset and noise, the encoder's noise;
 2. direction — the first segment's start: the encoder must follow the reference in +x (30 % of it once the
    reference has moved `direction_travel_m`), else the gateway faults with "encoder sign inverted or drive
-   reversed?": at once when it moves a third of that the wrong way, after ten times that when it lags;
+   reversed?": at once when it moves a third of that the wrong way, after ten times that when it lags; where
+   the protocol reports the drive's own position (CiA 402 0x6064), the encoder's travel over the first segment
+   must match it within 1 %;
 3. drive — six segments at three speeds up to the cap, both ways, alternating inside the range: each
    accelerates, runs at constant speed for `cruise_s` (or as far as the range allows) and brakes; the samples
    give M, m, fr0 and kr (`identify.fit_drive`);
@@ -32,6 +34,7 @@ from cranegw.core.manual import SpeedReference, speed_profiles, stopping_distanc
 
 STEPS = ("rest", "direction", "drive", "swing")
 SPEED_FRACTIONS = (1.0 / 3.0, 2.0 / 3.0, 1.0)     # of the speed cap, each both ways
+SCALE_TOLERANCE = 0.01       # the encoder's travel against the drive's own position
 
 
 @dataclass(frozen=True)
@@ -111,17 +114,21 @@ class Commissioning:
         self._swing_times: list[float] = []
         self._swing_angles: list[float] = []
         self._swing_positions: list[float] = []
+        self._drive_position: float | None = None
+        self._scale_start: tuple[float, float] | None = None     # (encoder, drive) at the first segment's start
         rope = cfg.crane.rope_length_m
         self._swing_s = max(8.0, plan.swing_periods * 2.0 * math.pi * math.sqrt(rope / self.gravity))
 
     # ---- the tick --------------------------------------------------------------------------------
 
     def demand(self, now: float, position_m: float, swing_angle_rad: float, force_n: float,
-               reference: SpeedReference) -> float:
+               reference: SpeedReference, drive_position_m: float | None = None) -> float:
         """The trolley's speed demand (m/s) for the coming period, from this tick's samples (the force is the
-        one this tick commands, held until the next)."""
+        one this tick commands, held until the next; `drive_position_m`: the drive's own position where the
+        protocol reports one)."""
         if self.finished:
             return 0.0
+        self._drive_position = drive_position_m
         low, high = self.plan.range_m
         if not low - self.plan.margin_m <= position_m <= high + self.plan.margin_m:
             self._fail(f"the trolley at {position_m:.4f} m left the commissioning range {low:g} … {high:g} m",
@@ -176,6 +183,13 @@ class Commissioning:
         return self.speeds[0]
 
     def _open_segment(self, position_m: float) -> None:
+        drive = self._drive_position
+        if not self._segments and drive is not None:
+            self._scale_start = (position_m, drive)
+        elif len(self._segments) == 1:
+            self._check_scale(position_m)
+            if self.finished:
+                return
         speed = self.speeds[len(self._segments)]
         low, high = self.plan.range_m
         ramp = abs(speed) / self.cfg.manual.accel_m_s2
@@ -183,6 +197,22 @@ class Commissioning:
         end = min(high - self.plan.margin_m, position_m + reach) if speed > 0 else \
             max(low + self.plan.margin_m, position_m - reach)
         self._segments.append(_Segment(speed, position_m, end, [], [], []))
+
+    def _check_scale(self, position_m: float) -> None:
+        """The encoder's travel over the first segment against the drive's own (CiA 402 0x6064), within 1 %."""
+        if self._scale_start is None or self._drive_position is None:
+            self.results["scale"] = None      # the protocol reports no drive position: not checked
+            return
+        encoder = position_m - self._scale_start[0]
+        drive = self._drive_position - self._scale_start[1]
+        ratio = encoder / drive if drive else math.inf
+        self.results["scale"] = {"encoder_m": encoder, "drive_m": drive, "ratio": ratio}
+        if not abs(ratio - 1.0) <= SCALE_TOLERANCE:
+            self._fail(f"encoder scale: the encoder travelled {encoder:.4f} m, the drive's own position {drive:.4f} m "
+                       f"(ratio {ratio:.4f}): check the encoder's and the drive's increments per metre")
+            return
+        self.notes.append((f"commissioning: encoder scale checked against the drive's position: ratio {ratio:.5f}",
+                           {"step": "drive", "scale": self.results["scale"]}))
 
     def _drive(self, now: float, position_m: float, angle: float, force_n: float,
                reference: SpeedReference) -> float:
@@ -221,7 +251,7 @@ class Commissioning:
                                f"{segment.speed_m_s:+.3f} m/s done", {"step": "drive",
                                                                       "segment": len(self._segments)}))
             self._open_segment(position_m)
-            return self.speeds[len(self._segments) - 1]
+            return 0.0 if self.finished else self.speeds[len(self._segments) - 1]
         self._next(now, "swing", "drive segments done; measuring the free swing", {})
         return 0.0
 

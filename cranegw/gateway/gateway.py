@@ -345,7 +345,8 @@ class Gateway:
             reference = self.law.follow_speeds(self.manual.profiles)
             self._event(now, "mode", f"{SEMIAUTOMATIC} → {MANUAL}: commissioning drives the trolley",
                         {"old": SEMIAUTOMATIC, "new": MANUAL, "source": "commissioning"})
-        demand = room.demand(now, measurement.position_m, measurement.swing_angle_rad, force, reference)
+        demand = room.demand(now, measurement.position_m, measurement.swing_angle_rad, force, reference,
+                             self.protocol.drive_position_m("trolley"))
         for message, data in room.notes:
             self._event(now, "commission", message, data)
         room.notes.clear()

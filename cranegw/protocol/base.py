@@ -203,6 +203,11 @@ class DriveProtocol(ABC):
         """Keys added to the gateway's `status` reply."""
         return {}
 
+    def drive_position_m(self, axis: str) -> float | None:
+        """The axis drive's own position (m), where the protocol reports one beside the encoder (CiA 402 position
+        actual 0x6064): commissioning checks the encoder's scale against it. None where it reports none."""
+        return None
+
     def describe(self, arbitration_id: int, data: bytes) -> dict[str, Any] | None:
         """A frame in the protocol's own words, for the log; None: nothing to add to the raw frame."""
         return None

@@ -863,6 +863,10 @@ class CanopenProtocol(DriveProtocol):
             nodes[str(node.spec.node_id)] = info
         return {"canopen": nodes, "fault_reset_pending": self.resets_pending()}
 
+    def drive_position_m(self, axis: str) -> float | None:
+        drive = next((d for d in self._axis_drives if d.node.spec.axis == axis), None)
+        return None if drive is None else drive.position_m
+
     def resets_pending(self) -> list[str]:
         return [d.node.spec.label for d in self.drives.values() if d.reset_since is not None]
 
