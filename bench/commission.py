@@ -24,7 +24,8 @@ The goals on the move that follows:
 - residual swing < 0.5°;
 - at most 120 s of crane time on the lab crane.
 
-Beside each plant, the same move with the uncommissioned config: what commissioning buys.
+Beside each plant, the same move with the uncommissioned config: what commissioning buys. And every planner
+on the double pendulum, tuned to its primary mode, beside the single pendulum of that length.
 """
 
 from __future__ import annotations
@@ -136,6 +137,29 @@ def run(index: int) -> dict[str, Any]:
     return out
 
 
+DOUBLE_PLANNERS = ("reference", "sun-fang", "sun-fang-measured", "zv", "zvd")
+
+
+def double_pendulum_move(planner: str) -> dict[str, Any]:
+    """`cranegw simulate` (closed loop) of the 0.6 m move with `planner` tuned to the lab-double plant's primary
+    mode (crane.rope_length_m = g/ω1², the payload the hook and the load), on that plant and on a single
+    pendulum of the primary's length."""
+    from cranegw.analysis.simulation import simulate
+    from cranegw.core.physics import double_pendulum_frequencies
+
+    c = load_config(ROOT / "config" / "plants" / "lab-double.yaml").crane
+    primary, second = double_pendulum_frequencies(c.rope_length_m, c.rigging_length_m, c.hook_mass_kg,
+                                                  c.payload_mass_kg, c.gravity_m_s2)
+    tuned = with_overrides(Config(), planner={"kind": planner}, crane={
+        "rope_length_m": c.gravity_m_s2 / primary ** 2, "payload_mass_kg": c.payload_mass_kg + c.hook_mass_kg})
+    double = with_overrides(tuned, crane={"hook_mass_kg": c.hook_mass_kg, "rigging_length_m": c.rigging_length_m},
+                            sim={"rope_length_m": c.rope_length_m, "payload_mass_kg": c.payload_mass_kg})
+    return {"planner": planner, "primary_rad_s": primary, "second_rad_s": second,
+            "primary_length_m": tuned.crane.rope_length_m,
+            "single": simulate(tuned, (0.6,), 15.0).metrics.as_dict(),
+            "double": simulate(double, (0.6,), 15.0).metrics.as_dict()}
+
+
 def _pct(row: dict[str, Any]) -> str:
     return f"{row['relative_error'] * 100:+.2f} %"
 
@@ -148,7 +172,9 @@ def main() -> int:
     started = time.perf_counter()
     workers = max(1, min(2, os.cpu_count() or 1))
     with ProcessPoolExecutor(max_workers=workers) as pool:
+        doubles = pool.map(double_pendulum_move, DOUBLE_PLANNERS)
         rows = list(pool.map(run, range(len(PLANTS))))
+        doubles = list(doubles)
     wall = time.perf_counter() - started
     print("`cranegw demo --commission --plant` in lockstep (DBC) on each plant; the gateway starts from its "
           "config (the lab: the built-in defaults; industrial: config/industrial.yaml, one axis, no hoist). "
@@ -212,12 +238,25 @@ def main() -> int:
             theory = "—" if f["true_second_rad_s"] is None else f"{f['true_second_rad_s']:.3f}"
             print(f"| {row['plant']} | {f['primary_rad_s']:.4f} / {f['true_primary_rad_s']:.4f} | {second} / "
                   f"{theory} | {f['damping_ratio']:.4f} |")
+    d = doubles[0]
+    print(f"\nEvery planner on the double pendulum (config/plants/lab-double.yaml: modes {d['primary_rad_s']:.3f} and "
+          f"{d['second_rad_s']:.3f} rad/s), tuned to its primary mode (crane.rope_length_m = g/ω1² = "
+          f"{d['primary_length_m']:.4f} m): the 0.6 m move, closed loop (`cranegw simulate`), beside the same "
+          "planner on a single pendulum of that length. No goal: what the second mode adds.\n")
+    print("| planner | ts (s): single / double | θmax (°): single / double | residual swing (°): single / double |")
+    print("|---|---|---|---|")
+    for d in doubles:
+        a, b = d["single"], d["double"]
+        print(f"| {d['planner']} | {_fmt(a.get('ts_s'), '.2f')} / {_fmt(b.get('ts_s'), '.2f')} | "
+              f"{a['theta_max_deg']:.3f} / {b['theta_max_deg']:.3f} | {a['residual_swing_deg']:.4f} / "
+              f"{b['residual_swing_deg']:.4f} |")
     print("\nGoals (issue 27): l_eff within 1 %, M + m within 3 %, m within 5 %, fr0 within 10 %, the swing zero "
           "within 0.02°, at most 120 s of crane time on the lab crane; the move after: ts and θmax within 5 % of "
           "the true config's, residual swing < 0.5°. \"—\": did not settle within the move's duration.")
     print(f"goals met: {met} of {total}")
     cpu = sum(row["cpu_s"] for row in rows)
-    print(f"\n{len(PLANTS)} plants in {wall:.0f} s on {workers} worker processes ({cpu:.0f} s of CPU).")
+    print(f"\n{len(PLANTS)} plants and {len(DOUBLE_PLANNERS)} double-pendulum moves in {wall:.0f} s on {workers} "
+          f"worker processes ({cpu:.0f} s of CPU in the plants).")
     print(command_line("bench.commission"))
     return 0
 
