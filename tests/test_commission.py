@@ -17,6 +17,7 @@ import yaml
 
 from cranegw.cli.demo import LocalCrane
 from cranegw.config import Config, load_config, with_overrides
+from cranegw.core.identify import IdentificationError
 from cranegw.core.manual import stopping_distance
 from cranegw.gateway import GatewayState
 from cranegw.gateway.commission import Commissioning, CommissionPlan
@@ -77,7 +78,7 @@ def test_commissioning_identifies_the_plant_within_the_goals(commissioned):
     assert found["crane.payload_mass_kg"] == pytest.approx(truth.payload_mass_kg, rel=0.05)
     assert found["crane.friction_coulomb_n"] == pytest.approx(truth.friction_coulomb_n, rel=0.10)
     assert found["crane.swing_sensor_zero_deg"] == pytest.approx(PLANT.sim.sensors.angle_offset_deg, abs=0.02)
-    assert result["crane_time_s"] < 120.0
+    assert result["crane_time_s"] < 120.0 and result["late_ticks"] == 0
     # progress in status rose from the start to the end
     assert progress[0] < 0.1 and progress == sorted(progress) and progress[-1] > 0.6
 
@@ -218,6 +219,13 @@ def test_the_direction_check_of_the_room_itself():
             break
     assert room.fault is not None and "encoder sign inverted or drive reversed?" in room.fault
     assert reference.x < 0.005
+
+
+def test_late_ticks_fail_the_fits():
+    room = Commissioning(Config(), CommissionPlan((-0.05, 1.0), 0.8), 0.0, 0.0)
+    room._ticks, room._gaps = 1000, 11
+    with pytest.raises(IdentificationError, match="11 of 1000 ticks came late"):
+        room._identify()
 
 
 def test_an_encoder_scale_unlike_the_drives_fails_the_run():

@@ -35,6 +35,7 @@ from cranegw.core.manual import SpeedReference, speed_profiles, stopping_distanc
 STEPS = ("rest", "direction", "drive", "swing")
 SPEED_FRACTIONS = (1.0 / 3.0, 2.0 / 3.0, 1.0)     # of the speed cap, each both ways
 SCALE_TOLERANCE = 0.01       # the encoder's travel against the drive's own position
+GAP_SHARE = 0.01             # ticks that came late (missed periods), at most this share of them
 
 
 @dataclass(frozen=True)
@@ -116,6 +117,9 @@ class Commissioning:
         self._swing_positions: list[float] = []
         self._drive_position: float | None = None
         self._scale_start: tuple[float, float] | None = None     # (encoder, drive) at the first segment's start
+        self._last_tick: float | None = None
+        self._ticks = 0
+        self._gaps = 0
         rope = cfg.crane.rope_length_m
         self._swing_s = max(8.0, plan.swing_periods * 2.0 * math.pi * math.sqrt(rope / self.gravity))
 
@@ -129,6 +133,11 @@ class Commissioning:
         if self.finished:
             return 0.0
         self._drive_position = drive_position_m
+        # the fits take one sample per period: a tick that came late (missed periods) leaves a gap
+        if self._last_tick is not None and now - self._last_tick > 1.5 * self.period:
+            self._gaps += 1
+        self._last_tick = now
+        self._ticks += 1
         low, high = self.plan.range_m
         if not low - self.plan.margin_m <= position_m <= high + self.plan.margin_m:
             self._fail(f"the trolley at {position_m:.4f} m left the commissioning range {low:g} … {high:g} m",
@@ -270,9 +279,14 @@ class Commissioning:
         self.notes.append((f"commissioning done in {now - self.started:.1f} s of crane time",
                            {"step": "done", "crane_time_s": now - self.started}))
         self.results["crane_time_s"] = now - self.started
+        self.results["late_ticks"] = self._gaps
         return 0.0
 
     def _identify(self) -> None:
+        if self._gaps > GAP_SHARE * self._ticks:
+            raise identify.IdentificationError(
+                f"{self._gaps} of {self._ticks} ticks came late (missed periods): the fits need one sample per "
+                f"{self.period * 1000:g} ms period; commission on a machine that keeps its deadlines")
         crane = self.cfg.crane
         swing = identify.fit_swing(self._swing_times, self._swing_angles, self.gravity)
         if swing.amplitude_rad < math.radians(0.2):
