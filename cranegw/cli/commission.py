@@ -306,9 +306,9 @@ def commission_demo(cfg: Config, args: argparse.Namespace) -> int:
     from cranegw.cli.demo import run_commission_demo, run_demo
     from cranegw.config import with_overrides
 
-    if args.target or args.hoist or args.realtime or args.manual:
+    if args.target or args.hoist or args.realtime or args.manual or args.cycle:
         raise ValueError("demo --commission runs in lockstep on its own moves: no --target, --hoist, --realtime, "
-                         "--manual")
+                         "--manual, --cycle")
     plant = load_config(args.plant) if args.plant else None
     result = asyncio.run(run_commission_demo(cfg, plant, tuple(args.range), args.speed_cap, log_dir=args.log_dir))
     if result["state"] != "done":

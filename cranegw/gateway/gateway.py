@@ -13,8 +13,11 @@ What it is made of:
 - the state machine (cranegw.gateway.state) over all axes, latching FAULT with its reason;
 - the swing-loss mode (cranegw.gateway.swingloss);
 - manual mode (cranegw.gateway.manual): the operator's speed commands and their deadman;
+- semi-automatic cycles (cranegw.gateway.cycle): a target list, entry by entry, each leg through `start_leg`;
 - on a crane with a hoist, the rope: its encoder (a `rope` input), the hoist drive's status, the rope
-  targets of a move and the hoist command of every tick (cranegw.gateway.hoist).
+  targets of a move and the hoist command of every tick (cranegw.gateway.hoist);
+- the no-go zones (`zones`) and the leg under way (`leg`): a move's combined trolley-and-hoist path over them,
+  its phases issued at their planned times (cranegw.gateway.path, docs/ZONES.md).
 
 Supervision (docs/SAFETY.md has the whole fault table): every input has a freshness deadline; protected
 frames are classified end to end by the protocol and `daemon.e2e_fault_after` bad ones in a row fault;
@@ -27,10 +30,11 @@ FAULT or stops its heartbeat all latch FAULT, and so does whatever the protocol'
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from cranegw.config import Config, ConfigError, axis_limits, axis_names, with_overrides
+from cranegw.config.cycle import CycleError, cycle_from_mapping, entry_label
 from cranegw.control.commands import (
     COMMANDS,
     TargetError,
@@ -40,15 +44,20 @@ from cranegw.control.commands import (
     parse_target,
     travel_problem,
 )
+from cranegw.core.hoist import rope_target_problem
 from cranegw.core.law import ControlLaw
 from cranegw.core.numbers import is_real_number, json_safe
+from cranegw.core.path import LegPlan, PathRefused, PathSetup, plan_leg
 from cranegw.core.scurve import SCurve, reference_curve
 from cranegw.core.sensors import Measurement
+from cranegw.core.zones import Zone, ZoneSet, clearance, config_zones, load_point, zone_from_dict
 from cranegw.gateway.axis import Axis
 from cranegw.gateway.commission import Commissioning, CommissionPlan, plan_problem
+from cranegw.gateway.cycle import CycleMode
 from cranegw.gateway.events import Event, Reply
 from cranegw.gateway.hoist import Hoist
 from cranegw.gateway.manual import BYPASS_ON, MANUAL, SEMIAUTOMATIC, ManualMode
+from cranegw.gateway.path import TRAVEL, LegPhases
 from cranegw.gateway.record import tick_record
 from cranegw.gateway.state import GatewayState
 from cranegw.gateway.supervision import Input, implausible, late, make_inputs, missing
@@ -74,13 +83,20 @@ from cranegw.protocol.base import (
     inputs_of,
 )
 
-# what a commissioning run refuses while it drives the crane (stop and estop end it)
-COMMISSION_EXCLUDES = frozenset({"move", "jog", "bypass", "commission", "disable"})
+# what a commissioning run refuses while it drives the crane (stop and estop end it; of `zone`, all but a list)
+COMMISSION_EXCLUDES = frozenset({"move", "jog", "bypass", "commission", "disable", "cycle", "confirm", "pause",
+                                 "resume", "skip"})
 
 # error class bits of a SocketCAN error frame's identifier (linux/can/error.h), for the fault reason
 CAN_ERROR_CLASSES = ((0x001, "TX timeout"), (0x002, "arbitration lost"), (0x004, "controller problem"),
                      (0x008, "protocol violation"), (0x010, "transceiver status"), (0x020, "no ACK"),
                      (0x040, "bus-off"), (0x080, "bus error"), (0x100, "controller restarted"))
+
+
+_AT_REST_M_S = 1e-3   # a planned speed below this is at rest for a leg over zones (a settled S-curve's tail)
+
+
+LEG_CHECK_STEP_S = 0.05      # the planned hook path of the leg under way, sampled against a zone added meanwhile
 
 
 def error_frame_reason(arbitration_id: int) -> str:
@@ -132,6 +148,13 @@ class Gateway:
         self._jog_refreshed = False   # the last jog request repeated the command in force: not audited again
         self.commissioning: Commissioning | None = None    # a commissioning run in progress
         self.commissioned: dict[str, Any] | None = None     # the last run's status, once it ended
+        self.zones = ZoneSet(config_zones(cfg))
+        self.leg: LegPlan | None = None          # the leg under way (its plan), None: none
+        self._leg_t0 = 0.0                       # when it started (s, the control law's time)
+        self._leg_why = ""                       # its target events' wording
+        self._leg_phases: LegPhases | None = None   # a leg over zones: its phases not issued yet
+        self.cycle = CycleMode(self.axis_names, cfg.crane.suspension_height_m, cfg.crane.rope_length_m,
+                               lambda now, message, data: self._event(now, "cycle", message, data))
 
     @property
     def axis(self) -> Axis:
@@ -232,7 +255,8 @@ class Gateway:
         spec = COMMANDS.get(command) if isinstance(command, str) else None
         if spec is None:
             reply = Reply(False, f"unknown command {command!r} (known: {', '.join(COMMANDS)})")
-        elif self.commissioning is not None and command in COMMISSION_EXCLUDES:
+        elif self.commissioning is not None and (command in COMMISSION_EXCLUDES or (
+                command == "zone" and not (isinstance(target, Mapping) and target.get("action") == "list"))):
             reply = Reply(False, f"commissioning runs (step {self.commissioning.step}): `cranegw stop` ends it")
         elif spec.takes_target:
             reply = getattr(self, f"_on_{command}")(now, target)
@@ -259,7 +283,24 @@ class Gateway:
             targets = parse_target(target, self.axis_names)
         except TargetError as exc:
             return Reply(False, str(exc))
+        if self.cycle.running:
+            return Reply(False, f"cycle {self.cycle.cycle.name} is running: a move waits until it is over (or stop "
+                                "it)")
+        if len(rope_lengths) == 2:
+            return self.start_leg(now, targets, rope_lengths[1], "target {old} → {new:g} m", rope_lengths[0])
+        return self.start_leg(now, targets, rope_lengths[0] if rope_lengths else None, "target {old} → {new:g} m")
+
+    def start_leg(self, now: float, targets: tuple[float, ...], rope_length_m: float | None, why: str,
+                  rope_travel_m: float | None = None) -> Reply:
+        """The one way a move (and a cycle's leg) starts: the axes head for `targets` (m) and, with
+        `rope_length_m`, the rope for that length, on one path over the zones (docs/ZONES.md). `rope_travel_m`
+        is a move's first rope target (`hoist: [L1, L2]`): the rope length during the travel. Checks the limits,
+        the state and the zones; a refusal names the zone. `why` words the target events ({old}, {new})."""
+        targets = tuple(float(value) for value in targets)
         problem = travel_problem(self.cfg, targets)
+        if problem is None and rope_length_m is not None:
+            lengths = (rope_length_m,) if rope_travel_m is None else (rope_travel_m, rope_length_m)
+            problem = rope_target_problem(self.cfg, lengths)
         if problem is not None:
             return Reply(False, problem)
         if not self.state.active:
@@ -276,11 +317,106 @@ class Gateway:
             if self.state is GatewayState.MOVING:
                 return Reply(False, f"{loss.reason}: let this move end; later moves are speed-limited")
             self._limit_speed(now)
+        try:
+            plan, moving = self._plan_leg(targets, rope_length_m, rope_travel_m)
+        except PathRefused as exc:
+            return Reply(False, str(exc), {"zone": exc.zone})
+        if plan.zones_crossed and moving:
+            return Reply(False, f"the path crosses zone {plan.zones_crossed[0]!r}: a leg over zones starts from "
+                                "rest; stop first, or let the move end", {"zone": plan.zones_crossed[0]})
+        self._cancel_leg(now, "a new move")
         self._end_manual(now, "an automatic move")
-        self._retarget(now, targets, "target {old} → {new:g} m", rope_lengths)
+        self.leg, self._leg_t0, self._leg_why = plan, self.law.planner.last_time, why
+        if plan.phased:
+            self._start_phases(now, plan)
+        else:
+            rope_lengths = () if rope_length_m is None else \
+                (rope_length_m,) if rope_travel_m is None else (rope_travel_m, rope_length_m)
+            self._retarget(now, targets, why, rope_lengths)
         self._set_state(now, GatewayState.MOVING)
-        hoisting = (", rope " + " then ".join(f"{value:g} m" for value in rope_lengths)) if rope_lengths else ""
-        return Reply(True, "moving to " + ", ".join(f"{value:g} m" for value in targets) + hoisting)
+        rope = [rope_length_m] if rope_travel_m is None else [rope_travel_m, rope_length_m]
+        hoisting = (", rope " + " then ".join(f"{value:g} m" for value in rope)) if rope_length_m is not None else ""
+        over = f", over {', '.join(plan.zones_crossed)}" if plan.phased else ""
+        return Reply(True, "moving to " + ", ".join(f"{value:g} m" for value in targets) + hoisting + over,
+                     {"leg": plan.as_dict()} if self.zones else {})
+
+    def _plan_leg(self, targets: tuple[float, ...], rope_length_m: float | None, rope_travel_m: float | None
+                  ) -> tuple[LegPlan, bool]:
+        """The leg from where the plan is now (the last tick) to `targets`, and whether the plan still moves
+        there (axes or rope): a retarget then bends the path off the line by up to v²/ka + v/(4·k1) (the
+        reference's carry), which widens the footprints. PathRefused naming the zone."""
+        t = self.law.planner.last_time
+        reference = self.law.planner.reference
+        sample = reference.sample(t)
+        start = tuple(x for x, _, _ in sample)
+        speed = math.hypot(*(v for _, v, _ in sample))
+        rope, rope_rate, _ = self.law.rope.plan.sample(t) if self.law.rope is not None \
+            else (self.cfg.crane.rope_length_m, 0.0, 0.0)
+        moving = speed >= _AT_REST_M_S or abs(rope_rate) >= _AT_REST_M_S
+        curve = reference.curve
+        bend = speed * speed / curve.acceleration_bound_m_s2 + 0.25 * speed / curve.k1 if moving else 0.0
+        setup = PathSetup.of(self.cfg, curve, self.law.planner.kind)
+        return plan_leg(setup, self.zones.all(), start, targets, rope, rope_length_m, rope_travel_m, bend), moving
+
+    def _start_phases(self, now: float, plan: LegPlan) -> None:
+        """A leg over zones: the rope lifts from the last tick on; the travel and the rope's second phase wait for
+        their times (`_leg_tick`)."""
+        t0 = self._leg_t0
+        self._leg_phases = LegPhases(plan, t0)
+        if plan.rope_travel_m != plan.rope_start_m:
+            self.law.rope.plan.retarget(t0, (plan.rope_travel_m,))
+            self._event(now, "target", f"rope target → {plan.rope_travel_m:g} m (lift over the zones)",
+                        {"new": [plan.rope_travel_m], "axis": "hoist"})
+        lowering = f", the rope to {plan.rope_target_m:g} m from {plan.lower_start_s:.2f} s" \
+            if plan.lower_start_s is not None else ""
+        self._event(now, "path", f"leg over {', '.join(plan.zones_crossed)}: hook up to "
+                                 f"{plan.suspension_height_m - plan.rope_travel_m:.3f} m, travel from "
+                                 f"{plan.travel_delay_s:.2f} s{lowering}, {plan.duration_s:.2f} s in all",
+                    {"leg": plan.as_dict()})
+        self._leg_tick(now, t0)
+
+    def _leg_tick(self, now: float, t: float) -> None:
+        """Issue the leg's phases due at time t (s, the control law's time: the last tick)."""
+        phases = self._leg_phases
+        plan = phases.plan
+        positions = [sp.position for sp in self.law.planner.setpoints]
+        for phase in phases.due(t, positions, self.cfg.planner.settle_tolerance_m,
+                                lambda: self._swing_amplitude_m(plan.rope_target_m)):
+            if phase == TRAVEL:
+                self._retarget(now, plan.targets, self._leg_why)
+            else:
+                self.law.rope.plan.retarget(t, (plan.rope_target_m,))
+                self._event(now, "target", f"rope target → {plan.rope_target_m:g} m (clear of the zones)",
+                            {"new": [plan.rope_target_m], "axis": "hoist"})
+            self._event(now, "path", f"leg: {phase} issued at {t - phases.t0:.3f} s", {"phase": phase})
+        if phases.issued:
+            self._leg_phases = None
+
+    def _swing_amplitude_m(self, rope_target_m: float) -> float:
+        """The load's horizontal swing amplitude (m) once lowered to `rope_target_m`: per axis √(θ² + (θ̇/ω)²)
+        from the swing estimates (the planner's model swing without a sensor), times the rope, grown by
+        (l1/l)^¼ as a pendulum's amplitude does while it is slowly lengthened."""
+        rope = self.law.rope.at(self.law.planner.last_time)[0]
+        omega = math.sqrt(self.cfg.crane.gravity_m_s2 / rope)
+        swing = self.axes[0].swing_input
+        if swing is not None and self.inputs[swing].received_at is not None and not self.swing_loss.active:
+            pairs = zip(self.law.swing_angles, self.law.swing_rates, strict=True)
+        else:
+            pairs = ((sp.swing_angle, sp.swing_rate) for sp in self.law.planner.setpoints)
+        amplitude = math.hypot(*(math.hypot(angle, rate / omega) for angle, rate in pairs))
+        return rope * amplitude * (max(rope_target_m, rope) / rope) ** 0.25
+
+    def _cancel_leg(self, now: float, why: str) -> None:
+        """The leg's pending phases are not issued (a stop, a new move, the law restarting)."""
+        self.leg = None
+        if self._leg_phases is None:
+            return
+        self._leg_phases = None
+        self._event(now, "path", f"leg cancelled ({why}): its pending phases are not issued", {"phase": "cancelled"})
+
+    def leg_done(self, now: float) -> bool:
+        """The leg under way has had its last phase issued and the settle rule found it settled."""
+        return self.leg is not None and self._leg_phases is None and self.state is GatewayState.HOLDING
 
     def _retarget(self, now: float, targets: tuple[float, ...], what: str,
                   rope_lengths: tuple[float, ...] = ()) -> None:
@@ -315,9 +451,16 @@ class Gateway:
         if self.hoist is not None:
             return Reply(False, "commissioning a crane with a hoist (l_eff = l_hoist + offset over hoist positions) is "
                                 "not implemented: commission it with hoist.drive: none at a fixed rope")
+        if self.cycle.running:
+            return Reply(False, f"cycle {self.cycle.cycle.name} is running: stop it first")
         plan = CommissionPlan(bounds, cap)
         position = self.axes[0].measurement(self.inputs).position_m
         problem = plan_problem(self.cfg, plan, position)
+        under = [zone.name for zone in self.zones.all()
+                 if zone.x_m[0] - zone.margin_m < bounds[1] and bounds[0] < zone.x_m[1] + zone.margin_m]
+        if problem is None and under:
+            problem = (f"zone {under[0]!r} lies under the range {bounds[0]:g} … {bounds[1]:g} m: commissioning does "
+                       "not plan around zones; give a range clear of them")
         if problem is not None:
             return Reply(False, problem)
         speeds = ", ".join(f"{abs(v):.3f}" for v in plan.speeds_m_s(self.cfg)[::2])
@@ -397,6 +540,8 @@ class Gateway:
             if not moving:
                 return Reply(True, "no deflection: nothing to drive", pacing)
             overridden = self.state is GatewayState.MOVING
+            self.cycle.end(now, f"manual takeover ({source}): {MANUAL}")
+            self._cancel_leg(now, "operator override")
             law.follow_speeds(self.manual.profiles)
             self._event(now, "mode", f"{SEMIAUTOMATIC} → {MANUAL}" + (
                         ": operator override, the automatic move ends" if overridden else ""),
@@ -482,6 +627,7 @@ class Gateway:
     def _on_stop(self, now: float) -> Reply:
         if not self.state.active:
             return Reply(False, f"nothing to stop while {self.state.value}")
+        self.cycle.stop(now)
         return Reply(True, self._controlled_stop(now, "stop"))
 
     def _controlled_stop(self, now: float, why: str) -> str:
@@ -494,6 +640,7 @@ class Gateway:
         if self.law.manual is not None:
             self.manual.release()
             return "stopping: manual speed demand zero"
+        self._cancel_leg(now, why)
         stops = self.law.stopping_targets()
         self._retarget(now, stops, why + ": target {old} → {new:.4f} m")
         self._set_state(now, GatewayState.MOVING)
@@ -514,6 +661,7 @@ class Gateway:
         reason = self.growing_swing.update(now, [m.swing_angle_rad for m in measurements],
                                            [sp.swing_angle for sp in self.law.planner.setpoints], rope)
         if reason is not None:
+            self.cycle.end(now, reason)
             what = self._controlled_stop(now, "growing oscillation")
             self._event(now, "sway", f"{reason}: controlled stop ({what})", {"reason": reason})
 
@@ -575,6 +723,132 @@ class Gateway:
     def _on_status(self, now: float) -> Reply:
         return Reply(True, self.state.value, self.status(now))
 
+    # ---- semi-automatic cycles (cranegw.gateway.cycle) ------------------------------------------------
+
+    def _on_cycle(self, now: float, target: Any) -> Reply:
+        try:
+            cycle = cycle_from_mapping(target, self.axis_names, self.hoist is not None, "cycle")
+        except CycleError as exc:
+            return Reply(False, str(exc))
+        if not self.state.active:
+            return Reply(False, self._inactive(f"cannot start a cycle while {self.state.value}"))
+        if self.state is GatewayState.MOVING:
+            return Reply(False, "moving: a cycle starts at rest (wait until HOLDING, or stop)")
+        here = tuple(axis.measurement(self.inputs).position_m for axis in self.axes)
+        return self.cycle.start(now, cycle, self, here, self._rope_now())
+
+    def _on_confirm(self, now: float) -> Reply:
+        return self.cycle.confirm(now, self)
+
+    def _on_pause(self, now: float) -> Reply:
+        return self.cycle.pause(now, self)
+
+    def _on_resume(self, now: float) -> Reply:
+        return self.cycle.resume(now, self, self.state is GatewayState.HOLDING)
+
+    def _on_skip(self, now: float) -> Reply:
+        return self.cycle.skip(now, self)
+
+    # ---- variable no-go zones over the socket ----------------------------------------------------------
+
+    def _on_zone(self, now: float, target: Any) -> Reply:
+        action = target.get("action")
+        if action == "list":
+            return Reply(True, f"{len(self.zones.all())} zone(s)",
+                         {"zones": [{**zone.as_dict(), "fixed": zone.fixed} for zone in self.zones.all()]})
+        if action == "remove":
+            name = target.get("name")
+            if not isinstance(name, str):
+                return Reply(False, f"zone remove takes the zone's name, got {name!r}")
+            try:
+                zone = self.zones.remove(name)
+            except KeyError as exc:
+                return Reply(False, exc.args[0])
+            except ValueError as exc:
+                return Reply(False, str(exc))
+            self._event(now, "zone", f"zone {zone.name} removed", {"action": "remove", "zone": zone.as_dict()})
+            return Reply(True, f"zone {zone.name} removed")
+        if action != "add":
+            return Reply(False, f"zone takes an action add, remove or list, got {action!r}")
+        try:
+            zone = zone_from_dict(target.get("zone"), False, self.axis_names, self.cfg.crane.suspension_height_m)
+        except ValueError as exc:
+            return Reply(False, str(exc))
+        problem = self._zone_refusal(zone)
+        if problem is None:
+            try:
+                self.zones.add(zone)
+            except ValueError as exc:
+                problem = str(exc)
+        if problem is not None:
+            return Reply(False, problem)
+        self._event(now, "zone", f"zone {zone.name} added: {zone.as_dict()}", {"action": "add", "zone": zone.as_dict()})
+        return Reply(True, f"zone {zone.name} added")
+
+    def _zone_refusal(self, zone: Zone) -> str | None:
+        """Why a variable zone cannot be added now: its margin would hold the load or the target the crane heads
+        for, or a leg still to come of the cycle that runs would have no path."""
+        if not self.ready():
+            return f"zone {zone.name} refused: where the load hangs is not known yet (no sensor frames)"
+        rope = self._rope_now()
+        rope = self.cfg.crane.rope_length_m if rope is None else rope
+        height = self.cfg.crane.suspension_height_m
+        measurements = [axis.measurement(self.inputs) for axis in self.axes]
+        points = [("the load", load_point([m.position_m for m in measurements], rope,
+                                          [m.swing_angle_rad for m in measurements], height))]
+        if self.state is GatewayState.MOVING and all(value is not None for value in self.targets):
+            rope_target = self.law.rope.plan.targets[-1] if self.law.rope is not None else rope
+            points.append(("the target", (self.targets[0], self.targets[1] if len(self.targets) > 1 else 0.0,
+                                          height - rope_target)))
+        for what, point in points:
+            distance = clearance(zone, point)
+            if distance < zone.margin_m:
+                return (f"zone {zone.name} refused: {what} would lie within its margin ({distance:.3f} m from it, "
+                        f"margin {zone.margin_m:g} m)")
+        leg = self.leg
+        if leg is not None and self.state is GatewayState.MOVING:
+            # the leg under way keeps its plan: its hook path must keep clear with the plan's own swing allowance
+            distance = min(clearance(zone, point) for point in leg.points(LEG_CHECK_STEP_S))
+            if distance < zone.margin_m + leg.swing_allowance_m:
+                return (f"zone {zone.name} refused: the leg under way passes {distance:.3f} m from it (its margin "
+                        f"{zone.margin_m:g} m and the leg's swing allowance {leg.swing_allowance_m:.3f} m); add it "
+                        "once the leg is over")
+        cycle = self.cycle
+        zones = (*self.zones.all(), zone)
+        for i, start, start_rope in cycle.remaining_legs():
+            entry = cycle.cycle.entries[i]
+            problem = self.leg_problem(start, start_rope, entry.position_m, cycle.rope_of(entry), zones)
+            if problem is not None:
+                return (f"zone {zone.name} refused: the running cycle's leg to {entry_label(i + 1, entry.name)} "
+                        f"would have no path: {problem}")
+        return None
+
+    def restore_zones(self, zones: Sequence[Zone]) -> None:
+        """The variable zones of the state file, at start; ValueError when one clashes with the config's."""
+        for zone in zones:
+            self.zones.add(zone)
+
+    def leg_problem(self, start: tuple[float, ...], start_rope_m: float | None, targets: tuple[float, ...],
+                    rope_length_m: float | None, zones: Sequence[Zone] | None = None) -> str | None:
+        """Why a leg from `start` (m, the rope at `start_rope_m`) to `targets` (the rope to `rope_length_m`) could
+        not be planned: the travel and hoist limits, then the path over the zones in force (or `zones`)."""
+        problem = travel_problem(self.cfg, targets)
+        if problem is None and rope_length_m is not None:
+            problem = rope_target_problem(self.cfg, (rope_length_m,))
+        if problem is not None:
+            return problem
+        try:
+            plan_leg(PathSetup.of(self.cfg, self.law.planner.reference.curve, self.law.planner.kind),
+                     self.zones.all() if zones is None else zones, start, targets,
+                     self.cfg.crane.rope_length_m if start_rope_m is None else start_rope_m, rope_length_m)
+        except PathRefused as exc:
+            return str(exc)
+        return None
+
+    def anti_sway_stop(self, now: float, why: str) -> str:
+        """The controlled anti-sway stop (the cycle's pause and skip); what it does."""
+        return self._controlled_stop(now, why)
+
     # ---- the tick -----------------------------------------------------------------------------------
 
     def tick(self, now: float, missed: int = 0) -> tuple[list[Frame], dict[str, Any]]:
@@ -607,12 +881,18 @@ class Gateway:
                 self._manual_tick(now)
             if self.growing_swing.enabled and self.state is GatewayState.MOVING:
                 self._watch_swing(now, measurements)
-            if self.state is GatewayState.MOVING and self.axes[0].target is not None:
+            if self._leg_phases is not None:
+                self._leg_tick(now, now)
+            if self.state is GatewayState.MOVING and self.axes[0].target is not None and self._leg_phases is None:
                 swing = math.hypot(*self._settle_swings(measurements))
                 settled = [axis.settle_reached(now, m.position_m, sp.position, swing, law.velocities[axis.index])
                            for axis, m, sp in zip(self.axes, measurements, law.planner.setpoints, strict=True)]
                 if all(settled) and (self.hoist is None or self.hoist.settled(law, rope_length)):
                     self._set_state(now, GatewayState.HOLDING)
+            if self.cycle.running:
+                swing = self._measured_swing()
+                self.cycle.update(now, self, self.state is GatewayState.HOLDING,
+                                  None if swing is None else math.degrees(swing))
         else:
             self._hold(now, measurements)
             forces = [0.0] * len(self.axes)
@@ -693,9 +973,11 @@ class Gateway:
         reaction = self.swing_loss.reaction
         if reaction == "stop":
             what = "controlled stop on the model swing, moves refused until reset"
+            self.cycle.end(now, why)
             if self.law.manual is not None:
                 self.manual.release()
             elif self.state is GatewayState.MOVING:
+                self._cancel_leg(now, "swing sensor lost")
                 self._retarget(now, self.law.stopping_targets(), "swing sensor lost: target {old} → {new:.4f} m")
         else:
             what = (f"continuing on the model swing, later moves at most "
@@ -736,6 +1018,8 @@ class Gateway:
 
     def _hold(self, now: float, measurements: list[Measurement]) -> None:
         """Restart the control law at rest where the axes (and the rope) are: no target without a position."""
+        if self.leg is not None:
+            self._cancel_leg(now, "the control law restarts")
         if self.law.manual is not None:
             self.manual.release()
             self._event(now, "mode", f"{MANUAL} → {SEMIAUTOMATIC}: the control law restarts",
@@ -750,6 +1034,8 @@ class Gateway:
         if state is self.state:
             return
         old, self.state = self.state, state
+        if state is GatewayState.FAULT or state is GatewayState.DISABLED:
+            self.cycle.end(now, f"fault: {self.fault}" if self.fault else "the drive was disabled")
         self.growing_swing.reset()
         for axis in self.axes:
             axis.restart_settle()
@@ -811,6 +1097,11 @@ class Gateway:
             out["axes"] = per_axis
         if self.hoist is not None:
             out["hoist"] = self.hoist.status(self.law, self.inputs)
+        if self.leg is not None:
+            phases = self._leg_phases
+            out["leg"] = {**self.leg.as_dict(), "started_s": self._leg_t0,
+                          "phase": phases.phase if phases is not None else
+                          "settled" if self.state is GatewayState.HOLDING else "issued"}
         out.update({
             "planner": self.law.planner.kind, "protocol": self.protocol.name,
             "ticks": self.tick_index, "missed_ticks": self.missed_ticks,
@@ -820,6 +1111,7 @@ class Gateway:
         })
         if self.commissioning is not None or self.commissioned is not None:
             out["commission"] = self.commissioning.status(now) if self.commissioning is not None else self.commissioned
+        out["cycle"] = self.cycle.status(now)
         if self.law.manual is not None:
             valid = self.manual.deflections(now)
             last = self.manual.last
