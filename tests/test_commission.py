@@ -142,16 +142,20 @@ def test_commissioning_refuses_what_it_cannot_do_safely():
                                 ({"range": RANGE}, "commission takes")):
                 reply = crane.request("commission", target)
                 assert not reply["ok"] and why in reply["error"], (target, reply)
-            zone = {"name": "pallet", "x_m": [0.7, 0.9], "top_m": 0.2, "margin_m": 0.05}
+            zone = {"name": "pallet", "x_m": [0.7, 0.9], "top_m": 1.5, "margin_m": 0.05}
             assert crane.request("zone", {"action": "add", "zone": zone})["ok"]
             under = crane.request("commission", {"range": RANGE, "speed_cap": 0.8})
             assert not under["ok"] and "zone 'pallet' lies under the range" in under["error"]
             assert crane.request("zone", {"action": "remove", "name": "pallet"})["ok"]
+            # a low zone under the range, which the load at 2 m − 0.75 m clears, is no obstacle
+            low = {"name": "rail", "x_m": [0.7, 0.9], "top_m": 1.0, "margin_m": 0.05}
+            assert crane.request("zone", {"action": "add", "zone": low})["ok"]
+            assert crane.request("commission", {"range": RANGE, "speed_cap": 0.5, "dry_run": True})["ok"]
             dry = crane.request("commission", {"range": RANGE, "speed_cap": 0.5, "dry_run": True})
             assert dry["ok"] and gateway.commissioning is None and max(dry["speeds_m_s"]) == pytest.approx(0.15)
             assert crane.request("commission", {"range": RANGE, "speed_cap": 0.8})["ok"]
             for command, target in (("move", 0.5), ("jog", 0.5), ("disable", None), ("pause", None),
-                                    ("zone", {"action": "add", "zone": zone})):
+                                    ("zone", {"action": "remove", "name": "rail"})):
                 reply = crane.request(command, target)
                 assert not reply["ok"] and "commissioning runs" in reply["error"], command
             assert crane.request("zone", {"action": "list"})["ok"]

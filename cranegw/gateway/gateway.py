@@ -456,11 +456,8 @@ class Gateway:
         plan = CommissionPlan(bounds, cap)
         position = self.axes[0].measurement(self.inputs).position_m
         problem = plan_problem(self.cfg, plan, position)
-        under = [zone.name for zone in self.zones.all()
-                 if zone.x_m[0] - zone.margin_m < bounds[1] and bounds[0] < zone.x_m[1] + zone.margin_m]
-        if problem is None and under:
-            problem = (f"zone {under[0]!r} lies under the range {bounds[0]:g} … {bounds[1]:g} m: commissioning does "
-                       "not plan around zones; give a range clear of them")
+        if problem is None:
+            problem = self._commission_zone_problem(bounds)
         if problem is not None:
             return Reply(False, problem)
         speeds = ", ".join(f"{abs(v):.3f}" for v in plan.speeds_m_s(self.cfg)[::2])
@@ -476,6 +473,22 @@ class Gateway:
                     f"{speeds} m/s both ways", {"step": "start", "range_m": list(bounds), "speed_cap": cap})
         return Reply(True, f"commissioning in {bounds[0]:g} … {bounds[1]:g} m at {speeds} m/s both ways",
                      {"commission": self.commissioning.status(now)})
+
+    def _commission_zone_problem(self, bounds: tuple[float, float]) -> str | None:
+        """A zone the load could meet within the commissioning range: commissioning does not plan around zones.
+        The load hangs at the configured rope below the suspension point, swinging by up to
+        planner.swing_limit_deg; a zone whose footprint (with its margin) the range reaches and whose top (with its
+        margin) is above the load's lowest point is in the way."""
+        rope = self.cfg.crane.rope_length_m
+        reach = rope * math.sin(math.radians(self.cfg.planner.swing_limit_deg))
+        lowest = self.cfg.crane.suspension_height_m - rope
+        for zone in self.zones.all():
+            if zone.x_m[0] - zone.margin_m < bounds[1] + reach and bounds[0] - reach < zone.x_m[1] + zone.margin_m \
+                    and zone.top_m + zone.margin_m > lowest:
+                return (f"zone {zone.name!r} lies under the range {bounds[0]:g} … {bounds[1]:g} m (its top "
+                        f"{zone.top_m:g} m + {zone.margin_m:g} m, the load at {lowest:g} m): commissioning does not "
+                        "plan around zones; give a range clear of them")
+        return None
 
     def _commission_tick(self, now: float, measurement: Measurement, force: float) -> None:
         """Commissioning's part of a tick: the room's speed demand for the coming period, through manual mode's
