@@ -14,9 +14,9 @@ from typing import Any
 # stopped the crane (a growing oscillation); path: a leg's plan over the no-go zones, a phase of it issued or
 # cancelled; cycle: a semi-automatic cycle started, paused, resumed or ended, an entry's state changed (pending →
 # active → reached or skipped, with the reason); zone: a variable no-go zone added or removed over the socket, or
-# its state file not written
+# its state file not written; commission: a commissioning run's step done, its end or its failure
 EVENT_KINDS = ("state", "fault", "command", "target", "sensor", "bus", "audit", "protocol", "log", "mode", "sway",
-               "path", "cycle", "zone")
+               "path", "cycle", "zone", "commission")
 
 
 @dataclass

@@ -38,6 +38,7 @@ from cranegw.config.cycle import CycleError, cycle_from_mapping, entry_label
 from cranegw.control.commands import (
     COMMANDS,
     TargetError,
+    parse_commission,
     parse_deflections,
     parse_reason,
     parse_target,
@@ -51,6 +52,7 @@ from cranegw.core.scurve import SCurve, reference_curve
 from cranegw.core.sensors import Measurement
 from cranegw.core.zones import Zone, ZoneSet, clearance, config_zones, load_point, zone_from_dict
 from cranegw.gateway.axis import Axis
+from cranegw.gateway.commission import Commissioning, CommissionPlan, plan_problem
 from cranegw.gateway.cycle import CycleMode
 from cranegw.gateway.events import Event, Reply
 from cranegw.gateway.hoist import Hoist
@@ -80,6 +82,10 @@ from cranegw.protocol.base import (
     Sample,
     inputs_of,
 )
+
+# what a commissioning run refuses while it drives the crane (stop and estop end it; of `zone`, all but a list)
+COMMISSION_EXCLUDES = frozenset({"move", "jog", "bypass", "commission", "disable", "cycle", "confirm", "pause",
+                                 "resume", "skip"})
 
 # error class bits of a SocketCAN error frame's identifier (linux/can/error.h), for the fault reason
 CAN_ERROR_CLASSES = ((0x001, "TX timeout"), (0x002, "arbitration lost"), (0x004, "controller problem"),
@@ -140,6 +146,8 @@ class Gateway:
         self.growing_swing = GrowingSwing(cfg)
         self.bypass: str | None = None    # why the anti-sway is bypassed (BYPASS_ON), None: it is not
         self._jog_refreshed = False   # the last jog request repeated the command in force: not audited again
+        self.commissioning: Commissioning | None = None    # a commissioning run in progress
+        self.commissioned: dict[str, Any] | None = None     # the last run's status, once it ended
         self.zones = ZoneSet(config_zones(cfg))
         self.leg: LegPlan | None = None          # the leg under way (its plan), None: none
         self._leg_t0 = 0.0                       # when it started (s, the control law's time)
@@ -247,6 +255,9 @@ class Gateway:
         spec = COMMANDS.get(command) if isinstance(command, str) else None
         if spec is None:
             reply = Reply(False, f"unknown command {command!r} (known: {', '.join(COMMANDS)})")
+        elif self.commissioning is not None and (command in COMMISSION_EXCLUDES or (
+                command == "zone" and not (isinstance(target, Mapping) and target.get("action") == "list"))):
+            reply = Reply(False, f"commissioning runs (step {self.commissioning.step}): `cranegw stop` ends it")
         elif spec.takes_target:
             reply = getattr(self, f"_on_{command}")(now, target)
         else:
@@ -424,6 +435,94 @@ class Gateway:
         hint = ": the drive is being enabled" if self.state is GatewayState.ENABLING else ": enable first"
         return what + (f" ({self.fault})" if self.fault else hint)
 
+    def _on_commission(self, now: float, target: Any) -> Reply:
+        try:
+            bounds, cap, dry_run = parse_commission(target)
+        except TargetError as exc:
+            return Reply(False, str(exc))
+        if len(self.axes) != 1:
+            return Reply(False, "commissioning identifies a one-axis crane (axes: trolley only)")
+        if self.state is not GatewayState.HOLDING or self.law.manual is not None:
+            return Reply(False, self._inactive(f"commissioning starts holding at rest, not while {self.state.value}"))
+        if self.bypass is not None or self.swing_loss.active:
+            return Reply(False, "commissioning needs the swing sensor and the anti-sway on (no bypass, no swing loss)")
+        if self.axes[0].swing_input is None:
+            return Reply(False, "commissioning needs a swing sensor")
+        if self.hoist is not None:
+            return Reply(False, "commissioning a crane with a hoist (l_eff = l_hoist + offset over hoist positions) is "
+                                "not implemented: commission it with hoist.drive: none at a fixed rope")
+        if self.cycle.running:
+            return Reply(False, f"cycle {self.cycle.cycle.name} is running: stop it first")
+        plan = CommissionPlan(bounds, cap)
+        position = self.axes[0].measurement(self.inputs).position_m
+        problem = plan_problem(self.cfg, plan, position)
+        if problem is None:
+            problem = self._commission_zone_problem(bounds)
+        if problem is not None:
+            return Reply(False, problem)
+        speeds = ", ".join(f"{abs(v):.3f}" for v in plan.speeds_m_s(self.cfg)[::2])
+        if dry_run:
+            return Reply(True, f"commissioning would run in {bounds[0]:g} … {bounds[1]:g} m (the trolley at "
+                               f"{position:.3f} m) at {speeds} m/s both ways",
+                         {"range_m": list(bounds), "speeds_m_s": list(plan.speeds_m_s(self.cfg)),
+                          "position_m": position})
+        self.commissioning = Commissioning(self.cfg, plan, self._law_time(now), position)
+        self.commissioned = None
+        self._rebuild_law(now, None)     # the bare S-curve law: the swing stays free to be measured
+        self._event(now, "commission", f"commissioning started: range {bounds[0]:g} … {bounds[1]:g} m, speeds "
+                    f"{speeds} m/s both ways", {"step": "start", "range_m": list(bounds), "speed_cap": cap})
+        return Reply(True, f"commissioning in {bounds[0]:g} … {bounds[1]:g} m at {speeds} m/s both ways",
+                     {"commission": self.commissioning.status(now)})
+
+    def _commission_zone_problem(self, bounds: tuple[float, float]) -> str | None:
+        """A zone the load could meet within the commissioning range: commissioning does not plan around zones.
+        The load hangs at the configured rope below the suspension point, swinging by up to
+        planner.swing_limit_deg; a zone whose footprint (with its margin) the range reaches and whose top (with its
+        margin) is above the load's lowest point is in the way."""
+        rope = self.cfg.crane.rope_length_m
+        reach = rope * math.sin(math.radians(self.cfg.planner.swing_limit_deg))
+        lowest = self.cfg.crane.suspension_height_m - rope
+        for zone in self.zones.all():
+            if zone.x_m[0] - zone.margin_m < bounds[1] + reach and bounds[0] - reach < zone.x_m[1] + zone.margin_m \
+                    and zone.top_m + zone.margin_m > lowest:
+                return (f"zone {zone.name!r} lies under the range {bounds[0]:g} … {bounds[1]:g} m (its top "
+                        f"{zone.top_m:g} m + {zone.margin_m:g} m, the load at {lowest:g} m): commissioning does not "
+                        "plan around zones; give a range clear of them")
+        return None
+
+    def _commission_tick(self, now: float, measurement: Measurement, force: float) -> None:
+        """Commissioning's part of a tick: the room's speed demand for the coming period, through manual mode's
+        reference; once it has ended and the trolley is at rest, the configured law again."""
+        room = self.commissioning
+        if self.swing_loss.active:
+            room.abort(f"{self.swing_loss.reason}: the identification needs the measured swing")
+        reference = self.law.manual
+        if reference is None:
+            reference = self.law.follow_speeds(self.manual.profiles)
+            self._event(now, "mode", f"{SEMIAUTOMATIC} → {MANUAL}: commissioning drives the trolley",
+                        {"old": SEMIAUTOMATIC, "new": MANUAL, "source": "commissioning"})
+        demand = room.demand(now, measurement.position_m, measurement.swing_angle_rad, force, reference,
+                             self.protocol.drive_position_m("trolley"))
+        for message, data in room.notes:
+            self._event(now, "commission", message, data)
+        room.notes.clear()
+        if room.fault is not None:
+            self._latch(now, f"commissioning: {room.fault}")
+            return
+        rated = self.manual.profiles[0].rated_speed_m_s
+        self._operator_command(now, (max(-1.0, min(1.0, demand / rated)),), True, "commissioning")
+        if room.finished and reference.at_rest() and demand == 0.0:
+            self._end_commissioning(now)
+
+    def _end_commissioning(self, now: float) -> None:
+        self.commissioned = {**self.commissioning.status(now), "ended": True}
+        self.commissioning = None
+        self.manual.release()
+        self._rebuild_law(now, None)
+        self._event(now, "mode", f"{MANUAL} → {SEMIAUTOMATIC}: commissioning ended",
+                    {"old": MANUAL, "new": SEMIAUTOMATIC})
+        self._set_state(now, GatewayState.HOLDING)
+
     def _on_jog(self, now: float, target: Any) -> Reply:
         self._jog_refreshed = False
         try:
@@ -502,8 +601,9 @@ class Gateway:
         return all(sp.velocity == 0.0 and sp.acceleration == 0.0 for sp in self.law.planner.setpoints)
 
     def _law_config(self) -> Config:
-        """The control law's config: the configured one, or with the anti-sway bypassed the bare reference."""
-        if self.bypass is None:
+        """The control law's config: the configured one, or with the anti-sway bypassed or while commissioning
+        the bare reference."""
+        if self.bypass is None and self.commissioning is None:
             return self.cfg
         return with_overrides(self.cfg, planner={"kind": "reference", "start_with_swing": False})
 
@@ -546,6 +646,10 @@ class Gateway:
     def _controlled_stop(self, now: float, why: str) -> str:
         """The anti-sway stop: in manual mode the speed demand goes to zero, else the axes head for their stopping
         positions; what it does, for the reply."""
+        if self.commissioning is not None:
+            self.commissioning.abort(f"{why}: ended by the operator")
+            self.manual.release()
+            return "stopping commissioning: speed demand zero"
         if self.law.manual is not None:
             self.manual.release()
             return "stopping: manual speed demand zero"
@@ -787,7 +891,9 @@ class Gateway:
                             for m, angle, rate in zip(measurements, angles, rates, strict=True)]
         if active:
             forces = [c.force for c in law.update(now, measurements, rope_length)]
-            if law.manual is not None:
+            if self.commissioning is not None:
+                self._commission_tick(now, measurements[0], forces[0])
+            if self.law.manual is not None:
                 self._manual_tick(now)
             if self.growing_swing.enabled and self.state is GatewayState.MOVING:
                 self._watch_swing(now, measurements)
@@ -954,6 +1060,13 @@ class Gateway:
     def _latch(self, now: float, reason: str) -> None:
         if self.state is GatewayState.FAULT:
             return
+        room = self.commissioning
+        if room is not None:
+            room.abort(f"fault: {reason}")
+            for message, data in room.notes:
+                self._event(now, "commission", message, data)
+            self.commissioned, self.commissioning = {**room.status(now), "ended": True}, None
+            self.law = ControlLaw(self._law_config())
         self.fault = reason
         self._event(now, "fault", reason, {"reason": reason})
         self._set_state(now, GatewayState.FAULT)
@@ -1012,6 +1125,8 @@ class Gateway:
             "degraded": self.swing_loss.reason, "speed_limit_m_s": self.swing_loss.speed_limit,
             "e2e": self.protocol.e2e_counts(), **self.protocol.status_info(),
         })
+        if self.commissioning is not None or self.commissioned is not None:
+            out["commission"] = self.commissioning.status(now) if self.commissioning is not None else self.commissioned
         out["cycle"] = self.cycle.status(now)
         if self.law.manual is not None:
             valid = self.manual.deflections(now)
