@@ -18,7 +18,7 @@ import yaml
 from cranegw.cli.demo import LocalCrane
 from cranegw.config import Config, load_config, with_overrides
 from cranegw.core.identify import IdentificationError
-from cranegw.core.manual import stopping_distance
+from cranegw.core.scurve import PositioningReference, reference_curve
 from cranegw.gateway import GatewayState
 from cranegw.gateway.commission import Commissioning, CommissionPlan
 from devtools.harness import RunningDaemon
@@ -100,7 +100,9 @@ def test_the_steps_are_events_and_the_configured_law_returns(commissioned):
     assert any(e.kind == "commission" and e.data.get("step") == "done" for e in events)
     modes = [e.message for e in events if e.kind == "mode"]
     assert modes == ["SEMIAUTOMATIC → MANUAL: commissioning drives the trolley",
-                     "MANUAL → SEMIAUTOMATIC: commissioning ended"]
+                     "MANUAL → SEMIAUTOMATIC: commissioning done; the anti-sway stop (sun-fang-measured) takes the "
+                     "motion over"]
+    assert events[-1].kind == "commission" and events[-1].data["step"] == "ended"
     gateway = crane.daemon.gateway
     assert gateway.state is GatewayState.HOLDING and gateway.mode == "SEMIAUTOMATIC"
     assert gateway.law.planner.kind == Config().planner.kind == "sun-fang"
@@ -164,12 +166,11 @@ def test_commissioning_refuses_what_it_cannot_do_safely():
 
 
 def test_stop_ends_commissioning_at_rest_without_a_fault():
-    stopped: list[float] = []
+    stopped: list[tuple[float, dict]] = []
 
     def stop_in_the_drive_step(crane: LocalCrane, status: dict) -> None:
         if status["commission"]["step"] == "drive" and not stopped:
-            stopped.append(crane.daemon.now())
-            assert crane.request("stop")["ok"]
+            stopped.append((crane.daemon.now(), crane.request("stop")))
 
     crane, records, _ = run(_commission(Config(), {"range": RANGE, "speed_cap": 0.8}, stop_in_the_drive_step))
     gateway = crane.daemon.gateway
@@ -177,15 +178,90 @@ def test_stop_ends_commissioning_at_rest_without_a_fault():
     assert result["state"] == "failed" and "ended by the operator" in result["error"]
     assert gateway.state is GatewayState.HOLDING and gateway.fault is None
     assert "identified" not in result
-    # it braked where it was, within the manual reference's stopping distance, not at the segment's end
-    # the reference's period under way when the request came is already planned: it brakes from the next tick
-    at_stop = records[next(i for i, r in enumerate(records) if r["time_s"] >= stopped[0]) + 1]
-    speed = abs(at_stop["planned_velocity_m_s"])
-    assert speed > 0.0
-    cfg = Config()
-    braking = stopping_distance(speed, at_stop["planned_acceleration_m_s2"], cfg.manual.accel_m_s2,
-                                cfg.manual.jerk_m_s3)
-    assert abs(records[-1]["planned_position_m"] - at_stop["planned_position_m"]) < braking + 0.002
+    at, reply = stopped[0]
+    assert reply["ok"] and reply["message"].startswith("stopping at ")
+    target = float(reply["message"].split()[2])
+    # it braked where it was, within the S-curve's stopping distance, not at the segment's end, and settled there
+    at_stop = records[next(i for i, r in enumerate(records) if r["time_s"] >= at)]
+    braking = PositioningReference.moving(reference_curve(Config().planner.reference), 0.0,
+                                          (at_stop["planned_position_m"],), (at_stop["planned_velocity_m_s"],))
+    # (within 5 mm: the S-curve takes over from the record's position and speed, its acceleration then aside)
+    assert abs(target - braking.stopping_positions(0.0)[0]) < 0.005
+    assert abs(records[-1]["trolley_position_m"] - target) <= Config().planner.settle_tolerance_m
+
+
+def _swing_amplitude_deg(crane: LocalCrane) -> float:
+    """The simulated load's true swing amplitude, √(θ² + (θ̇/ω)²), in degrees."""
+    model = crane.drive.node.plant.model
+    (_, _, angle, rate), = model.axis_states()
+    truth = PLANT.sim.plant(PLANT.crane)
+    omega = math.sqrt(truth.gravity_m_s2 / truth.rope_length_m)
+    return math.degrees(math.hypot(angle, rate / omega))
+
+
+async def _stopped(trigger: Callable[[Any], bool], bare: bool = False, after_s: float = 12.0) -> dict:
+    """Commission the lab-heavy plant, `cranegw stop` once `trigger(gateway)` holds; the load's swing then and
+    `after_s` of crane time later. `bare`: the stop's law is the bare S-curve's (the brake without swing damping)."""
+    crane = LocalCrane(with_overrides(Config(), daemon={"tick_source": "lockstep"}), plant=PLANT)
+    gateway = crane.daemon.gateway
+    if bare:
+        gateway._anti_sway_stop_config = lambda swing, speed: with_overrides(gateway.cfg, planner={"kind": "reference"})
+    out: dict = {"crane": crane}
+    async with crane:
+        while not gateway.ready():
+            await asyncio.sleep(0.01)
+        assert crane.request("enable")["ok"]
+        assert crane.request("commission", {"range": RANGE, "speed_cap": 0.8})["ok"]
+        stopped_at = None
+        while stopped_at is None or crane.daemon.now() - stopped_at < after_s:
+            if stopped_at is None and gateway.commissioning is not None and trigger(gateway):
+                stopped_at = crane.daemon.now()
+                out["at_stop_deg"] = _swing_amplitude_deg(crane)
+                out["speed_at_stop_m_s"] = crane.drive.node.plant.model.axis_states()[0][1]
+                out["reply"] = crane.request("stop")
+            await asyncio.sleep(0.005)
+        out["after_deg"] = _swing_amplitude_deg(crane)
+        out["state"], out["fault"], out["mode"] = gateway.state, gateway.fault, gateway.mode
+        out["planner"], out["commissioned"] = gateway.law.planner.kind, gateway.commissioned
+    return out
+
+
+def _cruising(gateway: Any) -> bool:
+    """In the drive step's third segment (+⅔ of the cap), at its constant speed."""
+    room = gateway.commissioning
+    return room.step == "drive" and len(room._segments) == 3 and \
+        gateway.law.planner.setpoints[0].velocity >= 0.99 * room.speeds[2]
+
+
+def _swinging_free(gateway: Any) -> bool:
+    room = gateway.commissioning
+    return room.step == "swing" and gateway.last_tick - room.step_started > 2.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("trigger", [_cruising, _swinging_free], ids=["mid-segment", "mid-free-swing"])
+def test_stop_during_commissioning_is_the_anti_sway_stop(trigger):
+    stopped = run(_stopped(trigger))
+    assert stopped["reply"]["ok"], stopped["reply"]
+    # the load swung when the stop came, and the stop took the swing out: under a tenth, below 0.1°
+    assert stopped["at_stop_deg"] > 0.5, stopped
+    assert stopped["after_deg"] < 0.1 * stopped["at_stop_deg"] and stopped["after_deg"] < 0.1, stopped
+    # it ended at rest, holding, no fault, under the configured law again
+    assert stopped["state"] is GatewayState.HOLDING and stopped["fault"] is None
+    assert stopped["mode"] == "SEMIAUTOMATIC" and stopped["planner"] == "sun-fang"
+    result = stopped["commissioned"]
+    assert result["ended"] and result["state"] == "failed" and "ended by the operator" in result["error"]
+    if trigger is _cruising:
+        assert stopped["speed_at_stop_m_s"] > 0.1
+
+
+@pytest.mark.slow
+def test_the_bare_brake_leaves_the_swing_the_anti_sway_stop_takes_out():
+    bare = run(_stopped(_cruising, bare=True))
+    anti_sway = run(_stopped(_cruising))
+    # the same stop in the same segment: the bare S-curve's brake leaves most of the swing
+    assert bare["after_deg"] > 0.5 * bare["at_stop_deg"] and bare["after_deg"] > 5 * anti_sway["after_deg"], \
+        (bare, anti_sway)
 
 
 def test_a_reversed_drive_faults_in_the_direction_check():

@@ -112,6 +112,21 @@ class ControlLaw:
         if rope is not None:
             self.rope.plan.reference = _taken_over(rope, t)
 
+    def take_over(self, other: ControlLaw) -> None:
+        """Carry on `other`'s motion from its last tick, bumpless (a law for the same axes and the same
+        estimators' config, another planner; `other` is left behind): its reference's position and velocity (a
+        manual one as `head_for_targets` leaves it), its estimates, its rope. This law's swing elimination starts
+        there on the swing as it is."""
+        other.head_for_targets()
+        self.rope, self.rope_length, self.hoist_command = other.rope, other.rope_length, other.hoist_command
+        if self.planner.rope is not None:
+            self.planner.rope = self.rope
+        self.planner.take_over(other.planner.last_time, other.planner.reference)
+        self.velocity_estimators = other.velocity_estimators
+        self.swing_rate_estimators = other.swing_rate_estimators
+        self.swing_angle_estimators = other.swing_angle_estimators
+        self.velocities, self.swing_rates, self.swing_angles = other.velocities, other.swing_rates, other.swing_angles
+
     def stopping_targets(self) -> tuple[float, ...]:
         """A controlled stop: the axes' stopping positions; the rope brakes too and stays where it stops."""
         if self.rope is not None:

@@ -90,7 +90,15 @@ class Planner:
 
     def reset(self, t: float, positions: Sequence[float]) -> None:
         """Start at rest at `positions` (m, one per axis), with no swing, at time t."""
-        self.reference = PositioningReference(self.reference.curve, tuple(positions), t)
+        self._start(t, PositioningReference(self.reference.curve, tuple(positions), t))
+
+    def take_over(self, t: float, reference: PositioningReference) -> None:
+        """From time t on, follow `reference` (already in motion, the load maybe swinging) with the swing
+        elimination's state cleared: a law taking over another's motion, bumpless in position."""
+        self._start(t, reference)
+
+    def _start(self, t: float, reference: PositioningReference) -> None:
+        self.reference = reference
         self._t = t
         self._restart()
         self._fill(t)
@@ -378,8 +386,14 @@ class MeasuredSwingPlanner(_SwingEliminationPlanner):
         return cls(curve, gains, crane.rope_length_m, crane.gravity_m_s2, p.invariant_filter_s,
                    p.hoist_correction_filter_s)
 
+    def take_over(self, t: float, reference: PositioningReference) -> None:
+        super().take_over(t, reference)
+        # under way, Π = ∫σ + (l·θ̇ + ẋ)/g is far from ∫σ: Π̄ starts at ∫σ (no position step) and follows Π from there
+        self._from_motion = True
+
     def _restart(self) -> None:
         super()._restart()
+        self._from_motion = False
         self.invariant = [0.0] * self.axes
         self.invariant_filtered = [0.0] * self.axes
         self._started = False
@@ -404,7 +418,7 @@ class MeasuredSwingPlanner(_SwingEliminationPlanner):
                 self.integral[i] += 0.5 * (before[i] + now[i]) * span
             self.invariant[i] = self.integral[i] + (self.rope_length * swing_rates[i] + velocities[i]) / self.gravity
             if not self._started:
-                self.invariant_filtered[i] = self.invariant[i]
+                self.invariant_filtered[i] = self.integral[i] if self._from_motion else self.invariant[i]
             elif span > 0.0:
                 self.invariant_filtered[i] += (self.invariant[i] - self.invariant_filtered[i]) * blend
         self._started = True
@@ -431,7 +445,7 @@ class MeasuredSwingPlanner(_SwingEliminationPlanner):
             self.correction_rate[i] = r_rate
             self.invariant[i] = self.integral[i] + gains[i] * payload_rate / self.gravity - self.correction[i]
             if not self._started:
-                self.invariant_filtered[i] = self.invariant[i]
+                self.invariant_filtered[i] = self.integral[i] if self._from_motion else self.invariant[i]
                 self.correction_filtered[i] = self.correction[i]
             else:
                 self.invariant_filtered[i] += (self.invariant[i] - self.invariant_filtered[i]) * slow

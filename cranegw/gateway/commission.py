@@ -19,7 +19,8 @@ The steps, in order:
 4. swing — the last braking leaves the payload swinging with the trolley held: `swing_periods` periods of
    the configured rope give ω and the damping ratio (`identify.fit_swing`) and l_eff from the pendulum's
    equation with the trolley's measured motion (`identify.fit_pendulum_length`).
-A `stop`, a fault or a failed fit ends it: the speed demand goes to zero (or the fault's zero force).
+A fault ends it with the fault's zero force. Any other end (done, a `stop`, a failed fit) hands the motion over to
+the gateway's anti-sway stop, which damps the swing left (`stopping`) before the configured law returns.
 """
 
 from __future__ import annotations
@@ -106,6 +107,8 @@ class Commissioning:
         self.error: str | None = None
         self.fault: str | None = None        # a reason the gateway must latch FAULT for (the direction check)
         self.finished = False
+        self.stopping = False     # ended (not by a fault): the gateway's anti-sway stop brings the crane to rest
+        self.stop_config: Config | None = None     # the law of that stop, the gateway's
         self.results: dict[str, Any] = {}
         self.notes: list[tuple[str, dict[str, Any]]] = []     # events for the gateway to emit
         self._rest_angles: list[float] = []
@@ -166,6 +169,11 @@ class Commissioning:
         """The operator stopped it (or the gateway must end it): the speed demand goes to zero."""
         if not self.finished:
             self._fail(reason)
+
+    @property
+    def swing_zero_rad(self) -> float:
+        """The swing sensor's zero the rest step measured, beyond the configured one (0 before it has)."""
+        return self._zero
 
     def _rest(self, now: float, position_m: float, angle: float) -> float:
         self._rest_angles.append(angle)
@@ -335,7 +343,8 @@ class Commissioning:
 
     def status(self, now: float) -> dict[str, Any]:
         state = "failed" if self.error else "done" if self.finished else "running"
-        return {"state": state, "ended": False, "step": self.step, "progress": self.progress(now), "error": self.error,
+        return {"state": state, "ended": False, "stopping": self.stopping, "step": self.step,
+                "progress": self.progress(now), "error": self.error,
                 "range_m": list(self.plan.range_m), "speed_cap": self.plan.speed_cap,
                 "speeds_m_s": list(self.speeds), "crane_time_s": now - self.started, **self.results}
 

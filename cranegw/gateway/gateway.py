@@ -33,7 +33,16 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from cranegw.config import Config, ConfigError, axis_limits, axis_names, suspension_problem, with_overrides
+from cranegw.config import (
+    Config,
+    ConfigError,
+    axis_limits,
+    axis_names,
+    axis_swing_gain,
+    gain_bound,
+    suspension_problem,
+    with_overrides,
+)
 from cranegw.config.cycle import CycleError, cycle_from_mapping, entry_label
 from cranegw.control.commands import (
     COMMANDS,
@@ -48,6 +57,7 @@ from cranegw.core.hoist import rope_target_problem
 from cranegw.core.law import ControlLaw
 from cranegw.core.numbers import is_real_number, json_safe
 from cranegw.core.path import LegPlan, PathRefused, PathSetup, plan_leg
+from cranegw.core.planner import PLANNERS, MeasuredSwingPlanner
 from cranegw.core.scurve import SCurve, reference_curve
 from cranegw.core.sensors import Measurement
 from cranegw.core.zones import Zone, ZoneSet, clearance, config_zones, load_point, zone_from_dict
@@ -84,6 +94,8 @@ from cranegw.protocol.base import (
 )
 
 # what a commissioning run refuses while it drives the crane (stop and estop end it; of `zone`, all but a list)
+STOP_GAIN_MARGIN = 1.05     # commissioning's anti-sway stop keeps λ this far above (14)'s bound
+STOP_SPEED_SHARE = 0.8      # … and λ·θ within this share of the speed left to the cap (its return term adds)
 COMMISSION_EXCLUDES = frozenset({"move", "jog", "bypass", "commission", "disable", "cycle", "confirm", "pause",
                                  "resume", "skip"})
 
@@ -494,6 +506,10 @@ class Gateway:
         """Commissioning's part of a tick: the room's speed demand for the coming period, through manual mode's
         reference; once it has ended and the trolley is at rest, the configured law again."""
         room = self.commissioning
+        if room.stopping:
+            if self.state is GatewayState.HOLDING:
+                self._end_commissioning(now)
+            return
         if self.swing_loss.active:
             room.abort(f"{self.swing_loss.reason}: the identification needs the measured swing")
         reference = self.law.manual
@@ -503,25 +519,47 @@ class Gateway:
                         {"old": SEMIAUTOMATIC, "new": MANUAL, "source": "commissioning"})
         demand = room.demand(now, measurement.position_m, measurement.swing_angle_rad, force, reference,
                              self.protocol.drive_position_m("trolley"))
-        for message, data in room.notes:
-            self._event(now, "commission", message, data)
-        room.notes.clear()
+        self._commission_notes(now)
         if room.fault is not None:
             self._latch(now, f"commissioning: {room.fault}")
             return
         rated = self.manual.profiles[0].rated_speed_m_s
-        self._operator_command(now, (max(-1.0, min(1.0, demand / rated)),), True, "commissioning")
-        if room.finished and reference.at_rest() and demand == 0.0:
-            self._end_commissioning(now)
+        if room.finished:
+            self._controlled_stop(now, "commissioning " + ("failed" if room.error else "done"))
+        else:
+            self._operator_command(now, (max(-1.0, min(1.0, demand / rated)),), True, "commissioning")
+
+    def _commission_notes(self, now: float) -> None:
+        for message, data in self.commissioning.notes:
+            self._event(now, "commission", message, data)
+        self.commissioning.notes.clear()
+
+    def _commission_hand_over(self, now: float, why: str) -> None:
+        """The end of a commissioning run (not a fault's): the motion goes over, bumpless, to the anti-sway law
+        that damps the measured swing, and the controlled stop runs on it; once settled, `_end_commissioning`."""
+        room = self.commissioning
+        angle = self.axes[0].measurement(self.inputs).swing_angle_rad - room.swing_zero_rad
+        omega = math.sqrt(self.cfg.crane.gravity_m_s2 / self.cfg.crane.rope_length_m)
+        amplitude = math.hypot(angle, self.law.swing_rates[0] / omega)
+        headroom = STOP_SPEED_SHARE * (max(abs(v) for v in room.speeds) - abs(self.law.planner.setpoints[0].velocity))
+        room.stop_config = self._anti_sway_stop_config(amplitude, headroom)
+        room.stopping = True
+        self._commission_notes(now)
+        old = self.law
+        self.law = ControlLaw(self._law_config())
+        self.law.take_over(old)
+        self.manual.release()
+        self._event(now, "mode", f"{MANUAL} → {SEMIAUTOMATIC}: {why}; the anti-sway stop "
+                                 f"({self.law.planner.kind}) takes the motion over",
+                    {"old": MANUAL, "new": SEMIAUTOMATIC, "planner": self.law.planner.kind})
 
     def _end_commissioning(self, now: float) -> None:
+        """Settled after the anti-sway stop: the configured law again, holding here."""
         self.commissioned = {**self.commissioning.status(now), "ended": True}
         self.commissioning = None
-        self.manual.release()
         self._rebuild_law(now, None)
-        self._event(now, "mode", f"{MANUAL} → {SEMIAUTOMATIC}: commissioning ended",
-                    {"old": MANUAL, "new": SEMIAUTOMATIC})
-        self._set_state(now, GatewayState.HOLDING)
+        self._event(now, "commission", f"commissioning ended: the configured law ({self.law.planner.kind}) again",
+                    {"step": "ended", "planner": self.law.planner.kind})
 
     def _on_jog(self, now: float, target: Any) -> Reply:
         self._jog_refreshed = False
@@ -603,9 +641,30 @@ class Gateway:
     def _law_config(self) -> Config:
         """The control law's config: the configured one, or with the anti-sway bypassed or while commissioning
         the bare reference."""
-        if self.bypass is None and self.commissioning is None:
+        room = self.commissioning
+        if room is not None and room.stopping:
+            return room.stop_config
+        if self.bypass is None and room is None:
             return self.cfg
         return with_overrides(self.cfg, planner={"kind": "reference", "start_with_swing": False})
+
+    def _anti_sway_stop_config(self, swing_rad: float, speed_m_s: float) -> Config:
+        """The law of commissioning's anti-sway stop: the configured planner where it damps the measured swing,
+        else `sun-fang-measured` (a planner on the model swing cannot damp a free swing it did not plan, and
+        commissioning always has the swing sensor). Its gain λ is the configured one, lowered where its speed
+        correction λ·θ for a swing of amplitude `swing_rad` would pass `speed_m_s` (what commissioning's top
+        speed leaves beside the reference's own), but kept above (14)'s bound."""
+        kind = self.cfg.planner.kind
+        if not PLANNERS[kind].uses_measured_swing:
+            kind = MeasuredSwingPlanner.kind
+        gain = axis_swing_gain(self.cfg, "trolley")
+        if gain * swing_rad > speed_m_s:
+            gain = max(STOP_GAIN_MARGIN * gain_bound(self.cfg.planner.swing_limit_deg),
+                       max(speed_m_s, 0.0) / swing_rad)
+        overrides: dict[str, Any] = {"planner": {"kind": kind, "swing_gain": gain, "swing_damping": None}}
+        if "trolley" in self.cfg.axes and self.cfg.axes["trolley"].swing_gain is not None:
+            overrides["axes"] = {"trolley.swing_gain": gain}
+        return with_overrides(self.cfg, **overrides)
 
     def _bypass_curve(self, curve: SCurve | None) -> SCurve | None:
         """With the bypass on, the S-curve's velocity bound at most the bypass's share of the slowest rated
@@ -646,10 +705,10 @@ class Gateway:
     def _controlled_stop(self, now: float, why: str) -> str:
         """The anti-sway stop: in manual mode the speed demand goes to zero, else the axes head for their stopping
         positions; what it does, for the reply."""
-        if self.commissioning is not None:
-            self.commissioning.abort(f"{why}: ended by the operator")
-            self.manual.release()
-            return "stopping commissioning: speed demand zero"
+        room = self.commissioning
+        if room is not None and not room.stopping:
+            room.abort(f"{why}: ended by the operator")     # nothing when it has ended by itself
+            self._commission_hand_over(now, why)
         if self.law.manual is not None:
             self.manual.release()
             return "stopping: manual speed demand zero"
@@ -890,6 +949,11 @@ class Gateway:
             measurements = [Measurement(m.position_m, angle, rate)
                             for m, angle, rate in zip(measurements, angles, rates, strict=True)]
         if active:
+            if self.commissioning is not None and self.commissioning.stopping:
+                # the anti-sway stop damps the swing about the zero the rest step measured
+                zero = self.commissioning.swing_zero_rad
+                measurements = [Measurement(m.position_m, m.swing_angle_rad - zero, m.swing_rate_rad_s)
+                                for m in measurements]
             forces = [c.force for c in law.update(now, measurements, rope_length)]
             if self.commissioning is not None:
                 self._commission_tick(now, measurements[0], forces[0])
