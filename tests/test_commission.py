@@ -403,3 +403,46 @@ def test_installed_cranegw_commission_asks_first_and_shows_the_range_and_speeds(
         assert "within -0.05 … 1 m at up to 0.150 m/s. Start? [y/N]" in out and "not started" in out
         assert daemon.call(lambda: daemon.daemon.gateway.commissioning) is None
         assert daemon.state() == "HOLDING"
+
+
+def _true_config_file(path: Path) -> Path:
+    """A site's crane.yaml as commissioning writes it, with the lab-heavy plant's own values."""
+    from cranegw.cli.commission import true_values
+
+    truth = true_values(PLANT)
+    crane = {key.split(".")[1]: value for key, value in truth.items() if key.startswith("crane.")}
+    path.write_text(yaml.safe_dump({"crane": crane}))
+    return path
+
+
+@pytest.mark.slow
+def test_installed_cranegw_commission_validate_against_the_simulation(tmp_path):
+    config = _true_config_file(tmp_path / "crane.yaml")
+    sock = tmp_path / "gw.sock"
+    cli = [str(BIN / "cranegw"), "commission", "--socket", str(sock), "--validate", str(config)]
+    # a daemon still on the defaults is not validating the file: refused before anything moves
+    with RunningDaemon(sock, Config(), tick_source="lockstep", plant=PLANT) as daemon:
+        daemon.enable()
+        wrong = subprocess.run([*cli, "--to", "0.6", "--yes"], capture_output=True, text=True, timeout=60)
+        assert wrong.returncode == 3 and "the daemon does not run" in wrong.stderr, wrong.stderr
+        assert "crane.rope_length_m: the daemon 0.75, the file 0.95" in wrong.stderr
+        assert daemon.call(lambda: daemon.daemon.gateway.validation) is None and daemon.state() == "HOLDING"
+    with RunningDaemon(sock, load_config(config), tick_source="lockstep", plant=PLANT) as daemon:
+        daemon.enable()
+        no_target = subprocess.run(cli, capture_output=True, text=True, timeout=60)
+        assert no_target.returncode == 2 and "--to X" in no_target.stderr
+        unconfirmed = subprocess.run([*cli, "--to", "0.6"], capture_output=True, text=True, timeout=60,
+                                     stdin=subprocess.DEVNULL)
+        assert unconfirmed.returncode == 2 and "--yes" in unconfirmed.stderr
+        out = subprocess.run([*cli, "--to", "0.6", "--yes", "--out", str(tmp_path / "out")], capture_output=True,
+                             text=True, timeout=300)
+        assert out.returncode == 0, out.stdout + out.stderr
+        assert out.stdout.count("goal met") == 3 and "MISSED" not in out.stdout
+        assert daemon.state() == "HOLDING"
+    result = json.loads((tmp_path / "out" / "validation.json").read_text())
+    measured, predicted = result["measured"], result["predicted"]
+    # the real move, on the crane, beside cranegw simulate's prediction for the same config
+    assert measured["settled"] and abs(measured["xf_m"] - 0.6) <= 0.001
+    assert measured["ts_s"] == pytest.approx(predicted["ts_s"], rel=0.05)
+    assert measured["theta_max_deg"] == pytest.approx(predicted["theta_max_deg"], rel=0.05)
+    assert measured["residual_swing_deg"] < 0.5 and result["goals"]["residual_swing_deg"]["below_0_5_deg"]

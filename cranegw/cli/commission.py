@@ -9,6 +9,7 @@ changed, each with its fit quality in a comment) and a Markdown report with a pl
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import sys
 import time
@@ -162,6 +163,11 @@ def _cell(value: Any) -> str:
 
 def cmd_commission(args: argparse.Namespace, client: Any) -> int:
     """`cranegw commission` against the daemon behind `client` (a ControlClient)."""
+    if args.validate is not None:
+        return cmd_validate(args, client)
+    if args.to is not None:
+        print("cranegw: --to is the validation move's target: give it with --validate FILE", file=sys.stderr)
+        return ExitCode.USAGE
     status = client.request("status")
     position = status.get("trolley_position_m")
     if args.range is None:
@@ -204,8 +210,96 @@ def cmd_commission(args: argparse.Namespace, client: Any) -> int:
     paths = write_results(args.out, args.config, result)
     for what, path in paths.items():
         print(f"  {what}: {path}")
-    print(f"validation: restart the daemon with --config {paths['config']} and make a move (`cranegw move`)")
+    print(f"validation: restart the daemon with `cranegw run --config {paths['config']}`, then "
+          f"`cranegw commission --validate {paths['config']} --to X`")
     return ExitCode.OK
+
+
+def _confirm(args: argparse.Namespace, question: str) -> bool | None:
+    """True to go on, False when the operator said no, None when there is no terminal to ask on."""
+    if args.yes:
+        return True
+    if not sys.stdin.isatty():
+        return None
+    return input(f"{question} Start? [y/N] ").strip().lower() in ("y", "yes")
+
+
+def cmd_validate(args: argparse.Namespace, client: Any) -> int:
+    """`cranegw commission --validate FILE --to X`: the daemon, restarted with FILE, makes one move to X and
+    reports its Table-I indices; this command compares them with `cranegw simulate`'s prediction for FILE (the
+    same move, shifted to start at 0 m, the travel limits with it)."""
+    from cranegw.analysis.simulation import simulate
+    from cranegw.config import with_overrides
+    from cranegw.gateway.commission import identified_values
+
+    if args.to is None:
+        print("cranegw: --validate needs the move's target: --to X (m)", file=sys.stderr)
+        return ExitCode.USAGE
+    cfg = load_config(args.validate)
+    plan = client.request("commission", {"validate": args.to, "dry_run": True})
+    if not plan["ok"]:
+        print(f"cranegw: refused: {plan.get('error')}", file=sys.stderr)
+        return ExitCode.REFUSED
+    expected, running = identified_values(cfg), plan["config"]
+    differ = [f"{key}: the daemon {running[key]:.6g}, the file {value:.6g}" for key, value in expected.items()
+              if not math.isclose(value, running[key], rel_tol=1e-9, abs_tol=1e-12)]
+    if differ:
+        print(f"cranegw: refused: the daemon does not run {args.validate} ({'; '.join(differ)}): restart it with "
+              f"`cranegw run --config {args.validate}`", file=sys.stderr)
+        return ExitCode.REFUSED
+    print(plan["message"])
+    confirmed = _confirm(args, f"The crane will move from {plan['start_m']:.3f} m to {args.to:g} m.")
+    if confirmed is None:
+        print("cranegw: the validation move moves the crane: confirm with --yes (no terminal to ask on)",
+              file=sys.stderr)
+        return ExitCode.USAGE
+    if not confirmed:
+        print("cranegw: not started")
+        return ExitCode.OK
+    reply = client.request("commission", {"validate": args.to})
+    if not reply["ok"]:
+        print(f"cranegw: refused: {reply.get('error')}", file=sys.stderr)
+        return ExitCode.REFUSED
+    print(reply["message"])
+    try:
+        result = _follow_validation(client)
+    except KeyboardInterrupt:
+        client.request("stop")
+        print("cranegw: commission: interrupted (Ctrl-C): stopped", file=sys.stderr)
+        return ExitCode.INTERRUPTED
+    if result["state"] != "done":
+        print(f"cranegw: the validation move failed: {result.get('error')}", file=sys.stderr)
+        return ExitCode.FAILED
+    start = result["start_m"]
+    shifted = with_overrides(cfg, limits={"travel_min_m": cfg.limits.travel_min_m - start,
+                                          "travel_max_m": cfg.limits.travel_max_m - start})
+    predicted = simulate(shifted, args.to - start, result["duration_s"]).metrics.as_dict()
+    measured = result["metrics"]
+    goals = index_goals(measured, predicted, "measured", "predicted")
+    out = {"config": args.validate, "start_m": start, "target_m": args.to, "measured": measured,
+           "predicted": predicted, "goals": goals}
+    Path(args.out).mkdir(parents=True, exist_ok=True)
+    path = Path(args.out) / "validation.json"
+    path.write_text(json.dumps(out, indent=2) + "\n")
+    print(f"validation move {start:.4f} m → {args.to:g} m with {args.validate}:")
+    for name, metrics in (("measured", measured), ("predicted", predicted)):
+        print(f"  {name:9s}: ts {_cell(metrics.get('ts_s'))} s, θmax {_cell(metrics.get('theta_max_deg'))}°, "
+              f"residual {_cell(metrics.get('residual_swing_deg'))}°, final error "
+              f"{_cell(metrics.get('final_error_m'))} m")
+    met = all(goal.get("within_5_percent", goal.get("below_0_5_deg")) for goal in goals.values())
+    for index, goal in goals.items():
+        verdict = goal.get("within_5_percent", goal.get("below_0_5_deg"))
+        print(f"  {index}: {'goal met' if verdict else 'goal MISSED'}")
+    print(f"  validation: {path}")
+    return ExitCode.OK if met else ExitCode.FAILED
+
+
+def _follow_validation(client: Any) -> dict[str, Any]:
+    while True:
+        result = client.request("status").get("validation") or {}
+        if result.get("ended"):
+            return result
+        time.sleep(POLL_S)
 
 
 def _follow(client: Any) -> dict[str, Any]:
@@ -285,12 +379,17 @@ def _crane_overrides(values: dict[str, float]) -> dict[str, float]:
 
 def validation_goals(validation: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """The move with the identified config against the same move with the true config."""
-    ours, true = validation["commissioned"], validation["true_config"]
+    return index_goals(validation["commissioned"], validation["true_config"], "commissioned", "true_config")
+
+
+def index_goals(ours: dict[str, Any], reference: dict[str, Any], name: str, reference_name: str) -> dict[str, Any]:
+    """Issue 27's goals for a validation move: its settling time and θmax within 5 % of `reference`'s (the same
+    move with the true config, or as simulated), its residual swing below 0.5°."""
     out: dict[str, Any] = {}
     for index in ("ts_s", "theta_max_deg"):
-        a, b = ours.get(index), true.get(index)
+        a, b = ours.get(index), reference.get(index)
         close = a is not None and b is not None and abs(a - b) <= VALIDATION_TOLERANCE * abs(b)
-        out[index] = {"commissioned": a, "true_config": b, "within_5_percent": close}
+        out[index] = {name: a, reference_name: b, "within_5_percent": close}
     residual = ours.get("residual_swing_deg")
     out["residual_swing_deg"] = {"value": residual, "below_0_5_deg": residual is not None
                                  and residual < RESIDUAL_SWING_GOAL_DEG}
@@ -300,7 +399,6 @@ def validation_goals(validation: dict[str, dict[str, Any]]) -> dict[str, Any]:
 def commission_demo(cfg: Config, args: argparse.Namespace) -> int:
     """`cranegw demo --commission`: commission the simulated crane, then the validation moves."""
     import asyncio
-    import json
 
     from cranegw.analysis.simulation import simulate
     from cranegw.cli.demo import run_commission_demo, run_demo

@@ -586,6 +586,11 @@ def add_operator_commands(sub: argparse._SubParsersAction) -> None:
             parser.add_argument("--config", metavar="FILE",
                                 help="the daemon's config file: crane.yaml is it with the identified keys changed "
                                      "(default: the built-in defaults)")
+            parser.add_argument("--validate", metavar="FILE",
+                                help="instead of commissioning: the validation move on a daemon restarted with FILE "
+                                     "(the written crane.yaml), its Table-I indices against `cranegw simulate`'s "
+                                     "prediction for FILE (needs --to)")
+            parser.add_argument("--to", type=finite_float, metavar="X", help="--validate: the move's target, m")
             parser.set_defaults(func=_cmd_commission)
         elif command.name == "cycle":
             parser.add_argument("file", metavar="FILE", help="the cycle file (YAML, docs/CYCLES.md), read here: the "

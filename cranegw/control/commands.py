@@ -38,7 +38,8 @@ COMMANDS: dict[str, Command] = {c.name: c for c in (
     Command("reset", "clear a latched fault once its cause is gone"),
     Command("status", "state, position, swing, target, force, fault, ticks"),
     Command("commission", "identify the crane from its own motion within {\"range\": [A, B], \"speed_cap\": F} "
-                          "(m; a fraction of the rated speed): progress and results in status (docs/COMMISSIONING.md)",
+                          "(m; a fraction of the rated speed), or {\"validate\": X}: the validation move to X m under "
+                          "the daemon's config; progress and results in status (docs/COMMISSIONING.md)",
             takes_target=True),
     Command("cycle", "run a cycle FILE's target list (SEMIAUTOMATIC): each entry in turn, its dwell, its "
                      "confirmation (docs/CYCLES.md)", takes_target=True, takes_mapping=True),
@@ -133,6 +134,17 @@ def parse_commission(value: Any) -> tuple[tuple[float, float], float, bool]:
     if not is_real_number(cap) or not math.isfinite(float(cap)):
         raise TargetError(f"commission speed cap must be a fraction of the rated speed, got {_short(cap)}")
     return (low, high), float(cap), dry_run
+
+
+def parse_validation(value: Any) -> tuple[float, bool]:
+    """A commission request's target for the validation move: {"validate": X (m)}, and optionally "dry_run": true
+    (only check it and say what the daemon runs with)."""
+    if not isinstance(value, Mapping) or not {"validate"} <= set(value) <= {"validate", "dry_run"}:
+        raise TargetError(f'a validation move takes {{"validate": X[, "dry_run": true]}}, got {_short(value)}')
+    dry_run = value.get("dry_run", False)
+    if not isinstance(dry_run, bool):
+        raise TargetError(f"commission dry_run must be true or false, got {_short(dry_run)}")
+    return finite_metres(value["validate"], "validation target"), dry_run
 
 
 REASON_MAX = 200   # characters of a bypass reason

@@ -16,7 +16,14 @@ import json
 from collections.abc import Mapping
 from typing import Any
 
-from cranegw.control.commands import COMMANDS, TargetError, finite_metres, parse_commission, parse_reason
+from cranegw.control.commands import (
+    COMMANDS,
+    TargetError,
+    finite_metres,
+    parse_commission,
+    parse_reason,
+    parse_validation,
+)
 from cranegw.core.numbers import json_safe
 
 
@@ -62,6 +69,9 @@ def parse_request(line: bytes) -> tuple[str, Any]:
     try:
         if command == "bypass":
             return command, parse_reason(target)
+        if command == "commission" and isinstance(target, Mapping) and "validate" in target:
+            to, dry_run = parse_validation(target)
+            return command, {"validate": to, "dry_run": dry_run}
         if command == "commission":
             (low, high), cap, dry_run = parse_commission(target)
             return command, {"range": [low, high], "speed_cap": cap, "dry_run": dry_run}

@@ -32,6 +32,7 @@ from typing import Any
 from cranegw.config import Config, axis_limits
 from cranegw.core import identify
 from cranegw.core.manual import SpeedReference, speed_profiles, stopping_distance
+from cranegw.core.metrics import SettleRule, move_metrics
 
 STEPS = ("rest", "direction", "drive", "swing")
 SPEED_FRACTIONS = (1.0 / 3.0, 2.0 / 3.0, 1.0)     # of the speed cap, each both ways
@@ -355,3 +356,55 @@ def _entry(estimate: identify.Estimate, unit: str, fit: str) -> dict[str, Any]:
 
 def _drive_quality(drive: identify.DriveFit) -> str:
     return f"least squares over {drive.samples} samples, residual {drive.residual_rms_n:.3f} N rms"
+
+
+# the keys commissioning identifies and writes (its config's only changes)
+IDENTIFIED_KEYS = ("crane.swing_sensor_zero_deg", "crane.rope_length_m", "crane.trolley_mass_kg",
+                   "crane.payload_mass_kg", "crane.friction_coulomb_n", "crane.friction_kr_n_s2_m2")
+VALIDATION_S = 15.0     # the validation move's record from its start, as `demo --commission` takes it
+
+
+def identified_values(cfg: Config) -> dict[str, float]:
+    """The values of the identified keys in `cfg`: what a validation move runs with."""
+    return {key: getattr(cfg.crane, key.split(".")[1]) for key in IDENTIFIED_KEYS}
+
+
+class ValidationMove:
+    """The validation move after commissioning: one move of the gateway's own config (the daemon restarted with
+    the identified one) from where the trolley holds to `target_m`, sampled every tick for `duration_s` from its
+    start (the settle rule's proof and the residual window inside it), and its Table-I indices."""
+
+    def __init__(self, cfg: Config, now: float, start_m: float, target_m: float, duration_s: float = VALIDATION_S):
+        self.cfg = cfg
+        self.started = now
+        self.start_m, self.target_m, self.duration_s = start_m, target_m, duration_s
+        self.finished = False
+        self.error: str | None = None
+        self.metrics: dict[str, Any] | None = None
+        self._times: list[float] = []
+        self._positions: list[float] = []
+        self._angles: list[float] = []
+        self._forces: list[float] = []
+
+    def sample(self, now: float, position_m: float, swing_angle_rad: float, force_n: float) -> None:
+        """One tick's samples (the force the tick commands)."""
+        if self.finished:
+            return
+        self._times.append(now)
+        self._positions.append(position_m)
+        self._angles.append(swing_angle_rad)
+        self._forces.append(force_n)
+        if now - self.started >= self.duration_s - 1e-9:
+            self.finished = True
+            self.metrics = move_metrics(self._times, self._positions, self._angles, self._forces, self.target_m,
+                                        SettleRule.from_config(self.cfg)).as_dict()
+
+    def abort(self, reason: str) -> None:
+        if not self.finished:
+            self.finished, self.error = True, reason
+
+    def status(self, now: float) -> dict[str, Any]:
+        state = "failed" if self.error else "done" if self.finished else "running"
+        return {"state": state, "ended": self.finished, "start_m": self.start_m, "target_m": self.target_m,
+                "duration_s": self.duration_s, "elapsed_s": min(now - self.started, self.duration_s),
+                "metrics": self.metrics, "error": self.error, "config": identified_values(self.cfg)}

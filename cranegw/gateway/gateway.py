@@ -51,6 +51,7 @@ from cranegw.control.commands import (
     parse_deflections,
     parse_reason,
     parse_target,
+    parse_validation,
     travel_problem,
 )
 from cranegw.core.hoist import rope_target_problem
@@ -62,7 +63,7 @@ from cranegw.core.scurve import SCurve, reference_curve
 from cranegw.core.sensors import Measurement
 from cranegw.core.zones import Zone, ZoneSet, clearance, config_zones, load_point, zone_from_dict
 from cranegw.gateway.axis import Axis
-from cranegw.gateway.commission import Commissioning, CommissionPlan, plan_problem
+from cranegw.gateway.commission import Commissioning, CommissionPlan, ValidationMove, identified_values, plan_problem
 from cranegw.gateway.cycle import CycleMode
 from cranegw.gateway.events import Event, Reply
 from cranegw.gateway.hoist import Hoist
@@ -160,6 +161,8 @@ class Gateway:
         self._jog_refreshed = False   # the last jog request repeated the command in force: not audited again
         self.commissioning: Commissioning | None = None    # a commissioning run in progress
         self.commissioned: dict[str, Any] | None = None     # the last run's status, once it ended
+        self.validation: ValidationMove | None = None       # a validation move in progress
+        self.validated: dict[str, Any] | None = None        # the last validation move's status, once it ended
         self.zones = ZoneSet(config_zones(cfg))
         self.leg: LegPlan | None = None          # the leg under way (its plan), None: none
         self._leg_t0 = 0.0                       # when it started (s, the control law's time)
@@ -270,6 +273,8 @@ class Gateway:
         elif self.commissioning is not None and (command in COMMISSION_EXCLUDES or (
                 command == "zone" and not (isinstance(target, Mapping) and target.get("action") == "list"))):
             reply = Reply(False, f"commissioning runs (step {self.commissioning.step}): `cranegw stop` ends it")
+        elif self.validation is not None and command in COMMISSION_EXCLUDES:
+            reply = Reply(False, "the validation move runs: `cranegw stop` ends it")
         elif spec.takes_target:
             reply = getattr(self, f"_on_{command}")(now, target)
         else:
@@ -448,6 +453,8 @@ class Gateway:
         return what + (f" ({self.fault})" if self.fault else hint)
 
     def _on_commission(self, now: float, target: Any) -> Reply:
+        if isinstance(target, Mapping) and "validate" in target:
+            return self._on_validate(now, target)
         try:
             bounds, cap, dry_run = parse_commission(target)
         except TargetError as exc:
@@ -485,6 +492,51 @@ class Gateway:
                     f"{speeds} m/s both ways", {"step": "start", "range_m": list(bounds), "speed_cap": cap})
         return Reply(True, f"commissioning in {bounds[0]:g} … {bounds[1]:g} m at {speeds} m/s both ways",
                      {"commission": self.commissioning.status(now)})
+
+    def _on_validate(self, now: float, target: Any) -> Reply:
+        """The validation move after commissioning: one move under the gateway's own config, its Table-I indices
+        in status (`validation`)."""
+        try:
+            target_m, dry_run = parse_validation(target)
+        except TargetError as exc:
+            return Reply(False, str(exc))
+        if len(self.axes) != 1:
+            return Reply(False, "the validation move is a one-axis crane's (axes: trolley only)")
+        if self.state is not GatewayState.HOLDING or self.law.manual is not None:
+            return Reply(False, self._inactive(f"the validation move starts holding at rest, not while "
+                                               f"{self.state.value}"))
+        if self.bypass is not None or self.swing_loss.active:
+            return Reply(False, "the validation move needs the swing sensor and the anti-sway on (no bypass, no swing "
+                                "loss)")
+        if self.axes[0].swing_input is None:
+            return Reply(False, "the validation move needs a swing sensor")
+        start = self.axes[0].measurement(self.inputs).position_m
+        values = {"start_m": start, "config": identified_values(self.cfg)}
+        if dry_run:
+            return Reply(True, f"validation move {start:.4f} m → {target_m:g} m with the daemon's config", values)
+        reply = self._on_move(now, target_m)
+        if not reply.ok:
+            return reply
+        self.validation = ValidationMove(self.cfg, self._law_time(now), start, target_m)
+        self.validated = None
+        self._event(now, "commission", f"validation move {start:.4f} m → {target_m:g} m",
+                    {"step": "validate", **values, "target_m": target_m})
+        return Reply(True, f"validation move {start:.4f} m → {target_m:g} m, recorded for "
+                           f"{self.validation.duration_s:g} s", {"validation": self.validation.status(now)})
+
+    def _validation_tick(self, now: float, measurement: Measurement, force: float) -> None:
+        room = self.validation
+        room.sample(now, measurement.position_m, measurement.swing_angle_rad, force)
+        if room.finished:
+            self._end_validation(now)
+
+    def _end_validation(self, now: float) -> None:
+        room, self.validation = self.validation, None
+        self.validated = room.status(now)
+        metrics = room.metrics or {}
+        self._event(now, "commission", f"validation move {'done' if room.error is None else 'failed'}"
+                    + (f": {room.error}" if room.error else f": ts {metrics.get('ts_s')} s, θmax "
+                       f"{metrics.get('theta_max_deg'):.3f}°"), {"step": "validated", "validation": self.validated})
 
     def _commission_zone_problem(self, bounds: tuple[float, float]) -> str | None:
         """A zone the load could meet within the commissioning range: commissioning does not plan around zones.
@@ -705,6 +757,9 @@ class Gateway:
     def _controlled_stop(self, now: float, why: str) -> str:
         """The anti-sway stop: in manual mode the speed demand goes to zero, else the axes head for their stopping
         positions; what it does, for the reply."""
+        if self.validation is not None:
+            self.validation.abort(f"{why}: ended by the operator")
+            self._end_validation(now)
         room = self.commissioning
         if room is not None and not room.stopping:
             room.abort(f"{why}: ended by the operator")     # nothing when it has ended by itself
@@ -957,6 +1012,8 @@ class Gateway:
             forces = [c.force for c in law.update(now, measurements, rope_length)]
             if self.commissioning is not None:
                 self._commission_tick(now, measurements[0], forces[0])
+            if self.validation is not None:
+                self._validation_tick(now, measurements[0], forces[0])
             if self.law.manual is not None:
                 self._manual_tick(now)
             if self.growing_swing.enabled and self.state is GatewayState.MOVING:
@@ -1131,6 +1188,9 @@ class Gateway:
                 self._event(now, "commission", message, data)
             self.commissioned, self.commissioning = {**room.status(now), "ended": True}, None
             self.law = ControlLaw(self._law_config())
+        if self.validation is not None:
+            self.validation.abort(f"fault: {reason}")
+            self._end_validation(now)
         self.fault = reason
         self._event(now, "fault", reason, {"reason": reason})
         self._set_state(now, GatewayState.FAULT)
@@ -1191,6 +1251,8 @@ class Gateway:
         })
         if self.commissioning is not None or self.commissioned is not None:
             out["commission"] = self.commissioning.status(now) if self.commissioning is not None else self.commissioned
+        if self.validation is not None or self.validated is not None:
+            out["validation"] = self.validation.status(now) if self.validation is not None else self.validated
         out["cycle"] = self.cycle.status(now)
         if self.law.manual is not None:
             valid = self.manual.deflections(now)
