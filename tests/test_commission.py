@@ -446,3 +446,32 @@ def test_installed_cranegw_commission_validate_against_the_simulation(tmp_path):
     assert measured["ts_s"] == pytest.approx(predicted["ts_s"], rel=0.05)
     assert measured["theta_max_deg"] == pytest.approx(predicted["theta_max_deg"], rel=0.05)
     assert measured["residual_swing_deg"] < 0.5 and result["goals"]["residual_swing_deg"]["below_0_5_deg"]
+
+
+@pytest.mark.slow
+def test_installed_cranegw_stop_during_commissioning_leaves_no_swing(tmp_path):
+    import time
+
+    sock = tmp_path / "gw.sock"
+    with RunningDaemon(sock, Config(), tick_source="lockstep", plant=PLANT) as daemon:
+        daemon.enable()
+        proc = subprocess.Popen([str(BIN / "cranegw"), "commission", "--socket", str(sock), "--range", "-0.05", "1.0",
+                                 "--yes", "--out", str(tmp_path / "out")], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        try:
+            deadline = time.monotonic() + 120
+            while daemon.call(lambda: _swinging_free(daemon.daemon.gateway)
+                              if daemon.daemon.gateway.commissioning is not None else False) is False:
+                assert time.monotonic() < deadline and proc.poll() is None
+                time.sleep(0.05)
+            swinging = daemon.call(lambda: _swing_amplitude_deg(daemon))
+            stop = subprocess.run([str(BIN / "cranegw"), "stop", "--socket", str(sock)], capture_output=True,
+                                  text=True, timeout=60)
+            assert stop.returncode == 0, stop.stderr
+            _, err = proc.communicate(timeout=120)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        assert proc.returncode == 1 and "stop: ended by the operator" in err, err
+        assert daemon.state() == "HOLDING"
+        assert swinging > 0.5 and daemon.call(lambda: _swing_amplitude_deg(daemon)) < 0.1

@@ -142,10 +142,9 @@ class Commissioning:
             self._gaps += 1
         self._last_tick = now
         self._ticks += 1
-        low, high = self.plan.range_m
-        if not low - self.plan.margin_m <= position_m <= high + self.plan.margin_m:
-            self._fail(f"the trolley at {position_m:.4f} m left the commissioning range {low:g} … {high:g} m",
-                       fault=True)
+        problem = self.range_problem(position_m)
+        if problem is not None:
+            self._fail(problem, fault=True)
             return 0.0
         step = self.step
         if step == "rest":
@@ -153,6 +152,13 @@ class Commissioning:
         if step in ("direction", "drive"):
             return self._drive(now, position_m, swing_angle_rad, force_n, reference)
         return self._swing(now, position_m, swing_angle_rad)
+
+    def range_problem(self, position_m: float) -> str | None:
+        """Why the trolley at `position_m` is out of bounds: more than the margin outside the range."""
+        low, high = self.plan.range_m
+        if low - self.plan.margin_m <= position_m <= high + self.plan.margin_m:
+            return None
+        return f"the trolley at {position_m:.4f} m left the commissioning range {low:g} … {high:g} m"
 
     def _next(self, now: float, step: str, message: str, data: dict[str, Any]) -> None:
         self.notes.append((f"commissioning: {message}", {"step": self.step, "next": step, **data}))

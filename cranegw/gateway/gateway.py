@@ -559,7 +559,10 @@ class Gateway:
         reference; once it has ended and the trolley is at rest, the configured law again."""
         room = self.commissioning
         if room.stopping:
-            if self.state is GatewayState.HOLDING:
+            problem = room.range_problem(measurement.position_m)
+            if problem is not None:
+                self._latch(now, f"commissioning: {problem}")
+            elif self.state is GatewayState.HOLDING:
                 self._end_commissioning(now)
             return
         if self.swing_loss.active:
