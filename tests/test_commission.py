@@ -453,7 +453,8 @@ def test_installed_cranegw_stop_during_commissioning_leaves_no_swing(tmp_path):
     import time
 
     sock = tmp_path / "gw.sock"
-    with RunningDaemon(sock, Config(), tick_source="lockstep", plant=PLANT) as daemon:
+    # paced to 3 × real time: the stop must come while the load still swings free (the step lasts 10 s)
+    with RunningDaemon(sock, Config(), tick_source="lockstep", plant=PLANT, lockstep_speed=3.0) as daemon:
         daemon.enable()
         proc = subprocess.Popen([str(BIN / "cranegw"), "commission", "--socket", str(sock), "--range", "-0.05", "1.0",
                                  "--yes", "--out", str(tmp_path / "out")], stdout=subprocess.PIPE,

@@ -1007,16 +1007,10 @@ class Gateway:
             measurements = [Measurement(m.position_m, angle, rate)
                             for m, angle, rate in zip(measurements, angles, rates, strict=True)]
         if active:
-            if self.commissioning is not None and self.commissioning.stopping:
-                # the anti-sway stop damps the swing about the zero the rest step measured
-                zero = self.commissioning.swing_zero_rad
-                measurements = [Measurement(m.position_m, m.swing_angle_rad - zero, m.swing_rate_rad_s)
-                                for m in measurements]
-            forces = [c.force for c in law.update(now, measurements, rope_length)]
-            if self.commissioning is not None:
-                self._commission_tick(now, measurements[0], forces[0])
-            if self.validation is not None:
-                self._validation_tick(now, measurements[0], forces[0])
+            if self.commissioning is None and self.validation is None:
+                forces = [c.force for c in law.update(now, measurements, rope_length)]
+            else:
+                measurements, forces = self._room_update(now, measurements, rope_length)
             if self.law.manual is not None:
                 self._manual_tick(now)
             if self.growing_swing.enabled and self.state is GatewayState.MOVING:
@@ -1049,6 +1043,21 @@ class Gateway:
             slot.fresh = False
         self.last_tick = now
         return frames, record
+
+    def _room_update(self, now: float, measurements: list[Measurement], rope_length: float | None
+                     ) -> tuple[list[Measurement], list[float]]:
+        """The law's update while commissioning or a validation move runs, and theirs; the measurements used."""
+        room = self.commissioning
+        if room is not None and room.stopping:
+            # the anti-sway stop damps the swing about the zero the rest step measured
+            measurements = [Measurement(m.position_m, m.swing_angle_rad - room.swing_zero_rad, m.swing_rate_rad_s)
+                            for m in measurements]
+        forces = [c.force for c in self.law.update(now, measurements, rope_length)]
+        if room is not None:
+            self._commission_tick(now, measurements[0], forces[0])
+        if self.validation is not None:
+            self._validation_tick(now, measurements[0], forces[0])
+        return measurements, forces
 
     def _frames(self, now: float, commands: list[AxisCommand], hoist: HoistCommand | None) -> list[Frame]:
         try:
