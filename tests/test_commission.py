@@ -476,3 +476,53 @@ def test_installed_cranegw_stop_during_commissioning_leaves_no_swing(tmp_path):
         assert proc.returncode == 1 and "stop: ended by the operator" in err, err
         assert daemon.state() == "HOLDING"
         assert swinging > 0.5 and daemon.call(lambda: _swing_amplitude_deg(daemon)) < 0.1
+
+
+def test_a_law_takes_over_a_motion_bumpless_on_a_swinging_load():
+    from cranegw.core.law import ControlLaw
+    from cranegw.core.sensors import Measurement
+
+    bare = ControlLaw(with_overrides(Config(), planner={"kind": "reference"}))
+    bare.reset(0.0, (0.0,))
+    bare.retarget((1.0,))
+    period = Config().daemon.period_s
+    t, swing = 0.0, math.radians(2.0)
+    for _ in range(600):     # 3 s into the move, the load swinging 2° (and swinging back at 0.1 rad/s)
+        t += period
+        bare.update(t, [Measurement(bare.planner.setpoints[0].position, swing, -0.1)])
+    x, v = bare.planner.setpoints[0].position, bare.planner.setpoints[0].velocity
+    assert v > 0.1
+    law = ControlLaw(with_overrides(Config(), planner={"kind": "sun-fang-measured"}))
+    law.take_over(bare)
+    assert law.planner.last_time == t and law.planner.reference.sample(t)[0][:2] == pytest.approx((x, v))
+    law.update(t + period, [Measurement(x + v * period, swing, -0.1)])
+    # no step in the planned position: the swing elimination starts from zero correction, only its rate λ·θ
+    assert abs(law.planner.setpoints[0].position - (x + v * period)) < 0.001
+    assert law.velocities == bare.velocities and law.velocities[0] > 0.1
+
+
+def test_the_validation_move_is_refused_interference_and_ends_on_a_stop():
+    async def scenario() -> tuple[dict, dict, dict, Any]:
+        crane = LocalCrane(with_overrides(Config(), daemon={"tick_source": "lockstep"}), plant=PLANT)
+        gateway = crane.daemon.gateway
+        async with crane:
+            while not gateway.ready():
+                await asyncio.sleep(0.01)
+            assert crane.request("enable")["ok"]
+            bad = crane.request("commission", {"validate": 0.6, "speed": 1})
+            assert crane.request("commission", {"validate": 0.6})["ok"]
+            while gateway.last_tick < 2.0:
+                await asyncio.sleep(0.01)
+            move = crane.request("move", 0.2)
+            stop = crane.request("stop")
+            while gateway.state is not GatewayState.HOLDING:
+                await asyncio.sleep(0.01)
+            return bad, move, stop, gateway.status(crane.daemon.now())
+
+    bad, move, stop, status = run(scenario())
+    assert not bad["ok"] and "validate" in bad["error"]
+    assert not move["ok"] and "the validation move runs" in move["error"]
+    assert stop["ok"]
+    result = status["validation"]
+    assert result["ended"] and result["state"] == "failed" and "ended by the operator" in result["error"]
+    assert result["metrics"] is None and result["config"]["crane.rope_length_m"] == Config().crane.rope_length_m
