@@ -760,12 +760,13 @@ class Gateway:
     def _controlled_stop(self, now: float, why: str) -> str:
         """The anti-sway stop: in manual mode the speed demand goes to zero, else the axes head for their stopping
         positions; what it does, for the reply."""
+        ended = f"{why}: ended by the operator" if why == "stop" else f"{why}: the anti-sway stop"
         if self.validation is not None:
-            self.validation.abort(f"{why}: ended by the operator")
+            self.validation.abort(ended)
             self._end_validation(now)
         room = self.commissioning
         if room is not None and not room.stopping:
-            room.abort(f"{why}: ended by the operator")     # nothing when it has ended by itself
+            room.abort(ended)     # nothing when it has ended by itself
             self._commission_hand_over(now, why)
         if self.law.manual is not None:
             self.manual.release()
