@@ -274,7 +274,7 @@ def _min_time_checks(cfg: Config, problems: list[str]) -> None:
 
 
 def _cross_checks(cfg: Config, problems: list[str]) -> None:
-    for key in ("foxglove", "metrics"):
+    for key in ("foxglove", "metrics", "opcua"):
         spec = getattr(cfg.daemon, key)
         if spec:
             try:

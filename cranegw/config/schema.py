@@ -359,6 +359,16 @@ class DaemonConfig:
                          "(empty: off; HOST defaults to 127.0.0.1)")
     metrics: str = _key("", "plant metrics: [HOST:]PORT of a Prometheus exposition over HTTP (empty: off; HOST "
                         "defaults to 127.0.0.1)")
+    opcua: str = _key("", "OPC UA server (OPC 40020, docs/OPCUA.md): [HOST:]PORT of its endpoint (empty: off; HOST "
+                      "defaults to 127.0.0.1)")
+    opcua_rate_hz: float = _key(10.0, "OPC UA: how often the tick record is copied into the address space", "Hz",
+                                0.1, 100.0)
+    opcua_users: str = _key("", "OPC UA: users file (`cranegw opcua-passwd`); empty: no users, nobody may call "
+                            "methods")
+    opcua_security_none: bool = _key(False, "OPC UA: offer the unsecured endpoint (security policy None) beside "
+                                     "Basic256Sha256 Sign and SignAndEncrypt")
+    opcua_state_dir: str = _key("", "OPC UA: directory of the server's certificate, created on first start (empty: "
+                                "systemd's $STATE_DIRECTORY, else ./cranegw-state)")
     instance: str = _key("", "the crane's name: the instance label of the metrics (empty: the config file's name "
                          "without .yaml, cranegw for the built-in defaults)")
 

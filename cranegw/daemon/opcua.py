@@ -1,0 +1,524 @@
+"""The OPC UA server (asyncua): the crane on the plant network, modelled after OPC 40020-1 (Cranes and Hoists).
+
+It runs in a thread of its own with its own event loop: the daemon's tick hook only keeps a reference to the
+latest tick record (`tick`), and the server's loop copies it into the address space `daemon.opcua_rate_hz`
+times a second. A slow or flooding client costs that thread, never the tick, which never awaits it.
+
+The address space (docs/OPCUA.md): the crane a `CraneMotionDeviceSystemType` under DI's `DeviceSet`, one
+`CraneMotionDeviceType` per axis and one for the hoist, each with its `CraneAxisType` axis under `Axes`, in
+the namespaces of DI, Machinery, Robotics and CranesHoists with the specification's browse names and numeric
+type identifiers; what the specification does not model (the gateway's state and fault, the methods, the swing
+angle, the target) in the crane's own namespace, `urn:cranegw:<instance>`.
+
+Methods (Enable, Stop, EStop, Reset on the crane; MoveTo on each axis and the hoist) go to the daemon's
+`request`, in the daemon's loop, as the control socket's commands do: the gateway checks and audits them as
+its own. Anonymous sessions may read, browse and subscribe; a call needs a user from the users file
+(`cranegw.daemon.opcuausers`). Every call, its refusal, and every failed log-in is audited
+(`audit(message, data)`, called from the server's thread).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import contextvars
+import logging
+import os
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from cranegw.config import Config, axis_limits, axis_names, field_name, listen_address
+from cranegw.control.server import COMMAND_BURST, COMMAND_RATE_PER_S, Audit, RateLimit, RepeatedAudit, logged
+from cranegw.daemon.opcuausers import check_password, read_users
+
+log = logging.getLogger("cranegw")
+
+DI_URI = "http://opcfoundation.org/UA/DI/"
+MACHINERY_URI = "http://opcfoundation.org/UA/Machinery/"
+ROBOTICS_URI = "http://opcfoundation.org/UA/Robotics/"
+CRANES_URI = "http://opcfoundation.org/UA/CranesHoists/"
+START_TIMEOUT_S = 60.0
+REQUEST_TIMEOUT_S = 5.0
+# OPC 40020 CraneOperationalModeEnum, CraneMotionDeviceCategoryEnum and the CraneAxisFunction values
+OPERATIONAL_MODES = ("OTHER", "MANUAL", "SEMIAUTOMATIC", "FULLAUTOMATIC", "BYPASS_ON", "MAINTENANCE")
+DEVICE_CATEGORIES = ("HOIST", "TROLLEY_TRAVERSE", "BRIDGE_OR_GANTRY_TRAVEL", "LOAD_LIFTING_ATTACHMENT",
+                     "ROTATING_OR_SLEWING", "LUFFING", "POWER_SUPPLY_MACHINERY", "OTHER")
+AXIS_FUNCTIONS = ("RATED_SPEED", "EXTENDED_SPEED", "MICROSPEED", "INCHING", "ANTISWAY", "TANDEM_HOIST",
+                  "TANDEM_TROLLEY", "TANDEM_CRANE", "PRESET_DESTINATION")
+RATED_SPEED, ANTISWAY, PRESET_DESTINATION = (AXIS_FUNCTIONS.index(name) for name in
+                                             ("RATED_SPEED", "ANTISWAY", "PRESET_DESTINATION"))
+AXIS_CATEGORY = {"trolley": "TROLLEY_TRAVERSE", "bridge": "BRIDGE_OR_GANTRY_TRAVEL"}
+LINEAR = 3  # Robotics AxisMotionProfileEnumeration
+# UNECE Rec. 20 common codes of the engineering units (OPC 10000-8 EUInformation)
+UNITS = {"m": ("MTR", "m", "metre"), "m/s": ("MTS", "m/s", "metre per second"), "rad": ("C81", "rad", "radian"),
+         "kg": ("KGM", "kg", "kilogram")}
+UNITS_URI = "http://www.opcfoundation.org/UA/units/un/cefact"
+
+_caller: contextvars.ContextVar[str] = contextvars.ContextVar("opcua_caller", default="?")
+
+
+class OpcUaError(RuntimeError):
+    """The OPC UA server could not start as configured (the message says why)."""
+
+
+def state_directory(cfg: Config) -> Path:
+    """Where the server keeps its certificate: `daemon.opcua_state_dir`, else systemd's $STATE_DIRECTORY
+    (StateDirectory=), else ./cranegw-state."""
+    if cfg.daemon.opcua_state_dir:
+        return Path(cfg.daemon.opcua_state_dir)
+    env = os.environ.get("STATE_DIRECTORY")
+    return Path(env.split(":")[0]) if env else Path("cranegw-state")
+
+
+@dataclass(frozen=True)
+class _Feed:
+    """One variable copied from the tick record: its node, the record's field (or a function of record, fault,
+    bypass reason) and its OPC UA type."""
+
+    node: Any
+    source: str | Callable[[dict[str, Any], str | None, str | None], Any]
+    variant: Any
+
+
+class OpcUaServer:
+    """An OPC UA server on `address` ([HOST:]PORT) for the daemon's crane; `start()` it, `attach(daemon)`,
+    `close()` at the end."""
+
+    def __init__(self, cfg: Config, daemon: Any, address: str, audit: Audit | None = None,
+                 name: str = "cranegw"):
+        self.cfg = cfg
+        self.host, self.port = listen_address(address)
+        self.name = name
+        self._daemon = daemon
+        self._daemon_loop: asyncio.AbstractEventLoop | None = None
+        self._audit = logged(audit)
+        self._refusals = RepeatedAudit(self._audit, {"server": "opcua"})
+        self._commands = RateLimit(COMMAND_RATE_PER_S, COMMAND_BURST, time.monotonic())
+        self._users = read_users(cfg.daemon.opcua_users) if cfg.daemon.opcua_users else {}
+        self._latest: tuple[dict[str, Any], str | None, str | None] | None = None
+        self._feeds: list[_Feed] = []
+        self._loop = asyncio.new_event_loop()
+        self._thread = threading.Thread(target=self._loop.run_forever, name="cranegw-opcua", daemon=True)
+        self._server: Any = None
+        self._updater: asyncio.Task | None = None
+        self.endpoint = f"opc.tcp://{self.host if ':' not in self.host else f'[{self.host}]'}:{self.port}/"
+
+    # --- the daemon's side -------------------------------------------------------------------------------
+
+    def attach(self, daemon: Any) -> None:
+        """Feed from `daemon`'s ticks; methods are run in the calling (the daemon's) event loop."""
+        self._daemon_loop = asyncio.get_running_loop()
+        daemon.on_tick.append(self.tick)
+
+    def tick(self, record: dict[str, Any]) -> None:
+        """The tick hook: keeps the record (and the fault, the bypass reason) for the server's next sample."""
+        gateway = self._daemon.gateway
+        self._latest = (record, gateway.fault, gateway.bypass)
+
+    def start(self) -> None:
+        """Start the server's thread and the server; OSError when the address is taken, OpcUaError otherwise."""
+        self._thread.start()
+        try:
+            asyncio.run_coroutine_threadsafe(self._start(), self._loop).result(START_TIMEOUT_S)
+        except BaseException:
+            self._stop_thread()
+            raise
+        log.info("OPC UA server %s (%s)", self.endpoint, ", ".join(self._policy_names()))
+
+    def close(self) -> None:
+        if self._thread.is_alive():
+            try:
+                asyncio.run_coroutine_threadsafe(self._stop(), self._loop).result(10.0)
+            except (concurrent.futures.TimeoutError, RuntimeError) as exc:
+                log.warning("OPC UA server did not stop cleanly: %r", exc)
+            self._stop_thread()
+        self._refusals.flush()
+
+    def _stop_thread(self) -> None:
+        self._loop.call_soon_threadsafe(self._loop.stop)
+        self._thread.join(10.0)
+
+    # --- the server's thread -----------------------------------------------------------------------------
+
+    def _policy_names(self) -> list[str]:
+        names = ["Basic256Sha256 Sign", "Basic256Sha256 SignAndEncrypt"]
+        return [*names, "None"] if self.cfg.daemon.opcua_security_none else names
+
+    async def _start(self) -> None:
+        from asyncua import Server, ua
+        from asyncua.crypto.cert_gen import setup_self_signed_certificate
+        from cryptography.x509.oid import ExtendedKeyUsageOID
+
+        server = Server(user_manager=_Users(self))
+        await server.init()
+        uri = f"urn:cranegw:{self.name}"
+        server.set_endpoint(self.endpoint)
+        server.set_server_name(f"cranegw {self.name}")
+        await server.set_application_uri(uri)
+        policies = [ua.SecurityPolicyType.Basic256Sha256_Sign, ua.SecurityPolicyType.Basic256Sha256_SignAndEncrypt]
+        if self.cfg.daemon.opcua_security_none:
+            policies.append(ua.SecurityPolicyType.NoSecurity)
+        server.set_security_policy(policies, permission_ruleset=_Permissions(self))
+        server.set_identity_tokens([ua.AnonymousIdentityToken, ua.UserNameIdentityToken])
+        directory = state_directory(self.cfg) / "opcua"
+        try:
+            directory.mkdir(parents=True, exist_ok=True, mode=0o750)
+            key, cert = directory / "server-key.pem", directory / "server-cert.der"
+            created = not cert.exists()
+            await setup_self_signed_certificate(key, cert, uri, self.host if self.host not in ("", "0.0.0.0", "::")
+                                                else "localhost", [ExtendedKeyUsageOID.SERVER_AUTH,
+                                                                   ExtendedKeyUsageOID.CLIENT_AUTH],
+                                                {"commonName": f"cranegw {self.name}", "organizationName": "cranegw"})
+            key.chmod(0o600)
+        except OSError as exc:
+            raise OpcUaError(f"OPC UA certificate in {directory}: {exc.strerror or exc}") from None
+        if created:
+            log.info("OPC UA: server certificate created in %s", cert)
+        await server.load_certificate(str(cert))
+        await server.load_private_key(str(key))
+        self._server = server
+        await _AddressSpace(self, server).build()
+        await server.start()
+        self._updater = asyncio.create_task(self._update())
+
+    async def _stop(self) -> None:
+        if self._updater is not None:
+            self._updater.cancel()
+        if self._server is not None:
+            await self._server.stop()
+
+    async def _update(self) -> None:
+        from asyncua import ua
+
+        period = 1.0 / self.cfg.daemon.opcua_rate_hz
+        server = self._server
+        while True:
+            latest = self._latest
+            if latest is not None:
+                record, fault, bypass = latest
+                stamp = datetime.now(timezone.utc)
+                for feed in self._feeds:
+                    value = record.get(feed.source) if isinstance(feed.source, str) else feed.source(record, fault,
+                                                                                                       bypass)
+                    if value is None:
+                        data = ua.DataValue(ua.Variant(None, feed.variant),
+                                            StatusCode=ua.StatusCode(ua.StatusCodes.BadWaitingForInitialData))
+                    else:
+                        data = ua.DataValue(ua.Variant(value, feed.variant), SourceTimestamp=stamp)
+                    await server.write_attribute_value(feed.node.nodeid, data)
+            await asyncio.sleep(period)
+
+    async def request(self, what: str, command: str, target: Callable[[], Any] | Any = None) -> list[Any]:
+        """A method call: the daemon's `request` in the daemon's loop; [accepted, message], audited."""
+        from asyncua import ua
+
+        user = _caller.get()
+        if not self._commands.allow(time.monotonic()):
+            self._refusals.report("rate", f"OPC UA: {what} by {user} refused: more than {COMMAND_RATE_PER_S:g} "
+                                  "calls/s", user=user, method=what)
+            return [ua.Variant(False, ua.VariantType.Boolean), ua.Variant("busy", ua.VariantType.String)]
+        done: concurrent.futures.Future = concurrent.futures.Future()
+
+        def run() -> None:
+            try:
+                done.set_result(self._daemon.request(command, target() if callable(target) else target))
+            except Exception as exc:  # a bug behind one call must not leave the client without an answer
+                done.set_exception(exc)
+
+        if self._daemon_loop is None:
+            raise OpcUaError("OPC UA server not attached to a daemon")
+        self._daemon_loop.call_soon_threadsafe(run)
+        try:
+            reply = await asyncio.wait_for(asyncio.wrap_future(done), REQUEST_TIMEOUT_S)
+        except Exception as exc:
+            log.exception("OPC UA: %s failed", what)
+            reply = {"ok": False, "error": f"internal error: {exc!r}"}
+        accepted = bool(reply.get("ok"))
+        message = str(reply.get("message") if accepted else reply.get("error"))
+        self._audit(f"OPC UA: {what} by {user}: {'accepted' if accepted else 'refused'}: {message}",
+                    {"server": "opcua", "reason": "call", "user": user, "method": what, "accepted": accepted})
+        return [ua.Variant(accepted, ua.VariantType.Boolean), ua.Variant(message, ua.VariantType.String)]
+
+    def user(self, username: str | None, password: str | None) -> str | None:
+        """The session's user name, "anonymous" without a user name, None (refused, audited) for a wrong
+        password or an unknown user."""
+        if username is None:
+            return "anonymous"
+        stored = self._users.get(username)
+        if stored is not None and password is not None and check_password(stored, password):
+            self._audit(f"OPC UA: user {username} logged in", {"server": "opcua", "reason": "login",
+                                                               "user": username})
+            return username
+        self._refusals.report("login", f"OPC UA: log-in of {username!r} refused: "
+                              + ("wrong password" if stored is not None else "unknown user"), user=username)
+        return None
+
+
+class _Users:
+    """asyncua's user manager: our users file; anonymous sessions get the anonymous role."""
+
+    def __init__(self, owner: OpcUaServer):
+        self.owner = owner
+
+    def get_user(self, iserver: Any, username: str | None = None, password: str | None = None,
+                 certificate: Any = None) -> Any:
+        from asyncua.crypto.permission_rules import User, UserRole
+
+        name = self.owner.user(username, password)
+        if name is None:
+            return None
+        return User(role=UserRole.Anonymous if username is None else UserRole.User, name=name)
+
+
+class _Permissions:
+    """Anonymous sessions may read, browse, subscribe, and nothing else; users may also call methods. Nobody
+    writes or changes the address space. A call's user is kept for the call's audit."""
+
+    def __init__(self, owner: OpcUaServer):
+        from asyncua import ua
+        from asyncua.crypto.permission_rules import USER_TYPES
+
+        self.owner = owner
+        self._call = ua.NodeId(ua.ObjectIds.CallRequest_Encoding_DefaultBinary)
+        self._refused = {ua.NodeId(ua.ObjectIds.WriteRequest_Encoding_DefaultBinary)}
+        self._read = {ua.NodeId(kind) for kind in USER_TYPES} - self._refused - {self._call}
+
+    def check_validity(self, user: Any, action_type_id: Any, body: Any) -> bool:
+        from asyncua.crypto.permission_rules import UserRole
+
+        if action_type_id in self._read:
+            return True
+        if action_type_id == self._call:
+            if user is not None and user.role is UserRole.User:
+                _caller.set(user.name)
+                return True
+            self.owner._refusals.report("anonymous", "OPC UA: a method call of an anonymous session refused "
+                                        "(methods need a user)")
+        return False
+
+
+class _AddressSpace:
+    """Builds the types and the crane's instance (docs/OPCUA.md)."""
+
+    def __init__(self, owner: OpcUaServer, server: Any):
+        from asyncua import ua
+
+        self.owner, self.server, self.cfg, self.ua = owner, server, owner.cfg, ua
+
+    async def build(self) -> None:
+        ua, server = self.ua, self.server
+        self.di = await server.register_namespace(DI_URI)
+        self.machinery = await server.register_namespace(MACHINERY_URI)
+        self.robotics = await server.register_namespace(ROBOTICS_URI)
+        self.cranes = await server.register_namespace(CRANES_URI)
+        self.own = await server.register_namespace(f"urn:cranegw:{self.owner.name}")
+        await self._types()
+        device_set = await server.nodes.objects.add_object(ua.NodeId(5001, self.di), ua.QualifiedName("DeviceSet",
+                                                                                                        self.di))
+        await self._crane(device_set)
+
+    def _q(self, ns: int, name: str) -> Any:
+        return self.ua.QualifiedName(name, ns)
+
+    async def _object_type(self, parent: Any, ns: int, number: int, name: str) -> Any:
+        return await parent.add_object_type(self.ua.NodeId(number, ns), self._q(ns, name))
+
+    async def _enum(self, number: int, name: str, values: tuple[str, ...]) -> Any:
+        from asyncua.common.structures104 import new_enum
+
+        return await new_enum(self.server, self.ua.NodeId(number, self.cranes), self._q(self.cranes, name),
+                              list(values))
+
+    async def _types(self) -> None:
+        ua, nodes = self.ua, self.server.nodes
+        folder = self.server.get_node(ua.NodeId(ua.ObjectIds.FolderType))
+        self.functional_group = await self._object_type(folder, self.di, 1005, "FunctionalGroupType")
+        topology = await self._object_type(nodes.base_object_type, self.di, 1001, "TopologyElementType")
+        component = await self._object_type(topology, self.di, 15063, "ComponentType")
+        self.load_type = await self._object_type(nodes.base_object_type, self.robotics, 1018, "LoadType")
+        system = await self._object_type(component, self.robotics, 1002, "MotionDeviceSystemType")
+        device = await self._object_type(component, self.robotics, 1004, "MotionDeviceType")
+        axis = await self._object_type(component, self.robotics, 16601, "AxisType")
+        self.system_type = await self._object_type(system, self.cranes, 2112, "CraneMotionDeviceSystemType")
+        self.device_type = await self._object_type(device, self.cranes, 1392, "CraneMotionDeviceType")
+        self.axis_type = await self._object_type(axis, self.cranes, 1369, "CraneAxisType")
+        self.mode_enum = await self._enum(3000, "CraneOperationalModeEnum", OPERATIONAL_MODES)
+        self.category_enum = await self._enum(3003, "CraneMotionDeviceCategoryEnum", DEVICE_CATEGORIES)
+
+    async def _folder(self, parent: Any, ns: int, name: str, path: str) -> Any:
+        return await parent.add_folder(self.ua.NodeId(path, self.own), self._q(ns, name))
+
+    async def _variable(self, parent: Any, ns: int, name: str, path: str, value: Any, variant: Any,
+                        unit: str | None = None, datatype: Any = None, operational: Any = None) -> Any:
+        ua = self.ua
+        node = await parent.add_variable(ua.NodeId(path, self.own), self._q(ns, name), ua.Variant(value, variant),
+                                         varianttype=variant, datatype=datatype)
+        if unit is not None:
+            code, symbol, description = UNITS[unit]
+            await node.delete_reference(ua.NodeId(ua.ObjectIds.BaseDataVariableType), ua.ObjectIds.HasTypeDefinition)
+            await node.add_reference(ua.NodeId(ua.ObjectIds.AnalogUnitType), ua.ObjectIds.HasTypeDefinition)
+            unit_id = (ord(code[0]) << 16) | (ord(code[1]) << 8) | ord(code[2])
+            info = ua.EUInformation(NamespaceUri=UNITS_URI, UnitId=unit_id, DisplayName=ua.LocalizedText(symbol),
+                                    Description=ua.LocalizedText(description))
+            await node.add_property(ua.NodeId(path + ".EngineeringUnits", self.own), "EngineeringUnits",
+                                    ua.Variant(info, ua.VariantType.ExtensionObject))
+        if operational is not None:
+            await operational.add_reference(node.nodeid, ua.ObjectIds.Organizes)
+        return node
+
+    def _feed(self, node: Any, source: Any, variant: Any) -> None:
+        self.owner._feeds.append(_Feed(node, source, variant))
+
+    async def _method(self, parent: Any, path: str, name: str, doc: str, handler: Callable[..., Any],
+                      inputs: list[Any]) -> None:
+        ua = self.ua
+        outputs = [ua.Argument(Name="Accepted", DataType=ua.NodeId(ua.ObjectIds.Boolean), ValueRank=-1,
+                               Description=ua.LocalizedText("the gateway took the command")),
+                   ua.Argument(Name="Message", DataType=ua.NodeId(ua.ObjectIds.String), ValueRank=-1,
+                               Description=ua.LocalizedText("what the gateway does, or why it refused"))]
+        node = await parent.add_method(ua.NodeId(f"{path}.{name}", self.own), self._q(self.own, name), handler,
+                                       inputs, outputs)
+        await node.write_attribute(ua.AttributeIds.Description, ua.DataValue(ua.Variant(ua.LocalizedText(doc))))
+
+    async def _crane(self, device_set: Any) -> None:
+        ua, cfg, own = self.ua, self.cfg, self.own
+        name = self.owner.name
+        crane = await device_set.add_object(ua.NodeId(name, own), self._q(own, name), self.system_type.nodeid)
+        for prop, value in (("Manufacturer", ua.LocalizedText("cranegw")), ("Model", ua.LocalizedText("cranegw")),
+                            ("SerialNumber", name)):
+            await crane.add_property(ua.NodeId(f"{name}.{prop}", own), self._q(self.machinery, prop), value)
+        params = await crane.add_object(ua.NodeId(f"{name}.ParameterSet", own), self._q(self.di, "ParameterSet"))
+        operational = await crane.add_object(ua.NodeId(f"{name}.Operational", own), self._q(self.di, "Operational"),
+                                             self.functional_group.nodeid)
+        system_on = await self._variable(params, self.cranes, "SystemOn", f"{name}.SystemOn", False,
+                                         ua.VariantType.Boolean, operational=operational)
+        self._feed(system_on, lambda r, f, b: r["state"] in ("ENABLING", "HOLDING", "MOVING"), ua.VariantType.Boolean)
+        mode = await self._variable(params, self.cranes, "CraneOperationalMode", f"{name}.CraneOperationalMode",
+                                    OPERATIONAL_MODES.index("SEMIAUTOMATIC"), ua.VariantType.Int32,
+                                    datatype=self.mode_enum.nodeid, operational=operational)
+        self._feed(mode, lambda r, f, b: OPERATIONAL_MODES.index(r.get("mode", "SEMIAUTOMATIC")), ua.VariantType.Int32)
+        gateway = await crane.add_object(ua.NodeId(f"{name}.Gateway", own), self._q(own, "Gateway"))
+        for field, value, source in (("State", "DISABLED", lambda r, f, b: r["state"]),
+                                     ("FaultReason", "", lambda r, f, b: f or ""),
+                                     ("BypassReason", "", lambda r, f, b: b or "")):
+            node = await self._variable(gateway, own, field, f"{name}.Gateway.{field}", value, ua.VariantType.String)
+            self._feed(node, source, ua.VariantType.String)
+        for field, value, source in (("Fault", False, lambda r, f, b: r["state"] == "FAULT"),
+                                     ("AntiSwayActive", True, lambda r, f, b: r.get("mode") != "BYPASS_ON")):
+            node = await self._variable(gateway, own, field, f"{name}.Gateway.{field}", value, ua.VariantType.Boolean)
+            self._feed(node, source, ua.VariantType.Boolean)
+        for method, command, doc in (("Enable", "enable", "enable the drives and hold position"),
+                                     ("Stop", "stop", "the controlled anti-sway stop"),
+                                     ("EStop", "estop", "zero force and disable at once (latched FAULT)"),
+                                     ("Reset", "reset", "clear a latched fault once its cause is gone")):
+            await self._method(crane, name, method, doc, self._call(method, command), [])
+        devices = await self._folder(crane, self.robotics, "MotionDevices", f"{name}.MotionDevices")
+        axes = axis_names(cfg)
+        for axis in axes:
+            await self._travel_axis(devices, axis, axes)
+        await self._hoist(devices, axes)
+
+    def _call(self, what: str, command: str, target: Callable[..., Any] | None = None) -> Callable[..., Any]:
+        async def handler(parent: Any, *args: Any) -> list[Any]:
+            values = [arg.Value if hasattr(arg, "Value") else arg for arg in args]
+            return await self.owner.request(what, command, (lambda: target(*values)) if target else None)
+
+        return handler
+
+    async def _device(self, devices: Any, device: str, category: str) -> tuple[Any, Any]:
+        ua, own, path = self.ua, self.own, f"{self.owner.name}.{device}"
+        node = await devices.add_object(ua.NodeId(path, own), self._q(own, device), self.device_type.nodeid)
+        await node.add_property(ua.NodeId(f"{path}.CraneMotionDeviceCategory", own),
+                                self._q(self.cranes, "CraneMotionDeviceCategory"),
+                                ua.Variant(DEVICE_CATEGORIES.index(category), ua.VariantType.Int32),
+                                datatype=self.category_enum.nodeid)
+        params = await node.add_object(ua.NodeId(f"{path}.ParameterSet", own), self._q(self.di, "ParameterSet"))
+        await self._variable(params, self.robotics, "SpeedOverride", f"{path}.SpeedOverride", 1.0,
+                             ua.VariantType.Double)
+        in_control = await self._variable(params, self.robotics, "InControl", f"{path}.InControl", False,
+                                          ua.VariantType.Boolean)
+        self._feed(in_control, "enable", ua.VariantType.Boolean)
+        axes = await self._folder(node, self.robotics, "Axes", f"{path}.Axes")
+        return node, axes
+
+    async def _axis(self, folder: Any, axis: str, rated_speed: float) -> tuple[Any, Any, Any, str]:
+        ua, own, path = self.ua, self.own, f"{self.owner.name}.{axis}"
+        node = await folder.add_object(ua.NodeId(path, own), self._q(own, axis), self.axis_type.nodeid)
+        await node.add_property(ua.NodeId(f"{path}.MotionProfile", own), self._q(self.robotics, "MotionProfile"),
+                                ua.Variant(LINEAR, ua.VariantType.Int32))
+        params = await node.add_object(ua.NodeId(f"{path}.ParameterSet", own), self._q(self.di, "ParameterSet"))
+        operational = await node.add_object(ua.NodeId(f"{path}.Operational", own), self._q(self.di, "Operational"),
+                                            self.functional_group.nodeid)
+        await self._variable(params, self.cranes, "RatedSpeed", f"{path}.RatedSpeed", rated_speed,
+                             ua.VariantType.Double, "m/s", operational=operational)
+        moving = await self._variable(params, self.cranes, "IsMoving", f"{path}.IsMoving", False,
+                                      ua.VariantType.Boolean, operational=operational)
+        self._feed(moving, lambda r, f, b: r["state"] == "MOVING", ua.VariantType.Boolean)
+        return node, params, operational, path
+
+    async def _travel_axis(self, devices: Any, axis: str, axes: tuple[str, ...]) -> None:
+        ua = self.ua
+        _, folder = await self._device(devices, axis.capitalize(), AXIS_CATEGORY[axis])
+        node, params, operational, path = await self._axis(folder, axis, axis_limits(self.cfg, axis).rated_speed_m_s)
+        for ns, field, key, unit in ((self.robotics, "ActualPosition", "trolley_position_m", "m"),
+                                     (self.robotics, "ActualSpeed", "trolley_velocity_m_s", "m/s"),
+                                     (self.own, "TargetPosition", "target_m", "m"),
+                                     (self.own, "SwingAngle", "swing_angle_rad", "rad")):
+            var = await self._variable(params, ns, field, f"{path}.{field}", 0.0, ua.VariantType.Double, unit,
+                                       operational=operational)
+            self._feed(var, field_name(axis, key), ua.VariantType.Double)
+        functions = await self._variable(params, self.cranes, "CraneAxisFunction", f"{path}.CraneAxisFunction",
+                                         [RATED_SPEED, ANTISWAY, PRESET_DESTINATION], ua.VariantType.UInt16,
+                                         operational=operational)
+        self._feed(functions, lambda r, f, b: [RATED_SPEED, PRESET_DESTINATION] if r.get("mode") == "BYPASS_ON"
+                   else [RATED_SPEED, ANTISWAY, PRESET_DESTINATION], ua.VariantType.UInt16)
+        gateway = self.owner._daemon.gateway
+
+        def target(value: float) -> Any:
+            """The move's target: this axis to `value`, the others to where they head or stand (daemon loop)."""
+            named = {other.name: (value if other.name == axis else other.target if other.target is not None
+                                  else gateway.inputs[other.position_input].values.get("position_m"))
+                     for other in gateway.axes}
+            return value if len(axes) == 1 else named
+
+        argument = ua.Argument(Name="TargetPosition", DataType=ua.NodeId(ua.ObjectIds.Double), ValueRank=-1,
+                               Description=ua.LocalizedText("the axis's target, m"))
+        await self._method(node, path, "MoveTo", f"move the {axis} to TargetPosition (m), with the anti-sway",
+                           self._call(f"{axis} MoveTo", "move", target), [argument])
+
+    async def _hoist(self, devices: Any, axes: tuple[str, ...]) -> None:
+        ua, cfg = self.ua, self.cfg
+        _, folder = await self._device(devices, "Hoist", "HOIST")
+        has_drive = cfg.hoist.drive != "none"
+        node, params, operational, path = await self._axis(folder, "hoist", cfg.hoist.rated_speed_m_s)
+        rope = cfg.crane.rope_length_m
+        for ns, field, key in ((self.robotics, "ActualPosition", "rope_length_m"),
+                               (self.own, "TargetPosition", "rope_target_m")):
+            var = await self._variable(params, ns, field, f"{path}.{field}", rope, ua.VariantType.Double, "m",
+                                       operational=operational)
+            if has_drive:
+                self._feed(var, key, ua.VariantType.Double)
+        load = await node.add_object(ua.NodeId(f"{path}.ActualLoad", self.own), self._q(self.cranes, "ActualLoad"),
+                                     self.load_type.nodeid)
+        await self._variable(load, self.robotics, "Mass", f"{path}.ActualLoad.Mass", cfg.crane.payload_mass_kg,
+                             ua.VariantType.Double, "kg")
+        if not has_drive:
+            return
+        gateway = self.owner._daemon.gateway
+
+        def target(value: float) -> Any:
+            """The rope to `value` (m), every axis where it heads or stands (daemon loop)."""
+            named: dict[str, Any] = {other.name: (other.target if other.target is not None
+                                                  else gateway.inputs[other.position_input].values.get("position_m"))
+                                     for other in gateway.axes}
+            return {**named, "hoist": [value]}
+
+        argument = ua.Argument(Name="RopeLength", DataType=ua.NodeId(ua.ObjectIds.Double), ValueRank=-1,
+                               Description=ua.LocalizedText("the rope length to reach, m"))
+        await self._method(node, path, "MoveTo", "pay the rope out or in to RopeLength (m)",
+                           self._call("hoist MoveTo", "move", target), [argument])
