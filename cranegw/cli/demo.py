@@ -97,9 +97,11 @@ class DemoResult:
 
 
 async def run_demo(cfg: Config, targets: float | tuple[float, ...] = 0.6, duration_s: float = 15.0,
-                   realtime: bool = False, log_dir: str | None = None, hoist: tuple[float, ...] = ()) -> DemoResult:
+                   realtime: bool = False, log_dir: str | None = None, hoist: tuple[float, ...] = (),
+                   opcua: str | None = None) -> DemoResult:
     """Enable, move to `targets` (one per axis; a number for one axis) with the rope to `hoist` (m, one or
-    two; a crane with a hoist), record `duration_s` of the move; Table-I indices from the gateway's samples."""
+    two; a crane with a hoist), record `duration_s` of the move; Table-I indices from the gateway's samples.
+    With `opcua` ([HOST:]PORT) an OPC UA server serves the crane while the demo runs."""
     targets = (targets,) if isinstance(targets, (int, float)) else tuple(targets)
     cfg = with_overrides(cfg, daemon={"tick_source": "timer" if realtime else "lockstep"})
     # lockstep logs as fast as it ticks: a writer thread would share the GIL with the loop and halve its
@@ -115,7 +117,51 @@ async def run_demo(cfg: Config, targets: float | tuple[float, ...] = 0.6, durati
 
     daemon.on_tick.append(collect)
     loop = asyncio.get_running_loop()
+    try:
+        server = _opcua_server(crane, opcua) if opcua else None
+    except BaseException:
+        if crane.log is not None:
+            crane.log.close()
+        raise
     started = loop.time()
+    try:
+        await _demo_move(crane, targets, hoist, duration_s, realtime, move_started)
+    finally:
+        if server is not None:
+            server.close()
+    wall = loop.time() - started
+    t0 = records[0]["time_s"]
+    # the loop above notices the end some ticks late (it polls the wall clock): the indices cover the duration
+    # asked for, whatever the polling, so that lockstep demos repeat to the digit
+    records = [r for r in records if r["time_s"] - t0 < duration_s - 1e-9]
+    from cranegw.analysis.replay import record_metrics  # after the run: the demo's start does not wait for it
+
+    metrics = record_metrics(records, axis_names(cfg), targets, SettleRule.from_config(cfg))
+    paths = crane.log.sink.paths if crane.log is not None else []
+    return DemoResult(metrics, records, daemon, wall, Path(log_dir) if log_dir else None, paths)
+
+
+def _opcua_server(crane: LocalCrane, address: str) -> Any:
+    """The demo crane's OPC UA server (started, attached); its audits into the demo's log."""
+    from cranegw.daemon.opcua import OpcUaServer
+    from cranegw.gateway import Event
+
+    loop = asyncio.get_running_loop()
+
+    def audit(message: str, data: dict[str, Any]) -> None:
+        if crane.log is not None:
+            loop.call_soon_threadsafe(crane.log.event, Event(crane.daemon.now(), "audit", message, data))
+
+    server = OpcUaServer(crane.cfg, crane.daemon, address, audit, "demo")
+    server.start()
+    server.attach(crane.daemon)
+    return server
+
+
+async def _demo_move(crane: LocalCrane, targets: tuple[float, ...], hoist: tuple[float, ...], duration_s: float,
+                     realtime: bool, move_started: list[float]) -> None:
+    """Bring the crane up, enable, start the move (its start time into `move_started`), run `duration_s`."""
+    daemon, cfg = crane.daemon, crane.cfg
     async with crane:
         while not daemon.gateway.ready() or daemon.gateway.protocol.not_ready():
             if crane.finished():
@@ -143,16 +189,6 @@ async def run_demo(cfg: Config, targets: float | tuple[float, ...] = 0.6, durati
             if daemon.gateway.state is GatewayState.FAULT:
                 raise RuntimeError(f"demo faulted: {daemon.gateway.fault}")
             await asyncio.sleep(0.05 if realtime else 0.01)
-    wall = loop.time() - started
-    t0 = records[0]["time_s"]
-    # the loop above notices the end some ticks late (it polls the wall clock): the indices cover the duration
-    # asked for, whatever the polling, so that lockstep demos repeat to the digit
-    records = [r for r in records if r["time_s"] - t0 < duration_s - 1e-9]
-    from cranegw.analysis.replay import record_metrics  # after the run: the demo's start does not wait for it
-
-    metrics = record_metrics(records, axis_names(cfg), targets, SettleRule.from_config(cfg))
-    paths = crane.log.sink.paths if crane.log is not None else []
-    return DemoResult(metrics, records, daemon, wall, Path(log_dir) if log_dir else None, paths)
 
 
 @dataclasses.dataclass

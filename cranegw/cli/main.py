@@ -181,7 +181,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         cfg = with_overrides(cfg, bus={"interface": interface, "channel": channel})
     daemon = {key: value for key, value in (("socket", args.socket), ("log_dir", args.log_dir),
                                             ("tick_source", args.tick_source), ("foxglove", args.foxglove),
-                                            ("metrics", args.metrics)) if value is not None}
+                                            ("metrics", args.metrics), ("opcua", args.opcua)) if value is not None}
     if daemon:
         cfg = with_overrides(cfg, daemon=daemon)
     try:
@@ -202,7 +202,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     targets = _targets(cfg, args.target)
     hoist = tuple(args.hoist or ())
     result = asyncio.run(run_demo(cfg, targets, args.duration, realtime=args.realtime, log_dir=args.log_dir,
-                                  hoist=hoist))
+                                  hoist=hoist, opcua=args.opcua))
     metrics = result.metrics.as_dict()
     kind = result.daemon.gateway.law.planner.kind
     plot = args.plot or str(result.log_dir / "demo.png")
@@ -222,6 +222,22 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     return _settled_code(metrics, targets, args.duration)
 
 
+def _cmd_opcua_passwd(args: argparse.Namespace) -> int:
+    import getpass
+
+    from cranegw.daemon.opcuausers import set_password
+
+    if args.password_stdin:
+        password = sys.stdin.readline().rstrip("\n")
+    else:
+        password = getpass.getpass(f"password of {args.user}: ")
+        if getpass.getpass("again: ") != password:
+            raise ValueError("the two passwords differ: nothing written")
+    set_password(args.file, args.user, password)
+    print(f"{args.file}: {args.user} set")
+    return ExitCode.OK
+
+
 def _manual_demo(cfg: Config, args: argparse.Namespace) -> int:
     import asyncio
     import dataclasses
@@ -229,8 +245,9 @@ def _manual_demo(cfg: Config, args: argparse.Namespace) -> int:
     from cranegw.cli.demo import run_manual_demo
     from cranegw.config.profile import load_profile
 
-    if args.target or args.hoist or args.realtime:
-        raise ValueError("demo --manual plays a master-switch profile in lockstep: no --target, --hoist, --realtime")
+    if args.target or args.hoist or args.realtime or args.opcua:
+        raise ValueError("demo --manual plays a master-switch profile in lockstep: no --target, --hoist, --realtime, "
+                         "--opcua")
     profile = load_profile(args.manual)
     result = asyncio.run(run_manual_demo(cfg, profile, log_dir=args.log_dir))
     release = dataclasses.asdict(result.release)
@@ -396,6 +413,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--metrics", metavar="[HOST:]PORT",
                      help="override daemon.metrics: serve Prometheus metrics at http://HOST:PORT/metrics (HOST "
                           "127.0.0.1 unless given; off by default)")
+    run.add_argument("--opcua", metavar="[HOST:]PORT",
+                     help="override daemon.opcua: serve the crane over OPC UA (OPC 40020) at opc.tcp://HOST:PORT/ "
+                          "(HOST 127.0.0.1 unless given; off by default; docs/OPCUA.md)")
     run.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     run.set_defaults(func=_cmd_run)
 
@@ -414,7 +434,18 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--manual", metavar="PROFILE.yaml",
                       help="manual mode instead of a move: the simulated master switch plays this profile "
                            "(config/manual-release.yaml), and the release figures are reported")
+    demo.add_argument("--opcua", metavar="[HOST:]PORT",
+                      help="serve the demo's crane over OPC UA at opc.tcp://HOST:PORT/ while the demo runs "
+                           "(the daemon.opcua_* keys apply)")
     demo.set_defaults(func=_cmd_demo)
+
+    passwd = sub.add_parser("opcua-passwd", help="add a user of the OPC UA server to its users file, or change the "
+                                                 "password (stored as a scrypt hash)")
+    passwd.add_argument("file", metavar="FILE", help="the users file (daemon.opcua_users)")
+    passwd.add_argument("user", metavar="USER", help="the user's name")
+    passwd.add_argument("--password-stdin", action="store_true",
+                        help="read the password from the first line of stdin instead of asking twice")
+    passwd.set_defaults(func=_cmd_opcua_passwd)
 
     rep = sub.add_parser("replay", help="analyse, re-send or re-run MCAP logs (a rotated set reads as one run)")
     rep.add_argument("files", nargs="+", metavar="FILE", help="MCAP files or log directories")

@@ -28,7 +28,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -201,7 +201,7 @@ class OpcUaServer:
             latest = self._latest
             if latest is not None:
                 record, fault, bypass = latest
-                stamp = datetime.now(timezone.utc)
+                stamp = datetime.now(UTC)
                 for feed in self._feeds:
                     value = record.get(feed.source) if isinstance(feed.source, str) else feed.source(record, fault,
                                                                                                        bypass)

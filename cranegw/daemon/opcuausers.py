@@ -15,7 +15,8 @@ from pathlib import Path
 SCRYPT_N, SCRYPT_R, SCRYPT_P = 2 ** 14, 8, 1
 SALT_BYTES, HASH_BYTES = 16, 32
 USER_NAME = re.compile(r"[A-Za-z0-9_.@-]{1,64}")
-_LINE = re.compile(r"(?P<name>[^:]+):scrypt\$(?P<n>\d+)\$(?P<r>\d+)\$(?P<p>\d+)\$(?P<salt>[0-9a-f]+)\$(?P<hash>[0-9a-f]+)")
+_LINE = re.compile(r"(?P<name>[^:]+):scrypt\$(?P<n>\d+)\$(?P<r>\d+)\$(?P<p>\d+)\$"
+                   r"(?P<salt>[0-9a-f]+)\$(?P<hash>[0-9a-f]+)")
 
 
 class UsersFileError(ValueError):

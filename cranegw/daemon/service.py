@@ -15,6 +15,7 @@ from cranegw.daemon import sdnotify
 from cranegw.daemon.daemon import GatewayDaemon
 from cranegw.daemon.liveview import LiveView
 from cranegw.daemon.metrics import PlantMetrics, instance_name
+from cranegw.daemon.opcua import OpcUaServer
 from cranegw.gateway import Event
 from cranegw.io.bus import BusError, id_filters, open_bus
 from cranegw.log.daemonlog import DaemonLog
@@ -65,7 +66,7 @@ async def serve(cfg: Config) -> int:
         mcap.attach(daemon)
     else:
         log.warning("MCAP logging is off (empty log directory)")
-    servers: list[LiveView | PlantMetrics] = []
+    servers: list[LiveView | PlantMetrics | OpcUaServer] = []
     logs = [mcap] if mcap is not None else []
     loop = asyncio.get_running_loop()
 
@@ -93,7 +94,13 @@ async def serve(cfg: Config) -> int:
             servers.append(metrics)
             metrics.attach(daemon)
             metrics.serve(cfg.daemon.metrics, audit)
-    except (RuntimeError, OSError) as exc:  # the address is taken or not ours
+        if cfg.daemon.opcua:
+            starting = f"OPC UA {cfg.daemon.opcua}"
+            opcua = OpcUaServer(cfg, daemon, cfg.daemon.opcua, audit, instance_name(cfg))
+            opcua.start()
+            servers.append(opcua)
+            opcua.attach(daemon)
+    except (RuntimeError, OSError, ValueError) as exc:  # the address is taken or not ours, a bad users file
         if getattr(exc, "errno", None) == errno.EAFNOSUPPORT or os.strerror(errno.EAFNOSUPPORT) in str(exc):
             exc = OSError(f"{os.strerror(errno.EAFNOSUPPORT)}: IP is not allowed here (under systemd: "
                           "RestrictAddressFamilies; install cranegw@.service.d/network.conf, docs/SERVICE.md §13)")
