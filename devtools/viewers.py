@@ -145,3 +145,15 @@ def node_check(path: str | os.PathLike) -> dict[str, Any]:
     if out.returncode != 0:
         raise RuntimeError(f"check-log.mjs failed: {out.stderr.strip()}")
     return json.loads(out.stdout)
+
+
+def node_opcua_client(endpoint: str, user: str, password: str, target_m: float,
+                      pki_dir: str | os.PathLike) -> list[str]:
+    """The command line of `opcua-client.mjs` (node-opcua: browse, read, subscribe, Enable, MoveTo) against
+    `endpoint`, for a subprocess; installs the script's npm packages when missing."""
+    node, npm = shutil.which("node"), shutil.which("npm")
+    if node is None or npm is None:
+        raise RuntimeError("node and npm are needed (Debian: apt-get install nodejs npm)")
+    if not (JS_DIR / "node_modules" / "node-opcua").is_dir():
+        subprocess.run([npm, "ci", "--no-audit", "--no-fund", "--silent"], cwd=JS_DIR, check=True, timeout=600)
+    return [node, str(JS_DIR / "opcua-client.mjs"), endpoint, user, password, repr(target_m), str(pki_dir)]

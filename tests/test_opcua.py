@@ -1,0 +1,291 @@
+"""The OPC UA server (OPC 40020): its address space as a client written against the specification finds it,
+the crane moved by MoveTo (asyncua and node-opcua clients, a lockstep simulated crane), anonymous sessions
+refused the methods, a wrong password refused and audited; the installed `cranegw demo --opcua` and
+`cranegw opcua-passwd`."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from asyncua import Client, ua
+from asyncua.crypto.cert_gen import setup_self_signed_certificate
+from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
+from cryptography.x509.oid import ExtendedKeyUsageOID
+
+from cranegw.cli.demo import LocalCrane
+from cranegw.config import Config, with_overrides
+from cranegw.daemon.opcua import CRANES_URI, DI_URI, ROBOTICS_URI, OpcUaServer
+from cranegw.daemon.opcuausers import UsersFileError, check_password, hash_password, read_users, set_password
+from cranegw.gateway import GatewayState
+from devtools.viewers import node_opcua_client
+
+ROOT = Path(__file__).resolve().parents[1]
+CRANEGW = Path(sys.executable).with_name("cranegw")
+USER, PASSWORD = "operator", "s3cret-crane"
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _users(tmp_path: Path) -> Path:
+    """A users file written by the installed `cranegw opcua-passwd`."""
+    path = tmp_path / "opcua-users"
+    out = subprocess.run([str(CRANEGW), "opcua-passwd", str(path), USER, "--password-stdin"], input=PASSWORD + "\n",
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    return path
+
+
+def _config(tmp_path: Path, **daemon: object) -> Config:
+    return with_overrides(Config(), daemon={"tick_source": "lockstep", "opcua_users": str(_users(tmp_path)),
+                                            "opcua_state_dir": str(tmp_path / "state"), **daemon})
+
+
+async def _client_certificate(tmp_path: Path) -> tuple[Path, Path]:
+    key, cert = tmp_path / "client-key.pem", tmp_path / "client-cert.der"
+    await setup_self_signed_certificate(key, cert, "urn:cranegw:test-client", "localhost",
+                                        [ExtendedKeyUsageOID.CLIENT_AUTH], {"commonName": "cranegw test client"})
+    return key, cert
+
+
+async def _secure_client(url: str, tmp_path: Path, user: str | None = None, password: str | None = None) -> Client:
+    client = Client(url)
+    key, cert = await _client_certificate(tmp_path)
+    await client.set_security(SecurityPolicyBasic256Sha256, str(cert), str(key),
+                              mode=ua.MessageSecurityMode.SignAndEncrypt)
+    if user is not None:
+        client.set_user(user)
+        client.set_password(password)
+    return client
+
+
+class _Served:
+    """A lockstep simulated crane with an OPC UA server on a free loopback port; audits collected."""
+
+    def __init__(self, cfg: Config):
+        self.crane = LocalCrane(cfg)
+        self.audits: list[tuple[str, dict]] = []
+        self.server = OpcUaServer(self.crane.cfg, self.crane.daemon, f"127.0.0.1:{_free_port()}",
+                                  lambda message, data: self.audits.append((message, data)), "crane1")
+        self.url = self.server.endpoint
+
+    async def __aenter__(self) -> _Served:
+        self.server.attach(self.crane.daemon)
+        await asyncio.get_running_loop().run_in_executor(None, self.server.start)
+        await self.crane.__aenter__()
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        await self.crane.__aexit__(*exc)
+        self.server.close()
+
+
+async def _path(client: Client, start: object, *names: str) -> object:
+    return await start.get_child(list(names))
+
+
+async def _crane_nodes(client: Client) -> dict:
+    uris = await client.get_namespace_array()
+    di, rob, own = uris.index(DI_URI), uris.index(ROBOTICS_URI), uris.index("urn:cranegw:crane1")
+    crane = await client.nodes.objects.get_child([f"{di}:DeviceSet", f"{own}:crane1"])
+    axis = await crane.get_child([f"{rob}:MotionDevices", f"{own}:Trolley", f"{rob}:Axes", f"{own}:trolley"])
+    return {"uris": uris, "di": di, "rob": rob, "own": own, "crane": crane, "axis": axis,
+            "position": await axis.get_child([f"{di}:ParameterSet", f"{rob}:ActualPosition"]),
+            "state": await crane.get_child([f"{own}:Gateway", f"{own}:State"])}
+
+
+def test_passwords_are_stored_hashed_and_checked(tmp_path):
+    stored = hash_password("correct horse")
+    assert "correct horse" not in stored and stored.startswith("scrypt$")
+    assert check_password(stored, "correct horse") and not check_password(stored, "correct hors")
+    assert hash_password("x") != hash_password("x")      # salted
+    path = tmp_path / "users"
+    set_password(path, "alice", "one")
+    set_password(path, "bob", "two")
+    set_password(path, "alice", "three")
+    users = read_users(path)
+    assert list(users) == ["alice", "bob"] and check_password(users["alice"], "three")
+    assert path.stat().st_mode & 0o777 == 0o640
+    path.write_text("alice:plain-text-password\n")
+    with pytest.raises(UsersFileError, match="line 1"):
+        read_users(path)
+
+
+@pytest.mark.slow
+def test_asyncua_client_browses_reads_subscribes_and_moves_the_crane(tmp_path):
+    """Anonymous (on the None endpoint the config allows): the OPC 40020 types and browse names, the axis read,
+    the position subscribed; methods refused. A user over Basic256Sha256 SignAndEncrypt: Enable and MoveTo,
+    audited, the crane arrives; a wrong password is refused and audited."""
+    cfg = _config(tmp_path, opcua_security_none=True)
+
+    async def scenario() -> None:
+        async with _Served(cfg) as served:
+            async with Client(served.url) as anonymous:
+                nodes = await _crane_nodes(anonymous)
+                assert {DI_URI, ROBOTICS_URI, CRANES_URI} <= set(nodes["uris"])
+                ch = nodes["uris"].index(CRANES_URI)
+                kind = anonymous.get_node(await nodes["crane"].read_type_definition())
+                assert await kind.read_browse_name() == ua.QualifiedName("CraneMotionDeviceSystemType", ch)
+                assert (await anonymous.get_node(await nodes["axis"].read_type_definition()).read_browse_name()
+                        == ua.QualifiedName("CraneAxisType", ch))
+                # the spec's numeric type ids; CraneAxisType derives from Robotics' AxisType
+                assert await nodes["axis"].read_type_definition() == ua.NodeId(1369, ch)
+                parent, = await anonymous.get_node(ua.NodeId(1369, ch)).get_references(
+                    ua.ObjectIds.HasSubtype, ua.BrowseDirection.Inverse)
+                assert parent.BrowseName == ua.QualifiedName("AxisType", nodes["rob"])
+                assert parent.NodeId == ua.NodeId(16601, nodes["rob"])
+                mode = await nodes["crane"].get_child([f"{nodes['di']}:ParameterSet", f"{ch}:CraneOperationalMode"])
+                assert await mode.read_value() == 2      # SEMIAUTOMATIC
+                load = await _path(anonymous, nodes["crane"], f"{nodes['rob']}:MotionDevices", f"{nodes['own']}:Hoist",
+                                   f"{nodes['rob']}:Axes", f"{nodes['own']}:hoist", f"{ch}:ActualLoad",
+                                   f"{nodes['rob']}:Mass")
+                assert await load.read_value() == cfg.crane.payload_mass_kg
+                functions = await nodes["axis"].get_child([f"{nodes['di']}:ParameterSet", f"{ch}:CraneAxisFunction"])
+                assert 4 in await functions.read_value()        # ANTISWAY active
+                seen: list[float] = []
+
+                class Handler:
+                    def datachange_notification(self, node: object, value: float, data: object) -> None:
+                        seen.append(value)
+
+                subscription = await anonymous.create_subscription(50, Handler())
+                await subscription.subscribe_data_change(nodes["position"])
+                with pytest.raises(ua.UaError, match="BadUserAccessDenied"):
+                    await nodes["crane"].call_method(f"{nodes['own']}:Enable")
+                assert served.crane.daemon.gateway.state is GatewayState.DISABLED
+                wrong = await _secure_client(served.url, tmp_path, USER, "not-the-password")
+                with pytest.raises(ua.UaError, match="BadUserAccessDenied"):
+                    await wrong.connect()
+                client = await _secure_client(served.url, tmp_path, USER, PASSWORD)
+                async with client:
+                    user_nodes = await _crane_nodes(client)
+                    accepted, message = await user_nodes["crane"].call_method(f"{nodes['own']}:Enable")
+                    assert accepted, message
+                    deadline = time.monotonic() + 60
+                    while served.crane.daemon.gateway.state is not GatewayState.HOLDING:
+                        assert time.monotonic() < deadline
+                        await asyncio.sleep(0.05)
+                    accepted, message = await user_nodes["axis"].call_method(
+                        f"{nodes['own']}:MoveTo", ua.Variant(0.5, ua.VariantType.Double))
+                    assert accepted and "0.5" in message
+                    while not (await user_nodes["state"].read_value() == "HOLDING"
+                               and abs(await user_nodes["position"].read_value() - 0.5) < 0.002):
+                        assert time.monotonic() < deadline, "the crane did not arrive"
+                        await asyncio.sleep(0.1)
+                    accepted, message = await user_nodes["axis"].call_method(
+                        f"{nodes['own']}:MoveTo", ua.Variant(99.0, ua.VariantType.Double))
+                    assert not accepted and "travel limits" in message
+                await subscription.delete()
+            assert seen and seen[0] < 0.1 and max(seen) > 0.45
+        messages = [message for message, _ in served.audits]
+        assert any("anonymous session refused" in m for m in messages)
+        assert any(f"log-in of '{USER}' refused: wrong password" in m for m in messages)
+        assert any(f"trolley MoveTo by {USER}: accepted" in m for m in messages)
+        assert any(f"trolley MoveTo by {USER}: refused" in m for m in messages)
+        assert any(f"Enable by {USER}: accepted" in m for m in messages)
+
+    asyncio.run(scenario())
+
+
+@pytest.mark.slow
+def test_without_the_none_endpoint_an_unsecured_client_gets_nothing(tmp_path):
+    cfg = _config(tmp_path)
+
+    async def scenario() -> None:
+        async with _Served(cfg) as served:
+            endpoints = await Client(served.url).connect_and_get_server_endpoints()
+            assert {e.SecurityPolicyUri.rpartition("#")[2] for e in endpoints} == {"Basic256Sha256"}
+            assert {e.SecurityMode for e in endpoints} == {ua.MessageSecurityMode.Sign,
+                                                           ua.MessageSecurityMode.SignAndEncrypt}
+            with pytest.raises(Exception):   # noqa: B017 (the unsecured channel is refused, however asyncua words it)
+                async with Client(served.url, timeout=10):
+                    pass
+        assert (tmp_path / "state" / "opcua" / "server-cert.der").is_file()
+
+    asyncio.run(scenario())
+
+
+@pytest.mark.slow
+def test_node_opcua_client_browses_subscribes_and_moves_the_crane(tmp_path):
+    """node-opcua, an independent implementation, over Basic256Sha256 SignAndEncrypt with a user."""
+    cfg = _config(tmp_path)
+
+    async def scenario() -> dict:
+        async with _Served(cfg) as served:
+            command = node_opcua_client(served.url, USER, PASSWORD, 0.4, tmp_path / "pki")
+            process = await asyncio.create_subprocess_exec(*command, stdout=asyncio.subprocess.PIPE,
+                                                           stderr=asyncio.subprocess.PIPE)
+            out, err = await asyncio.wait_for(process.communicate(), 300)
+            assert process.returncode == 0, err.decode()[-3000:]
+            result = json.loads(out.decode().strip().splitlines()[-1])
+            assert abs(served.crane.daemon.gateway.axes[0].target - 0.4) < 1e-12
+            return result
+
+    result = asyncio.run(scenario())
+    assert result["crane"] == "crane1"
+    assert result["crane_type"] == CRANES_URI + "CraneMotionDeviceSystemType"
+    assert result["enable"][:2] == ["Good", True]
+    assert result["move"][:2] == ["Good", True]
+    assert result["state_after"] == "HOLDING" and abs(result["position_after_m"] - 0.4) < 0.005
+    assert result["position_before_m"] < 0.01
+    assert result["subscribed_values"] >= 3 and result["subscribed_max_m"] > 0.35
+
+
+@pytest.mark.slow
+def test_installed_demo_serves_the_crane_while_it_runs(tmp_path):
+    """`cranegw demo --opcua 127.0.0.1:PORT`: a client reads the trolley moving while the demo runs."""
+    port = _free_port()
+    demo = subprocess.Popen([str(CRANEGW), "demo", "--opcua", f"127.0.0.1:{port}", "--duration", "40", "--json",
+                             "--log-dir", str(tmp_path / "logs")], cwd=tmp_path, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+    async def watch() -> list[float]:
+        deadline = time.monotonic() + 120
+        while True:
+            client = Client(f"opc.tcp://127.0.0.1:{port}/")
+            try:
+                await client.connect()
+                break
+            except (OSError, asyncio.TimeoutError, ua.UaError):
+                assert demo.poll() is None, demo.communicate()
+                assert time.monotonic() < deadline, "no OPC UA server"
+                await asyncio.sleep(0.2)
+        positions = []
+        try:
+            uris = await client.get_namespace_array()
+            di, rob, own = uris.index(DI_URI), uris.index(ROBOTICS_URI), uris.index("urn:cranegw:demo")
+            position = await client.nodes.objects.get_child(
+                [f"{di}:DeviceSet", f"{own}:demo", f"{rob}:MotionDevices", f"{own}:Trolley", f"{rob}:Axes",
+                 f"{own}:trolley", f"{di}:ParameterSet", f"{rob}:ActualPosition"])
+            while demo.poll() is None and len(positions) < 200:
+                try:
+                    positions.append(await position.read_value())
+                except (ua.UaError, ConnectionError, asyncio.TimeoutError):
+                    break       # the demo ended
+                await asyncio.sleep(0.05)
+        finally:
+            try:
+                await client.disconnect()
+            except (ConnectionError, OSError, asyncio.TimeoutError):
+                pass
+        return positions
+
+    try:
+        positions = asyncio.run(watch())
+        out, err = demo.communicate(timeout=180)
+    finally:
+        demo.kill()
+    assert demo.returncode == 0, err[-2000:]
+    assert json.loads(out)["settled"] is True
+    assert len(positions) >= 2 and max(positions) > min(positions)
+    assert (tmp_path / "cranegw-state" / "opcua" / "server-cert.der").is_file()  # created on first start
