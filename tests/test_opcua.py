@@ -227,7 +227,8 @@ def test_node_opcua_client_browses_subscribes_and_moves_the_crane(tmp_path):
                                                            stderr=asyncio.subprocess.PIPE)
             out, err = await asyncio.wait_for(process.communicate(), 300)
             assert process.returncode == 0, err.decode()[-3000:]
-            result = json.loads(out.decode().strip().splitlines()[-1])
+            result, = (json.loads(line.removeprefix("RESULT ")) for line in out.decode().splitlines()
+                       if line.startswith("RESULT "))
             assert abs(served.crane.daemon.gateway.axes[0].target - 0.4) < 1e-12
             return result
 

@@ -85,4 +85,5 @@ try {
 } finally {
   await client.disconnect();
 }
-console.log(JSON.stringify(out));
+// node-opcua writes its own lines to stdout too: the result is the one line that starts with RESULT
+console.log(`RESULT ${JSON.stringify(out)}`);
