@@ -6,6 +6,7 @@ refused the methods, a wrong password refused and audited; the installed `craneg
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import socket
 import subprocess
@@ -246,18 +247,18 @@ def test_node_opcua_client_browses_subscribes_and_moves_the_crane(tmp_path):
 def test_installed_demo_serves_the_crane_while_it_runs(tmp_path):
     """`cranegw demo --opcua 127.0.0.1:PORT`: a client reads the trolley moving while the demo runs."""
     port = _free_port()
-    demo = subprocess.Popen([str(CRANEGW), "demo", "--opcua", f"127.0.0.1:{port}", "--duration", "40", "--json",
+    demo = subprocess.Popen([str(CRANEGW), "demo", "--opcua", f"127.0.0.1:{port}", "--duration", "25", "--json",
                              "--log-dir", str(tmp_path / "logs")], cwd=tmp_path, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
 
     async def watch() -> list[float]:
         deadline = time.monotonic() + 120
-        while True:
-            client = Client(f"opc.tcp://127.0.0.1:{port}/")
+        while True:     # anonymous, on the secured endpoint (the demo offers no other)
             try:
+                client = await _secure_client(f"opc.tcp://127.0.0.1:{port}/", tmp_path)
                 await client.connect()
                 break
-            except (OSError, asyncio.TimeoutError, ua.UaError):
+            except (OSError, TimeoutError, ua.UaError):
                 assert demo.poll() is None, demo.communicate()
                 assert time.monotonic() < deadline, "no OPC UA server"
                 await asyncio.sleep(0.2)
@@ -271,14 +272,12 @@ def test_installed_demo_serves_the_crane_while_it_runs(tmp_path):
             while demo.poll() is None and len(positions) < 200:
                 try:
                     positions.append(await position.read_value())
-                except (ua.UaError, ConnectionError, asyncio.TimeoutError):
+                except (ua.UaError, ConnectionError, TimeoutError):
                     break       # the demo ended
                 await asyncio.sleep(0.05)
         finally:
-            try:
+            with contextlib.suppress(ConnectionError, OSError, TimeoutError):
                 await client.disconnect()
-            except (ConnectionError, OSError, asyncio.TimeoutError):
-                pass
         return positions
 
     try:

@@ -24,6 +24,7 @@ import concurrent.futures
 import contextvars
 import logging
 import os
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -154,6 +155,10 @@ class OpcUaServer:
         from asyncua.crypto.cert_gen import setup_self_signed_certificate
         from cryptography.x509.oid import ExtendedKeyUsageOID
 
+        # asyncua's own lines are about single requests (a refused call, a client's certificate): what matters
+        # of them is audited here, the rest would flood the journal
+        if logging.getLogger("asyncua").level == logging.NOTSET:
+            logging.getLogger("asyncua").setLevel(logging.ERROR)
         server = Server(user_manager=_Users(self))
         await server.init()
         uri = f"urn:cranegw:{self.name}"
@@ -170,9 +175,8 @@ class OpcUaServer:
             directory.mkdir(parents=True, exist_ok=True, mode=0o750)
             key, cert = directory / "server-key.pem", directory / "server-cert.der"
             created = not cert.exists()
-            await setup_self_signed_certificate(key, cert, uri, self.host if self.host not in ("", "0.0.0.0", "::")
-                                                else "localhost", [ExtendedKeyUsageOID.SERVER_AUTH,
-                                                                   ExtendedKeyUsageOID.CLIENT_AUTH],
+            await setup_self_signed_certificate(key, cert, uri, socket.gethostname(),
+                                                [ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH],
                                                 {"commonName": f"cranegw {self.name}", "organizationName": "cranegw"})
             key.chmod(0o600)
         except OSError as exc:
