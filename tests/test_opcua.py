@@ -8,6 +8,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import signal
 import socket
 import subprocess
 import sys
@@ -25,6 +26,9 @@ from cranegw.config import Config, with_overrides
 from cranegw.daemon.opcua import CRANES_URI, DI_URI, ROBOTICS_URI, OpcUaServer
 from cranegw.daemon.opcuausers import UsersFileError, check_password, hash_password, read_users, set_password
 from cranegw.gateway import GatewayState
+from cranegw.io.hub import running_hub
+from cranegw.log.daemonlog import EVENT_TOPIC
+from cranegw.log.reader import read_messages
 from devtools.viewers import node_opcua_client
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -289,3 +293,75 @@ def test_installed_demo_serves_the_crane_while_it_runs(tmp_path):
     assert json.loads(out)["settled"] is True
     assert len(positions) >= 2 and max(positions) > min(positions)
     assert (tmp_path / "cranegw-state" / "opcua" / "server-cert.der").is_file()  # created on first start
+
+
+@pytest.mark.slow
+def test_installed_run_serves_opcua_and_audits_into_its_log(tmp_path):
+    """`cranegw run --opcua` (lockstep, the simulated drive on a hub): a user moves the crane; a wrong password
+    and every call are audited in the MCAP log; SIGTERM ends it cleanly."""
+    users = _users(tmp_path)
+    config = tmp_path / "crane1.yaml"
+    config.write_text(f"daemon:\n  opcua_users: {users}\n  opcua_state_dir: {tmp_path / 'state'}\n")
+    port = _free_port()
+    url = f"opc.tcp://127.0.0.1:{port}/"
+    procs = []
+    with running_hub() as channel:
+        bus = f"remote:{channel}"
+        try:
+            procs.append(subprocess.Popen([sys.executable, "-m", "sim_drive", "--bus", bus, "--lockstep"], cwd=ROOT,
+                                          stderr=subprocess.DEVNULL))
+            gateway = subprocess.Popen([str(CRANEGW), "run", "--config", str(config), "--bus", bus, "--tick-source",
+                                        "lockstep", "--socket", str(tmp_path / "gw.sock"), "--log-dir",
+                                        str(tmp_path / "logs"), "--opcua", f"127.0.0.1:{port}"],
+                                       cwd=tmp_path, stderr=subprocess.PIPE, text=True)
+            procs.append(gateway)
+
+            async def scenario() -> None:
+                deadline = time.monotonic() + 90
+                while True:
+                    try:
+                        wrong = await _secure_client(url, tmp_path, USER, "guess")
+                        await wrong.connect()
+                        raise AssertionError("a wrong password was let in")
+                    except ua.UaError as exc:
+                        assert "BadUserAccessDenied" in str(exc)
+                        break
+                    except (OSError, TimeoutError):
+                        assert gateway.poll() is None and time.monotonic() < deadline, "no OPC UA server"
+                        await asyncio.sleep(0.3)
+                client = await _secure_client(url, tmp_path, USER, PASSWORD)
+                async with client:
+                    uris = await client.get_namespace_array()
+                    di, rob, own = uris.index(DI_URI), uris.index(ROBOTICS_URI), uris.index("urn:cranegw:crane1")
+                    crane = await client.nodes.objects.get_child([f"{di}:DeviceSet", f"{own}:crane1"])
+                    axis = await crane.get_child([f"{rob}:MotionDevices", f"{own}:Trolley", f"{rob}:Axes",
+                                                  f"{own}:trolley"])
+                    position = await axis.get_child([f"{di}:ParameterSet", f"{rob}:ActualPosition"])
+                    state = await crane.get_child([f"{own}:Gateway", f"{own}:State"])
+                    while not (await crane.call_method(f"{own}:Enable"))[0]:   # refused until the first frames
+                        assert time.monotonic() < deadline
+                        await asyncio.sleep(0.3)
+                    while await state.read_value() != "HOLDING":
+                        assert time.monotonic() < deadline
+                        await asyncio.sleep(0.1)
+                    accepted, message = await axis.call_method(f"{own}:MoveTo", ua.Variant(0.3, ua.VariantType.Double))
+                    assert accepted, message
+                    while not (await state.read_value() == "HOLDING" and abs(await position.read_value() - 0.3) < 2e-3):
+                        assert time.monotonic() < deadline, "the crane did not arrive"
+                        await asyncio.sleep(0.2)
+
+            asyncio.run(scenario())
+            gateway.send_signal(signal.SIGTERM)
+            _, err = gateway.communicate(timeout=60)
+            assert gateway.returncode == 0, err[-3000:]
+        finally:
+            for p in procs:
+                p.terminate()
+                p.wait(20)
+    events = [m for _, _, m in read_messages(tmp_path / "logs", [EVENT_TOPIC])]
+    audits = [e for e in events if e["kind"] == "audit" and e["data"].get("server") == "opcua"]
+    assert any(e["data"]["reason"] == "login" and "wrong password" in e["message"] for e in audits), audits
+    assert any(e["data"].get("method") == "trolley MoveTo" and e["data"]["accepted"] for e in audits), audits
+    commands = [e for e in events if e["kind"] == "command" and e["data"]["command"] == "move"]
+    assert commands and commands[-1]["data"]["accepted"] and commands[-1]["data"]["target"] == 0.3
+    assert "OPC UA server opc.tcp://127.0.0.1:" in err
