@@ -33,9 +33,9 @@ MEANINGS = {
     ExitCode.NO_DAEMON: "no daemon answers on the control socket",
     ExitCode.DAMAGED_LOG: "`replay`: the log is damaged or cut short; every intact chunk was read and the report says "
                           "what was lost (`--allow-damaged`: exit as for an intact log)",
-    ExitCode.UNAVAILABLE: "`run` could not take what it serves on at start: the bus, the control socket, or the "
-                          "metrics or live-view address (in use, or not this host's); `cranegw-hub`: its port in "
-                          "use; the message names it",
+    ExitCode.UNAVAILABLE: "`run` could not take what it serves on at start: the bus, the control socket, the "
+                          "metrics, live-view or OPC UA address (in use, or not this host's), the OPC UA users file "
+                          "or certificate; `cranegw-hub`: its port in use; the message names it",
     ExitCode.INTERRUPTED: "Ctrl-C: the command stopped (`move --wait`: only the waiting; the move goes on, "
                           "`cranegw stop` stops it)",
 }

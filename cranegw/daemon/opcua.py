@@ -317,7 +317,7 @@ class _AddressSpace:
     async def build(self) -> None:
         ua, server = self.ua, self.server
         self.di = await server.register_namespace(DI_URI)
-        self.machinery = await server.register_namespace(MACHINERY_URI)
+        await server.register_namespace(MACHINERY_URI)   # a model OPC 40020 requires; nothing of ours in it yet
         self.robotics = await server.register_namespace(ROBOTICS_URI)
         self.cranes = await server.register_namespace(CRANES_URI)
         self.own = await server.register_namespace(f"urn:cranegw:{self.owner.name}")
@@ -389,13 +389,21 @@ class _AddressSpace:
                                        inputs, outputs)
         await node.write_attribute(ua.AttributeIds.Description, ua.DataValue(ua.Variant(ua.LocalizedText(doc))))
 
+    async def _identification(self, node: Any, path: str, serial: str, product: str | None = None) -> None:
+        """The DI identification properties MotionDeviceSystemType and MotionDeviceType carry."""
+        ua = self.ua
+        values = [("Manufacturer", ua.LocalizedText("cranegw")), ("Model", ua.LocalizedText("cranegw gateway")),
+                  ("SerialNumber", serial)]
+        if product is not None:
+            values.append(("ProductCode", product))
+        for prop, value in values:
+            await node.add_property(ua.NodeId(f"{path}.{prop}", self.own), self._q(self.di, prop), value)
+
     async def _crane(self, device_set: Any) -> None:
         ua, cfg, own = self.ua, self.cfg, self.own
         name = self.owner.name
         crane = await device_set.add_object(ua.NodeId(name, own), self._q(own, name), self.system_type.nodeid)
-        for prop, value in (("Manufacturer", ua.LocalizedText("cranegw")), ("Model", ua.LocalizedText("cranegw")),
-                            ("SerialNumber", name)):
-            await crane.add_property(ua.NodeId(f"{name}.{prop}", own), self._q(self.machinery, prop), value)
+        await self._identification(crane, name, name)
         params = await crane.add_object(ua.NodeId(f"{name}.ParameterSet", own), self._q(self.di, "ParameterSet"))
         operational = await crane.add_object(ua.NodeId(f"{name}.Operational", own), self._q(self.di, "Operational"),
                                              self.functional_group.nodeid)
@@ -437,6 +445,7 @@ class _AddressSpace:
     async def _device(self, devices: Any, device: str, category: str) -> tuple[Any, Any]:
         ua, own, path = self.ua, self.own, f"{self.owner.name}.{device}"
         node = await devices.add_object(ua.NodeId(path, own), self._q(own, device), self.device_type.nodeid)
+        await self._identification(node, path, f"{self.owner.name}.{device}", category)
         await node.add_property(ua.NodeId(f"{path}.CraneMotionDeviceCategory", own),
                                 self._q(self.cranes, "CraneMotionDeviceCategory"),
                                 ua.Variant(DEVICE_CATEGORIES.index(category), ua.VariantType.Int32),
