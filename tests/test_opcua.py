@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import itertools
 import json
+import math
 import signal
 import socket
 import subprocess
@@ -365,3 +367,64 @@ def test_installed_run_serves_opcua_and_audits_into_its_log(tmp_path):
     commands = [e for e in events if e["kind"] == "command" and e["data"]["command"] == "move"]
     assert commands and commands[-1]["data"]["accepted"] and commands[-1]["data"]["target"] == 0.3
     assert "OPC UA server opc.tcp://127.0.0.1:" in err
+
+
+@pytest.mark.slow
+def test_a_limitation_request_slows_a_running_move(tmp_path):
+    """SetSpeedLimit during a move (OPC 40020's limitation request): the move decelerates to the limit at once,
+    smoothly, keeps it, and still arrives; ExternalControlRequest and SpeedLimitDirPlus show it; the control
+    socket's `limit` is the same request."""
+    cfg = _config(tmp_path)
+    limit_m_s = 0.05
+    records: list[dict] = []
+
+    async def scenario() -> tuple[float, list]:
+        async with _Served(cfg) as served:
+            daemon = served.crane.daemon
+            daemon.on_tick.append(records.append)
+            client = await _secure_client(served.url, tmp_path, USER, PASSWORD)
+            async with client:
+                nodes = await _crane_nodes(client)
+                own, ch, di = nodes["own"], nodes["uris"].index(CRANES_URI), nodes["di"]
+                request = await nodes["crane"].get_child([f"{di}:ParameterSet", f"{ch}:ExternalControlRequest"])
+                plus = await nodes["axis"].get_child([f"{di}:ParameterSet", f"{ch}:SpeedLimitDirPlus"])
+                assert (await nodes["crane"].call_method(f"{own}:Enable"))[0]
+                deadline = time.monotonic() + 60
+                while daemon.gateway.state is not GatewayState.HOLDING:
+                    assert time.monotonic() < deadline
+                    await asyncio.sleep(0.05)
+                assert (await nodes["axis"].call_method(f"{own}:MoveTo", ua.Variant(0.6, ua.VariantType.Double)))[0]
+                while not records or records[-1]["reference_velocity_m_s"] < 1.2 * limit_m_s:
+                    assert time.monotonic() < deadline
+                    await asyncio.sleep(0.01)
+                accepted, message = await nodes["crane"].call_method(f"{own}:SetSpeedLimit",
+                                                                     ua.Variant(limit_m_s, ua.VariantType.Double))
+                assert accepted and daemon.gateway.state is GatewayState.MOVING, message
+                limited_at = daemon.gateway.last_tick
+                await asyncio.sleep(0.5)
+                assert await request.read_value() == 1                 # REQUESTED_AND_CONTROL_ACTIVE
+                assert await plus.read_value() == limit_m_s
+                while daemon.gateway.state is GatewayState.MOVING:
+                    assert time.monotonic() < deadline, "the move did not end"
+                    await asyncio.sleep(0.05)
+                status = daemon.request("status")
+                assert (await nodes["crane"].call_method(f"{own}:ClearSpeedLimit"))[0]
+                await asyncio.sleep(0.5)
+                assert await request.read_value() == 0
+            assert daemon.request("limit", 0.0)["ok"] is False and daemon.request("limit", 0.1)["ok"]
+            return limited_at, status
+
+    limited_at, status = asyncio.run(scenario())
+    assert status["state"] == "HOLDING" and abs(status["trolley_position_m"] - 0.6) < 2e-3, status
+    before = [r for r in records if r["time_s"] <= limited_at]
+    after = [r for r in records if r["time_s"] > limited_at]
+    assert max(r["reference_velocity_m_s"] for r in before) > 1.2 * limit_m_s
+    # at once: from the next tick on the reference decelerates, smoothly (no step in speed), within 1 s
+    assert after[0]["reference_acceleration_m_s2"] < 0
+    def steepest(rows: list[dict]) -> float:
+        return max(abs(b["reference_velocity_m_s"] - a["reference_velocity_m_s"]) for a, b in itertools.pairwise(rows))
+
+    # no harsher than the move's own acceleration so far
+    assert steepest([before[-1], *(r for r in after if r["time_s"] <= limited_at + 1.0)]) <= steepest(before)
+    assert max(r["reference_velocity_m_s"] for r in after if r["time_s"] > limited_at + 1.0) < 1.02 * limit_m_s
+    assert max(abs(r["swing_angle_rad"]) for r in after) < math.radians(1.0)

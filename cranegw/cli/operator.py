@@ -307,6 +307,15 @@ def _cmd_bypass(args: argparse.Namespace) -> int:
 
 
 @_with_daemon
+def _cmd_limit(args: argparse.Namespace) -> int:
+    if args.off == (args.speed is not None):
+        print("cranegw: limit needs a SPEED_M_S, or --off", file=sys.stderr)
+        return ExitCode.USAGE
+    with _connect(args) as client:
+        return _report(client.request("limit", args.speed), sys.stdout)
+
+
+@_with_daemon
 def _cmd_simple(args: argparse.Namespace) -> int:
     with _connect(args) as client:
         reply = client.request(args.command)
@@ -457,6 +466,11 @@ def add_operator_commands(sub: argparse._SubParsersAction) -> None:
                                 help="why the anti-sway is bypassed (logged), e.g. swing sensor failed")
             parser.add_argument("--off", action="store_true", help="the anti-sway back on")
             parser.set_defaults(func=_cmd_bypass)
+        elif command.name == "limit":
+            parser.add_argument("speed", metavar="SPEED_M_S", type=positive_float, nargs="?",
+                                help="the travel's speed limit, m/s")
+            parser.add_argument("--off", action="store_true", help="lift the speed limit")
+            parser.set_defaults(func=_cmd_limit)
         elif command.name == "status":
             parser.add_argument("--json", action="store_true", help="one JSON object (with --watch: one per line)")
             parser.add_argument("--watch", action="store_true", help="refresh a few times a second until Ctrl-C")

@@ -31,6 +31,8 @@ COMMANDS: dict[str, Command] = {c.name: c for c in (
     Command("stop", "controlled anti-sway stop: at rest as soon as the limits allow, no swing left"),
     Command("bypass", "bypass the anti-sway (OPC 40020 BYPASS_ON) with a REASON, speed-limited; --off: back on",
             takes_target=True),
+    Command("limit", "an external speed limit SPEED_M_S (m/s) on the travel (OPC 40020's limitation request), "
+                     "honoured at once with a controlled deceleration; --off lifts it", takes_target=True),
     Command("estop", "zero force and disable at once (latched FAULT; reset clears it)"),
     Command("enable", "enable the drive and hold position"),
     Command("disable", "disable the drive (not while moving)"),
@@ -115,6 +117,15 @@ def parse_reason(value: Any) -> str | None:
         raise TargetError(f"a bypass needs its reason: one line of text, at most {REASON_MAX} characters, got "
                           f"{_short(value)}")
     return value.strip()
+
+
+def parse_speed_limit(value: Any) -> float | None:
+    """A limit request's target: a speed limit (m/s, finite, above zero), or None (lift it)."""
+    if value is None:
+        return None
+    if not is_real_number(value) or not math.isfinite(float(value)) or float(value) <= 0.0:
+        raise TargetError(f"a speed limit must be a finite speed above 0 m/s, got {_short(value)}")
+    return float(value)
 
 
 def parse_deflections(value: Any, axes: Sequence[str]) -> tuple[tuple[float, ...], float]:

@@ -14,7 +14,7 @@ import json
 from collections.abc import Mapping
 from typing import Any
 
-from cranegw.control.commands import COMMANDS, TargetError, finite_metres, parse_reason
+from cranegw.control.commands import COMMANDS, TargetError, finite_metres, parse_reason, parse_speed_limit
 from cranegw.core.numbers import json_safe
 
 
@@ -56,6 +56,8 @@ def parse_request(line: bytes) -> tuple[str, Any]:
     try:
         if command == "bypass":
             return command, parse_reason(target)
+        if command == "limit":
+            return command, parse_speed_limit(target)
         if command == "jog" and isinstance(target, Mapping):
             return command, {str(axis): finite_metres(value, f"deflection of {axis}") for axis, value in target.items()}
         if isinstance(target, Mapping):

@@ -72,6 +72,10 @@ class ControlLaw:
                 raise ValueError("this crane has no hoist drive (hoist.drive: none)")
             self.rope.plan.retarget(self.planner.last_time, rope_lengths, self.planner.travel_time_s())
 
+    def limit_speed(self, curve: SCurve) -> None:
+        """From the last tick on, the travel's reference under `curve`'s (lower) velocity bound."""
+        self.planner.limit_speed(curve)
+
     @property
     def manual(self) -> SpeedReference | None:
         """The manual mode's reference when the planner follows the operator's speed, else None."""

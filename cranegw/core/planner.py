@@ -99,6 +99,11 @@ class Planner:
         """Head for `targets` (m) from the last tick on: the swing-elimination state is not touched."""
         self.reference.retarget(self._t, tuple(targets))
 
+    def limit_speed(self, curve: SCurve) -> None:
+        """From the last tick on, the reference under `curve`'s bounds, to the same targets: a move faster than
+        its kv decelerates at most at its ka (the swing-elimination state is not touched)."""
+        self.reference.retarget(self._t, self.reference.targets, curve)
+
     def stopping_positions(self) -> tuple[float, ...]:
         """The targets of a controlled stop: the reference brakes from the last tick at its bound ka."""
         return self.reference.stopping_positions(self._t)

@@ -209,8 +209,10 @@ class PositioningReference:
         brake = max(0.25 / c.k1, speed / c.acceleration_bound_m_s2)
         return tuple(x + v * brake for x, v, _ in sample)
 
-    def retarget(self, t: float, targets: tuple[float, ...]) -> None:
-        """Head for `targets` (one per axis) from time t on, keeping position and velocity continuous."""
+    def retarget(self, t: float, targets: tuple[float, ...], curve: SCurve | None = None) -> None:
+        """Head for `targets` (one per axis) from time t on, keeping position and velocity continuous; with
+        `curve`, under its bounds from t on (a speed limit: more speed than its kv is shed on the carry, at the
+        pace of the curve the motion was planned on, and at most at ka)."""
         if len(targets) != len(self.targets):
             raise ValueError(f"{len(targets)} targets for {len(self.targets)} axes")
         if not all(math.isfinite(x) for x in targets):
@@ -218,12 +220,16 @@ class PositioningReference:
         sample = self.sample(t)
         x1 = tuple(x for x, _, _ in sample)
         v1 = tuple(v for _, v, _ in sample)
+        carry_floor = 0.0
+        if curve is not None:
+            carry_floor, self._curve = 0.25 / self._curve.k1, curve
         c = self._curve
         plan = None
         if any(v1) and sum((g - x) * v for g, x, v in zip(targets, x1, v1, strict=True)) > 0.0:
-            plan = self._solve(x1, v1, targets, match_speed=True)
+            # under a new curve a speed beyond its reach joins it at its top speed, the rest shed on the carry
+            plan = self._solve(x1, v1, targets, match_speed=True, carry_floor=carry_floor, cap=curve is not None)
         if plan is None:
-            plan = self._solve(x1, v1, targets, match_speed=False)
+            plan = self._solve(x1, v1, targets, match_speed=False, carry_floor=carry_floor)
         length, direction, phase0, dv, tau_c = plan
         self.targets = tuple(targets)
         self._t1 = t
@@ -238,19 +244,24 @@ class PositioningReference:
         settle_carry = tau_c * 80.0  # e^-80 · |Δv|·T is far below a nanometre
         self._end_time = t + max(c.duration_s(length) - phase0, settle_carry if any(dv) else 0.0)
 
-    def _solve(self, x1: tuple[float, ...], v1: tuple[float, ...], targets: tuple[float, ...], match_speed: bool
+    def _solve(self, x1: tuple[float, ...], v1: tuple[float, ...], targets: tuple[float, ...], match_speed: bool,
+               carry_floor: float = 0.0, cap: bool = False
                ) -> tuple[float, tuple[float, ...], float, tuple[float, ...], float] | None:
-        """Path length D, direction u, start phase τ0, carry Δv and its time constant T that end exactly at the
-        targets: x1 − u·s(τ0) + u·D + Δv·T = targets, with Δv = v1 − u·ṡ(τ0)."""
+        """Path length D, direction u, start phase τ0, carry Δv and its time constant T (at least `carry_floor`)
+        that end exactly at the targets: x1 − u·s(τ0) + u·D + Δv·T = targets, with Δv = v1 − u·ṡ(τ0). `cap`:
+        a speed the segment never reaches is matched at its top speed instead."""
         c = self._curve
-        tau_min = 0.25 / c.k1
+        tau_min = max(0.25 / c.k1, carry_floor)
         ka = c.acceleration_bound_m_s2
         length, direction = _polar(tuple(g - x for g, x in zip(targets, x1, strict=True)))
         phase0, dv, tau_c = 0.0, (0.0,) * len(x1), tau_min
         for _ in range(60):
             phase0 = 0.0
             if match_speed:
-                found = c.phase_for_speed(sum(u * v for u, v in zip(direction, v1, strict=True)), length)
+                along = sum(u * v for u, v in zip(direction, v1, strict=True))
+                if cap:
+                    along = min(along, (1.0 - 1e-9) * c.velocity_bound_m_s * math.tanh(0.5 * c.k2 * length))
+                found = c.phase_for_speed(along, length)
                 if found is None:
                     return None
                 phase0 = found

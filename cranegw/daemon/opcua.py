@@ -46,6 +46,8 @@ CRANES_URI = "http://opcfoundation.org/UA/CranesHoists/"
 START_TIMEOUT_S = 60.0
 REQUEST_TIMEOUT_S = 5.0
 # OPC 40020 CraneOperationalModeEnum, CraneMotionDeviceCategoryEnum and the CraneAxisFunction values
+EXTERNAL_CONTROL_REQUESTS = ("NOT_REQUESTED", "REQUESTED_AND_CONTROL_ACTIVE", "REQUESTED_AND_CONTROL_INACTIVE",
+                             "REQUESTED_AND_CONTROL_BYPASSED")
 OPERATIONAL_MODES = ("OTHER", "MANUAL", "SEMIAUTOMATIC", "FULLAUTOMATIC", "BYPASS_ON", "MAINTENANCE")
 DEVICE_CATEGORIES = ("HOIST", "TROLLEY_TRAVERSE", "BRIDGE_OR_GANTRY_TRAVEL", "LOAD_LIFTING_ATTACHMENT",
                      "ROTATING_OR_SLEWING", "LUFFING", "POWER_SUPPLY_MACHINERY", "OTHER")
@@ -78,12 +80,21 @@ def state_directory(cfg: Config) -> Path:
 
 @dataclass(frozen=True)
 class _Feed:
-    """One variable copied from the tick record: its node, the record's field (or a function of record, fault,
-    bypass reason) and its OPC UA type."""
+    """One variable copied from the tick record: its node, the record's field (or a function of the record and
+    the `_Extras`) and its OPC UA type."""
 
     node: Any
-    source: str | Callable[[dict[str, Any], str | None, str | None], Any]
+    source: str | Callable[[dict[str, Any], _Extras], Any]
     variant: Any
+
+
+@dataclass(frozen=True)
+class _Extras:
+    """What the tick record does not carry, taken with it: the fault, the bypass reason, the speed limit (m/s)."""
+
+    fault: str | None
+    bypass: str | None
+    speed_limit: float | None
 
 
 class OpcUaServer:
@@ -101,7 +112,7 @@ class OpcUaServer:
         self._refusals = RepeatedAudit(self._audit, {"server": "opcua"})
         self._commands = RateLimit(COMMAND_RATE_PER_S, COMMAND_BURST, time.monotonic())
         self._users = read_users(cfg.daemon.opcua_users) if cfg.daemon.opcua_users else {}
-        self._latest: tuple[dict[str, Any], str | None, str | None] | None = None
+        self._latest: tuple[dict[str, Any], _Extras] | None = None
         self._feeds: list[_Feed] = []
         self._loop = asyncio.new_event_loop()
         self._thread = threading.Thread(target=self._loop.run_forever, name="cranegw-opcua", daemon=True)
@@ -117,9 +128,10 @@ class OpcUaServer:
         daemon.on_tick.append(self.tick)
 
     def tick(self, record: dict[str, Any]) -> None:
-        """The tick hook: keeps the record (and the fault, the bypass reason) for the server's next sample."""
+        """The tick hook: keeps the record (and the fault, the bypass reason, the speed limit) for the server's
+        next sample."""
         gateway = self._daemon.gateway
-        self._latest = (record, gateway.fault, gateway.bypass)
+        self._latest = (record, _Extras(gateway.fault, gateway.bypass, gateway.speed_limit))
 
     def start(self) -> None:
         """Start the server's thread and the server; OSError when the address is taken, OpcUaError otherwise."""
@@ -204,11 +216,10 @@ class OpcUaServer:
         while True:
             latest = self._latest
             if latest is not None:
-                record, fault, bypass = latest
+                record, extras = latest
                 stamp = datetime.now(UTC)
                 for feed in self._feeds:
-                    value = record.get(feed.source) if isinstance(feed.source, str) else feed.source(record, fault,
-                                                                                                       bypass)
+                    value = record.get(feed.source) if isinstance(feed.source, str) else feed.source(record, extras)
                     if value is None:
                         data = ua.DataValue(ua.Variant(None, feed.variant),
                                             StatusCode=ua.StatusCode(ua.StatusCodes.BadWaitingForInitialData))
@@ -353,6 +364,7 @@ class _AddressSpace:
         self.axis_type = await self._object_type(axis, self.cranes, 1369, "CraneAxisType")
         self.mode_enum = await self._enum(3000, "CraneOperationalModeEnum", OPERATIONAL_MODES)
         self.category_enum = await self._enum(3003, "CraneMotionDeviceCategoryEnum", DEVICE_CATEGORIES)
+        self.request_enum = await self._enum(3001, "ExternalControlRequestEnum", EXTERNAL_CONTROL_REQUESTS)
 
     async def _folder(self, parent: Any, ns: int, name: str, path: str) -> Any:
         return await parent.add_folder(self.ua.NodeId(path, self.own), self._q(ns, name))
@@ -409,19 +421,23 @@ class _AddressSpace:
                                              self.functional_group.nodeid)
         system_on = await self._variable(params, self.cranes, "SystemOn", f"{name}.SystemOn", False,
                                          ua.VariantType.Boolean, operational=operational)
-        self._feed(system_on, lambda r, f, b: r["state"] in ("ENABLING", "HOLDING", "MOVING"), ua.VariantType.Boolean)
+        self._feed(system_on, lambda r, g: r["state"] in ("ENABLING", "HOLDING", "MOVING"), ua.VariantType.Boolean)
         mode = await self._variable(params, self.cranes, "CraneOperationalMode", f"{name}.CraneOperationalMode",
                                     OPERATIONAL_MODES.index("SEMIAUTOMATIC"), ua.VariantType.Int32,
                                     datatype=self.mode_enum.nodeid, operational=operational)
-        self._feed(mode, lambda r, f, b: OPERATIONAL_MODES.index(r.get("mode", "SEMIAUTOMATIC")), ua.VariantType.Int32)
+        self._feed(mode, lambda r, g: OPERATIONAL_MODES.index(r.get("mode", "SEMIAUTOMATIC")), ua.VariantType.Int32)
+        request = await self._variable(params, self.cranes, "ExternalControlRequest", f"{name}.ExternalControlRequest",
+                                       0, ua.VariantType.Int32, datatype=self.request_enum.nodeid,
+                                       operational=operational)
+        self._feed(request, lambda r, g: int(g.speed_limit is not None), ua.VariantType.Int32)
         gateway = await crane.add_object(ua.NodeId(f"{name}.Gateway", own), self._q(own, "Gateway"))
-        for field, value, source in (("State", "DISABLED", lambda r, f, b: r["state"]),
-                                     ("FaultReason", "", lambda r, f, b: f or ""),
-                                     ("BypassReason", "", lambda r, f, b: b or "")):
+        for field, value, source in (("State", "DISABLED", lambda r, g: r["state"]),
+                                     ("FaultReason", "", lambda r, g: g.fault or ""),
+                                     ("BypassReason", "", lambda r, g: g.bypass or "")):
             node = await self._variable(gateway, own, field, f"{name}.Gateway.{field}", value, ua.VariantType.String)
             self._feed(node, source, ua.VariantType.String)
-        for field, value, source in (("Fault", False, lambda r, f, b: r["state"] == "FAULT"),
-                                     ("AntiSwayActive", True, lambda r, f, b: r.get("mode") != "BYPASS_ON")):
+        for field, value, source in (("Fault", False, lambda r, g: r["state"] == "FAULT"),
+                                     ("AntiSwayActive", True, lambda r, g: r.get("mode") != "BYPASS_ON")):
             node = await self._variable(gateway, own, field, f"{name}.Gateway.{field}", value, ua.VariantType.Boolean)
             self._feed(node, source, ua.VariantType.Boolean)
         for method, command, doc in (("Enable", "enable", "enable the drives and hold position"),
@@ -429,6 +445,13 @@ class _AddressSpace:
                                      ("EStop", "estop", "zero force and disable at once (latched FAULT)"),
                                      ("Reset", "reset", "clear a latched fault once its cause is gone")):
             await self._method(crane, name, method, doc, self._call(method, command), [])
+        limit = ua.Argument(Name="SpeedLimit", DataType=ua.NodeId(ua.ObjectIds.Double), ValueRank=-1,
+                            Description=ua.LocalizedText("the travel's speed limit, m/s"))
+        await self._method(crane, name, "SetSpeedLimit", "the limitation request: every travel axis at most "
+                           "SpeedLimit (m/s), a running move decelerating to it at once",
+                           self._call("SetSpeedLimit", "limit", lambda value: value), [limit])
+        await self._method(crane, name, "ClearSpeedLimit", "lift the speed limit",
+                           self._call("ClearSpeedLimit", "limit"), [])
         devices = await self._folder(crane, self.robotics, "MotionDevices", f"{name}.MotionDevices")
         axes = axis_names(cfg)
         for axis in axes:
@@ -471,7 +494,7 @@ class _AddressSpace:
                              ua.VariantType.Double, "m/s", operational=operational)
         moving = await self._variable(params, self.cranes, "IsMoving", f"{path}.IsMoving", False,
                                       ua.VariantType.Boolean, operational=operational)
-        self._feed(moving, lambda r, f, b: r["state"] == "MOVING", ua.VariantType.Boolean)
+        self._feed(moving, lambda r, g: r["state"] == "MOVING", ua.VariantType.Boolean)
         return node, params, operational, path
 
     async def _travel_axis(self, devices: Any, axis: str, axes: tuple[str, ...]) -> None:
@@ -485,10 +508,16 @@ class _AddressSpace:
             var = await self._variable(params, ns, field, f"{path}.{field}", 0.0, ua.VariantType.Double, unit,
                                        operational=operational)
             self._feed(var, field_name(axis, key), ua.VariantType.Double)
+        top_speed = axis_limits(self.cfg, axis).max_speed_m_s
+        for field in ("SpeedLimitDirPlus", "SpeedLimitDirMinus"):
+            var = await self._variable(params, self.cranes, field, f"{path}.{field}", top_speed, ua.VariantType.Double,
+                                       "m/s", operational=operational)
+            self._feed(var, lambda r, g: top_speed if g.speed_limit is None else min(top_speed, g.speed_limit),
+                       ua.VariantType.Double)
         functions = await self._variable(params, self.cranes, "CraneAxisFunction", f"{path}.CraneAxisFunction",
                                          [RATED_SPEED, ANTISWAY, PRESET_DESTINATION], ua.VariantType.UInt16,
                                          operational=operational)
-        self._feed(functions, lambda r, f, b: [RATED_SPEED, PRESET_DESTINATION] if r.get("mode") == "BYPASS_ON"
+        self._feed(functions, lambda r, g: [RATED_SPEED, PRESET_DESTINATION] if r.get("mode") == "BYPASS_ON"
                    else [RATED_SPEED, ANTISWAY, PRESET_DESTINATION], ua.VariantType.UInt16)
         gateway = self.owner._daemon.gateway
 

@@ -36,6 +36,7 @@ from cranegw.control.commands import (
     TargetError,
     parse_deflections,
     parse_reason,
+    parse_speed_limit,
     parse_target,
     travel_problem,
 )
@@ -124,6 +125,8 @@ class Gateway:
         self.manual = ManualMode(cfg, self.axis_names)
         self.growing_swing = GrowingSwing(cfg)
         self.bypass: str | None = None    # why the anti-sway is bypassed (BYPASS_ON), None: it is not
+        self.speed_limit: float | None = None   # an external speed limit on the travel (m/s), None: none
+        self._law_curve = reference_curve(cfg.planner.reference)   # the law's S-curve before that limit
         self._jog_refreshed = False   # the last jog request repeated the command in force: not audited again
 
     @property
@@ -360,6 +363,33 @@ class Gateway:
                                  f"most {kv:g} m/s", {"old": old, "new": BYPASS_ON, "reason": reason,
                                                       "speed_fraction": fraction, "speed_limit_m_s": kv})
         return Reply(True, f"anti-sway bypassed ({reason}): speed-limited to {fraction:g} of rated")
+
+    def _on_limit(self, now: float, target: Any) -> Reply:
+        try:
+            limit = parse_speed_limit(target)
+        except TargetError as exc:
+            return Reply(False, str(exc))
+        if self.law.planner.kind == "min-time":
+            return Reply(False, "min-time plays its one trajectory: it cannot take a speed limit")
+        if self.law.manual is not None:
+            return Reply(False, "manual mode: a speed limit is taken for automatic moves only; stop first")
+        old, self.speed_limit = self.speed_limit, limit
+        self.law.limit_speed(self._limited(self._law_curve))
+        kv = self.law.planner.reference.curve.velocity_bound_m_s
+        moving = self.state is GatewayState.MOVING
+        if limit is None:
+            message = f"speed limit lifted: moves at most {kv:g} m/s"
+        else:
+            message = (f"speed limit {limit:g} m/s: " + ("the move decelerates to it" if moving else "moves")
+                       + f" at most {kv:g} m/s")
+        self._event(now, "limit", message, {"old": old, "new": limit, "speed_limit_m_s": kv, "moving": moving})
+        return Reply(True, message)
+
+    def _limited(self, curve: SCurve) -> SCurve:
+        """`curve` with its velocity bound at most the external speed limit (the same ka and ε)."""
+        if self.speed_limit is None or curve.velocity_bound_m_s <= self.speed_limit:
+            return curve
+        return SCurve.from_bounds(self.speed_limit, curve.acceleration_bound_m_s2, curve.epsilon)
 
     def _plan_at_rest(self) -> bool:
         """Every axis's plan stands still (the load may still swing)."""
@@ -639,7 +669,8 @@ class Gateway:
     def _rebuild_law(self, now: float, curve: SCurve | None) -> None:
         """A fresh control law with another S-curve (None: the configured one), at rest where the axes are
         (only ever while holding or disabled)."""
-        self.law = ControlLaw(self._law_config(), self._bypass_curve(curve))
+        self._law_curve = self._bypass_curve(curve) or reference_curve(self.cfg.planner.reference)
+        self.law = ControlLaw(self._law_config(), self._limited(self._law_curve))
         measurements = [axis.measurement(self.inputs) for axis in self.axes]
         if self.swing_loss.active:
             measurements = [Measurement(m.position_m, angle, None)
@@ -725,6 +756,7 @@ class Gateway:
             "ticks": self.tick_index, "missed_ticks": self.missed_ticks,
             "frames_rejected": self.frames_rejected, "send_failures": self.send_failures,
             "degraded": self.swing_loss.reason, "speed_limit_m_s": self.swing_loss.speed_limit,
+            "external_speed_limit_m_s": self.speed_limit,
             "e2e": self.protocol.e2e_counts(), **self.protocol.status_info(),
         })
         if self.law.manual is not None:
