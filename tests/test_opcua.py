@@ -25,9 +25,10 @@ from cryptography.x509.oid import ExtendedKeyUsageOID
 
 from cranegw.cli.demo import LocalCrane
 from cranegw.config import Config, with_overrides
-from cranegw.daemon.opcua import CRANES_URI, DI_URI, ROBOTICS_URI, OpcUaServer
+from cranegw.daemon.opcua import CRANES_URI, DI_URI, ROBOTICS_URI, OpcUaError, OpcUaServer
 from cranegw.daemon.opcuausers import UsersFileError, check_password, hash_password, read_users, set_password
 from cranegw.gateway import GatewayState
+from cranegw.gateway.duty import DutyCounters
 from cranegw.io.hub import running_hub
 from cranegw.log.daemonlog import EVENT_TOPIC
 from cranegw.log.reader import read_messages
@@ -109,6 +110,28 @@ async def _crane_nodes(client: Client) -> dict:
     return {"uris": uris, "di": di, "rob": rob, "own": own, "crane": crane, "axis": axis,
             "position": await axis.get_child([f"{di}:ParameterSet", f"{rob}:ActualPosition"]),
             "state": await crane.get_child([f"{own}:Gateway", f"{own}:State"])}
+
+
+def test_duty_counters_count_enabled_time_and_finished_moves():
+    duty = DutyCounters.from_dict({"operating_hours": 2.0, "move_cycles": 5})
+    for now, old, new in ((10.0, "DISABLED", "HOLDING"), (12.0, "HOLDING", "MOVING"), (20.0, "MOVING", "HOLDING"),
+                          (25.0, "HOLDING", "MOVING"), (26.0, "MOVING", "FAULT"), (40.0, "FAULT", "DISABLED")):
+        duty.on_state(now, old, new)
+    assert duty.move_cycles == 6                         # the faulted move is no cycle
+    assert duty.operating_hours(100.0) == pytest.approx(2.0 + 16.0 / 3600)
+    duty.on_state(50.0, "DISABLED", "HOLDING")
+    assert duty.as_dict(60.0) == {"operating_hours": pytest.approx(2.0 + 26.0 / 3600), "move_cycles": 6}
+    with pytest.raises(ValueError):
+        DutyCounters.from_dict({"operating_hours": -1, "move_cycles": 1})
+
+
+def test_a_damaged_duty_file_stops_the_server_and_is_kept(tmp_path):
+    (tmp_path / "state").mkdir()
+    (tmp_path / "state" / "duty.json").write_text("{not json")
+    cfg = with_overrides(Config(), daemon={"opcua_state_dir": str(tmp_path / "state")})
+    with pytest.raises(OpcUaError, match="move the file away"):
+        OpcUaServer(cfg, None, "127.0.0.1:0")
+    assert (tmp_path / "state" / "duty.json").read_text() == "{not json"
 
 
 def test_passwords_are_stored_hashed_and_checked(tmp_path):
@@ -194,6 +217,16 @@ def test_asyncua_client_browses_reads_subscribes_and_moves_the_crane(tmp_path):
                     assert not accepted and "travel limits" in message
                 await subscription.delete()
             assert seen and seen[0] < 0.1 and max(seen) > 0.45
+        # the duty counters saved at the end, and served again by the next start
+        saved = json.loads((tmp_path / "state" / "duty.json").read_text())
+        assert saved["move_cycles"] == 1 and saved["operating_hours"] > 0
+        async with _Served(cfg) as again, Client(again.url) as anonymous:
+            own = (await anonymous.get_namespace_array()).index("urn:cranegw:crane1")
+            crane = (await _crane_nodes(anonymous))["crane"]
+            await asyncio.sleep(0.5)
+            assert await (await crane.get_child([f"{own}:Duty", f"{own}:MoveCycles"])).read_value() == 1
+            hours = await (await crane.get_child([f"{own}:Duty", f"{own}:OperatingHours"])).read_value()
+            assert hours == pytest.approx(saved["operating_hours"])
         messages = [message for message, _ in served.audits]
         assert any("anonymous session refused" in m for m in messages)
         assert any(f"log-in of '{USER}' refused: wrong password" in m for m in messages)

@@ -367,8 +367,8 @@ class DaemonConfig:
                             "methods")
     opcua_security_none: bool = _key(False, "OPC UA: offer the unsecured endpoint (security policy None) beside "
                                      "Basic256Sha256 Sign and SignAndEncrypt")
-    opcua_state_dir: str = _key("", "OPC UA: directory of the server's certificate, created on first start (empty: "
-                                "systemd's $STATE_DIRECTORY, else ./cranegw-state)")
+    opcua_state_dir: str = _key("", "OPC UA: directory of the server's certificate (created on first start) and the "
+                                "duty counters (empty: systemd's $STATE_DIRECTORY, else ./cranegw-state)")
     instance: str = _key("", "the crane's name: the instance label of the metrics (empty: the config file's name "
                          "without .yaml, cranegw for the built-in defaults)")
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import contextvars
+import json
 import logging
 import os
 import socket
@@ -36,6 +37,7 @@ from typing import Any
 from cranegw.config import Config, axis_limits, axis_names, field_name, listen_address
 from cranegw.control.server import COMMAND_BURST, COMMAND_RATE_PER_S, Audit, RateLimit, RepeatedAudit, logged
 from cranegw.daemon.opcuausers import check_password, read_users
+from cranegw.gateway.duty import DutyCounters
 
 log = logging.getLogger("cranegw")
 
@@ -59,7 +61,8 @@ AXIS_CATEGORY = {"trolley": "TROLLEY_TRAVERSE", "bridge": "BRIDGE_OR_GANTRY_TRAV
 LINEAR = 3  # Robotics AxisMotionProfileEnumeration
 # UNECE Rec. 20 common codes of the engineering units (OPC 10000-8 EUInformation)
 UNITS = {"m": ("MTR", "m", "metre"), "m/s": ("MTS", "m/s", "metre per second"), "rad": ("C81", "rad", "radian"),
-         "kg": ("KGM", "kg", "kilogram")}
+         "kg": ("KGM", "kg", "kilogram"), "h": ("HUR", "h", "hour")}
+DUTY_SAVE_S = 10.0      # the duty counters are saved this often (wall time) while they change, and at the end
 UNITS_URI = "http://www.opcfoundation.org/UA/units/un/cefact"
 
 _caller: contextvars.ContextVar[str] = contextvars.ContextVar("opcua_caller", default="?")
@@ -113,6 +116,11 @@ class OpcUaServer:
         self._commands = RateLimit(COMMAND_RATE_PER_S, COMMAND_BURST, time.monotonic())
         self._users = read_users(cfg.daemon.opcua_users) if cfg.daemon.opcua_users else {}
         self._latest: tuple[dict[str, Any], _Extras] | None = None
+        self._duty_path = state_directory(cfg) / "duty.json"
+        self._duty = _load_duty(self._duty_path)
+        self._duty_lock = threading.Lock()
+        self.duty: dict[str, Any] = self._duty.as_dict(0.0)    # the latest snapshot, as served and saved
+        self._duty_saved = dict(self.duty)
         self._feeds: list[_Feed] = []
         self._loop = asyncio.new_event_loop()
         self._thread = threading.Thread(target=self._loop.run_forever, name="cranegw-opcua", daemon=True)
@@ -126,6 +134,13 @@ class OpcUaServer:
         """Feed from `daemon`'s ticks; methods are run in the calling (the daemon's) event loop."""
         self._daemon_loop = asyncio.get_running_loop()
         daemon.on_tick.append(self.tick)
+        daemon.on_event.append(self.event)
+
+    def event(self, event: Any) -> None:
+        """The event hook: a state change counts into the duty counters."""
+        if event.kind == "state":
+            with self._duty_lock:
+                self._duty.on_state(event.time, event.data["old"], event.data["new"])
 
     def tick(self, record: dict[str, Any]) -> None:
         """The tick hook: keeps the record (and the fault, the bypass reason, the speed limit) for the server's
@@ -205,6 +220,7 @@ class OpcUaServer:
     async def _stop(self) -> None:
         if self._updater is not None:
             self._updater.cancel()
+        self._save_duty()
         if self._server is not None:
             await self._server.stop()
 
@@ -213,10 +229,16 @@ class OpcUaServer:
 
         period = 1.0 / self.cfg.daemon.opcua_rate_hz
         server = self._server
+        next_save = time.monotonic() + DUTY_SAVE_S
         while True:
             latest = self._latest
             if latest is not None:
                 record, extras = latest
+                with self._duty_lock:
+                    self.duty = self._duty.as_dict(record["time_s"])
+                if time.monotonic() >= next_save:
+                    next_save = time.monotonic() + DUTY_SAVE_S
+                    self._save_duty()
                 stamp = datetime.now(UTC)
                 for feed in self._feeds:
                     value = record.get(feed.source) if isinstance(feed.source, str) else feed.source(record, extras)
@@ -227,6 +249,19 @@ class OpcUaServer:
                         data = ua.DataValue(ua.Variant(value, feed.variant), SourceTimestamp=stamp)
                     await server.write_attribute_value(feed.node.nodeid, data)
             await asyncio.sleep(period)
+
+    def _save_duty(self) -> None:
+        """The duty counters into the state directory when they changed (written whole, then renamed)."""
+        if self.duty == self._duty_saved:
+            return
+        temporary = self._duty_path.with_name(self._duty_path.name + ".new")
+        try:
+            temporary.write_text(json.dumps(self.duty) + "\n")
+            temporary.replace(self._duty_path)
+        except OSError as exc:      # the counters stay in memory; the next save tries again
+            log.warning("OPC UA: duty counters not saved to %s: %s", self._duty_path, exc.strerror or exc)
+            return
+        self._duty_saved = dict(self.duty)
 
     async def request(self, what: str, command: str, target: Callable[[], Any] | Any = None) -> list[Any]:
         """A method call: the daemon's `request` in the daemon's loop; [accepted, message], audited."""
@@ -272,6 +307,21 @@ class OpcUaServer:
         self._refusals.report("login", f"OPC UA: log-in of {username!r} refused: "
                               + ("wrong password" if stored is not None else "unknown user"), user=username)
         return None
+
+
+def _load_duty(path: Path) -> DutyCounters:
+    """The saved duty counters, or fresh ones when there is no file; OpcUaError (nothing overwritten) when the
+    file is not theirs."""
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        return DutyCounters()
+    except OSError as exc:
+        raise OpcUaError(f"duty counters {path}: {exc.strerror or exc}") from None
+    try:
+        return DutyCounters.from_dict(json.loads(text))
+    except (ValueError, AttributeError) as exc:
+        raise OpcUaError(f"duty counters {path}: {exc} (move the file away to start them anew)") from None
 
 
 class _Users:
@@ -440,6 +490,12 @@ class _AddressSpace:
                                      ("AntiSwayActive", True, lambda r, g: r.get("mode") != "BYPASS_ON")):
             node = await self._variable(gateway, own, field, f"{name}.Gateway.{field}", value, ua.VariantType.Boolean)
             self._feed(node, source, ua.VariantType.Boolean)
+        duty = await crane.add_object(ua.NodeId(f"{name}.Duty", own), self._q(own, "Duty"))
+        hours = await self._variable(duty, own, "OperatingHours", f"{name}.Duty.OperatingHours", 0.0,
+                                     ua.VariantType.Double, "h")
+        self._feed(hours, lambda r, g: self.owner.duty["operating_hours"], ua.VariantType.Double)
+        cycles = await self._variable(duty, own, "MoveCycles", f"{name}.Duty.MoveCycles", 0, ua.VariantType.UInt64)
+        self._feed(cycles, lambda r, g: self.owner.duty["move_cycles"], ua.VariantType.UInt64)
         for method, command, doc in (("Enable", "enable", "enable the drives and hold position"),
                                      ("Stop", "stop", "the controlled anti-sway stop"),
                                      ("EStop", "estop", "zero force and disable at once (latched FAULT)"),
