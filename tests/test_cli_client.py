@@ -402,3 +402,17 @@ def test_demo_says_a_refusal_once_and_a_bad_log_dir_leaves_no_bus_open(tmp_path)
     bad = subprocess.run([CRANEGW, "demo", "--log-dir", "/proc/nope"], capture_output=True, text=True, timeout=120)
     assert bad.returncode == ExitCode.USAGE
     assert bad.stderr == "cranegw: No such file or directory: /proc/nope\n"
+
+
+def test_limit_sets_and_lifts_the_speed_limit(lockstep, sock_path):
+    s = ("--socket", str(sock_path))
+    code, out, _ = run_cli("limit", "0.05", *s)
+    assert code == ExitCode.OK and "0.05 m/s" in out
+    with ControlClient(str(sock_path)) as client:
+        assert client.request("status")["external_speed_limit_m_s"] == 0.05
+    assert run_cli("limit", *s)[0] == ExitCode.USAGE                   # a speed, or --off
+    assert run_cli("limit", "0.1", "--off", *s)[0] == ExitCode.USAGE
+    assert run_cli("limit", "--", "-1", *s)[0] == ExitCode.USAGE
+    assert run_cli("limit", "--off", *s)[0] == ExitCode.OK
+    with ControlClient(str(sock_path)) as client:
+        assert client.request("status")["external_speed_limit_m_s"] is None

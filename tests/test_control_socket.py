@@ -99,7 +99,8 @@ def sock_path(tmp_path: Path) -> Path:
         b'{"command": "move", "target": null}',
     b'{"command": "move"}', b'{"command": "move", "target": 1' + b"0" * 400 + b"}",
     b'{"command": "stop", "target": 0.6}', b'{"command": "fly"}', b'{"command": ["move"]}',
-    b'{"command": "status", "extra": 1}', b'["move", 0.6]', b'"status"', b"0.6", b"null", b"{", b"",
+    b'{"command": "status", "extra": 1}', b'{"command": "limit", "target": 0}', b'{"command": "limit", "target": -1}',
+    b'["move", 0.6]', b'"status"', b"0.6", b"null", b"{", b"",
     b"\xff\xfe{}", b"[" * 3000 + b"]" * 3000,
 ])
 def test_parse_refuses_anything_but_a_plain_request(line):
@@ -109,6 +110,8 @@ def test_parse_refuses_anything_but_a_plain_request(line):
 
 def test_parse_accepts_plain_requests():
     assert parse_request(b'{"command": "move", "target": 0.6}\n') == ("move", 0.6)
+    assert parse_request(b'{"command": "limit", "target": 0.1}') == ("limit", 0.1)
+    assert parse_request(b'{"command": "limit"}') == ("limit", None)
     assert parse_request(b'{"command": "move", "target": -0}') == ("move", 0.0)
     assert parse_request(b'{"target": 1, "command": "move"}') == ("move", 1.0)
     assert parse_request(b'{"command": "status"}') == ("status", None)
