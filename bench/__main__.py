@@ -46,6 +46,7 @@ BENCHES: list[tuple[str, str, list[str]]] = [
     ("demo", "Lockstep demo speed (issue 3)", ["--repeats", "3"]),
     ("realtime", "Real time: tick lateness, compute, CPU of `cranegw run` (issues 3, 8)", []),
     ("liveview", "Live view and metrics: tick lateness side by side with them off (issue 16)", ["--seconds", "20"]),
+    ("opcua", "OPC UA server: tick lateness side by side with it off (issue 28)", ["--seconds", "20"]),
     ("logging", "MCAP logging: bytes per hour by channel, writer cost (issue 4; the effect on the loop: "
                 "real-time section)", ["--seconds", "30"]),
     ("replay", "A one-hour lockstep log and `cranegw replay --json` on it (issue 4)", ["--hours", "0.25"]),

@@ -88,7 +88,7 @@ class _Served:
         self.url = self.server.endpoint
 
     async def __aenter__(self) -> _Served:
-        self.server.attach(self.crane.daemon)
+        self.server.attach()
         await asyncio.get_running_loop().run_in_executor(None, self.server.start)
         await self.crane.__aenter__()
         return self
@@ -250,6 +250,9 @@ def test_without_the_none_endpoint_an_unsecured_client_gets_nothing(tmp_path):
             with pytest.raises(Exception):   # noqa: B017 (the unsecured channel is refused, however asyncua words it)
                 async with Client(served.url, timeout=10):
                     pass
+            taken = OpcUaServer(served.crane.cfg, served.crane.daemon, f"127.0.0.1:{served.server.port}")
+            with pytest.raises(OSError, match="address already in use"):
+                await asyncio.get_running_loop().run_in_executor(None, taken.start)
         assert (tmp_path / "state" / "opcua" / "server-cert.der").is_file()
 
     asyncio.run(scenario())

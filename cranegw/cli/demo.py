@@ -153,8 +153,8 @@ def _opcua_server(crane: LocalCrane, address: str) -> Any:
             loop.call_soon_threadsafe(crane.log.event, Event(crane.daemon.now(), "audit", message, data))
 
     server = OpcUaServer(crane.cfg, crane.daemon, address, audit, "demo")
+    server.attach()
     server.start()
-    server.attach(crane.daemon)
     return server
 
 

@@ -101,8 +101,8 @@ class _Extras:
 
 
 class OpcUaServer:
-    """An OPC UA server on `address` ([HOST:]PORT) for the daemon's crane; `start()` it, `attach(daemon)`,
-    `close()` at the end."""
+    """An OPC UA server on `address` ([HOST:]PORT) for the daemon's crane; `attach()` it to the daemon from the
+    daemon's event loop, `start()` it, `close()` at the end."""
 
     def __init__(self, cfg: Config, daemon: Any, address: str, audit: Audit | None = None,
                  name: str = "cranegw"):
@@ -130,11 +130,11 @@ class OpcUaServer:
 
     # --- the daemon's side -------------------------------------------------------------------------------
 
-    def attach(self, daemon: Any) -> None:
-        """Feed from `daemon`'s ticks; methods are run in the calling (the daemon's) event loop."""
+    def attach(self) -> None:
+        """Feed from the daemon's ticks and events; methods are run in the calling (the daemon's) event loop."""
         self._daemon_loop = asyncio.get_running_loop()
-        daemon.on_tick.append(self.tick)
-        daemon.on_event.append(self.event)
+        self._daemon.on_tick.append(self.tick)
+        self._daemon.on_event.append(self.event)
 
     def event(self, event: Any) -> None:
         """The event hook: a state change counts into the duty counters."""

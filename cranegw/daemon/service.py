@@ -97,9 +97,9 @@ async def serve(cfg: Config) -> int:
         if cfg.daemon.opcua:
             starting = f"OPC UA {cfg.daemon.opcua}"
             opcua = OpcUaServer(cfg, daemon, cfg.daemon.opcua, audit, instance_name(cfg))
+            opcua.attach()
             opcua.start()
             servers.append(opcua)
-            opcua.attach(daemon)
     except (RuntimeError, OSError, ValueError) as exc:  # the address is taken or not ours, a bad users file
         if getattr(exc, "errno", None) == errno.EAFNOSUPPORT or os.strerror(errno.EAFNOSUPPORT) in str(exc):
             exc = OSError(f"{os.strerror(errno.EAFNOSUPPORT)}: IP is not allowed here (under systemd: "
