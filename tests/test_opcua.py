@@ -25,6 +25,7 @@ from cryptography.x509.oid import ExtendedKeyUsageOID
 
 from cranegw.cli.demo import LocalCrane
 from cranegw.config import Config, with_overrides
+from cranegw.core.scurve import PositioningReference, SCurve, reference_curve
 from cranegw.daemon.opcua import CRANES_URI, DI_URI, ROBOTICS_URI, OpcUaError, OpcUaServer
 from cranegw.daemon.opcuausers import UsersFileError, check_password, hash_password, read_users, set_password
 from cranegw.gateway import GatewayState
@@ -37,6 +38,8 @@ from devtools.viewers import node_opcua_client
 ROOT = Path(__file__).resolve().parents[1]
 CRANEGW = Path(sys.executable).with_name("cranegw")
 USER, PASSWORD = "operator", "s3cret-crane"
+# a request's timeout: the lockstep crane shares the test's event loop and the machine's two cores
+CLIENT_TIMEOUT_S = 30.0
 
 
 def _free_port() -> int:
@@ -67,7 +70,7 @@ async def _client_certificate(tmp_path: Path) -> tuple[Path, Path]:
 
 
 async def _secure_client(url: str, tmp_path: Path, user: str | None = None, password: str | None = None) -> Client:
-    client = Client(url)
+    client = Client(url, timeout=CLIENT_TIMEOUT_S)
     key, cert = await _client_certificate(tmp_path)
     await client.set_security(SecurityPolicyBasic256Sha256, str(cert), str(key),
                               mode=ua.MessageSecurityMode.SignAndEncrypt)
@@ -134,6 +137,27 @@ def test_a_damaged_duty_file_stops_the_server_and_is_kept(tmp_path):
     assert (tmp_path / "state" / "duty.json").read_text() == "{not json"
 
 
+@pytest.mark.parametrize("length_m", [0.6, 8.0])
+def test_a_slower_curve_mid_move_sheds_the_speed_within_ka_and_still_arrives(length_m):
+    """The reference under a speed limit, asked at every stage of a move: speed and position continuous, the
+    acceleration within 2·ka, the excess shed on the carry (time constant T: the old curve's 1/(4·k1), or
+    longer where ka needs it) and within 2 % of the limit after 8·T, the target reached exactly."""
+    curve = reference_curve(Config().planner.reference)
+    slow = SCurve.from_bounds(0.05, curve.acceleration_bound_m_s2, curve.epsilon)
+    for limited_at in (0.3, 1.0, 1.8, 2.5, 3.0, 3.5, 5.0):
+        ref = PositioningReference(curve, (0.0,))
+        ref.retarget(0.0, (length_m,))
+        (x0, v0, _), = ref.sample(limited_at)
+        ref.retarget(limited_at, (length_m,), slow)
+        (x1, v1, _), = ref.sample(limited_at)
+        assert (x1, v1) == pytest.approx((x0, v0), abs=1e-12)
+        samples = [ref.sample(limited_at + k * 0.005)[0] for k in range(1, 40_000)]
+        assert max(abs(a) for _, _, a in samples) <= 2.0 * curve.acceleration_bound_m_s2
+        shed_s = 8.0 * max(0.25 / curve.k1, (v0 - 0.05) / curve.acceleration_bound_m_s2)
+        assert max(v for k, (_, v, _) in enumerate(samples, 1) if k * 0.005 > shed_s) < 1.02 * 0.05
+        assert ref.sample(limited_at + 400.0)[0] == (length_m, 0.0, 0.0)
+
+
 def test_passwords_are_stored_hashed_and_checked(tmp_path):
     stored = hash_password("correct horse")
     assert "correct horse" not in stored and stored.startswith("scrypt$")
@@ -160,7 +184,7 @@ def test_asyncua_client_browses_reads_subscribes_and_moves_the_crane(tmp_path):
 
     async def scenario() -> None:
         async with _Served(cfg) as served:
-            async with Client(served.url) as anonymous:
+            async with Client(served.url, timeout=CLIENT_TIMEOUT_S) as anonymous:
                 nodes = await _crane_nodes(anonymous)
                 assert {DI_URI, ROBOTICS_URI, CRANES_URI} <= set(nodes["uris"])
                 ch = nodes["uris"].index(CRANES_URI)
@@ -220,7 +244,7 @@ def test_asyncua_client_browses_reads_subscribes_and_moves_the_crane(tmp_path):
         # the duty counters saved at the end, and served again by the next start
         saved = json.loads((tmp_path / "state" / "duty.json").read_text())
         assert saved["move_cycles"] == 1 and saved["operating_hours"] > 0
-        async with _Served(cfg) as again, Client(again.url) as anonymous:
+        async with _Served(cfg) as again, Client(again.url, timeout=CLIENT_TIMEOUT_S) as anonymous:
             own = (await anonymous.get_namespace_array()).index("urn:cranegw:crane1")
             crane = (await _crane_nodes(anonymous))["crane"]
             await asyncio.sleep(0.5)
@@ -243,7 +267,7 @@ def test_without_the_none_endpoint_an_unsecured_client_gets_nothing(tmp_path):
 
     async def scenario() -> None:
         async with _Served(cfg) as served:
-            endpoints = await Client(served.url).connect_and_get_server_endpoints()
+            endpoints = await Client(served.url, timeout=CLIENT_TIMEOUT_S).connect_and_get_server_endpoints()
             assert {e.SecurityPolicyUri.rpartition("#")[2] for e in endpoints} == {"Basic256Sha256"}
             assert {e.SecurityMode for e in endpoints} == {ua.MessageSecurityMode.Sign,
                                                            ua.MessageSecurityMode.SignAndEncrypt}
@@ -457,10 +481,12 @@ def test_a_limitation_request_slows_a_running_move(tmp_path):
     assert max(r["reference_velocity_m_s"] for r in before) > 1.2 * limit_m_s
     # at once: from the next tick on the reference decelerates, smoothly (no step in speed), within 1 s
     assert after[0]["reference_acceleration_m_s2"] < 0
-    def steepest(rows: list[dict]) -> float:
-        return max(abs(b["reference_velocity_m_s"] - a["reference_velocity_m_s"]) for a, b in itertools.pairwise(rows))
-
-    # no harsher than the move's own acceleration so far
-    assert steepest([before[-1], *(r for r in after if r["time_s"] <= limited_at + 1.0)]) <= steepest(before)
-    assert max(r["reference_velocity_m_s"] for r in after if r["time_s"] > limited_at + 1.0) < 1.02 * limit_m_s
+    # controlled: the speed continuous, shed at most at the planner's bound ka, at the limit after 8 time constants
+    # of the carry (the old curve's 1/(4·k1), or longer where ka needs it)
+    curve = reference_curve(cfg.planner.reference)
+    ka, speed = curve.acceleration_bound_m_s2, before[-1]["reference_velocity_m_s"]
+    speeds = [r["reference_velocity_m_s"] for r in [before[-1], *after]]
+    assert max(abs(b - a) for a, b in itertools.pairwise(speeds)) <= 1.05 * ka * cfg.daemon.period_s
+    shed_s = 8.0 * max(0.25 / curve.k1, (speed - limit_m_s) / ka)
+    assert max(r["reference_velocity_m_s"] for r in after if r["time_s"] > limited_at + shed_s) < 1.02 * limit_m_s
     assert max(abs(r["swing_angle_rad"]) for r in after) < math.radians(1.0)

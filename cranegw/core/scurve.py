@@ -96,8 +96,13 @@ class SCurve:
         q = 2.0 * speed * self.k2 / self.k1
         if a == 0.0 or q >= 2.0 * math.tanh(0.5 * a):
             return None
-        # tanh(u) − tanh(u − a) = sinh(a) / (cosh(u)·cosh(u − a)) = q, solved on the rising side u < a/2.
-        u = 0.5 * (a - math.acosh(2.0 * math.sinh(a) / q - math.cosh(a)))
+        if a > 2.0 * _SETTLED_U:
+            # a long move of a steep curve (a slow kv): tanh(u − a) is −1 on the rising side, and sinh(a)
+            # would overflow
+            u = math.atanh(q - 1.0)
+        else:
+            # tanh(u) − tanh(u − a) = sinh(a) / (cosh(u)·cosh(u − a)) = q, solved on the rising side u < a/2.
+            u = 0.5 * (a - math.acosh(2.0 * math.sinh(a) / q - math.cosh(a)))
         return max(0.0, (u + self.epsilon) / self.k1)
 
     def duration_s(self, length: float) -> float:

@@ -65,6 +65,7 @@ UNITS = {"m": ("MTR", "m", "metre"), "m/s": ("MTS", "m/s", "metre per second"), 
 DUTY_SAVE_S = 10.0      # the duty counters are saved this often (wall time) while they change, and at the end
 UNITS_URI = "http://www.opcfoundation.org/UA/units/un/cefact"
 
+_UNSET = object()     # a variable not written yet
 _caller: contextvars.ContextVar[str] = contextvars.ContextVar("opcua_caller", default="?")
 
 
@@ -230,6 +231,7 @@ class OpcUaServer:
         period = 1.0 / self.cfg.daemon.opcua_rate_hz
         server = self._server
         next_save = time.monotonic() + DUTY_SAVE_S
+        shown: list[Any] = [_UNSET] * len(self._feeds)
         while True:
             latest = self._latest
             if latest is not None:
@@ -240,8 +242,12 @@ class OpcUaServer:
                     next_save = time.monotonic() + DUTY_SAVE_S
                     self._save_duty()
                 stamp = datetime.now(UTC)
-                for feed in self._feeds:
+                for index, feed in enumerate(self._feeds):
                     value = record.get(feed.source) if isinstance(feed.source, str) else feed.source(record, extras)
+                    # only what changed: a crane at rest costs the server's thread (and the GIL) next to nothing
+                    if value == shown[index]:
+                        continue
+                    shown[index] = value
                     if value is None:
                         data = ua.DataValue(ua.Variant(None, feed.variant),
                                             StatusCode=ua.StatusCode(ua.StatusCodes.BadWaitingForInitialData))
