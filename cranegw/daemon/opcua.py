@@ -158,6 +158,8 @@ class OpcUaServer:
             self._stop_thread()
             raise
         log.info("OPC UA server %s (%s)", self.endpoint, ", ".join(self._policy_names()))
+        if not self._users:
+            log.warning("OPC UA: no users (daemon.opcua_users): every method call is refused")
 
     def close(self) -> None:
         if self._thread.is_alive():
