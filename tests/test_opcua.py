@@ -355,6 +355,7 @@ def test_installed_demo_serves_the_crane_while_it_runs(tmp_path):
     assert json.loads(out)["settled"] is True
     assert len(positions) >= 2 and max(positions) > min(positions)
     assert (tmp_path / "cranegw-state" / "opcua" / "server-cert.der").is_file()  # created on first start
+    assert f"OPC UA at opc.tcp://127.0.0.1:{port}/" in err
 
 
 @pytest.mark.slow

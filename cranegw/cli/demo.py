@@ -10,6 +10,7 @@ import asyncio
 import dataclasses
 import logging
 import math
+import sys
 import uuid
 from collections.abc import Callable
 from pathlib import Path
@@ -158,6 +159,7 @@ def _opcua_server(crane: LocalCrane, address: str) -> Any:
     server = OpcUaServer(crane.cfg, crane.daemon, address, audit, "demo")
     server.attach()
     server.start()
+    print(f"demo: the crane served over OPC UA at {server.endpoint} while the demo runs", file=sys.stderr)
     return server
 
 
