@@ -285,3 +285,19 @@ def test_a_leg_over_zones_is_one_move_from_its_start_with_its_rope_phases():
     ((start, end, targets, ropes),) = replay.find_moves(replay.Run(events=[event_message(e) for e in events]))
     assert start == pytest.approx(min(times)) and end is None
     assert targets == (1.5,) and ropes == [reply["leg"]["rope_travel_m"], 1.4]
+
+
+def test_a_move_slowed_by_a_limit_request_reruns_bit_for_bit(tmp_path):
+    """The limitation request is a command like the others: logged, and rerun at its time from the log."""
+    async def scenario() -> None:
+        async with running(Config(), log_dir=tmp_path) as p:
+            await p.start_move(0.6, moving_s=2.5)
+            assert p.daemon.request("limit", 0.05)["ok"] and p.gw.state is GatewayState.MOVING
+            assert await p.until(lambda: p.gw.state is GatewayState.HOLDING, 60.0)
+            assert p.daemon.request("limit", None)["ok"]
+    asyncio.run(scenario())
+    files = log_files([str(tmp_path)])
+    result = replay.rerun(files, replay.config_of(files))
+    assert result.ticks > 1000 and result.differing == 0
+    events = [m for _, _, m in read_messages(files, [EVENT_TOPIC])]
+    assert [e["data"]["new"] for e in events if e["kind"] == "limit"] == [0.05, None]
