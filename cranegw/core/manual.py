@@ -33,9 +33,20 @@ from dataclasses import dataclass
 
 from cranegw.config import Config, axis_limits, axis_names, axis_swing_gain
 from cranegw.core.scurve import SCurve
+from cranegw.core.zones import Zone
 
 # below this speed (m/s), and an acceleration that would change it by less in a period, a stopping axis is at rest
 REST_M_S = 1e-9
+
+
+@dataclass(frozen=True)
+class Reach:
+    """Where one axis of a `SpeedReference` is (m) and where its stop would end: braking from now (`stop_now_m`),
+    and braking only after one more period of following the demand (`stop_ahead_m`, the soft limits' look-ahead)."""
+
+    position_m: float
+    stop_now_m: float
+    stop_ahead_m: float
 
 
 @dataclass(frozen=True)
@@ -186,25 +197,35 @@ class SpeedReference:
         """Where each axis comes to rest if its demand goes to zero at time t."""
         return tuple(x + _stop_offset(v, a, p) for (x, v, a), p in zip(self.sample(t), self._profiles, strict=True))
 
-    def follow(self, t: float, speeds: Sequence[float]) -> None:
+    @property
+    def braking(self) -> tuple[int, ...]:
+        """Per axis: +1 (−1) while the reference brakes a motion towards higher (lower) positions for a soft limit
+        or a hold, else 0."""
+        return tuple(self._braking)
+
+    def reach(self, t: float, speeds: Sequence[float]) -> tuple[Reach, ...]:
+        """Where each axis is at time t (the tick just planned) and where its stop would end: braking from now, and
+        after one more period of following `speeds` within the soft limits (what `follow` would do without a
+        hold). Nothing changes."""
+        out = []
+        for i, ((x, v, a), wanted) in enumerate(zip(self.sample(t), speeds, strict=True)):
+            p = self._profiles[i]
+            _, a1, _ = self._demand(i, x, v, a, wanted, 0)
+            out.append(Reach(x, x + _stop_offset(v, a, p) + v * (self.period + p.plan_overshoot_s),
+                             self._stop_end(x, v, a, a1, p)))
+        return tuple(out)
+
+    def follow(self, t: float, speeds: Sequence[float], holds: Sequence[int] | None = None) -> None:
         """From time t (the tick just planned) on, head for the speed demands (m/s, one per axis, clamped to
-        the rated speeds) within the soft limits."""
+        the rated speeds) within the soft limits; `holds` (per axis +1, −1 or 0) brakes an axis's motion towards
+        higher (lower) positions as a soft limit does, until it stands or the demand turns away."""
         if len(speeds) != len(self._profiles):
             raise ValueError(f"{len(speeds)} speed demands for {len(self._profiles)} axes")
         states = self.sample(t)
         jerks, demands, rested = [], [], []
         h = self.period
-        for i, ((x, v, a), p, wanted) in enumerate(zip(states, self._profiles, speeds, strict=True)):
-            demand = max(-p.rated_speed_m_s, min(p.rated_speed_m_s, wanted))
-            a1 = _next_acceleration(v, a, demand, p, h)
-            braking = self._braking[i]
-            if braking and (braking * v <= 0.0 or braking * demand < 0.0):
-                braking = 0       # stopped at the limit, or the operator drives away from it
-            braking = braking or self._past_limit(x, v, a, a1, p)
-            if braking:
-                demand = min(demand, 0.0) if braking > 0 else max(demand, 0.0)
-                a1 = _next_acceleration(v, a, demand, p, h)
-            self._braking[i] = braking
+        for i, ((x, v, a), wanted) in enumerate(zip(states, speeds, strict=True)):
+            demand, a1, self._braking[i] = self._demand(i, x, v, a, wanted, holds[i] if holds is not None else 0)
             if demand == 0.0 and abs(v) < REST_M_S and abs(a) < REST_M_S / h:
                 v = a = a1 = 0.0      # at rest: the deadbeat tail ends here instead of in denormals
             demands.append(demand)
@@ -213,11 +234,96 @@ class SpeedReference:
         self._start, self._state, self._jerk = t, tuple(rested), tuple(jerks)
         self.speed_demands = tuple(demands)
 
+    def _demand(self, i: int, x: float, v: float, a: float, wanted: float, hold: int) -> tuple[float, float, int]:
+        """(demand, a₁, braking) of axis i at (x, ẋ, ẍ) for the coming period: the wanted speed clamped to the
+        rated one, zero towards a soft limit the stop would pass or a hold (kept until the axis stands or the
+        demand turns away)."""
+        p, h = self._profiles[i], self.period
+        demand = max(-p.rated_speed_m_s, min(p.rated_speed_m_s, wanted))
+        a1 = _next_acceleration(v, a, demand, p, h)
+        braking = self._braking[i]
+        if braking and (braking * v <= 0.0 or braking * demand < 0.0):
+            braking = 0       # stopped at the limit, or the operator drives away from it
+        braking = braking or hold or self._past_limit(x, v, a, a1, p)
+        if braking:
+            demand = min(demand, 0.0) if braking > 0 else max(demand, 0.0)
+            a1 = _next_acceleration(v, a, demand, p, h)
+        return demand, a1, braking
+
+    def _stop_end(self, x: float, v: float, a: float, a1: float, p: SpeedProfile) -> float:
+        """Where the stop ends (m) after a period heading for a₁: the time-optimal stop from there, the tracker's
+        one-period lag behind it and the plan's overshoot past it."""
+        x1, v1, _ = _advance(x, v, a, (a1 - a) / self.period, self.period)
+        return x1 + _stop_offset(v1, a1, p) + v1 * (self.period + p.plan_overshoot_s)
+
     def _past_limit(self, x: float, v: float, a: float, a1: float, p: SpeedProfile) -> int:
         """+1 (−1) when, after a period heading for a₁, the stop would end beyond the upper (lower) soft limit;
         0 when it stays within them."""
-        x1, v1, _ = _advance(x, v, a, (a1 - a) / self.period, self.period)
-        # the tracker's one-period lag behind the time-optimal stop, and the plan's overshoot past it
-        end = x1 + _stop_offset(v1, a1, p) + v1 * (self.period + p.plan_overshoot_s)
+        end = self._stop_end(x, v, a, a1, p)
         margin = p.limit_margin_m
         return 1 if end > p.travel_max_m - margin else -1 if end < p.travel_min_m + margin else 0
+
+
+# ---- the soft approach to no-go zones (issue 26) ----------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Approach:
+    """The holds of one tick (`SpeedReference.follow`'s): per axis +1, −1 or 0, the rope's (+1: no paying out), and
+    the zone each is held for (None: not held)."""
+
+    axes: tuple[int, ...]
+    rope: int
+    zones: tuple[Zone | None, ...]     # per axis, then the rope
+
+
+def approach_holds(zones: Sequence[Zone], axes: Sequence[Reach], rope: Reach, room_m: Sequence[float],
+                   suspension_height_m: float) -> Approach:
+    """Which motions to brake so that the load stops outside every zone's margin (docs/ZONES.md, "Manual mode").
+
+    The load's extent over a stop is a box: along each axis from where its reference is to where its stop ends,
+    widened by `room_m` on both sides (the swing allowance and the soft limits' margin for the following error);
+    in height from the hook's z = H − l over the rope's stop (the lowest the load can hang). A zone is its box
+    grown by its margin, from the floor up. When the box after one more period of following the operator would
+    meet a zone's, the axes whose stop from now still stays clear of it (along that axis) brake towards it: the
+    load's box then stays outside in at least one direction, so its distance to the zone stays at least the
+    margin. A load already inside that grown box may only be driven out: towards the zone's middle, and down,
+    are braked. A zone is therefore a wall for the travel while its top plus margin is above the load, and a
+    floor for the hoist while the load is over it. Moving away is always allowed."""
+    n = len(axes)
+    height = suspension_height_m
+    here = [r.position_m for r in axes] + [height - rope.position_m]
+    now = [_span(r.position_m, r.stop_now_m, pad) for r, pad in zip(axes, room_m, strict=True)]
+    now.append(_span(height - rope.position_m, height - rope.stop_now_m, 0.0))
+    ahead = [_span(r.position_m, r.stop_ahead_m, pad) for r, pad in zip(axes, room_m, strict=True)]
+    ahead.append(_span(height - rope.position_m, height - rope.stop_ahead_m, 0.0))
+    holds = [0] * (n + 1)
+    held: list[Zone | None] = [None] * (n + 1)
+    for zone in zones:
+        margin = zone.margin_m
+        box = [(zone.x_m[0] - margin, zone.x_m[1] + margin)]
+        if n > 1:
+            box.append((-math.inf, math.inf) if zone.y_m is None else (zone.y_m[0] - margin, zone.y_m[1] + margin))
+        box.append((-math.inf, zone.top_m + margin))
+        if not all(_overlap(span, side) for span, side in zip(ahead, box, strict=True)):
+            continue
+        clear = [d for d in range(n + 1) if not _overlap(now[d], box[d])]
+        for d in clear or range(n + 1):
+            lo, hi = box[d]
+            if clear:
+                towards = 1 if lo >= now[d][1] else -1
+            elif lo == -math.inf:
+                towards = 0 if hi == math.inf else -1
+            else:
+                towards = 1 if hi == math.inf or here[d] < (lo + hi) / 2.0 else -1
+            if towards and not holds[d]:
+                holds[d], held[d] = towards, zone
+    # the rope pays out as the load goes down
+    return Approach(tuple(holds[:n]), -holds[n], tuple(held))
+
+
+def _span(a: float, b: float, pad: float) -> tuple[float, float]:
+    return min(a, b) - pad, max(a, b) + pad
+
+
+def _overlap(span: tuple[float, float], side: tuple[float, float]) -> bool:
+    return span[0] < side[1] and span[1] > side[0]

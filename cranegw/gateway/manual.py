@@ -21,13 +21,17 @@ from typing import Any
 
 from cranegw.config import Config, field_name
 from cranegw.core.law import ControlLaw
-from cranegw.core.manual import rope_speed_profile, speed_demands, speed_profiles
+from cranegw.core.manual import Approach, Reach, approach_holds, rope_speed_profile, speed_demands, speed_profiles
+from cranegw.core.path import swing_allowance_m
+from cranegw.core.zones import Zone
 
 # OPC 40020 (Cranes and Hoists) operational modes the gateway runs in
 MANUAL = "MANUAL"
 SEMIAUTOMATIC = "SEMIAUTOMATIC"   # the operator names a target, the crane moves there by itself
 BYPASS_ON = "BYPASS_ON"           # the anti-sway assist bypassed (after a fault of its sensor), speed-limited
 MODES = (MANUAL, SEMIAUTOMATIC, BYPASS_ON)
+# the soft approach no longer holds an axis back once its speed is within this of the operator's demand (m/s)
+RELEASED_M_S = 1e-4
 
 
 @dataclass(frozen=True)
@@ -54,6 +58,11 @@ class ManualMode:
         self.rope = rope_speed_profile(cfg)
         self.last: OperatorCommand | None = None
         self._moving = False         # at the last tick a valid command asked to move: for the deadman's event
+        self._cfg = cfg
+        # the soft approach: per axis (then "hoist") the zone that holds the operator back, and which way; of the
+        # manual reference `_session` (a restart of the control law starts afresh)
+        self.approaching: dict[str, tuple[Zone, int]] = {}
+        self._session: object | None = None
 
     def command(self, now: float, deflections: tuple[float, ...], enable: bool, source: str, hoist: float = 0.0
                 ) -> str | None:
@@ -77,24 +86,84 @@ class ManualMode:
         """The hoist's deflection in force at `now` (0 without a valid command)."""
         return self.last.hoist if self.deflections(now) is not None else 0.0
 
-    def update(self, now: float, law: ControlLaw) -> str | None:
+    def update(self, now: float, law: ControlLaw, zones: Sequence[Zone] = ()) -> list[tuple[str, str, dict[str, Any]]]:
         """After the control law's update of the tick at `now`: fix the manual reference's coming period from
-        the speed demands. Returns the deadman's message on the tick a moving command lapses, else None."""
+        the speed demands, braking short of the `zones` (the soft approach). Returns the events (kind, message,
+        data): the deadman's on the tick a moving command lapses, the soft approach's as it starts and ends
+        holding the operator back."""
         reference = law.manual
         valid = self.deflections(now)
-        reference.follow(now, speed_demands(self.profiles, valid))
+        demands = speed_demands(self.profiles, valid)
         rope = law.manual_rope
         hoist = self.hoist_deflection(now)
-        if rope is not None:
-            rope.follow(now, [hoist * self.rope.rated_speed_m_s])
-        lapsed = None
+        rope_demand = [hoist * self.rope.rated_speed_m_s]
+        notes: list[tuple[str, str, dict[str, Any]]] = []
+        if zones:
+            approach = self._approach(now, law, demands, rope_demand, zones)
+            reference.follow(now, demands, approach.axes)
+            if rope is not None:
+                rope.follow(now, rope_demand, (approach.rope,))
+            notes += self._approach_notes(now, law, approach, [*demands, *rope_demand])
+        else:
+            reference.follow(now, demands)
+            if rope is not None:
+                rope.follow(now, rope_demand)
+            if self.approaching:
+                notes += self._approach_notes(now, law, None, [*demands, *rope_demand])
         if self._moving and valid is None and self.last is not None:
             last = self.last
             why = "its enable bit is off" if not last.enable else \
                 f"not refreshed for {now - last.received_at:.3f} s (manual.command_timeout_s = {self.timeout:g})"
             lapsed = f"deadman: the {last.source} speed command {why}: controlled anti-sway stop"
+            notes.append(("mode", lapsed, {"reason": lapsed, "mode": MANUAL}))
         self._moving = valid is not None and (any(valid) or bool(hoist))
-        return lapsed
+        return notes
+
+    def _approach(self, now: float, law: ControlLaw, demands: Sequence[float], rope_demand: Sequence[float],
+                  zones: Sequence[Zone]) -> Approach:
+        """The soft approach's holds for this tick: the load's reach over a stop against the zones."""
+        rope = law.manual_rope
+        if rope is not None:
+            (rope_reach,) = rope.reach(now, rope_demand)
+        else:
+            length = self._cfg.crane.rope_length_m
+            rope_reach = Reach(length, length, length)
+        longest = max(rope_reach.position_m, rope_reach.stop_now_m, rope_reach.stop_ahead_m)
+        allowance = swing_allowance_m(self._cfg, longest)
+        room = [allowance + p.limit_margin_m for p in self.profiles]
+        return approach_holds(zones, law.manual.reach(now, demands), rope_reach, room,
+                              self._cfg.crane.suspension_height_m)
+
+    def _approach_notes(self, now: float, law: ControlLaw, approach: Approach | None, demands: Sequence[float]
+                        ) -> list[tuple[str, str, dict[str, Any]]]:
+        """The soft approach's events: an axis (or the hoist) starts being held back from a zone while the
+        operator drives towards it, and ends when the operator no longer asks for that way or gets the speed he
+        asks for again."""
+        if self._session is not law.manual:
+            self._session = law.manual
+            self.approaching.clear()
+        names = (*self.axes, "hoist")
+        speeds = [v for _, v, _ in law.manual.sample(now)]
+        rope = law.manual_rope
+        speeds.append(rope.sample(now)[0][1] if rope is not None else 0.0)
+        holds = (*approach.axes, approach.rope) if approach is not None else (0,) * len(names)
+        notes = []
+        for i, name in enumerate(names):
+            demand, hold = demands[i], holds[i]
+            if name not in self.approaching:
+                if hold and hold * demand > 0.0:
+                    zone = approach.zones[i]
+                    self.approaching[name] = (zone, hold)
+                    notes.append(("zone", f"soft approach: {name} held back from zone {zone.name} (margin "
+                                          f"{zone.margin_m:g} m)", {"axis": name, "zone": zone.name, "held": True}))
+                continue
+            zone, way = self.approaching[name]
+            if way * demand <= 0.0 or (not hold and abs(speeds[i] - demand) <= RELEASED_M_S):
+                del self.approaching[name]
+                why = "the operator's demand turned" if way * demand <= 0.0 else "the operator's speed is free again"
+                notes.append(("zone", f"soft approach: {name} no longer held back from zone {zone.name} ({why})",
+                              {"axis": name, "zone": zone.name, "held": False}))
+        return notes
 
     def limit(self, fraction: float | None) -> None:
         """Rated speeds at `fraction` of the configured ones (the bypass), or as configured (None)."""
