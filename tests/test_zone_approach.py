@@ -3,11 +3,17 @@ zone's margin, on the reference alone and on the simulated crane through the gat
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
+from cranegw.config import load_config, with_overrides
 from cranegw.core.manual import SpeedProfile, SpeedReference, approach_holds
 from cranegw.core.scurve import SCurve
-from cranegw.core.zones import Zone
+from cranegw.core.zones import Zone, load_point, smallest_clearance
+from devtools.harness import RecordingRig
+
+ROOT = Path(__file__).resolve().parents[1]
 
 CURVE = SCurve(1.2, 0.48, 3.5)
 H = 0.005
@@ -103,7 +109,7 @@ def test_a_load_inside_the_margin_may_only_be_driven_out():
     # standing inside the press's margin (a zone added there): towards the middle and down are braked
     for demand, rope_speed, moves in (([0.3], 0.0, False), ([-0.3], 0.0, True), ([0.0], 0.2, False),
                                       ([0.0], -0.2, True)):
-        ref, rope, run = _drive([PRESS], (0.97,), 1.8, lambda t, d=demand, r=rope_speed: (d, r), 1.0)
+        _, _, run = _drive([PRESS], (0.97,), 1.8, lambda t, d=demand, r=rope_speed: (d, r), 1.0)
         moved = abs(run[-1][1][0] - 0.97) > 1e-3 or abs(run[-1][2] - 1.8) > 1e-3
         assert moved is moves, (demand, rope_speed)
 
@@ -113,3 +119,48 @@ def test_without_zones_the_holds_are_none():
     rope = SpeedReference(CURVE, [ROPE], H, 0.0, [(1.0, 0.0, 0.0)])
     holds = approach_holds([], ref.reach(0.0, [0.3]), rope.reach(0.0, [0.0])[0], [ROOM_M], HEIGHT_M)
     assert holds.axes == (0,) and holds.rope == 0 and holds.zones == (None, None)
+
+
+# ---- through the gateway, on the simulated crane -------------------------------------------------------------
+
+def _load_clearances(rig: RecordingRig) -> list[tuple[float, float, str | None]]:
+    """Per tick: the time, the simulated load's smallest distance to a zone (swing included) and its zone."""
+    out = []
+    height = rig.cfg.crane.suspension_height_m
+    zones = rig.gw.zones.all()
+
+    def measure(_record) -> None:
+        model = rig.drive.model
+        states = model.axis_states()
+        point = load_point([s[0] for s in states], model.rope_length, [s[2] for s in states], height)
+        out.append((rig.t, *smallest_clearance(zones, point)))
+    rig.on_tick.append(measure)
+    return out
+
+
+def test_a_jog_towards_a_zone_stops_the_simulated_load_outside_its_margin_and_logs_the_approach():
+    # config/hoist.yaml with the hook low (rope 1.4 m: 0.6 m above the floor), below the fixture's top + margin
+    cfg = with_overrides(load_config(ROOT / "config/hoist.yaml"), crane={"rope_length_m": 1.4})
+    fixture = next(z for z in cfg.zones if z.name == "fixture")
+    rig = RecordingRig(cfg)
+    clearances = _load_clearances(rig)
+    rig.run(0.05)
+    assert rig.request("enable")["ok"]
+    for _ in range(60):                              # full deflection towards the fixture for 6 s
+        assert rig.request("jog", 1.0)["ok"]
+        rig.run(0.1)
+    held = [e for e in rig.events if e.kind == "approach"]
+    assert len(held) == 1 and held[0].data == {"axis": "trolley", "zone": "fixture", "held": True}
+    assert rig.run_until(lambda: rig.gw.state.value == "HOLDING", 10.0)
+    closest, zone = min(c[1:] for c in clearances)
+    assert zone == "fixture" and closest >= fixture.margin_m
+    # it stopped at the wall, not far short of it: the swing allowance and the soft limits' margin
+    room = 2.0 * 1.4 * cfg.manual.accel_m_s2 / cfg.crane.gravity_m_s2 + cfg.manual.limit_margin_m
+    final = rig.records[-1]["trolley_position_m"]
+    assert fixture.x_m[0] - fixture.margin_m - room - 0.02 < final < fixture.x_m[0] - fixture.margin_m - room + 0.01
+    ended = [e for e in rig.events if e.kind == "approach"][1:]
+    assert len(ended) == 1 and ended[0].data["held"] is False
+    # driving away is followed at once
+    assert rig.request("jog", -1.0)["ok"]
+    rig.run(0.25)
+    assert rig.records[-1]["reference_velocity_m_s"] < -0.05

@@ -22,6 +22,9 @@ from there (`stopping_distance`) would end beyond a limit, it brakes now instead
 limit becomes zero) and keeps braking until it stands or the operator drives away from the limit. It never
 plans past a limit; a demand away from it is always followed.
 
+No-go zones (the soft approach, `approach_holds`): the same braking, as holds passed to `follow`, for the
+motions that would bring the load's box over a stop (`reach`) into a zone's margin.
+
 Times in s, positions in m; no clock, no I/O.
 """
 
@@ -278,7 +281,7 @@ class Approach:
 
 def approach_holds(zones: Sequence[Zone], axes: Sequence[Reach], rope: Reach, room_m: Sequence[float],
                    suspension_height_m: float) -> Approach:
-    """Which motions to brake so that the load stops outside every zone's margin (docs/ZONES.md, "Manual mode").
+    """Which motions to brake so that the load stops outside every zone's margin (docs/CONTROL.md, "Manual mode").
 
     The load's extent over a stop is a box: along each axis from where its reference is to where its stop ends,
     widened by `room_m` on both sides (the swing allowance and the soft limits' margin for the following error);

@@ -12,9 +12,9 @@ from typing import Any
 # daemon's, never the gateway's: logging is not a safety function); mode: the operational mode changed (OPC
 # 40020: MANUAL, SEMIAUTOMATIC, BYPASS_ON), a manual command lapsed (the deadman); sway: the sway supervision
 # stopped the crane (a growing oscillation); path: a leg's plan over the no-go zones, a phase of it issued or
-# cancelled
+# cancelled; approach: manual mode's soft approach started or ended holding the operator back from a zone
 EVENT_KINDS = ("state", "fault", "command", "target", "sensor", "bus", "audit", "protocol", "log", "mode", "sway",
-               "path")
+               "path", "approach")
 
 
 @dataclass

@@ -497,9 +497,8 @@ class Gateway:
     def _manual_tick(self, now: float) -> None:
         """Manual mode's part of a tick: the coming period's reference from the operator's command; once it is
         at rest, the axes' targets are where it stopped, and the settle rule ends the motion."""
-        lapsed = self.manual.update(now, self.law)
-        if lapsed is not None:
-            self._event(now, "mode", lapsed, {"reason": lapsed, "mode": MANUAL})
+        for kind, message, data in self.manual.update(now, self.law, self.zones.all() if self.zones else ()):
+            self._event(now, kind, message, data)
         reference, rope = self.law.manual, self.law.manual_rope
         if self.state is GatewayState.MOVING and reference.at_rest() and (rope is None or rope.at_rest()) \
                 and self.axes[0].target is None:

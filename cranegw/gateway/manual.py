@@ -10,6 +10,10 @@ a `SpeedReference`: an automatic move or a restart of the law (enable, fault, re
 The deadman: a command is valid only while it is refreshed within `manual.command_timeout_s` and carries its
 enable bit; without one the demand is zero, so the reference brakes to rest within the jerk and acceleration
 bounds and the swing-elimination part takes out the swing that braking excites (a controlled anti-sway stop).
+
+The soft approach: given the zones in force, each tick's speed demands are braked short of them
+(`cranegw.core.manual.approach_holds`), and an axis held back while the operator drives towards a zone is
+logged as the hold starts and as it ends.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from typing import Any
 from cranegw.config import Config, field_name
 from cranegw.core.law import ControlLaw
 from cranegw.core.manual import Approach, Reach, approach_holds, rope_speed_profile, speed_demands, speed_profiles
-from cranegw.core.path import swing_allowance_m
+from cranegw.core.path import SWING_FACTOR
 from cranegw.core.zones import Zone
 
 # OPC 40020 (Cranes and Hoists) operational modes the gateway runs in
@@ -128,9 +132,11 @@ class ManualMode:
         else:
             length = self._cfg.crane.rope_length_m
             rope_reach = Reach(length, length, length)
-        longest = max(rope_reach.position_m, rope_reach.stop_now_m, rope_reach.stop_ahead_m)
-        allowance = swing_allowance_m(self._cfg, longest)
-        room = [allowance + p.limit_margin_m for p in self.profiles]
+        # the path planner's swing allowance (θ ≤ SWING_FACTOR·a/g, docs/ZONES.md) for the reference's acceleration
+        # bound at the longest rope of the stop, and the soft limits' room for the following error
+        swing = SWING_FACTOR * max(rope_reach.position_m, rope_reach.stop_now_m, rope_reach.stop_ahead_m) \
+            / self._cfg.crane.gravity_m_s2
+        room = [swing * p.acceleration_m_s2 + p.limit_margin_m for p in self.profiles]
         return approach_holds(zones, law.manual.reach(now, demands), rope_reach, room,
                               self._cfg.crane.suspension_height_m)
 
@@ -154,14 +160,14 @@ class ManualMode:
                 if hold and hold * demand > 0.0:
                     zone = approach.zones[i]
                     self.approaching[name] = (zone, hold)
-                    notes.append(("zone", f"soft approach: {name} held back from zone {zone.name} (margin "
+                    notes.append(("approach", f"soft approach: {name} held back from zone {zone.name} (margin "
                                           f"{zone.margin_m:g} m)", {"axis": name, "zone": zone.name, "held": True}))
                 continue
             zone, way = self.approaching[name]
             if way * demand <= 0.0 or (not hold and abs(speeds[i] - demand) <= RELEASED_M_S):
                 del self.approaching[name]
                 why = "the operator's demand turned" if way * demand <= 0.0 else "the operator's speed is free again"
-                notes.append(("zone", f"soft approach: {name} no longer held back from zone {zone.name} ({why})",
+                notes.append(("approach", f"soft approach: {name} no longer held back from zone {zone.name} ({why})",
                               {"axis": name, "zone": zone.name, "held": False}))
         return notes
 
