@@ -26,7 +26,7 @@ from typing import Any
 from cranegw.config import Config, field_name
 from cranegw.core.law import ControlLaw
 from cranegw.core.manual import Approach, Reach, approach_holds, rope_speed_profile, speed_demands, speed_profiles
-from cranegw.core.path import SWING_FACTOR
+from cranegw.core.path import PathSetup
 from cranegw.core.zones import Zone
 
 # OPC 40020 (Cranes and Hoists) operational modes the gateway runs in
@@ -67,6 +67,7 @@ class ManualMode:
         # manual reference `_session` (a restart of the control law starts afresh)
         self.approaching: dict[str, tuple[Zone, int]] = {}
         self._session: object | None = None
+        self._swing_factors: dict[str, float] = {}     # the swing allowance's factor per planner kind
 
     def command(self, now: float, deflections: tuple[float, ...], enable: bool, source: str, hoist: float = 0.0
                 ) -> str | None:
@@ -132,9 +133,14 @@ class ManualMode:
         else:
             length = self._cfg.crane.rope_length_m
             rope_reach = Reach(length, length, length)
-        # the path planner's swing allowance (θ ≤ SWING_FACTOR·a/g, docs/ZONES.md) for the reference's acceleration
-        # bound at the longest rope of the stop, and the soft limits' room for the following error
-        swing = SWING_FACTOR * max(rope_reach.position_m, rope_reach.stop_now_m, rope_reach.stop_ahead_m) \
+        # the path planner's swing allowance (θ ≤ factor·a/g for the planner in use, docs/ZONES.md) for the
+        # reference's acceleration bound at the longest rope of the stop, and the soft limits' room for the
+        # following error
+        kind = law.planner.kind
+        factor = self._swing_factors.get(kind)
+        if factor is None:
+            factor = self._swing_factors[kind] = PathSetup.of(self._cfg, law.manual.curve, kind).swing_factor
+        swing = factor * max(rope_reach.position_m, rope_reach.stop_now_m, rope_reach.stop_ahead_m) \
             / self._cfg.crane.gravity_m_s2
         room = [swing * p.acceleration_m_s2 + p.limit_margin_m for p in self.profiles]
         return approach_holds(zones, law.manual.reach(now, demands), rope_reach, room,
