@@ -54,12 +54,13 @@ BENCHES: list[tuple[str, str, list[str]]] = [
     ("canopen", "The CANopen path beside the DBC path: demo indices, lockstep speed, real-time compute (issue 13)",
      ["--repeats", "3", "--seconds", "20"]),
     ("manual", "Manual mode: the release test, full speed then the operator lets go (issue 24)", []),
+    ("cycles", "Issue 26: cycles over no-go zones", []),
     ("startup", "Start-up: the daemon ready after start, the demo's early imports (issue 25)", []),
     ("budget", "The budget guard: per-tick compute, lockstep speed, log size, start-up against their goals "
                "(issue 25)", []),
 ]
 # the benchmarks whose figures follow from their inputs alone (seeded simulations, LPs): no clock, no machine
-DETERMINISTIC = ("paper", "control_quality", "chatter", "bound", "two_axis", "hoist", "manual")
+DETERMINISTIC = ("paper", "control_quality", "chatter", "bound", "two_axis", "hoist", "manual", "cycles")
 INPUTS_NOTE = "Deterministic: rerun when its inputs change; inputs "
 KEPT_SECTION = "Soak"
 # sections written by hand from runs of their own (their commands inside), kept by a full run

@@ -151,6 +151,7 @@ def test_a_jog_towards_a_zone_stops_the_simulated_load_outside_its_margin_and_lo
         rig.run(0.1)
     held = [e for e in rig.events if e.kind == "approach"]
     assert len(held) == 1 and held[0].data == {"axis": "trolley", "zone": "fixture", "held": True}
+    assert rig.request("status")["manual"]["approach"] == {"trolley": "fixture"}
     assert rig.run_until(lambda: rig.gw.state.value == "HOLDING", 10.0)
     closest, zone = min(c[1:] for c in clearances)
     assert zone == "fixture" and closest >= fixture.margin_m
@@ -164,3 +165,22 @@ def test_a_jog_towards_a_zone_stops_the_simulated_load_outside_its_margin_and_lo
     assert rig.request("jog", -1.0)["ok"]
     rig.run(0.25)
     assert rig.records[-1]["reference_velocity_m_s"] < -0.05
+
+
+def test_lowering_onto_a_zone_stops_the_simulated_load_at_its_top_and_margin():
+    cfg = load_config(ROOT / "config/hoist.yaml")
+    rig = RecordingRig(cfg)
+    clearances = _load_clearances(rig)
+    rig.run(0.05)
+    assert rig.request("enable")["ok"]
+    assert rig.request("move", {"trolley": 1.125})["ok"]           # over the rack, the hook at 1.25 m
+    assert rig.run_until(lambda: rig.gw.state.value == "HOLDING", 20.0)
+    for _ in range(60):                                            # lower at full speed for 6 s
+        assert rig.request("jog", {"trolley": 0.0, "hoist": 1.0})["ok"]
+        rig.run(0.1)
+    assert rig.run_until(lambda: rig.gw.state.value == "HOLDING", 10.0)
+    rack = next(z for z in cfg.zones if z.name == "rack")
+    hook = cfg.crane.suspension_height_m - rig.records[-1]["rope_length_m"]
+    assert rack.top_m + rack.margin_m - 1e-3 <= hook < rack.top_m + rack.margin_m + 0.01   # the encoder: 0.1 mm
+    assert min(c[1] for c in clearances if c[2] == "rack") >= rack.margin_m
+    assert next(e.data for e in rig.events if e.kind == "approach") == {"axis": "hoist", "zone": "rack", "held": True}

@@ -280,12 +280,13 @@ class Approach:
 
 
 def approach_holds(zones: Sequence[Zone], axes: Sequence[Reach], rope: Reach, room_m: Sequence[float],
-                   suspension_height_m: float) -> Approach:
+                   suspension_height_m: float, rope_room_m: float = 0.0) -> Approach:
     """Which motions to brake so that the load stops outside every zone's margin (docs/CONTROL.md, "Manual mode").
 
     The load's extent over a stop is a box: along each axis from where its reference is to where its stop ends,
     widened by `room_m` on both sides (the swing allowance and the soft limits' margin for the following error);
-    in height from the hook's z = H − l over the rope's stop (the lowest the load can hang). A zone is its box
+    in height from the hook's z = H − l over the rope's stop (the lowest the load can hang), widened by
+    `rope_room_m` (the hoist's following error). A zone is its box
     grown by its margin, from the floor up. When the box after one more period of following the operator would
     meet a zone's, the axes whose stop from now still stays clear of it (along that axis) brake towards it: the
     load's box then stays outside in at least one direction, so its distance to the zone stays at least the
@@ -296,9 +297,9 @@ def approach_holds(zones: Sequence[Zone], axes: Sequence[Reach], rope: Reach, ro
     height = suspension_height_m
     here = [r.position_m for r in axes] + [height - rope.position_m]
     now = [_span(r.position_m, r.stop_now_m, pad) for r, pad in zip(axes, room_m, strict=True)]
-    now.append(_span(height - rope.position_m, height - rope.stop_now_m, 0.0))
+    now.append(_span(height - rope.position_m, height - rope.stop_now_m, rope_room_m))
     ahead = [_span(r.position_m, r.stop_ahead_m, pad) for r, pad in zip(axes, room_m, strict=True)]
-    ahead.append(_span(height - rope.position_m, height - rope.stop_ahead_m, 0.0))
+    ahead.append(_span(height - rope.position_m, height - rope.stop_ahead_m, rope_room_m))
     holds = [0] * (n + 1)
     held: list[Zone | None] = [None] * (n + 1)
     for zone in zones:

@@ -853,5 +853,6 @@ class Gateway:
                                                            strict=True)),
                              "hoist_deflection": self.manual.hoist_deflection(now) if self.hoist is not None else None,
                              "source": last.source if last is not None else None,
-                             "command_age_s": now - last.received_at if last is not None else None}
+                             "command_age_s": now - last.received_at if last is not None else None,
+                             "approach": {name: zone.name for name, (zone, _) in self.manual.approaching.items()}}
         return out

@@ -144,7 +144,7 @@ class ManualMode:
             / self._cfg.crane.gravity_m_s2
         room = [swing * p.acceleration_m_s2 + p.limit_margin_m for p in self.profiles]
         return approach_holds(zones, law.manual.reach(now, demands), rope_reach, room,
-                              self._cfg.crane.suspension_height_m)
+                              self._cfg.crane.suspension_height_m, self._cfg.manual.limit_margin_m)
 
     def _approach_notes(self, now: float, law: ControlLaw, approach: Approach | None, demands: Sequence[float]
                         ) -> list[tuple[str, str, dict[str, Any]]]:
