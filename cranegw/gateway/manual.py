@@ -172,7 +172,7 @@ class ManualMode:
             zone, way = self.approaching[name]
             if way * demand <= 0.0 or (not hold and abs(speeds[i] - demand) <= RELEASED_M_S):
                 del self.approaching[name]
-                why = "the operator's demand turned" if way * demand <= 0.0 else "the operator's speed is free again"
+                why = "the operator's demand turned" if way * demand <= 0.0 else "it gets the speed asked for again"
                 notes.append(("approach", f"soft approach: {name} no longer held back from zone {zone.name} ({why})",
                               {"axis": name, "zone": zone.name, "held": False}))
         return notes
