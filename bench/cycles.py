@@ -123,6 +123,17 @@ def run_random(job: tuple[int, int]) -> tuple[RandomCycles, float]:
     return out, time.process_time() - started
 
 
+# what the random cycles' refusals say, by a phrase of the planner's messages (cranegw.core.path.plan_leg)
+REFUSAL_KINDS = (("puts the load inside zone", "a target within a zone's margin"),
+                 ("passing over it needs", "no lift within the hoist's range clears a zone on the path"),
+                 ("too close to lower", "a target too close beside a zone to lower the load there"),
+                 ("limit", "a travel or hoist limit"))
+
+
+def refusal_kind(message: str) -> str:
+    return next((kind for phrase, kind in REFUSAL_KINDS if phrase in message), message[:80])
+
+
 def _target(targets: tuple[float, ...], rope: float) -> str:
     return " × ".join(f"{x:g}" for x in targets) + f" m, rope {rope:g} m"
 
@@ -173,6 +184,10 @@ def main() -> int:
           f"{total.refused - len(total.unnamed)}), ticks with the load within a zone's margin: "
           f"{len(total.violations)} (goal 0) → {random_verdict}; the least distance to a zone less its margin "
           f"{total.smallest_spare_m * 1000:.1f} mm")
+    kinds: dict[str, int] = {}
+    for message in total.refusals:
+        kinds[refusal_kind(message)] = kinds.get(refusal_kind(message), 0) + 1
+    print("refused: " + "; ".join(f"{count} × {kind}" for kind, count in sorted(kinds.items(), key=lambda k: -k[1])))
     for line in total.violations[:3]:
         print(f"- {line}")
     cpu = sum(r.cpu_s for r in runs.values()) + sum(c for _, c in random_runs)

@@ -200,12 +200,6 @@ class SpeedReference:
         """Where each axis comes to rest if its demand goes to zero at time t."""
         return tuple(x + _stop_offset(v, a, p) for (x, v, a), p in zip(self.sample(t), self._profiles, strict=True))
 
-    @property
-    def braking(self) -> tuple[int, ...]:
-        """Per axis: +1 (−1) while the reference brakes a motion towards higher (lower) positions for a soft limit
-        or a hold, else 0."""
-        return tuple(self._braking)
-
     def reach(self, t: float, speeds: Sequence[float]) -> tuple[Reach, ...]:
         """Where each axis is at time t (the tick just planned) and where its stop would end: braking from now, and
         after one more period of following `speeds` within the soft limits (what `follow` would do without a
