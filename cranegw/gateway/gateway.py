@@ -13,6 +13,7 @@ What it is made of:
 - the state machine (cranegw.gateway.state) over all axes, latching FAULT with its reason;
 - the swing-loss mode (cranegw.gateway.swingloss);
 - manual mode (cranegw.gateway.manual): the operator's speed commands and their deadman;
+- semi-automatic cycles (cranegw.gateway.cycle): a target list, entry by entry, each leg through `start_leg`;
 - on a crane with a hoist, the rope: its encoder (a `rope` input), the hoist drive's status, the rope
   targets of a move and the hoist command of every tick (cranegw.gateway.hoist);
 - the no-go zones (`zones`) and the leg under way (`leg`): a move's combined trolley-and-hoist path over them,
@@ -29,10 +30,11 @@ FAULT or stops its heartbeat all latch FAULT, and so does whatever the protocol'
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from cranegw.config import Config, ConfigError, axis_limits, axis_names, with_overrides
+from cranegw.config.cycle import CycleError, cycle_from_mapping, entry_label
 from cranegw.control.commands import (
     COMMANDS,
     TargetError,
@@ -47,8 +49,9 @@ from cranegw.core.numbers import is_real_number, json_safe
 from cranegw.core.path import LegPlan, PathRefused, PathSetup, plan_leg
 from cranegw.core.scurve import SCurve, reference_curve
 from cranegw.core.sensors import Measurement
-from cranegw.core.zones import ZoneSet, config_zones
+from cranegw.core.zones import Zone, ZoneSet, clearance, config_zones, load_point, zone_from_dict
 from cranegw.gateway.axis import Axis
+from cranegw.gateway.cycle import CycleMode
 from cranegw.gateway.events import Event, Reply
 from cranegw.gateway.hoist import Hoist
 from cranegw.gateway.manual import BYPASS_ON, MANUAL, SEMIAUTOMATIC, ManualMode
@@ -85,6 +88,9 @@ CAN_ERROR_CLASSES = ((0x001, "TX timeout"), (0x002, "arbitration lost"), (0x004,
 
 
 _AT_REST_M_S = 1e-3   # a planned speed below this is at rest for a leg over zones (a settled S-curve's tail)
+
+
+LEG_CHECK_STEP_S = 0.05      # the planned hook path of the leg under way, sampled against a zone added meanwhile
 
 
 def error_frame_reason(arbitration_id: int) -> str:
@@ -139,6 +145,8 @@ class Gateway:
         self._leg_t0 = 0.0                       # when it started (s, the control law's time)
         self._leg_why = ""                       # its target events' wording
         self._leg_phases: LegPhases | None = None   # a leg over zones: its phases not issued yet
+        self.cycle = CycleMode(self.axis_names, cfg.crane.suspension_height_m, cfg.crane.rope_length_m,
+                               lambda now, message, data: self._event(now, "cycle", message, data))
 
     @property
     def axis(self) -> Axis:
@@ -264,6 +272,9 @@ class Gateway:
             targets = parse_target(target, self.axis_names)
         except TargetError as exc:
             return Reply(False, str(exc))
+        if self.cycle.running:
+            return Reply(False, f"cycle {self.cycle.cycle.name} is running: a move waits until it is over (or stop "
+                                "it)")
         if len(rope_lengths) == 2:
             return self.start_leg(now, targets, rope_lengths[1], "target {old} → {new:g} m", rope_lengths[0])
         return self.start_leg(now, targets, rope_lengths[0] if rope_lengths else None, "target {old} → {new:g} m")
@@ -274,6 +285,7 @@ class Gateway:
         `rope_length_m`, the rope for that length, on one path over the zones (docs/ZONES.md). `rope_travel_m`
         is a move's first rope target (`hoist: [L1, L2]`): the rope length during the travel. Checks the limits,
         the state and the zones; a refusal names the zone. `why` words the target events ({old}, {new})."""
+        targets = tuple(float(value) for value in targets)
         problem = travel_problem(self.cfg, targets)
         if problem is None and rope_length_m is not None:
             lengths = (rope_length_m,) if rope_travel_m is None else (rope_travel_m, rope_length_m)
@@ -442,6 +454,7 @@ class Gateway:
             if not moving:
                 return Reply(True, "no deflection: nothing to drive", pacing)
             overridden = self.state is GatewayState.MOVING
+            self.cycle.end(now, f"manual takeover ({source}): {MANUAL}")
             self._cancel_leg(now, "operator override")
             law.follow_speeds(self.manual.profiles)
             self._event(now, "mode", f"{SEMIAUTOMATIC} → {MANUAL}" + (
@@ -526,6 +539,7 @@ class Gateway:
     def _on_stop(self, now: float) -> Reply:
         if not self.state.active:
             return Reply(False, f"nothing to stop while {self.state.value}")
+        self.cycle.stop(now)
         return Reply(True, self._controlled_stop(now, "stop"))
 
     def _controlled_stop(self, now: float, why: str) -> str:
@@ -555,6 +569,7 @@ class Gateway:
         reason = self.growing_swing.update(now, [m.swing_angle_rad for m in measurements],
                                            [sp.swing_angle for sp in self.law.planner.setpoints], rope)
         if reason is not None:
+            self.cycle.end(now, reason)
             what = self._controlled_stop(now, "growing oscillation")
             self._event(now, "sway", f"{reason}: controlled stop ({what})", {"reason": reason})
 
@@ -616,6 +631,132 @@ class Gateway:
     def _on_status(self, now: float) -> Reply:
         return Reply(True, self.state.value, self.status(now))
 
+    # ---- semi-automatic cycles (cranegw.gateway.cycle) ------------------------------------------------
+
+    def _on_cycle(self, now: float, target: Any) -> Reply:
+        try:
+            cycle = cycle_from_mapping(target, self.axis_names, self.hoist is not None, "cycle")
+        except CycleError as exc:
+            return Reply(False, str(exc))
+        if not self.state.active:
+            return Reply(False, self._inactive(f"cannot start a cycle while {self.state.value}"))
+        if self.state is GatewayState.MOVING:
+            return Reply(False, "moving: a cycle starts at rest (wait until HOLDING, or stop)")
+        here = tuple(axis.measurement(self.inputs).position_m for axis in self.axes)
+        return self.cycle.start(now, cycle, self, here, self._rope_now())
+
+    def _on_confirm(self, now: float) -> Reply:
+        return self.cycle.confirm(now, self)
+
+    def _on_pause(self, now: float) -> Reply:
+        return self.cycle.pause(now, self)
+
+    def _on_resume(self, now: float) -> Reply:
+        return self.cycle.resume(now, self, self.state is GatewayState.HOLDING)
+
+    def _on_skip(self, now: float) -> Reply:
+        return self.cycle.skip(now, self)
+
+    # ---- variable no-go zones over the socket ----------------------------------------------------------
+
+    def _on_zone(self, now: float, target: Any) -> Reply:
+        action = target.get("action")
+        if action == "list":
+            return Reply(True, f"{len(self.zones.all())} zone(s)",
+                         {"zones": [{**zone.as_dict(), "fixed": zone.fixed} for zone in self.zones.all()]})
+        if action == "remove":
+            name = target.get("name")
+            if not isinstance(name, str):
+                return Reply(False, f"zone remove takes the zone's name, got {name!r}")
+            try:
+                zone = self.zones.remove(name)
+            except KeyError as exc:
+                return Reply(False, exc.args[0])
+            except ValueError as exc:
+                return Reply(False, str(exc))
+            self._event(now, "zone", f"zone {zone.name} removed", {"action": "remove", "zone": zone.as_dict()})
+            return Reply(True, f"zone {zone.name} removed")
+        if action != "add":
+            return Reply(False, f"zone takes an action add, remove or list, got {action!r}")
+        try:
+            zone = zone_from_dict(target.get("zone"), False, self.axis_names, self.cfg.crane.suspension_height_m)
+        except ValueError as exc:
+            return Reply(False, str(exc))
+        problem = self._zone_refusal(zone)
+        if problem is None:
+            try:
+                self.zones.add(zone)
+            except ValueError as exc:
+                problem = str(exc)
+        if problem is not None:
+            return Reply(False, problem)
+        self._event(now, "zone", f"zone {zone.name} added: {zone.as_dict()}", {"action": "add", "zone": zone.as_dict()})
+        return Reply(True, f"zone {zone.name} added")
+
+    def _zone_refusal(self, zone: Zone) -> str | None:
+        """Why a variable zone cannot be added now: its margin would hold the load or the target the crane heads
+        for, or a leg still to come of the cycle that runs would have no path."""
+        if not self.ready():
+            return f"zone {zone.name} refused: where the load hangs is not known yet (no sensor frames)"
+        rope = self._rope_now()
+        rope = self.cfg.crane.rope_length_m if rope is None else rope
+        height = self.cfg.crane.suspension_height_m
+        measurements = [axis.measurement(self.inputs) for axis in self.axes]
+        points = [("the load", load_point([m.position_m for m in measurements], rope,
+                                          [m.swing_angle_rad for m in measurements], height))]
+        if self.state is GatewayState.MOVING and all(value is not None for value in self.targets):
+            rope_target = self.law.rope.plan.targets[-1] if self.law.rope is not None else rope
+            points.append(("the target", (self.targets[0], self.targets[1] if len(self.targets) > 1 else 0.0,
+                                          height - rope_target)))
+        for what, point in points:
+            distance = clearance(zone, point)
+            if distance < zone.margin_m:
+                return (f"zone {zone.name} refused: {what} would lie within its margin ({distance:.3f} m from it, "
+                        f"margin {zone.margin_m:g} m)")
+        leg = self.leg
+        if leg is not None and self.state is GatewayState.MOVING:
+            # the leg under way keeps its plan: its hook path must keep clear with the plan's own swing allowance
+            distance = min(clearance(zone, point) for point in leg.points(LEG_CHECK_STEP_S))
+            if distance < zone.margin_m + leg.swing_allowance_m:
+                return (f"zone {zone.name} refused: the leg under way passes {distance:.3f} m from it (its margin "
+                        f"{zone.margin_m:g} m and the leg's swing allowance {leg.swing_allowance_m:.3f} m); add it "
+                        "once the leg is over")
+        cycle = self.cycle
+        zones = (*self.zones.all(), zone)
+        for i, start, start_rope in cycle.remaining_legs():
+            entry = cycle.cycle.entries[i]
+            problem = self.leg_problem(start, start_rope, entry.position_m, cycle.rope_of(entry), zones)
+            if problem is not None:
+                return (f"zone {zone.name} refused: the running cycle's leg to {entry_label(i + 1, entry.name)} "
+                        f"would have no path: {problem}")
+        return None
+
+    def restore_zones(self, zones: Sequence[Zone]) -> None:
+        """The variable zones of the state file, at start; ValueError when one clashes with the config's."""
+        for zone in zones:
+            self.zones.add(zone)
+
+    def leg_problem(self, start: tuple[float, ...], start_rope_m: float | None, targets: tuple[float, ...],
+                    rope_length_m: float | None, zones: Sequence[Zone] | None = None) -> str | None:
+        """Why a leg from `start` (m, the rope at `start_rope_m`) to `targets` (the rope to `rope_length_m`) could
+        not be planned: the travel and hoist limits, then the path over the zones in force (or `zones`)."""
+        problem = travel_problem(self.cfg, targets)
+        if problem is None and rope_length_m is not None:
+            problem = rope_target_problem(self.cfg, (rope_length_m,))
+        if problem is not None:
+            return problem
+        try:
+            plan_leg(PathSetup.of(self.cfg, self.law.planner.reference.curve, self.law.planner.kind),
+                     self.zones.all() if zones is None else zones, start, targets,
+                     self.cfg.crane.rope_length_m if start_rope_m is None else start_rope_m, rope_length_m)
+        except PathRefused as exc:
+            return str(exc)
+        return None
+
+    def anti_sway_stop(self, now: float, why: str) -> str:
+        """The controlled anti-sway stop (the cycle's pause and skip); what it does."""
+        return self._controlled_stop(now, why)
+
     # ---- the tick -----------------------------------------------------------------------------------
 
     def tick(self, now: float, missed: int = 0) -> tuple[list[Frame], dict[str, Any]]:
@@ -654,6 +795,10 @@ class Gateway:
                            for axis, m, sp in zip(self.axes, measurements, law.planner.setpoints, strict=True)]
                 if all(settled) and (self.hoist is None or self.hoist.settled(law, rope_length)):
                     self._set_state(now, GatewayState.HOLDING)
+            if self.cycle.running:
+                swing = self._measured_swing()
+                self.cycle.update(now, self, self.state is GatewayState.HOLDING,
+                                  None if swing is None else math.degrees(swing))
         else:
             self._hold(now, measurements)
             forces = [0.0] * len(self.axes)
@@ -734,6 +879,7 @@ class Gateway:
         reaction = self.swing_loss.reaction
         if reaction == "stop":
             what = "controlled stop on the model swing, moves refused until reset"
+            self.cycle.end(now, why)
             if self.law.manual is not None:
                 self.manual.release()
             elif self.state is GatewayState.MOVING:
@@ -794,6 +940,8 @@ class Gateway:
         if state is self.state:
             return
         old, self.state = self.state, state
+        if state is GatewayState.FAULT or state is GatewayState.DISABLED:
+            self.cycle.end(now, f"fault: {self.fault}" if self.fault else "the drive was disabled")
         self.growing_swing.reset()
         for axis in self.axes:
             axis.restart_settle()
@@ -860,6 +1008,7 @@ class Gateway:
             "degraded": self.swing_loss.reason, "speed_limit_m_s": self.swing_loss.speed_limit,
             "e2e": self.protocol.e2e_counts(), **self.protocol.status_info(),
         })
+        out["cycle"] = self.cycle.status(now)
         if self.law.manual is not None:
             valid = self.manual.deflections(now)
             last = self.manual.last
