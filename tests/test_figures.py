@@ -16,7 +16,8 @@ from cranegw.analysis import replay
 from cranegw.analysis.simulation import simulate
 from cranegw.cli.exitcodes import ExitCode
 from cranegw.cli.main import main as cli_main
-from cranegw.config import Config, ConfigError, load_config, with_overrides
+from cranegw.config import Config, ConfigError, axis_names, load_config, with_overrides
+from cranegw.config.cycle import load_cycle
 from cranegw.config.profile import load_profile
 from cranegw.control.commands import MoveRefused, travel_problem
 from cranegw.core.law import ControlLaw
@@ -230,11 +231,15 @@ def test_duplicate_keys_are_refused_naming_both_lines(tmp_path):
 
 
 def _shipped_crane_configs() -> list[Path]:
-    """config/*.yaml but the master-switch profiles (each of which must load as one)."""
+    """config/*.yaml but the master-switch profiles and the sample cycles (each of which must load as one; a
+    cycle-NAME.yaml for the crane of NAME.yaml)."""
     configs = []
     for path in sorted((ROOT / "config").glob("*.yaml")):
         if "steps" in yaml.safe_load(path.read_text()):
             load_profile(path)
+        elif path.name.startswith("cycle-"):
+            crane = load_config(path.with_name(path.name.removeprefix("cycle-")))
+            assert load_cycle(path, axis_names(crane), crane.hoist.drive != "none").entries
         else:
             configs.append(path)
     assert len(configs) >= 10
