@@ -6,10 +6,11 @@ Each test states the pass criterion of issue 6 it checks. Deterministic: time is
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 
-from cranegw.config import Config, with_overrides
+from cranegw.config import Config, load_config, with_overrides
 from cranegw.gateway import Gateway, GatewayState
 from cranegw.gateway.gateway import error_frame_reason
 from cranegw.gateway.swingloss import SwingModel
@@ -231,6 +232,29 @@ def test_a_swing_angle_beyond_the_physical_limit_faults():
 def test_a_position_outside_the_travel_limits_faults():
     gw, _ = _gateway_with_encoder(2.5)
     assert gw.state is GatewayState.FAULT and "travel limits" in gw.fault
+
+
+def test_a_position_just_past_a_limit_is_a_trolley_settling_on_a_target_there():
+    overrun = Config().limits.travel_overrun_m
+    gw, _ = _gateway_with_encoder(2.0 + 0.9 * overrun)
+    assert gw.state is not GatewayState.FAULT, gw.fault
+    gw, _ = _gateway_with_encoder(2.0 + 1.5 * overrun)
+    assert gw.state is GatewayState.FAULT and "by more than limits.travel_overrun_m = 5 mm" in gw.fault
+
+
+def test_a_move_to_the_travel_limit_that_lifts_the_rope_arrives_without_a_fault():
+    # the hoist's positioning correction settles the trolley from a few µm past its target
+    rig = CoreRig(with_overrides(load_config(Path(__file__).parents[1] / "config" / "hoist.yaml"), zones=[]))
+    rig.run(0.05)
+    assert rig.request("enable")["ok"]
+    rig.run(0.1)
+    assert rig.request("move", {"trolley": 2.0, "hoist": 0.3})["ok"]
+    furthest = 0.0
+    for _ in range(round(15.0 / rig.period)):
+        rig.step()
+        furthest = max(furthest, rig.drive.model.trolley_position)
+    assert rig.gw.state is GatewayState.HOLDING, rig.gw.fault
+    assert 2.0 < furthest < 2.0 + rig.cfg.limits.travel_overrun_m
 
 
 # ---- swing-sensor loss (requirement 8) ----------------------------------------------------------------------

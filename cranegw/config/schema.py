@@ -158,6 +158,10 @@ class LimitsConfig:
     travel_min_m: float = _key(-0.1, "soft travel limit, lower end: targets and positions below are refused",
                                "m", -1e4, 1e4)
     travel_max_m: float = _key(2.0, "soft travel limit, upper end", "m", -1e4, 1e4)
+    travel_overrun_m: float = _key(0.005, "how far a position may lie past a soft travel limit before it faults: a "
+                                   "target may lie on the limit, and the trolley settles onto it from a little "
+                                   "past it (the hoisting planners' overshoot, about 1 mm on the lab crane)", "m",
+                                   0.0, 10.0)
     max_speed_m_s: float = _key(1.5, "physical top speed: an encoder step implying more is implausible", "m/s",
                                 0.0, 100.0, lo_open=True)
     swing_max_deg: float = _key(30.0, "physical swing limit: a larger measured angle is implausible", "°",

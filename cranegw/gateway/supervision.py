@@ -69,9 +69,11 @@ def implausible(cfg: Config, slot: Input, sample: Sample) -> str | None:
         axis = slot.spec.axis or TROLLEY
         limits = slot.limits
         x = sample.values["position_m"]
-        if not limits.travel_min_m <= x <= limits.travel_max_m:
+        overrun = limits.travel_overrun_m
+        if not limits.travel_min_m - overrun <= x <= limits.travel_max_m + overrun:
             return f"{axis} position {x:.4f} m outside the travel limits " \
-                   f"{limits.travel_min_m:g} … {limits.travel_max_m:g} m"
+                   f"{limits.travel_min_m:g} … {limits.travel_max_m:g} m (by more than " \
+                   f"limits.travel_overrun_m = {overrun * 1000:g} mm)"
         if slot.values and sample.steps is not None:
             step = abs(x - slot.values["position_m"])
             allowed = (limits.max_speed_m_s * sample.steps * cfg.daemon.period_s
