@@ -14,9 +14,10 @@ from typing import Any
 # stopped the crane (a growing oscillation); path: a leg's plan over the no-go zones, a phase of it issued or
 # cancelled; cycle: a semi-automatic cycle started, paused, resumed or ended, an entry's state changed (pending →
 # active → reached or skipped, with the reason); zone: a variable no-go zone added or removed over the socket, or
-# its state file not written; commission: a commissioning run's step done, its end or its failure
+# its state file not written; commission: a commissioning run's step done, its end or its failure; approach: manual
+# mode's soft approach started or ended holding the operator back from a zone
 EVENT_KINDS = ("state", "fault", "command", "target", "sensor", "bus", "audit", "protocol", "log", "mode", "sway",
-               "path", "cycle", "zone", "commission")
+               "path", "cycle", "zone", "commission", "approach")
 
 
 @dataclass
