@@ -16,7 +16,14 @@ import json
 from collections.abc import Mapping
 from typing import Any
 
-from cranegw.control.commands import COMMANDS, TargetError, finite_metres, parse_commission, parse_reason
+from cranegw.control.commands import (
+    COMMANDS,
+    TargetError,
+    finite_metres,
+    parse_commission,
+    parse_reason,
+    parse_speed_limit,
+)
 from cranegw.core.numbers import json_safe
 
 
@@ -62,6 +69,8 @@ def parse_request(line: bytes) -> tuple[str, Any]:
     try:
         if command == "bypass":
             return command, parse_reason(target)
+        if command == "limit":
+            return command, parse_speed_limit(target)
         if command == "commission":
             (low, high), cap, dry_run = parse_commission(target)
             return command, {"range": [low, high], "speed_cap": cap, "dry_run": dry_run}
