@@ -134,16 +134,21 @@ def violations(paths_or_dir: Any) -> tuple[Counter, Counter, list[str]]:
     return seen, failed, examples
 
 
-def _node(script: str, *args: str) -> Any:
-    """A script of devtools/js run by node, its output read as JSON; installs the npm packages of
-    package.json when one is missing."""
+def _node_ready() -> str:
+    """node's path, once the npm packages of package.json are installed (npm ci when one is missing)."""
     node, npm = shutil.which("node"), shutil.which("npm")
     if node is None or npm is None:
         raise RuntimeError("node and npm are needed (Debian: apt-get install nodejs npm)")
     packages = json.loads((JS_DIR / "package.json").read_text())["dependencies"]
     if not all((JS_DIR / "node_modules" / name).is_dir() for name in packages):
         subprocess.run([npm, "ci", "--no-audit", "--no-fund", "--silent"], cwd=JS_DIR, check=True, timeout=600)
-    out = subprocess.run([node, str(JS_DIR / script), *args], capture_output=True, text=True, timeout=300)
+    return node
+
+
+def _node(script: str, *args: str) -> Any:
+    """A script of devtools/js run by node, its output read as JSON; installs the npm packages of
+    package.json when one is missing."""
+    out = subprocess.run([_node_ready(), str(JS_DIR / script), *args], capture_output=True, text=True, timeout=300)
     if out.returncode != 0:
         raise RuntimeError(f"{script} failed: {out.stderr.strip()}")
     return json.loads(out.stdout)
@@ -160,3 +165,10 @@ def official_schema(name: str) -> dict[str, Any]:
     """The official JSON schema of a well-known Foxglove message (`foxglove.SceneUpdate`), from the npm package
     @foxglove/schemas at the version of devtools/js/package-lock.json."""
     return _node("foxglove-schema.mjs", name)
+
+
+def node_opcua_client(endpoint: str, user: str, password: str, target_m: float,
+                      pki_dir: str | os.PathLike) -> list[str]:
+    """The command line of `opcua-client.mjs` (node-opcua: browse, read, subscribe, Enable, MoveTo) against
+    `endpoint`, for a subprocess of the caller's own (it runs while the crane does)."""
+    return [_node_ready(), str(JS_DIR / "opcua-client.mjs"), endpoint, user, password, repr(target_m), str(pki_dir)]

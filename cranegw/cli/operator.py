@@ -334,6 +334,15 @@ def _cmd_bypass(args: argparse.Namespace) -> int:
 
 
 @_with_daemon
+def _cmd_limit(args: argparse.Namespace) -> int:
+    if args.off == (args.speed is not None):
+        print("cranegw: limit needs a SPEED_M_S, or --off", file=sys.stderr)
+        return ExitCode.USAGE
+    with _connect(args) as client:
+        return _report(client.request("limit", args.speed), sys.stdout)
+
+
+@_with_daemon
 def _cmd_commission(args: argparse.Namespace) -> int:
     from cranegw.cli.commission import cmd_commission
 
@@ -575,6 +584,11 @@ def add_operator_commands(sub: argparse._SubParsersAction) -> None:
                                 help="why the anti-sway is bypassed (logged), e.g. swing sensor failed")
             parser.add_argument("--off", action="store_true", help="the anti-sway back on")
             parser.set_defaults(func=_cmd_bypass)
+        elif command.name == "limit":
+            parser.add_argument("speed", metavar="SPEED_M_S", type=positive_float, nargs="?",
+                                help="the travel's speed limit, m/s")
+            parser.add_argument("--off", action="store_true", help="lift the speed limit")
+            parser.set_defaults(func=_cmd_limit)
         elif command.name == "commission":
             parser.add_argument("--range", type=finite_float, nargs=2, metavar=("A", "B"),
                                 help="every motion stays within A … B, m (default: the trolley's position ± 0.5 m)")

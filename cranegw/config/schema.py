@@ -158,6 +158,10 @@ class LimitsConfig:
     travel_min_m: float = _key(-0.1, "soft travel limit, lower end: targets and positions below are refused",
                                "m", -1e4, 1e4)
     travel_max_m: float = _key(2.0, "soft travel limit, upper end", "m", -1e4, 1e4)
+    travel_overrun_m: float = _key(0.005, "how far a position may lie past a soft travel limit before it faults: a "
+                                   "target may lie on the limit, and the trolley settles onto it from a little "
+                                   "past it (the hoisting planners' overshoot, about 1 mm on the lab crane)", "m",
+                                   0.0, 10.0)
     max_speed_m_s: float = _key(1.5, "physical top speed: an encoder step implying more is implausible", "m/s",
                                 0.0, 100.0, lo_open=True)
     swing_max_deg: float = _key(30.0, "physical swing limit: a larger measured angle is implausible", "°",
@@ -377,6 +381,16 @@ class DaemonConfig:
     scene_interval_s: float = _key(0.1, "the crane in Foxglove's 3D panel: a foxglove.SceneUpdate on /scene (the "
                                    "log and the live view) at most this often, in the daemon's clock (0: off)", "s",
                                    0.0, 60.0)
+    opcua: str = _key("", "OPC UA server (OPC 40020, docs/OPCUA.md): [HOST:]PORT of its endpoint (empty: off; HOST "
+                      "defaults to 127.0.0.1)")
+    opcua_rate_hz: float = _key(10.0, "OPC UA: how often the tick record is copied into the address space", "Hz",
+                                0.1, 100.0)
+    opcua_users: str = _key("", "OPC UA: users file (`cranegw opcua-passwd`); empty: no users, nobody may call "
+                            "methods")
+    opcua_security_none: bool = _key(False, "OPC UA: offer the unsecured endpoint (security policy None) beside "
+                                     "Basic256Sha256 Sign and SignAndEncrypt")
+    opcua_state_dir: str = _key("", "OPC UA: directory of the server's certificate (created on first start) and the "
+                                "duty counters (empty: systemd's $STATE_DIRECTORY, else ./cranegw-state)")
     instance: str = _key("", "the crane's name: the instance label of the metrics (empty: the config file's name "
                          "without .yaml, cranegw for the built-in defaults)")
 

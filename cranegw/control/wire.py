@@ -22,6 +22,7 @@ from cranegw.control.commands import (
     finite_metres,
     parse_commission,
     parse_reason,
+    parse_speed_limit,
     parse_validation,
 )
 from cranegw.core.numbers import json_safe
@@ -69,6 +70,8 @@ def parse_request(line: bytes) -> tuple[str, Any]:
     try:
         if command == "bypass":
             return command, parse_reason(target)
+        if command == "limit":
+            return command, parse_speed_limit(target)
         if command == "commission" and isinstance(target, Mapping) and "validate" in target:
             to, dry_run = parse_validation(target)
             return command, {"validate": to, "dry_run": dry_run}
