@@ -746,7 +746,9 @@ class Gateway:
         if gain * swing_rad > speed_m_s:
             gain = max(STOP_GAIN_MARGIN * gain_bound(self.cfg.planner.swing_limit_deg),
                        max(speed_m_s, 0.0) / swing_rad)
-        overrides: dict[str, Any] = {"planner": {"kind": kind, "swing_gain": gain, "swing_damping": None}}
+        # λ as it is at this rope: commissioning runs without a hoist, so no schedule over rope lengths
+        overrides: dict[str, Any] = {"planner": {"kind": kind, "swing_gain": gain, "swing_damping": None,
+                                                 "swing_gain_schedule": "fixed"}}
         if "trolley" in self.cfg.axes and self.cfg.axes["trolley"].swing_gain is not None:
             overrides["axes"] = {"trolley.swing_gain": gain}
         return with_overrides(self.cfg, **overrides)
