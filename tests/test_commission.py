@@ -526,3 +526,20 @@ def test_the_validation_move_is_refused_interference_and_ends_on_a_stop():
     result = status["validation"]
     assert result["ended"] and result["state"] == "failed" and "ended by the operator" in result["error"]
     assert result["metrics"] is None and result["config"]["crane.rope_length_m"] == Config().crane.rope_length_m
+
+
+@pytest.mark.parametrize("name", ["paper.yaml", "hoist.yaml", "tuned-low-swing.yaml"])
+def test_the_anti_sway_stops_law_damps_the_measured_swing_within_the_cap(name):
+    from cranegw.config import axis_swing_gain, gain_bound
+    from cranegw.gateway import Gateway
+
+    cfg = load_config(ROOT / "config" / name)
+    gateway = Gateway(cfg)
+    configured = axis_swing_gain(cfg, "trolley")
+    small = gateway._anti_sway_stop_config(0.001, 0.2)
+    assert small.planner.kind == "sun-fang-measured" and small.planner.swing_gain == pytest.approx(configured)
+    # λ·θ at most the speed left; never below (14)'s bound, whatever the schedule over rope lengths said
+    large = gateway._anti_sway_stop_config(0.1, 0.2)
+    assert large.planner.swing_gain == pytest.approx(min(configured, 2.0))
+    huge = gateway._anti_sway_stop_config(1.0, 0.2)
+    assert huge.planner.swing_gain == pytest.approx(1.05 * gain_bound(cfg.planner.swing_limit_deg))
