@@ -543,3 +543,23 @@ def test_the_anti_sway_stops_law_damps_the_measured_swing_within_the_cap(name):
     assert large.planner.swing_gain == pytest.approx(min(configured, 2.0))
     huge = gateway._anti_sway_stop_config(1.0, 0.2)
     assert huge.planner.swing_gain == pytest.approx(1.05 * gain_bound(cfg.planner.swing_limit_deg))
+
+
+def test_a_fault_ends_the_validation_move():
+    async def scenario() -> dict:
+        crane = LocalCrane(with_overrides(Config(), daemon={"tick_source": "lockstep"}), plant=PLANT)
+        gateway = crane.daemon.gateway
+        async with crane:
+            while not gateway.ready():
+                await asyncio.sleep(0.01)
+            assert crane.request("enable")["ok"]
+            assert crane.request("commission", {"validate": 0.6})["ok"]
+            while gateway.last_tick < 1.0:
+                await asyncio.sleep(0.01)
+            assert crane.request("estop")["ok"]
+            return gateway.status(crane.daemon.now())
+
+    status = run(scenario())
+    assert status["state"] == "FAULT"
+    result = status["validation"]
+    assert result["ended"] and result["state"] == "failed" and result["error"].startswith("fault: emergency stop")

@@ -1217,7 +1217,11 @@ class Gateway:
             return
         old, self.state = self.state, state
         if state is GatewayState.FAULT or state is GatewayState.DISABLED:
-            self.cycle.end(now, f"fault: {self.fault}" if self.fault else "the drive was disabled")
+            why = f"fault: {self.fault}" if self.fault else "the drive was disabled"
+            self.cycle.end(now, why)
+            if self.validation is not None:
+                self.validation.abort(why)
+                self._end_validation(now)
         self.growing_swing.reset()
         for axis in self.axes:
             axis.restart_settle()
@@ -1233,9 +1237,6 @@ class Gateway:
                 self._event(now, "commission", message, data)
             self.commissioned, self.commissioning = {**room.status(now), "ended": True}, None
             self.law = ControlLaw(self._law_config())
-        if self.validation is not None:
-            self.validation.abort(f"fault: {reason}")
-            self._end_validation(now)
         self.fault = reason
         self._event(now, "fault", reason, {"reason": reason})
         self._set_state(now, GatewayState.FAULT)
