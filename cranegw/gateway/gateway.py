@@ -33,7 +33,16 @@ import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from cranegw.config import Config, ConfigError, axis_limits, axis_names, suspension_problem, with_overrides
+from cranegw.config import (
+    Config,
+    ConfigError,
+    axis_limits,
+    axis_names,
+    axis_swing_gain,
+    gain_bound,
+    suspension_problem,
+    with_overrides,
+)
 from cranegw.config.cycle import CycleError, cycle_from_mapping, entry_label
 from cranegw.control.commands import (
     COMMANDS,
@@ -43,17 +52,19 @@ from cranegw.control.commands import (
     parse_reason,
     parse_speed_limit,
     parse_target,
+    parse_validation,
     travel_problem,
 )
 from cranegw.core.hoist import rope_target_problem
 from cranegw.core.law import ControlLaw
 from cranegw.core.numbers import is_real_number, json_safe
 from cranegw.core.path import LegPlan, PathRefused, PathSetup, plan_leg
+from cranegw.core.planner import PLANNERS, MeasuredSwingPlanner
 from cranegw.core.scurve import SCurve, reference_curve
 from cranegw.core.sensors import Measurement
 from cranegw.core.zones import Zone, ZoneSet, clearance, config_zones, load_point, zone_from_dict
 from cranegw.gateway.axis import Axis
-from cranegw.gateway.commission import Commissioning, CommissionPlan, plan_problem
+from cranegw.gateway.commission import Commissioning, CommissionPlan, ValidationMove, identified_values, plan_problem
 from cranegw.gateway.cycle import CycleMode
 from cranegw.gateway.events import Event, Reply
 from cranegw.gateway.hoist import Hoist
@@ -85,6 +96,8 @@ from cranegw.protocol.base import (
 )
 
 # what a commissioning run refuses while it drives the crane (stop and estop end it; of `zone`, all but a list)
+STOP_GAIN_MARGIN = 1.05     # commissioning's anti-sway stop keeps λ this far above (14)'s bound
+STOP_SPEED_SHARE = 0.8      # … and λ·θ within this share of the speed left to the cap (its return term adds)
 COMMISSION_EXCLUDES = frozenset({"move", "jog", "bypass", "commission", "disable", "cycle", "confirm", "pause",
                                  "resume", "skip", "limit"})
 
@@ -151,6 +164,8 @@ class Gateway:
         self._jog_refreshed = False   # the last jog request repeated the command in force: not audited again
         self.commissioning: Commissioning | None = None    # a commissioning run in progress
         self.commissioned: dict[str, Any] | None = None     # the last run's status, once it ended
+        self.validation: ValidationMove | None = None       # a validation move in progress
+        self.validated: dict[str, Any] | None = None        # the last validation move's status, once it ended
         self.zones = ZoneSet(config_zones(cfg))
         self.leg: LegPlan | None = None          # the leg under way (its plan), None: none
         self._leg_t0 = 0.0                       # when it started (s, the control law's time)
@@ -261,6 +276,8 @@ class Gateway:
         elif self.commissioning is not None and (command in COMMISSION_EXCLUDES or (
                 command == "zone" and not (isinstance(target, Mapping) and target.get("action") == "list"))):
             reply = Reply(False, f"commissioning runs (step {self.commissioning.step}): `cranegw stop` ends it")
+        elif self.validation is not None and command in COMMISSION_EXCLUDES:
+            reply = Reply(False, "the validation move runs: `cranegw stop` ends it")
         elif spec.takes_target:
             reply = getattr(self, f"_on_{command}")(now, target)
         else:
@@ -439,6 +456,8 @@ class Gateway:
         return what + (f" ({self.fault})" if self.fault else hint)
 
     def _on_commission(self, now: float, target: Any) -> Reply:
+        if isinstance(target, Mapping) and "validate" in target:
+            return self._on_validate(now, target)
         try:
             bounds, cap, dry_run = parse_commission(target)
         except TargetError as exc:
@@ -477,6 +496,51 @@ class Gateway:
         return Reply(True, f"commissioning in {bounds[0]:g} … {bounds[1]:g} m at {speeds} m/s both ways",
                      {"commission": self.commissioning.status(now)})
 
+    def _on_validate(self, now: float, target: Any) -> Reply:
+        """The validation move after commissioning: one move under the gateway's own config, its Table-I indices
+        in status (`validation`)."""
+        try:
+            target_m, dry_run = parse_validation(target)
+        except TargetError as exc:
+            return Reply(False, str(exc))
+        if len(self.axes) != 1:
+            return Reply(False, "the validation move is a one-axis crane's (axes: trolley only)")
+        if self.state is not GatewayState.HOLDING or self.law.manual is not None:
+            return Reply(False, self._inactive(f"the validation move starts holding at rest, not while "
+                                               f"{self.state.value}"))
+        if self.bypass is not None or self.swing_loss.active:
+            return Reply(False, "the validation move needs the swing sensor and the anti-sway on (no bypass, no swing "
+                                "loss)")
+        if self.axes[0].swing_input is None:
+            return Reply(False, "the validation move needs a swing sensor")
+        start = self.axes[0].measurement(self.inputs).position_m
+        values = {"start_m": start, "config": identified_values(self.cfg)}
+        if dry_run:
+            return Reply(True, f"validation move {start:.4f} m → {target_m:g} m with the daemon's config", values)
+        reply = self._on_move(now, target_m)
+        if not reply.ok:
+            return reply
+        self.validation = ValidationMove(self.cfg, self._law_time(now), start, target_m)
+        self.validated = None
+        self._event(now, "commission", f"validation move {start:.4f} m → {target_m:g} m",
+                    {"step": "validate", **values, "target_m": target_m})
+        return Reply(True, f"validation move {start:.4f} m → {target_m:g} m, recorded for "
+                           f"{self.validation.duration_s:g} s", {"validation": self.validation.status(now)})
+
+    def _validation_tick(self, now: float, measurement: Measurement, force: float) -> None:
+        room = self.validation
+        room.sample(now, measurement.position_m, measurement.swing_angle_rad, force)
+        if room.finished:
+            self._end_validation(now)
+
+    def _end_validation(self, now: float) -> None:
+        room, self.validation = self.validation, None
+        self.validated = room.status(now)
+        metrics = room.metrics or {}
+        self._event(now, "commission", f"validation move {'done' if room.error is None else 'failed'}"
+                    + (f": {room.error}" if room.error else f": ts {metrics.get('ts_s')} s, θmax "
+                       f"{metrics.get('theta_max_deg'):.3f}°"), {"step": "validated", "validation": self.validated})
+
     def _commission_zone_problem(self, bounds: tuple[float, float]) -> str | None:
         """A zone the load could meet within the commissioning range: commissioning does not plan around zones.
         The load hangs at the configured rope below the suspension point, swinging by up to
@@ -497,6 +561,13 @@ class Gateway:
         """Commissioning's part of a tick: the room's speed demand for the coming period, through manual mode's
         reference; once it has ended and the trolley is at rest, the configured law again."""
         room = self.commissioning
+        if room.stopping:
+            problem = room.range_problem(measurement.position_m)
+            if problem is not None:
+                self._latch(now, f"commissioning: {problem}")
+            elif self.state is GatewayState.HOLDING:
+                self._end_commissioning(now)
+            return
         if self.swing_loss.active:
             room.abort(f"{self.swing_loss.reason}: the identification needs the measured swing")
         reference = self.law.manual
@@ -506,25 +577,47 @@ class Gateway:
                         {"old": SEMIAUTOMATIC, "new": MANUAL, "source": "commissioning"})
         demand = room.demand(now, measurement.position_m, measurement.swing_angle_rad, force, reference,
                              self.protocol.drive_position_m("trolley"))
-        for message, data in room.notes:
-            self._event(now, "commission", message, data)
-        room.notes.clear()
+        self._commission_notes(now)
         if room.fault is not None:
             self._latch(now, f"commissioning: {room.fault}")
             return
         rated = self.manual.profiles[0].rated_speed_m_s
-        self._operator_command(now, (max(-1.0, min(1.0, demand / rated)),), True, "commissioning")
-        if room.finished and reference.at_rest() and demand == 0.0:
-            self._end_commissioning(now)
+        if room.finished:
+            self._controlled_stop(now, "commissioning " + ("failed" if room.error else "done"))
+        else:
+            self._operator_command(now, (max(-1.0, min(1.0, demand / rated)),), True, "commissioning")
+
+    def _commission_notes(self, now: float) -> None:
+        for message, data in self.commissioning.notes:
+            self._event(now, "commission", message, data)
+        self.commissioning.notes.clear()
+
+    def _commission_hand_over(self, now: float, why: str) -> None:
+        """The end of a commissioning run (not a fault's): the motion goes over, bumpless, to the anti-sway law
+        that damps the measured swing, and the controlled stop runs on it; once settled, `_end_commissioning`."""
+        room = self.commissioning
+        angle = self.axes[0].measurement(self.inputs).swing_angle_rad - room.swing_zero_rad
+        omega = math.sqrt(self.cfg.crane.gravity_m_s2 / self.cfg.crane.rope_length_m)
+        amplitude = math.hypot(angle, self.law.swing_rates[0] / omega)
+        headroom = STOP_SPEED_SHARE * (max(abs(v) for v in room.speeds) - abs(self.law.planner.setpoints[0].velocity))
+        room.stop_config = self._anti_sway_stop_config(amplitude, headroom)
+        room.stopping = True
+        self._commission_notes(now)
+        old = self.law
+        self.law = ControlLaw(self._law_config())
+        self.law.take_over(old)
+        self.manual.release()
+        self._event(now, "mode", f"{MANUAL} → {SEMIAUTOMATIC}: {why}; the anti-sway stop "
+                                 f"({self.law.planner.kind}) takes the motion over",
+                    {"old": MANUAL, "new": SEMIAUTOMATIC, "planner": self.law.planner.kind})
 
     def _end_commissioning(self, now: float) -> None:
+        """Settled after the anti-sway stop: the configured law again, holding here."""
         self.commissioned = {**self.commissioning.status(now), "ended": True}
         self.commissioning = None
-        self.manual.release()
         self._rebuild_law(now, None)
-        self._event(now, "mode", f"{MANUAL} → {SEMIAUTOMATIC}: commissioning ended",
-                    {"old": MANUAL, "new": SEMIAUTOMATIC})
-        self._set_state(now, GatewayState.HOLDING)
+        self._event(now, "commission", f"commissioning ended: the configured law ({self.law.planner.kind}) again",
+                    {"step": "ended", "planner": self.law.planner.kind})
 
     def _on_jog(self, now: float, target: Any) -> Reply:
         self._jog_refreshed = False
@@ -633,9 +726,32 @@ class Gateway:
     def _law_config(self) -> Config:
         """The control law's config: the configured one, or with the anti-sway bypassed or while commissioning
         the bare reference."""
-        if self.bypass is None and self.commissioning is None:
+        room = self.commissioning
+        if room is not None and room.stopping:
+            return room.stop_config
+        if self.bypass is None and room is None:
             return self.cfg
         return with_overrides(self.cfg, planner={"kind": "reference", "start_with_swing": False})
+
+    def _anti_sway_stop_config(self, swing_rad: float, speed_m_s: float) -> Config:
+        """The law of commissioning's anti-sway stop: the configured planner where it damps the measured swing,
+        else `sun-fang-measured` (a planner on the model swing cannot damp a free swing it did not plan, and
+        commissioning always has the swing sensor). Its gain λ is the configured one, lowered where its speed
+        correction λ·θ for a swing of amplitude `swing_rad` would pass `speed_m_s` (what commissioning's top
+        speed leaves beside the reference's own), but kept above (14)'s bound."""
+        kind = self.cfg.planner.kind
+        if not PLANNERS[kind].uses_measured_swing:
+            kind = MeasuredSwingPlanner.kind
+        gain = axis_swing_gain(self.cfg, "trolley")
+        if gain * swing_rad > speed_m_s:
+            gain = max(STOP_GAIN_MARGIN * gain_bound(self.cfg.planner.swing_limit_deg),
+                       max(speed_m_s, 0.0) / swing_rad)
+        # λ as it is at this rope: commissioning runs without a hoist, so no schedule over rope lengths
+        overrides: dict[str, Any] = {"planner": {"kind": kind, "swing_gain": gain, "swing_damping": None,
+                                                 "swing_gain_schedule": "fixed"}}
+        if "trolley" in self.cfg.axes and self.cfg.axes["trolley"].swing_gain is not None:
+            overrides["axes"] = {"trolley.swing_gain": gain}
+        return with_overrides(self.cfg, **overrides)
 
     def _bypass_curve(self, curve: SCurve | None) -> SCurve | None:
         """With the bypass on, the S-curve's velocity bound at most the bypass's share of the slowest rated
@@ -675,10 +791,14 @@ class Gateway:
     def _controlled_stop(self, now: float, why: str) -> str:
         """The anti-sway stop: in manual mode the speed demand goes to zero, else the axes head for their stopping
         positions; what it does, for the reply."""
-        if self.commissioning is not None:
-            self.commissioning.abort(f"{why}: ended by the operator")
-            self.manual.release()
-            return "stopping commissioning: speed demand zero"
+        ended = f"{why}: ended by the operator" if why == "stop" else f"{why}: the anti-sway stop"
+        if self.validation is not None:
+            self.validation.abort(ended)
+            self._end_validation(now)
+        room = self.commissioning
+        if room is not None and not room.stopping:
+            room.abort(ended)     # nothing when it has ended by itself
+            self._commission_hand_over(now, why)
         if self.law.manual is not None:
             self.manual.release()
             return "stopping: manual speed demand zero"
@@ -919,9 +1039,10 @@ class Gateway:
             measurements = [Measurement(m.position_m, angle, rate)
                             for m, angle, rate in zip(measurements, angles, rates, strict=True)]
         if active:
-            forces = [c.force for c in law.update(now, measurements, rope_length)]
-            if self.commissioning is not None:
-                self._commission_tick(now, measurements[0], forces[0])
+            if self.commissioning is None and self.validation is None:
+                forces = [c.force for c in law.update(now, measurements, rope_length)]
+            else:
+                measurements, forces = self._room_update(now, measurements, rope_length)
             if self.law.manual is not None:
                 self._manual_tick(now)
             if self.growing_swing.enabled and self.state is GatewayState.MOVING:
@@ -954,6 +1075,21 @@ class Gateway:
             slot.fresh = False
         self.last_tick = now
         return frames, record
+
+    def _room_update(self, now: float, measurements: list[Measurement], rope_length: float | None
+                     ) -> tuple[list[Measurement], list[float]]:
+        """The law's update while commissioning or a validation move runs, and theirs; the measurements used."""
+        room = self.commissioning
+        if room is not None and room.stopping:
+            # the anti-sway stop damps the swing about the zero the rest step measured
+            measurements = [Measurement(m.position_m, m.swing_angle_rad - room.swing_zero_rad, m.swing_rate_rad_s)
+                            for m in measurements]
+        forces = [c.force for c in self.law.update(now, measurements, rope_length)]
+        if room is not None:
+            self._commission_tick(now, measurements[0], forces[0])
+        if self.validation is not None:
+            self._validation_tick(now, measurements[0], forces[0])
+        return measurements, forces
 
     def _frames(self, now: float, commands: list[AxisCommand], hoist: HoistCommand | None) -> list[Frame]:
         try:
@@ -1081,7 +1217,11 @@ class Gateway:
             return
         old, self.state = self.state, state
         if state is GatewayState.FAULT or state is GatewayState.DISABLED:
-            self.cycle.end(now, f"fault: {self.fault}" if self.fault else "the drive was disabled")
+            why = f"fault: {self.fault}" if self.fault else "the drive was disabled"
+            self.cycle.end(now, why)
+            if self.validation is not None:
+                self.validation.abort(why)
+                self._end_validation(now)
         self.growing_swing.reset()
         for axis in self.axes:
             axis.restart_settle()
@@ -1158,6 +1298,8 @@ class Gateway:
         })
         if self.commissioning is not None or self.commissioned is not None:
             out["commission"] = self.commissioning.status(now) if self.commissioning is not None else self.commissioned
+        if self.validation is not None or self.validated is not None:
+            out["validation"] = self.validation.status(now) if self.validation is not None else self.validated
         out["cycle"] = self.cycle.status(now)
         if self.law.manual is not None:
             valid = self.manual.deflections(now)
