@@ -450,7 +450,9 @@ def test_a_limitation_request_slows_a_running_move(tmp_path):
                 request = await nodes["crane"].get_child([f"{di}:ParameterSet", f"{ch}:ExternalControlRequest"])
                 plus = await nodes["axis"].get_child([f"{di}:ParameterSet", f"{ch}:SpeedLimitDirPlus"])
                 assert (await nodes["crane"].call_method(f"{own}:Enable"))[0]
-                deadline = time.monotonic() + 60
+                # a hang guard only: the crane runs in lockstep, 12 s of crane time at the limit take what the
+                # loaded machine gives them (the whole suite beside the server's thread: over 60 s seen)
+                deadline = time.monotonic() + 300
                 while daemon.gateway.state is not GatewayState.HOLDING:
                     assert time.monotonic() < deadline
                     await asyncio.sleep(0.05)
