@@ -164,6 +164,9 @@ class LimitsConfig:
                                 0.0, 89.0, lo_open=True)
     rated_speed_m_s: float = _key(0.3, "rated travel speed: manual mode's full deflection (±1) asks for this",
                                   "m/s", 0.0, 100.0, lo_open=True)
+    zone_tolerance_m: float = _key(0.01, "anticollision: how far the measured load may lie inside a zone's margin "
+                                   "before the crane stops, for the sensors' noise and quantisation (docs/ZONES.md)",
+                                   "m", 0.0, 10.0)
 
 
 @dataclass(frozen=True)

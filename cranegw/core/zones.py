@@ -65,6 +65,7 @@ class ZoneSet:
 
     def __init__(self, fixed: Sequence[Zone]) -> None:
         self._zones: dict[str, Zone] = {}
+        self.revision = 0           # counts the changes: whoever keeps a copy of the zones knows when to renew it
         for zone in fixed:
             self.add(zone)
 
@@ -86,6 +87,7 @@ class ZoneSet:
             kind = "fixed" if self._zones[zone.name].fixed else "variable"
             raise ValueError(f"zone {zone.name!r}: the name is taken by a {kind} zone")
         self._zones[zone.name] = zone
+        self.revision += 1
 
     def remove(self, name: str) -> Zone:
         """Remove a variable zone; KeyError for an unknown name, ValueError for a fixed (config) zone."""
@@ -96,6 +98,7 @@ class ZoneSet:
         if zone.fixed:
             raise ValueError(f"zone {name!r} is fixed (from the config): it cannot be removed over the socket")
         del self._zones[name]
+        self.revision += 1
         return zone
 
 

@@ -34,6 +34,7 @@ from prometheus_client.registry import Collector
 from cranegw.config import Config, listen_address
 from cranegw.control.server import Audit, RepeatedAudit, logged
 from cranegw.gateway import Event, Gateway, GatewayState
+from cranegw.gateway.anticollision import TRIP_KINDS
 from cranegw.gateway.cycle import ENTRY_STATES
 from cranegw.gateway.manual import MODES
 from cranegw.log.outage import CAUSES
@@ -205,6 +206,7 @@ class _ReadAtScrape(Collector):
         yield state
         yield from self._manual()
         yield from self._cycle()
+        yield from self._anticollision()
         e2e = CounterMetricFamily("cranegw_e2e_status", "end-to-end check results, per protected input and status",
                                   labels=["instance", "input", "status"])
         for name, counts in self._gateway.protocol.e2e_counts().items():
@@ -253,6 +255,22 @@ class _ReadAtScrape(Collector):
         for i, axis in enumerate(gateway.axis_names):
             deflection.add_metric([self._instance, axis], valid[i] if valid is not None else 0.0)
         yield deflection
+
+    def _anticollision(self) -> Iterator[Any]:
+        room = self._gateway.anticollision
+        nearest = room.nearest
+        gauge = GaugeMetricFamily("cranegw_zone_clearance_m", "anticollision: the measured load's smallest clearance "
+                                  "to a no-go zone less that zone's margin, m (negative: inside the margin), at the "
+                                  "last active tick", labels=["instance", "zone"])
+        if nearest is not None:
+            zone, clearance, margin, _ = nearest
+            gauge.add_metric([self._instance, zone], clearance - margin)
+        yield gauge
+        trips = CounterMetricFamily("cranegw_anticollision_trips", "anticollision trips, by kind (margin: a "
+                                    "controlled stop; collision: a fault)", labels=["instance", "kind"])
+        for kind in TRIP_KINDS:
+            trips.add_metric([self._instance, kind], room.trips[kind])
+        yield trips
 
     def _cycle(self) -> Iterator[Any]:
         cycle = self._gateway.cycle

@@ -14,9 +14,10 @@ from typing import Any
 # stopped the crane (a growing oscillation); path: a leg's plan over the no-go zones, a phase of it issued or
 # cancelled; cycle: a semi-automatic cycle started, paused, resumed or ended, an entry's state changed (pending →
 # active → reached or skipped, with the reason); zone: a variable no-go zone added or removed over the socket, or
-# its state file not written; commission: a commissioning run's step done, its end or its failure
+# its state file not written; commission: a commissioning run's step done, its end or its failure; anticollision:
+# the measured load came within a zone's margin (the crane stops) or into its box (a fault)
 EVENT_KINDS = ("state", "fault", "command", "target", "sensor", "bus", "audit", "protocol", "log", "mode", "sway",
-               "path", "cycle", "zone", "commission")
+               "path", "cycle", "zone", "commission", "anticollision")
 
 
 @dataclass
@@ -36,7 +37,7 @@ def event_level(event: Event) -> str:
     data = event.data
     if event.kind == "fault":
         return "INFO" if "cleared" in data else "ERROR"
-    if event.kind in ("bus", "audit", "sway"):
+    if event.kind in ("bus", "audit", "sway", "anticollision"):
         return "WARNING"
     if event.kind in ("cycle", "zone") and (data.get("state") == "ended" or data.get("persisted") is False):
         return "WARNING"

@@ -17,7 +17,8 @@ What it is made of:
 - on a crane with a hoist, the rope: its encoder (a `rope` input), the hoist drive's status, the rope
   targets of a move and the hoist command of every tick (cranegw.gateway.hoist);
 - the no-go zones (`zones`) and the leg under way (`leg`): a move's combined trolley-and-hoist path over them,
-  its phases issued at their planned times (cranegw.gateway.path, docs/ZONES.md).
+  its phases issued at their planned times (cranegw.gateway.path, docs/ZONES.md); the measured load's clearance
+  to them supervised every tick (`anticollision`, cranegw.gateway.anticollision).
 
 Supervision (docs/SAFETY.md has the whole fault table): every input has a freshness deadline; protected
 frames are classified end to end by the protocol and `daemon.e2e_fault_after` bad ones in a row fault;
@@ -51,6 +52,7 @@ from cranegw.core.path import LegPlan, PathRefused, PathSetup, plan_leg
 from cranegw.core.scurve import SCurve, reference_curve
 from cranegw.core.sensors import Measurement
 from cranegw.core.zones import Zone, ZoneSet, clearance, config_zones, load_point, zone_from_dict
+from cranegw.gateway.anticollision import COLLISION, Anticollision
 from cranegw.gateway.axis import Axis
 from cranegw.gateway.commission import Commissioning, CommissionPlan, plan_problem
 from cranegw.gateway.cycle import CycleMode
@@ -149,6 +151,7 @@ class Gateway:
         self.commissioning: Commissioning | None = None    # a commissioning run in progress
         self.commissioned: dict[str, Any] | None = None     # the last run's status, once it ended
         self.zones = ZoneSet(config_zones(cfg))
+        self.anticollision = Anticollision(self.zones, cfg.limits.zone_tolerance_m, cfg.crane.suspension_height_m)
         self.leg: LegPlan | None = None          # the leg under way (its plan), None: none
         self._leg_t0 = 0.0                       # when it started (s, the control law's time)
         self._leg_why = ""                       # its target events' wording
@@ -678,6 +681,24 @@ class Gateway:
             what = self._controlled_stop(now, "growing oscillation")
             self._event(now, "sway", f"{reason}: controlled stop ({what})", {"reason": reason})
 
+    def _guard_clearance(self, now: float, measurements: list[Measurement], rope_length_m: float | None) -> bool:
+        """Anticollision on the measured load (the settle rule's swing: measured, else the planner's), before the
+        law's update: a margin trip makes the controlled stop and ends a cycle, a collision faults. Whether the
+        gateway is still active."""
+        rope = self.cfg.crane.rope_length_m if rope_length_m is None else rope_length_m
+        trip = self.anticollision.update(now, [m.position_m for m in measurements], rope,
+                                         self._settle_swings(measurements))
+        if trip is None:
+            return True
+        if trip.kind == COLLISION:
+            self._event(now, "anticollision", trip.message, trip.data)
+            self._latch(now, trip.message)
+            return False
+        self.cycle.end(now, trip.message)
+        what = self._controlled_stop(now, "anticollision")
+        self._event(now, "anticollision", f"{trip.message}: controlled stop ({what})", trip.data)
+        return True
+
     def _on_estop(self, now: float) -> Reply:
         self._latch(now, "emergency stop requested by the operator")
         return Reply(True, "zero force, drive disabled; reset to clear")
@@ -889,6 +910,8 @@ class Gateway:
                                                        law.rope.at if law.rope is not None else None)
             measurements = [Measurement(m.position_m, angle, rate)
                             for m, angle, rate in zip(measurements, angles, rates, strict=True)]
+        if active and self.zones:
+            active = self._guard_clearance(now, measurements, rope_length)
         if active:
             forces = [c.force for c in law.update(now, measurements, rope_length)]
             if self.commissioning is not None:
@@ -1128,6 +1151,7 @@ class Gateway:
         if self.commissioning is not None or self.commissioned is not None:
             out["commission"] = self.commissioning.status(now) if self.commissioning is not None else self.commissioned
         out["cycle"] = self.cycle.status(now)
+        out["anticollision"] = {"zones": len(self.zones), **self.anticollision.status()}
         if self.law.manual is not None:
             valid = self.manual.deflections(now)
             last = self.manual.last
