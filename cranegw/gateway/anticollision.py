@@ -8,9 +8,8 @@ tick, while the gateway is active and zones exist, the gateway hands it the meas
 - nothing, while the load keeps every zone's margin (a shortfall of up to `limits.zone_tolerance_m` is sensor
   noise and quantisation, not a breach);
 - a margin trip, when the load is further inside a zone's margin than the tolerance: the gateway makes the
-  controlled anti-sway stop. The room then trips again only once the load goes another tolerance deeper (the
-  stop itself brakes; an operator who drives away is not held), and is armed afresh once the load is clear of
-  every margin;
+  controlled anti-sway stop. Once per entry into the margins: the room is armed again once the load is clear of
+  every margin, so that the stop brakes undisturbed and the load can be driven out afterwards;
 - a collision, when the load is inside a zone's box (clearance 0): the gateway latches FAULT. Once per entry
   into the box: after a reset the load may be moved out of it, which a fault at every tick would forbid.
 
@@ -62,7 +61,6 @@ class Anticollision:
         # one tuple, read whole by the metrics' thread
         self.nearest: tuple[str, float, float, float] | None = None
         self.tripped = False                      # a margin trip's stop holds until the load is clear again
-        self._trip_below_m = -tolerance_m         # the next margin trip: clearance − margin below this
         self._inside: str | None = None           # the zone whose box the load was found in (faulted once)
         self.trips = dict.fromkeys(TRIP_KINDS, 0)
         self.last_trip: Trip | None = None
@@ -79,6 +77,9 @@ class Anticollision:
         swing angles (rad): a trip, or None."""
         if self._revision != self.zones.revision:
             self._refresh()
+        if not self._boxes:
+            self.nearest = None
+            return None
         x, y, z = load_point(positions, rope_length_m, swing_angles, self.suspension_height_m)
         best, best_zone, best_margin, best_clearance = math.inf, "", 0.0, 0.0
         for name, x0, x1, y0, y1, top, margin in self._boxes:
@@ -93,11 +94,11 @@ class Anticollision:
         self.nearest = (best_zone, best_clearance, best_margin, now)
         self._inside = None
         if best >= 0.0:
-            self.tripped, self._trip_below_m = False, -self.tolerance_m
+            self.tripped = False
             return None
-        if best >= self._trip_below_m:
+        if self.tripped or best >= -self.tolerance_m:
             return None
-        self.tripped, self._trip_below_m = True, best - self.tolerance_m
+        self.tripped = True
         return self._trip(now, Trip(MARGIN, best_zone, best_clearance, best_margin,
                                     f"anticollision: the load {best_clearance:.3f} m from zone {best_zone!r}, inside "
                                     f"its margin {best_margin:g} m by {-best:.3f} m (limits.zone_tolerance_m = "
@@ -107,7 +108,7 @@ class Anticollision:
         self.nearest = (zone, 0.0, margin_m, now)
         if self._inside == zone:
             return None
-        self._inside, self.tripped, self._trip_below_m = zone, True, -margin_m - self.tolerance_m
+        self._inside, self.tripped = zone, True
         return self._trip(now, Trip(COLLISION, zone, 0.0, margin_m,
                                     f"anticollision: the load is inside zone {zone!r} (a collision)"))
 
