@@ -133,7 +133,7 @@ def test_a_zone_the_plan_did_not_know_stops_the_lowering_ends_the_cycle_and_the_
     assert worst > 0.03, f"the simulated load came within {worst:.3f} m of the pallet"
     assert rig.gw.state is GatewayState.HOLDING and rig.gw.fault is None
     (event,) = [e for e in rig.events if e.kind == "anticollision"]
-    assert event_level(event) == "WARNING" and event.data["zone"] == "pallet" and event.data["trip"] == MARGIN
+    assert event_level(event) == "WARNING" and event.data["zone_name"] == "pallet" and event.data["trip"] == MARGIN
     assert "controlled stop (stopping at" in event.message
     status = rig.request("status")
     cycle = status["cycle"]

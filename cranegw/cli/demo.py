@@ -272,8 +272,10 @@ async def run_cycle_demo(cfg: Config, cycle: Cycle, log_dir: str | None = None, 
         raise RuntimeError(f"demo faulted: {daemon.gateway.fault}")
     run = [r for r in records if r["time_s"] >= start]
     paths = crane.log.sink.paths if crane.log is not None else []
-    return CycleDemoResult(status, _entry_figures(status, run, start, axis_names(cfg)),
-                           _smallest_clearance(cfg, daemon.gateway.zones.all(), run), run, daemon, wall, paths)
+    clearance = {**_smallest_clearance(cfg, daemon.gateway.zones.all(), run),
+                 "anticollision_trips": dict(daemon.gateway.anticollision.trips)}
+    return CycleDemoResult(status, _entry_figures(status, run, start, axis_names(cfg)), clearance, run, daemon, wall,
+                           paths)
 
 
 def _swing_deg(record: dict[str, Any], axes: tuple[str, ...]) -> float:

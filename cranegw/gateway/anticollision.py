@@ -44,7 +44,7 @@ class Trip:
 
     @property
     def data(self) -> dict[str, Any]:
-        return {"trip": self.kind, "zone": self.zone, "clearance_m": self.clearance_m, "margin_m": self.margin_m}
+        return {"trip": self.kind, "zone_name": self.zone, "clearance_m": self.clearance_m, "margin_m": self.margin_m}
 
 
 class Anticollision:
@@ -125,4 +125,6 @@ class Anticollision:
                 "clearance_less_margin_m": None if nearest is None else clearance - margin,
                 "at_s": at, "tolerance_m": self.tolerance_m, "tripped": self.tripped,
                 "trips": dict(self.trips),
-                "last_trip": None if last is None else {**last.data, "at_s": self.last_trip_s, "reason": last.message}}
+                "last_trip": None if last is None else {
+                    "kind": last.kind, "zone": last.zone, "clearance_m": last.clearance_m, "margin_m": last.margin_m,
+                    "at_s": self.last_trip_s, "reason": last.message}}
