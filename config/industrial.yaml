@@ -53,6 +53,7 @@ limits:
   travel_max_m: 25.0
   max_speed_m_s: 2.0           # an encoder step implying more is implausible
   rated_speed_m_s: 1.0         # manual mode's full deflection: 60 m/min on either axis
+  zone_tolerance_m: 0.05       # anticollision: the swing sensor's 0.1° at the 18 m rope is 31 mm (docs/ZONES.md)
 manual:                        # the manual reference: 0.3 m/s² as the S-curve's ka, reached in 1 s
   accel_m_s2: 0.3
   jerk_m_s3: 0.3
