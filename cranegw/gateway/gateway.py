@@ -631,9 +631,8 @@ class Gateway:
     def _manual_tick(self, now: float) -> None:
         """Manual mode's part of a tick: the coming period's reference from the operator's command; once it is
         at rest, the axes' targets are where it stopped, and the settle rule ends the motion."""
-        lapsed = self.manual.update(now, self.law)
-        if lapsed is not None:
-            self._event(now, "mode", lapsed, {"reason": lapsed, "mode": MANUAL})
+        for kind, message, data in self.manual.update(now, self.law, self.zones.all() if self.zones else ()):
+            self._event(now, kind, message, data)
         reference, rope = self.law.manual, self.law.manual_rope
         if self.state is GatewayState.MOVING and reference.at_rest() and (rope is None or rope.at_rest()) \
                 and self.axes[0].target is None:
@@ -1160,5 +1159,6 @@ class Gateway:
                                                            strict=True)),
                              "hoist_deflection": self.manual.hoist_deflection(now) if self.hoist is not None else None,
                              "source": last.source if last is not None else None,
-                             "command_age_s": now - last.received_at if last is not None else None}
+                             "command_age_s": now - last.received_at if last is not None else None,
+                             "approach": {name: zone.name for name, (zone, _) in self.manual.approaching.items()}}
         return out
