@@ -19,6 +19,7 @@ from cranegw.gateway import GatewayState
 from cranegw.gateway.anticollision import COLLISION, MARGIN, Anticollision
 from cranegw.gateway.events import event_level
 from devtools.harness import RecordingRig
+from sim_drive.shell import simulated_drive
 
 ROOT = Path(__file__).resolve().parents[1]
 HOIST = load_config(ROOT / "config/hoist.yaml")
@@ -32,9 +33,9 @@ def _room(*zones: Zone, tolerance: float = TOL) -> tuple[Anticollision, ZoneSet]
     return Anticollision(zone_set, tolerance, H), zone_set
 
 
-def _at(room: Anticollision, t: float, x: float, rope: float = 1.5, swing: float = 0.0):
-    """The load at rest on `rope` below the trolley at x (the hook at 0.5 m, below the wall's top)."""
-    return room.update(t, (x,), rope, (swing,))
+def _at(room: Anticollision, t: float, x: float, rope: float = 1.5, swing: float = 0.0, at_rest: bool = False):
+    """The load on `rope` below the trolley at x (the hook at 0.5 m, below the wall's top), the crane moving."""
+    return room.update(t, (x,), rope, (swing,), at_rest)
 
 
 # ---------------------------------------------------------------------------------------------- the room
@@ -51,10 +52,12 @@ def test_a_load_entering_a_margin_trips_once_and_the_room_rearms_once_it_is_clea
     assert "inside its margin 0.1 m by 0.060 m" in trip.message
     assert _at(room, 0.3, 0.95) is None and room.status()["tripped"]     # deeper: the stop brakes undisturbed
     assert _at(room, 0.4, 0.92) is None                       # driven out, still inside: nothing
-    assert _at(room, 0.5, 0.85) is None and not room.status()["tripped"]  # clear: armed again
-    assert _at(room, 0.6, 0.95).kind == MARGIN
+    assert _at(room, 0.5, 0.85) is None and room.status()["tripped"]      # clear, still moving (a swing): held
+    assert _at(room, 0.6, 0.95) is None                       # swung back in: not stopped again
+    assert _at(room, 0.7, 0.85, at_rest=True) is None and not room.status()["tripped"]   # at rest, clear: armed
+    assert _at(room, 0.8, 0.95).kind == MARGIN
     assert room.trips == {MARGIN: 2, COLLISION: 0}
-    assert room.status()["last_trip"]["at_s"] == 0.6
+    assert room.status()["last_trip"]["at_s"] == 0.8
 
 
 def test_noise_within_the_tolerance_trips_nothing():
@@ -76,23 +79,23 @@ def test_the_load_inside_a_box_is_a_collision_once_per_entry():
     assert _at(room, 0.2, 1.1) is None                        # still inside: faulted once
     assert _at(room, 0.3, 0.95) is None                       # out of the box, in the margin
     assert _at(room, 0.4, 1.05).kind == COLLISION             # in again
-    assert room.update(0.5, (1.1,), 0.85, (0.0,)) is None     # over it, the hook 0.15 m above its top: clear
-    assert room.update(0.6, (1.1,), 1.05, (0.0,)).kind == COLLISION     # lowered into it
+    assert room.update(0.5, (1.1,), 0.85, (0.0,), False) is None     # over it, the hook 0.15 m above its top: clear
+    assert room.update(0.6, (1.1,), 1.05, (0.0,), False).kind == COLLISION     # lowered into it
     assert room.trips == {MARGIN: 1, COLLISION: 3}
 
 
 def test_the_swing_and_the_bridge_count_and_a_zone_added_later_is_watched_at_once():
     box = Zone("box", (1.0, 1.2), (0.5, 0.7), 1.0, 0.1)
     room, zones = _room(box)
-    assert room.update(0.0, (1.1, 0.3), 1.5, (0.0, 0.0)) is None                        # 0.2 m beside it in y
+    assert room.update(0.0, (1.1, 0.3), 1.5, (0.0, 0.0), True) is None                        # 0.2 m beside it in y
     theta_y = math.asin(0.15 / 1.5)                                                     # swung 0.15 m towards it
-    assert room.update(0.1, (1.1, 0.3), 1.5, (0.0, theta_y)).kind == MARGIN
+    assert room.update(0.1, (1.1, 0.3), 1.5, (0.0, theta_y), True).kind == MARGIN
     none, zones = _room()
-    assert none.update(0.0, (0.6,), 1.5, (0.0,)) is None and none.status()["zone"] is None
+    assert none.update(0.0, (0.6,), 1.5, (0.0,), True) is None and none.status()["zone"] is None
     zones.add(Zone("pallet", (0.55, 0.7), None, 0.6, 0.1, fixed=False))
-    assert none.update(0.1, (0.6,), 1.5, (0.0,)).kind == COLLISION
+    assert none.update(0.1, (0.6,), 1.5, (0.0,), True).kind == COLLISION
     zones.remove("pallet")
-    assert none.update(0.2, (0.6,), 1.5, (0.0,)) is None and none.nearest is None
+    assert none.update(0.2, (0.6,), 1.5, (0.0,), True) is None and none.nearest is None
 
 
 # ---------------------------------------------------------------------------------------------- the gateway
@@ -160,6 +163,39 @@ def test_without_the_margin_trip_the_load_enters_the_box_and_that_is_a_fault():
     cycle = rig.request("status")["cycle"]
     assert cycle["state"] == "ended" and cycle["reason"] == f"fault: {rig.gw.fault}"
     assert rig.request("status")["anticollision"]["trips"] == {MARGIN: 0, COLLISION: 1}
+
+
+class _GustRig(RecordingRig):
+    """The simulated crane hit by a gust on its payload at `GUST_S`, which the gateway's config knows nothing of."""
+
+    def simulated(self):
+        return simulated_drive(with_overrides(self.cfg, sim={"gust_time_s": GUST_S, "gust_impulse_n_s": 0.3}))
+
+
+GUST_S = 12.0
+
+
+def test_a_gust_swinging_the_load_into_a_margin_ends_the_cycle_once():
+    rig = _GustRig(HOIST)
+    rig.run(0.1)
+    assert rig.request("enable")["ok"]
+    rig.run(0.1)
+    fixture = rig.gw.zones.get("fixture")                    # x 0.35 … 0.5 m, top 0.7 m, margin 5 cm
+    cycle = {"name": "t", "entries": [{"name": "beside", "position_m": {"trolley": 0.22}, "hook_height_m": 0.6,
+                                       "dwell_s": 20.0},       # the load 8 cm from the fixture's margin
+                                      {"name": "home", "position_m": {"trolley": 0.0}, "hook_height_m": 1.2}]}
+    assert rig.request("cycle", cycle)["ok"]
+    worst = math.inf
+    for _ in range(round(25.0 / rig.period)):
+        rig.step()
+        worst = min(worst, clearance(fixture, _true_load(rig)) - fixture.margin_m)
+    assert -fixture.margin_m < worst < -TOL                  # the gust swung it into the margin, not the box
+    (event,) = [e for e in rig.events if e.kind == "anticollision"]     # once, though it swings in and out
+    assert GUST_S < event.time < GUST_S + 1.0 and event.data["zone_name"] == "fixture"
+    cycle = rig.request("status")["cycle"]
+    assert cycle["state"] == "ended" and cycle["entries"][0]["state"] == "reached"
+    assert cycle["entries"][1] == {**cycle["entries"][1], "state": "skipped", "reason": cycle["reason"]}
+    assert rig.gw.fault is None and rig.gw.targets == (pytest.approx(0.22, abs=2e-3),)   # it never left for home
 
 
 def test_a_crane_without_zones_never_asks_the_room():

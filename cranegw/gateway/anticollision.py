@@ -8,8 +8,9 @@ tick, while the gateway is active and zones exist, the gateway hands it the meas
 - nothing, while the load keeps every zone's margin (a shortfall of up to `limits.zone_tolerance_m` is sensor
   noise and quantisation, not a breach);
 - a margin trip, when the load is further inside a zone's margin than the tolerance: the gateway makes the
-  controlled anti-sway stop. Once per entry into the margins: the room is armed again once the load is clear of
-  every margin, so that the stop brakes undisturbed and the load can be driven out afterwards;
+  controlled anti-sway stop. Once: the room is armed again once the crane is at rest with the load clear of every
+  margin, so that the stop brakes undisturbed, a load still swinging in and out of a margin is not stopped
+  again and again, and the load can be driven out afterwards;
 - a collision, when the load is inside a zone's box (clearance 0): the gateway latches FAULT. Once per entry
   into the box: after a reset the load may be moved out of it, which a fault at every tick would forbid.
 
@@ -71,10 +72,10 @@ class Anticollision:
         self._boxes = tuple((z.name, z.x_m[0], z.x_m[1], *(z.y_m or _EVERY_Y), z.top_m, z.margin_m)
                             for z in self.zones.all())
 
-    def update(self, now: float, positions: Sequence[float], rope_length_m: float, swing_angles: Sequence[float]
-               ) -> Trip | None:
+    def update(self, now: float, positions: Sequence[float], rope_length_m: float, swing_angles: Sequence[float],
+               at_rest: bool) -> Trip | None:
         """One tick at time `now` (s) with the axes at `positions` (m), the rope `rope_length_m` (m) long and the
-        swing angles (rad): a trip, or None."""
+        swing angles (rad), the crane `at_rest` (HOLDING) or not: a trip, or None."""
         if self._revision != self.zones.revision:
             self._refresh()
         if not self._boxes:
@@ -94,7 +95,7 @@ class Anticollision:
         self.nearest = (best_zone, best_clearance, best_margin, now)
         self._inside = None
         if best >= 0.0:
-            self.tripped = False
+            self.tripped = self.tripped and not at_rest
             return None
         if self.tripped or best >= -self.tolerance_m:
             return None

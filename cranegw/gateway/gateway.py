@@ -686,7 +686,7 @@ class Gateway:
         gateway is still active."""
         rope = self.cfg.crane.rope_length_m if rope_length_m is None else rope_length_m
         trip = self.anticollision.update(now, [m.position_m for m in measurements], rope,
-                                         self._settle_swings(measurements))
+                                         self._settle_swings(measurements), self.state is GatewayState.HOLDING)
         if trip is None:
             return True
         if trip.kind == COLLISION:
