@@ -911,6 +911,7 @@ class Gateway:
                             for m, angle, rate in zip(measurements, angles, rates, strict=True)]
         if active and self.zones:
             active = self._guard_clearance(now, measurements, rope_length)
+            law = self.law          # a fault restarts commissioning's law
         if active:
             forces = [c.force for c in law.update(now, measurements, rope_length)]
             if self.commissioning is not None:
