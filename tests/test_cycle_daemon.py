@@ -305,6 +305,7 @@ def test_installed_demo_cycle_reports_every_entry_and_the_smallest_clearance(tmp
     clear = report["clearance"]
     assert clear["margins_kept"] and clear["zone"] in ("fixture", "rack")
     assert clear["smallest_clearance_m"] >= 0.05
+    assert clear["anticollision_trips"] == {"margin": 0, "collision": 0}      # legitimate operation trips nothing
     seen, failed, examples = violations(tmp_path)          # the log: every message valid against its schema
     assert failed == Counter() and examples == [] and seen[EVENT_TOPIC] > 10
     events = [m for _, _, m in read_messages(tmp_path, topics=[EVENT_TOPIC])]
