@@ -32,13 +32,16 @@ COMMANDS: dict[str, Command] = {c.name: c for c in (
     Command("stop", "controlled anti-sway stop: at rest as soon as the limits allow, no swing left"),
     Command("bypass", "bypass the anti-sway (OPC 40020 BYPASS_ON) with a REASON, speed-limited; --off: back on",
             takes_target=True),
+    Command("limit", "an external speed limit SPEED_M_S (m/s) on the travel (OPC 40020's limitation request), "
+                     "honoured at once with a controlled deceleration; --off lifts it", takes_target=True),
     Command("estop", "zero force and disable at once (latched FAULT; reset clears it)"),
     Command("enable", "enable the drive and hold position"),
     Command("disable", "disable the drive (not while moving)"),
     Command("reset", "clear a latched fault once its cause is gone"),
     Command("status", "state, position, swing, target, force, fault, ticks"),
     Command("commission", "identify the crane from its own motion within {\"range\": [A, B], \"speed_cap\": F} "
-                          "(m; a fraction of the rated speed): progress and results in status (docs/COMMISSIONING.md)",
+                          "(m; a fraction of the rated speed), or {\"validate\": X}: the validation move to X m under "
+                          "the daemon's config; progress and results in status (docs/COMMISSIONING.md)",
             takes_target=True),
     Command("cycle", "run a cycle FILE's target list (SEMIAUTOMATIC): each entry in turn, its dwell, its "
                      "confirmation (docs/CYCLES.md)", takes_target=True, takes_mapping=True),
@@ -135,6 +138,17 @@ def parse_commission(value: Any) -> tuple[tuple[float, float], float, bool]:
     return (low, high), float(cap), dry_run
 
 
+def parse_validation(value: Any) -> tuple[float, bool]:
+    """A commission request's target for the validation move: {"validate": X (m)}, and optionally "dry_run": true
+    (only check it and say what the daemon runs with)."""
+    if not isinstance(value, Mapping) or not {"validate"} <= set(value) <= {"validate", "dry_run"}:
+        raise TargetError(f'a validation move takes {{"validate": X[, "dry_run": true]}}, got {_short(value)}')
+    dry_run = value.get("dry_run", False)
+    if not isinstance(dry_run, bool):
+        raise TargetError(f"commission dry_run must be true or false, got {_short(dry_run)}")
+    return finite_metres(value["validate"], "validation target"), dry_run
+
+
 REASON_MAX = 200   # characters of a bypass reason
 
 
@@ -146,6 +160,15 @@ def parse_reason(value: Any) -> str | None:
         raise TargetError(f"a bypass needs its reason: one line of text, at most {REASON_MAX} characters, got "
                           f"{_short(value)}")
     return value.strip()
+
+
+def parse_speed_limit(value: Any) -> float | None:
+    """A limit request's target: a speed limit (m/s, finite, above zero), or None (lift it)."""
+    if value is None:
+        return None
+    if not is_real_number(value) or not math.isfinite(float(value)) or float(value) <= 0.0:
+        raise TargetError(f"a speed limit must be a finite speed above 0 m/s, got {_short(value)}")
+    return float(value)
 
 
 def parse_deflections(value: Any, axes: Sequence[str]) -> tuple[tuple[float, ...], float]:

@@ -19,7 +19,8 @@ The steps, in order:
 4. swing — the last braking leaves the payload swinging with the trolley held: `swing_periods` periods of
    the configured rope give ω and the damping ratio (`identify.fit_swing`) and l_eff from the pendulum's
    equation with the trolley's measured motion (`identify.fit_pendulum_length`).
-A `stop`, a fault or a failed fit ends it: the speed demand goes to zero (or the fault's zero force).
+A fault ends it with the fault's zero force. Any other end (done, a `stop`, a failed fit) hands the motion over to
+the gateway's anti-sway stop, which damps the swing left (`stopping`) before the configured law returns.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ from typing import Any
 from cranegw.config import Config, axis_limits
 from cranegw.core import identify
 from cranegw.core.manual import SpeedReference, speed_profiles, stopping_distance
+from cranegw.core.metrics import SettleRule, move_metrics
 
 STEPS = ("rest", "direction", "drive", "swing")
 SPEED_FRACTIONS = (1.0 / 3.0, 2.0 / 3.0, 1.0)     # of the speed cap, each both ways
@@ -106,6 +108,8 @@ class Commissioning:
         self.error: str | None = None
         self.fault: str | None = None        # a reason the gateway must latch FAULT for (the direction check)
         self.finished = False
+        self.stopping = False     # ended (not by a fault): the gateway's anti-sway stop brings the crane to rest
+        self.stop_config: Config | None = None     # the law of that stop, the gateway's
         self.results: dict[str, Any] = {}
         self.notes: list[tuple[str, dict[str, Any]]] = []     # events for the gateway to emit
         self._rest_angles: list[float] = []
@@ -138,10 +142,9 @@ class Commissioning:
             self._gaps += 1
         self._last_tick = now
         self._ticks += 1
-        low, high = self.plan.range_m
-        if not low - self.plan.margin_m <= position_m <= high + self.plan.margin_m:
-            self._fail(f"the trolley at {position_m:.4f} m left the commissioning range {low:g} … {high:g} m",
-                       fault=True)
+        problem = self.range_problem(position_m)
+        if problem is not None:
+            self._fail(problem, fault=True)
             return 0.0
         step = self.step
         if step == "rest":
@@ -149,6 +152,13 @@ class Commissioning:
         if step in ("direction", "drive"):
             return self._drive(now, position_m, swing_angle_rad, force_n, reference)
         return self._swing(now, position_m, swing_angle_rad)
+
+    def range_problem(self, position_m: float) -> str | None:
+        """Why the trolley at `position_m` is out of bounds: more than the margin outside the range."""
+        low, high = self.plan.range_m
+        if low - self.plan.margin_m <= position_m <= high + self.plan.margin_m:
+            return None
+        return f"the trolley at {position_m:.4f} m left the commissioning range {low:g} … {high:g} m"
 
     def _next(self, now: float, step: str, message: str, data: dict[str, Any]) -> None:
         self.notes.append((f"commissioning: {message}", {"step": self.step, "next": step, **data}))
@@ -166,6 +176,11 @@ class Commissioning:
         """The operator stopped it (or the gateway must end it): the speed demand goes to zero."""
         if not self.finished:
             self._fail(reason)
+
+    @property
+    def swing_zero_rad(self) -> float:
+        """The swing sensor's zero the rest step measured, beyond the configured one (0 before it has)."""
+        return self._zero
 
     def _rest(self, now: float, position_m: float, angle: float) -> float:
         self._rest_angles.append(angle)
@@ -335,7 +350,8 @@ class Commissioning:
 
     def status(self, now: float) -> dict[str, Any]:
         state = "failed" if self.error else "done" if self.finished else "running"
-        return {"state": state, "ended": False, "step": self.step, "progress": self.progress(now), "error": self.error,
+        return {"state": state, "ended": False, "stopping": self.stopping, "step": self.step,
+                "progress": self.progress(now), "error": self.error,
                 "range_m": list(self.plan.range_m), "speed_cap": self.plan.speed_cap,
                 "speeds_m_s": list(self.speeds), "crane_time_s": now - self.started, **self.results}
 
@@ -346,3 +362,55 @@ def _entry(estimate: identify.Estimate, unit: str, fit: str) -> dict[str, Any]:
 
 def _drive_quality(drive: identify.DriveFit) -> str:
     return f"least squares over {drive.samples} samples, residual {drive.residual_rms_n:.3f} N rms"
+
+
+# the keys commissioning identifies and writes (its config's only changes)
+IDENTIFIED_KEYS = ("crane.swing_sensor_zero_deg", "crane.rope_length_m", "crane.trolley_mass_kg",
+                   "crane.payload_mass_kg", "crane.friction_coulomb_n", "crane.friction_kr_n_s2_m2")
+VALIDATION_S = 15.0     # the validation move's record from its start, as `demo --commission` takes it
+
+
+def identified_values(cfg: Config) -> dict[str, float]:
+    """The values of the identified keys in `cfg`: what a validation move runs with."""
+    return {key: getattr(cfg.crane, key.split(".")[1]) for key in IDENTIFIED_KEYS}
+
+
+class ValidationMove:
+    """The validation move after commissioning: one move of the gateway's own config (the daemon restarted with
+    the identified one) from where the trolley holds to `target_m`, sampled every tick for `duration_s` from its
+    start (the settle rule's proof and the residual window inside it), and its Table-I indices."""
+
+    def __init__(self, cfg: Config, now: float, start_m: float, target_m: float, duration_s: float = VALIDATION_S):
+        self.cfg = cfg
+        self.started = now
+        self.start_m, self.target_m, self.duration_s = start_m, target_m, duration_s
+        self.finished = False
+        self.error: str | None = None
+        self.metrics: dict[str, Any] | None = None
+        self._times: list[float] = []
+        self._positions: list[float] = []
+        self._angles: list[float] = []
+        self._forces: list[float] = []
+
+    def sample(self, now: float, position_m: float, swing_angle_rad: float, force_n: float) -> None:
+        """One tick's samples (the force the tick commands)."""
+        if self.finished:
+            return
+        self._times.append(now)
+        self._positions.append(position_m)
+        self._angles.append(swing_angle_rad)
+        self._forces.append(force_n)
+        if now - self.started >= self.duration_s - 1e-9:
+            self.finished = True
+            self.metrics = move_metrics(self._times, self._positions, self._angles, self._forces, self.target_m,
+                                        SettleRule.from_config(self.cfg)).as_dict()
+
+    def abort(self, reason: str) -> None:
+        if not self.finished:
+            self.finished, self.error = True, reason
+
+    def status(self, now: float) -> dict[str, Any]:
+        state = "failed" if self.error else "done" if self.finished else "running"
+        return {"state": state, "ended": self.finished, "start_m": self.start_m, "target_m": self.target_m,
+                "duration_s": self.duration_s, "elapsed_s": min(now - self.started, self.duration_s),
+                "metrics": self.metrics, "error": self.error, "config": identified_values(self.cfg)}
