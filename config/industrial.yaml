@@ -85,9 +85,10 @@ zones:
     top_m: 10.0
     margin_m: 0.5
 canopen:                       # with `--protocol canopen`: geared motors, their 0x6076 the rated torque in mNm
-  # The drives' EDS rate 50 N·m; 0x6071/0x6077 are ‰ of it in an INTEGER16 (at most 32 767 ‰). Through a 0.3 m
-  # wheel (or drum) and a 20:1 gear at η = 0.9 a ‰ is 3 N, so the 12 kN bridge, the 6 kN trolley and the 49 kN
-  # of the 5 t load on the rope fit; a linear motor rated 50 N would cap every force at 1.6 kN.
+  # The shipped EDS rate the travel drives 20 N·m and the hoist 50 N·m; 0x6071/0x6077 are ‰ of that in an
+  # INTEGER16 (at most 32 767 ‰). Through a 0.3 m wheel (or drum) and a 20:1 gear at η = 0.9 a ‰ is 1.2 N (3 N
+  # on the hoist), so the 12 kN bridge, the 6 kN trolley and the 49 kN of the 5 t load on the rope fit; read as
+  # linear motors rated 20 N and 50 N, every force was capped at 0.66 kN and 1.6 kN.
   trolley_drive: {motor: rotary, radius_m: 0.3, gear_ratio: 20.0, efficiency: 0.9}
   bridge_drive: {motor: rotary, radius_m: 0.3, gear_ratio: 20.0, efficiency: 0.9}
   hoist_drive: {motor: rotary, radius_m: 0.3, gear_ratio: 20.0, efficiency: 0.9}

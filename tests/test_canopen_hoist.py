@@ -339,3 +339,23 @@ def test_the_canopen_hoist_demo_reproduces_the_dbc_hoist_demos_indices_within_5_
         assert ours[key] == pytest.approx(theirs[key], rel=0.05), key
     assert ours["rope_length_min_m"] == pytest.approx(theirs["rope_length_min_m"], abs=1e-3)
     assert abs(ours["residual_swing_deg"] - theirs["residual_swing_deg"]) <= 0.02
+
+
+def test_the_industrial_cranes_forces_fit_its_drives_torque_objects():
+    # 0x6071 target torque and 0x6077 torque actual are INTEGER16 ‰ of the rated torque 0x6076 of the EDS
+    import configparser
+
+    cfg = load_config(Path(__file__).parents[1] / "config" / "industrial.yaml")
+    canopen = cfg.canopen
+
+    def rated(drive) -> int:
+        eds = configparser.ConfigParser()
+        eds.read(drive.eds)
+        return int(eds["6076"]["DefaultValue"], 0)
+
+    payload_weight = cfg.crane.payload_mass_kg * cfg.crane.gravity_m_s2
+    for drive, force_n in ((canopen.trolley_drive, cfg.controller.force_limit_n),
+                           (canopen.bridge_drive, cfg.axes["bridge"].force_limit_n),
+                           (canopen.hoist_drive, 1.2 * payload_weight)):
+        permille = DriveScaling.of(drive, rated(drive)).permille(force_n)
+        assert permille < 32767, (drive, force_n, permille)
