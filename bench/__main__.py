@@ -56,6 +56,8 @@ BENCHES: list[tuple[str, str, list[str]]] = [
      ["--repeats", "3", "--seconds", "20"]),
     ("manual", "Manual mode: the release test, full speed then the operator lets go (issue 24)", []),
     ("cycles", "Issue 26: cycles over no-go zones", []),
+    ("swing_allowance", "The path planner's swing allowance against the simulated swing (issue 26)", []),
+    ("anticollision", "ANTICOLLISION: the clearance supervision's cost per tick and zone (issue 26)", []),
     ("commission", "Commissioning: eight plants identified from their own motion, and the move after (issue 27)", []),
     ("startup", "Start-up: the daemon ready after start, the demo's early imports (issue 25)", []),
     ("budget", "The budget guard: per-tick compute, lockstep speed, log size, start-up against their goals "
