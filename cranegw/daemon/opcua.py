@@ -1,8 +1,9 @@
 """The OPC UA server (asyncua): the crane on the plant network, modelled after OPC 40020-1 (Cranes and Hoists).
 
-It runs in a thread of its own with its own event loop: the daemon's tick hook only keeps a reference to the
-latest tick record (`tick`), and the server's loop copies it into the address space `daemon.opcua_rate_hz`
-times a second. A slow or flooding client costs that thread, never the tick, which never awaits it.
+It runs in a child process of the daemon (`OpcUaServer` starts it, `_ServerProcess` is the server): the
+daemon's tick hook writes a snapshot of the tick record into a non-blocking pipe `daemon.opcua_rate_hz` times
+a second, dropping it (counted) when the pipe is full, and the child copies it into the address space. A slow
+or flooding client costs that process, never the tick: it shares neither the GIL nor a lock with the loop.
 
 The address space (docs/OPCUA.md): the crane a `CraneMotionDeviceSystemType` under DI's `DeviceSet`, one
 `CraneMotionDeviceType` per axis and one for the hoist, each with its `CraneAxisType` axis under `Axes`, in
@@ -10,23 +11,28 @@ the namespaces of DI, Machinery, Robotics and CranesHoists with the specificatio
 type identifiers; what the specification does not model (the gateway's state and fault, the methods, the swing
 angle, the target) in the crane's own namespace, `urn:cranegw:<instance>`.
 
-Methods (Enable, Stop, EStop, Reset on the crane; MoveTo on each axis and the hoist) go to the daemon's
-`request`, in the daemon's loop, as the control socket's commands do: the gateway checks and audits them as
+Methods (Enable, Stop, EStop, Reset on the crane; MoveTo on each axis and the hoist) come back over a pipe to
+the daemon's `request`, in the daemon's loop, as the control socket's commands do: the gateway checks and audits them as
 its own. Anonymous sessions may read, browse and subscribe; a call needs a user from the users file
 (`cranegw.daemon.opcuausers`). Every call, its refusal, and every failed log-in is audited
-(`audit(message, data)`, called from the server's thread).
+(`audit(message, data)`, called in the daemon's loop).
 """
 
 from __future__ import annotations
 
 import asyncio
-import concurrent.futures
+import contextlib
 import contextvars
+import itertools
 import json
 import logging
 import os
+import pickle
+import select
+import signal
 import socket
-import threading
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -38,6 +44,8 @@ from cranegw.config import Config, axis_limits, axis_names, field_name, listen_a
 from cranegw.control.server import COMMAND_BURST, COMMAND_RATE_PER_S, Audit, RateLimit, RepeatedAudit, logged
 from cranegw.daemon.opcuausers import check_password, read_users
 from cranegw.gateway.duty import DutyCounters
+from cranegw.gateway.events import Event
+from cranegw.log.sinks import _frame_record, _read_exactly, _write_fully
 
 log = logging.getLogger("cranegw")
 
@@ -47,6 +55,8 @@ ROBOTICS_URI = "http://opcfoundation.org/UA/Robotics/"
 CRANES_URI = "http://opcfoundation.org/UA/CranesHoists/"
 START_TIMEOUT_S = 60.0
 REQUEST_TIMEOUT_S = 5.0
+CLOSE_TIMEOUT_S = 10.0
+SERVER_NICE = 10        # the server's process yields the cores to the control loop's
 # OPC 40020 CraneOperationalModeEnum, CraneMotionDeviceCategoryEnum and the CraneAxisFunction values
 EXTERNAL_CONTROL_REQUESTS = ("NOT_REQUESTED", "REQUESTED_AND_CONTROL_ACTIVE", "REQUESTED_AND_CONTROL_INACTIVE",
                              "REQUESTED_AND_CONTROL_BYPASSED")
@@ -102,8 +112,16 @@ class _Extras:
 
 
 class OpcUaServer:
-    """An OPC UA server on `address` ([HOST:]PORT) for the daemon's crane; `attach()` it to the daemon from the
-    daemon's event loop, `start()` it, `close()` at the end."""
+    """The daemon's side of an OPC UA server on `address` ([HOST:]PORT) for the daemon's crane: the server runs in
+    a child process (`_server_process`); `attach()` it to the daemon from the daemon's event loop, `start()` it,
+    `close()` at the end.
+
+    The tick hook pickles a snapshot (the record, the fault, the bypass reason, the speed limit, the duty
+    counters) `daemon.opcua_rate_hz` times a second into a non-blocking pipe; while the pipe cannot take one,
+    snapshots are dropped and counted. The child's method calls come back over a second pipe, read by the
+    daemon's loop, and go to `daemon.request` there, rate-limited and audited as the control socket's commands.
+    A child that ends is reported (an `opcua` event, the status's `opcua` section), and not restarted: the
+    gateway runs on without it (docs/OPCUA.md)."""
 
     def __init__(self, cfg: Config, daemon: Any, address: str, audit: Audit | None = None,
                  name: str = "cranegw"):
@@ -115,70 +133,364 @@ class OpcUaServer:
         self._audit = logged(audit)
         self._refusals = RepeatedAudit(self._audit, {"server": "opcua"})
         self._commands = RateLimit(COMMAND_RATE_PER_S, COMMAND_BURST, time.monotonic())
-        self._users = read_users(cfg.daemon.opcua_users) if cfg.daemon.opcua_users else {}
-        self._latest: tuple[dict[str, Any], _Extras] | None = None
+        self._has_users = bool(read_users(cfg.daemon.opcua_users)) if cfg.daemon.opcua_users else False
         self._duty_path = state_directory(cfg) / "duty.json"
         self._duty = _load_duty(self._duty_path)
-        self._duty_lock = threading.Lock()
-        self.duty: dict[str, Any] = self._duty.as_dict(0.0)    # the latest snapshot, as served and saved
-        self._duty_saved = dict(self.duty)
-        self._feeds: list[_Feed] = []
-        self._loop = asyncio.new_event_loop()
-        self._thread = threading.Thread(target=self._loop.run_forever, name="cranegw-opcua", daemon=True)
-        self._server: Any = None
-        self._updater: asyncio.Task | None = None
+        self._last_time_s = 0.0
+        self._period_s = 1.0 / cfg.daemon.opcua_rate_hz
+        self._next_snapshot = 0.0
+        self._process: subprocess.Popen | None = None
+        self._fd: int | None = None            # snapshots and replies to the child (non-blocking)
+        self._report_fd: int | None = None     # its calls and audits
+        self._out = bytearray()                # what the pipe has not taken yet (at most one snapshot)
+        self._frames = _Frames()
+        self.snapshots = 0
+        self.dropped = 0
         self.endpoint = f"opc.tcp://{self.host if ':' not in self.host else f'[{self.host}]'}:{self.port}/"
 
-    # --- the daemon's side -------------------------------------------------------------------------------
+    @property
+    def pid(self) -> int | None:
+        """The server process's id (None before it starts)."""
+        return self._process.pid if self._process is not None else None
+
+    @property
+    def running(self) -> bool:
+        return self._report_fd is not None
 
     def attach(self) -> None:
         """Feed from the daemon's ticks and events; methods are run in the calling (the daemon's) event loop."""
         self._daemon_loop = asyncio.get_running_loop()
         self._daemon.on_tick.append(self.tick)
         self._daemon.on_event.append(self.event)
+        self._daemon.status_sections["opcua"] = self.status
+
+    def status(self) -> dict[str, Any]:
+        """The status reply's `opcua` section."""
+        exit_status = self._process.poll() if self._process is not None and not self.running else None
+        return {"running": self.running, "endpoint": self.endpoint, "pid": self.pid, "snapshots": self.snapshots,
+                "dropped": self.dropped, "exit_status": exit_status}
 
     def event(self, event: Any) -> None:
         """The event hook: a state change counts into the duty counters."""
         if event.kind == "state":
-            with self._duty_lock:
-                self._duty.on_state(event.time, event.data["old"], event.data["new"])
+            self._duty.on_state(event.time, event.data["old"], event.data["new"])
 
     def tick(self, record: dict[str, Any]) -> None:
-        """The tick hook: keeps the record (and the fault, the bypass reason, the speed limit) for the server's
-        next sample."""
+        """The tick hook: a snapshot to the server at its rate; never waits (a full pipe drops it, counted)."""
+        self._last_time_s = record["time_s"]
+        if self._fd is None:
+            return
+        self._flush()
+        now = time.monotonic()
+        if now < self._next_snapshot:
+            return
+        self._next_snapshot = max(self._next_snapshot + self._period_s, now)
+        if self._out:
+            self.dropped += 1
+            return
         gateway = self._daemon.gateway
-        self._latest = (record, _Extras(gateway.fault, gateway.bypass, gateway.speed_limit))
+        self._send(("snapshot", record, (gateway.fault, gateway.bypass, gateway.speed_limit),
+                    self._duty.as_dict(record["time_s"])))
+        self.snapshots += 1
+
+    def _send(self, message: tuple) -> None:
+        self._out += _frame_record(message)
+        self._flush()
+
+    def _flush(self) -> None:
+        while self._out and self._fd is not None:
+            try:
+                written = os.write(self._fd, self._out)
+            except BlockingIOError:
+                return
+            except OSError:     # the child has gone: its report pipe's end tells
+                self._out.clear()
+                return
+            del self._out[:written]
 
     def start(self) -> None:
-        """Start the server's thread and the server; OSError when the address is taken, OpcUaError otherwise."""
-        self._thread.start()
+        """Start the server's process; OSError when the address is taken, OpcUaError otherwise."""
+        read_fd, fd = os.pipe()
+        report_r, report_w = os.pipe()
+        package_root = str(Path(__file__).resolve().parents[2])
+        env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [package_root, os.environ.get("PYTHONPATH")]))}
+        # a plain child interpreter (no fork of the daemon's threads and loop), as the log's writer process
+        self._process = subprocess.Popen(
+            [sys.executable, "-c", "from cranegw.daemon.opcua import _server_process; _server_process()",
+             str(report_w)], stdin=read_fd, pass_fds=(report_w,), env=env, close_fds=True)
+        os.close(read_fd)
+        os.close(report_w)
         try:
-            asyncio.run_coroutine_threadsafe(self._start(), self._loop).result(START_TIMEOUT_S)
+            _write_fully(fd, _frame_record((self.cfg, self.host, self.port, self.name,
+                                            self._duty.as_dict(self._last_time_s))))
+            answer = self._started(report_r)
         except BaseException:
-            self._stop_thread()
+            os.close(fd)
+            os.close(report_r)
+            self._stop_process()
             raise
-        log.info("OPC UA server %s (%s)", self.endpoint, ", ".join(self._policy_names()))
-        if not self._users:
+        os.set_blocking(fd, False)
+        os.set_blocking(report_r, False)
+        self._fd, self._report_fd = fd, report_r
+        if answer[0] != "started":
+            self.close()
+            _, kind, number, message = answer
+            raise OSError(number, message) if kind == "OSError" else OpcUaError(message)
+        if self._daemon_loop is not None:
+            self._daemon_loop.call_soon_threadsafe(self._watch)
+        log.info("OPC UA server %s (%s), process %d", self.endpoint, ", ".join(_policy_names(self.cfg)), self.pid)
+        if not self._has_users:
             log.warning("OPC UA: no users (daemon.opcua_users): every method call is refused")
 
+    def _started(self, report_fd: int) -> tuple:
+        """The child's first report: ("started",) or ("error", kind, errno, message)."""
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while True:
+            for message in self._frames.messages():
+                if message[0] in ("started", "error"):
+                    return message
+            left = deadline - time.monotonic()
+            if left <= 0 or not select.select([report_fd], [], [], left)[0]:
+                raise OpcUaError(f"the OPC UA server process did not start within {START_TIMEOUT_S:g} s")
+            data = os.read(report_fd, 65536)
+            if not data:
+                raise OpcUaError(f"the OPC UA server process ended at its start ({self._process.wait(10)})")
+            self._frames.feed(data)
+
+    def _watch(self) -> None:
+        if self._report_fd is not None:
+            assert self._daemon_loop is not None
+            self._daemon_loop.add_reader(self._report_fd, self._readable)
+            self._readable()
+
+    def _readable(self) -> None:
+        """The child's reports, in the daemon's loop; its end when the pipe closes."""
+        assert self._report_fd is not None
+        try:
+            data = os.read(self._report_fd, 65536)
+        except BlockingIOError:
+            return
+        except OSError:
+            data = b""
+        self._frames.feed(data)
+        for message in self._frames.messages():
+            self._handle(message)
+        if not data:
+            self._ended()
+
+    def _handle(self, message: tuple) -> None:
+        if message[0] == "audit":
+            self._audit(message[1], message[2])
+        elif message[0] == "request":
+            _, number, what, user, command, target = message
+            self._send(("reply", number, *self._call(what, user, command, target)))
+
+    def _call(self, what: str, user: str, command: str, target: Any) -> tuple[bool, str]:
+        """A method call: the daemon's `request`; (accepted, message), audited."""
+        if not self._commands.allow(time.monotonic()):
+            self._refusals.report("rate", f"OPC UA: {what} by {user} refused: more than {COMMAND_RATE_PER_S:g} "
+                                  "calls/s", user=user, method=what)
+            return False, "busy"
+        try:
+            reply = self._daemon.request(command, _target(self.cfg, self._daemon.gateway, target))
+        except Exception as exc:  # a bug behind one call must not leave the client without an answer
+            log.exception("OPC UA: %s failed", what)
+            reply = {"ok": False, "error": f"internal error: {exc!r}"}
+        accepted = bool(reply.get("ok"))
+        message = str(reply.get("message") if accepted else reply.get("error"))
+        self._audit(f"OPC UA: {what} by {user}: {'accepted' if accepted else 'refused'}: {message}",
+                    {"server": "opcua", "reason": "call", "user": user, "method": what, "accepted": accepted})
+        return accepted, message
+
+    def _ended(self) -> None:
+        """The child's report pipe closed while it served: the server is down, the gateway goes on."""
+        self._forget_pipes()
+        status = self._process.poll() if self._process is not None else None
+        how = f"exit status {status}" if status is not None else "its pipe closed"
+        self._daemon.shell_event(Event(self._daemon.now(), "opcua", f"the OPC UA server process ended ({how}): "
+                                       "the OPC UA server is down, the crane runs on without it (restart the "
+                                       "daemon to serve it again)", {"running": False, "exit_status": status}))
+
+    def _forget_pipes(self) -> None:
+        if self._report_fd is not None:
+            if self._daemon_loop is not None:
+                with contextlib.suppress(RuntimeError):     # the loop has ended
+                    self._daemon_loop.remove_reader(self._report_fd)
+            os.close(self._report_fd)
+            self._report_fd = None
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+        self._out.clear()
+
     def close(self) -> None:
-        if self._thread.is_alive():
-            try:
-                asyncio.run_coroutine_threadsafe(self._stop(), self._loop).result(10.0)
-            except (concurrent.futures.TimeoutError, RuntimeError) as exc:
-                log.warning("OPC UA server did not stop cleanly: %r", exc)
-            self._stop_thread()
+        """Stop the server (its last audits reported), save the duty counters."""
+        if self._fd is not None and self._report_fd is not None:
+            with contextlib.suppress(OSError):
+                os.set_blocking(self._fd, True)
+                self._out += _frame_record(("stop",))
+                _write_fully(self._fd, bytes(self._out))
+                self._out.clear()
+            os.set_blocking(self._report_fd, True)
+            deadline = time.monotonic() + CLOSE_TIMEOUT_S
+            while time.monotonic() < deadline and select.select([self._report_fd], [], [],
+                                                                deadline - time.monotonic())[0]:
+                data = os.read(self._report_fd, 65536)
+                self._frames.feed(data)
+                for message in self._frames.messages():
+                    if message[0] == "audit":
+                        self._audit(message[1], message[2])
+                if not data:
+                    break
+        self._forget_pipes()
+        self._stop_process()
+        _save_duty(self._duty_path, self._duty.as_dict(self._last_time_s))
         self._refusals.flush()
 
-    def _stop_thread(self) -> None:
-        self._loop.call_soon_threadsafe(self._loop.stop)
-        self._thread.join(10.0)
+    def _stop_process(self) -> None:
+        if self._process is None:
+            return
+        try:
+            self._process.wait(CLOSE_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            log.warning("OPC UA server process %d did not stop: killed", self._process.pid)
+            self._process.kill()
+            self._process.wait()
 
-    # --- the server's thread -----------------------------------------------------------------------------
 
-    def _policy_names(self) -> list[str]:
-        names = ["Basic256Sha256 Sign", "Basic256Sha256 SignAndEncrypt"]
-        return [*names, "None"] if self.cfg.daemon.opcua_security_none else names
+def _target(cfg: Config, gateway: Any, target: Any) -> Any:
+    """A method's target for `daemon.request` (in the daemon's loop): ("axis", AXIS, m) moves that axis there,
+    ("hoist", m) the rope, the others to where they head or stand; ("value", x) is x; None is None."""
+    if target is None or target[0] == "value":
+        return None if target is None else target[1]
+    named = {other.name: (other.target if other.target is not None
+                          else gateway.inputs[other.position_input].values.get("position_m"))
+             for other in gateway.axes}
+    if target[0] == "hoist":
+        return {**named, "hoist": [target[1]]}
+    _, axis, value = target
+    return value if len(axis_names(cfg)) == 1 else {**named, axis: value}
+
+
+class _Frames:
+    """Length-prefixed pickles (`_frame_record`) out of a byte stream."""
+
+    def __init__(self) -> None:
+        self._data = bytearray()
+
+    def feed(self, data: bytes) -> None:
+        self._data += data
+
+    def messages(self) -> list[Any]:
+        out = []
+        while len(self._data) >= 4:
+            size = int.from_bytes(self._data[:4], "little")
+            if len(self._data) < 4 + size:
+                break
+            out.append(pickle.loads(self._data[4:4 + size]))
+            del self._data[:4 + size]
+        return out
+
+
+def _policy_names(cfg: Config) -> list[str]:
+    names = ["Basic256Sha256 Sign", "Basic256Sha256 SignAndEncrypt"]
+    return [*names, "None"] if cfg.daemon.opcua_security_none else names
+
+
+def _save_duty(path: Path, duty: dict[str, Any]) -> None:
+    """The duty counters into the state directory (written whole, then renamed); a failure is logged, the
+    counters stay in memory for the next save."""
+    temporary = path.with_name(path.name + ".new")
+    try:
+        temporary.write_text(json.dumps(duty) + "\n")
+        temporary.replace(path)
+    except OSError as exc:
+        log.warning("OPC UA: duty counters not saved to %s: %s", path, exc.strerror or exc)
+
+
+def _server_process() -> None:
+    """The child of `OpcUaServer`: its configuration, then snapshots, replies and the stop on stdin; its
+    start, the method calls and audits on the file descriptor in argv[1]."""
+    # Ctrl-C and systemd's SIGTERM reach the whole group: the daemon decides when the server ends (stop, or EOF)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s")
+    with contextlib.suppress(OSError):
+        os.setpriority(os.PRIO_PROCESS, 0, SERVER_NICE)
+    fd, report_fd = sys.stdin.fileno(), int(sys.argv[1])
+    size = int.from_bytes(_read_exactly(fd, 4), "little")
+    cfg, host, port, name, duty = pickle.loads(_read_exactly(fd, size))
+    asyncio.run(_ServerProcess(cfg, host, port, name, duty, fd, report_fd).run())
+
+
+class _ServerProcess:
+    """The server in its own process: the address space fed from the daemon's snapshots, the method calls sent
+    to the daemon and answered with its replies."""
+
+    def __init__(self, cfg: Config, host: str, port: int, name: str, duty: dict[str, Any], fd: int,
+                 report_fd: int):
+        self.cfg, self.host, self.port, self.name = cfg, host, port, name
+        self.duty = duty                # the latest snapshot's, as served and saved
+        self._fd, self._report_fd = fd, report_fd
+        self._refusals = RepeatedAudit(self._report_audit, {"server": "opcua"})
+        self._users = read_users(cfg.daemon.opcua_users) if cfg.daemon.opcua_users else {}
+        self._duty_path = state_directory(cfg) / "duty.json"
+        self._duty_saved = dict(duty)
+        self._latest: tuple[dict[str, Any], _Extras] | None = None
+        self._feeds: list[_Feed] = []
+        self._frames = _Frames()
+        self._pending: dict[int, asyncio.Future] = {}
+        self._calls = itertools.count(1)
+        self._stopped = asyncio.Event()
+        self._server: Any = None
+        self.endpoint = f"opc.tcp://{host if ':' not in host else f'[{host}]'}:{port}/"
+
+    def _report(self, message: tuple) -> None:
+        _write_fully(self._report_fd, _frame_record(message))
+
+    def _report_audit(self, message: str, data: dict[str, Any]) -> None:
+        self._report(("audit", message, data))
+
+    async def run(self) -> None:
+        try:
+            await self._start()
+        except OSError as exc:
+            self._report(("error", "OSError", exc.errno, str(exc)))
+            return
+        except Exception as exc:    # reported to the daemon, which refuses to start with it
+            self._report(("error", type(exc).__name__, None, str(exc) if isinstance(exc, OpcUaError)
+                          else f"OPC UA server: {exc!r}"))
+            return
+        self._report(("started",))
+        os.set_blocking(self._fd, False)
+        loop = asyncio.get_running_loop()
+        loop.add_reader(self._fd, self._readable)
+        updater = asyncio.create_task(self._update())
+        await self._stopped.wait()
+        loop.remove_reader(self._fd)
+        updater.cancel()
+        self._save_duty()
+        await self._server.stop()
+        self._refusals.flush()
+
+    def _readable(self) -> None:
+        try:
+            data = os.read(self._fd, 1 << 16)
+        except BlockingIOError:
+            return
+        self._frames.feed(data)
+        for message in self._frames.messages():
+            if message[0] == "snapshot":
+                _, record, extras, self.duty = message
+                self._latest = (record, _Extras(*extras))
+            elif message[0] == "reply":
+                future = self._pending.pop(message[1], None)
+                if future is not None and not future.done():
+                    future.set_result(message[2:])
+            elif message[0] == "stop":
+                self._stopped.set()
+        if not data:    # the daemon has gone
+            self._stopped.set()
 
     async def _start(self) -> None:
         from asyncua import Server, ua
@@ -218,14 +530,6 @@ class OpcUaServer:
         self._server = server
         await _AddressSpace(self, server).build()
         await server.start()
-        self._updater = asyncio.create_task(self._update())
-
-    async def _stop(self) -> None:
-        if self._updater is not None:
-            self._updater.cancel()
-        self._save_duty()
-        if self._server is not None:
-            await self._server.stop()
 
     async def _update(self) -> None:
         from asyncua import ua
@@ -238,15 +542,13 @@ class OpcUaServer:
             latest = self._latest
             if latest is not None:
                 record, extras = latest
-                with self._duty_lock:
-                    self.duty = self._duty.as_dict(record["time_s"])
                 if time.monotonic() >= next_save:
                     next_save = time.monotonic() + DUTY_SAVE_S
                     self._save_duty()
                 stamp = datetime.now(UTC)
                 for index, feed in enumerate(self._feeds):
                     value = record.get(feed.source) if isinstance(feed.source, str) else feed.source(record, extras)
-                    # only what changed: a crane at rest costs the server's thread (and the GIL) next to nothing
+                    # only what changed: a crane at rest costs the server's process next to nothing
                     if value == shown[index]:
                         continue
                     shown[index] = value
@@ -259,47 +561,23 @@ class OpcUaServer:
             await asyncio.sleep(period)
 
     def _save_duty(self) -> None:
-        """The duty counters into the state directory when they changed (written whole, then renamed)."""
-        if self.duty == self._duty_saved:
-            return
-        temporary = self._duty_path.with_name(self._duty_path.name + ".new")
-        try:
-            temporary.write_text(json.dumps(self.duty) + "\n")
-            temporary.replace(self._duty_path)
-        except OSError as exc:      # the counters stay in memory; the next save tries again
-            log.warning("OPC UA: duty counters not saved to %s: %s", self._duty_path, exc.strerror or exc)
-            return
-        self._duty_saved = dict(self.duty)
+        if self.duty != self._duty_saved:
+            _save_duty(self._duty_path, self.duty)
+            self._duty_saved = dict(self.duty)
 
-    async def request(self, what: str, command: str, target: Callable[[], Any] | Any = None) -> list[Any]:
-        """A method call: the daemon's `request` in the daemon's loop; [accepted, message], audited."""
+    async def request(self, what: str, command: str, target: Any = None) -> list[Any]:
+        """A method call: to the daemon, which runs it through its `request` and audits it; [accepted,
+        message]."""
         from asyncua import ua
 
-        user = _caller.get()
-        if not self._commands.allow(time.monotonic()):
-            self._refusals.report("rate", f"OPC UA: {what} by {user} refused: more than {COMMAND_RATE_PER_S:g} "
-                                  "calls/s", user=user, method=what)
-            return [ua.Variant(False, ua.VariantType.Boolean), ua.Variant("busy", ua.VariantType.String)]
-        done: concurrent.futures.Future = concurrent.futures.Future()
-
-        def run() -> None:
-            try:
-                done.set_result(self._daemon.request(command, target() if callable(target) else target))
-            except Exception as exc:  # a bug behind one call must not leave the client without an answer
-                done.set_exception(exc)
-
-        if self._daemon_loop is None:
-            raise OpcUaError("OPC UA server not attached to a daemon")
-        self._daemon_loop.call_soon_threadsafe(run)
+        number = next(self._calls)
+        reply = self._pending[number] = asyncio.get_running_loop().create_future()
+        self._report(("request", number, what, _caller.get(), command, target))
         try:
-            reply = await asyncio.wait_for(asyncio.wrap_future(done), REQUEST_TIMEOUT_S)
-        except Exception as exc:
-            log.exception("OPC UA: %s failed", what)
-            reply = {"ok": False, "error": f"internal error: {exc!r}"}
-        accepted = bool(reply.get("ok"))
-        message = str(reply.get("message") if accepted else reply.get("error"))
-        self._audit(f"OPC UA: {what} by {user}: {'accepted' if accepted else 'refused'}: {message}",
-                    {"server": "opcua", "reason": "call", "user": user, "method": what, "accepted": accepted})
+            accepted, message = await asyncio.wait_for(reply, REQUEST_TIMEOUT_S)
+        except TimeoutError:
+            self._pending.pop(number, None)
+            accepted, message = False, f"the gateway did not answer within {REQUEST_TIMEOUT_S:g} s"
         return [ua.Variant(accepted, ua.VariantType.Boolean), ua.Variant(message, ua.VariantType.String)]
 
     def user(self, username: str | None, password: str | None) -> str | None:
@@ -309,12 +587,14 @@ class OpcUaServer:
             return "anonymous"
         stored = self._users.get(username)
         if stored is not None and password is not None and check_password(stored, password):
-            self._audit(f"OPC UA: user {username} logged in", {"server": "opcua", "reason": "login",
-                                                               "user": username})
+            self._report_audit(f"OPC UA: user {username} logged in", {"server": "opcua", "reason": "login",
+                                                                      "user": username})
             return username
         self._refusals.report("login", f"OPC UA: log-in of {username!r} refused: "
                               + ("wrong password" if stored is not None else "unknown user"), user=username)
         return None
+
+
 
 
 def _load_duty(path: Path) -> DutyCounters:
@@ -335,7 +615,7 @@ def _load_duty(path: Path) -> DutyCounters:
 class _Users:
     """asyncua's user manager: our users file; anonymous sessions get the anonymous role."""
 
-    def __init__(self, owner: OpcUaServer):
+    def __init__(self, owner: _ServerProcess):
         self.owner = owner
 
     def get_user(self, iserver: Any, username: str | None = None, password: str | None = None,
@@ -352,7 +632,7 @@ class _Permissions:
     """Anonymous sessions may read, browse, subscribe, and nothing else; users may also call methods. Nobody
     writes or changes the address space. A call's user is kept for the call's audit."""
 
-    def __init__(self, owner: OpcUaServer):
+    def __init__(self, owner: _ServerProcess):
         from asyncua import ua
         from asyncua.crypto.permission_rules import USER_TYPES
 
@@ -378,7 +658,7 @@ class _Permissions:
 class _AddressSpace:
     """Builds the types and the crane's instance (docs/OPCUA.md)."""
 
-    def __init__(self, owner: OpcUaServer, server: Any):
+    def __init__(self, owner: _ServerProcess, server: Any):
         from asyncua import ua
 
         self.owner, self.server, self.cfg, self.ua = owner, server, owner.cfg, ua
@@ -513,7 +793,7 @@ class _AddressSpace:
                             Description=ua.LocalizedText("the travel's speed limit, m/s"))
         await self._method(crane, name, "SetSpeedLimit", "the limitation request: every travel axis at most "
                            "SpeedLimit (m/s), a running move decelerating to it at once",
-                           self._call("SetSpeedLimit", "limit", lambda value: value), [limit])
+                           self._call("SetSpeedLimit", "limit", lambda value: ("value", value)), [limit])
         await self._method(crane, name, "ClearSpeedLimit", "lift the speed limit",
                            self._call("ClearSpeedLimit", "limit"), [])
         devices = await self._folder(crane, self.robotics, "MotionDevices", f"{name}.MotionDevices")
@@ -525,7 +805,7 @@ class _AddressSpace:
     def _call(self, what: str, command: str, target: Callable[..., Any] | None = None) -> Callable[..., Any]:
         async def handler(parent: Any, *args: Any) -> list[Any]:
             values = [arg.Value if hasattr(arg, "Value") else arg for arg in args]
-            return await self.owner.request(what, command, (lambda: target(*values)) if target else None)
+            return await self.owner.request(what, command, target(*values) if target else None)
 
         return handler
 
@@ -583,19 +863,11 @@ class _AddressSpace:
                                          operational=operational)
         self._feed(functions, lambda r, g: [RATED_SPEED, PRESET_DESTINATION] if r.get("mode") == "BYPASS_ON"
                    else [RATED_SPEED, ANTISWAY, PRESET_DESTINATION], ua.VariantType.UInt16)
-        gateway = self.owner._daemon.gateway
-
-        def target(value: float) -> Any:
-            """The move's target: this axis to `value`, the others to where they head or stand (daemon loop)."""
-            named = {other.name: (value if other.name == axis else other.target if other.target is not None
-                                  else gateway.inputs[other.position_input].values.get("position_m"))
-                     for other in gateway.axes}
-            return value if len(axes) == 1 else named
-
         argument = ua.Argument(Name="TargetPosition", DataType=ua.NodeId(ua.ObjectIds.Double), ValueRank=-1,
                                Description=ua.LocalizedText("the axis's target, m"))
         await self._method(node, path, "MoveTo", f"move the {axis} to TargetPosition (m), with the anti-sway",
-                           self._call(f"{axis} MoveTo", "move", target), [argument])
+                           self._call(f"{axis} MoveTo", "move", lambda value: ("axis", axis, value)),
+                           [argument])
 
     async def _hoist(self, devices: Any, axes: tuple[str, ...]) -> None:
         ua, cfg = self.ua, self.cfg
@@ -615,16 +887,7 @@ class _AddressSpace:
                              ua.VariantType.Double, "kg")
         if not has_drive:
             return
-        gateway = self.owner._daemon.gateway
-
-        def target(value: float) -> Any:
-            """The rope to `value` (m), every axis where it heads or stands (daemon loop)."""
-            named: dict[str, Any] = {other.name: (other.target if other.target is not None
-                                                  else gateway.inputs[other.position_input].values.get("position_m"))
-                                     for other in gateway.axes}
-            return {**named, "hoist": [value]}
-
         argument = ua.Argument(Name="RopeLength", DataType=ua.NodeId(ua.ObjectIds.Double), ValueRank=-1,
                                Description=ua.LocalizedText("the rope length to reach, m"))
         await self._method(node, path, "MoveTo", "pay the rope out or in to RopeLength (m)",
-                           self._call("hoist MoveTo", "move", target), [argument])
+                           self._call("hoist MoveTo", "move", lambda value: ("hoist", value)), [argument])

@@ -15,9 +15,10 @@ from typing import Any
 # cancelled; cycle: a semi-automatic cycle started, paused, resumed or ended, an entry's state changed (pending →
 # active → reached or skipped, with the reason); zone: a variable no-go zone added or removed over the socket, or
 # its state file not written; commission: a commissioning run's step done, its end or its failure; approach: manual
-# mode's soft approach started or ended holding the operator back from a zone
+# mode's soft approach started or ended holding the operator back from a zone; opcua: the OPC UA server's process
+# ended (the daemon's, as log)
 EVENT_KINDS = ("state", "fault", "command", "target", "sensor", "bus", "audit", "protocol", "log", "mode", "sway",
-               "path", "cycle", "zone", "commission", "approach")
+               "path", "cycle", "zone", "commission", "approach", "opcua")
 
 
 @dataclass
@@ -37,7 +38,7 @@ def event_level(event: Event) -> str:
     data = event.data
     if event.kind == "fault":
         return "INFO" if "cleared" in data else "ERROR"
-    if event.kind in ("bus", "audit", "sway"):
+    if event.kind in ("bus", "audit", "sway", "opcua"):
         return "WARNING"
     if event.kind in ("cycle", "zone") and (data.get("state") == "ended" or data.get("persisted") is False):
         return "WARNING"
