@@ -10,6 +10,7 @@ import contextlib
 import itertools
 import json
 import math
+import os
 import signal
 import socket
 import subprocess
@@ -491,3 +492,88 @@ def test_a_limitation_request_slows_a_running_move(tmp_path):
     shed_s = 8.0 * max(0.25 / curve.k1, (speed - limit_m_s) / ka)
     assert max(r["reference_velocity_m_s"] for r in after if r["time_s"] > limited_at + shed_s) < 1.02 * limit_m_s
     assert max(abs(r["swing_angle_rad"]) for r in after) < math.radians(1.0)
+
+
+@pytest.mark.slow
+def test_a_server_process_that_dies_is_reported_and_the_crane_runs_on(tmp_path):
+    """SIGKILL to the OPC UA server's process: an `opcua` event, the status says it is down, the daemon ticks on
+    and takes commands; nothing restarts it."""
+    cfg = _config(tmp_path)
+    events: list = []
+
+    async def scenario() -> dict:
+        async with _Served(cfg) as served:
+            daemon = served.crane.daemon
+            daemon.on_event.append(events.append)
+            records: list[dict] = []
+            daemon.on_tick.append(records.append)
+            assert daemon.request("status")["opcua"]["running"] is True
+            os.kill(served.server.pid, signal.SIGKILL)
+            deadline = time.monotonic() + 60
+            while not any(e.kind == "opcua" for e in events):
+                assert time.monotonic() < deadline, "the death was not reported"
+                await asyncio.sleep(0.05)
+            assert not served.crane.finished(), served.crane.ended_because()
+            ticks = len(records)
+            while not daemon.request("enable")["ok"]:
+                assert time.monotonic() < deadline
+                await asyncio.sleep(0.1)
+            while daemon.gateway.state is not GatewayState.HOLDING:
+                assert time.monotonic() < deadline
+                await asyncio.sleep(0.05)
+            while len(records) < ticks + 100:
+                assert not served.crane.finished(), served.crane.ended_because()
+                assert time.monotonic() < deadline, "the daemon stopped ticking"
+                await asyncio.sleep(0.05)
+            with pytest.raises(OSError):
+                async with Client(served.url, timeout=5):
+                    pass
+            return daemon.request("status")["opcua"]
+
+    status = asyncio.run(scenario())
+    assert status["running"] is False and status["exit_status"] == -signal.SIGKILL
+    died, = (e for e in events if e.kind == "opcua")
+    assert "down" in died.message and died.data["running"] is False
+
+
+@pytest.mark.slow
+def test_a_server_process_that_does_not_read_costs_the_tick_only_dropped_snapshots(tmp_path):
+    """The server's process stopped (SIGSTOP): the pipe fills, snapshots are dropped and counted, the daemon ticks
+    on; continued, the server serves the crane's state again."""
+    cfg = _config(tmp_path, opcua_rate_hz=100.0, opcua_security_none=True)
+
+    async def scenario() -> None:
+        async with _Served(cfg) as served:
+            daemon, server = served.crane.daemon, served.server
+            deadline = time.monotonic() + 60
+            while server.snapshots < 2:
+                assert time.monotonic() < deadline
+                await asyncio.sleep(0.01)
+            records: list[dict] = []
+            daemon.on_tick.append(records.append)
+            os.kill(server.pid, signal.SIGSTOP)
+            try:
+                ticks = len(records)
+                while server.dropped == 0:
+                    assert time.monotonic() < deadline, "no snapshot dropped: the pipe never filled"
+                    await asyncio.sleep(0.05)
+                sent, dropped = server.snapshots, server.dropped
+                await asyncio.sleep(0.5)
+                assert server.dropped > dropped and len(records) > ticks + 100
+                assert daemon.request("status")["opcua"]["dropped"] == server.dropped
+            finally:
+                os.kill(server.pid, signal.SIGCONT)
+            while server.snapshots <= sent + 5:
+                assert time.monotonic() < deadline
+                await asyncio.sleep(0.05)
+            while not daemon.request("enable")["ok"]:
+                assert time.monotonic() < deadline
+                await asyncio.sleep(0.1)
+            async with Client(served.url, timeout=CLIENT_TIMEOUT_S) as client:
+                state = (await _crane_nodes(client))["state"]
+                while await state.read_value() != daemon.gateway.state.name:
+                    assert time.monotonic() < deadline, "the server did not catch up"
+                    await asyncio.sleep(0.1)
+            assert daemon.request("status")["opcua"]["running"] is True
+
+    asyncio.run(scenario())

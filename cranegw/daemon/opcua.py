@@ -229,13 +229,15 @@ class OpcUaServer:
             os.close(report_r)
             self._stop_process()
             raise
+        if answer[0] != "started":
+            os.close(fd)
+            os.close(report_r)
+            self._stop_process()
+            _, kind, number, message = answer
+            raise OSError(number, message) if kind == "OSError" else OpcUaError(message)
         os.set_blocking(fd, False)
         os.set_blocking(report_r, False)
         self._fd, self._report_fd = fd, report_r
-        if answer[0] != "started":
-            self.close()
-            _, kind, number, message = answer
-            raise OSError(number, message) if kind == "OSError" else OpcUaError(message)
         if self._daemon_loop is not None:
             self._daemon_loop.call_soon_threadsafe(self._watch)
         log.info("OPC UA server %s (%s), process %d", self.endpoint, ", ".join(_policy_names(self.cfg)), self.pid)
