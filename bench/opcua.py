@@ -6,8 +6,9 @@ One run: a `cranegw-hub` on loopback, a `sim-drive` process, and `cranegw run` (
 log on, the trolley moving 0 ↔ 0.6 m) in two configurations, alternating round by round so that all see the
 same machine: off; `--opcua` (at its default 10 Hz) with an asyncua client in a process of its own
 subscribed to every variable of the crane at 100 ms and reading the trolley's position ten times a second.
-Lateness comes from the daemon's own statistics over the control socket, CPU from /proc (the daemon
-process, % of one core).
+Lateness comes from the daemon's own statistics over the control socket, CPU from /proc (% of one core: the
+daemon's process, and the OPC UA server's child process apart), the snapshots the tick dropped because the
+server's pipe was full from the status's `opcua` section.
 Goal (issue 28): tick lateness p99 with the OPC UA server within +10 % of the figure with it off.
 """
 
@@ -82,8 +83,10 @@ def measure(bus: str, seconds: float, config: str, work: Path) -> dict:
             client = subprocess.Popen([sys.executable, "-m", "bench.opcua", "--client", f"opc.tcp://127.0.0.1:{port}/",
                                        "--seconds", str(seconds + 2)], cwd=ROOT, stdout=subprocess.PIPE, text=True)
             time.sleep(2.0)     # connected and subscribed
-        before = _request(sock, "status")["tick_stats"]["ticks"]
+        first = _request(sock, "status")
+        before, server = first["tick_stats"]["ticks"], first.get("opcua", {}).get("pid")
         cpu0, wall0 = _cpu_s(daemon.pid), time.monotonic()
+        server0 = _cpu_s(server) if server else 0.0
         target, next_move = 0.6, wall0
         while time.monotonic() - wall0 < seconds:
             if time.monotonic() >= next_move:
@@ -92,6 +95,7 @@ def measure(bus: str, seconds: float, config: str, work: Path) -> dict:
                 next_move += 8.0
             time.sleep(0.1)
         cpu = (_cpu_s(daemon.pid) - cpu0) / (time.monotonic() - wall0)
+        server_cpu = (_cpu_s(server) - server0) / (time.monotonic() - wall0) if server else 0.0
         status = _request(sock, "status")
         counts = client.communicate(timeout=60)[0].split() if client is not None else ["0", "0", "0"]
     finally:
@@ -102,7 +106,8 @@ def measure(bus: str, seconds: float, config: str, work: Path) -> dict:
     if len(counts) != 3:
         raise RuntimeError("the OPC UA client did not report (no server, or it failed)")
     stats = status["tick_stats"]
-    return {**stats, "cpu_percent": 100 * cpu, "ticks_measured": stats["ticks"] - before,
+    return {**stats, "cpu_percent": 100 * cpu, "server_cpu_percent": 100 * server_cpu,
+            "dropped": status.get("opcua", {}).get("dropped", 0), "ticks_measured": stats["ticks"] - before,
             "variables": int(counts[0]), "notifications": int(counts[1]), "reads": int(counts[2]),
             "fault": status.get("fault")}
 
@@ -129,6 +134,8 @@ def run(seconds: float, rounds: int) -> dict[str, dict]:
         r["missed"] = sum(x["missed"] for x in rounds_)
         r["ticks"] = sum(x["ticks_measured"] for x in rounds_)
         r["cpu_percent"] = sum(x["cpu_percent"] for x in rounds_) / len(rounds_)
+        r["server_cpu_percent"] = sum(x["server_cpu_percent"] for x in rounds_) / len(rounds_)
+        r["dropped"] = sum(x["dropped"] for x in rounds_)
         for key in ("variables", "notifications", "reads"):
             r[key] = max(x[key] for x in rounds_) if key == "variables" else sum(x[key] for x in rounds_)
         r["faults"] = [x["fault"] for x in rounds_ if x["fault"]]
@@ -145,12 +152,13 @@ def main(argv: list[str] | None = None) -> int:
         asyncio.run(_client(args.client, args.seconds))
         return 0
     results = run(args.seconds, args.rounds)
-    print("| 5 ms, MCAP log on, and | ticks | lateness p50 / p99 / max (ms) | missed | CPU (% core) | "
-          "variables subscribed / notifications / reads |")
-    print("|---|---|---|---|---|---|")
+    print("| 5 ms, MCAP log on, and | ticks | lateness p50 / p99 / max (ms) | missed | CPU daemon / server (% core) | "
+          "snapshots dropped | variables subscribed / notifications / reads |")
+    print("|---|---|---|---|---|---|---|")
     for key, r in results.items():
         print(f"| {key} | {r['ticks']} | {r['lateness_p50_ms']:.3f} / {r['lateness_p99_ms']:.3f} / "
-              f"{r['lateness_max_ms']:.3f} | {r['missed']} | {r['cpu_percent']:.1f} | "
+              f"{r['lateness_max_ms']:.3f} | {r['missed']} | {r['cpu_percent']:.1f} / {r['server_cpu_percent']:.1f} | "
+              f"{r['dropped']} | "
               f"{r['variables']} / {r['notifications']} / {r['reads']} |")
     for key, r in results.items():
         if r["faults"]:

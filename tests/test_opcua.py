@@ -25,6 +25,7 @@ from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256
 from cryptography.x509.oid import ExtendedKeyUsageOID
 
 from cranegw.cli.demo import LocalCrane
+from cranegw.cli.operator import format_status
 from cranegw.config import Config, with_overrides
 from cranegw.core.scurve import PositioningReference, SCurve, reference_curve
 from cranegw.daemon.opcua import CRANES_URI, DI_URI, ROBOTICS_URI, OpcUaError, OpcUaServer
@@ -532,6 +533,8 @@ def test_a_server_process_that_dies_is_reported_and_the_crane_runs_on(tmp_path):
 
     status = asyncio.run(scenario())
     assert status["running"] is False and status["exit_status"] == -signal.SIGKILL
+    shown = format_status({"opcua": status, "state": "HOLDING", "trolley_position_m": 0.0})
+    assert f"opcua      {status['endpoint']} DOWN (exit status -9)" in shown
     died, = (e for e in events if e.kind == "opcua")
     assert "down" in died.message and died.data["running"] is False
 

@@ -171,6 +171,11 @@ def format_status(status: dict[str, Any]) -> str:
         lines.append(f"cycle      {_cycle_line(cycle)}")
     if "log" in status:
         lines.append(f"log        {_log_line(status['log'])}")
+    if "opcua" in status:
+        server = status["opcua"]
+        lines.append(f"opcua      {server['endpoint']} " + (f"serving, {server['dropped']} snapshots dropped"
+                                                             if server["running"] else
+                                                             f"DOWN (exit status {server['exit_status']})"))
     for node_id, node in (status.get("canopen") or {}).items():
         drive = f", {node['cia402']}" if node.get("cia402") else ""
         boot = "" if node.get("boot") == "done" else f", boot {node.get('boot')}"

@@ -184,7 +184,9 @@ class OpcUaServer:
         now = time.monotonic()
         if now < self._next_snapshot:
             return
-        self._next_snapshot = max(self._next_snapshot + self._period_s, now)
+        self._next_snapshot += self._period_s
+        if self._next_snapshot <= now:     # behind (a stalled loop): the rate again from now, no burst
+            self._next_snapshot = now + self._period_s
         if self._out:
             self.dropped += 1
             return
