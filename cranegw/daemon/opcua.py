@@ -56,7 +56,7 @@ CRANES_URI = "http://opcfoundation.org/UA/CranesHoists/"
 START_TIMEOUT_S = 60.0
 REQUEST_TIMEOUT_S = 5.0
 CLOSE_TIMEOUT_S = 10.0
-SERVER_NICE = 10        # the server's process yields the cores to the control loop's
+SERVER_NICE = 10        # the server's process, this much nicer than the daemon, yields the cores to the control loop
 # OPC 40020 CraneOperationalModeEnum, CraneMotionDeviceCategoryEnum and the CraneAxisFunction values
 EXTERNAL_CONTROL_REQUESTS = ("NOT_REQUESTED", "REQUESTED_AND_CONTROL_ACTIVE", "REQUESTED_AND_CONTROL_INACTIVE",
                              "REQUESTED_AND_CONTROL_BYPASSED")
@@ -420,7 +420,7 @@ def _server_process() -> None:
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(message)s")
     with contextlib.suppress(OSError):
-        os.setpriority(os.PRIO_PROCESS, 0, SERVER_NICE)
+        os.nice(SERVER_NICE)
     fd, report_fd = sys.stdin.fileno(), int(sys.argv[1])
     size = int.from_bytes(_read_exactly(fd, 4), "little")
     cfg, host, port, name, duty = pickle.loads(_read_exactly(fd, size))
