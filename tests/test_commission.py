@@ -18,7 +18,7 @@ import yaml
 from cranegw.cli.demo import LocalCrane
 from cranegw.config import Config, load_config, with_overrides
 from cranegw.core.identify import IdentificationError
-from cranegw.core.manual import stopping_distance
+from cranegw.core.scurve import PositioningReference, reference_curve
 from cranegw.gateway import GatewayState
 from cranegw.gateway.commission import Commissioning, CommissionPlan
 from devtools.harness import RunningDaemon
@@ -100,7 +100,9 @@ def test_the_steps_are_events_and_the_configured_law_returns(commissioned):
     assert any(e.kind == "commission" and e.data.get("step") == "done" for e in events)
     modes = [e.message for e in events if e.kind == "mode"]
     assert modes == ["SEMIAUTOMATIC → MANUAL: commissioning drives the trolley",
-                     "MANUAL → SEMIAUTOMATIC: commissioning ended"]
+                     "MANUAL → SEMIAUTOMATIC: commissioning done; the anti-sway stop (sun-fang-measured) takes the "
+                     "motion over"]
+    assert events[-1].kind == "commission" and events[-1].data["step"] == "ended"
     gateway = crane.daemon.gateway
     assert gateway.state is GatewayState.HOLDING and gateway.mode == "SEMIAUTOMATIC"
     assert gateway.law.planner.kind == Config().planner.kind == "sun-fang"
@@ -164,12 +166,11 @@ def test_commissioning_refuses_what_it_cannot_do_safely():
 
 
 def test_stop_ends_commissioning_at_rest_without_a_fault():
-    stopped: list[float] = []
+    stopped: list[tuple[float, dict]] = []
 
     def stop_in_the_drive_step(crane: LocalCrane, status: dict) -> None:
         if status["commission"]["step"] == "drive" and not stopped:
-            stopped.append(crane.daemon.now())
-            assert crane.request("stop")["ok"]
+            stopped.append((crane.daemon.now(), crane.request("stop")))
 
     crane, records, _ = run(_commission(Config(), {"range": RANGE, "speed_cap": 0.8}, stop_in_the_drive_step))
     gateway = crane.daemon.gateway
@@ -177,15 +178,90 @@ def test_stop_ends_commissioning_at_rest_without_a_fault():
     assert result["state"] == "failed" and "ended by the operator" in result["error"]
     assert gateway.state is GatewayState.HOLDING and gateway.fault is None
     assert "identified" not in result
-    # it braked where it was, within the manual reference's stopping distance, not at the segment's end
-    # the reference's period under way when the request came is already planned: it brakes from the next tick
-    at_stop = records[next(i for i, r in enumerate(records) if r["time_s"] >= stopped[0]) + 1]
-    speed = abs(at_stop["planned_velocity_m_s"])
-    assert speed > 0.0
-    cfg = Config()
-    braking = stopping_distance(speed, at_stop["planned_acceleration_m_s2"], cfg.manual.accel_m_s2,
-                                cfg.manual.jerk_m_s3)
-    assert abs(records[-1]["planned_position_m"] - at_stop["planned_position_m"]) < braking + 0.002
+    at, reply = stopped[0]
+    assert reply["ok"] and reply["message"].startswith("stopping at ")
+    target = float(reply["message"].split()[2])
+    # it braked where it was, within the S-curve's stopping distance, not at the segment's end, and settled there
+    at_stop = records[next(i for i, r in enumerate(records) if r["time_s"] >= at)]
+    braking = PositioningReference.moving(reference_curve(Config().planner.reference), 0.0,
+                                          (at_stop["planned_position_m"],), (at_stop["planned_velocity_m_s"],))
+    # (within 5 mm: the S-curve takes over from the record's position and speed, its acceleration then aside)
+    assert abs(target - braking.stopping_positions(0.0)[0]) < 0.005
+    assert abs(records[-1]["trolley_position_m"] - target) <= Config().planner.settle_tolerance_m
+
+
+def _swing_amplitude_deg(crane: LocalCrane) -> float:
+    """The simulated load's true swing amplitude, √(θ² + (θ̇/ω)²), in degrees."""
+    model = crane.drive.node.plant.model
+    (_, _, angle, rate), = model.axis_states()
+    truth = PLANT.sim.plant(PLANT.crane)
+    omega = math.sqrt(truth.gravity_m_s2 / truth.rope_length_m)
+    return math.degrees(math.hypot(angle, rate / omega))
+
+
+async def _stopped(trigger: Callable[[Any], bool], bare: bool = False, after_s: float = 12.0) -> dict:
+    """Commission the lab-heavy plant, `cranegw stop` once `trigger(gateway)` holds; the load's swing then and
+    `after_s` of crane time later. `bare`: the stop's law is the bare S-curve's (the brake without swing damping)."""
+    crane = LocalCrane(with_overrides(Config(), daemon={"tick_source": "lockstep"}), plant=PLANT)
+    gateway = crane.daemon.gateway
+    if bare:
+        gateway._anti_sway_stop_config = lambda swing, speed: with_overrides(gateway.cfg, planner={"kind": "reference"})
+    out: dict = {"crane": crane}
+    async with crane:
+        while not gateway.ready():
+            await asyncio.sleep(0.01)
+        assert crane.request("enable")["ok"]
+        assert crane.request("commission", {"range": RANGE, "speed_cap": 0.8})["ok"]
+        stopped_at = None
+        while stopped_at is None or crane.daemon.now() - stopped_at < after_s:
+            if stopped_at is None and gateway.commissioning is not None and trigger(gateway):
+                stopped_at = crane.daemon.now()
+                out["at_stop_deg"] = _swing_amplitude_deg(crane)
+                out["speed_at_stop_m_s"] = crane.drive.node.plant.model.axis_states()[0][1]
+                out["reply"] = crane.request("stop")
+            await asyncio.sleep(0.005)
+        out["after_deg"] = _swing_amplitude_deg(crane)
+        out["state"], out["fault"], out["mode"] = gateway.state, gateway.fault, gateway.mode
+        out["planner"], out["commissioned"] = gateway.law.planner.kind, gateway.commissioned
+    return out
+
+
+def _cruising(gateway: Any) -> bool:
+    """In the drive step's third segment (+⅔ of the cap), at its constant speed."""
+    room = gateway.commissioning
+    return room.step == "drive" and len(room._segments) == 3 and \
+        gateway.law.planner.setpoints[0].velocity >= 0.99 * room.speeds[2]
+
+
+def _swinging_free(gateway: Any) -> bool:
+    room = gateway.commissioning
+    return room.step == "swing" and gateway.last_tick - room.step_started > 2.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("trigger", [_cruising, _swinging_free], ids=["mid-segment", "mid-free-swing"])
+def test_stop_during_commissioning_is_the_anti_sway_stop(trigger):
+    stopped = run(_stopped(trigger))
+    assert stopped["reply"]["ok"], stopped["reply"]
+    # the load swung when the stop came, and the stop took the swing out: under a tenth, below 0.1°
+    assert stopped["at_stop_deg"] > 0.5, stopped
+    assert stopped["after_deg"] < 0.1 * stopped["at_stop_deg"] and stopped["after_deg"] < 0.1, stopped
+    # it ended at rest, holding, no fault, under the configured law again
+    assert stopped["state"] is GatewayState.HOLDING and stopped["fault"] is None
+    assert stopped["mode"] == "SEMIAUTOMATIC" and stopped["planner"] == "sun-fang"
+    result = stopped["commissioned"]
+    assert result["ended"] and result["state"] == "failed" and "ended by the operator" in result["error"]
+    if trigger is _cruising:
+        assert stopped["speed_at_stop_m_s"] > 0.1
+
+
+@pytest.mark.slow
+def test_the_bare_brake_leaves_the_swing_the_anti_sway_stop_takes_out():
+    bare = run(_stopped(_cruising, bare=True))
+    anti_sway = run(_stopped(_cruising))
+    # the same stop in the same segment: the bare S-curve's brake leaves most of the swing
+    assert bare["after_deg"] > 0.5 * bare["at_stop_deg"] and bare["after_deg"] > 5 * anti_sway["after_deg"], \
+        (bare, anti_sway)
 
 
 def test_a_reversed_drive_faults_in_the_direction_check():
@@ -327,3 +403,163 @@ def test_installed_cranegw_commission_asks_first_and_shows_the_range_and_speeds(
         assert "within -0.05 … 1 m at up to 0.150 m/s. Start? [y/N]" in out and "not started" in out
         assert daemon.call(lambda: daemon.daemon.gateway.commissioning) is None
         assert daemon.state() == "HOLDING"
+
+
+def _true_config_file(path: Path) -> Path:
+    """A site's crane.yaml as commissioning writes it, with the lab-heavy plant's own values."""
+    from cranegw.cli.commission import true_values
+
+    truth = true_values(PLANT)
+    crane = {key.split(".")[1]: value for key, value in truth.items() if key.startswith("crane.")}
+    path.write_text(yaml.safe_dump({"crane": crane}))
+    return path
+
+
+@pytest.mark.slow
+def test_installed_cranegw_commission_validate_against_the_simulation(tmp_path):
+    config = _true_config_file(tmp_path / "crane.yaml")
+    sock = tmp_path / "gw.sock"
+    cli = [str(BIN / "cranegw"), "commission", "--socket", str(sock), "--validate", str(config)]
+    # a daemon still on the defaults is not validating the file: refused before anything moves
+    with RunningDaemon(sock, Config(), tick_source="lockstep", plant=PLANT) as daemon:
+        daemon.enable()
+        wrong = subprocess.run([*cli, "--to", "0.6", "--yes"], capture_output=True, text=True, timeout=60)
+        assert wrong.returncode == 3 and "the daemon does not run" in wrong.stderr, wrong.stderr
+        assert "crane.rope_length_m: the daemon 0.75, the file 0.95" in wrong.stderr
+        assert daemon.call(lambda: daemon.daemon.gateway.validation) is None and daemon.state() == "HOLDING"
+    with RunningDaemon(sock, load_config(config), tick_source="lockstep", plant=PLANT) as daemon:
+        daemon.enable()
+        no_target = subprocess.run(cli, capture_output=True, text=True, timeout=60)
+        assert no_target.returncode == 2 and "--to X" in no_target.stderr
+        unconfirmed = subprocess.run([*cli, "--to", "0.6"], capture_output=True, text=True, timeout=60,
+                                     stdin=subprocess.DEVNULL)
+        assert unconfirmed.returncode == 2 and "--yes" in unconfirmed.stderr
+        out = subprocess.run([*cli, "--to", "0.6", "--yes", "--out", str(tmp_path / "out")], capture_output=True,
+                             text=True, timeout=300)
+        assert out.returncode == 0, out.stdout + out.stderr
+        assert out.stdout.count("goal met") == 3 and "MISSED" not in out.stdout
+        assert daemon.state() == "HOLDING"
+    result = json.loads((tmp_path / "out" / "validation.json").read_text())
+    measured, predicted = result["measured"], result["predicted"]
+    # the real move, on the crane, beside cranegw simulate's prediction for the same config
+    assert measured["settled"] and abs(measured["xf_m"] - 0.6) <= 0.001
+    assert measured["ts_s"] == pytest.approx(predicted["ts_s"], rel=0.05)
+    assert measured["theta_max_deg"] == pytest.approx(predicted["theta_max_deg"], rel=0.05)
+    assert measured["residual_swing_deg"] < 0.5 and result["goals"]["residual_swing_deg"]["below_0_5_deg"]
+
+
+@pytest.mark.slow
+def test_installed_cranegw_stop_during_commissioning_leaves_no_swing(tmp_path):
+    import time
+
+    sock = tmp_path / "gw.sock"
+    # paced to 3 × real time: the stop must come while the load still swings free (the step lasts 10 s)
+    with RunningDaemon(sock, Config(), tick_source="lockstep", plant=PLANT, lockstep_speed=3.0) as daemon:
+        daemon.enable()
+        proc = subprocess.Popen([str(BIN / "cranegw"), "commission", "--socket", str(sock), "--range", "-0.05", "1.0",
+                                 "--yes", "--out", str(tmp_path / "out")], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        try:
+            deadline = time.monotonic() + 120
+            while daemon.call(lambda: _swinging_free(daemon.daemon.gateway)
+                              if daemon.daemon.gateway.commissioning is not None else False) is False:
+                assert time.monotonic() < deadline and proc.poll() is None
+                time.sleep(0.05)
+            swinging = daemon.call(lambda: _swing_amplitude_deg(daemon))
+            stop = subprocess.run([str(BIN / "cranegw"), "stop", "--socket", str(sock)], capture_output=True,
+                                  text=True, timeout=60)
+            assert stop.returncode == 0, stop.stderr
+            _, err = proc.communicate(timeout=120)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+        assert proc.returncode == 1 and "stop: ended by the operator" in err, err
+        assert daemon.state() == "HOLDING"
+        assert swinging > 0.5 and daemon.call(lambda: _swing_amplitude_deg(daemon)) < 0.1
+
+
+def test_a_law_takes_over_a_motion_bumpless_on_a_swinging_load():
+    from cranegw.core.law import ControlLaw
+    from cranegw.core.sensors import Measurement
+
+    bare = ControlLaw(with_overrides(Config(), planner={"kind": "reference"}))
+    bare.reset(0.0, (0.0,))
+    bare.retarget((1.0,))
+    period = Config().daemon.period_s
+    t, swing = 0.0, math.radians(2.0)
+    for _ in range(600):     # 3 s into the move, the load swinging 2° (and swinging back at 0.1 rad/s)
+        t += period
+        bare.update(t, [Measurement(bare.planner.setpoints[0].position, swing, -0.1)])
+    x, v = bare.planner.setpoints[0].position, bare.planner.setpoints[0].velocity
+    assert v > 0.1
+    law = ControlLaw(with_overrides(Config(), planner={"kind": "sun-fang-measured"}))
+    law.take_over(bare)
+    assert law.planner.last_time == t and law.planner.reference.sample(t)[0][:2] == pytest.approx((x, v))
+    law.update(t + period, [Measurement(x + v * period, swing, -0.1)])
+    # no step in the planned position: the swing elimination starts from zero correction, only its rate λ·θ
+    assert abs(law.planner.setpoints[0].position - (x + v * period)) < 0.001
+    assert law.velocities == bare.velocities and law.velocities[0] > 0.1
+
+
+def test_the_validation_move_is_refused_interference_and_ends_on_a_stop():
+    async def scenario() -> tuple[dict, dict, dict, Any]:
+        crane = LocalCrane(with_overrides(Config(), daemon={"tick_source": "lockstep"}), plant=PLANT)
+        gateway = crane.daemon.gateway
+        async with crane:
+            while not gateway.ready():
+                await asyncio.sleep(0.01)
+            assert crane.request("enable")["ok"]
+            bad = crane.request("commission", {"validate": 0.6, "speed": 1})
+            assert crane.request("commission", {"validate": 0.6})["ok"]
+            while gateway.last_tick < 2.0:
+                await asyncio.sleep(0.01)
+            move = crane.request("move", 0.2)
+            stop = crane.request("stop")
+            while gateway.state is not GatewayState.HOLDING:
+                await asyncio.sleep(0.01)
+            return bad, move, stop, gateway.status(crane.daemon.now())
+
+    bad, move, stop, status = run(scenario())
+    assert not bad["ok"] and "validate" in bad["error"]
+    assert not move["ok"] and "the validation move runs" in move["error"]
+    assert stop["ok"]
+    result = status["validation"]
+    assert result["ended"] and result["state"] == "failed" and "ended by the operator" in result["error"]
+    assert result["metrics"] is None and result["config"]["crane.rope_length_m"] == Config().crane.rope_length_m
+
+
+@pytest.mark.parametrize("name", ["paper.yaml", "hoist.yaml", "tuned-low-swing.yaml"])
+def test_the_anti_sway_stops_law_damps_the_measured_swing_within_the_cap(name):
+    from cranegw.config import axis_swing_gain, gain_bound
+    from cranegw.gateway import Gateway
+
+    cfg = load_config(ROOT / "config" / name)
+    gateway = Gateway(cfg)
+    configured = axis_swing_gain(cfg, "trolley")
+    small = gateway._anti_sway_stop_config(0.001, 0.2)
+    assert small.planner.kind == "sun-fang-measured" and small.planner.swing_gain == pytest.approx(configured)
+    # λ·θ at most the speed left; never below (14)'s bound, whatever the schedule over rope lengths said
+    large = gateway._anti_sway_stop_config(0.1, 0.2)
+    assert large.planner.swing_gain == pytest.approx(min(configured, 2.0))
+    huge = gateway._anti_sway_stop_config(1.0, 0.2)
+    assert huge.planner.swing_gain == pytest.approx(1.05 * gain_bound(cfg.planner.swing_limit_deg))
+
+
+def test_a_fault_ends_the_validation_move():
+    async def scenario() -> dict:
+        crane = LocalCrane(with_overrides(Config(), daemon={"tick_source": "lockstep"}), plant=PLANT)
+        gateway = crane.daemon.gateway
+        async with crane:
+            while not gateway.ready():
+                await asyncio.sleep(0.01)
+            assert crane.request("enable")["ok"]
+            assert crane.request("commission", {"validate": 0.6})["ok"]
+            while gateway.last_tick < 1.0:
+                await asyncio.sleep(0.01)
+            assert crane.request("estop")["ok"]
+            return gateway.status(crane.daemon.now())
+
+    status = run(scenario())
+    assert status["state"] == "FAULT"
+    result = status["validation"]
+    assert result["ended"] and result["state"] == "failed" and result["error"].startswith("fault: emergency stop")

@@ -23,6 +23,7 @@ from cranegw.control.commands import (
     parse_commission,
     parse_reason,
     parse_speed_limit,
+    parse_validation,
 )
 from cranegw.core.numbers import json_safe
 
@@ -71,6 +72,9 @@ def parse_request(line: bytes) -> tuple[str, Any]:
             return command, parse_reason(target)
         if command == "limit":
             return command, parse_speed_limit(target)
+        if command == "commission" and isinstance(target, Mapping) and "validate" in target:
+            to, dry_run = parse_validation(target)
+            return command, {"validate": to, "dry_run": dry_run}
         if command == "commission":
             (low, high), cap, dry_run = parse_commission(target)
             return command, {"range": [low, high], "speed_cap": cap, "dry_run": dry_run}
