@@ -453,7 +453,7 @@ def test_a_limitation_request_slows_a_running_move(tmp_path):
                 plus = await nodes["axis"].get_child([f"{di}:ParameterSet", f"{ch}:SpeedLimitDirPlus"])
                 assert (await nodes["crane"].call_method(f"{own}:Enable"))[0]
                 # a hang guard only: the crane runs in lockstep, 12 s of crane time at the limit take what the
-                # loaded machine gives them (the whole suite beside the server's thread: over 60 s seen)
+                # loaded machine gives them (the whole suite beside the server: over 60 s seen)
                 deadline = time.monotonic() + 300
                 while daemon.gateway.state is not GatewayState.HOLDING:
                     assert time.monotonic() < deadline
