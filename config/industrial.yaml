@@ -53,6 +53,7 @@ limits:
   travel_max_m: 25.0
   max_speed_m_s: 2.0           # an encoder step implying more is implausible
   rated_speed_m_s: 1.0         # manual mode's full deflection: 60 m/min on either axis
+  zone_tolerance_m: 0.05       # anticollision: the swing sensor's 0.1° at the 18 m rope is 31 mm (docs/ZONES.md)
 manual:                        # the manual reference: 0.3 m/s² as the S-curve's ka, reached in 1 s
   accel_m_s2: 0.3
   jerk_m_s3: 0.3
@@ -83,3 +84,11 @@ zones:
     x_m: [13.0, 15.5]
     top_m: 10.0
     margin_m: 0.5
+canopen:                       # with `--protocol canopen`: geared motors, their 0x6076 the rated torque in mNm
+  # The shipped EDS rate the travel drives 20 N·m and the hoist 50 N·m; 0x6071/0x6077 are ‰ of that in an
+  # INTEGER16 (at most 32 767 ‰). Through a 0.3 m wheel (or drum) and a 20:1 gear at η = 0.9 a ‰ is 1.2 N (3 N
+  # on the hoist), so the 12 kN bridge, the 6 kN trolley and the 49 kN of the 5 t load on the rope fit; read as
+  # linear motors rated 20 N and 50 N, every force was capped at 0.66 kN and 1.6 kN.
+  trolley_drive: {motor: rotary, radius_m: 0.3, gear_ratio: 20.0, efficiency: 0.9}
+  bridge_drive: {motor: rotary, radius_m: 0.3, gear_ratio: 20.0, efficiency: 0.9}
+  hoist_drive: {motor: rotary, radius_m: 0.3, gear_ratio: 20.0, efficiency: 0.9}
