@@ -37,6 +37,18 @@ def girder_friction(trolley_velocity: float, crane: CraneConfig) -> float:
     return crane.friction_coulomb_n * math.tanh(v / crane.friction_xi_m_s) - crane.friction_kr_n_s2_m2 * abs(v) * v
 
 
+def _rk4(derivative: Callable[[list[float]], Sequence[float]], state: list[float], n: int, h: float
+         ) -> list[float]:
+    """`n` classical Runge–Kutta steps of `h` s of ṡ = derivative(s) from `state`."""
+    for _ in range(n):
+        k1 = derivative(state)
+        k2 = derivative([v + 0.5 * h * d for v, d in zip(state, k1, strict=True)])
+        k3 = derivative([v + 0.5 * h * d for v, d in zip(state, k2, strict=True)])
+        k4 = derivative([v + h * d for v, d in zip(state, k3, strict=True)])
+        state = [v + h / 6.0 * (a + 2.0 * b + 2.0 * c + d) for v, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)]
+    return state
+
+
 def _substeps(duration: float, max_step: float) -> tuple[int, float]:
     n = max(1, math.ceil(duration / max_step - 1e-9))
     return n, duration / n
@@ -421,13 +433,7 @@ class DoublePendulumCrane:
         state = [self.trolley_position, self.trolley_velocity, self.swing_angle, self.swing_rate, self.rigging_angle,
                  self.rigging_rate]
         try:
-            for _ in range(n):
-                k1 = derivative(state)
-                k2 = derivative([v + 0.5 * h * d for v, d in zip(state, k1, strict=True)])
-                k3 = derivative([v + 0.5 * h * d for v, d in zip(state, k2, strict=True)])
-                k4 = derivative([v + h * d for v, d in zip(state, k3, strict=True)])
-                state = [v + h / 6.0 * (a + 2.0 * b + 2.0 * c + d)
-                         for v, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)]
+            state = _rk4(derivative, state, n, h)
         except (ValueError, OverflowError):
             raise _diverged(self.t + duration, self.out_of_range) from None
         _check_finite(self.t + duration, state, self.out_of_range)
@@ -651,13 +657,7 @@ class CraneModel3D:
 
         state: list[float] = [x, y, th, ph, vx, vy, om, pr, rl, rv]
         try:
-            for _ in range(n):
-                k1 = derivative(state)
-                k2 = derivative([v + 0.5 * h * d for v, d in zip(state, k1, strict=True)])
-                k3 = derivative([v + 0.5 * h * d for v, d in zip(state, k2, strict=True)])
-                k4 = derivative([v + h * d for v, d in zip(state, k3, strict=True)])
-                state = [v + h / 6.0 * (a + 2.0 * b + 2.0 * c + d)
-                         for v, a, b, c, d in zip(state, k1, k2, k3, k4, strict=True)]
+            state = _rk4(derivative, state, n, h)
         except (ValueError, OverflowError):      # the sine of an infinite angle: already diverged
             raise _diverged(self.t + duration, self.out_of_range) from None
         _check_finite(self.t + duration, state, self.out_of_range)
