@@ -26,8 +26,9 @@ from cryptography.x509.oid import ExtendedKeyUsageOID
 
 from cranegw.cli.demo import LocalCrane
 from cranegw.cli.operator import format_status
-from cranegw.config import Config, with_overrides
+from cranegw.config import Config, load_config, with_overrides
 from cranegw.core.scurve import PositioningReference, SCurve, reference_curve
+from cranegw.core.zones import Zone
 from cranegw.daemon.opcua import CRANES_URI, DI_URI, ROBOTICS_URI, OpcUaError, OpcUaServer
 from cranegw.daemon.opcuausers import UsersFileError, check_password, hash_password, read_users, set_password
 from cranegw.gateway import GatewayState
@@ -40,6 +41,7 @@ from devtools.viewers import node_opcua_client
 ROOT = Path(__file__).resolve().parents[1]
 CRANEGW = Path(sys.executable).with_name("cranegw")
 USER, PASSWORD = "operator", "s3cret-crane"
+HOIST = load_config(ROOT / "config/hoist.yaml")
 # a request's timeout: the lockstep crane shares the test's event loop and the machine's two cores
 CLIENT_TIMEOUT_S = 30.0
 
@@ -125,9 +127,30 @@ def test_duty_counters_count_enabled_time_and_finished_moves():
     assert duty.move_cycles == 6                         # the faulted move is no cycle
     assert duty.operating_hours(100.0) == pytest.approx(2.0 + 16.0 / 3600)
     duty.on_state(50.0, "DISABLED", "HOLDING")
-    assert duty.as_dict(60.0) == {"operating_hours": pytest.approx(2.0 + 26.0 / 3600), "move_cycles": 6}
+    assert duty.as_dict(60.0) == {"operating_hours": pytest.approx(2.0 + 26.0 / 3600), "move_cycles": 6,
+                                  "load_spectrum_h": [], "load_cubic_h": 0.0, "load_spectrum_factor": None}
     with pytest.raises(ValueError):
         DutyCounters.from_dict({"operating_hours": -1, "move_cycles": 1})
+
+
+def test_the_load_spectrum_is_the_time_per_load_class_and_km_its_cubic_mean():
+    duty = DutyCounters(measured_load=True)
+    assert duty.spectrum_factor() is None
+    for seconds, fraction in ((3600.0, 0.25), (1800.0, 0.95), (1800.0, 1.3), (900.0, -0.02)):
+        duty.on_load(seconds, fraction)
+    saved = duty.as_dict(0.0)
+    assert saved["load_spectrum_h"] == pytest.approx([0.25, 0, 1.0, 0, 0, 0, 0, 0, 0, 1.0])
+    # ISO 4301-1's km: Σ fraction³ · time fraction, the slack rope counted as no load
+    assert saved["load_spectrum_factor"] == pytest.approx((0.25 ** 3 + 0.5 * 0.95 ** 3 + 0.5 * 1.3 ** 3) / 2.25)
+    again = DutyCounters.from_dict(json.loads(json.dumps(saved)), measured_load=True)
+    assert again.spectrum_factor() == pytest.approx(saved["load_spectrum_factor"])
+    # no hoist drive measures the load: nothing added, but a saved spectrum is kept
+    kept = DutyCounters.from_dict(saved, measured_load=False)
+    kept.on_load(3600.0, 0.5)
+    assert kept.as_dict(0.0)["load_spectrum_h"] == pytest.approx(saved["load_spectrum_h"])
+    assert DutyCounters(measured_load=False).as_dict(0.0)["load_spectrum_h"] == []
+    with pytest.raises(ValueError):
+        DutyCounters.from_dict({**saved, "load_spectrum_h": [1.0, 2.0]})
 
 
 def test_a_damaged_duty_file_stops_the_server_and_is_kept(tmp_path):
@@ -580,5 +603,88 @@ def test_a_server_process_that_does_not_read_costs_the_tick_only_dropped_snapsho
                     assert time.monotonic() < deadline, "the server did not catch up"
                     await asyncio.sleep(0.1)
             assert daemon.request("status")["opcua"]["running"] is True
+
+    asyncio.run(scenario())
+
+
+def test_load_spectrum_and_protective_functions_on_a_hoist_crane_with_zones(tmp_path):
+    """config/hoist.yaml (a hoist drive, two zones), the payload 45 % of the rated load: the load spectrum fills
+    the class of the measured tension's mass and km is its cube, kept across a restart; ANTICOLLISION and
+    MOTION_LIMITER under ProtectiveFunctions with ProtectsAxis, enabled while the crane is; a zone put under the
+    hanging load trips the anticollision, which shows active with its last trip."""
+    rated_kg = HOIST.crane.payload_mass_kg / 0.45     # the load in the middle of class 4 (0.4 … 0.5)
+    cfg = with_overrides(HOIST, crane={"rated_load_kg": rated_kg},
+                         daemon={"tick_source": "lockstep", "opcua_state_dir": str(tmp_path / "state"),
+                                 "opcua_security_none": True})
+
+    async def scenario() -> None:
+        async with _Served(cfg) as served, Client(served.url, timeout=CLIENT_TIMEOUT_S) as client:
+            nodes = await _crane_nodes(client)
+            ch, di, own = nodes["uris"].index(CRANES_URI), nodes["di"], nodes["own"]
+            duty = await nodes["crane"].get_child([f"{own}:Duty"])
+            spectrum = await duty.get_child([f"{own}:LoadSpectrum"])
+            factor = await duty.get_child([f"{own}:LoadSpectrumFactor"])
+            assert await (await duty.get_child([f"{own}:RatedLoad"])).read_value() == rated_kg
+            functions = await nodes["crane"].get_child([f"{ch}:ProtectiveFunctions"])
+            anticollision = await functions.get_child([f"{own}:Anticollision"])
+            travel = await functions.get_child([f"{own}:TravelLimits"])
+            for function, mode in ((anticollision, 4), (travel, 3)):     # ANTICOLLISION, MOTION_LIMITER
+                assert await function.read_type_definition() == ua.NodeId(1462, ch)
+                assert await (await function.get_child([f"{ch}:ProtectiveFunctionMode"])).read_value() == mode
+                protected = await function.get_referenced_nodes(ua.NodeId(4001, ch))
+                assert [node.nodeid for node in protected] == [nodes["axis"].nodeid]
+            params = {name: await anticollision.get_child([f"{di}:ParameterSet", f"{ch}:{name}"])
+                      for name in ("Enabled", "Active")}
+            travel_enabled = await travel.get_child([f"{di}:ParameterSet", f"{ch}:Enabled"])
+            last_trip = await anticollision.get_child([f"{di}:ParameterSet", f"{own}:LastTrip"])
+            assert not await params["Enabled"].read_value() and not await travel_enabled.read_value()
+            gateway = served.crane.daemon.gateway
+            assert served.crane.daemon.request("enable")["ok"]
+            deadline = time.monotonic() + 60
+            while not (await params["Enabled"].read_value() and sum(await spectrum.read_value()) > 2.0 / 3600):
+                assert time.monotonic() < deadline, "the spectrum did not fill"
+                await asyncio.sleep(0.1)
+            assert await travel_enabled.read_value() and not await params["Active"].read_value()
+            assert await last_trip.read_value() == ""
+            hours = await spectrum.read_value()
+            fraction = HOIST.crane.payload_mass_kg / rated_kg
+            assert hours.index(max(hours)) == int(fraction * 10) and max(hours) > 0.95 * sum(hours)
+            assert await factor.read_value() == pytest.approx(fraction ** 3, rel=0.1)
+            # a pallet under the hanging load, 5 cm below it, margin 0.2 m (past the socket's refusal)
+            x = gateway.axes[0].target if gateway.axes[0].target is not None else 0.0
+            hook_m = cfg.crane.suspension_height_m - cfg.crane.rope_length_m
+            gateway.zones.add(Zone("pallet", (x - 0.1, x + 0.1), None, hook_m - 0.05, 0.2, fixed=False))
+            while not await params["Active"].read_value():
+                assert time.monotonic() < deadline, "the anticollision did not show its trip"
+                await asyncio.sleep(0.1)
+            assert "pallet" in await last_trip.read_value()
+            assert await (await anticollision.get_child([f"{di}:ParameterSet", f"{own}:LastTripTime"])).read_value() > 0
+        saved = json.loads((tmp_path / "state" / "duty.json").read_text())
+        assert sum(saved["load_spectrum_h"]) >= sum(hours)
+        async with _Served(cfg) as again, Client(again.url, timeout=CLIENT_TIMEOUT_S) as client:
+            own = (await client.get_namespace_array()).index("urn:cranegw:crane1")
+            duty = await (await _crane_nodes(client))["crane"].get_child([f"{own}:Duty"])
+            await asyncio.sleep(0.5)
+            served_again = await (await duty.get_child([f"{own}:LoadSpectrum"])).read_value()
+            assert sum(served_again) >= sum(saved["load_spectrum_h"])
+
+    asyncio.run(scenario())
+
+
+def test_without_a_hoist_drive_the_load_spectrum_is_empty_and_says_why(tmp_path):
+    cfg = _config(tmp_path, opcua_security_none=True)
+    assert cfg.hoist.drive == "none"
+
+    async def scenario() -> None:
+        async with _Served(cfg) as served, Client(served.url, timeout=CLIENT_TIMEOUT_S) as client:
+            nodes = await _crane_nodes(client)
+            own = nodes["own"]
+            assert served.crane.daemon.request("enable")["ok"]
+            await asyncio.sleep(1.0)
+            spectrum = await nodes["crane"].get_child([f"{own}:Duty", f"{own}:LoadSpectrum"])
+            assert await spectrum.read_value() == []
+            assert "no hoist drive" in (await spectrum.read_description()).Text
+            with pytest.raises(ua.UaError, match="BadNoMatch"):
+                await nodes["crane"].get_child([f"{own}:Duty", f"{own}:LoadSpectrumFactor"])
 
     asyncio.run(scenario())

@@ -43,6 +43,8 @@ class CraneConfig:
                                       "the hook hangs at z = this − l (no-go zones, docs/ZONES.md); with zones it must "
                                       "exceed the longest rope", "m", 0.05, 1000.0)
     gravity_m_s2: float = _key(9.8, "gravitational acceleration g", "m/s²", 9.7, 9.9)
+    rated_load_kg: float | None = _key(None, "the hoist's rated load, the reference of the ISO 4301 load spectrum "
+                                       "(default: payload_mass_kg)", "kg", 0.0, 1e6, lo_open=True)
     friction_coulomb_n: float = _key(4.4, "girder friction fr0 in fr = fr0·tanh(ẋ/ξ) − kr·|ẋ|·ẋ", "N", 0.0, 1e5)
     friction_xi_m_s: float = _key(0.01, "friction smoothing speed ξ", "m/s", 1e-5, 10.0)
     friction_kr_n_s2_m2: float = _key(0.5, "friction speed coefficient kr", "N·s²/m²", -1e4, 1e4)

@@ -43,8 +43,9 @@ from typing import Any
 from cranegw.config import Config, axis_limits, axis_names, field_name, listen_address
 from cranegw.control.server import COMMAND_BURST, COMMAND_RATE_PER_S, Audit, RateLimit, RepeatedAudit, logged
 from cranegw.daemon.opcuausers import check_password, read_users
-from cranegw.gateway.duty import DutyCounters
+from cranegw.gateway.duty import ENABLED, LOAD_CLASSES, DutyCounters
 from cranegw.gateway.events import Event
+from cranegw.gateway.supervision import TRAVEL_LIMITS_FAULT
 from cranegw.log.sinks import _frame_record, _read_exactly, _write_fully
 
 log = logging.getLogger("cranegw")
@@ -67,6 +68,7 @@ AXIS_FUNCTIONS = ("RATED_SPEED", "EXTENDED_SPEED", "MICROSPEED", "INCHING", "ANT
                   "TANDEM_TROLLEY", "TANDEM_CRANE", "PRESET_DESTINATION")
 RATED_SPEED, ANTISWAY, PRESET_DESTINATION = (AXIS_FUNCTIONS.index(name) for name in
                                              ("RATED_SPEED", "ANTISWAY", "PRESET_DESTINATION"))
+PROTECTIVE_FUNCTIONS = ("OTHER", "FORCE_LIMITER", "OVERSPEED_CONTROL", "MOTION_LIMITER", "ANTICOLLISION")
 AXIS_CATEGORY = {"trolley": "TROLLEY_TRAVERSE", "bridge": "BRIDGE_OR_GANTRY_TRAVEL"}
 LINEAR = 3  # Robotics AxisMotionProfileEnumeration
 # UNECE Rec. 20 common codes of the engineering units (OPC 10000-8 EUInformation)
@@ -104,11 +106,16 @@ class _Feed:
 
 @dataclass(frozen=True)
 class _Extras:
-    """What the tick record does not carry, taken with it: the fault, the bypass reason, the speed limit (m/s)."""
+    """What the tick record does not carry, taken with it: the fault, the bypass reason, the speed limit (m/s),
+    the number of no-go zones, the anticollision's trip holding, its last trip's reason and time (s)."""
 
     fault: str | None
     bypass: str | None
     speed_limit: float | None
+    zones: int
+    tripped: bool
+    last_trip: str | None
+    last_trip_s: float | None
 
 
 class OpcUaServer:
@@ -135,7 +142,11 @@ class OpcUaServer:
         self._commands = RateLimit(COMMAND_RATE_PER_S, COMMAND_BURST, time.monotonic())
         self._has_users = bool(read_users(cfg.daemon.opcua_users)) if cfg.daemon.opcua_users else False
         self._duty_path = state_directory(cfg) / "duty.json"
-        self._duty = _load_duty(self._duty_path)
+        self._measured_load = cfg.hoist.drive != "none"
+        self._duty = _load_duty(self._duty_path, self._measured_load)
+        # the rope tension's mass as a fraction of the rated load: tension (N) × this
+        self._load_per_n = 1.0 / (cfg.crane.gravity_m_s2 * (cfg.crane.rated_load_kg or cfg.crane.payload_mass_kg))
+        self._load_sampled_s: float | None = None
         self._last_time_s = 0.0
         self._period_s = 1.0 / cfg.daemon.opcua_rate_hz
         self._next_snapshot = 0.0
@@ -178,22 +189,36 @@ class OpcUaServer:
     def tick(self, record: dict[str, Any]) -> None:
         """The tick hook: a snapshot to the server at its rate; never waits (a full pipe drops it, counted)."""
         self._last_time_s = record["time_s"]
-        if self._fd is None:
-            return
-        self._flush()
+        if self._fd is not None:
+            self._flush()
         now = time.monotonic()
         if now < self._next_snapshot:
             return
         self._next_snapshot += self._period_s
         if self._next_snapshot <= now:     # behind (a stalled loop): the rate again from now, no burst
             self._next_snapshot = now + self._period_s
+        if self._measured_load:
+            self._sample_load(record)
+        if self._fd is None:
+            return
         if self._out:
             self.dropped += 1
             return
         gateway = self._daemon.gateway
-        self._send(("snapshot", record, (gateway.fault, gateway.bypass, gateway.speed_limit),
-                    self._duty.as_dict(record["time_s"])))
+        trips = gateway.anticollision
+        last = trips.last_trip
+        self._send(("snapshot", record, (gateway.fault, gateway.bypass, gateway.speed_limit, len(gateway.zones),
+                                         trips.tripped, last.message if last is not None else None,
+                                         trips.last_trip_s), self._duty.as_dict(record["time_s"])))
         self.snapshots += 1
+
+    def _sample_load(self, record: dict[str, Any]) -> None:
+        """The load spectrum at the snapshots' rate: the time since the last sample at this sample's load, while
+        the drives are enabled and the hoist drive reports its tension."""
+        now, tension = record["time_s"], record.get("rope_tension_n")
+        if self._load_sampled_s is not None and tension is not None and record["state"] in ENABLED:
+            self._duty.on_load(now - self._load_sampled_s, tension * self._load_per_n)
+        self._load_sampled_s = now
 
     def _send(self, message: tuple) -> None:
         self._out += _frame_record(message)
@@ -557,7 +582,7 @@ class _ServerProcess:
                         continue
                     shown[index] = value
                     if value is None:
-                        data = ua.DataValue(ua.Variant(None, feed.variant),
+                        data = ua.DataValue(ua.Variant(),      # asyncua: a typed Variant cannot be empty
                                             StatusCode=ua.StatusCode(ua.StatusCodes.BadWaitingForInitialData))
                     else:
                         data = ua.DataValue(ua.Variant(value, feed.variant), SourceTimestamp=stamp)
@@ -601,17 +626,17 @@ class _ServerProcess:
 
 
 
-def _load_duty(path: Path) -> DutyCounters:
+def _load_duty(path: Path, measured_load: bool) -> DutyCounters:
     """The saved duty counters, or fresh ones when there is no file; OpcUaError (nothing overwritten) when the
-    file is not theirs."""
+    file is not theirs. `measured_load`: a hoist drive measures the load for the load spectrum."""
     try:
         text = path.read_text()
     except FileNotFoundError:
-        return DutyCounters()
+        return DutyCounters(measured_load=measured_load)
     except OSError as exc:
         raise OpcUaError(f"duty counters {path}: {exc.strerror or exc}") from None
     try:
-        return DutyCounters.from_dict(json.loads(text))
+        return DutyCounters.from_dict(json.loads(text), measured_load)
     except (ValueError, AttributeError) as exc:
         raise OpcUaError(f"duty counters {path}: {exc} (move the file away to start them anew)") from None
 
@@ -707,6 +732,13 @@ class _AddressSpace:
         self.mode_enum = await self._enum(3000, "CraneOperationalModeEnum", OPERATIONAL_MODES)
         self.category_enum = await self._enum(3003, "CraneMotionDeviceCategoryEnum", DEVICE_CATEGORIES)
         self.request_enum = await self._enum(3001, "ExternalControlRequestEnum", EXTERNAL_CONTROL_REQUESTS)
+        self.protective_enum = await self._enum(3002, "ProtectiveFunctionEnum", PROTECTIVE_FUNCTIONS)
+        self.protective_type = await self._object_type(nodes.base_object_type, self.cranes, 1462,
+                                                       "ProtectiveFunctionType")
+        non_hierarchical = self.server.get_node(ua.NodeId(ua.ObjectIds.NonHierarchicalReferences))
+        self.protects_axis = await non_hierarchical.add_reference_type(
+            ua.NodeId(4001, self.cranes), self._q(self.cranes, "ProtectsAxis"), symmetric=False,
+            inversename="AxisProtectedBy")
 
     async def _folder(self, parent: Any, ns: int, name: str, path: str) -> Any:
         return await parent.add_folder(self.ua.NodeId(path, self.own), self._q(ns, name))
@@ -714,8 +746,12 @@ class _AddressSpace:
     async def _variable(self, parent: Any, ns: int, name: str, path: str, value: Any, variant: Any,
                         unit: str | None = None, datatype: Any = None, operational: Any = None) -> Any:
         ua = self.ua
-        node = await parent.add_variable(ua.NodeId(path, self.own), self._q(ns, name), ua.Variant(value, variant),
+        node = await parent.add_variable(ua.NodeId(path, self.own), self._q(ns, name),
+                                         ua.Variant(0.0 if value is None else value, variant),
                                          varianttype=variant, datatype=datatype)
+        if value is None:       # nothing to show before the first sample
+            await node.write_value(ua.DataValue(ua.Variant(),
+                                                StatusCode=ua.StatusCode(ua.StatusCodes.BadWaitingForInitialData)))
         if unit is not None:
             code, symbol, description = UNITS[unit]
             await node.delete_reference(ua.NodeId(ua.ObjectIds.BaseDataVariableType), ua.ObjectIds.HasTypeDefinition)
@@ -788,6 +824,7 @@ class _AddressSpace:
         self._feed(hours, lambda r, g: self.owner.duty["operating_hours"], ua.VariantType.Double)
         cycles = await self._variable(duty, own, "MoveCycles", f"{name}.Duty.MoveCycles", 0, ua.VariantType.UInt64)
         self._feed(cycles, lambda r, g: self.owner.duty["move_cycles"], ua.VariantType.UInt64)
+        await self._load_spectrum(duty, f"{name}.Duty")
         for method, command, doc in (("Enable", "enable", "enable the drives and hold position"),
                                      ("Stop", "stop", "the controlled anti-sway stop"),
                                      ("EStop", "estop", "zero force and disable at once (latched FAULT)"),
@@ -805,6 +842,79 @@ class _AddressSpace:
         for axis in axes:
             await self._travel_axis(devices, axis, axes)
         await self._hoist(devices, axes)
+        await self._protective_functions(crane, axes)
+
+    async def _describe(self, node: Any, text: str) -> None:
+        ua = self.ua
+        await node.write_attribute(ua.AttributeIds.Description, ua.DataValue(ua.Variant(ua.LocalizedText(text))))
+
+    async def _load_spectrum(self, duty: Any, path: str) -> None:
+        """ISO 4301-1's load spectrum, from the hoist drive's rope tension; empty without a hoist drive."""
+        ua, cfg, own = self.ua, self.cfg, self.own
+        rated = cfg.crane.rated_load_kg or cfg.crane.payload_mass_kg
+        await self._variable(duty, own, "RatedLoad", f"{path}.RatedLoad", rated, ua.VariantType.Double, "kg")
+        spectrum = await self._variable(duty, own, "LoadSpectrum", f"{path}.LoadSpectrum", [],
+                                        ua.VariantType.Double, "h")
+        if cfg.hoist.drive == "none":
+            await self._describe(spectrum, "empty: this crane has no hoist drive (hoist.drive none), so nothing "
+                                 "measures its load, and a spectrum of the configured payload mass would be a "
+                                 "fiction")
+            return
+        await self._describe(spectrum, f"hours enabled (HOLDING or MOVING) per load class: class k of {LOAD_CLASSES} "
+                             f"holds the loads from k/{LOAD_CLASSES} to (k+1)/{LOAD_CLASSES} of RatedLoad, the last "
+                             "one also the overloads; the load is the hoist drive's rope tension / g")
+        self._feed(spectrum, lambda r, g: self.owner.duty["load_spectrum_h"], ua.VariantType.Double)
+        factor = await self._variable(duty, own, "LoadSpectrumFactor", f"{path}.LoadSpectrumFactor", None,
+                                      ua.VariantType.Double)
+        await self._describe(factor, "ISO 4301-1's spectrum factor km: the cubic mean Σ (load / RatedLoad)³ · "
+                             "(time fraction), over the hours in LoadSpectrum")
+        self._feed(factor, lambda r, g: self.owner.duty["load_spectrum_factor"], ua.VariantType.Double)
+
+    async def _protective_functions(self, crane: Any, axes: tuple[str, ...]) -> None:
+        """OPC 40020's ProtectiveFunctions: those the gateway has, each with the axes it protects."""
+        ua, own, name = self.ua, self.own, self.owner.name
+        folder = await self._folder(crane, self.cranes, "ProtectiveFunctions", f"{name}.ProtectiveFunctions")
+        travel = [ua.NodeId(f"{name}.{axis}", own) for axis in axes]
+        trips = await self._protective_function(
+            folder, "Anticollision", "ANTICOLLISION", "the load's clearance to the no-go zones (docs/ZONES.md): a "
+            "margin trip makes the controlled anti-sway stop, a collision latches FAULT", True, travel,
+            lambda r, g: g.zones > 0 and r["state"] in ENABLED, lambda r, g: g.tripped)
+        path = f"{name}.ProtectiveFunctions.Anticollision"
+        last = await self._variable(trips, own, "LastTrip", f"{path}.LastTrip", "", ua.VariantType.String)
+        self._feed(last, lambda r, g: g.last_trip or "", ua.VariantType.String)
+        last_time = await self._variable(trips, own, "LastTripTime", f"{path}.LastTripTime", None,
+                                         ua.VariantType.Double)
+        await self._describe(last_time, "the last trip's time on the gateway's clock, s")
+        self._feed(last_time, lambda r, g: g.last_trip_s, ua.VariantType.Double)
+        await self._protective_function(
+            folder, "TravelLimits", "MOTION_LIMITER", "the travel limits (limits.travel_*): targets outside refused, "
+            "a position past one latches FAULT (zero force)", False, travel,
+            lambda r, g: r["state"] in ENABLED,
+            lambda r, g: g.fault is not None and TRAVEL_LIMITS_FAULT in g.fault)
+
+    async def _protective_function(self, folder: Any, function: str, mode: str, doc: str, ramp_down: bool,
+                                   axes: list[Any], enabled: Callable[..., bool], active: Callable[..., bool]) -> Any:
+        """A ProtectiveFunctionType: its Name, Mode and RampDown, Enabled and Active in its ParameterSet (Active
+        never without Enabled), ProtectsAxis to `axes`. Returns its ParameterSet."""
+        ua, own, path = self.ua, self.own, f"{self.owner.name}.ProtectiveFunctions.{function}"
+        node = await folder.add_object(ua.NodeId(path, own), self._q(own, function), self.protective_type.nodeid)
+        await self._describe(node, doc)
+        await node.add_property(ua.NodeId(f"{path}.Name", own), self._q(self.cranes, "Name"), function)
+        await node.add_property(ua.NodeId(f"{path}.ProtectiveFunctionMode", own),
+                                self._q(self.cranes, "ProtectiveFunctionMode"),
+                                ua.Variant(PROTECTIVE_FUNCTIONS.index(mode), ua.VariantType.Int32),
+                                datatype=self.protective_enum.nodeid)
+        await node.add_property(ua.NodeId(f"{path}.RampDown", own), self._q(self.cranes, "RampDown"), ramp_down)
+        params = await node.add_object(ua.NodeId(f"{path}.ParameterSet", own), self._q(self.di, "ParameterSet"))
+        is_enabled = await self._variable(params, self.cranes, "Enabled", f"{path}.Enabled", False,
+                                          ua.VariantType.Boolean)
+        self._feed(is_enabled, enabled, ua.VariantType.Boolean)
+        is_active = await self._variable(params, self.cranes, "Active", f"{path}.Active", False,
+                                         ua.VariantType.Boolean)
+        self._feed(is_active, lambda r, g: bool(enabled(r, g) and active(r, g)), ua.VariantType.Boolean)
+        for axis in axes:
+            await node.add_reference(axis, self.protects_axis.nodeid)
+        return params
 
     def _call(self, what: str, command: str, target: Callable[..., Any] | None = None) -> Callable[..., Any]:
         async def handler(parent: Any, *args: Any) -> list[Any]:

@@ -17,6 +17,8 @@ from cranegw.protocol.base import HEARTBEAT, MASTER_SWITCH, POSITION, ROPE, SWIN
 
 # a position step may exceed the top speed by this many encoder steps (quantisation, sampling jitter)
 JUMP_ALLOWANCE_STEPS = 3
+# how a position fault names the travel limits (OPC UA shows such a fault as MOTION_LIMITER active)
+TRAVEL_LIMITS_FAULT = "outside the travel limits"
 
 
 def late(age: float, deadline: float) -> bool:
@@ -71,7 +73,7 @@ def implausible(cfg: Config, slot: Input, sample: Sample) -> str | None:
         x = sample.values["position_m"]
         overrun = limits.travel_overrun_m
         if not limits.travel_min_m - overrun <= x <= limits.travel_max_m + overrun:
-            return f"{axis} position {x:.4f} m outside the travel limits " \
+            return f"{axis} position {x:.4f} m {TRAVEL_LIMITS_FAULT} " \
                    f"{limits.travel_min_m:g} … {limits.travel_max_m:g} m (by more than " \
                    f"limits.travel_overrun_m = {overrun * 1000:g} mm)"
         if slot.values and sample.steps is not None:
