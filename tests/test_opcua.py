@@ -637,7 +637,7 @@ def test_load_spectrum_and_protective_functions_on_a_hoist_crane_with_zones(tmp_
                       for name in ("Enabled", "Active")}
             travel_enabled = await travel.get_child([f"{di}:ParameterSet", f"{ch}:Enabled"])
             last_trip = await anticollision.get_child([f"{di}:ParameterSet", f"{own}:LastTrip"])
-            assert not await params["Enabled"].read_value() and not await travel_enabled.read_value()
+            assert not await params["Enabled"].read_value() and await travel_enabled.read_value()
             gateway = served.crane.daemon.gateway
             assert served.crane.daemon.request("enable")["ok"]
             deadline = time.monotonic() + 60
@@ -671,16 +671,27 @@ def test_load_spectrum_and_protective_functions_on_a_hoist_crane_with_zones(tmp_
     asyncio.run(scenario())
 
 
-def test_without_a_hoist_drive_the_load_spectrum_is_empty_and_says_why(tmp_path):
+def test_without_a_hoist_drive_the_load_spectrum_is_empty_and_a_travel_limit_fault_is_the_motion_limiter(tmp_path):
+    """No hoist drive: the spectrum empty, saying why, no km. The simulated trolley put past its travel limit:
+    the FAULT shows as MOTION_LIMITER (TravelLimits) active."""
     cfg = _config(tmp_path, opcua_security_none=True)
     assert cfg.hoist.drive == "none"
 
     async def scenario() -> None:
         async with _Served(cfg) as served, Client(served.url, timeout=CLIENT_TIMEOUT_S) as client:
             nodes = await _crane_nodes(client)
-            own = nodes["own"]
+            own, di, ch = nodes["own"], nodes["di"], nodes["uris"].index(CRANES_URI)
+            active = await nodes["crane"].get_child([f"{ch}:ProtectiveFunctions", f"{own}:TravelLimits",
+                                                     f"{di}:ParameterSet", f"{ch}:Active"])
             assert served.crane.daemon.request("enable")["ok"]
             await asyncio.sleep(1.0)
+            assert served.crane.daemon.gateway.state is GatewayState.HOLDING and not await active.read_value()
+            served.crane.drive.node.plant.model.trolley_position = cfg.limits.travel_max_m + 0.05
+            deadline = time.monotonic() + 60
+            while not await active.read_value():
+                assert time.monotonic() < deadline, "the travel limits' fault did not show"
+                await asyncio.sleep(0.1)
+            assert "travel limits" in served.crane.daemon.gateway.fault
             spectrum = await nodes["crane"].get_child([f"{own}:Duty", f"{own}:LoadSpectrum"])
             assert await spectrum.read_value() == []
             assert "no hoist drive" in (await spectrum.read_description()).Text

@@ -889,8 +889,8 @@ class _AddressSpace:
         await self._protective_function(
             folder, "TravelLimits", "MOTION_LIMITER", "the travel limits (limits.travel_*): targets outside refused, "
             "a position past one latches FAULT (zero force)", False, travel,
-            lambda r, g: r["state"] in ENABLED,
-            lambda r, g: g.fault is not None and TRAVEL_LIMITS_FAULT in g.fault)
+            lambda r, g: True,      # every position sample is checked, in every state
+            lambda r, g: r["state"] == "FAULT" and g.fault is not None and TRAVEL_LIMITS_FAULT in g.fault)
 
     async def _protective_function(self, folder: Any, function: str, mode: str, doc: str, ramp_down: bool,
                                    axes: list[Any], enabled: Callable[..., bool], active: Callable[..., bool]) -> Any:
