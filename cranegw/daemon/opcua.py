@@ -216,7 +216,10 @@ class OpcUaServer:
         """The load spectrum at the snapshots' rate: the time since the last sample at this sample's load, while
         the drives are enabled and the hoist drive reports its tension."""
         now, tension = record["time_s"], record.get("rope_tension_n")
-        if self._load_sampled_s is not None and tension is not None and record["state"] in ENABLED:
+        if tension is None or record["state"] not in ENABLED:
+            self._load_sampled_s = None     # the next measured stretch starts at its first sample
+            return
+        if self._load_sampled_s is not None:
             self._duty.on_load(now - self._load_sampled_s, tension * self._load_per_n)
         self._load_sampled_s = now
 
