@@ -173,17 +173,7 @@ async def _demo_move(crane: LocalCrane, targets: tuple[float, ...], hoist: tuple
     """Bring the crane up, enable, start the move (its start time into `move_started`), run `duration_s`."""
     daemon, cfg = crane.daemon, crane.cfg
     async with crane:
-        while not daemon.gateway.ready() or daemon.gateway.protocol.not_ready():
-            if crane.finished():
-                raise crane.ended_because()
-            if daemon.gateway.state is GatewayState.FAULT:
-                raise RuntimeError(f"demo: the gateway did not come up: {daemon.gateway.fault}")
-            await asyncio.sleep(cfg.daemon.period_s)
-        _check(daemon.request("enable"))
-        while daemon.gateway.state is GatewayState.ENABLING:
-            if crane.finished():
-                raise crane.ended_because()
-            await asyncio.sleep(cfg.daemon.period_s)
+        await _enabled(crane)
         quiet = _OwnRefusal()
         logging.getLogger("cranegw").addFilter(quiet)
         try:
@@ -222,11 +212,7 @@ async def run_manual_demo(cfg: Config, profile: MasterSwitchProfile, log_dir: st
     loop = asyncio.get_running_loop()
     started = loop.time()
     async with crane:
-        while not daemon.gateway.ready() or daemon.gateway.protocol.not_ready():
-            if crane.finished() or daemon.gateway.state is GatewayState.FAULT:
-                raise RuntimeError(f"demo: the gateway did not come up: {daemon.gateway.fault}")
-            await asyncio.sleep(cfg.daemon.period_s)
-        _check(daemon.request("enable"))
+        await _enabled(crane)
         while crane.drive.node.t < profile.end_s:
             if daemon.gateway.state is GatewayState.FAULT:
                 raise RuntimeError(f"demo faulted: {daemon.gateway.fault}")
@@ -272,15 +258,7 @@ async def run_cycle_demo(cfg: Config, cycle: Cycle, log_dir: str | None = None, 
     loop = asyncio.get_running_loop()
     started = loop.time()
     async with crane:
-        while not daemon.gateway.ready() or daemon.gateway.protocol.not_ready():
-            if crane.finished() or daemon.gateway.state is GatewayState.FAULT:
-                raise RuntimeError(f"demo: the gateway did not come up: {daemon.gateway.fault}")
-            await asyncio.sleep(cfg.daemon.period_s)
-        _check(daemon.request("enable"))
-        while daemon.gateway.state is GatewayState.ENABLING:
-            if crane.finished():
-                raise crane.ended_because()
-            await asyncio.sleep(cfg.daemon.period_s)
+        await _enabled(crane)
         quiet = _OwnRefusal()
         logging.getLogger("cranegw").addFilter(quiet)
         try:
@@ -360,6 +338,23 @@ def _smallest_clearance(cfg: Config, zones: tuple[Zone, ...], records: list[dict
             "first_breach": breach}
 
 
+async def _enabled(crane: LocalCrane) -> None:
+    """Once the gateway is up (its inputs fresh, the protocol's boot done), enable it and wait until the drives
+    confirm; the crane's end or a fault on the way is an error."""
+    daemon, period = crane.daemon, crane.cfg.daemon.period_s
+    while not daemon.gateway.ready() or daemon.gateway.protocol.not_ready():
+        if crane.finished():
+            raise crane.ended_because()
+        if daemon.gateway.state is GatewayState.FAULT:
+            raise RuntimeError(f"demo: the gateway did not come up: {daemon.gateway.fault}")
+        await asyncio.sleep(period)
+    _check(daemon.request("enable"))
+    while daemon.gateway.state is GatewayState.ENABLING:
+        if crane.finished():
+            raise crane.ended_because()
+        await asyncio.sleep(period)
+
+
 def _check(reply: dict[str, Any]) -> None:
     if not reply.get("ok"):
         raise RuntimeError(f"demo: the gateway refused: {reply.get('error')}")
@@ -373,15 +368,7 @@ async def run_commission_demo(cfg: Config, plant: Config | None, bounds: tuple[f
     crane = LocalCrane(cfg, log_dir=log_dir, writer="process", plant=plant)
     daemon = crane.daemon
     async with crane:
-        while not daemon.gateway.ready() or daemon.gateway.protocol.not_ready():
-            if crane.finished() or daemon.gateway.state is GatewayState.FAULT:
-                raise RuntimeError(f"demo: the gateway did not come up: {daemon.gateway.fault}")
-            await asyncio.sleep(cfg.daemon.period_s)
-        _check(daemon.request("enable"))
-        while daemon.gateway.state is GatewayState.ENABLING:
-            if crane.finished():
-                raise crane.ended_because()
-            await asyncio.sleep(cfg.daemon.period_s)
+        await _enabled(crane)
         _check(daemon.request("commission", {"range": list(bounds), "speed_cap": speed_cap}))
         while daemon.gateway.commissioning is not None:
             if crane.finished():
