@@ -15,10 +15,8 @@ from __future__ import annotations
 import argparse
 import json
 import signal
-import socket
 import subprocess
 import sys
-import tempfile
 import threading
 import time
 import urllib.request
@@ -27,17 +25,10 @@ from pathlib import Path
 from websockets.sync.client import connect
 
 from bench import command_line
-from bench.realtime import _cpu_s, _request, _wait
-from cranegw.io.hub import running_hub
+from bench.realtime import _cpu_s, _free_port, _request, _wait, alternate
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ("off", "live view, a client subscribed to every channel", "metrics, scraped every second")
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class _Viewer(threading.Thread):
@@ -107,29 +98,9 @@ def measure(bus: str, seconds: float, config: str, work: Path) -> dict:
 
 
 def run(seconds: float, rounds: int) -> dict[str, dict]:
-    results: dict[str, dict] = {}
-    with running_hub() as channel, tempfile.TemporaryDirectory() as tmp:
-        bus = f"remote:{channel}"
-        drive = subprocess.Popen([sys.executable, "-m", "sim_drive", "--bus", bus], cwd=ROOT,
-                                 stderr=subprocess.DEVNULL)
-        try:
-            for _ in range(rounds):
-                for config in CONFIGS:
-                    results.setdefault(config, {"rounds": []})["rounds"].append(
-                        measure(bus, seconds / rounds, config, Path(tmp)))
-        finally:
-            drive.terminate()
-            drive.wait(10)
+    results = alternate(measure, CONFIGS, seconds, rounds)
     for r in results.values():
-        rounds_ = r["rounds"]
-        r["lateness_p50_ms"] = sorted(x["lateness_p50_ms"] for x in rounds_)[len(rounds_) // 2]
-        r["lateness_p99_ms"] = max(x["lateness_p99_ms"] for x in rounds_)
-        r["lateness_max_ms"] = max(x["lateness_max_ms"] for x in rounds_)
-        r["missed"] = sum(x["missed"] for x in rounds_)
-        r["ticks"] = sum(x["ticks_measured"] for x in rounds_)
-        r["cpu_percent"] = sum(x["cpu_percent"] for x in rounds_) / len(rounds_)
-        r["received"] = sum(x["received"] for x in rounds_)
-        r["faults"] = [x["fault"] for x in rounds_ if x["fault"]]
+        r["received"] = sum(x["received"] for x in r["rounds"])
     return results
 
 

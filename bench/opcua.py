@@ -19,14 +19,11 @@ import asyncio
 import signal
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 from bench import command_line, verdict
-from bench.liveview import _free_port
-from bench.realtime import _cpu_s, _request, _wait
-from cranegw.io.hub import running_hub
+from bench.realtime import _cpu_s, _free_port, _request, _wait, alternate
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ("off", "OPC UA, a client subscribed to every variable")
@@ -113,32 +110,14 @@ def measure(bus: str, seconds: float, config: str, work: Path) -> dict:
 
 
 def run(seconds: float, rounds: int) -> dict[str, dict]:
-    results: dict[str, dict] = {}
-    with running_hub() as channel, tempfile.TemporaryDirectory() as tmp:
-        bus = f"remote:{channel}"
-        drive = subprocess.Popen([sys.executable, "-m", "sim_drive", "--bus", bus], cwd=ROOT,
-                                 stderr=subprocess.DEVNULL)
-        try:
-            for _ in range(rounds):
-                for config in CONFIGS:
-                    results.setdefault(config, {"rounds": []})["rounds"].append(
-                        measure(bus, seconds / rounds, config, Path(tmp)))
-        finally:
-            drive.terminate()
-            drive.wait(10)
+    results = alternate(measure, CONFIGS, seconds, rounds)
     for r in results.values():
         rounds_ = r["rounds"]
-        r["lateness_p50_ms"] = sorted(x["lateness_p50_ms"] for x in rounds_)[len(rounds_) // 2]
-        r["lateness_p99_ms"] = max(x["lateness_p99_ms"] for x in rounds_)
-        r["lateness_max_ms"] = max(x["lateness_max_ms"] for x in rounds_)
-        r["missed"] = sum(x["missed"] for x in rounds_)
-        r["ticks"] = sum(x["ticks_measured"] for x in rounds_)
-        r["cpu_percent"] = sum(x["cpu_percent"] for x in rounds_) / len(rounds_)
         r["server_cpu_percent"] = sum(x["server_cpu_percent"] for x in rounds_) / len(rounds_)
         r["dropped"] = sum(x["dropped"] for x in rounds_)
-        for key in ("variables", "notifications", "reads"):
-            r[key] = max(x[key] for x in rounds_) if key == "variables" else sum(x[key] for x in rounds_)
-        r["faults"] = [x["fault"] for x in rounds_ if x["fault"]]
+        r["variables"] = max(x["variables"] for x in rounds_)
+        for key in ("notifications", "reads"):
+            r[key] = sum(x[key] for x in rounds_)
     return results
 
 

@@ -31,10 +31,12 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from bench import command_line
 from cranegw.control.client import ControlClient
+from cranegw.io.hub import running_hub
 
 ROOT = Path(__file__).resolve().parents[1]
 ROUNDS = 2
@@ -68,6 +70,37 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def alternate(measure: Callable[[str, float, str, Path], dict], configs: Sequence[str], seconds: float,
+              rounds: int) -> dict[str, dict]:
+    """Each of `configs` `rounds` times in turn, `seconds / rounds` each, beside one simulated drive on a loopback
+    hub, so that the machine's load falls on all alike: `measure(bus, seconds, config, work)` gives one round's
+    tick statistics. Per configuration: its rounds, the median p50 and the worst p99 and max lateness, the missed
+    ticks, the ticks measured, the mean CPU and the faults."""
+    results: dict[str, dict] = {}
+    with running_hub() as channel, tempfile.TemporaryDirectory() as tmp:
+        bus = f"remote:{channel}"
+        drive = subprocess.Popen([sys.executable, "-m", "sim_drive", "--bus", bus], cwd=ROOT,
+                                 stderr=subprocess.DEVNULL)
+        try:
+            for _ in range(rounds):
+                for config in configs:
+                    results.setdefault(config, {"rounds": []})["rounds"].append(
+                        measure(bus, seconds / rounds, config, Path(tmp)))
+        finally:
+            drive.terminate()
+            drive.wait(10)
+    for r in results.values():
+        rounds_ = r["rounds"]
+        r["lateness_p50_ms"] = sorted(x["lateness_p50_ms"] for x in rounds_)[len(rounds_) // 2]
+        r["lateness_p99_ms"] = max(x["lateness_p99_ms"] for x in rounds_)
+        r["lateness_max_ms"] = max(x["lateness_max_ms"] for x in rounds_)
+        r["missed"] = sum(x["missed"] for x in rounds_)
+        r["ticks"] = sum(x["ticks_measured"] for x in rounds_)
+        r["cpu_percent"] = sum(x["cpu_percent"] for x in rounds_) / len(rounds_)
+        r["faults"] = [x["fault"] for x in rounds_ if x["fault"]]
+    return results
 
 
 def _bin(tree: Path | None, name: str) -> str:
