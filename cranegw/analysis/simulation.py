@@ -183,6 +183,11 @@ def simulate_kinematic(cfg: Config, targets: tuple[float, ...], duration_s: floa
     motion = rope.plan.sample if rope is not None else None
     trace = Trace(axes, rope is not None)
 
+    def pendulum_motion(t: float) -> tuple[float, float, float]:
+        """The pendulum's (l, l̇, l̈): the rope's, the hook offset below its end."""
+        length, rate, acceleration = motion(t)
+        return length + plant.hook_offset_m, rate, acceleration
+
     def rope_columns(t: float) -> tuple[float, ...]:
         return (motion(t)[0],) * 2 if motion is not None else ()
 
@@ -198,11 +203,11 @@ def simulate_kinematic(cfg: Config, targets: tuple[float, ...], duration_s: floa
             (sp,) = planner.step(t, (pendulum.swing_angle,), (pendulum.swing_rate,), (velocity,))
             _require_finite(t, f"the {planner.kind} planner gave the acceleration", (sp.acceleration,))
             velocity = sp.velocity
-            force = pendulum.implied_force(sp.velocity, sp.acceleration, motion(t) if motion else None)
+            force = pendulum.implied_force(sp.velocity, sp.acceleration, pendulum_motion(t) if motion else None)
             trace.append(t, [(sp.position, sp.position, sp.reference_position, pendulum.swing_angle, sp.swing_angle,
                               force, False)], rope_columns(t))
             if k < n:
-                pendulum.advance(sp.acceleration, period, motion, t)
+                pendulum.advance(sp.acceleration, period, pendulum_motion if motion else None, t)
     else:
         trolley = axis_crane(cfg, "trolley", plant)
         pendulum3 = KinematicPendulum3D(trolley, carriage_mass_kg(cfg, "bridge"), trolley,

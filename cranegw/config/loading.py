@@ -373,6 +373,9 @@ def _cross_checks(cfg: Config, problems: list[str]) -> None:
                                              or cfg.hoist.drive != "none"):
         problems.append("crane.rigging_length_m > 0 (a double pendulum in the simulated plant) needs "
                         "crane.hook_mass_kg > 0, one axis and hoist.drive: none")
+    if cfg.crane.hook_offset_m > 0.0 and (cfg.hoist.drive == "none" or len(axis_names(cfg)) > 1):
+        problems.append("crane.hook_offset_m > 0 needs hoist.drive velocity or position and one axis (on a fixed "
+                        "rope, crane.rope_length_m is the pendulum's length, the hook included)")
     _zone_checks(cfg, problems)
     if len(axis_names(cfg)) > 1 and cfg.axes["bridge"].carriage_mass_kg is None:
         problems.append("axes.bridge.carriage_mass_kg: a value is required (the bridge girder's mass)")

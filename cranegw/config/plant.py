@@ -15,7 +15,8 @@ from cranegw.config.schema import Config
 # section → keys the simulated plant takes from the plant config (the crane's physics and its sensors)
 PLANT_KEYS: dict[str, tuple[str, ...]] = {
     "crane": ("trolley_mass_kg", "payload_mass_kg", "rope_length_m", "gravity_m_s2", "friction_coulomb_n",
-              "friction_xi_m_s", "friction_kr_n_s2_m2", "hook_mass_kg", "rigging_length_m"),
+              "friction_xi_m_s", "friction_kr_n_s2_m2", "hook_mass_kg", "rigging_length_m",
+              "hook_offset_m"),
     "sim": ("rope_length_m", "payload_mass_kg", "initial_swing_deg", "initial_swing_y_deg", "sensors"),
 }
 # keys of each axis's entry (`axes.<axis>`) that are the plant's

@@ -50,6 +50,10 @@ class CraneConfig:
                                "its rigging below it (a double pendulum, when rigging_length_m > 0)", "kg", 0.0, 1e6)
     rigging_length_m: float = _key(0.0, "the simulated plant only: the rigging from the hook to the payload (0: a "
                                    "single pendulum, the payload at the rope's end)", "m", 0.0, 100.0)
+    hook_offset_m: float = _key(0.0, "on a crane with a hoist: the hook and rigging below the rope's end, so that "
+                                "the pendulum's length is the hoist's rope length plus this (what the planners read; "
+                                "from a plant config, the simulated plant's; `cranegw commission` identifies it)",
+                                "m", 0.0, 10.0)
     swing_sensor_zero_deg: float = _key(0.0, "the swing sensor's reading with the payload hanging still, subtracted "
                                         "from every reading of θ (the gateway's own: never the plant's; `cranegw "
                                         "commission` identifies it)", "°", -10.0, 10.0)

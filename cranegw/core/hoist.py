@@ -8,7 +8,8 @@ own motion is the positioning reference (47) of `cranegw.core.scurve` with the h
 
 The planners read the rope as `RopeEstimate.at(t)`: the plan's (l, l̇, l̈) with the filtered difference
 between the hoist encoder and the plan added to l, so that a hoist drive that lags its plan is seen as
-it is, while l̇ and l̈ stay as smooth as the plan.
+it is, while l̇ and l̈ stay as smooth as the plan; and with the hook-and-rigging offset
+(`crane.hook_offset_m`) added to l: the pendulum swings about the payload below the rope's end.
 """
 
 from __future__ import annotations
@@ -96,11 +97,13 @@ class HoistPlan:
 
 
 class RopeEstimate:
-    """The rope as the planners see it: the plan, with l corrected by the filtered measured tracking error."""
+    """The rope as the planners see it: the plan, with l corrected by the filtered measured tracking error and
+    lengthened by the hook-and-rigging offset `hook_offset_m` (m)."""
 
-    def __init__(self, plan: HoistPlan, filter_s: float):
+    def __init__(self, plan: HoistPlan, filter_s: float, hook_offset_m: float = 0.0):
         self.plan = plan
         self.filter_s = filter_s
+        self.hook_offset_m = hook_offset_m
         self.offset = 0.0        # filtered (measured − planned) rope length, m
         self._t: float | None = None
 
@@ -119,9 +122,9 @@ class RopeEstimate:
         self._t = t
 
     def at(self, t: float) -> RopeState:
-        """(l, l̇, l̈) at time t (m, m/s, m/s²)."""
+        """(l, l̇, l̈) of the pendulum at time t (m, m/s, m/s²)."""
         length, rate, acceleration = self.plan.sample(t)
-        return length + self.offset, rate, acceleration
+        return length + self.offset + self.hook_offset_m, rate, acceleration
 
 
 def hoist_plan(cfg: Config, t: float = 0.0) -> HoistPlan:
@@ -133,4 +136,4 @@ def rope_estimate(cfg: Config) -> RopeEstimate | None:
     """The planners' rope of a crane with a hoist drive; None for a fixed rope."""
     if cfg.hoist.drive == "none":
         return None
-    return RopeEstimate(hoist_plan(cfg), cfg.hoist.rope_filter_s)
+    return RopeEstimate(hoist_plan(cfg), cfg.hoist.rope_filter_s, cfg.crane.hook_offset_m)

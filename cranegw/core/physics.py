@@ -191,18 +191,19 @@ class Pendulum:
 class KinematicPendulum(Pendulum):
     """The paper's kinematic simulation: the payload of the physical crane driven by the planned acceleration.
 
-    `implied_force` is the Fa that (1) and (3) would need for that motion, for the Table-I force indices.
+    `implied_force` is the Fa that (1) and (3) would need for that motion, for the Table-I force indices. Its
+    length is the pendulum's: the rope's and the hook offset (`crane.hook_offset_m`) below its end.
     """
 
     def __init__(self, plant: CraneConfig, step_s: float = 0.001, swing_angle: float = 0.0):
-        super().__init__(plant.rope_length_m, plant.gravity_m_s2, step_s, swing_angle)
+        super().__init__(plant.rope_length_m + plant.hook_offset_m, plant.gravity_m_s2, step_s, swing_angle)
         self.plant = plant
 
     def implied_force(self, trolley_velocity: float, trolley_acceleration: float,
                       rope: tuple[float, float, float] | None = None) -> float:
-        """Fa (N) for the motion; `rope`: (l, l̇, l̈) now, when the rope length changes."""
+        """Fa (N) for the motion; `rope`: the pendulum's (l, l̇, l̈) now, when the rope length changes."""
         p = self.plant
-        m, l = p.payload_mass_kg, p.rope_length_m
+        m, l = p.payload_mass_kg, self.rope_length
         th, om = self.swing_angle, self.swing_rate
         if rope is None:
             th_acc = self.angular_acceleration(th, trolley_acceleration)
@@ -230,7 +231,8 @@ class CraneModel:
     """The crane (1)–(3) under a drive force, with the rope length that an optional hoist drive changes.
 
     State: trolley_position (m), trolley_velocity (m/s), swing_angle (rad), swing_rate (rad/s),
-    rope_length (m), rope_rate (m/s); time t (s). Without a hoist the rope stays at the plant's length.
+    rope_length (m), rope_rate (m/s); time t (s). Without a hoist the rope stays at the plant's length. The
+    payload swings `crane.hook_offset_m` below the rope's end (the hook and rigging), on the rope's line.
     `out_of_range`: why the config is outside the model's range, for the message of `ModelDiverged`."""
 
     def __init__(self, plant: CraneConfig, step_s: float = 0.001, swing_angle: float = 0.0,
@@ -261,7 +263,7 @@ class CraneModel:
         the plant's length). Eliminating θ̈ leaves (M + m·sin²θ)·ẍ = Fx + m·sin θ·(l·θ̇² + g·cos θ − l̈)."""
         p = self.plant
         m, g = p.payload_mass_kg, p.gravity_m_s2
-        l = p.rope_length_m if rope_length is None else rope_length
+        l = (p.rope_length_m if rope_length is None else rope_length) + p.hook_offset_m
         s, c = math.sin(theta), math.cos(theta)
         fx = force - (girder_friction(v, p) if self.friction else 0.0)
         x_acc = (fx + m * l * omega * omega * s + m * g * s * c - m * rope_acceleration * s) / (p.trolley_mass_kg
@@ -323,7 +325,7 @@ class CraneModel:
         p = self.plant
         m, g = p.payload_mass_kg, p.gravity_m_s2
         th, om = self.swing_angle, self.swing_rate
-        return m * (g * math.cos(th) + self.rope_length * om * om - self.rope_acceleration
+        return m * (g * math.cos(th) + (self.rope_length + p.hook_offset_m) * om * om - self.rope_acceleration
                     - self.trolley_acceleration * math.sin(th))
 
     def impulse(self, impulse_x_n_s: float, impulse_y_n_s: float = 0.0) -> None:
@@ -333,7 +335,7 @@ class CraneModel:
     def payload_impulse(self, impulse_n_s: float) -> None:
         """A horizontal impulse J on the payload (a gust or a knock): Δq̇ = M(q)⁻¹·(J, J·l·cos θ)."""
         p = self.plant
-        m, M, l = p.payload_mass_kg, p.trolley_mass_kg, self.rope_length
+        m, M, l = p.payload_mass_kg, p.trolley_mass_kg, self.rope_length + p.hook_offset_m
         s, c = math.sin(self.swing_angle), math.cos(self.swing_angle)
         d = M + m * s * s
         self.trolley_velocity += impulse_n_s * s * s / d
@@ -343,11 +345,12 @@ class CraneModel:
         """Kinetic plus potential energy (J), with the payload's radial speed l̇; conserved without force,
         friction and hoisting, and changed by −∫T·l̇ dt when the hoist moves the rope."""
         p = self.plant
-        m, M, l, g = p.payload_mass_kg, p.trolley_mass_kg, self.rope_length, p.gravity_m_s2
+        m, M, l, g = p.payload_mass_kg, p.trolley_mass_kg, self.rope_length + p.hook_offset_m, p.gravity_m_s2
         v, th, om, lv = self.trolley_velocity, self.swing_angle, self.swing_rate, self.rope_rate
         s, c = math.sin(th), math.cos(th)
         px, pz = v + lv * s + l * om * c, l * om * s - lv * c
-        return 0.5 * M * v * v + 0.5 * m * (px * px + pz * pz) + m * g * l * (1.0 - c) - m * g * (l - p.rope_length_m)
+        lowered = self.rope_length - p.rope_length_m
+        return 0.5 * M * v * v + 0.5 * m * (px * px + pz * pz) + m * g * l * (1.0 - c) - m * g * lowered
 
 
 def double_pendulum_frequencies(rope_m: float, rigging_m: float, hook_kg: float, payload_kg: float,
