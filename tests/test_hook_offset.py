@@ -69,3 +69,14 @@ def test_a_zv_move_under_the_hook_offset_swings_less_when_the_planner_knows_it(m
     monkeypatch.setattr(simulation, "rope_estimate", unaware)
     ignored = simulation.simulate_kinematic(cfg, (0.6,), 12.0)
     assert known.metrics.residual_swing_deg < 0.2 * ignored.metrics.residual_swing_deg
+
+
+def test_the_return_terms_filter_check_takes_the_longest_pendulum_with_the_hook_offset():
+    cfg = with_overrides(HOIST, planner={"kind": "sun-fang-measured", "swing_damping": 1.0})
+    longest = cfg.hoist.rope_length_max_m
+    at_rope = 2.0 * math.sqrt(cfg.crane.gravity_m_s2 * longest) / cfg.crane.gravity_m_s2      # λ/g, s
+    at_pendulum = 2.0 * math.sqrt(cfg.crane.gravity_m_s2 * (longest + OFFSET_M)) / cfg.crane.gravity_m_s2
+    between = 0.5 * (at_rope + at_pendulum)
+    with_overrides(cfg, planner={"invariant_filter_s": between})
+    with pytest.raises(ConfigError, match="hook offset included"):
+        with_overrides(cfg, planner={"invariant_filter_s": between}, crane={"hook_offset_m": OFFSET_M})

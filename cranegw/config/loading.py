@@ -282,7 +282,7 @@ def _gain_checks(cfg: Config, problems: list[str]) -> None:
     p, g = cfg.planner, cfg.crane.gravity_m_s2
     names = axis_names(cfg)
     limit = p.swing_limit_deg
-    shortest, longest = rope_range(cfg)
+    shortest, longest = (end + cfg.crane.hook_offset_m for end in rope_range(cfg))     # the planners' pendulum
     if len(names) == 1:
         checks = [(names[0], gain_bound(limit), "1/cos(θ_limit)", "(14)")]
     else:
@@ -335,14 +335,14 @@ def _return_term_check(cfg: Config, problems: list[str]) -> None:
     rope range."""
     if cfg.planner.kind != "sun-fang-measured":
         return
-    longest = rope_range(cfg)[1]
+    longest = rope_range(cfg)[1] + cfg.crane.hook_offset_m     # the planners' pendulum
     g = cfg.crane.gravity_m_s2
     gain = max(axis_swing_gain(cfg, name, longest) for name in axis_names(cfg))
     tau = cfg.planner.invariant_filter_s
     if not tau > gain / g:
         problems.append(f"planner.invariant_filter_s = {tau:g} s must exceed λ/g = {gain / g:.3f} s at the "
-                        f"longest rope {longest:g} m (λ = {gain:.3f}): its return term feeds the trolley speed "
-                        "back with the gain λ/(g·τ), unstable from 1 on (docs/HOISTING.md)")
+                        f"longest rope {longest:g} m (hook offset included; λ = {gain:.3f}): its return term feeds the "
+                        "trolley speed back with the gain λ/(g·τ), unstable from 1 on (docs/HOISTING.md)")
 
 
 def _min_time_checks(cfg: Config, problems: list[str]) -> None:
