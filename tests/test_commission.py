@@ -563,3 +563,42 @@ def test_a_fault_ends_the_validation_move():
     assert status["state"] == "FAULT"
     result = status["validation"]
     assert result["ended"] and result["state"] == "failed" and result["error"].startswith("fault: emergency stop")
+
+
+HOIST_GATEWAY = with_overrides(Config(), hoist={"drive": "velocity"})
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("offset", [0.1, 0.0])
+def test_a_crane_with_a_hoist_gives_its_hook_offset_over_hoist_positions(offset):
+    plant = with_overrides(HOIST_GATEWAY, crane={"hook_offset_m": offset, "payload_mass_kg": 1.45})
+    records: list[dict] = []
+
+    async def scenario() -> dict:
+        crane = LocalCrane(with_overrides(HOIST_GATEWAY, daemon={"tick_source": "lockstep"}), plant=plant)
+        crane.daemon.on_tick.append(records.append)
+        gateway = crane.daemon.gateway
+        async with crane:
+            while not gateway.ready():
+                await asyncio.sleep(0.01)
+            assert crane.request("enable")["ok"]
+            assert crane.request("commission", {"range": RANGE, "speed_cap": 0.8})["ok"]
+            while gateway.commissioning is not None:
+                await asyncio.sleep(0.01)
+            return gateway.commissioned
+
+    status = run(scenario())
+    assert status["state"] == "done", status["error"]
+    found = status["identified"]["crane.hook_offset_m"]
+    assert found["value"] == pytest.approx(offset, abs=0.003)
+    assert "crane.rope_length_m" not in status["identified"]      # the hoist encoder gives the rope
+    ropes = [p["rope_m"] for p in status["hoist"]]
+    shortest, longest = HOIST_GATEWAY.hoist.rope_length_min_m, HOIST_GATEWAY.hoist.rope_length_max_m
+    assert len(set(round(r, 2) for r in ropes)) == 4 and all(shortest <= r <= longest for r in ropes)
+    assert max(ropes) - min(ropes) > 0.5 * (longest - shortest)
+    for p in status["hoist"]:
+        assert p["l_eff_m"] - p["rope_m"] == pytest.approx(offset, abs=0.005)
+    # the trolley is held while the hoist moves, and every motion stays in the range
+    hoisting = [r for r in records if abs(r.get("hoist_speed_demand_m_s", 0.0)) > 0.0]
+    assert hoisting and all(abs(r["planned_velocity_m_s"]) < 1e-9 for r in hoisting)
+    assert all(RANGE[0] - 0.02 <= r["trolley_position_m"] <= RANGE[1] + 0.02 for r in records)

@@ -78,7 +78,7 @@ def write_results(out_dir: str | Path, base_path: str | None, result: dict[str, 
     ax.plot(swing["times_s"], envelope, "k--", lw=0.8, label=f"fit envelope, ζ = {zeta:.4f}")
     ax.plot(swing["times_s"], [-e for e in envelope], "k--", lw=0.8)
     ax.set(xlabel="t (s)", ylabel="θ (°)", title=f"free swing: ω = {omega:.4f} rad/s, "
-           f"l_eff = {identified['crane.rope_length_m']['value']:.4f} m")
+           f"l_eff = {swing['l_eff_m']:.4f} m")
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
     swing_png = out / "swing.png"

@@ -18,7 +18,12 @@ The steps, in order:
    give M, m, fr0 and kr (`identify.fit_drive`);
 4. swing — the last braking leaves the payload swinging with the trolley held: `swing_periods` periods of
    the configured rope give ω and the damping ratio (`identify.fit_swing`) and l_eff from the pendulum's
-   equation with the trolley's measured motion (`identify.fit_pendulum_length`).
+   equation with the trolley's measured motion (`identify.fit_pendulum_length`);
+5. hoist — on a crane with a hoist only: the trolley held, the hoist takes the rope to each of `HOIST_SHARES`
+   of its range in turn (manual mode's rope-speed reference, at the speed cap of its rated speed), a trolley
+   segment at the top speed excites the swing and its free swing gives l_eff there as in step 4; with the
+   swing of step 4, l_eff = l_hoist + offset over four hoist positions gives the hook-and-rigging offset
+   (`identify.fit_rope_offset`, `crane.hook_offset_m`). l_hoist is the hoist encoder's mean over each swing.
 A fault ends it with the fault's zero force. Any other end (done, a `stop`, a failed fit) hands the motion over to
 the gateway's anti-sway stop, which damps the swing left (`stopping`) before the configured law returns.
 """
@@ -34,7 +39,8 @@ from cranegw.core import identify
 from cranegw.core.manual import SpeedReference, speed_profiles, stopping_distance
 from cranegw.core.metrics import SettleRule, move_metrics
 
-STEPS = ("rest", "direction", "drive", "swing")
+STEPS = ("rest", "direction", "drive", "swing", "hoist")
+HOIST_SHARES = (0.15, 0.5, 0.85)     # of the hoist's range: the rope lengths the hoist step swings at
 SPEED_FRACTIONS = (1.0 / 3.0, 2.0 / 3.0, 1.0)     # of the speed cap, each both ways
 SCALE_TOLERANCE = 0.01       # the encoder's travel against the drive's own position
 GAP_SHARE = 0.01             # ticks that came late (missed periods), at most this share of them
@@ -124,16 +130,31 @@ class Commissioning:
         self._last_tick: float | None = None
         self._ticks = 0
         self._gaps = 0
-        rope = cfg.crane.rope_length_m
-        self._swing_s = max(8.0, plan.swing_periods * 2.0 * math.pi * math.sqrt(rope / self.gravity))
+        self._swing_s = self._swing_duration_s(cfg.crane.rope_length_m + cfg.crane.hook_offset_m)
+        self.hoist_demand_m_s = 0.0       # the rope's speed demand for the coming period (the hoist step)
+        self._rope_targets: list[float] = []
+        if cfg.hoist.drive != "none":
+            shortest, longest = cfg.hoist.rope_length_min_m, cfg.hoist.rope_length_max_m
+            self._rope_targets = [shortest + share * (longest - shortest) for share in HOIST_SHARES]
+        self._ropes: list[float] = []              # the hoist encoder over the swing being recorded, m
+        self._positions: list[tuple[float, float]] = []     # (l_hoist, l_eff) of each swing, m
+        self._hoist_phase = "move"
+        self._released = False
+        self._excite: _Segment | None = None
+
+    def _swing_duration_s(self, pendulum_m: float) -> float:
+        return max(8.0, self.plan.swing_periods * 2.0 * math.pi * math.sqrt(pendulum_m / self.gravity))
 
     # ---- the tick --------------------------------------------------------------------------------
 
     def demand(self, now: float, position_m: float, swing_angle_rad: float, force_n: float,
-               reference: SpeedReference, drive_position_m: float | None = None) -> float:
+               reference: SpeedReference, drive_position_m: float | None = None,
+               rope_length_m: float | None = None, rope_reference: SpeedReference | None = None) -> float:
         """The trolley's speed demand (m/s) for the coming period, from this tick's samples (the force is the
         one this tick commands, held until the next; `drive_position_m`: the drive's own position where the
-        protocol reports one)."""
+        protocol reports one; with a hoist, the hoist encoder's `rope_length_m` and the rope's reference, and
+        the rope's demand is `hoist_demand_m_s`)."""
+        self.hoist_demand_m_s = 0.0
         if self.finished:
             return 0.0
         self._drive_position = drive_position_m
@@ -151,7 +172,12 @@ class Commissioning:
             return self._rest(now, position_m, swing_angle_rad)
         if step in ("direction", "drive"):
             return self._drive(now, position_m, swing_angle_rad, force_n, reference)
-        return self._swing(now, position_m, swing_angle_rad)
+        if self._rope_targets and rope_length_m is None:
+            self._fail("no hoist encoder reading: the hoist step needs the rope length")
+            return 0.0
+        if step == "swing":
+            return self._swing(now, position_m, swing_angle_rad, rope_length_m)
+        return self._hoist(now, position_m, swing_angle_rad, rope_length_m, reference, rope_reference)
 
     def range_problem(self, position_m: float) -> str | None:
         """Why the trolley at `position_m` is out of bounds: more than the margin outside the range."""
@@ -279,10 +305,12 @@ class Commissioning:
         self._next(now, "swing", "drive segments done; measuring the free swing", {})
         return 0.0
 
-    def _swing(self, now: float, position_m: float, angle: float) -> float:
+    def _swing(self, now: float, position_m: float, angle: float, rope_length_m: float | None) -> float:
         self._swing_times.append(now)
         self._swing_positions.append(position_m)
         self._swing_angles.append(angle - self._zero)
+        if rope_length_m is not None:
+            self._ropes.append(rope_length_m)
         if now - self.step_started < self._swing_s - 1e-9:
             return 0.0
         try:
@@ -290,12 +318,102 @@ class Commissioning:
         except identify.IdentificationError as exc:
             self._fail(str(exc))
             return 0.0
+        if self._rope_targets:
+            length = self.results["identified"]["crane.rope_length_m"]["value"]
+            self._positions.append((sum(self._ropes) / len(self._ropes), length))
+            self._next(now, "hoist", f"free swing done; the hoist takes the rope to {self._rope_targets[0]:.3f} m",
+                       {"rope_m": self._positions[-1][0], "l_eff_m": length})
+            self._start_rope(now)
+            return 0.0
+        self._done(now)
+        return 0.0
+
+    def _done(self, now: float) -> None:
         self.finished = True
         self.notes.append((f"commissioning done in {now - self.started:.1f} s of crane time",
                            {"step": "done", "crane_time_s": now - self.started}))
         self.results["crane_time_s"] = now - self.started
         self.results["late_ticks"] = self._gaps
+
+    # ---- the hoist step ----------------------------------------------------------------------------
+
+    def _start_rope(self, now: float) -> None:
+        self._hoist_phase, self._released, self._excite = "move", False, None
+        self._swing_times, self._swing_positions, self._swing_angles, self._ropes = [], [], [], []
+        self.step_started = now
+
+    def _hoist(self, now: float, position_m: float, angle: float, rope_length_m: float,
+               reference: SpeedReference, rope_reference: SpeedReference | None) -> float:
+        if rope_reference is None:
+            self._fail("the rope's reference is missing: the hoist step moves the hoist under manual mode")
+            return 0.0
+        target = self._rope_targets[len(self._positions) - 1]
+        phase = self._hoist_phase
+        if phase == "move":
+            if not self._released:
+                speed = math.copysign(self.plan.speed_cap * self.cfg.hoist.rated_speed_m_s, target - rope_length_m)
+                (stop,) = rope_reference.stopping_positions(now)
+                if (stop + speed * self.period - target) * speed < 0.0:
+                    self.hoist_demand_m_s = speed
+                    return 0.0
+                self._released = True
+            if rope_reference.at_rest() and reference.at_rest():
+                self._hoist_phase = "excite"
+                low, high = self.plan.range_m
+                speed = self.speeds[-2] if position_m < 0.5 * (low + high) else self.speeds[-1]
+                reach = abs(speed) * (1.0 + 2.0 * abs(speed) / self.cfg.manual.accel_m_s2)
+                end = min(high - self.plan.margin_m, position_m + reach) if speed > 0 else \
+                    max(low + self.plan.margin_m, position_m - reach)
+                self._excite = _Segment(speed, position_m, end, [], [], [])
+            return 0.0
+        segment = self._excite
+        if phase == "excite":
+            (stop,) = reference.stopping_positions(now)
+            if (stop + segment.speed_m_s * self.period - segment.end_m) * segment.speed_m_s < 0.0:
+                return segment.speed_m_s
+            if reference.at_rest():
+                self._hoist_phase, self.step_started = "swing", now
+            return 0.0
+        self._swing_times.append(now)
+        self._swing_positions.append(position_m)
+        self._swing_angles.append(angle - self._zero)
+        self._ropes.append(rope_length_m)
+        rope = sum(self._ropes) / len(self._ropes)
+        if now - self.step_started < self._swing_duration_s(rope + self.cfg.crane.hook_offset_m) - 1e-9:
+            return 0.0
+        try:
+            length = self._free_swing_length()
+        except identify.IdentificationError as exc:
+            self._fail(f"at the rope {rope:.3f} m: {exc}")
+            return 0.0
+        self._positions.append((rope, length.value))
+        self.notes.append((f"commissioning: l_eff = {length.value:.4f} m at the rope {rope:.4f} m",
+                           {"step": "hoist", "rope_m": rope, "l_eff_m": length.value}))
+        if len(self._positions) <= len(self._rope_targets):
+            self._start_rope(now)
+            return 0.0
+        hoist, effective = zip(*self._positions, strict=True)
+        try:
+            offset = identify.fit_rope_offset(hoist, effective)
+        except identify.IdentificationError as exc:
+            self._fail(str(exc))
+            return 0.0
+        self.results["identified"]["crane.hook_offset_m"] = _entry(
+            offset, "m", f"mean of l_eff − l_hoist at {len(hoist)} hoist positions")
+        del self.results["identified"]["crane.rope_length_m"]     # the hoist encoder's, not commissioning's
+        self.results["hoist"] = [{"rope_m": r, "l_eff_m": e} for r, e in self._positions]
+        self._done(now)
         return 0.0
+
+    def _free_swing_length(self) -> identify.Estimate:
+        """l_eff (m) from the free swing recorded: from the pendulum's equation, smoothed over 1 % of a period."""
+        swing = identify.fit_swing(self._swing_times, self._swing_angles, self.gravity)
+        if swing.amplitude_rad < math.radians(0.2):
+            raise identify.IdentificationError(f"the free swing of {math.degrees(swing.amplitude_rad):.3f}° is too "
+                                               "small to measure (at least 0.2°): a higher --speed-cap excites more")
+        smoothing = max(0.04, 0.01 * 2.0 * math.pi / swing.omega_n_rad_s.value)
+        return identify.fit_pendulum_length(self.period, self._swing_positions, self._swing_angles, self.gravity,
+                                            smoothing)
 
     def _identify(self) -> None:
         if self._gaps > GAP_SHARE * self._ticks:
@@ -330,7 +448,7 @@ class Commissioning:
         self.results["swing"] = {"omega_n_rad_s": swing.omega_n_rad_s.value, "damping_ratio": swing.damping_ratio.value,
                                  "second_omega_rad_s": second[0] if second else None,
                                  "second_relative_amplitude": second[1] if second else None,
-                                 "amplitude_deg": math.degrees(swing.amplitude_rad),
+                                 "amplitude_deg": math.degrees(swing.amplitude_rad), "l_eff_m": length.value,
                                  "times_s": [t - self._swing_times[0] for t in self._swing_times[::4]],
                                  "angles_deg": [math.degrees(a) for a in self._swing_angles[::4]]}
         self.results["friction_points"] = [{"speed_m_s": v, "force_n": f} for v, f in drive.friction_points]
@@ -346,7 +464,10 @@ class Commissioning:
             return 0.05 * min(1.0, (now - self.step_started) / self.plan.rest_s)
         if self.step in ("direction", "drive"):
             return 0.05 + 0.6 * (len(self._segments) - 1) / len(self.speeds)
-        return 0.65 + 0.35 * min(1.0, (now - self.step_started) / self._swing_s)
+        swing_share = 0.1 if self._rope_targets else 0.35
+        if self.step == "swing":
+            return 0.65 + swing_share * min(1.0, (now - self.step_started) / self._swing_s)
+        return 0.75 + 0.25 * (len(self._positions) - 1) / len(self._rope_targets)
 
     def status(self, now: float) -> dict[str, Any]:
         state = "failed" if self.error else "done" if self.finished else "running"

@@ -473,9 +473,6 @@ class Gateway:
             return Reply(False, "commissioning needs the swing sensor and the anti-sway on (no bypass, no swing loss)")
         if self.axes[0].swing_input is None:
             return Reply(False, "commissioning needs a swing sensor")
-        if self.hoist is not None:
-            return Reply(False, "commissioning a crane with a hoist (l_eff = l_hoist + offset over hoist positions) is "
-                                "not implemented: commission it with hoist.drive: none at a fixed rope")
         if self.cycle.running:
             return Reply(False, f"cycle {self.cycle.cycle.name} is running: stop it first")
         plan = CommissionPlan(bounds, cap)
@@ -578,8 +575,11 @@ class Gateway:
             reference = self.law.follow_speeds(self.manual.profiles)
             self._event(now, "mode", f"{SEMIAUTOMATIC} → {MANUAL}: commissioning drives the trolley",
                         {"old": SEMIAUTOMATIC, "new": MANUAL, "source": "commissioning"})
+        rope = self.law.rope
         demand = room.demand(now, measurement.position_m, measurement.swing_angle_rad, force, reference,
-                             self.protocol.drive_position_m("trolley"))
+                             self.protocol.drive_position_m("trolley"),
+                             self.hoist.rope_length(self.inputs) if self.hoist is not None else None,
+                             rope.plan.reference if rope is not None else None)
         self._commission_notes(now)
         if room.fault is not None:
             self._latch(now, f"commissioning: {room.fault}")
@@ -588,7 +588,9 @@ class Gateway:
         if room.finished:
             self._controlled_stop(now, "commissioning " + ("failed" if room.error else "done"))
         else:
-            self._operator_command(now, (max(-1.0, min(1.0, demand / rated)),), True, "commissioning")
+            hoist = room.hoist_demand_m_s / self.cfg.hoist.rated_speed_m_s
+            self._operator_command(now, (max(-1.0, min(1.0, demand / rated)),), True, "commissioning",
+                                   max(-1.0, min(1.0, hoist)))
 
     def _commission_notes(self, now: float) -> None:
         for message, data in self.commissioning.notes:
@@ -600,7 +602,8 @@ class Gateway:
         that damps the measured swing, and the controlled stop runs on it; once settled, `_end_commissioning`."""
         room = self.commissioning
         angle = self.axes[0].measurement(self.inputs).swing_angle_rad - room.swing_zero_rad
-        omega = math.sqrt(self.cfg.crane.gravity_m_s2 / self.cfg.crane.rope_length_m)
+        rope = self.law.rope.at(now)[0] if self.law.rope is not None else self.cfg.crane.rope_length_m
+        omega = math.sqrt(self.cfg.crane.gravity_m_s2 / rope)
         amplitude = math.hypot(angle, self.law.swing_rates[0] / omega)
         headroom = STOP_SPEED_SHARE * (max(abs(v) for v in room.speeds) - abs(self.law.planner.setpoints[0].velocity))
         room.stop_config = self._anti_sway_stop_config(amplitude, headroom)
