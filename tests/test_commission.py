@@ -602,3 +602,24 @@ def test_a_crane_with_a_hoist_gives_its_hook_offset_over_hoist_positions(offset)
     hoisting = [r for r in records if abs(r.get("hoist_speed_demand_m_s", 0.0)) > 0.0]
     assert hoisting and all(abs(r["planned_velocity_m_s"]) < 1e-9 for r in hoisting)
     assert all(RANGE[0] - 0.02 <= r["trolley_position_m"] <= RANGE[1] + 0.02 for r in records)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("protocol", ["dbc", "canopen"])
+def test_installed_demo_commission_finds_the_hook_offset_of_a_crane_with_a_hoist(tmp_path, protocol):
+    plant = ROOT / "config" / "plants" / "lab-hoist.yaml"
+    out = subprocess.run([str(BIN / "cranegw"), "demo", "--commission", "--config",
+                          str(ROOT / "config" / "canopen-hoist.yaml"), "--plant", str(plant), "--protocol", protocol,
+                          "--range", "-0.05", "1.0", "--json", "--log-dir", str(tmp_path)],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    result = json.loads(out.stdout)
+    assert result["protocol"] == protocol
+    offset = result["identified"]["crane.hook_offset_m"]
+    assert offset["true"] == load_config(plant).crane.hook_offset_m == 0.1
+    assert abs(offset["error"]) < 0.003 and offset["goal"]["met"]
+    assert "crane.rope_length_m" not in result["identified"]
+    written = yaml.safe_load(Path(result["files"]["config"]).read_text())
+    assert written["crane"]["hook_offset_m"] == pytest.approx(0.1, abs=0.003)
+    base = load_config(ROOT / "config" / "canopen-hoist.yaml").crane.rope_length_m
+    assert load_config(result["files"]["config"]).crane.rope_length_m == base     # the start rope: not l_eff

@@ -318,7 +318,7 @@ def _follow(client: Any) -> dict[str, Any]:
 # the goals of issue 27 on what is identified: (relative or absolute, bound)
 GOALS = {"crane.rope_length_m": ("relative", 0.01), "crane.payload_mass_kg": ("relative", 0.05),
          "crane.friction_coulomb_n": ("relative", 0.10), "crane.swing_sensor_zero_deg": ("absolute", 0.02),
-         "total_mass_kg": ("relative", 0.03)}
+         "total_mass_kg": ("relative", 0.03), "crane.hook_offset_m": ("absolute", 0.005)}
 VALIDATION_TOLERANCE = 0.05        # settling time and θmax within 5 % of the same move with the true config
 RESIDUAL_SWING_GOAL_DEG = 0.5
 
@@ -337,7 +337,8 @@ def true_values(plant: Config) -> dict[str, float]:
     return {"crane.swing_sensor_zero_deg": plant.sim.sensors.angle_offset_deg,
             "crane.rope_length_m": length, "crane.trolley_mass_kg": crane.trolley_mass_kg,
             "crane.payload_mass_kg": payload, "crane.friction_coulomb_n": crane.friction_coulomb_n,
-            "crane.friction_kr_n_s2_m2": crane.friction_kr_n_s2_m2, "total_mass_kg": crane.trolley_mass_kg + payload}
+            "crane.friction_kr_n_s2_m2": crane.friction_kr_n_s2_m2, "total_mass_kg": crane.trolley_mass_kg + payload,
+            "crane.hook_offset_m": crane.hook_offset_m}
 
 
 def errors_against(result: dict[str, Any], truth: dict[str, float]) -> dict[str, dict[str, Any]]:
@@ -367,7 +368,7 @@ def frequencies(result: dict[str, Any], plant: Config) -> dict[str, Any]:
         true = double_pendulum_frequencies(crane.rope_length_m, crane.rigging_length_m, crane.hook_mass_kg,
                                            crane.payload_mass_kg, crane.gravity_m_s2)
     else:
-        true = (math.sqrt(crane.gravity_m_s2 / crane.rope_length_m), None)
+        true = (math.sqrt(crane.gravity_m_s2 / (crane.rope_length_m + crane.hook_offset_m)), None)
     swing = result["swing"]
     return {"primary_rad_s": swing["omega_n_rad_s"], "second_rad_s": swing["second_omega_rad_s"],
             "damping_ratio": swing["damping_ratio"], "true_primary_rad_s": true[0], "true_second_rad_s": true[1]}

@@ -87,6 +87,15 @@ def plan_problem(cfg: Config, plan: CommissionPlan, position_m: float) -> str | 
     return None
 
 
+def rope_targets_m(cfg: Config) -> list[float]:
+    """The rope lengths (m) the hoist step takes the rope to: `HOIST_SHARES` of the hoist's range (none without
+    a hoist)."""
+    if cfg.hoist.drive == "none":
+        return []
+    shortest, longest = cfg.hoist.rope_length_min_m, cfg.hoist.rope_length_max_m
+    return [shortest + share * (longest - shortest) for share in HOIST_SHARES]
+
+
 @dataclass
 class _Segment:
     speed_m_s: float
@@ -132,10 +141,7 @@ class Commissioning:
         self._gaps = 0
         self._swing_s = self._swing_duration_s(cfg.crane.rope_length_m + cfg.crane.hook_offset_m)
         self.hoist_demand_m_s = 0.0       # the rope's speed demand for the coming period (the hoist step)
-        self._rope_targets: list[float] = []
-        if cfg.hoist.drive != "none":
-            shortest, longest = cfg.hoist.rope_length_min_m, cfg.hoist.rope_length_max_m
-            self._rope_targets = [shortest + share * (longest - shortest) for share in HOIST_SHARES]
+        self._rope_targets = rope_targets_m(cfg)
         self._ropes: list[float] = []              # the hoist encoder over the swing being recorded, m
         self._positions: list[tuple[float, float]] = []     # (l_hoist, l_eff) of each swing, m
         self._hoist_phase = "move"

@@ -66,7 +66,14 @@ from cranegw.core.sensors import Measurement
 from cranegw.core.zones import Zone, ZoneSet, clearance, config_zones, load_point, zone_from_dict
 from cranegw.gateway.anticollision import COLLISION, Anticollision
 from cranegw.gateway.axis import Axis
-from cranegw.gateway.commission import Commissioning, CommissionPlan, ValidationMove, identified_values, plan_problem
+from cranegw.gateway.commission import (
+    Commissioning,
+    CommissionPlan,
+    ValidationMove,
+    identified_values,
+    plan_problem,
+    rope_targets_m,
+)
 from cranegw.gateway.cycle import CycleMode
 from cranegw.gateway.events import Event, Reply
 from cranegw.gateway.hoist import Hoist
@@ -543,10 +550,11 @@ class Gateway:
 
     def _commission_zone_problem(self, bounds: tuple[float, float]) -> str | None:
         """A zone the load could meet within the commissioning range: commissioning does not plan around zones.
-        The load hangs at the configured rope below the suspension point, swinging by up to
-        planner.swing_limit_deg; a zone whose footprint (with its margin) the range reaches and whose top (with its
-        margin) is above the load's lowest point is in the way."""
-        rope = self.cfg.crane.rope_length_m
+        The load hangs at the configured rope (with a hoist: the longest the hoist step lowers it to, and the hook
+        offset) below the suspension point, swinging by up to planner.swing_limit_deg; a zone whose footprint
+        (with its margin) the range reaches and whose top (with its margin) is above the load's lowest point is in
+        the way."""
+        rope = max([self.cfg.crane.rope_length_m, *rope_targets_m(self.cfg)]) + self.cfg.crane.hook_offset_m
         reach = rope * math.sin(math.radians(self.cfg.planner.swing_limit_deg))
         lowest = self.cfg.crane.suspension_height_m - rope
         for zone in self.zones.all():
