@@ -493,7 +493,8 @@ def _drive_quality(drive: identify.DriveFit) -> str:
 
 # the keys commissioning identifies and writes (its config's only changes)
 IDENTIFIED_KEYS = ("crane.swing_sensor_zero_deg", "crane.rope_length_m", "crane.trolley_mass_kg",
-                   "crane.payload_mass_kg", "crane.friction_coulomb_n", "crane.friction_kr_n_s2_m2")
+                   "crane.payload_mass_kg", "crane.friction_coulomb_n", "crane.friction_kr_n_s2_m2",
+                   "crane.hook_offset_m")
 VALIDATION_S = 15.0     # the validation move's record from its start, as `demo --commission` takes it
 
 
