@@ -66,7 +66,14 @@ from cranegw.core.sensors import Measurement
 from cranegw.core.zones import Zone, ZoneSet, clearance, config_zones, load_point, zone_from_dict
 from cranegw.gateway.anticollision import COLLISION, Anticollision
 from cranegw.gateway.axis import Axis
-from cranegw.gateway.commission import Commissioning, CommissionPlan, ValidationMove, identified_values, plan_problem
+from cranegw.gateway.commission import (
+    Commissioning,
+    CommissionPlan,
+    ValidationMove,
+    identified_values,
+    plan_problem,
+    rope_targets_m,
+)
 from cranegw.gateway.cycle import CycleMode
 from cranegw.gateway.events import Event, Reply
 from cranegw.gateway.hoist import Hoist
@@ -473,9 +480,6 @@ class Gateway:
             return Reply(False, "commissioning needs the swing sensor and the anti-sway on (no bypass, no swing loss)")
         if self.axes[0].swing_input is None:
             return Reply(False, "commissioning needs a swing sensor")
-        if self.hoist is not None:
-            return Reply(False, "commissioning a crane with a hoist (l_eff = l_hoist + offset over hoist positions) is "
-                                "not implemented: commission it with hoist.drive: none at a fixed rope")
         if self.cycle.running:
             return Reply(False, f"cycle {self.cycle.cycle.name} is running: stop it first")
         plan = CommissionPlan(bounds, cap)
@@ -546,10 +550,11 @@ class Gateway:
 
     def _commission_zone_problem(self, bounds: tuple[float, float]) -> str | None:
         """A zone the load could meet within the commissioning range: commissioning does not plan around zones.
-        The load hangs at the configured rope below the suspension point, swinging by up to
-        planner.swing_limit_deg; a zone whose footprint (with its margin) the range reaches and whose top (with its
-        margin) is above the load's lowest point is in the way."""
-        rope = self.cfg.crane.rope_length_m
+        The load hangs at the configured rope (with a hoist: the longest the hoist step lowers it to, and the hook
+        offset) below the suspension point, swinging by up to planner.swing_limit_deg; a zone whose footprint
+        (with its margin) the range reaches and whose top (with its margin) is above the load's lowest point is in
+        the way."""
+        rope = max([self.cfg.crane.rope_length_m, *rope_targets_m(self.cfg)]) + self.cfg.crane.hook_offset_m
         reach = rope * math.sin(math.radians(self.cfg.planner.swing_limit_deg))
         lowest = self.cfg.crane.suspension_height_m - rope
         for zone in self.zones.all():
@@ -578,8 +583,11 @@ class Gateway:
             reference = self.law.follow_speeds(self.manual.profiles)
             self._event(now, "mode", f"{SEMIAUTOMATIC} → {MANUAL}: commissioning drives the trolley",
                         {"old": SEMIAUTOMATIC, "new": MANUAL, "source": "commissioning"})
+        rope = self.law.rope
         demand = room.demand(now, measurement.position_m, measurement.swing_angle_rad, force, reference,
-                             self.protocol.drive_position_m("trolley"))
+                             self.protocol.drive_position_m("trolley"),
+                             self.hoist.rope_length(self.inputs) if self.hoist is not None else None,
+                             rope.plan.reference if rope is not None else None)
         self._commission_notes(now)
         if room.fault is not None:
             self._latch(now, f"commissioning: {room.fault}")
@@ -588,7 +596,9 @@ class Gateway:
         if room.finished:
             self._controlled_stop(now, "commissioning " + ("failed" if room.error else "done"))
         else:
-            self._operator_command(now, (max(-1.0, min(1.0, demand / rated)),), True, "commissioning")
+            hoist = room.hoist_demand_m_s / self.cfg.hoist.rated_speed_m_s
+            self._operator_command(now, (max(-1.0, min(1.0, demand / rated)),), True, "commissioning",
+                                   max(-1.0, min(1.0, hoist)))
 
     def _commission_notes(self, now: float) -> None:
         for message, data in self.commissioning.notes:
@@ -600,7 +610,8 @@ class Gateway:
         that damps the measured swing, and the controlled stop runs on it; once settled, `_end_commissioning`."""
         room = self.commissioning
         angle = self.axes[0].measurement(self.inputs).swing_angle_rad - room.swing_zero_rad
-        omega = math.sqrt(self.cfg.crane.gravity_m_s2 / self.cfg.crane.rope_length_m)
+        rope = self.law.rope.at(now)[0] if self.law.rope is not None else self.cfg.crane.rope_length_m
+        omega = math.sqrt(self.cfg.crane.gravity_m_s2 / rope)
         amplitude = math.hypot(angle, self.law.swing_rates[0] / omega)
         headroom = STOP_SPEED_SHARE * (max(abs(v) for v in room.speeds) - abs(self.law.planner.setpoints[0].velocity))
         room.stop_config = self._anti_sway_stop_config(amplitude, headroom)
