@@ -185,8 +185,12 @@ def test_stop_ends_commissioning_at_rest_without_a_fault():
     at_stop = records[next(i for i, r in enumerate(records) if r["time_s"] >= at)]
     braking = PositioningReference.moving(reference_curve(Config().planner.reference), 0.0,
                                           (at_stop["planned_position_m"],), (at_stop["planned_velocity_m_s"],))
-    # (within 5 mm: the S-curve takes over from the record's position and speed, its acceleration then aside)
-    assert abs(target - braking.stopping_positions(0.0)[0]) < 0.005
+    # ahead of where it was, and near the S-curve's stop from the record's position and speed: that estimate
+    # leaves out the planned acceleration at the stop, which depends on the tick the request lands on (up to
+    # 5.5 mm off seen on a loaded machine), hence 10 mm
+    ahead = (target - at_stop["planned_position_m"]) * math.copysign(1.0, at_stop["planned_velocity_m_s"])
+    assert ahead > 0.0
+    assert abs(target - braking.stopping_positions(0.0)[0]) < 0.010
     assert abs(records[-1]["trolley_position_m"] - target) <= Config().planner.settle_tolerance_m
 
 
