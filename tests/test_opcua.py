@@ -637,10 +637,13 @@ def test_load_spectrum_and_protective_functions_on_a_hoist_crane_with_zones(tmp_
                       for name in ("Enabled", "Active")}
             travel_enabled = await travel.get_child([f"{di}:ParameterSet", f"{ch}:Enabled"])
             last_trip = await anticollision.get_child([f"{di}:ParameterSet", f"{own}:LastTrip"])
-            assert not await params["Enabled"].read_value() and await travel_enabled.read_value()
+            deadline = time.monotonic() + 60
+            while not await travel_enabled.read_value():       # the server's process has its first snapshot
+                assert time.monotonic() < deadline, "the server never applied a snapshot"
+                await asyncio.sleep(0.05)
+            assert not await params["Enabled"].read_value()
             gateway = served.crane.daemon.gateway
             assert served.crane.daemon.request("enable")["ok"]
-            deadline = time.monotonic() + 60
             while not (await params["Enabled"].read_value() and sum(await spectrum.read_value()) > 2.0 / 3600):
                 assert time.monotonic() < deadline, "the spectrum did not fill"
                 await asyncio.sleep(0.1)
