@@ -13,6 +13,7 @@ import json
 import math
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -193,20 +194,9 @@ def cmd_commission(args: argparse.Namespace, client: Any) -> int:
         if answer.strip().lower() not in ("y", "yes"):
             print("cranegw: not started")
             return ExitCode.OK
-    reply = client.request("commission", target)
-    if not reply["ok"]:
-        print(f"cranegw: refused: {reply.get('error')}", file=sys.stderr)
-        return ExitCode.REFUSED
-    print(reply["message"])
-    try:
-        result = _follow(client)
-    except KeyboardInterrupt:
-        client.request("stop")
-        print("cranegw: commission: interrupted (Ctrl-C): stopped", file=sys.stderr)
-        return ExitCode.INTERRUPTED
-    if result["state"] != "done":
-        print(f"cranegw: commissioning failed: {result.get('error')}", file=sys.stderr)
-        return ExitCode.FAILED
+    result = _run(client, target, _follow, "commissioning failed")
+    if isinstance(result, ExitCode):
+        return result
     paths = write_results(args.out, args.config, result)
     for what, path in paths.items():
         print(f"  {what}: {path}")
@@ -256,20 +246,9 @@ def cmd_validate(args: argparse.Namespace, client: Any) -> int:
     if not confirmed:
         print("cranegw: not started")
         return ExitCode.OK
-    reply = client.request("commission", {"validate": args.to})
-    if not reply["ok"]:
-        print(f"cranegw: refused: {reply.get('error')}", file=sys.stderr)
-        return ExitCode.REFUSED
-    print(reply["message"])
-    try:
-        result = _follow_validation(client)
-    except KeyboardInterrupt:
-        client.request("stop")
-        print("cranegw: commission: interrupted (Ctrl-C): stopped", file=sys.stderr)
-        return ExitCode.INTERRUPTED
-    if result["state"] != "done":
-        print(f"cranegw: the validation move failed: {result.get('error')}", file=sys.stderr)
-        return ExitCode.FAILED
+    result = _run(client, {"validate": args.to}, _follow_validation, "the validation move failed")
+    if isinstance(result, ExitCode):
+        return result
     start = result["start_m"]
     shifted = with_overrides(cfg, limits={"travel_min_m": cfg.limits.travel_min_m - start,
                                           "travel_max_m": cfg.limits.travel_max_m - start})
@@ -292,6 +271,27 @@ def cmd_validate(args: argparse.Namespace, client: Any) -> int:
         print(f"  {index}: {'goal met' if verdict else 'goal MISSED'}")
     print(f"  validation: {path}")
     return ExitCode.OK if met else ExitCode.FAILED
+
+
+def _run(client: Any, target: dict[str, Any], follow: Callable[[Any], dict[str, Any]], failed: str
+         ) -> dict[str, Any] | ExitCode:
+    """Ask the daemon to `commission` `target` and `follow` it to its end: its result when done, else the exit
+    code (refused, interrupted by Ctrl-C — which stops the crane —, or `failed`)."""
+    reply = client.request("commission", target)
+    if not reply["ok"]:
+        print(f"cranegw: refused: {reply.get('error')}", file=sys.stderr)
+        return ExitCode.REFUSED
+    print(reply["message"])
+    try:
+        result = follow(client)
+    except KeyboardInterrupt:
+        client.request("stop")
+        print("cranegw: commission: interrupted (Ctrl-C): stopped", file=sys.stderr)
+        return ExitCode.INTERRUPTED
+    if result["state"] != "done":
+        print(f"cranegw: {failed}: {result.get('error')}", file=sys.stderr)
+        return ExitCode.FAILED
+    return result
 
 
 def _follow_validation(client: Any) -> dict[str, Any]:
